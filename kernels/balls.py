@@ -1,0 +1,131 @@
+"""Eager wrappers for single-ball impact sequences and for sampling N balls under a paddle.
+
+Used by the orbit catalogue, the chaos attractor and the planner (the chaos phase).
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .params import GRAVITY, check_finite, check_int, check_range
+from .simulate import END_BUDGET, END_REST, END_TRAJECTORY, impact_sequence_kernel, sample_states_kernel
+
+__all__ = ["ImpactSequence", "BallStates", "impact_sequence", "END_BUDGET", "END_REST", "END_TRAJECTORY"]
+
+
+class ImpactSequence(NamedTuple):
+    """Impacts of one ball: ``times`` [s], ``positions`` [m], ``v_pre`` and ``v_post`` [m/s]; ``end`` says why it stopped."""
+
+    times: np.ndarray
+    positions: np.ndarray
+    v_pre: np.ndarray
+    v_post: np.ndarray
+    end: int
+
+
+def impact_sequence(
+    trajectory,
+    x0,
+    v0,
+    *,
+    t0=None,
+    restitution=0.8,
+    gravity=GRAVITY,
+    max_impacts=100,
+    rest_interval=1e-3,
+    release_at_rest=False,
+):
+    """The impacts of a ball in free flight from (x0 [m], v0 [m/s]) at time ``t0`` [s] under ``trajectory``.
+
+    ``release_at_rest=False`` stops at rest (the stabilizing rule); True applies ride-and-release
+    (the chaos rule, MODEL.md section 3).  ``t0`` defaults to the trajectory's start.
+    """
+    t0 = trajectory.start_time if t0 is None else check_finite("t0", t0)
+    x0 = check_finite("x0", x0)
+    v0 = check_finite("v0", v0)
+    restitution = check_range("restitution", restitution, 0.0, 1.0)
+    max_impacts = check_int("max_impacts", max_impacts, 0)
+    rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
+    if t0 < trajectory.start_time:
+        raise ValueError(f"t0={t0!r} s is before the trajectory starts at {trajectory.start_time!r} s")
+    out = [np.empty(max_impacts) for _ in range(4)]
+    count, end = impact_sequence_kernel(
+        *trajectory.kernel_args(), gravity, restitution, t0, x0, v0, rest_interval, release_at_rest, *out
+    )
+    return ImpactSequence(*(o[:count] for o in out), end)
+
+
+class BallStates:
+    """The states of N balls, advanced in place under a paddle (ride-and-release at rest).
+
+    Attributes:
+        flight: (N, 5) [flight start t0 s, x0 m, v0 m/s, previous impact time s, contact flag].
+        resting: (N,) bool, riding the paddle (then ``flight[:, 0]`` is the release time).
+        restitution: (N,) each ball's own coefficient of restitution.
+        impacts: (N,) impacts made so far.
+    """
+
+    def __init__(self, t, x, v, restitution):
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        v = np.atleast_1d(np.asarray(v, dtype=float))
+        n = x.size
+        e = np.broadcast_to(np.asarray(restitution, dtype=float), (n,)).copy()
+        if x.ndim != 1 or v.shape != x.shape:
+            raise ValueError(f"x and v must be 1-D arrays of the same length; got shapes {x.shape} and {v.shape}")
+        for name, values in (("x", x), ("v", v), ("restitution", e)):
+            if not np.all(np.isfinite(values)):
+                raise ValueError(f"{name} contains non-finite values {values!r}")
+        if np.any((e <= 0) | (e >= 1)):
+            raise ValueError(f"restitution={e!r}: every value must lie in (0, 1)")
+        t = check_finite("t", t)
+        self.flight = np.empty((n, 5))
+        self.flight[:, 0] = t
+        self.flight[:, 1] = x
+        self.flight[:, 2] = v
+        self.flight[:, 3] = -np.inf
+        self.flight[:, 4] = 0.0
+        self.resting = np.zeros(n, dtype=np.bool_)
+        self.restitution = e
+        self.impacts = np.zeros(n, dtype=np.int64)
+
+    def __len__(self):
+        return self.flight.shape[0]
+
+    def copy(self):
+        other = object.__new__(BallStates)
+        other.flight = self.flight.copy()
+        other.resting = self.resting.copy()
+        other.restitution = self.restitution.copy()
+        other.impacts = self.impacts.copy()
+        return other
+
+    def sample(self, trajectory, times, *, gravity=GRAVITY, rest_interval=1e-3):
+        """Advance under ``trajectory`` and return the states at ascending ``times`` [s].
+
+        Returns:
+            ``(x, v, resting)`` of shape (N, len(times)); the balls' state is left at the last time's flight.
+        """
+        times = np.ascontiguousarray(np.atleast_1d(times), dtype=float)
+        if times.ndim != 1 or times.size == 0 or not np.all(np.isfinite(times)):
+            raise ValueError(f"times must be a non-empty 1-D array of finite times; got {times!r}")
+        if np.any(np.diff(times) < 0):
+            raise ValueError("times must be ascending")
+        if times[0] < trajectory.start_time:
+            raise ValueError(f"times start at {times[0]!r} s, before the trajectory starts at {trajectory.start_time!r} s")
+        n, m = len(self), times.size
+        x_out, v_out = np.empty((n, m)), np.empty((n, m))
+        rest_out = np.empty((n, m), dtype=np.bool_)
+        sample_states_kernel(
+            *trajectory.kernel_args(),
+            gravity,
+            self.restitution,
+            rest_interval,
+            self.flight,
+            self.resting,
+            times,
+            x_out,
+            v_out,
+            rest_out,
+            self.impacts,
+        )
+        return x_out, v_out, rest_out

@@ -1,0 +1,65 @@
+"""Label codes of the atlas (MODEL.md section 4). They are part of the published dataset."""
+
+OUTSIDE = -1
+UNRESOLVED = 0
+P11 = 1
+P12A = 2
+P12B = 3
+P13A = 4
+P13B = 5
+P13C = 6
+P21 = 7
+OTHER = 8
+REST = 9
+TOO_HIGH = 10
+
+#: code -> name, in code order.
+LABEL_NAMES = {
+    OUTSIDE: "OUTSIDE",
+    UNRESOLVED: "UNRESOLVED",
+    P11: "P11",
+    P12A: "P12A",
+    P12B: "P12B",
+    P13A: "P13A",
+    P13B: "P13B",
+    P13C: "P13C",
+    P21: "P21",
+    OTHER: "OTHER",
+    REST: "REST",
+    TOO_HIGH: "TOO_HIGH",
+}
+#: name -> code.
+LABEL_CODES = {name: code for code, name in LABEL_NAMES.items()}
+
+#: The periodic orbits of the atlas's ``orbit`` dimension, in order.
+ORBIT_NAMES = ("P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21")
+
+#: Orbit names a query may ask for: the catalogue orbits plus "P13", the union of the three P13 phases.
+QUERY_ORBITS = {
+    "P11": (P11,),
+    "P12A": (P12A,),
+    "P12B": (P12B,),
+    "P13A": (P13A,),
+    "P13B": (P13B,),
+    "P13C": (P13C,),
+    "P13": (P13A, P13B, P13C),
+    "P21": (P21,),
+}
+
+#: CF flag attributes for the ``label`` variable.
+FLAG_VALUES = tuple(LABEL_NAMES)
+FLAG_MEANINGS = " ".join(name.lower() for name in LABEL_NAMES.values())
+
+
+def orbit_codes(orbit):
+    """Label codes that count as membership of the query orbit ``orbit`` (e.g. "P13" -> (4, 5, 6)).
+
+    Raises:
+        ValueError: if ``orbit`` is not one of :data:`QUERY_ORBITS`.
+    """
+    try:
+        return QUERY_ORBITS[orbit]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"orbit={orbit!r} is not a known orbit; valid orbits are {sorted(QUERY_ORBITS)}"
+        ) from None

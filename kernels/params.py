@@ -1,0 +1,168 @@
+"""Validated parameter bundles of the model (MODEL.md) and of the simulation (MODEL.md section 3).
+
+These are the boundary where names and units become numbers: everything below them
+(the numba kernels) takes plain floats and arrays and trusts them.
+"""
+
+import math
+
+GRAVITY = 9.81
+
+
+def check_finite(name, value):
+    """Return ``float(value)``; raise ``ValueError`` naming ``name`` if it is not a finite real."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r} is not a real number; expected a finite float") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{name}={value!r} is not finite; expected a finite float")
+    return number
+
+
+def check_range(name, value, low=None, high=None, *, low_open=True, high_open=True, hint=""):
+    """Check that ``value`` is finite and inside the interval; return it as a float.
+
+    The interval is ``(low, high)`` by default; ``low_open=False`` or ``high_open=False`` closes an end.
+    """
+    number = check_finite(name, value)
+    too_low = low is not None and (number <= low if low_open else number < low)
+    too_high = high is not None and (number >= high if high_open else number > high)
+    if too_low or too_high:
+        left = "(" if low_open else "["
+        right = ")" if high_open else "]"
+        lo = "-inf" if low is None else repr(low)
+        hi = "inf" if high is None else repr(high)
+        raise ValueError(f"{name}={value!r} is outside the valid range {left}{lo}, {hi}{right}{hint}")
+    return number
+
+
+def check_int(name, value, low, high=None):
+    """Check that ``value`` is an integer in ``[low, high]``; return it as an ``int``."""
+    if isinstance(value, bool) or not isinstance(value, (int,)) and not (
+        hasattr(value, "__index__") and not isinstance(value, float)
+    ):
+        raise ValueError(f"{name}={value!r} is not an integer")
+    number = int(value)
+    if number < low or (high is not None and number > high):
+        raise ValueError(f"{name}={value!r} is outside the valid range [{low}, {'inf' if high is None else high}]")
+    return number
+
+
+class ModelParameters:
+    """Physical parameters of ball, stabilizing design, chaos stroke and transfer, in SI units.
+
+    Attributes:
+        gravity: g [m/s^2], > 0.
+        restitution: e, coefficient of restitution, in (0, 1).
+        apex_height: h1 [m], apex of the P11 orbit above the nominal impact, > 0.
+        impact_acceleration: a_p [m/s^2], paddle acceleration on the impact piece, < 0.
+        start_velocity_factor: c, the impact piece starts at c times the nominal impact velocity, > 1.
+        stroke: A [m], amplitude of the chaos stroke, > 0.
+        chaos_acceleration: a_c [m/s^2], > 0.
+        transition_acceleration: a_t [m/s^2], bound of the time-optimal transfers, > 0.
+
+    >>> ModelParameters(restitution=0.75).restitution
+    0.75
+    """
+
+    __slots__ = (
+        "gravity",
+        "restitution",
+        "apex_height",
+        "impact_acceleration",
+        "start_velocity_factor",
+        "stroke",
+        "chaos_acceleration",
+        "transition_acceleration",
+    )
+
+    def __init__(
+        self,
+        *,
+        gravity=GRAVITY,
+        restitution=0.8,
+        apex_height=0.1,
+        impact_acceleration=-GRAVITY / 2,
+        start_velocity_factor=3.5,
+        stroke=0.03,
+        chaos_acceleration=2 * GRAVITY,
+        transition_acceleration=2 * GRAVITY,
+    ):
+        set_ = object.__setattr__
+        set_(self, "gravity", check_range("gravity", gravity, 0.0))
+        set_(self, "restitution", check_range("restitution", restitution, 0.0, 1.0))
+        set_(self, "apex_height", check_range("apex_height", apex_height, 0.0))
+        set_(
+            self,
+            "impact_acceleration",
+            check_range(
+                "impact_acceleration",
+                impact_acceleration,
+                None,
+                0.0,
+                hint="; the stabilizing design needs a negative paddle acceleration at impact",
+            ),
+        )
+        set_(self, "start_velocity_factor", check_range("start_velocity_factor", start_velocity_factor, 1.0))
+        set_(self, "stroke", check_range("stroke", stroke, 0.0))
+        set_(self, "chaos_acceleration", check_range("chaos_acceleration", chaos_acceleration, 0.0))
+        set_(self, "transition_acceleration", check_range("transition_acceleration", transition_acceleration, 0.0))
+
+    def __setattr__(self, name, value):
+        raise AttributeError("ModelParameters is immutable; use .replace(...)")
+
+    def replace(self, **changes):
+        """A copy with some fields changed (and validated again)."""
+        return ModelParameters(**{**self.as_dict(), **changes})
+
+    def as_dict(self):
+        return {name: getattr(self, name) for name in self.__slots__}
+
+    def __eq__(self, other):
+        return isinstance(other, ModelParameters) and self.as_dict() == other.as_dict()
+
+    def __hash__(self):
+        return hash(tuple(self.as_dict().values()))
+
+    def __repr__(self):
+        return "ModelParameters(" + ", ".join(f"{k}={v!r}" for k, v in self.as_dict().items()) + ")"
+
+
+class SimulationSettings:
+    """Settings of one ball simulation (MODEL.md section 3).
+
+    Attributes:
+        max_impacts: impact budget; a ball unclassified after it is UNRESOLVED. In [1, 32767].
+        rest_interval: [s] two consecutive impacts closer than this mean REST. >= 0.
+        height_limit: [m] a flight whose apex exceeds it is TOO_HIGH; also h_max of the set R. > 0.
+        orbit_tolerance: relative tolerance of the periodic-orbit test, in (0, 1).
+    """
+
+    __slots__ = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance")
+
+    def __init__(self, *, max_impacts=100, rest_interval=1e-3, height_limit=2.0, orbit_tolerance=1e-5):
+        set_ = object.__setattr__
+        # steps is stored as int16, so the budget must fit.
+        set_(self, "max_impacts", check_int("max_impacts", max_impacts, 1, 32767))
+        set_(self, "rest_interval", check_range("rest_interval", rest_interval, 0.0, low_open=False))
+        set_(self, "height_limit", check_range("height_limit", height_limit, 0.0))
+        set_(self, "orbit_tolerance", check_range("orbit_tolerance", orbit_tolerance, 0.0, 1.0))
+
+    def __setattr__(self, name, value):
+        raise AttributeError("SimulationSettings is immutable; use .replace(...)")
+
+    def replace(self, **changes):
+        return SimulationSettings(**{**self.as_dict(), **changes})
+
+    def as_dict(self):
+        return {name: getattr(self, name) for name in self.__slots__}
+
+    def __eq__(self, other):
+        return isinstance(other, SimulationSettings) and self.as_dict() == other.as_dict()
+
+    def __hash__(self):
+        return hash(tuple(self.as_dict().values()))
+
+    def __repr__(self):
+        return "SimulationSettings(" + ", ".join(f"{k}={v!r}" for k, v in self.as_dict().items()) + ")"

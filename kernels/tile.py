@@ -1,0 +1,152 @@
+"""Eager entry points over the numba kernels: a grid tile, and arbitrary ball states.
+
+These are the boundary where names, units and validation turn into arrays; the pipeline only
+schedules :func:`simulate_tile`, and computes exactly what an eager call computes.
+"""
+
+import functools
+import math
+
+import numpy as np
+
+from .designs import SwitchedPaddle
+from .params import ModelParameters, SimulationSettings, check_int, check_range
+from .simulate import classify_states_kernel, tile_kernel
+
+
+def check_coordinates(name, values):
+    """A finite 1-D float64 array of coordinates, or a ValueError naming ``name``."""
+    array = np.ascontiguousarray(values, dtype=np.float64)
+    if array.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D array of coordinates; got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        bad = array[~np.isfinite(array)][0]
+        raise ValueError(f"{name} contains a non-finite value {bad!r}; states must be finite")
+    return array
+
+
+@functools.lru_cache(maxsize=256)
+def _paddle(params, phase):
+    # One switched paddle per (parameters, phase): tiles of the same slice share it.
+    return SwitchedPaddle(params, phase)
+
+
+def _check_inputs(params, settings, phase):
+    if not isinstance(params, ModelParameters):
+        raise ValueError(f"params={params!r} must be a kernels.ModelParameters")
+    if not isinstance(settings, SimulationSettings):
+        raise ValueError(f"settings={settings!r} must be a kernels.SimulationSettings")
+    phase = check_range("phase", phase, 0.0, 1.0, low_open=False)
+    return _paddle(params, phase)
+
+
+def simulate_tile(x, v, params=None, phase=0.75, settings=None):
+    """Labels and deciding impact indices of a tile of the state grid (MODEL.md sections 3-5).
+
+    Args:
+        x: ball positions at the switching instant [m], 1-D.
+        v: ball velocities at the switching instant [m/s], 1-D.
+        params: :class:`ModelParameters` (defaults: the thesis reference).
+        phase: switching phase, a fraction of the chaos period in [0, 1).
+        settings: :class:`SimulationSettings` (defaults: MODEL.md section 3).
+
+    Returns:
+        ``(label, steps)``: int8 and int16 arrays of shape ``(len(x), len(v))``; states outside
+        the set R are OUTSIDE (-1) with steps 0.  Pure and deterministic.
+
+    >>> label, steps = simulate_tile([0.5], [0.0])
+    >>> label.shape, label.dtype.name
+    ((1, 1), 'int8')
+    """
+    params = params if params is not None else ModelParameters()
+    settings = settings if settings is not None else SimulationSettings()
+    paddle = _check_inputs(params, settings, phase)
+    x = check_coordinates("x", x)
+    v = check_coordinates("v", v)
+    label = np.empty((x.size, v.size), dtype=np.int8)
+    steps = np.empty((x.size, v.size), dtype=np.int16)
+    table, n_prefix, period, max_position = paddle.trajectory.kernel_args()
+    tile_kernel(
+        x,
+        v,
+        table,
+        n_prefix,
+        period,
+        max_position,
+        params.gravity,
+        params.restitution,
+        paddle.join_time,
+        paddle.design.period,
+        paddle.switch_position,
+        settings.max_impacts,
+        settings.rest_interval,
+        settings.height_limit,
+        settings.orbit_tolerance,
+        label,
+        steps,
+    )
+    return label, steps
+
+
+def classify_states(
+    x, v, *, trajectory, join_time, stabilizing_period, params=None, settings=None, t0=None, restitution=None
+):
+    """Labels of balls in flight from states (x [m], v [m/s]) at times ``t0`` [s] under ``trajectory``.
+
+    Unlike :func:`simulate_tile` there is no R test: any finite state is simulated.  ``join_time``
+    is where the P12/P13 phase count starts; ``restitution`` may give each ball its own e.
+
+    Returns:
+        ``(label int8, steps int16)`` with the shape of ``x``.
+    """
+    params = params if params is not None else ModelParameters()
+    settings = settings if settings is not None else SimulationSettings()
+    x = np.asarray(x, dtype=np.float64)
+    shape = x.shape
+    x = check_coordinates("x", x.ravel())
+    v = check_coordinates("v", np.asarray(v, dtype=np.float64).ravel())
+    if v.shape != x.shape:
+        raise ValueError(f"x and v must have the same shape; got {shape} and {np.shape(v)}")
+    t0 = check_coordinates("t0", np.broadcast_to(0.0 if t0 is None else t0, shape).ravel())
+    e = params.restitution if restitution is None else restitution
+    e = check_coordinates("restitution", np.broadcast_to(e, shape).ravel())
+    if np.any((e <= 0) | (e >= 1)):
+        raise ValueError(f"restitution values must lie in (0, 1); got {e[(e <= 0) | (e >= 1)][0]!r}")
+    label = np.empty(x.size, dtype=np.int8)
+    steps = np.empty(x.size, dtype=np.int16)
+    table, n_prefix, period, max_position = trajectory.kernel_args()
+    classify_states_kernel(
+        t0,
+        x,
+        v,
+        e,
+        table,
+        n_prefix,
+        period,
+        max_position,
+        params.gravity,
+        check_range("join_time", join_time, None, None),
+        check_range("stabilizing_period", stabilizing_period, 0.0),
+        settings.max_impacts,
+        settings.rest_interval,
+        settings.height_limit,
+        settings.orbit_tolerance,
+        label,
+        steps,
+    )
+    return label.reshape(shape), steps.reshape(shape)
+
+
+def default_grid(params=None, settings=None, nx=512, nv=512):
+    """The reference grid of MODEL.md section 5: inclusive linspaces x in [-A, h_max], |v| <= sqrt(2 g (h_max + A)).
+
+    Returns:
+        ``(x [m], v [m/s])`` 1-D float64 arrays of lengths ``nx`` and ``nv``.
+    """
+    params = params if params is not None else ModelParameters()
+    settings = settings if settings is not None else SimulationSettings()
+    nx = check_int("nx", nx, 2)
+    nv = check_int("nv", nv, 2)
+    h_max = settings.height_limit
+    v_max = math.sqrt(2.0 * params.gravity * (h_max + params.stroke))
+    return np.linspace(-params.stroke, h_max, nx), np.linspace(-v_max, v_max, nv)
