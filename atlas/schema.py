@@ -1,0 +1,245 @@
+"""The atlas schema (ARCHITECTURE.md): dimensions, variables, attributes and encodings of the store.
+
+One place says what an atlas looks like; the pipeline writes it, the query layer reads it.
+
+- Eight dimensions, always present and in this order: :data:`DIMS`. An unswept parameter is an
+  axis of length 1, so a planner can always select by every parameter.
+- ``label`` (int8): MODEL.md section 4 codes, with CF ``flag_values``/``flag_meanings``.
+- ``steps`` (int16): the impact index at which the label was decided.
+- ``orbit`` dimension (:data:`kernels.labels.ORBIT_NAMES`) with the orbit catalogue. The catalogue
+  depends on the model parameters but not on the phase or the grid, so the parameter-dependent
+  catalogue variables carry the five parameter dimensions; ``l``, ``k`` and the phase index are
+  fixed by the orbit's name and carry ``orbit`` only.
+- ``margin`` (int8, ``orbit`` + the eight dims): derived at finalize, see :data:`MARGIN_ATTRS`.
+
+A chunk that was never written reads as the fill value; the fill values (:data:`LABEL_FILL`,
+:data:`STEPS_FILL`) are not valid data, so an incomplete atlas cannot pass for a complete one.
+They are deliberately not declared as ``_FillValue``, which would make xarray turn the integer
+variables into floats.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib.metadata
+from typing import Any, Mapping, Sequence
+
+import dask.array
+import numpy as np
+import xarray as xr
+from zarr.codecs import ZstdCodec
+
+from kernels.labels import FLAG_MEANINGS, FLAG_VALUES, ORBIT_NAMES
+
+__all__ = [
+    "CATALOGUE_VARIABLES",
+    "DIMS",
+    "LABEL_FILL",
+    "MARGIN_FILL",
+    "MARGIN_LIMIT",
+    "PARAMETER_DIMS",
+    "STEPS_FILL",
+    "atlas_template",
+    "catalogue_variables",
+    "global_attributes",
+    "margin_array",
+    "package_version",
+]
+
+#: The atlas dimensions, in storage order.
+DIMS = ("restitution", "apex_height", "impact_acceleration", "stroke", "chaos_acceleration", "phase", "x", "v")
+#: The five model-parameter dimensions (the sweepable ones besides phase).
+PARAMETER_DIMS = DIMS[:5]
+
+COORDINATE_ATTRS: dict[str, dict[str, str]] = {
+    "restitution": {"long_name": "coefficient of restitution e", "units": "1"},
+    "apex_height": {"long_name": "apex height h1 of the P11 orbit above the nominal impact", "units": "m"},
+    "impact_acceleration": {"long_name": "paddle acceleration a_p on the stabilizing impact piece", "units": "m s-2"},
+    "stroke": {"long_name": "chaos stroke amplitude A", "units": "m"},
+    "chaos_acceleration": {"long_name": "chaos paddle acceleration a_c", "units": "m s-2"},
+    "phase": {"long_name": "switching phase, fraction of the chaos period", "units": "1"},
+    "x": {"long_name": "ball position at the switching instant, paddle frame", "units": "m"},
+    "v": {"long_name": "ball velocity at the switching instant", "units": "m s-1"},
+    "orbit": {"long_name": "periodic orbit of the stabilizing trajectory (MODEL.md section 4)"},
+}
+
+LABEL_FILL = -128
+STEPS_FILL = -1
+MARGIN_FILL = -128
+#: Saturation of ``margin`` [cells]; int8 holds at most 127.
+MARGIN_LIMIT = 127
+
+LABEL_ATTRS = {
+    "long_name": "orbit reached after switching from chaos to the stabilizing trajectory",
+    "flag_values": list(FLAG_VALUES),
+    "flag_meanings": FLAG_MEANINGS,
+    "comment": f"{LABEL_FILL} marks a tile that was never written",
+}
+STEPS_ATTRS = {
+    "long_name": "impact index at which the label was decided",
+    "units": "1",
+    "comment": f"{STEPS_FILL} marks a tile that was never written",
+}
+MARGIN_ATTRS = {
+    "long_name": "Chebyshev distance in grid cells from the point to the nearest point outside the orbit's basin",
+    "units": "1",
+    "comment": "0 outside the basin, 1 on its edge or on the grid's edge; margin >= k means the "
+    "(2k-1) x (2k-1) block around the point lies on the grid and in the basin",
+    "margin_limit_cells": MARGIN_LIMIT,
+}
+
+#: Catalogue variables: name -> (dims, long_name, units). ``impact`` indexes the l impacts of one period.
+CATALOGUE_VARIABLES: dict[str, tuple[tuple[str, ...], str, str | None]] = {
+    "orbit_code": (("orbit",), "label code of the orbit", None),
+    "orbit_l": (("orbit",), "impacts per repetition l of the P_l^k orbit", "1"),
+    "orbit_k": (("orbit",), "paddle periods per repetition k of the P_l^k orbit", "1"),
+    "orbit_phase_index": (("orbit",), "phase of the orbit among its shifts (A=0, B=1, C=2)", "1"),
+    "orbit_impact_time": (("orbit", "impact", *PARAMETER_DIMS), "fixed-point impact time within the stabilizing period", "s"),
+    "orbit_impact_position": (("orbit", "impact", *PARAMETER_DIMS), "fixed-point impact position", "m"),
+    "orbit_impact_velocity": (("orbit", "impact", *PARAMETER_DIMS), "fixed-point pre-impact ball velocity", "m s-1"),
+    "orbit_apex_height": (("orbit", "impact", *PARAMETER_DIMS), "apex height of the flight after each impact", "m"),
+    "orbit_eigenvalue_modulus": (("orbit", *PARAMETER_DIMS), "largest eigenvalue modulus of the return map", "1"),
+    "orbit_stable": (("orbit", *PARAMETER_DIMS), "1 if the orbit is locally stable", None),
+}
+
+
+def package_version() -> str:
+    """The installed basin-atlas version, or "0+unknown" when running from an uninstalled tree."""
+    try:
+        return importlib.metadata.version("basin-atlas")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def catalogue_variables(
+    catalogues: Mapping[tuple[int, ...], Sequence[Any]], axis_lengths: Sequence[int]
+) -> dict[str, xr.Variable]:
+    """Stack per-parameter orbit catalogues into the atlas's catalogue variables.
+
+    Args:
+        catalogues: parameter index (five ints, atlas order) -> ``kernels.orbit_catalogue(...)``
+            result, one ``OrbitInfo`` per name in ``ORBIT_NAMES``.
+        axis_lengths: lengths of the five parameter axes.
+
+    Returns:
+        name -> ``xarray.Variable``; impact arrays shorter than the longest orbit are NaN-padded.
+    """
+    axis_lengths = tuple(axis_lengths)
+    first = next(iter(catalogues.values()))
+    impacts = max(info.l for info in first)
+    shape = (len(ORBIT_NAMES), *axis_lengths)
+    per_impact = {name: np.full((len(ORBIT_NAMES), impacts, *axis_lengths), np.nan) for name in (
+        "orbit_impact_time", "orbit_impact_position", "orbit_impact_velocity", "orbit_apex_height")}
+    modulus = np.full(shape, np.nan)
+    stable = np.zeros(shape, dtype=np.int8)
+    fixed = {name: np.zeros(len(ORBIT_NAMES), dtype=np.int8) for name in ("orbit_code", "orbit_l", "orbit_k", "orbit_phase_index")}
+    for index, catalogue in catalogues.items():
+        names = tuple(info.name for info in catalogue)
+        if names != ORBIT_NAMES:
+            raise ValueError(f"catalogue at parameter index {index} lists orbits {names}; expected {ORBIT_NAMES}")
+        for position, info in enumerate(catalogue):
+            for name, value in (("orbit_code", info.code), ("orbit_l", info.l), ("orbit_k", info.k),
+                                ("orbit_phase_index", info.phase_index)):
+                if index == next(iter(catalogues)):
+                    fixed[name][position] = value
+                elif fixed[name][position] != value:
+                    raise ValueError(f"{name} of orbit {info.name} changes with the parameters ({value!r} at {index})")
+            for name, values in (("orbit_impact_time", info.impact_times), ("orbit_impact_position", info.impact_positions),
+                                 ("orbit_impact_velocity", info.impact_velocities), ("orbit_apex_height", info.apex_heights)):
+                per_impact[name][(position, slice(0, info.l), *index)] = values
+            modulus[(position, *index)] = info.eigenvalue_modulus
+            stable[(position, *index)] = bool(info.stable)
+    arrays = {**fixed, **per_impact, "orbit_eigenvalue_modulus": modulus, "orbit_stable": stable}
+    variables = {}
+    for name, (dims, long_name, units) in CATALOGUE_VARIABLES.items():
+        attrs = {"long_name": long_name, **({"units": units} if units else {})}
+        if name == "orbit_stable":
+            attrs.update(flag_values=[0, 1], flag_meanings="unstable stable")
+        variables[name] = xr.Variable(dims, arrays[name], attrs)
+    return variables
+
+
+def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: datetime.datetime | None = None) -> dict:
+    """CF/ACDD discovery attributes plus the spec (canonical TOML) and its hash and the package version."""
+    created = created or datetime.datetime.now(datetime.timezone.utc)
+    stamp = created.isoformat(timespec="seconds")
+    version = package_version()
+    return {
+        "Conventions": "CF-1.10, ACDD-1.3",
+        "title": title,
+        "summary": (
+            "Basins of attraction of the periodic orbits of a ball on a paddle (the Blind Juggling Robot) "
+            "after switching from a chaotic paddle trajectory to a stabilizing one, on a grid of ball "
+            "states (x, v) at the switching instant, per switching phase and model parameters."
+        ),
+        "history": f"{stamp} created by basin-atlas {version} (basin-atlas build)",
+        "source": f"basin-atlas {version}: exact impact-time simulation of every grid state (MODEL.md)",
+        "license": "MIT",
+        "references": (
+            "T. Sutter, A Dynamical Approach to Create Different Juggling Patterns Using Chaos, "
+            "bachelor thesis, ETH Zurich IDSC, 2010"
+        ),
+        "date_created": stamp,
+        "basin_atlas_version": version,
+        "spec_hash": spec_hash,
+        "spec_toml": spec_toml,
+    }
+
+
+def atlas_template(
+    coords: Mapping[str, np.ndarray],
+    chunks: Sequence[int],
+    catalogue: Mapping[str, xr.Variable],
+    attrs: Mapping[str, Any],
+) -> tuple[xr.Dataset, dict[str, dict]]:
+    """The atlas as a lazy template (``label``/``steps`` are never-computed dask arrays) and its encoding.
+
+    Write it with ``ds.to_zarr(..., compute=False, encoding=encoding)``: coordinates, catalogue and
+    attributes are stored, and the data chunks are left for the tile tasks to fill.
+
+    Args:
+        coords: the eight dimension coordinates (:data:`DIMS`), 1-D float64 each.
+        chunks: chunk shape over the eight dims (one chunk = one tile).
+        catalogue: output of :func:`catalogue_variables`.
+        attrs: global attributes, e.g. from :func:`global_attributes`.
+    """
+    missing = [dim for dim in DIMS if dim not in coords]
+    if missing:
+        raise ValueError(f"coords lacks dimensions {missing}; an atlas has all of {DIMS}")
+    shape = tuple(len(coords[dim]) for dim in DIMS)
+    chunks = tuple(chunks)
+    data = {
+        "label": xr.Variable(DIMS, dask.array.zeros(shape, dtype=np.int8, chunks=chunks), LABEL_ATTRS),
+        "steps": xr.Variable(DIMS, dask.array.zeros(shape, dtype=np.int16, chunks=chunks), STEPS_ATTRS),
+        **catalogue,
+    }
+    coordinates = {dim: xr.Variable((dim,), np.asarray(coords[dim], dtype=np.float64), COORDINATE_ATTRS[dim])
+                   for dim in DIMS}
+    coordinates["orbit"] = xr.Variable(("orbit",), np.array(ORBIT_NAMES, dtype=object), COORDINATE_ATTRS["orbit"])
+    dataset = xr.Dataset(data, coords=coordinates, attrs=dict(attrs))
+    compressors = (ZstdCodec(level=3),)
+    encoding = {
+        "label": {"chunks": chunks, "compressors": compressors, "fill_value": LABEL_FILL},
+        "steps": {"chunks": chunks, "compressors": compressors, "fill_value": STEPS_FILL},
+    }
+    return dataset, encoding
+
+
+def margin_array(shape: Sequence[int], chunks: Sequence[int]) -> dict[str, Any]:
+    """Arguments of ``zarr.Group.create_array`` for the derived ``margin`` variable (orbit + :data:`DIMS`).
+
+    Args:
+        shape: the atlas shape over :data:`DIMS`.
+        chunks: the tile chunk shape over :data:`DIMS`; a margin chunk holds every orbit of one tile,
+            so the task writing one (parameters, phase) slice is the only writer of its chunks.
+    """
+    return {
+        "name": "margin",
+        "shape": (len(ORBIT_NAMES), *shape),
+        "chunks": (len(ORBIT_NAMES), *chunks),
+        "dtype": "int8",
+        "fill_value": MARGIN_FILL,
+        "compressors": (ZstdCodec(level=3),),
+        "dimension_names": ("orbit", *DIMS),
+        "attributes": MARGIN_ATTRS,
+    }

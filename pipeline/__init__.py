@@ -1,0 +1,39 @@
+"""The build pipeline: spec, tile plan, dask scheduling, store writes, ledger, resume, finalize, verify."""
+
+from pipeline.driver import (
+    BuildReport,
+    IncompleteAtlasError,
+    SpecMismatchError,
+    StoreStateError,
+    build,
+    compute_tile_eagerly,
+    dask_client,
+    slurm_cluster,
+)
+from pipeline.ledger import BuilderLockedError
+from pipeline.plan import GridSlice, Tile, TilePlan
+from pipeline.spec import AtlasSpec, SpecError, load_spec, parse_spec
+from pipeline.verify import StoreStatus, VerifyReport, store_status, verify_store
+
+__all__ = [
+    "GridSlice",
+    "AtlasSpec",
+    "BuildReport",
+    "BuilderLockedError",
+    "IncompleteAtlasError",
+    "SpecError",
+    "SpecMismatchError",
+    "StoreStateError",
+    "StoreStatus",
+    "Tile",
+    "TilePlan",
+    "VerifyReport",
+    "build",
+    "compute_tile_eagerly",
+    "dask_client",
+    "load_spec",
+    "parse_spec",
+    "slurm_cluster",
+    "store_status",
+    "verify_store",
+]

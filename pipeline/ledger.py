@@ -1,0 +1,140 @@
+"""The build ledger (append-only JSON lines, written by the driver only) and the builder lock.
+
+Every finished tile is one line, flushed and fsynced before the driver counts it, so a build
+killed at any instant resumes from exactly the tiles that are on disk in the ledger. A line cut
+short by the kill is ignored; that tile is simply computed again (kernels are deterministic, so
+redoing it is a harmless overwrite).
+"""
+
+from __future__ import annotations
+
+import datetime
+import fcntl
+import json
+import logging
+import os
+import socket
+from pathlib import Path
+from typing import Any
+
+__all__ = ["BuildLock", "BuilderLockedError", "Ledger"]
+
+logger = logging.getLogger(__name__)
+
+
+class BuilderLockedError(RuntimeError):
+    """Another builder holds the store's lock."""
+
+
+class Ledger:
+    """An append-only JSON-lines file of build events.
+
+    Records are dicts with an ``event`` key: ``"template"`` (the store was initialized, with its
+    ``spec_hash``), ``"tile"`` (``tile``, ``hash``, ``counts``), ``"invalid"`` (a ledgered tile that
+    finalize found missing or altered; it is computed again) and ``"finalized"``.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._handle = None
+
+    def records(self) -> list[dict[str, Any]]:
+        """Every complete record, in order; a torn last line (from a kill) is skipped with a warning."""
+        if not self.path.exists():
+            return []
+        records = []
+        lines = self.path.read_text(encoding="utf-8").splitlines(keepends=True)
+        for number, line in enumerate(lines, start=1):
+            try:
+                if not line.endswith("\n"):
+                    raise ValueError("no line end")
+                records.append(json.loads(line))
+            except ValueError:
+                if number == len(lines):
+                    logger.warning("ignoring a torn last ledger line (the previous builder was killed while writing it)")
+                    continue
+                raise ValueError(f"ledger {str(self.path)!r} line {number} is corrupt: {line[:80]!r}") from None
+        return records
+
+    def tiles(self) -> dict[str, dict[str, Any]]:
+        """The currently valid tile records by tile id (a later ``invalid`` record cancels a tile)."""
+        done: dict[str, dict[str, Any]] = {}
+        for record in self.records():
+            if record["event"] == "tile":
+                done[record["tile"]] = record
+            elif record["event"] == "invalid":
+                done.pop(record["tile"], None)
+        return done
+
+    def template_hash(self) -> str | None:
+        """The spec hash of the ``template`` record, or ``None`` if the template was never completed."""
+        return next((r["spec_hash"] for r in self.records() if r["event"] == "template"), None)
+
+    def append(self, record: dict[str, Any]) -> None:
+        """Append one record and make it durable (flush + fsync) before returning."""
+        if self._handle is None:
+            self._handle = open(self.path, "a", encoding="utf-8")
+            self._repair_torn_tail()
+        self._handle.write(json.dumps(record, sort_keys=True) + "\n")
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
+
+    def _repair_torn_tail(self) -> None:
+        # A killed writer may have left a line without its newline; end it so the next record
+        # starts on its own line (the torn line stays unparseable and is then skipped).
+        size = self.path.stat().st_size
+        if size:
+            with open(self.path, "rb") as handle:
+                handle.seek(size - 1)
+                if handle.read(1) != b"\n":
+                    self._handle.write("\n")
+
+    def close(self) -> None:
+        if self._handle is not None:
+            self._handle.close()
+            self._handle = None
+
+
+class BuildLock:
+    """An exclusive, non-blocking ``fcntl.flock`` on the store's lock file, held for a whole build.
+
+    The kernel releases a flock when its holder dies, so a builder killed with SIGKILL leaves no
+    stale lock; the pid, host and start time written into the file only explain who holds it.
+    (flock is per host: run one driver per store, as a cluster build always does.)
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._handle = None
+
+    def acquire(self) -> BuildLock:
+        handle = open(self.path, "a+", encoding="utf-8")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown holder"
+            handle.close()
+            raise BuilderLockedError(
+                f"another builder is running on this store ({holder}); wait for it to finish, "
+                f"or stop it: its lock is {str(self.path)!r}"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        handle.write(f"pid {os.getpid()} on host {socket.gethostname()}, started {started}\n")
+        handle.flush()
+        self._handle = handle
+        return self
+
+    def release(self) -> None:
+        if self._handle is not None:
+            fcntl.flock(self._handle, fcntl.LOCK_UN)
+            self._handle.close()
+            self._handle = None
+
+    def __enter__(self) -> BuildLock:
+        return self.acquire()
+
+    def __exit__(self, *exc_info) -> None:
+        self.release()

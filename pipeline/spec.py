@@ -1,0 +1,483 @@
+"""The TOML workflow spec: parsed into frozen, validated dataclasses, hashed, written back canonically.
+
+The format is ``workflows/specs/reference.toml``. Every key is optional; its default is the
+value shown there. A spec names one atlas: its *content* (model, grid, phases, sweep, tiles,
+simulation settings and title) is written as canonical TOML and hashed, so the hash does not
+depend on key order, formatting, comments, or whether a default was spelled out. Execution
+settings (the ``[cluster]`` section: workers, scheduler address, SLURM options) are not part of
+the hash, so the same atlas can be resumed on another machine or cluster.
+
+>>> spec = parse_spec('[model]\\nrestitution = 0.75')
+>>> spec.parameters.restitution, spec.grid_x.n, spec.axis_values("phase")
+(0.75, 512, (0.75,))
+>>> parse_spec('[model]\\nrestitution = 0.75\\ngravity = 9.81').spec_hash == spec.spec_hash
+True
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from kernels import ModelParameters, SimulationSettings
+
+__all__ = [
+    "AtlasSpec",
+    "ClusterSpec",
+    "GridAxis",
+    "PARAMETER_DIMS",
+    "SWEEPABLE_KEYS",
+    "SlurmSpec",
+    "SpecError",
+    "load_spec",
+    "parse_spec",
+    "spec_from_mapping",
+]
+
+DEFAULT_TITLE = "Bouncing-ball basin atlas: thesis reference setup"
+DEFAULT_PHASES = (0.75,)
+DEFAULT_TILE = 256
+DEFAULT_GRID_POINTS = 512
+
+#: Spec key (section, key) -> field of :class:`kernels.ModelParameters`, in spec order.
+PARAMETER_KEYS: dict[tuple[str, str], str] = {
+    ("model", "gravity"): "gravity",
+    ("model", "restitution"): "restitution",
+    ("stabilizing", "apex_height"): "apex_height",
+    ("stabilizing", "impact_acceleration"): "impact_acceleration",
+    ("stabilizing", "start_velocity_factor"): "start_velocity_factor",
+    ("chaos", "stroke"): "stroke",
+    ("chaos", "acceleration"): "chaos_acceleration",
+    ("transition", "acceleration"): "transition_acceleration",
+}
+
+#: Sweepable dotted spec keys -> atlas dimension (= ModelParameters field), in atlas dimension order.
+SWEEPABLE_KEYS: dict[str, str] = {
+    "model.restitution": "restitution",
+    "stabilizing.apex_height": "apex_height",
+    "stabilizing.impact_acceleration": "impact_acceleration",
+    "chaos.stroke": "stroke",
+    "chaos.acceleration": "chaos_acceleration",
+}
+
+#: The five parameter dimensions of the atlas, in order (the atlas adds phase, x, v after them).
+PARAMETER_DIMS: tuple[str, ...] = tuple(SWEEPABLE_KEYS.values())
+
+SIMULATION_KEYS = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance")
+GRID_AXIS_KEYS = ("min", "max", "n")
+CLUSTER_KINDS = ("local", "slurm")
+
+_SECTIONS = {
+    "model": ("gravity", "restitution"),
+    "stabilizing": ("apex_height", "impact_acceleration", "start_velocity_factor"),
+    "chaos": ("stroke", "acceleration"),
+    "transition": ("acceleration",),
+    "switch": ("phase",),
+    "grid": ("x", "v"),
+    "simulation": SIMULATION_KEYS,
+    "sweep": tuple(SWEEPABLE_KEYS),
+    "tiles": ("x", "v"),
+    "cluster": ("kind", "workers", "scheduler", "retries", "slurm"),
+}
+_TOP_LEVEL_KEYS = ("title", *_SECTIONS)
+_SLURM_KEYS = (
+    "queue",
+    "account",
+    "cores",
+    "processes",
+    "memory",
+    "walltime",
+    "jobs",
+    "job_extra_directives",
+    "local_directory",
+    "log_directory",
+)
+
+
+class SpecError(ValueError):
+    """A spec that cannot describe an atlas; the message names the key, the value and what is valid."""
+
+
+@dataclass(frozen=True)
+class GridAxis:
+    """An inclusive linspace of ``n`` points from ``minimum`` to ``maximum`` (the unit is the axis's)."""
+
+    minimum: float
+    maximum: float
+    n: int
+
+    def values(self) -> np.ndarray:
+        """The coordinate values, float64, length ``n``."""
+        return np.linspace(self.minimum, self.maximum, self.n)
+
+
+@dataclass(frozen=True)
+class SlurmSpec:
+    """Options of a dask-jobqueue ``SLURMCluster`` (``[cluster.slurm]``); ``None`` means jobqueue's default.
+
+    ``memory`` is per job ("4GB"), ``walltime`` is "HH:MM:SS", ``jobs`` is how many jobs to start.
+    """
+
+    queue: str | None = None
+    account: str | None = None
+    cores: int = 1
+    processes: int = 1
+    memory: str = "2GB"
+    walltime: str = "01:00:00"
+    jobs: int = 1
+    job_extra_directives: tuple[str, ...] = ()
+    local_directory: str | None = None
+    log_directory: str | None = None
+
+
+@dataclass(frozen=True)
+class ClusterSpec:
+    """Execution settings (``[cluster]``): where tiles compute. Never part of the spec hash.
+
+    Attributes:
+        kind: "local" (a LocalCluster of threads) or "slurm" (dask-jobqueue).
+        workers: tiles computing at once on the local cluster; ``None`` means one per core.
+        scheduler: address of an existing dask scheduler ("tcp://host:8786"); overrides ``kind``.
+        retries: how often a failed tile task is retried before the build fails.
+        slurm: options of the SLURM cluster.
+    """
+
+    kind: str = "local"
+    workers: int | None = None
+    scheduler: str | None = None
+    retries: int = 2
+    slurm: SlurmSpec = field(default_factory=SlurmSpec)
+
+
+@dataclass(frozen=True)
+class AtlasSpec:
+    """One atlas, fully resolved: every default filled in, every value validated.
+
+    Attributes:
+        title: human title of the atlas (an ACDD attribute).
+        parameters: the base model parameters (the values of unswept axes).
+        settings: the simulation settings.
+        phases: switching phases, fractions of the chaos period in [0, 1), increasing.
+        grid_x: ball position grid [m].
+        grid_v: ball velocity grid [m/s].
+        sweep: (dotted key, values) pairs, in atlas dimension order; values increasing.
+        tile_x, tile_v: tile size in grid points (a tile is one zarr chunk and one write task).
+        cluster: execution settings, excluded from :attr:`spec_hash`.
+    """
+
+    title: str
+    parameters: ModelParameters
+    settings: SimulationSettings
+    phases: tuple[float, ...]
+    grid_x: GridAxis
+    grid_v: GridAxis
+    sweep: tuple[tuple[str, tuple[float, ...]], ...]
+    tile_x: int
+    tile_v: int
+    cluster: ClusterSpec = field(default_factory=ClusterSpec, compare=False)
+
+    def axis_values(self, dim: str) -> tuple[float, ...]:
+        """Values of a parameter dimension or of ``"phase"``; an unswept parameter has its base value."""
+        if dim == "phase":
+            return self.phases
+        if dim not in PARAMETER_DIMS:
+            raise ValueError(f"dim={dim!r} is not an atlas parameter axis; valid axes are {[*PARAMETER_DIMS, 'phase']}")
+        swept = {SWEEPABLE_KEYS[key]: values for key, values in self.sweep}
+        return swept.get(dim, (getattr(self.parameters, dim),))
+
+    def parameter_axes(self) -> dict[str, tuple[float, ...]]:
+        """The five parameter dimensions and their values, in atlas order."""
+        return {dim: self.axis_values(dim) for dim in PARAMETER_DIMS}
+
+    def parameters_at(self, index: tuple[int, ...]) -> ModelParameters:
+        """The model parameters at an index into the five parameter axes (atlas order)."""
+        values = {dim: self.axis_values(dim)[i] for dim, i in zip(PARAMETER_DIMS, index, strict=True)}
+        return self.parameters.replace(**values)
+
+    def parameter_indices(self) -> list[tuple[int, ...]]:
+        """Every index into the five parameter axes, in C order."""
+        return list(itertools.product(*(range(len(values)) for values in self.parameter_axes().values())))
+
+    def x(self) -> np.ndarray:
+        """Ball position coordinate [m]."""
+        return self.grid_x.values()
+
+    def v(self) -> np.ndarray:
+        """Ball velocity coordinate [m/s]."""
+        return self.grid_v.values()
+
+    def to_toml(self, *, include_cluster: bool = False) -> str:
+        """Canonical TOML of the spec: fixed section and key order, every value explicit.
+
+        ``parse_spec(spec.to_toml()) == spec``. Without ``include_cluster`` it is the hashed content.
+        """
+        lines = [f"title = {_toml_value(self.title)}"]
+        for section, keys in _SECTIONS.items():
+            if section == "cluster":
+                continue
+            lines += ["", f"[{section}]"]
+            for key in keys:
+                value = self._content_value(section, key)
+                if value is not None:
+                    lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+        if include_cluster:
+            lines += ["", *_cluster_toml(self.cluster)]
+        return "\n".join(lines) + "\n"
+
+    @cached_property
+    def spec_hash(self) -> str:
+        """SHA-256 (hex) of the canonical content; identifies the atlas."""
+        return hashlib.sha256(self.to_toml().encode("utf-8")).hexdigest()
+
+    def _content_value(self, section: str, key: str) -> Any:
+        if (section, key) in PARAMETER_KEYS:
+            return getattr(self.parameters, PARAMETER_KEYS[section, key])
+        if section == "simulation":
+            return getattr(self.settings, key)
+        if section == "switch":
+            return list(self.phases)
+        if section == "grid":
+            axis = self.grid_x if key == "x" else self.grid_v
+            return {"min": axis.minimum, "max": axis.maximum, "n": axis.n}
+        if section == "sweep":
+            values = dict(self.sweep).get(key)
+            return None if values is None else list(values)
+        if section == "tiles":
+            return self.tile_x if key == "x" else self.tile_v
+        raise AssertionError(f"no content value for [{section}] {key}")
+
+
+def load_spec(path: str | Path) -> AtlasSpec:
+    """Read and validate a TOML spec file.
+
+    Raises:
+        SpecError: if the file is not valid TOML or any key or value is invalid.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise SpecError(f"cannot read spec file {str(path)!r}: {error.strerror}") from None
+    return parse_spec(text, source=str(path))
+
+
+def parse_spec(text: str, source: str = "<spec>") -> AtlasSpec:
+    """Parse and validate spec TOML text; ``source`` names it in error messages."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise SpecError(f"{source}: not valid TOML: {error}") from None
+    return spec_from_mapping(data, source=source)
+
+
+def spec_from_mapping(data: Mapping[str, Any], source: str = "<spec>") -> AtlasSpec:
+    """Validate a parsed spec (nested mappings as from ``tomllib``) and fill in every default."""
+    check = _Checker(source)
+    check.known_keys(data, _TOP_LEVEL_KEYS, where="the top level")
+    sections = {name: check.table(data, name) for name in _SECTIONS}
+    for name, keys in _SECTIONS.items():
+        check.known_keys(sections[name], keys, where=f"[{name}]")
+
+    title = check.string(data.get("title", DEFAULT_TITLE), "title")
+    parameters = _parameters(check, sections)
+    settings = _settings(check, sections["simulation"])
+    phases = check.increasing_list(
+        sections["switch"].get("phase", list(DEFAULT_PHASES)), "[switch] phase", low=0.0, high=1.0,
+        valid="switching phases are fractions of the chaos period in [0, 1), e.g. phase = [0.75]",
+    )
+    sweep = _sweep(check, sections["sweep"], parameters)
+    grid_x, grid_v = _grid(check, sections["grid"], parameters, settings, sweep)
+    tiles = sections["tiles"]
+    tile_x = check.integer(tiles.get("x", DEFAULT_TILE), "[tiles] x", low=1)
+    tile_v = check.integer(tiles.get("v", DEFAULT_TILE), "[tiles] v", low=1)
+    cluster = _cluster(check, sections["cluster"])
+    return AtlasSpec(title, parameters, settings, phases, grid_x, grid_v, sweep, tile_x, tile_v, cluster)
+
+
+def _parameters(check: _Checker, sections: Mapping[str, Mapping[str, Any]]) -> ModelParameters:
+    defaults = ModelParameters()
+    values = {}
+    for (section, key), name in PARAMETER_KEYS.items():
+        values[name] = check.real(sections[section].get(key, getattr(defaults, name)), f"[{section}] {key}")
+    # The kernel's constructor owns the valid ranges; translate its message to the spec key.
+    return check.build(ModelParameters, values, {name: f"[{s}] {k}" for (s, k), name in PARAMETER_KEYS.items()})
+
+
+def _settings(check: _Checker, table: Mapping[str, Any]) -> SimulationSettings:
+    defaults = SimulationSettings()
+    values = {}
+    for key in SIMULATION_KEYS:
+        value = table.get(key, getattr(defaults, key))
+        label = f"[simulation] {key}"
+        values[key] = check.integer(value, label, low=1) if key == "max_impacts" else check.real(value, label)
+    return check.build(SimulationSettings, values, {key: f"[simulation] {key}" for key in SIMULATION_KEYS})
+
+
+def _sweep(check: _Checker, table: Mapping[str, Any], parameters: ModelParameters):
+    sweep = []
+    for key, dim in SWEEPABLE_KEYS.items():  # atlas dimension order, whatever the file's order
+        if key not in table:
+            continue
+        label = f'[sweep] "{key}"'
+        values = check.increasing_list(table[key], label, valid="a list of increasing values")
+        for position, value in enumerate(values):
+            check.build(ModelParameters, {**parameters.as_dict(), dim: value}, {dim: f"{label}[{position}]"})
+        sweep.append((key, values))
+    return tuple(sweep)
+
+
+def _grid(check, table, parameters, settings, sweep) -> tuple[GridAxis, GridAxis]:
+    # MODEL.md section 5: x in [-A, h_max], |v| <= sqrt(2 g (h_max + A)). A swept stroke takes the
+    # largest A, so the one (x, v) grid of the atlas covers the set R of every slice.
+    stroke = max(dict(sweep).get("chaos.stroke", (parameters.stroke,)))
+    speed = math.sqrt(2 * parameters.gravity * (settings.height_limit + stroke))
+    defaults = {"x": (-stroke, settings.height_limit), "v": (-speed, speed)}
+    axes = []
+    for name in ("x", "v"):
+        axis = check.table(table, name, where=f"[grid] {name}")
+        check.known_keys(axis, GRID_AXIS_KEYS, where=f"[grid] {name}")
+        low = check.real(axis.get("min", defaults[name][0]), f"[grid] {name}.min")
+        high = check.real(axis.get("max", defaults[name][1]), f"[grid] {name}.max")
+        n = check.integer(axis.get("n", DEFAULT_GRID_POINTS), f"[grid] {name}.n", low=2)
+        if not low < high:
+            raise SpecError(f"{check.source}: [grid] {name} has min = {low!r} >= max = {high!r}; min must be below max")
+        axes.append(GridAxis(low, high, n))
+    return axes[0], axes[1]
+
+
+def _cluster(check: _Checker, table: Mapping[str, Any]) -> ClusterSpec:
+    kind = check.string(table.get("kind", "local"), "[cluster] kind")
+    if kind not in CLUSTER_KINDS:
+        raise SpecError(f"{check.source}: [cluster] kind = {kind!r} is not valid; valid kinds are {list(CLUSTER_KINDS)}")
+    workers = table.get("workers")
+    scheduler = table.get("scheduler")
+    slurm_table = check.table(table, "slurm", where="[cluster.slurm]")
+    check.known_keys(slurm_table, _SLURM_KEYS, where="[cluster.slurm]")
+    slurm = {}
+    for key, value in slurm_table.items():
+        label = f"[cluster.slurm] {key}"
+        if key in ("cores", "processes", "jobs"):
+            slurm[key] = check.integer(value, label, low=1)
+        elif key == "job_extra_directives":
+            if not isinstance(value, list):
+                raise SpecError(f"{check.source}: {label} = {value!r} is not a list of strings")
+            slurm[key] = tuple(check.string(item, label) for item in value)
+        else:
+            slurm[key] = check.string(value, label)
+    return ClusterSpec(
+        kind=kind,
+        workers=None if workers is None else check.integer(workers, "[cluster] workers", low=1),
+        scheduler=None if scheduler is None else check.string(scheduler, "[cluster] scheduler"),
+        retries=check.integer(table.get("retries", 2), "[cluster] retries", low=0),
+        slurm=SlurmSpec(**slurm),
+    )
+
+
+class _Checker:
+    """Type and range checks whose errors name the spec source and key."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, label: str, value: Any, expected: str) -> SpecError:
+        return SpecError(f"{self.source}: {label} = {value!r} is invalid: {expected}")
+
+    def known_keys(self, table: Mapping[str, Any], valid: tuple[str, ...], where: str) -> None:
+        for key in table:
+            if key not in valid:
+                raise SpecError(f"{self.source}: unknown key {key!r} in {where}; valid keys there are {list(valid)}")
+
+    def table(self, data: Mapping[str, Any], name: str, where: str | None = None) -> Mapping[str, Any]:
+        value = data.get(name, {})
+        if not isinstance(value, Mapping):
+            raise self.fail(where or f"[{name}]", value, "expected a table")
+        return value
+
+    def real(self, value: Any, label: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(label, value, f"expected a number, got {type(value).__name__}")
+        if not math.isfinite(value):
+            raise self.fail(label, value, "expected a finite number")
+        return float(value)
+
+    def integer(self, value: Any, label: str, low: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(label, value, f"expected an integer, got {type(value).__name__}")
+        if value < low:
+            raise self.fail(label, value, f"expected an integer >= {low}")
+        return value
+
+    def string(self, value: Any, label: str) -> str:
+        if not isinstance(value, str):
+            raise self.fail(label, value, f"expected a string, got {type(value).__name__}")
+        return value
+
+    def increasing_list(self, value, label, low=None, high=None, valid="") -> tuple[float, ...]:
+        if not isinstance(value, list) or not value:
+            raise self.fail(label, value, f"expected a non-empty list; {valid}")
+        numbers = tuple(self.real(item, f"{label}[{i}]") for i, item in enumerate(value))
+        for i, number in enumerate(numbers):
+            if (low is not None and number < low) or (high is not None and number >= high):
+                raise self.fail(f"{label}[{i}]", number, f"outside [{low}, {high}); {valid}")
+        if any(b <= a for a, b in itertools.pairwise(numbers)):
+            raise self.fail(label, value, f"values must be strictly increasing (they become an atlas axis); {valid}")
+        return numbers
+
+    def build(self, constructor, values: dict[str, Any], labels: dict[str, str]):
+        """Construct a kernels parameter bundle; re-raise its range error under the spec key."""
+        try:
+            return constructor(**values)
+        except ValueError as error:
+            name = str(error).split("=", 1)[0]
+            label = labels.get(name, name)
+            raise SpecError(f"{self.source}: {label} is invalid: {error}") from None
+
+
+def _toml_key(key: str) -> str:
+    return key if key.replace("_", "").isalnum() else _toml_value(key)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)  # shortest round-trip form; always valid TOML for finite floats
+    if isinstance(value, str):
+        escaped = []
+        for char in value:
+            if char in '"\\':
+                escaped.append("\\" + char)
+            elif ord(char) < 0x20 or ord(char) == 0x7F:
+                escaped.append(f"\\u{ord(char):04x}")
+            else:
+                escaped.append(char)
+        return '"' + "".join(escaped) + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(item) for item in value) + "]"
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def _cluster_toml(cluster: ClusterSpec) -> list[str]:
+    lines = ["[cluster]", f"kind = {_toml_value(cluster.kind)}", f"retries = {cluster.retries}"]
+    if cluster.workers is not None:
+        lines.append(f"workers = {cluster.workers}")
+    if cluster.scheduler is not None:
+        lines.append(f"scheduler = {_toml_value(cluster.scheduler)}")
+    lines += ["", "[cluster.slurm]"]
+    for key in _SLURM_KEYS:
+        value = getattr(cluster.slurm, key)
+        if value is not None:
+            lines.append(f"{key} = {_toml_value(value)}")
+    return lines

@@ -1,0 +1,195 @@
+"""Store I/O of a build: the template, tile region writes and reads, key listing, digests.
+
+Only plain zarr (v3) is used for tiles, from inside the task that owns them; xarray writes the
+template once. The store is a local directory: the ledger, the lock and the tile-hash manifest
+are plain files next to the zarr metadata inside it (zarr ignores them).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import logging
+import os
+import warnings
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import zarr
+
+from atlas.schema import atlas_template, catalogue_variables, global_attributes, margin_array
+from pipeline.plan import Tile, TilePlan
+from pipeline.spec import AtlasSpec
+
+__all__ = [
+    "LEDGER_NAME",
+    "add_margin_array",
+    "label_counts",
+    "missing_tiles",
+    "read_slice",
+    "write_slice",
+    "LOCK_NAME",
+    "TILE_HASHES_NAME",
+    "TILE_VARIABLES",
+    "configure_process",
+    "consolidate",
+    "initialize_store",
+    "read_root_attrs",
+    "read_tile",
+    "remove_partial_files",
+    "stored_chunk_keys",
+    "digest",
+    "write_json_atomically",
+    "write_tile",
+]
+
+logger = logging.getLogger(__name__)
+
+#: The variables a tile task writes, one chunk each per tile.
+TILE_VARIABLES = ("label", "steps")
+LEDGER_NAME = "build-ledger.jsonl"
+LOCK_NAME = "build.lock"
+TILE_HASHES_NAME = "tile_hashes.json"
+#: zarr's own I/O concurrency per process; dask already runs several tiles at once.
+ZARR_ASYNC_CONCURRENCY = 4
+
+
+def configure_process() -> None:
+    """Settings every process that computes tiles needs (the driver and each dask worker).
+
+    One numba thread (dask supplies the parallelism; MODEL/ARCHITECTURE "Numba and threads") and
+    a cap on zarr's async concurrency.
+    """
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    zarr.config.set({"async.concurrency": ZARR_ASYNC_CONCURRENCY})
+
+
+def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalogues: dict) -> None:
+    """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
+
+    Raises:
+        zarr.errors.ContainsGroupError: if an atlas already exists there; it is never overwritten.
+    """
+    coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
+    attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash)
+    axis_lengths = plan.shape[:5]
+    dataset, encoding = atlas_template(coords, plan.chunks, catalogue_variables(catalogues, axis_lengths), attrs)
+    dataset.to_zarr(
+        str(store), mode="w-", compute=False, zarr_format=3, consolidated=False,
+        write_empty_chunks=True, encoding=encoding,
+    )
+    logger.info("initialized atlas template %s (spec hash %s)", store, spec.spec_hash[:12])
+
+
+def add_margin_array(store: str | Path, plan: TilePlan) -> None:
+    """Add the (empty) derived ``margin`` array to an initialized store, unless it is there already."""
+    group = zarr.open_group(str(store), mode="r+", use_consolidated=False)
+    if "margin" not in group:
+        group.create_array(**margin_array(plan.shape, plan.chunks))
+
+
+def _array(store: str | Path, name: str, mode: str = "r") -> zarr.Array:
+    array = zarr.open_array(str(store), path=name, mode=mode, zarr_format=3)
+    # write_empty_chunks is a runtime setting, not stored metadata; every chunk must land, so a
+    # tile whose values equal the fill value is still a key that finalize can list.
+    return array.with_config({"write_empty_chunks": True})
+
+
+def write_tile(store: str | Path, tile: Tile, label: np.ndarray, steps: np.ndarray) -> None:
+    """Write one tile's 2-D ``label`` (int8) and ``steps`` (int16) blocks into its region."""
+    for name, block in zip(TILE_VARIABLES, (label, steps)):
+        array = _array(store, name, mode="r+")
+        array[tile.region] = block.reshape((1,) * 6 + block.shape)
+
+
+def read_tile(store: str | Path, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
+    """The decoded 2-D ``label`` and ``steps`` blocks of one tile."""
+    label, steps = (_array(store, name)[tile.region].reshape(tile.x_stop - tile.x_start, tile.v_stop - tile.v_start)
+                    for name in TILE_VARIABLES)
+    return label, steps
+
+
+def write_slice(store: str | Path, name: str, region: tuple[slice, ...], block: np.ndarray) -> None:
+    """Write ``block`` into ``region`` of array ``name`` (e.g. one (parameters, phase) margin slice)."""
+    _array(store, name, mode="r+")[region] = block
+
+
+def read_slice(store: str | Path, name: str, region: tuple[slice, ...]) -> np.ndarray:
+    """Read ``region`` of array ``name``."""
+    return _array(store, name)[region]
+
+
+def digest(*blocks: np.ndarray) -> str:
+    """SHA-256 (hex) of decoded blocks: each one's dtype, shape and little-endian bytes, in order.
+
+    A tile's digest is ``digest(label, steps)``; it is what the ledger and the manifest record.
+    """
+    hasher = hashlib.sha256()
+    for block in blocks:
+        little = np.ascontiguousarray(block, dtype=block.dtype.newbyteorder("<"))
+        hasher.update(f"{little.dtype.str}{little.shape}".encode())
+        hasher.update(little.tobytes())
+    return hasher.hexdigest()
+
+
+def label_counts(label: np.ndarray) -> list[int]:
+    """How many points carry each label code -1..10 (12 counts, code order)."""
+    return np.bincount(label.ravel().astype(np.int64) + 1, minlength=12).tolist()
+
+
+def stored_chunk_keys(store: str | Path, name: str) -> set[str]:
+    """The chunk keys (``"c/0/.../1"``) of array ``name`` that exist in the store, by listing it.
+
+    zarr 3.1 reads a missing chunk as the fill value without complaint (``read_missing_chunks`` is
+    accepted and ignored), so completeness is decided by listing keys, never by reading.
+    """
+    group = zarr.open_group(str(store), mode="r")
+
+    async def listing() -> set[str]:
+        prefix = f"{name}/c/"
+        return {key[len(name) + 1:] async for key in group.store.list_prefix(prefix) if not key.endswith(".partial")}
+
+    return asyncio.run(listing())
+
+
+def remove_partial_files(store: str | Path) -> list[Path]:
+    """Delete the ``*.partial`` files a killed writer left (zarr writes ``<key>.<uuid>.partial`` then renames)."""
+    removed = sorted(Path(store).rglob("*.partial"))
+    for path in removed:
+        path.unlink(missing_ok=True)
+    if removed:
+        logger.warning("removed %d partial chunk file(s) left by an interrupted writer", len(removed))
+    return removed
+
+
+def read_root_attrs(store: str | Path) -> dict[str, Any]:
+    """The store's global attributes, read from the root group's own metadata (not the consolidated copy)."""
+    return dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+
+
+def consolidate(store: str | Path) -> None:
+    """Consolidate the metadata; the last write of a build."""
+    with warnings.catch_warnings():
+        # Deliberate: consolidated v3 metadata is a zarr-python extension that xarray reads, and the
+        # build's own files (ledger, lock, manifest) are not zarr nodes.
+        warnings.filterwarnings("ignore", "Consolidated metadata is currently not part", UserWarning)
+        warnings.filterwarnings("ignore", "Object at .* is not recognized as a component", UserWarning)
+        zarr.consolidate_metadata(str(store), zarr_format=3)
+
+
+def write_json_atomically(path: Path, payload: Any) -> None:
+    """Write JSON to ``path`` through a fsynced temporary file and a rename, so readers never see half of it."""
+    temporary = path.with_name(path.name + ".tmp")
+    with open(temporary, "w", encoding="utf-8") as handle:
+        json.dump(payload, handle, indent=1, sort_keys=True)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(temporary, path)
+
+
+def missing_tiles(store: str | Path, tiles: Iterable[Tile]) -> list[Tile]:
+    """The tiles whose chunk is absent from the store in any of :data:`TILE_VARIABLES`."""
+    present = [stored_chunk_keys(store, name) for name in TILE_VARIABLES]
+    return [tile for tile in tiles if any(tile.chunk_key not in keys for keys in present)]

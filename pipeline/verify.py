@@ -1,0 +1,143 @@
+"""Verify a store: every planned tile present, and every decoded tile matching its recorded hash.
+
+The reference hashes are the manifest finalize wrote (``tile_hashes.json``), or the build ledger
+when the build has not finalized yet. Completeness is decided by listing chunk keys, never by
+reading (zarr 3.1 reads a missing chunk as the fill value).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pipeline import store as atlas_store
+from pipeline.ledger import Ledger
+from pipeline.plan import Tile, TilePlan
+from pipeline.spec import AtlasSpec, parse_spec
+
+__all__ = ["StoreStatus", "VerifyReport", "store_status", "verify_store"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class StoreStatus:
+    """What a store claims to be, from its metadata and key listing (no tile is read).
+
+    Attributes:
+        spec: the spec stored in the atlas's ``spec_toml`` attribute.
+        plan: the tile plan of that spec.
+        missing: ids of planned tiles without a stored chunk.
+        finalized: whether finalize wrote the tile-hash manifest.
+    """
+
+    spec: AtlasSpec
+    plan: TilePlan
+    missing: tuple[str, ...]
+    finalized: bool
+
+    @property
+    def complete_fraction(self) -> float:
+        """Fraction of planned tiles whose chunks exist."""
+        return 1.0 - len(self.missing) / len(self.plan.tiles)
+
+
+@dataclass(frozen=True)
+class VerifyReport:
+    """Result of :func:`verify_store`: the tiles (and margin slices) that are missing or altered."""
+
+    store: str
+    tiles_total: int
+    reference: str
+    missing: tuple[str, ...] = ()
+    altered: dict[str, str] = field(default_factory=dict)
+    problems: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        """True when nothing is missing, altered or inconsistent."""
+        return not (self.missing or self.altered or self.problems)
+
+
+def store_status(store: str | Path) -> StoreStatus:
+    """Read the store's spec and list its chunk keys against that spec's tile plan.
+
+    Raises:
+        ValueError: if the path is not an atlas written by basin-atlas (no ``spec_toml`` attribute).
+    """
+    attrs = atlas_store.read_root_attrs(store)
+    if "spec_toml" not in attrs:
+        raise ValueError(f"store {str(store)!r} has no 'spec_toml' attribute; it is not an atlas built by basin-atlas")
+    spec = parse_spec(attrs["spec_toml"], source=f"{store} spec_toml attribute")
+    plan = TilePlan.from_spec(spec)
+    missing = tuple(tile.tile_id for tile in atlas_store.missing_tiles(store, plan.tiles))
+    return StoreStatus(spec, plan, missing, (Path(store) / atlas_store.TILE_HASHES_NAME).exists())
+
+
+def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
+    """Recompute every tile's hash from the decoded store and compare it with the recorded one.
+
+    Args:
+        store: the store directory.
+        threads: tiles decoded at once (default: one per core).
+
+    Returns:
+        A report naming every missing tile, every altered tile (with why) and any inconsistency
+        between the stored spec, its hash and the manifest.
+    """
+    store = Path(store)
+    status = store_status(store)
+    problems = []
+    stored_hash = atlas_store.read_root_attrs(store).get("spec_hash")
+    if stored_hash != status.spec.spec_hash:
+        problems.append(f"the stored spec_hash {stored_hash!r} is not the hash of the stored spec_toml "
+                        f"({status.spec.spec_hash!r}): the attributes were edited")
+    if status.finalized:
+        manifest = json.loads((store / atlas_store.TILE_HASHES_NAME).read_text(encoding="utf-8"))
+        if manifest.get("spec_hash") != status.spec.spec_hash:
+            problems.append(f"the tile-hash manifest belongs to spec hash {manifest.get('spec_hash')!r}")
+        recorded, reference = manifest["tiles"], atlas_store.TILE_HASHES_NAME
+        margin_recorded = manifest.get("margin")
+    else:
+        recorded = {tile_id: r["hash"] for tile_id, r in Ledger(store / atlas_store.LEDGER_NAME).tiles().items()}
+        reference, margin_recorded = atlas_store.LEDGER_NAME + " (not finalized)", None
+    missing = set(status.missing) | {tile.tile_id for tile in status.plan.tiles if tile.tile_id not in recorded}
+    present = [tile for tile in status.plan.tiles if tile.tile_id not in missing]
+    with ThreadPoolExecutor(threads or len(os.sched_getaffinity(0))) as pool:
+        found = dict(pool.map(lambda tile: _stored_digest(store, tile), present))
+    altered = {}
+    for tile_id, found_hash in sorted(found.items()):
+        if found_hash != recorded[tile_id]:
+            altered[tile_id] = found_hash if found_hash.startswith("undecodable") else "hash differs"
+    if margin_recorded is not None:
+        problems += _check_margin(store, status, margin_recorded)
+    report = VerifyReport(str(store), len(status.plan.tiles), reference, tuple(sorted(missing)), altered,
+                          tuple(problems))
+    logger.info("verified %s: %d tiles, %d missing, %d altered", store, report.tiles_total, len(report.missing),
+                len(report.altered))
+    return report
+
+
+def _stored_digest(store: Path, tile: Tile) -> tuple[str, str]:
+    try:
+        return tile.tile_id, atlas_store.digest(*atlas_store.read_tile(store, tile))
+    except Exception as error:  # a corrupted chunk fails in the codec; name it, do not stop
+        return tile.tile_id, f"undecodable: {type(error).__name__}: {error}"
+
+
+def _check_margin(store: Path, status: StoreStatus, recorded: dict[str, str]) -> list[str]:
+    problems = []
+    shape = (status.spec.grid_x.n, status.spec.grid_v.n)
+    for grid_slice in status.plan.slices():
+        try:
+            margins = atlas_store.read_slice(store, "margin", (slice(None), *grid_slice.region))
+            found = atlas_store.digest(margins.reshape(margins.shape[0], *shape))
+        except Exception as error:  # a corrupted chunk fails in the codec
+            found = f"undecodable: {error}"
+        if found != recorded.get(grid_slice.slice_id):
+            problems.append(f"margin slice {grid_slice.slice_id} does not match its recorded hash")
+    return problems
