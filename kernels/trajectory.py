@@ -65,7 +65,7 @@ class Trajectory:
                 f"{name}: durations (shape {durations.shape}) and accelerations (shape {accelerations.shape}) "
                 "must be non-empty 1-D arrays of the same length"
             )
-        for i, (duration, acceleration) in enumerate(zip(durations, accelerations)):
+        for i, (duration, acceleration) in enumerate(zip(durations.tolist(), accelerations.tolist())):
             if not (math.isfinite(duration) and duration > 0):
                 raise ValueError(f"{name}: piece {i} has duration={duration!r}; durations must be finite and > 0 s")
             if not math.isfinite(acceleration):
@@ -136,7 +136,8 @@ class Trajectory:
     def _locate(self, t):
         """Piece index and time offset (a whole number of periods) of time ``t``."""
         t = check_finite("t", t)
-        if t < self.start_time - 1e-12:
+        # A pure cycle extends backwards in time too; a trajectory with a prefix or a one-shot one does not.
+        if t < self.start_time - 1e-12 and not (self.periodic and self.n_prefix == 0):
             raise ValueError(f"{self.name}: t={t!r} s is before the trajectory starts at {self.start_time!r} s")
         prefix_end = self.table[self.n_prefix - 1, T_START] + self.durations[self.n_prefix - 1] if self.n_prefix else self.start_time
         offset = 0.0
@@ -144,7 +145,7 @@ class Trajectory:
             if t > self.end_time + 1e-12:
                 raise ValueError(f"{self.name}: t={t!r} s is after the one-shot trajectory ends at {self.end_time!r} s")
             first, last = 0, self.n_pieces
-        elif t < prefix_end:
+        elif self.n_prefix and t < prefix_end:
             first, last = 0, self.n_prefix
         else:
             offset = math.floor((t - self.cycle_start) / self.period) * self.period
