@@ -384,8 +384,8 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
     threads = workers or cluster.workers or len(os.sched_getaffinity(0))
     if threads < 1:
         raise ValueError(f"workers={threads!r} is invalid; give at least 1 tile at once")
-    dashboard = ":0" if importlib.util.find_spec("bokeh") else None
-    with LocalCluster(n_workers=1, threads_per_worker=threads, processes=False, dashboard_address=dashboard) as local, \
+    # A free port: several builds (or other dask clusters) may run on one machine.
+    with LocalCluster(n_workers=1, threads_per_worker=threads, processes=False, dashboard_address=":0") as local, \
             Client(local) as client:
         logger.info("local dask cluster: %d thread(s) computing tiles", threads)
         _log_dashboard(client)
@@ -393,10 +393,9 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
 
 
 def _log_dashboard(client: Client) -> None:
-    if "dashboard" in client.scheduler_info().get("services", {}):
-        logger.info("dask dashboard: %s", client.dashboard_link)
-    else:
-        logger.info("dask dashboard unavailable (install bokeh to get one)")
+    # distributed serves the link without bokeh too, but then the page only says to install it.
+    hint = "" if importlib.util.find_spec("bokeh") else " (install bokeh to use it)"
+    logger.info("dask dashboard: %s%s", client.dashboard_link, hint)
 
 
 def slurm_cluster(slurm: SlurmSpec):

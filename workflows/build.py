@@ -1,0 +1,33 @@
+"""``basin-atlas build SPEC --store PATH``: build an atlas, or resume it when the store already holds it."""
+
+from __future__ import annotations
+
+import click
+
+from pipeline import BuilderLockedError, SpecError, SpecMismatchError, StoreStateError, build, load_spec
+
+__all__ = ["command"]
+
+
+@click.command("build")
+@click.argument("spec_path", metavar="SPEC", type=click.Path(dir_okay=False))
+@click.option("--store", required=True, type=click.Path(file_okay=False),
+              help="Atlas directory: created if new; a rerun with the same spec resumes it.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Tiles computed at once on the local cluster (default: one per core); "
+                   "with a [cluster] kind = \"slurm\" spec, the number of SLURM jobs.")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Use an existing dask scheduler, e.g. tcp://host:8786.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over finished tiles.")
+def command(spec_path: str, store: str, workers: int | None, scheduler: str | None, progress: bool) -> None:
+    """Build the atlas of SPEC (a TOML spec, see workflows/specs/reference.toml) into --store."""
+    try:
+        spec = load_spec(spec_path)
+        report = build(spec, store, workers=workers, scheduler=scheduler, progress=progress)
+    except (SpecError, SpecMismatchError, BuilderLockedError, StoreStateError) as error:
+        raise click.ClickException(str(error)) from None
+    click.echo(f"atlas {report.store}: {report.tiles_total} tiles "
+               f"({report.tiles_computed} computed, {report.tiles_resumed} resumed) in {report.seconds:.1f} s")
+    click.echo(f"spec hash {report.spec_hash}")
+    click.echo("label fractions: " + ", ".join(
+        f"{name} {fraction:.4f}" for name, fraction in report.label_fractions.items() if fraction))
