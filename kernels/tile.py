@@ -20,7 +20,7 @@ def check_coordinates(name, values):
     if array.ndim != 1:
         raise ValueError(f"{name} must be a 1-D array of coordinates; got shape {array.shape}")
     if not np.all(np.isfinite(array)):
-        bad = array[~np.isfinite(array)][0]
+        bad = float(array[~np.isfinite(array)][0])
         raise ValueError(f"{name} contains a non-finite value {bad!r}; states must be finite")
     return array
 
