@@ -1,0 +1,447 @@
+"""The opened atlas and its queries: which basin does a measured state (x, v) lie in?
+
+``atlas.open(store)`` returns an :class:`Atlas`.  It selects a 2-D (x, v) label slice by exact
+parameter and phase values, loads it lazily through a bounded LRU cache, and runs the
+interpolation classifiers of MODEL.md section 6 (``kernels.interpolate``) over it:
+
+>>> atlas = open_atlas("reference.zarr")                          # doctest: +SKIP
+>>> member, unknown = atlas.classify(x, v, orbit="P11", method="waa")   # doctest: +SKIP
+>>> codes = atlas.predict(x, v, method="ra")                       # doctest: +SKIP
+>>> fast = atlas.slice(phase=0.75)                                 # doctest: +SKIP
+>>> fast.classify_one(0.1, -0.5, orbit="P11", method="waa")        # doctest: +SKIP
+(True, False)
+
+States are the ball's position x [m] and velocity v [m/s] at the switching instant (MODEL.md
+section 5).  Methods are "nna", "waa", "ca", "ra" and "margin" (case-insensitive); orbits are
+those of MODEL.md section 4 plus "P13", the union of its three phases.  The rules (cells,
+weights, the CA reading, "unknown", how RA relates to the margin) are documented once, in
+:mod:`kernels.interpolate`.
+"""
+
+import collections
+import logging
+import math
+import numbers
+import threading
+
+import numpy as np
+import xarray as xr
+
+from atlas.schema import DIMS as ATLAS_DIMS
+from atlas.schema import LABEL_FILL, PARAMETER_DIMS
+from kernels.interpolate import (
+    MARGIN,
+    MAX_MARGIN,
+    MEMBER,
+    METHOD_IDS,
+    UNKNOWN,
+    basin_margin,
+    classify_batch,
+    classify_one,
+    membership_table,
+    predict_batch,
+    predict_one,
+)
+from kernels.labels import LABEL_NAMES, ORBIT_NAMES, orbit_codes
+from kernels.params import check_int, check_range
+
+logger = logging.getLogger(__name__)
+
+#: Everything a query selects to get one (x, v) slice: the five parameters and the phase.
+SELECTION_DIMS = ATLAS_DIMS[:6]
+
+DEFAULT_ALPHA = 0.85
+DEFAULT_RADIUS = 1
+DEFAULT_CACHE_SIZE = 16
+
+#: Largest margin radius a query may ask: it needs margins of radius + 1 <= 127 (int8).
+MAX_RADIUS = MAX_MARGIN - 1
+#: Relative deviation from x0 + i*dx tolerated in a grid coordinate.
+_UNIFORM_TOLERANCE = 1e-6
+#: Distinct option sets remembered by the scalar fast path before it starts afresh.
+_FAST_PATH_CACHE_SIZE = 256
+
+
+def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
+    """Open an atlas store (local path or fsspec URL such as ``s3://bucket/atlas.zarr``).
+
+    Consolidated metadata is used when the store has it, otherwise the store is read directly.
+
+    Args:
+        store: path or URL of the zarr store.
+        cache_size: how many (x, v) label slices stay in memory (LRU), >= 1.
+        storage_options: passed to fsspec for URLs (credentials, endpoints).
+
+    Raises:
+        ValueError: the store does not follow the atlas schema.
+    """
+    cache_size = check_int("cache_size", cache_size, 1)
+    location = str(store)
+    try:
+        dataset = xr.open_zarr(location, consolidated=True, storage_options=storage_options)
+    except (KeyError, ValueError) as error:
+        logger.debug("no consolidated metadata in %s (%s); reading it unconsolidated", location, error)
+        dataset = xr.open_zarr(location, consolidated=False, storage_options=storage_options)
+    logger.info("opened atlas %s", location)
+    return Atlas(dataset, cache_size=cache_size)
+
+
+def _uniform_axis(dataset, name):
+    """(coordinate values, origin, spacing) of a uniform, increasing grid axis of the atlas."""
+    values = np.asarray(dataset[name].values, dtype=np.float64)
+    if values.ndim != 1 or values.size < 2:
+        raise ValueError(f"the atlas axis {name!r} has {values.size} point(s); interpolation needs at least 2")
+    origin = float(values[0])
+    spacing = (float(values[-1]) - origin) / (values.size - 1)
+    deviation = np.max(np.abs(values - (origin + spacing * np.arange(values.size))))
+    if not spacing > 0 or not deviation <= _UNIFORM_TOLERANCE * spacing:
+        raise ValueError(
+            f"the atlas axis {name!r} is not a uniform increasing grid (first {origin!r}, last {values[-1]!r}, "
+            f"largest deviation from a linspace {deviation!r}); the interpolation kernels need x0 + i*dx"
+        )
+    return values, origin, spacing
+
+
+def _check_method(method):
+    """The kernel id of a method name (case-insensitive)."""
+    method_id = METHOD_IDS.get(method.lower()) if isinstance(method, str) else None
+    if method_id is None:
+        raise ValueError(f"method={method!r} is not a known method; valid methods are {sorted(METHOD_IDS)}")
+    return method_id
+
+
+def _check_options(cell_diagonal, alpha, d, radius):
+    """Validated (alpha, thickness, radius); d=None becomes half a cell's diagonal."""
+    alpha = check_range("alpha", alpha, 0.0, 1.0, low_open=False, high_open=False)
+    if d is None:
+        thickness = 0.5 * cell_diagonal
+    else:
+        thickness = check_range("d", d, 0.0, hint="; d is CA's thickness in the units of (x [m], v [m/s])")
+    radius = check_int("radius", radius, 0, MAX_RADIUS)
+    return alpha, thickness, radius
+
+
+def _states(x, v):
+    """x, v as flat contiguous float64 arrays of one shape, and that shape."""
+    arrays = []
+    for name, value in (("x", x), ("v", v)):
+        try:
+            array = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}={value!r} is not an array of real numbers [m or m/s]") from None
+        arrays.append(array)
+    x_array, v_array = arrays
+    if x_array.shape != v_array.shape:
+        raise ValueError(
+            f"x and v must have the same shape (one state per element); got x.shape={x_array.shape} "
+            f"and v.shape={v_array.shape}"
+        )
+    return np.ascontiguousarray(x_array.ravel()), np.ascontiguousarray(v_array.ravel()), x_array.shape
+
+
+def _scalar(name, value):
+    """A real scalar state component as a float (NaN allowed: it classifies as unknown)."""
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        return float(value)
+    raise ValueError(f"{name}={value!r} is not a real number; the single-state call takes one float")
+
+
+class AtlasSlice:
+    """One 2-D (x, v) label slice of an atlas, with its classifiers; the real-time query object.
+
+    Obtain it from :meth:`Atlas.slice`.  Attributes: ``labels`` (int8 (nx, nv)), ``x`` [m] and
+    ``v`` [m/s] (grid coordinates), ``selection`` (the parameter and phase values of the slice).
+    :meth:`classify_one` and :meth:`predict_one` are the scalar fast paths (about 2 us a call).
+    """
+
+    def __init__(self, labels, x, v, selection, stored_margin=None):
+        self.labels = labels
+        self.x, self.x0, self.dx = x
+        self.v, self.v0, self.dv = v
+        self.selection = dict(selection)
+        self._stored_margin = stored_margin  # orbit name -> int8 (nx, nv), or None
+        self._cell_diagonal = math.hypot(self.dx, self.dv)
+        self._margins = {}
+        self._label_margins = {}
+        self._no_margin = np.zeros((1, 1), dtype=np.int8)  # stands in where a kernel reads no margin
+        self._classify_options = {}
+        self._predict_options = {}
+        self._lock = threading.Lock()
+
+    def __repr__(self):
+        values = ", ".join(f"{name}={value!r}" for name, value in self.selection.items())
+        return f"AtlasSlice({values}, shape={self.labels.shape})"
+
+    # --- margins --------------------------------------------------------------------------
+
+    def margin(self, orbit, radius=DEFAULT_RADIUS):
+        """int8 (nx, nv) distance in cells to the edge of ``orbit``'s basin, exact up to ``radius + 1``.
+
+        Read from the store's ``margin`` variable when it has one and it resolves ``radius + 1``
+        (a stored margin saturates at some limit; once a value reaches radius + 1, the limit is
+        high enough); otherwise computed with ``kernels.interpolate.basin_margin`` (saturating at
+        127) and cached.  "P13" (the union) is always computed from the labels.
+        """
+        codes = orbit_codes(orbit)
+        radius = check_int("radius", radius, 0, MAX_RADIUS)
+        if self._stored_margin is not None and orbit in ORBIT_NAMES:
+            stored = self._margins.get(("stored", orbit))
+            if stored is None:
+                array = self._stored_margin(orbit)
+                stored = self._margins[("stored", orbit)] = (array, int(array.max(initial=0)))
+            array, largest = stored
+            if largest >= radius + 1:
+                return array
+        computed = self._margins.get(orbit)
+        if computed is None:
+            logger.debug("computing the %s margin of %r", orbit, self)
+            computed = self._margins[orbit] = basin_margin(self.labels, membership_table(codes), MAX_MARGIN)
+        return computed
+
+    def _orbit_label_margin(self, radius):
+        """int8 (nx, nv): at a point labelled with an orbit code, its margin in that orbit's basin."""
+        parts = [self.margin(orbit, radius) for orbit in ORBIT_NAMES]
+        key = tuple(id(part) for part in parts)  # the parts live in self._margins, so ids are stable
+        total = self._label_margins.get(key)
+        if total is None:
+            # The seven margins are nonzero on disjoint sets of points, so the int8 sum is exact.
+            total = self._label_margins[key] = np.sum(parts, axis=0, dtype=np.int8)
+        return total
+
+    # --- option handling ------------------------------------------------------------------
+
+    def _classify_arguments(self, orbit, method, alpha, d, radius):
+        """(member table, margin, method id, alpha, thickness, radius) for the kernels."""
+        method_id = _check_method(method)
+        member = membership_table(orbit_codes(orbit))
+        alpha, thickness, radius = _check_options(self._cell_diagonal, alpha, d, radius)
+        margin = self.margin(orbit, radius) if method_id == MARGIN else self._no_margin
+        return member, margin, method_id, alpha, thickness, radius
+
+    def _predict_arguments(self, method, alpha, d, radius):
+        """(label margin, method id, alpha, thickness, radius) for the kernels."""
+        method_id = _check_method(method)
+        alpha, thickness, radius = _check_options(self._cell_diagonal, alpha, d, radius)
+        label_margin = self._orbit_label_margin(radius) if method_id == MARGIN else self._no_margin
+        return label_margin, method_id, alpha, thickness, radius
+
+    def _remember(self, cache, key, arguments):
+        """Keep validated kernel ``arguments`` for the scalar fast paths under option set ``key``."""
+        try:
+            hash(key)
+        except TypeError:  # unhashable options (they were valid after all): just do not keep them
+            return arguments
+        with self._lock:
+            if len(cache) >= _FAST_PATH_CACHE_SIZE:
+                cache.clear()
+            cache[key] = arguments
+        return arguments
+
+    # --- queries --------------------------------------------------------------------------
+
+    def classify(self, x, v, *, orbit, method, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS):
+        """Membership of states in ``orbit``'s basin: (member, unknown), bool arrays shaped like x.
+
+        Args:
+            x: ball positions [m], array or scalar.  v: velocities [m/s], the same shape.
+            orbit: "P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21", or "P13" (union).
+            method: "nna", "waa", "ca", "ra" or "margin" (case-insensitive).
+            alpha: WAA threshold in [0, 1]; a state is a member when A(u) > alpha.
+            d: CA thickness (> 0) in the units of (x [m], v [m/s]); None: half a cell's diagonal.
+            radius: margin radius in cells, integer in [0, 126]; radius 1 equals RA's membership.
+
+        ``member`` is never True where ``unknown`` is (off the grid, NaN, a cell touching OUTSIDE).
+        """
+        member, margin, method_id, alpha, thickness, radius = self._classify_arguments(orbit, method, alpha, d, radius)
+        xs, vs, shape = _states(x, v)
+        out_member = np.empty(xs.size, dtype=np.bool_)
+        out_unknown = np.empty(xs.size, dtype=np.bool_)
+        classify_batch(
+            self.labels, member, margin, self.x0, self.dx, self.v0, self.dv, xs, vs,
+            method_id, alpha, thickness, radius, out_member, out_unknown,
+        )  # fmt: skip
+        return out_member.reshape(shape), out_unknown.reshape(shape)
+
+    def predict(self, x, v, *, method, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS):
+        """Per state, the orbit code (MODEL.md section 4, 1..7) the method accepts, or -1: int8 array.
+
+        -1 means no orbit is accepted, or unknown.  When WAA or CA accept two orbits, the rule of
+        :mod:`kernels.interpolate` picks one.  Arguments as for :meth:`classify`.
+        """
+        label_margin, method_id, alpha, thickness, radius = self._predict_arguments(method, alpha, d, radius)
+        xs, vs, shape = _states(x, v)
+        out_code = np.empty(xs.size, dtype=np.int8)
+        predict_batch(
+            self.labels, label_margin, self.x0, self.dx, self.v0, self.dv, xs, vs,
+            method_id, alpha, thickness, radius, out_code,
+        )  # fmt: skip
+        return out_code.reshape(shape)
+
+    def classify_one(self, x, v, *, orbit, method, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS):
+        """Scalar fast path of :meth:`classify` for one state: (member, unknown) as Python bools."""
+        key = (orbit, method, alpha, d, radius, type(radius))
+        try:
+            member, margin, method_id, alpha, thickness, radius = self._classify_options[key]
+        except (KeyError, TypeError):
+            arguments = self._classify_arguments(orbit, method, alpha, d, radius)
+            member, margin, method_id, alpha, thickness, radius = self._remember(self._classify_options, key, arguments)
+        if type(x) is not float:
+            x = _scalar("x", x)
+        if type(v) is not float:
+            v = _scalar("v", v)
+        status = classify_one(
+            self.labels, member, margin, self.x0, self.dx, self.v0, self.dv, x, v, method_id, alpha, thickness, radius
+        )
+        return status == MEMBER, status == UNKNOWN
+
+    def predict_one(self, x, v, *, method, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS):
+        """Scalar fast path of :meth:`predict` for one state: the orbit code as an int, or -1."""
+        key = (method, alpha, d, radius, type(radius))
+        try:
+            label_margin, method_id, alpha, thickness, radius = self._predict_options[key]
+        except (KeyError, TypeError):
+            arguments = self._predict_arguments(method, alpha, d, radius)
+            label_margin, method_id, alpha, thickness, radius = self._remember(self._predict_options, key, arguments)
+        if type(x) is not float:
+            x = _scalar("x", x)
+        if type(v) is not float:
+            v = _scalar("v", v)
+        return predict_one(
+            self.labels, label_margin, self.x0, self.dx, self.v0, self.dv, x, v, method_id, alpha, thickness, radius
+        )
+
+
+class Atlas:
+    """An opened basin atlas: the xarray Dataset (``.dataset``) and queries over its slices.
+
+    A query selects one (x, v) slice by the exact coordinate values of the parameter axes
+    (keywords ``restitution``, ``apex_height``, ``impact_acceleration``, ``stroke``,
+    ``chaos_acceleration``) and ``phase``.  Any of them may be omitted when that axis has length
+    1.  Slices are loaded on first use and kept in an LRU cache of ``cache_size`` slices.
+    """
+
+    def __init__(self, dataset, *, cache_size=DEFAULT_CACHE_SIZE):
+        self._dataset = dataset
+        self.cache_size = check_int("cache_size", cache_size, 1)
+        if "label" not in dataset.data_vars:
+            raise ValueError(f"the store has no 'label' variable (it has {sorted(dataset.data_vars)}); is it an atlas?")
+        dims = tuple(dataset["label"].dims)
+        if sorted(dims) != sorted(ATLAS_DIMS):
+            raise ValueError(f"'label' has dimensions {dims}; an atlas has {ATLAS_DIMS}")
+        if "margin" in dataset.data_vars:
+            margin_dims = tuple(dataset["margin"].dims)
+            if sorted(margin_dims) != sorted(("orbit",) + ATLAS_DIMS) or dataset["margin"].dtype != np.int8:
+                raise ValueError(
+                    f"'margin' has dimensions {margin_dims} and dtype {dataset['margin'].dtype}; "
+                    f"expected int8 over {('orbit',) + ATLAS_DIMS}"
+                )
+        self._selection_values = {name: np.asarray(dataset[name].values) for name in SELECTION_DIMS}
+        self._x = _uniform_axis(dataset, "x")
+        self._v = _uniform_axis(dataset, "v")
+        self._slices = collections.OrderedDict()
+        self._lock = threading.Lock()
+
+    @property
+    def dataset(self):
+        """The atlas as an xarray Dataset (lazy, dask-backed)."""
+        return self._dataset
+
+    def __repr__(self):
+        sizes = ", ".join(f"{name}={size}" for name, size in self._dataset["label"].sizes.items())
+        return f"Atlas({sizes})"
+
+    def _index(self, phase, parameters):
+        """Integer position along each selection axis, by exact coordinate value."""
+        unknown = sorted(set(parameters) - set(PARAMETER_DIMS))
+        if unknown:
+            raise ValueError(
+                f"unknown parameter keyword(s) {unknown}; valid ones are {list(PARAMETER_DIMS)} and phase"
+            )
+        requested = dict(parameters, phase=phase)
+        index = []
+        for name in SELECTION_DIMS:
+            available = self._selection_values[name]
+            value = requested.get(name)
+            if value is None:
+                if available.size != 1:
+                    raise ValueError(
+                        f"{name} must be given: the atlas holds {available.size} values, {available.tolist()}"
+                    )
+                index.append(0)
+                continue
+            matches = np.flatnonzero(available == value)
+            if matches.size == 0:
+                raise ValueError(
+                    f"{name}={value!r} is not in the atlas; available values are {available.tolist()} "
+                    "(selection is by exact value)"
+                )
+            index.append(int(matches[0]))
+        return tuple(index)
+
+    def slice(self, *, phase=None, **parameters):
+        """The :class:`AtlasSlice` at exact ``phase`` and parameter values (loaded lazily, cached)."""
+        index = self._index(phase, parameters)
+        with self._lock:
+            cached = self._slices.get(index)
+            if cached is not None:
+                self._slices.move_to_end(index)
+                return cached
+        loaded = self._load(index)
+        with self._lock:
+            self._slices[index] = loaded
+            self._slices.move_to_end(index)
+            while len(self._slices) > self.cache_size:
+                self._slices.popitem(last=False)
+        return loaded
+
+    def _load(self, index):
+        positions = dict(zip(SELECTION_DIMS, index))
+        selection = {name: self._selection_values[name][i].item() for name, i in positions.items()}
+        logger.debug("loading the label slice at %s", selection)
+        raw = self._dataset["label"].isel(positions).transpose("x", "v").values
+        unwritten = int(np.count_nonzero(np.isnan(raw) if raw.dtype.kind == "f" else raw == LABEL_FILL))
+        if unwritten:
+            raise ValueError(
+                f"the label slice at {selection} has {unwritten} points never written (fill value "
+                f"{LABEL_FILL} or NaN): the atlas is incomplete; resume its build, then `basin-atlas verify` it"
+            )
+        low, high = min(LABEL_NAMES), max(LABEL_NAMES)
+        if raw.min() < low or raw.max() > high:
+            raise ValueError(
+                f"the label slice at {selection} holds codes in [{raw.min()}, {raw.max()}]; "
+                f"valid label codes are {low}..{high} (MODEL.md section 4)"
+            )
+        labels = np.ascontiguousarray(raw, dtype=np.int8)
+        stored_margin = None
+        if "margin" in self._dataset.data_vars:
+            margin_variable = self._dataset["margin"]
+
+            def stored_margin(orbit):
+                array = margin_variable.sel(orbit=orbit).isel(positions).transpose("x", "v").values
+                if array.min() < 0:
+                    raise ValueError(
+                        f"the stored {orbit} margin at {selection} has negative values (never written); "
+                        "finalize the atlas again"
+                    )
+                return np.ascontiguousarray(array, dtype=np.int8)
+
+        return AtlasSlice(labels, self._x, self._v, selection, stored_margin)
+
+    def classify(self, x, v, *, orbit, method, phase=None, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS,
+                 **parameters):  # fmt: skip
+        """Membership of states (x [m], v [m/s]) in ``orbit``'s basin: (member, unknown) bool arrays.
+
+        ``phase`` and the parameter keywords select the slice (see :class:`Atlas`); the other
+        arguments are those of :meth:`AtlasSlice.classify`.
+        """
+        return self.slice(phase=phase, **parameters).classify(
+            x, v, orbit=orbit, method=method, alpha=alpha, d=d, radius=radius
+        )
+
+    def predict(self, x, v, *, method, phase=None, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS, **parameters):
+        """Per state, the MODEL.md section 4 orbit code the method accepts, or -1 (int8 array).
+
+        See :meth:`AtlasSlice.predict`; ``phase`` and the parameter keywords select the slice.
+        """
+        return self.slice(phase=phase, **parameters).predict(x, v, method=method, alpha=alpha, d=d, radius=radius)
+
