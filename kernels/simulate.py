@@ -31,7 +31,7 @@ BOUNDARY_SLACK = 1e-13
 END_BUDGET, END_REST, END_TRAJECTORY = 0, 1, 2
 
 
-@jit(inline="always")
+@jit
 def locate_piece(table, n_prefix, period, t):
     """Index of the piece containing time ``t`` [s], and the offset (whole periods [s]) to add to its start time."""
     n = table.shape[0]
@@ -51,7 +51,7 @@ def locate_piece(table, n_prefix, period, t):
     return i, offset
 
 
-@jit(inline="always")
+@jit
 def next_piece(n, n_prefix, period, i, offset):
     """The piece after ``i``: ``(index, offset)``, or index -1 when a one-shot trajectory ends."""
     i += 1
@@ -63,7 +63,7 @@ def next_piece(n, n_prefix, period, i, offset):
     return i, offset
 
 
-@jit(inline="always")
+@jit
 def paddle_state(table, i, offset, t):
     """Paddle position [m] and velocity [m/s] at time ``t`` on piece ``i`` (shifted by ``offset``)."""
     dt = t - table[i, 0] - offset
@@ -71,7 +71,7 @@ def paddle_state(table, i, offset, t):
     return table[i, 2] + table[i, 3] * dt + 0.5 * a * dt * dt, table[i, 3] + a * dt
 
 
-@jit(inline="always")
+@jit
 def next_impact(table, n_prefix, period, max_position, gravity, t0, x0, v0, contact, i, offset):
     """Time of the next impact of a ball in free flight from (t0 [s], x0 [m], v0 [m/s]).
 
@@ -136,7 +136,7 @@ def next_impact(table, n_prefix, period, max_position, gravity, t0, x0, v0, cont
     return math.inf, i, offset, False
 
 
-@jit(inline="always")
+@jit
 def release_time(table, n_prefix, period, gravity, t, i, offset):
     """Start of the first piece after time ``t`` whose acceleration is below -g (ride-and-release), or inf."""
     n = table.shape[0]
@@ -149,7 +149,7 @@ def release_time(table, n_prefix, period, gravity, t, i, offset):
     return math.inf, i, offset
 
 
-@jit(inline="always")
+@jit
 def periodic_pair(t_new, v_new, t_old, v_old, inverse_period, inverse_velocity_scale, tol):
     """The k of one impact pair of MODEL.md section 4 (|dt/xi - k| < tol, |dv|/(g xi) < tol, k >= 1), or 0."""
     ratio = (t_new - t_old) * inverse_period
@@ -159,7 +159,7 @@ def periodic_pair(t_new, v_new, t_old, v_old, inverse_period, inverse_velocity_s
     return k
 
 
-@jit(inline="always")
+@jit
 def orbit_label(lag, k, impact_time, join_time, period):
     """Label code of a P_lag^k orbit decided at ``impact_time``; phase counted from the join (MODEL.md 4)."""
     if lag == 1:
@@ -244,7 +244,7 @@ def classify_ball(
     return L.UNRESOLVED, max_impacts
 
 
-@jit(inline="always")
+@jit
 def in_region(x, v, floor_position, height_limit, gravity):
     """Whether (x, v) lies in R = {floor <= x <= h_max, |v| < sqrt(2 g (h_max - x))} (MODEL.md 5)."""
     if not (x >= floor_position and x <= height_limit):
