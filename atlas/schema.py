@@ -230,13 +230,14 @@ def margin_array(shape: Sequence[int], chunks: Sequence[int]) -> dict[str, Any]:
 
     Args:
         shape: the atlas shape over :data:`DIMS`.
-        chunks: the tile chunk shape over :data:`DIMS`; a margin chunk holds every orbit of one tile,
-            so the task writing one (parameters, phase) slice is the only writer of its chunks.
+        chunks: the tile chunk shape over :data:`DIMS`; a margin chunk is one orbit of one tile (a
+            query reads one orbit), and the one task per (parameters, phase) slice is the only writer
+            of that slice's chunks.
     """
     return {
         "name": "margin",
         "shape": (len(ORBIT_NAMES), *shape),
-        "chunks": (len(ORBIT_NAMES), *chunks),
+        "chunks": (1, *chunks),
         "dtype": "int8",
         "fill_value": MARGIN_FILL,
         "compressors": (ZstdCodec(level=3),),

@@ -54,8 +54,10 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: Futures in flight per worker thread: enough to keep every thread busy, few enough to stay light.
-FUTURES_PER_THREAD = 2
+#: Futures in flight per worker thread, and at least this many in all: enough to keep every thread
+#: busy across the driver's round trips, few enough that the scheduler never holds a giant graph.
+FUTURES_PER_THREAD = 4
+MIN_WINDOW = 16
 
 
 class SpecMismatchError(RuntimeError):
@@ -128,22 +130,25 @@ def _tile_task(store: str, tile: Tile, x, v, parameters: dict, phase: float, set
             "counts": atlas_store.label_counts(label)}
 
 
-def _rehash_task(store: str, tile: Tile) -> tuple[str, str]:
-    """Dask task: the digest of a tile as decoded from the store."""
-    return tile.tile_id, atlas_store.digest(*atlas_store.read_tile(store, tile))
+def _rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
+    """Dask task: the digests of a batch of tiles as decoded from the store (batched: each is cheap)."""
+    return [(tile.tile_id, atlas_store.digest(*atlas_store.read_tile(store, tile))) for tile in tiles]
 
 
-def _margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int]) -> tuple[str, str]:
-    """Dask task: the ``margin`` of every orbit over one (parameters, phase) slice; returns its id and digest."""
-    basin_margin = _margin_kernel()
-    labels = atlas_store.read_slice(store, "label", grid_slice.region).reshape(shape)
+def _margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int]) -> list[tuple[str, str]]:
+    """Dask task: the ``margin`` of every orbit over one (parameters, phase) slice; returns (id, digest) per orbit.
+
+    One task per slice reads the labels once; it is the only writer of that slice's margin chunks.
+    """
     from kernels import membership_table
 
-    margins = np.stack([basin_margin(labels, membership_table((LABEL_CODES[name],)), MARGIN_LIMIT)
-                        for name in ORBIT_NAMES])
+    basin_margin = _margin_kernel()
+    labels = atlas_store.read_slice(store, "label", grid_slice.region).reshape(shape)
+    margins = np.stack([basin_margin(labels, membership_table((LABEL_CODES[orbit],)), MARGIN_LIMIT)
+                        for orbit in ORBIT_NAMES])
     stored_shape = (len(ORBIT_NAMES),) + (1,) * 6 + shape
     atlas_store.write_slice(store, "margin", (slice(None), *grid_slice.region), margins.reshape(stored_shape))
-    return grid_slice.slice_id, atlas_store.digest(margins)
+    return [(f"{orbit}/{grid_slice.slice_id}", atlas_store.digest(margin)) for orbit, margin in zip(ORBIT_NAMES, margins)]
 
 
 def _margin_kernel() -> Callable | None:
@@ -268,7 +273,7 @@ def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledge
 
 
 def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[int, bool]:
-    window = max(2, FUTURES_PER_THREAD * sum(client.nthreads().values()))
+    window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(client.nthreads().values()))
     retries = spec.cluster.retries
     computed = 0
     # A tile finalize finds missing or altered is invalidated and computed once more.
@@ -310,8 +315,9 @@ def _check_tiles(client, plan, store, ledgered, window, retries) -> dict[str, st
     bad = {tile_id: "missing" for tile_id in missing}
     present = [tile for tile in plan.tiles if tile.tile_id not in missing]
     hashes: dict[str, str] = {}
-    _run_window(client, _rehash_task, ((str(store), tile) for tile in present), window=window, retries=retries,
-                on_result=lambda pair: hashes.__setitem__(*pair))
+    batch = max(1, min(64, len(present) // window))
+    batches = ((str(store), present[start:start + batch]) for start in range(0, len(present), batch))
+    _run_window(client, _rehash_task, batches, window=window, retries=retries, on_result=hashes.update)
     for tile in present:
         if tile.tile_id not in ledgered:
             bad[tile.tile_id] = "missing from the ledger"
@@ -328,8 +334,7 @@ def _compute_margin(client, spec, plan, store, window, retries) -> dict[str, str
     hashes: dict[str, str] = {}
     shape = (spec.grid_x.n, spec.grid_v.n)
     arguments = ((str(store), grid_slice, shape) for grid_slice in plan.slices())
-    _run_window(client, _margin_task, arguments, window=window, retries=retries,
-                on_result=lambda pair: hashes.__setitem__(*pair))
+    _run_window(client, _margin_task, arguments, window=window, retries=retries, on_result=hashes.update)
     return dict(sorted(hashes.items()))
 
 

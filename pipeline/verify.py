@@ -14,6 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kernels.labels import ORBIT_NAMES
 from pipeline import store as atlas_store
 from pipeline.ledger import Ledger
 from pipeline.plan import Tile, TilePlan
@@ -133,11 +134,13 @@ def _check_margin(store: Path, status: StoreStatus, recorded: dict[str, str]) ->
     problems = []
     shape = (status.spec.grid_x.n, status.spec.grid_v.n)
     for grid_slice in status.plan.slices():
-        try:
-            margins = atlas_store.read_slice(store, "margin", (slice(None), *grid_slice.region))
-            found = atlas_store.digest(margins.reshape(margins.shape[0], *shape))
-        except Exception as error:  # a corrupted chunk fails in the codec
-            found = f"undecodable: {error}"
-        if found != recorded.get(grid_slice.slice_id):
-            problems.append(f"margin slice {grid_slice.slice_id} does not match its recorded hash")
+        for position, orbit in enumerate(ORBIT_NAMES):
+            margin_id = f"{orbit}/{grid_slice.slice_id}"
+            try:
+                margin = atlas_store.read_slice(store, "margin", (slice(position, position + 1), *grid_slice.region))
+                found = atlas_store.digest(margin.reshape(shape))
+            except Exception as error:  # a corrupted chunk fails in the codec
+                found = f"undecodable: {error}"
+            if found != recorded.get(margin_id):
+                problems.append(f"margin {margin_id} does not match its recorded hash")
     return problems

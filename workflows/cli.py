@@ -1,7 +1,8 @@
 """The ``basin-atlas`` command line: a click group with one module per command.
 
 Each command lives in ``workflows/<name>.py`` and exposes a click command named ``command``;
-to add one, write the module and append its name to :data:`COMMAND_MODULES`.
+to add one, write the module and append its name to :data:`COMMAND_MODULES`. A command's module
+is imported only when that command runs, so ``basin-atlas build`` never pays for matplotlib.
 """
 
 from __future__ import annotations
@@ -20,7 +21,20 @@ COMMAND_MODULES = ("build", "info", "verify", "plot")
 _PROJECT_LOGGERS = ("pipeline", "atlas", "workflows", "kernels")
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _LazyGroup(click.Group):
+    """A click group whose commands are the ``command`` objects of the :data:`COMMAND_MODULES`, imported on use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted({*super().list_commands(ctx), *COMMAND_MODULES})
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        command = super().get_command(ctx, name)
+        if command is None and name in COMMAND_MODULES:
+            command = importlib.import_module(f"workflows.{name}").command
+        return command
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--log-level", type=click.Choice(["debug", "info", "warning", "error"]), default="info",
               show_default=True, help="Verbosity of basin-atlas's own log messages (on stderr).")
 @click.version_option(package_name="basin-atlas")
@@ -33,7 +47,3 @@ def main(log_level: str) -> None:
         logger.handlers[:] = [handler]
         logger.setLevel(log_level.upper())
         logger.propagate = False
-
-
-for _name in COMMAND_MODULES:
-    main.add_command(importlib.import_module(f"workflows.{_name}").command)
