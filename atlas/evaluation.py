@@ -1,0 +1,223 @@
+"""The single-ball reliability study of thesis Table 3.1, and beyond it (noise, the direct method).
+
+For each trial a ball starts from a seeded random state under the chaos trajectory.  At every
+candidate switching instant (every instant the chaos phase equals a phase the atlas holds) the
+method is asked whether the *measured* state (true state plus Gaussian noise of standard deviation
+sigma in m and m/s) lies in the wanted orbit's basin.  The run switches at the first acceptance;
+the kernels then simulate the *true* state on the switched paddle to check the orbit really is
+reached.  Reliability is the fraction of trials verified (a trial that never switches before
+``give_up`` counts as a failure, as in the thesis: "how many of the 100 initial conditions
+resulted in the desired periodic orbit ... divided by 100").
+
+All methods and orbits see the same trials and the same noise draws (common random numbers),
+so their differences are not sampling noise between them.
+"""
+
+import csv
+import dataclasses
+import io
+import logging
+import time
+
+import numpy as np
+
+import kernels
+
+from .switching import SwitchPoint, accepts, atlas_model, chaos_from_bottom, check_decision_method, switch_candidates
+
+logger = logging.getLogger(__name__)
+
+#: Orbits of thesis Table 3.1, in its order.
+EVALUATION_ORBITS = ("P13", "P12A", "P12B", "P11", "P21")
+#: The thesis's four interpolation methods, then the direct (shifting-window) upper bound.
+EVALUATION_METHODS = ("nna", "waa", "ca", "ra", "direct")
+
+
+@dataclasses.dataclass(frozen=True)
+class ReliabilityRow:
+    """Outcome of ``trials`` trials of one (orbit, method, noise) cell.
+
+    ``reliability`` = ``verified / trials``; switching times are seconds after the chaos start,
+    over the trials that switched (NaN if none did).
+    """
+
+    orbit: str
+    method: str
+    noise: float
+    trials: int
+    switched: int
+    verified: int
+    reliability: float
+    mean_switch_time: float
+    median_switch_time: float
+    gave_up: int
+    give_up_time: float
+
+
+@dataclasses.dataclass
+class ReliabilityStudy:
+    """All rows of a study, with its settings and timing."""
+
+    rows: list
+    trials: int
+    seed: int
+    give_up: float
+    selection: dict
+    candidates_per_trial: int
+    wall_time: float
+
+    def row(self, orbit, method, noise=0.0):
+        for row in self.rows:
+            if row.orbit == orbit and row.method == method and row.noise == noise:
+                return row
+        raise KeyError((orbit, method, noise))
+
+    @property
+    def noise_levels(self):
+        return sorted({row.noise for row in self.rows})
+
+    @property
+    def methods(self):
+        return list(dict.fromkeys(row.method for row in self.rows))
+
+    @property
+    def orbits(self):
+        return list(dict.fromkeys(row.orbit for row in self.rows))
+
+    def to_markdown(self, noise=0.0):
+        """A table in the layout of thesis Table 3.1: reliability / mean switching time [s]."""
+        lines = [
+            f"| orbit | {' | '.join(m.upper() for m in self.methods)} |",
+            "|---|" + "---|" * len(self.methods),
+        ]
+        for orbit in self.orbits:
+            cells = []
+            for method in self.methods:
+                r = self.row(orbit, method, noise)
+                time_text = "–" if np.isnan(r.mean_switch_time) else f"{r.mean_switch_time:.1f}"
+                cells.append(f"{r.reliability:.2f} / {time_text}")
+            lines.append(f"| {orbit} | {' | '.join(cells)} |")
+        return "\n".join(lines)
+
+    def to_csv(self):
+        """Every row as CSV text (one line per orbit, method and noise level)."""
+        out = io.StringIO()
+        fields = [f.name for f in dataclasses.fields(ReliabilityRow)]
+        writer = csv.DictWriter(out, fieldnames=fields, lineterminator="\n")
+        writer.writeheader()
+        for row in self.rows:
+            writer.writerow(dataclasses.asdict(row))
+        return out.getvalue()
+
+
+def _check_noise(noise_levels):
+    levels = [float(s) for s in noise_levels]
+    for s in levels:
+        if not np.isfinite(s) or s < 0:
+            raise ValueError(f"noise level {s!r} must be a finite standard deviation >= 0 (m and m/s)")
+    return levels
+
+
+def reliability_study(
+    atlas,
+    *,
+    trials=100,
+    seed=0,
+    noise_levels=(0.0,),
+    orbits=EVALUATION_ORBITS,
+    methods=EVALUATION_METHODS,
+    give_up=300.0,
+    alpha=0.85,
+    d=None,
+    radius=1,
+    **parameters,
+):
+    """Run the reliability study on ``atlas`` (one parameter set; every phase the atlas holds).
+
+    Args:
+        trials: number of seeded single-ball trials (the same for every orbit and method).
+        seed: seed of the initial states and the noise draws.
+        noise_levels: standard deviations sigma of the measurement noise [m and m/s].
+        orbits, methods: which cells to run; methods are the atlas classifiers plus "direct".
+        give_up: a trial that has not switched this long [s] after the chaos start fails.
+        alpha, d, radius: classifier options (WAA threshold, CA thickness, margin radius).
+        **parameters: exact parameter coordinates selecting the slice (when an axis is swept).
+
+    Returns:
+        :class:`ReliabilityStudy`.
+    """
+    started = time.perf_counter()
+    trials = kernels.params.check_int("trials", trials, 1)
+    give_up = kernels.params.check_range("give_up", give_up, 0.0)
+    levels = _check_noise(noise_levels)
+    methods = [check_decision_method(m) for m in methods]
+    for orbit in orbits:
+        kernels.orbit_codes(orbit)
+    phases = [float(p) for p in np.atleast_1d(atlas.dataset["phase"].values)]
+    slices = [atlas.slice(phase=phase, **parameters) for phase in phases]
+    params, settings = atlas_model(atlas, slices[0].selection)
+    switches = [SwitchPoint(params, settings, phase) for phase in phases]
+
+    rng = np.random.default_rng(seed)
+    x0 = -params.stroke + rng.uniform(0.05, 1.0, trials)  # dropped 5 cm - 1 m above the chaos bottom
+    v0 = rng.uniform(-2.0, 2.0, trials)
+    chaos = chaos_from_bottom(params, 0.0)
+    times, phase_index = switch_candidates(0.0, chaos.period, phases, give_up)
+    balls = kernels.BallStates(0.0, x0, v0, params.restitution)
+    true_x, true_v, _ = balls.sample(chaos, times)
+    columns = [np.flatnonzero(phase_index == p) for p in range(len(phases))]
+    logger.info("reliability study: %d trials x %d candidates, %d phase(s)", trials, times.size, len(phases))
+
+    rows = []
+    for noise_number, sigma in enumerate(levels):
+        noise_rng = np.random.default_rng([seed, noise_number])
+        seen_x = true_x + sigma * noise_rng.standard_normal(true_x.shape)
+        seen_v = true_v + sigma * noise_rng.standard_normal(true_v.shape)
+        direct_labels = None
+        if "direct" in methods:
+            direct_labels = np.empty(true_x.shape, dtype=np.int8)
+            for p, cols in enumerate(columns):
+                direct_labels[:, cols] = switches[p].outcome(seen_x[:, cols], seen_v[:, cols])[0]
+        for orbit in orbits:
+            for method in methods:
+                accepted = np.zeros(true_x.shape, dtype=bool)
+                for p, cols in enumerate(columns):
+                    if method == "direct":
+                        accepted[:, cols] = accepts(direct_labels[:, cols], orbit)
+                    else:
+                        member, unknown = slices[p].classify(
+                            seen_x[:, cols], seen_v[:, cols], orbit=orbit, method=method, alpha=alpha, d=d, radius=radius
+                        )
+                        accepted[:, cols] = member & ~unknown
+                rows.append(_verify(orbit, method, sigma, accepted, times, phase_index, true_x, true_v, switches, give_up))
+    wall = time.perf_counter() - started
+    logger.info("reliability study done in %.1f s", wall)
+    return ReliabilityStudy(rows, trials, seed, give_up, dict(slices[0].selection), times.size, wall)
+
+
+def _verify(orbit, method, sigma, accepted, times, phase_index, true_x, true_v, switches, give_up):
+    """Switch at each trial's first accepted candidate and simulate the true state."""
+    switched = accepted.any(axis=1)
+    first = np.argmax(accepted, axis=1)
+    trial_ids = np.flatnonzero(switched)
+    verified = 0
+    for p, switch in enumerate(switches):
+        chosen = trial_ids[phase_index[first[trial_ids]] == p]
+        if chosen.size:
+            labels, _ = switch.outcome(true_x[chosen, first[chosen]], true_v[chosen, first[chosen]])
+            verified += int(accepts(labels, orbit).sum())
+    switch_times = times[first[trial_ids]]
+    trials = accepted.shape[0]
+    return ReliabilityRow(
+        orbit=orbit,
+        method=method,
+        noise=sigma,
+        trials=trials,
+        switched=int(trial_ids.size),
+        verified=verified,
+        reliability=verified / trials,
+        mean_switch_time=float(switch_times.mean()) if trial_ids.size else float("nan"),
+        median_switch_time=float(np.median(switch_times)) if trial_ids.size else float("nan"),
+        gave_up=int(trials - trial_ids.size),
+        give_up_time=give_up,
+    )

@@ -1,0 +1,90 @@
+"""Every juggling pattern of 1-4 balls: success rate and time to pattern within the thesis's 5 minutes.
+
+There are 125 multisets of 1 to 4 orbits drawn from the five (P13 counts as one): 5 + 15 + 35 + 70.
+Each is planned with ``seeds`` seeds; a seed succeeds when the pattern is verified within
+``give_up`` seconds of chaos ("reasonable time", thesis 3.4.1).
+"""
+
+import csv
+import dataclasses
+import io
+import itertools
+import logging
+import math
+import time
+
+import numpy as np
+
+from .planner import PATTERN_ORBITS, plan
+
+logger = logging.getLogger(__name__)
+
+
+def all_patterns(max_balls=4):
+    """The multisets of 1..max_balls orbits from :data:`PATTERN_ORBITS`, in a stable order."""
+    return [combo for n in range(1, max_balls + 1) for combo in itertools.combinations_with_replacement(PATTERN_ORBITS, n)]
+
+
+@dataclasses.dataclass(frozen=True)
+class PatternRow:
+    """One multiset: success rate over the seeds and the distribution of the time to pattern [s] of successes."""
+
+    pattern: tuple
+    seeds: int
+    successes: int
+    success_rate: float
+    median_time: float
+    p90_time: float
+    mean_time: float
+    mean_retries: float
+
+
+@dataclasses.dataclass
+class PatternStudy:
+    rows: list
+    method: str
+    seeds: int
+    give_up: float
+    wall_time: float
+
+    def to_markdown(self):
+        lines = ["| pattern | success rate | median t [s] | 90% t [s] | mean retries |", "|---|---|---|---|---|"]
+        for r in self.rows:
+            med = "–" if math.isnan(r.median_time) else f"{r.median_time:.1f}"
+            p90 = "–" if math.isnan(r.p90_time) else f"{r.p90_time:.1f}"
+            lines.append(f"| {','.join(r.pattern)} | {r.success_rate:.2f} | {med} | {p90} | {r.mean_retries:.1f} |")
+        return "\n".join(lines)
+
+    def to_csv(self):
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(["pattern", "seeds", "successes", "success_rate", "median_time_s", "p90_time_s", "mean_time_s", "mean_retries"])
+        for r in self.rows:
+            writer.writerow([",".join(r.pattern), r.seeds, r.successes, r.success_rate, r.median_time, r.p90_time, r.mean_time, r.mean_retries])
+        return out.getvalue()
+
+
+def pattern_study(atlas, *, seeds=20, method="ra", give_up=300.0, patterns=None, progress=None, **plan_options):
+    """Plan every pattern with seeds ``0..seeds-1``; ``progress`` is called once per finished pattern."""
+    started = time.perf_counter()
+    rows = []
+    for pattern in patterns or all_patterns():
+        results = [plan(atlas, pattern, method=method, seed=seed, give_up=give_up, **plan_options) for seed in range(seeds)]
+        times = np.array([r.time_to_pattern for r in results if r.success])
+        rows.append(
+            PatternRow(
+                pattern=tuple(pattern),
+                seeds=seeds,
+                successes=int(times.size),
+                success_rate=times.size / seeds,
+                median_time=float(np.median(times)) if times.size else math.nan,
+                p90_time=float(np.quantile(times, 0.9)) if times.size else math.nan,
+                mean_time=float(times.mean()) if times.size else math.nan,
+                mean_retries=float(np.mean([r.retries for r in results])),
+            )
+        )
+        if progress is not None:
+            progress(rows[-1])
+    wall = time.perf_counter() - started
+    logger.info("pattern study: %d patterns x %d seeds in %.1f s", len(rows), seeds, wall)
+    return PatternStudy(rows, method, seeds, give_up, wall)

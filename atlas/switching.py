@@ -1,0 +1,139 @@
+"""Switching from chaos to the stabilizing trajectory, shared by the reliability study and the planner.
+
+* :func:`atlas_model` recovers the model (parameters and simulation settings) an atlas slice was
+  built with, from the store's spec attribute and the slice's coordinates.
+* :func:`switch_candidates` lists the candidate switching instants under chaos: every instant at
+  which the chaos phase equals a phase the atlas holds (thesis 3.4: the bottom points).
+* :class:`SwitchPoint` simulates a switch at one phase: the true outcome of balls' states
+  (verification), or the "direct" decision of the shifting window (thesis 3.4.2), which simulates
+  the measured state instead of looking it up.
+"""
+
+import functools
+import math
+import tomllib
+
+import numpy as np
+
+import kernels
+from kernels import CHAOS_BOTTOM_PHASE, ModelParameters, SimulationSettings
+
+#: Methods a switching decision can use: the atlas classifiers, and "direct" simulation.
+DECISION_METHODS = ("nna", "waa", "ca", "ra", "margin", "direct")
+
+
+def atlas_model(atlas, selection):
+    """``(ModelParameters, SimulationSettings)`` of one slice of ``atlas``.
+
+    Args:
+        selection: the slice's coordinate values (``AtlasSlice.selection``): restitution, apex_height,
+            impact_acceleration, stroke, chaos_acceleration and phase.
+    """
+    attrs = atlas.dataset.attrs
+    spec = tomllib.loads(attrs.get("spec_toml", "")) if attrs.get("spec_toml") else {}
+    model = spec.get("model", {})
+    stabilizing = spec.get("stabilizing", {})
+    simulation = spec.get("simulation", {})
+    defaults = ModelParameters()
+    params = ModelParameters(
+        gravity=model.get("gravity", defaults.gravity),
+        restitution=selection["restitution"],
+        apex_height=selection["apex_height"],
+        impact_acceleration=selection["impact_acceleration"],
+        start_velocity_factor=stabilizing.get("start_velocity_factor", defaults.start_velocity_factor),
+        stroke=selection["stroke"],
+        chaos_acceleration=selection["chaos_acceleration"],
+        transition_acceleration=spec.get("transition", {}).get("acceleration", defaults.transition_acceleration),
+    )
+    settings = SimulationSettings(**{key: simulation[key] for key in SimulationSettings.__slots__ if key in simulation})
+    return params, settings
+
+
+def chaos_from_bottom(params, start_time):
+    """The chaos trajectory passing its bottom point (phase 0.75) at ``start_time`` [s]."""
+    chaos = kernels.chaos_trajectory(params.stroke, params.chaos_acceleration)
+    bottom = CHAOS_BOTTOM_PHASE * chaos.period
+    return chaos.starting_at(bottom).shifted(start_time - bottom)
+
+
+def switch_candidates(chaos_start, chaos_period, phases, until):
+    """Candidate switching instants after ``chaos_start`` (a bottom point) up to ``until`` [s].
+
+    Returns:
+        ``(times [s], phase_index)``: ascending instants at which the chaos phase equals
+        ``phases[phase_index]``.
+    """
+    phases = np.asarray(phases, dtype=float)
+    offsets = np.mod(phases - CHAOS_BOTTOM_PHASE, 1.0) * chaos_period
+    periods = int(math.ceil((until - chaos_start) / chaos_period)) + 1
+    times = chaos_start + offsets[None, :] + chaos_period * np.arange(periods)[:, None]
+    index = np.broadcast_to(np.arange(phases.size), times.shape)
+    times, index = times.ravel(), index.ravel()
+    keep = (times > chaos_start + 1e-12) & (times <= until)
+    order = np.argsort(times[keep], kind="stable")
+    return times[keep][order], index[keep][order]
+
+
+class SwitchPoint:
+    """A switch from chaos at ``phase`` to the stabilizing trajectory, for one parameter set.
+
+    Time 0 of its simulations is the switching instant, as in the atlas.
+    """
+
+    def __init__(self, params, settings, phase):
+        self.params, self.settings, self.phase = params, settings, float(phase)
+        self.paddle = _switched(params, self.phase)
+
+    def outcome(self, x, v, restitution=None):
+        """Label codes (and deciding impact indices) of balls at (x [m], v [m/s]) at the switch.
+
+        ``restitution`` may give each ball its own coefficient (the truth of a real ball);
+        by default the model's.
+        """
+        return kernels.classify_states(
+            x,
+            v,
+            trajectory=self.paddle.trajectory,
+            join_time=self.paddle.join_time,
+            stabilizing_period=self.paddle.design.period,
+            params=self.params,
+            settings=self.settings,
+            restitution=restitution,
+        )
+
+    def outcome_times(self, x, v, steps, restitution):
+        """Time [s after the switch] of each ball's deciding impact (when its outcome becomes known)."""
+        times = np.zeros(len(x))
+        for b in range(len(x)):
+            if steps[b] <= 0:
+                continue
+            seq = kernels.impact_sequence(
+                self.paddle.trajectory,
+                float(x[b]),
+                float(v[b]),
+                t0=0.0,
+                restitution=float(restitution[b]),
+                gravity=self.params.gravity,
+                max_impacts=int(steps[b]),
+                rest_interval=0.0,
+            )
+            times[b] = seq.times[-1] if seq.times.size else 0.0
+        return times
+
+
+@functools.lru_cache(maxsize=64)
+def _switched(params, phase):
+    return kernels.switched_paddle(params, phase)
+
+
+def accepts(labels, orbit):
+    """Whether simulated labels count as ``orbit`` ("P13" is the union of its three phases)."""
+    return np.isin(labels, kernels.orbit_codes(orbit))
+
+
+def check_decision_method(method):
+    """Lower-cased method name, or a ValueError listing the valid ones."""
+    name = str(method).lower() if isinstance(method, str) else method
+    if name not in DECISION_METHODS:
+        raise ValueError(f"method={method!r} is not a known method; valid methods are {list(DECISION_METHODS)}")
+    return name

@@ -1,0 +1,51 @@
+"""``basin-atlas evaluate STORE``: the single-ball reliability study (thesis Table 3.1, Fig. 3.9)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+__all__ = ["command"]
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise click.BadParameter(f"{text!r} is not a comma-separated list of numbers") from None
+
+
+@click.command("evaluate")
+@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.option("--trials", default=100, show_default=True, type=click.IntRange(min=1), help="Seeded single-ball trials per orbit and method.")
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--noise", default="0,1e-3,1e-2", show_default=True, help="Measurement-noise standard deviations [m and m/s], comma-separated.")
+@click.option("--methods", default="nna,waa,ca,ra,direct", show_default=True)
+@click.option("--give-up", default=300.0, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Seconds of chaos before a trial fails.")
+@click.option("--out", "out_dir", default="evaluation", show_default=True, type=click.Path(file_okay=False))
+def command(store, trials, seed, noise, methods, give_up, out_dir):
+    """Reliability and switching time of each interpolation method, per orbit (Table 3.1), written to --out."""
+    import atlas
+    from atlas.evaluation import reliability_study
+    from atlas.figures import reliability_figure
+
+    try:
+        study = reliability_study(
+            atlas.open(store), trials=trials, seed=seed, noise_levels=_floats(noise),
+            methods=[m.strip() for m in methods.split(",")], give_up=give_up,
+        )  # fmt: skip
+    except ValueError as error:
+        raise click.ClickException(str(error)) from None
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sections = [f"# Reliability study of {store}\n",
+                f"{study.trials} trials per cell, seed {study.seed}, give up after {study.give_up:g} s, "
+                f"{study.candidates_per_trial} candidate switching instants per trial; cells are reliability / mean switching time [s].\n"]  # fmt: skip
+    for sigma in study.noise_levels:
+        sections.append(f"## Measurement noise sigma = {sigma:g} (m, m/s)\n\n{study.to_markdown(sigma)}\n")
+        reliability_figure(study, out / f"reliability_noise_{sigma:g}.png", noise=sigma)
+    (out / "table.md").write_text("\n".join(sections))
+    (out / "table.csv").write_text(study.to_csv())
+    click.echo("\n".join(sections))
+    click.echo(f"wrote {out / 'table.md'}, {out / 'table.csv'} and reliability_noise_*.png in {study.wall_time:.1f} s")

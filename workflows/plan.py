@@ -1,0 +1,50 @@
+"""``basin-atlas plan STORE --pattern ...``: plan one juggling pattern and draw its timeline (Fig. 3.14)."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+__all__ = ["command"]
+
+
+@click.command("plan")
+@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.option("--pattern", required=True, help="Orbits, one per ball, e.g. P11,P12A,P12B,P13 (from P11, P12A, P12B, P13, P21).")
+@click.option("--method", default="ra", show_default=True, type=click.Choice(["nna", "waa", "ca", "ra", "margin", "direct"], case_sensitive=False))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--measurement-noise", default=0.0, show_default=True, type=float, help="Std of the state noise the method sees [m, m/s].")
+@click.option("--restitution-noise", default=None, type=float, help="Std of each ball's restitution around the atlas's.")
+@click.option("--give-up", default=300.0, show_default=True, type=float, help="Seconds of chaos before giving up.")
+@click.option("--out", "figure", default=None, type=click.Path(dir_okay=False), help="Timeline figure (PNG).")
+@click.option("--json", "json_path", default=None, type=click.Path(dir_okay=False), help="Write every field of the result as JSON.")
+def command(store, pattern, method, seed, measurement_noise, restitution_noise, give_up, figure, json_path):
+    """Excite the balls with chaos and switch back when every ball lies in the basin of its wanted orbit."""
+    import atlas
+    from atlas.planner import DEFAULT_RESTITUTION_NOISE, plan
+
+    try:
+        result = plan(
+            atlas.open(store), pattern, method=method, seed=seed, measurement_noise=measurement_noise,
+            restitution_noise=DEFAULT_RESTITUTION_NOISE if restitution_noise is None else restitution_noise,
+            give_up=give_up,
+        )  # fmt: skip
+    except ValueError as error:
+        raise click.ClickException(str(error)) from None
+    status = "success" if result.success else "failed"
+    click.echo(f"pattern {','.join(result.pattern)} with {result.method.upper()}, seed {result.seed}: {status}")
+    if result.success:
+        click.echo(f"switched at {result.switch_time:.2f} s, {result.time_to_pattern:.2f} s after chaos started; {result.retries} retries")
+    for ball in result.balls:
+        click.echo(f"  ball {ball.ball + 1}: e={ball.restitution:.4f}  switch state x={ball.switch_position:+.4f} m "
+                   f"v={ball.switch_velocity:+.4f} m/s  predicted {ball.predicted}  verified {ball.verified}")  # fmt: skip
+    if json_path:
+        with open(json_path, "w") as handle:
+            json.dump(result.to_dict(), handle, indent=2)
+        click.echo(f"wrote {json_path}")
+    if figure:
+        from atlas.figures import timeline_figure
+
+        timeline_figure(result, figure)
+        click.echo(f"wrote {figure}")
