@@ -173,14 +173,26 @@ def _finite_or_none(value):
     return float(value) if math.isfinite(value) else None
 
 
-def p11_start(design, n_balls, rng):
-    """States at t = 0 (a stabilizing bottom) of balls on the nominal P11 orbit, slightly perturbed."""
-    g = design.params.gravity
+def initial_balls(design, n_balls, seed, *, restitution_noise, start_perturbation):
+    """Seeded start of ``n_balls`` balls: states at t = 0 (a stabilizing bottom) near the P11 orbit, and restitutions.
+
+    Each ball's position is the nominal P11 one plus ``start_perturbation`` [m] times a standard
+    normal draw, and its restitution the model's plus ``restitution_noise`` times one.
+
+    Returns:
+        ``(x [m], v [m/s], restitution)`` arrays of length ``n_balls``.
+    """
+    rng = np.random.default_rng(seed)
+    params = design.params
+    restitution = params.restitution + restitution_noise * rng.standard_normal(n_balls)
+    if np.any((restitution <= 0) | (restitution >= 1)):
+        raise ValueError(f"restitution_noise={restitution_noise!r} drew restitutions {restitution} outside (0, 1)")
+    g = params.gravity
     to_impact = design.period - design.bottom_time  # the nominal impact (x = 0) follows the bottom
     v_impact = -g * design.period / 2
     x = -v_impact * to_impact - 0.5 * g * to_impact**2
     v = v_impact + g * to_impact
-    return x + START_PERTURBATION * rng.standard_normal(n_balls), np.full(n_balls, v)
+    return x + start_perturbation * rng.standard_normal(n_balls), np.full(n_balls, v), restitution
 
 
 def plan(
@@ -192,6 +204,7 @@ def plan(
     balls=None,
     restitution_noise=DEFAULT_RESTITUTION_NOISE,
     measurement_noise=0.0,
+    start_perturbation=START_PERTURBATION,
     chaos_start=3.0,
     give_up=300.0,
     retries=20,
@@ -212,6 +225,7 @@ def plan(
         balls: number of balls; must equal ``len(pattern)`` (default).
         restitution_noise: standard deviation of each ball's restitution around the atlas's e.
         measurement_noise: standard deviation [m and m/s] of the noise on the state the method sees.
+        start_perturbation: standard deviation [m] of each ball's start position around P11.
         chaos_start: the paddle leaves for chaos at the first stabilizing bottom at or after it [s].
         give_up: total chaos time [s] after which the planner stops trying.
         retries: how many failed switches are retried (trial and error).
@@ -227,7 +241,9 @@ def plan(
     if n_balls != len(pattern):
         raise ValueError(f"balls={balls!r} must equal the pattern's length {len(pattern)} (one orbit per ball)")
     method = check_decision_method(method)
-    for name, value in (("restitution_noise", restitution_noise), ("measurement_noise", measurement_noise)):
+    noises = (("restitution_noise", restitution_noise), ("measurement_noise", measurement_noise),
+              ("start_perturbation", start_perturbation))  # fmt: skip
+    for name, value in noises:
         if not (np.isfinite(value) and value >= 0):
             raise ValueError(f"{name}={value!r} must be a finite standard deviation >= 0")
     chaos_start = kernels.params.check_range("chaos_start", chaos_start, 0.0, low_open=False)
@@ -242,12 +258,10 @@ def plan(
     params, settings = atlas_model(atlas, slices[0].selection)
     switches = [SwitchPoint(params, settings, p) for p in phases]
 
-    rng = np.random.default_rng(seed)
-    restitution = params.restitution + restitution_noise * rng.standard_normal(n_balls)
-    if np.any((restitution <= 0) | (restitution >= 1)):
-        raise ValueError(f"restitution_noise={restitution_noise!r} drew restitutions {restitution} outside (0, 1)")
     design = StabilizingDesign(params)
-    x0, v0 = p11_start(design, n_balls, rng)
+    x0, v0, restitution = initial_balls(
+        design, n_balls, seed, restitution_noise=restitution_noise, start_perturbation=start_perturbation
+    )
     noise_rng = np.random.default_rng([seed, 1])
     run = _Run(params, settings, restitution, x0, v0, design)
 

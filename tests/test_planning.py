@@ -1,0 +1,206 @@
+"""Reliability study, planner and pattern study on a small real atlas built by the pipeline."""
+
+import collections
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import atlas
+import kernels
+from atlas.evaluation import reliability_study
+from atlas.patterns import all_patterns, pattern_study
+from atlas.planner import assignments, find_assignment, initial_balls, orbit_name, plan, replay
+from atlas.switching import SwitchPoint, accepts, switch_candidates
+from pipeline import build, parse_spec
+from workflows.cli import main
+
+SPEC = """
+title = "planning test atlas"
+[grid]
+x = { n = 96 }
+v = { n = 96 }
+[tiles]
+x = 48
+v = 48
+"""
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    path = tmp_path_factory.mktemp("planning") / "atlas.zarr"
+    build(parse_spec(SPEC), path, workers=1, progress=False)
+    return path
+
+
+@pytest.fixture(scope="module")
+def small_atlas(store):
+    return atlas.open(store)
+
+
+def test_all_patterns_are_the_125_multisets():
+    patterns = all_patterns()
+    assert len(patterns) == 125 and len(set(patterns)) == 125
+    assert collections.Counter(len(p) for p in patterns) == {1: 5, 2: 15, 3: 35, 4: 70}
+
+
+def test_switch_candidates_are_phase_instants():
+    times, index = switch_candidates(1.0, 0.2, [0.75, 0.25], 2.0)
+    assert np.all(np.diff(times) > 0) and times[0] > 1.0 and times[-1] <= 2.0
+    np.testing.assert_allclose(times[index == 0], 1.0 + 0.2 * np.arange(1, 6))  # bottom points after the start
+    np.testing.assert_allclose(times[index == 1], 1.1 + 0.2 * np.arange(5))
+
+
+def test_reliability_study_is_deterministic_and_fractions(small_atlas):
+    kwargs = dict(trials=20, seed=5, noise_levels=(0.0, 1e-2), give_up=60.0)
+    first = reliability_study(small_atlas, **kwargs)
+    second = reliability_study(small_atlas, **kwargs)
+    assert first.to_csv() == second.to_csv()  # (NaN switching times compare unequal as floats)
+    assert len(first.rows) == 5 * 5 * 2
+    for row in first.rows:
+        assert row.reliability == row.verified / row.trials
+        assert row.verified <= row.switched <= row.trials
+        assert row.gave_up == row.trials - row.switched
+    # The direct method simulates the state it switches on; without noise it is never wrong.
+    for orbit in first.orbits:
+        row = first.row(orbit, "direct", 0.0)
+        assert row.verified == row.switched
+    assert first.row("P11", "ra").reliability >= first.row("P11", "nna").reliability - 0.2
+    assert "| P13 |" in first.to_markdown() and first.to_csv().count("\n") == 51
+
+
+def test_reliability_study_bad_input(small_atlas):
+    with pytest.raises(ValueError, match="method='fast' is not a known method"):
+        reliability_study(small_atlas, trials=2, methods=["fast"])
+    with pytest.raises(ValueError, match="orbit='P14' is not a known orbit"):
+        reliability_study(small_atlas, trials=2, orbits=["P14"])
+    with pytest.raises(ValueError, match="noise level -0.1"):
+        reliability_study(small_atlas, trials=2, noise_levels=[-0.1])
+    with pytest.raises(ValueError, match="trials=0"):
+        reliability_study(small_atlas, trials=0)
+
+
+def test_identical_balls_without_noise_stay_together():
+    """Bit-identical balls under chaos never separate; with the default noise they do within 50 impacts."""
+    params = kernels.ModelParameters()
+    design = kernels.StabilizingDesign(params)
+    chaos, _ = kernels.chaos_paddle(params, 0.0)
+    x0, v0, e = initial_balls(design, 2, 3, restitution_noise=0.0, start_perturbation=0.0)
+    balls = kernels.BallStates(0.0, x0, v0, e)
+    x, v, _ = balls.sample(chaos, np.linspace(0.1, 500.0, 5000))
+    assert np.array_equal(x[0], x[1]) and np.array_equal(v[0], v[1])
+
+    separated = 0
+    for seed in range(10):
+        x0, v0, e = initial_balls(design, 2, seed, restitution_noise=0.005, start_perturbation=1e-6)
+        balls = kernels.BallStates(0.0, x0, v0, e)
+        times = np.linspace(0.05, 60.0, 12000)
+        x, v, _ = balls.sample(chaos, times)
+        apart = np.flatnonzero(np.abs(x[0] - x[1]) > 0.01)
+        single = kernels.BallStates(0.0, x0[:1], v0[:1], e[:1])
+        single.sample(chaos, times[: apart[0] + 1] if apart.size else times)
+        if apart.size and single.impacts[0] <= 50:
+            separated += 1
+    assert separated == 10
+
+
+def test_identical_balls_cannot_take_two_orbits(small_atlas):
+    result = plan(small_atlas, "P11,P12A", method="waa", seed=1, restitution_noise=0.0, start_perturbation=0.0, give_up=60.0)
+    assert not result.success and result.attempts == []
+
+
+@pytest.mark.parametrize(
+    "pattern, member, expect",
+    [
+        # Ball 0 only ever fits P12A, ball 1 only P11: the first candidate where both hold is 2.
+        (("P11", "P12A"), {"P11": [[1, 0, 0, 0], [0, 0, 1, 1]], "P12A": [[0, 1, 1, 0], [0, 0, 0, 0]]}, (2, ("P12A", "P11"))),
+        # Repeated orbit: both balls must be P11.
+        (("P11", "P11"), {"P11": [[1, 1, 0, 1], [0, 1, 1, 1]]}, (1, ("P11", "P11"))),
+        # Three balls, pattern with a repeat; candidate 0 has two balls in P13 but nobody in P11.
+        (("P11", "P13", "P13"), {"P11": [[0, 0, 1], [0, 1, 0], [0, 0, 0]], "P13": [[1, 1, 0], [1, 0, 1], [1, 0, 1]]}, (2, ("P11", "P13", "P13"))),
+        # No assignment at all.
+        (("P11", "P21"), {"P11": [[1, 1], [1, 1]], "P21": [[0, 0], [0, 0]]}, (None, None)),
+    ],
+)
+def test_assignment(pattern, member, expect):
+    member = {k: np.array(v, dtype=bool) for k, v in member.items()}
+    assert find_assignment(member, pattern) == expect
+
+
+def test_assignments_are_distinct_permutations():
+    assert len(assignments(("P11", "P11", "P12A", "P13"))) == 12
+    assert len(assignments(("P11", "P12A", "P12B", "P13"))) == 24
+
+
+@pytest.mark.parametrize("method", ["ra", "waa", "direct"])
+def test_successful_plan_really_yields_the_pattern(small_atlas, method):
+    pattern = ("P11", "P12A")
+    result = plan(small_atlas, pattern, method=method, seed=4, give_up=120.0)
+    assert result.success
+    switch = SwitchPoint(result.params, result.settings, result.attempts[-1].phase)
+    x = np.array([b.switch_position for b in result.balls])
+    v = np.array([b.switch_velocity for b in result.balls])
+    e = np.array([b.restitution for b in result.balls])
+    labels, _ = switch.outcome(x, v, restitution=e)
+    assert collections.Counter(orbit_name(c) for c in labels) == collections.Counter(pattern)
+    # The replay passes through the recorded switch states.
+    heights, _ = replay(result, np.array([result.switch_time]))
+    np.testing.assert_allclose(heights[:, 0], x, atol=1e-12)
+    assert result.time_to_pattern == pytest.approx(result.switch_time - result.chaos_start)
+
+
+def test_plan_is_reproducible(small_atlas):
+    a = plan(small_atlas, "P11,P12B,P13", method="waa", seed=11, give_up=120.0, measurement_noise=1e-3)
+    b = plan(small_atlas, "P11,P12B,P13", method="waa", seed=11, give_up=120.0, measurement_noise=1e-3)
+    assert a.to_dict() == b.to_dict()
+    json.dumps(a.to_dict())
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(pattern="P11,P14"), r"pattern entry 'P14' is not an orbit"),
+        (dict(pattern="P11,P11,P11,P11,P11"), r"has 5 balls; the cloverleaf paddle juggles at most 4"),
+        (dict(pattern="P11", balls=2), r"balls=2 must equal the pattern's length 1"),
+        (dict(pattern="P11", measurement_noise=-1e-3), r"measurement_noise=-0.001 must be"),
+        (dict(pattern="P11", restitution_noise=-0.1), r"restitution_noise=-0.1 must be"),
+        (dict(pattern="P11", phases=[0.5]), r"phases \[0.5\] are not in the atlas; it holds the switching phases \[0.75\]"),
+        (dict(pattern="P11", method="best"), r"method='best' is not a known method"),
+        (dict(pattern="P11", restitution=0.9), r"restitution=0.9 is not in the atlas"),
+    ],
+)
+def test_plan_bad_input(small_atlas, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        plan(small_atlas, **kwargs)
+
+
+def test_cli_plan_evaluate_patterns(store, tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "plan.json"
+    fig = tmp_path / "plan.png"
+    result = runner.invoke(main, ["plan", str(store), "--pattern", "P11,P12A", "--method", "waa", "--seed", "4",
+                                  "--json", str(out), "--out", str(fig)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert data["pattern"] == ["P11", "P12A"] and data["success"] is True
+    assert {"x_m", "v_m_per_s"} == set(data["balls"][0]["switch_state"])
+    assert fig.stat().st_size > 10_000
+    result = runner.invoke(main, ["plan", str(store), "--pattern", "P11,P99"])
+    assert result.exit_code != 0 and "P99" in result.output
+
+    result = runner.invoke(main, ["evaluate", str(store), "--trials", "5", "--noise", "0", "--give-up", "30",
+                                  "--out", str(tmp_path / "ev")])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "ev" / "table.csv").read_text().count("\n") == 26
+    assert (tmp_path / "ev" / "reliability_noise_0.png").exists()
+
+
+def test_pattern_study_small(small_atlas):
+    study = pattern_study(small_atlas, seeds=2, method="waa", give_up=30.0, patterns=[("P11",), ("P11", "P12A"), ("P21", "P21", "P21", "P21")])
+    assert [r.pattern for r in study.rows] == [("P11",), ("P11", "P12A"), ("P21", "P21", "P21", "P21")]
+    for row in study.rows:
+        assert row.success_rate == row.successes / row.seeds
+        assert math.isnan(row.median_time) == (row.successes == 0)
+    assert study.rows[0].success_rate == 1.0
