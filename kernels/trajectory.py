@@ -255,7 +255,7 @@ def _piece_max(row):
     """Highest position reached on one piece."""
     _, duration, x0, v0, a = row
     best = max(x0, x0 + v0 * duration + 0.5 * a * duration * duration)
-    if a < 0 and 0 < -v0 / a < duration:
+    if a < 0 and 0 < v0 < -a * duration:  # the vertex t = -v0 / a lies inside the piece
         best = max(best, x0 - 0.5 * v0 * v0 / a)
     return best
 
