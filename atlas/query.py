@@ -110,11 +110,17 @@ def _check_method(method):
     return method_id
 
 
+#: Default CA thickness d as a fraction of a cell's diagonal.  Chosen with the reliability study on
+#: the reference atlas (200 trials, atlas.evaluation): d = 0.5 diag made CA less reliable than NNA
+#: for every orbit; 0.25 diag puts it between NNA and WAA, as in thesis Table 3.1.
+CA_THICKNESS_FRACTION = 0.25
+
+
 def _check_options(cell_diagonal, alpha, d, radius):
-    """Validated (alpha, thickness, radius); d=None becomes half a cell's diagonal."""
+    """Validated (alpha, thickness, radius); d=None becomes CA_THICKNESS_FRACTION of a cell's diagonal."""
     alpha = check_range("alpha", alpha, 0.0, 1.0, low_open=False, high_open=False)
     if d is None:
-        thickness = 0.5 * cell_diagonal
+        thickness = CA_THICKNESS_FRACTION * cell_diagonal
     else:
         thickness = check_range("d", d, 0.0, hint="; d is CA's thickness in the units of (x [m], v [m/s])")
     radius = check_int("radius", radius, 0, MAX_RADIUS)
@@ -247,7 +253,7 @@ class AtlasSlice:
             orbit: "P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21", or "P13" (union).
             method: "nna", "waa", "ca", "ra" or "margin" (case-insensitive).
             alpha: WAA threshold in [0, 1]; a state is a member when A(u) > alpha.
-            d: CA thickness (> 0) in the units of (x [m], v [m/s]); None: half a cell's diagonal.
+            d: CA thickness (> 0) in the units of (x [m], v [m/s]); None: a quarter of a cell's diagonal.
             radius: margin radius in cells, integer in [0, 126]; radius 1 equals RA's membership.
 
         ``member`` is never True where ``unknown`` is (off the grid, NaN, a cell touching OUTSIDE).
