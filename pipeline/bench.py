@@ -9,13 +9,15 @@ Measures, on this machine, with the reference spec (workflows/specs/reference.to
 - the ``basin-atlas build`` command as a subprocess (adds interpreter start and imports);
 - a 2048 x 2048 build (64 tiles of 256 x 256).
 
-Medians of ``--runs`` repetitions (the 2048 x 2048 build: ``--large-runs``); a fresh store each
-time. Prints a Markdown table.
+Every measurement runs once per round, rounds interleaved, so that the load of a shared machine
+hits all of them alike; medians of ``--runs`` rounds (2048 x 2048: ``--large-runs``), a fresh
+store each time. Prints a Markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import logging
 import os
 import platform
@@ -30,88 +32,98 @@ from pathlib import Path
 from kernels import simulate_tile
 from pipeline.driver import build, compute_tile_eagerly
 from pipeline.plan import TilePlan
-from pipeline.spec import AtlasSpec, load_spec
+from pipeline.spec import AtlasSpec, load_spec, parse_spec
 
 REFERENCE_SPEC = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
 
 
-def _median_seconds(function, runs: int) -> tuple[float, list[float]]:
-    times = []
-    for _ in range(runs):
-        started = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - started)
-    return statistics.median(times), times
+def _seconds(function) -> float:
+    started = time.perf_counter()
+    function()
+    return time.perf_counter() - started
 
 
 def _with_grid(spec: AtlasSpec, n: int) -> AtlasSpec:
+    """The same spec on an n x n grid (same ranges and tiles)."""
     text = spec.to_toml()
-    text = text.replace(f"n = {spec.grid_x.n} }}", f"n = {n} }}").replace(f"n = {spec.grid_v.n} }}", f"n = {n} }}")
-    from pipeline.spec import parse_spec
-
+    for axis in (spec.grid_x, spec.grid_v):
+        text = text.replace(f"n = {axis.n} }}", f"n = {n} }}")
     return parse_spec(text)
+
+
+def _interleaved(measurements: dict, runs: int) -> dict[str, list[float]]:
+    """Run every measurement once per round, ``runs`` rounds: drift of a shared machine hits all alike."""
+    times: dict[str, list[float]] = {name: [] for name in measurements}
+    for _ in range(runs):
+        for name, function in measurements.items():
+            times[name].append(_seconds(function))
+    return times
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2, help="threads of the local cluster and of the thread pool")
-    parser.add_argument("--runs", type=int, default=5, help="repetitions of the 512 x 512 measurements")
-    parser.add_argument("--large-runs", type=int, default=1, help="repetitions of the 2048 x 2048 build (0 skips it)")
+    parser.add_argument("--runs", type=int, default=5, help="rounds of the 512 x 512 measurements")
+    parser.add_argument("--large-runs", type=int, default=1, help="rounds of the 2048 x 2048 measurements (0 skips them)")
     arguments = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
+    workers = arguments.workers
 
     spec = load_spec(REFERENCE_SPEC)
-    plan = TilePlan.from_spec(spec)
-    x, v = spec.x(), spec.v()
-    simulate_tile(x[:8], v[:8], spec.parameters, spec.phases[0], spec.settings)  # load the numba cache
+    simulate_tile(spec.x()[:8], spec.v()[:8], spec.parameters, spec.phases[0], spec.settings)  # load the numba cache
+    scratch = tempfile.TemporaryDirectory(prefix="basin-atlas-bench-")
+    counter = itertools.count()
 
-    bare, _ = _median_seconds(lambda: simulate_tile(x, v, spec.parameters, spec.phases[0], spec.settings), arguments.runs)
+    def single_call(atlas_spec):
+        return lambda: simulate_tile(atlas_spec.x(), atlas_spec.v(), atlas_spec.parameters, atlas_spec.phases[0],
+                                     atlas_spec.settings)
 
-    def pooled():
-        with ThreadPoolExecutor(arguments.workers) as pool:
-            list(pool.map(lambda tile: compute_tile_eagerly(spec, tile), plan.tiles))
+    def pooled(atlas_spec):
+        tiles = TilePlan.from_spec(atlas_spec).tiles
 
-    bare_pooled, _ = _median_seconds(pooled, arguments.runs)
+        def run():
+            with ThreadPoolExecutor(workers) as pool:
+                list(pool.map(lambda tile: compute_tile_eagerly(atlas_spec, tile), tiles))
+        return run
 
-    with tempfile.TemporaryDirectory(prefix="basin-atlas-bench-") as scratch:
-        counter = iter(range(10**6))
+    def in_process(atlas_spec):
+        return lambda: build(atlas_spec, Path(scratch.name) / f"atlas-{next(counter)}.zarr", workers=workers,
+                             progress=False)
 
-        def in_process(atlas_spec=spec):
-            build(atlas_spec, Path(scratch) / f"atlas-{next(counter)}.zarr", workers=arguments.workers, progress=False)
+    def command_line():
+        store = Path(scratch.name) / f"cli-{next(counter)}.zarr"
+        subprocess.run([sys.executable, "-c", "from workflows.cli import main; main()", "--log-level", "warning",
+                        "build", str(REFERENCE_SPEC), "--store", str(store), "--workers", str(workers),
+                        "--no-progress"], check=True, stdout=subprocess.DEVNULL)
 
-        pipeline_time, pipeline_times = _median_seconds(in_process, arguments.runs)
-
-        def command_line():
-            store = Path(scratch) / f"cli-{next(counter)}.zarr"
-            subprocess.run([sys.executable, "-c", "from workflows.cli import main; main()", "--log-level", "warning",
-                            "build", str(REFERENCE_SPEC), "--store", str(store), "--workers", str(arguments.workers),
-                            "--no-progress"], check=True, stdout=subprocess.DEVNULL)
-
-        cli_time, _ = _median_seconds(command_line, max(1, arguments.runs // 2))
-        large_time = None
-        if arguments.large_runs:
-            large = _with_grid(spec, 2048)
-            large_time, _ = _median_seconds(lambda: in_process(large), arguments.large_runs)
+    with scratch:
+        small = _interleaved({"bare": single_call(spec), "pooled": pooled(spec), "build": in_process(spec),
+                              "cli": command_line}, arguments.runs)
+        large_spec = _with_grid(spec, 2048)
+        large = _interleaved({"bare": single_call(large_spec), "pooled": pooled(large_spec),
+                              "build": in_process(large_spec)}, arguments.large_runs)
 
     cores = len(os.sched_getaffinity(0))
-    print(f"Machine: {platform.machine()} {platform.processor() or ''}, {cores} cores, Python {platform.python_version()}; "
-          f"reference spec, {len(plan.tiles)} tiles of {spec.tile_x} x {spec.tile_v}; medians of {arguments.runs} runs "
-          f"(CLI: {max(1, arguments.runs // 2)}, 2048 x 2048: {arguments.large_runs}).\n")
-    print("| measurement | wall time [s] | vs bare kernel, 1 thread | vs bare kernel, same tiles on "
-          f"{arguments.workers} threads |")
-    print("|---|---|---|---|")
-
-    def row(name, seconds):
-        print(f"| {name} | {seconds:.3f} | {seconds / bare:.2f}x | {seconds / bare_pooled - 1:+.1%} |")
-
-    row("bare kernel, 512 x 512, one `simulate_tile` call", bare)
-    row(f"bare kernel, 512 x 512, {len(plan.tiles)} tiles on {arguments.workers} threads", bare_pooled)
-    row(f"`build()` 512 x 512, LocalCluster {arguments.workers} threads, end to end", pipeline_time)
-    row(f"`basin-atlas build` 512 x 512 subprocess, {arguments.workers} workers", cli_time)
-    if large_time is not None:
-        print(f"| `build()` 2048 x 2048 (64 tiles), {arguments.workers} workers | {large_time:.3f} | "
-              f"{large_time / (16 * bare):.2f}x of 16 x bare | {large_time / (16 * bare_pooled) - 1:+.1%} of 16 x pooled |")
-    print(f"\nIndividual `build()` 512 x 512 runs [s]: {', '.join(f'{t:.3f}' for t in pipeline_times)}")
+    print(f"Machine: {platform.machine()}, {cores} cores (os.sched_getaffinity), Python {platform.python_version()}. "
+          f"Reference spec (tiles {spec.tile_x} x {spec.tile_v}), {workers} workers; medians of {arguments.runs} "
+          f"interleaved rounds (2048 x 2048: {arguments.large_runs}).\n")
+    print(f"| grid | measurement | median wall [s] | runs [s] | vs bare kernel, 1 thread | "
+          f"vs bare kernel, same tiles on {workers} threads |")
+    print("|---|---|---|---|---|---|")
+    names = {
+        "bare": "bare kernel, one `simulate_tile` call (1 thread)",
+        "pooled": f"bare kernel, the build's tiles on a {workers}-thread pool",
+        "build": f"`pipeline.build()` end to end, LocalCluster of {workers} threads",
+        "cli": "`basin-atlas build` subprocess (adds interpreter start and imports)",
+    }
+    for grid, times in (("512 x 512", small), ("2048 x 2048", large)):
+        if not times["bare"]:
+            continue
+        bare, pool = statistics.median(times["bare"]), statistics.median(times["pooled"])
+        for name, values in times.items():
+            median = statistics.median(values)
+            print(f"| {grid} | {names[name]} | {median:.3f} | {', '.join(f'{t:.2f}' for t in values)} | "
+                  f"{median / bare - 1:+.0%} | {median / pool - 1:+.0%} |")
 
 
 if __name__ == "__main__":
