@@ -9,6 +9,8 @@ Two layouts over one 2-D ``label`` slice (dims ``x``, ``v``):
 
 from __future__ import annotations
 
+import textwrap
+
 import matplotlib
 
 matplotlib.use("Agg")  # figures are written to files; never needs a display
@@ -67,7 +69,7 @@ def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None =
         figure = _orbit_panels(labels, extent)
     else:
         raise ValueError(f"layout={layout!r} is not valid; choose 'map' or 'panels'")
-    figure.suptitle(title or _describe(basin))
+    figure.suptitle(title or _describe(basin), fontsize="medium")
     return figure
 
 
@@ -108,4 +110,4 @@ def _orbit_panels(labels: np.ndarray, extent) -> plt.Figure:
 def _describe(basin: xr.DataArray) -> str:
     scalars = [f"{name} = {float(coord):g}" for name, coord in basin.coords.items()
                if coord.ndim == 0 and np.issubdtype(coord.dtype, np.number)]
-    return "Basins of attraction" + (f" ({', '.join(scalars)})" if scalars else "")
+    return "\n".join(["Basins of attraction", *textwrap.wrap(", ".join(scalars), 90)])
