@@ -116,6 +116,10 @@ class ModelParameters:
         """A copy with some fields changed (and validated again)."""
         return ModelParameters(**{**self.as_dict(), **changes})
 
+    def __reduce__(self):
+        # Immutable with __slots__: pickle (dask, multiprocessing) through the validating constructor.
+        return _rebuild, (ModelParameters, self.as_dict())
+
     def as_dict(self):
         return {name: getattr(self, name) for name in self.__slots__}
 
@@ -155,6 +159,9 @@ class SimulationSettings:
     def replace(self, **changes):
         return SimulationSettings(**{**self.as_dict(), **changes})
 
+    def __reduce__(self):
+        return _rebuild, (SimulationSettings, self.as_dict())
+
     def as_dict(self):
         return {name: getattr(self, name) for name in self.__slots__}
 
@@ -166,3 +173,8 @@ class SimulationSettings:
 
     def __repr__(self):
         return "SimulationSettings(" + ", ".join(f"{k}={v!r}" for k, v in self.as_dict().items()) + ")"
+
+
+def _rebuild(cls, fields):
+    """Unpickle an immutable parameter bundle."""
+    return cls(**fields)

@@ -170,3 +170,13 @@ def test_bad_phase_is_refused(phase):
         kernels.switched_paddle(phase=phase)
     with pytest.raises(ValueError, match="phase="):
         kernels.simulate_tile([0.1], [0.0], phase=phase)
+
+
+def test_parameter_bundles_pickle():
+    """Dask and multiprocessing ship parameters to workers by pickling."""
+    import pickle
+
+    params = ModelParameters(restitution=0.7, stroke=0.02)
+    settings = kernels.SimulationSettings(max_impacts=50)
+    assert pickle.loads(pickle.dumps(params)) == params
+    assert pickle.loads(pickle.dumps(settings)) == settings
