@@ -111,6 +111,13 @@ def tile_inputs(spec: AtlasSpec, tile: Tile) -> tuple[np.ndarray, np.ndarray, di
     )
 
 
+def _estimated_cost(spec: AtlasSpec, tile: Tile) -> int:
+    """Relative cost of a tile: its grid points inside R (the others are OUTSIDE and free)."""
+    x, v, parameters, _, settings = tile_inputs(spec, tile)
+    headroom = 2.0 * parameters["gravity"] * np.clip(settings["height_limit"] - x, 0.0, None)
+    return int(np.count_nonzero(np.abs(v)[None, :] < np.sqrt(headroom)[:, None]))
+
+
 def compute_tile_eagerly(spec: AtlasSpec, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
     """One tile's ``label`` (int8) and ``steps`` (int16) in memory: the eager twin of a tile task."""
     return _simulate(*tile_inputs(spec, tile))
@@ -279,7 +286,9 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
     # A tile finalize finds missing or altered is invalidated and computed once more.
     for attempt in range(2):
         done = ledger.tiles()
-        pending = [tile for tile in plan.tiles if tile.tile_id not in done]
+        # Longest first (LPT): with uneven tiles this keeps every worker busy until the end.
+        pending = sorted((tile for tile in plan.tiles if tile.tile_id not in done),
+                         key=lambda tile: -_estimated_cost(spec, tile))
         with tqdm(total=len(plan.tiles), initial=len(plan.tiles) - len(pending), unit="tile",
                   desc="tiles", disable=not progress, dynamic_ncols=True) as bar:
             def record(result: dict[str, Any]) -> None:
