@@ -70,3 +70,8 @@ __all__ += [
     "predict_batch",
     "predict_one",
 ]
+
+# The chaos stroke's impact map: exact Jacobian, Lyapunov exponents, bottom-point states, Proposition 1.
+from .chaos import BottomPointStates, LyapunovEstimate, bottom_point_states, height_bound, impact_step, lyapunov_exponents
+
+__all__ += ["BottomPointStates", "LyapunovEstimate", "bottom_point_states", "height_bound", "impact_step", "lyapunov_exponents"]

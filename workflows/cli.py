@@ -15,7 +15,7 @@ import click
 __all__ = ["COMMAND_MODULES", "main"]
 
 #: Modules under ``workflows`` that each define a click ``command``, in help order.
-COMMAND_MODULES = ("build", "info", "verify", "plot", "evaluate", "plan", "patterns")
+COMMAND_MODULES = ("build", "info", "verify", "plot", "evaluate", "plan", "patterns", "attractor")
 
 #: Our loggers; distributed's own INFO chatter stays quiet (it reaches only Python's last-resort handler).
 _PROJECT_LOGGERS = ("pipeline", "atlas", "workflows", "kernels")
