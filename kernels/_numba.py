@@ -4,13 +4,15 @@ Kernels run under dask *threads*, so they release the GIL (``nogil=True``) and a
 cached on disk (``cache=True``; point ``NUMBA_CACHE_DIR`` at node-local disk on a
 cluster).  ``parallel=True`` is never used: numba's workqueue threading layer aborts
 when it is entered from several threads at once, and dask already supplies the
-parallelism.
+parallelism.  ``fastmath`` stays off: strict IEEE arithmetic (no reassociation, no reciprocal
+rewrites, no FMA contraction) makes a tile bit-identical on every machine and numba version that
+compiles the same code, which a published atlas built across cluster nodes relies on.
 """
 
 import numba
 
 #: Options shared by every compiled kernel.
-JIT_OPTIONS = dict(nopython=True, nogil=True, cache=True, fastmath={"arcp"}, error_model="numpy")
+JIT_OPTIONS = dict(nopython=True, nogil=True, cache=True, fastmath=False, error_model="numpy")
 
 
 def jit(*args, **overrides):

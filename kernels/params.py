@@ -162,6 +162,10 @@ class SimulationSettings:
     def __reduce__(self):
         return _rebuild, (SimulationSettings, self.as_dict())
 
+    def kernel_args(self):
+        """``(max_impacts, rest_interval, height_limit, orbit_tolerance)`` for the numba kernels."""
+        return self.max_impacts, self.rest_interval, self.height_limit, self.orbit_tolerance
+
     def as_dict(self):
         return {name: getattr(self, name) for name in self.__slots__}
 

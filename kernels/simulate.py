@@ -176,29 +176,18 @@ def orbit_label(lag, k, impact_time, join_time, period):
 
 
 @jit
-def classify_ball(
-    table,
-    n_prefix,
-    period_paddle,
-    max_position,
-    gravity,
-    restitution,
-    join_time,
-    stabilizing_period,
-    t0,
-    x0,
-    v0,
-    max_impacts,
-    rest_interval,
-    height_limit,
-    tolerance,
-):
+def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_period, t0, x0, v0):
     """Label code and deciding impact index of one ball in flight from (t0, x0, v0) (MODEL.md sections 3-4).
+
+    ``paddle`` is ``Trajectory.kernel_args()``; ``rules`` is ``SimulationSettings.kernel_args()``
+    (max_impacts, rest_interval [s], height_limit [m], orbit tolerance).
 
     Order of tests after impact n: REST (interval to impact n-1 below ``rest_interval``), then the
     periodic test for lag 1 then lag 2, then TOO_HIGH for the flight that impact n starts.  A ball
     still unclassified after ``max_impacts`` impacts is UNRESOLVED with ``steps = max_impacts``.
     """
+    table, n_prefix, period_paddle, max_position = paddle
+    max_impacts, rest_interval, height_limit, tolerance = rules
     apex = x0 + 0.5 * v0 * v0 / gravity if v0 > 0.0 else x0
     if apex > height_limit:
         return L.TOO_HIGH, 0
@@ -253,94 +242,32 @@ def in_region(x, v, floor_position, height_limit, gravity):
 
 
 @jit
-def tile_kernel(
-    xs,
-    vs,
-    table,
-    n_prefix,
-    period_paddle,
-    max_position,
-    gravity,
-    restitution,
-    join_time,
-    stabilizing_period,
-    switch_position,
-    max_impacts,
-    rest_interval,
-    height_limit,
-    tolerance,
-    label_out,
-    steps_out,
-):
-    """Fill ``label_out[i, j]`` (int8) and ``steps_out[i, j]`` (int16) for the states (xs[i], vs[j]) at t = 0."""
+def tile_kernel(xs, vs, paddle, rules, gravity, restitution, join_time, stabilizing_period, switch_position,
+                label_out, steps_out):  # fmt: skip
+    """Fill ``label_out[i, j]`` (int8) and ``steps_out[i, j]`` (int16) for the states (xs[i], vs[j]) at t = 0.
+
+    States outside R (``switch_position`` is the paddle's position x_c at the switch) are OUTSIDE.
+    """
+    height_limit = rules[2]
     for i in range(xs.shape[0]):
         for j in range(vs.shape[0]):
             if not in_region(xs[i], vs[j], switch_position, height_limit, gravity):
                 label_out[i, j] = L.OUTSIDE
                 steps_out[i, j] = 0
                 continue
-            code, steps = classify_ball(
-                table,
-                n_prefix,
-                period_paddle,
-                max_position,
-                gravity,
-                restitution,
-                join_time,
-                stabilizing_period,
-                0.0,
-                xs[i],
-                vs[j],
-                max_impacts,
-                rest_interval,
-                height_limit,
-                tolerance,
+            label_out[i, j], steps_out[i, j] = classify_ball(
+                paddle, rules, gravity, restitution, join_time, stabilizing_period, 0.0, xs[i], vs[j]
             )
-            label_out[i, j] = code
-            steps_out[i, j] = steps
 
 
 @jit
-def classify_states_kernel(
-    t0s,
-    xs,
-    vs,
-    restitutions,
-    table,
-    n_prefix,
-    period_paddle,
-    max_position,
-    gravity,
-    join_time,
-    stabilizing_period,
-    max_impacts,
-    rest_interval,
-    height_limit,
-    tolerance,
-    label_out,
-    steps_out,
-):
+def classify_states_kernel(t0s, xs, vs, restitutions, paddle, rules, gravity, join_time, stabilizing_period,
+                           label_out, steps_out):  # fmt: skip
     """Classify balls in flight from (t0s[b], xs[b], vs[b]) with their own restitutions (no R test)."""
     for b in range(xs.shape[0]):
-        code, steps = classify_ball(
-            table,
-            n_prefix,
-            period_paddle,
-            max_position,
-            gravity,
-            restitutions[b],
-            join_time,
-            stabilizing_period,
-            t0s[b],
-            xs[b],
-            vs[b],
-            max_impacts,
-            rest_interval,
-            height_limit,
-            tolerance,
+        label_out[b], steps_out[b] = classify_ball(
+            paddle, rules, gravity, restitutions[b], join_time, stabilizing_period, t0s[b], xs[b], vs[b]
         )
-        label_out[b] = code
-        steps_out[b] = steps
 
 
 @jit

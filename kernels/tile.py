@@ -65,26 +65,10 @@ def simulate_tile(x, v, params=None, phase=0.75, settings=None):
     v = check_coordinates("v", v)
     label = np.empty((x.size, v.size), dtype=np.int8)
     steps = np.empty((x.size, v.size), dtype=np.int16)
-    table, n_prefix, period, max_position = paddle.trajectory.kernel_args()
     tile_kernel(
-        x,
-        v,
-        table,
-        n_prefix,
-        period,
-        max_position,
-        params.gravity,
-        params.restitution,
-        paddle.join_time,
-        paddle.design.period,
-        paddle.switch_position,
-        settings.max_impacts,
-        settings.rest_interval,
-        settings.height_limit,
-        settings.orbit_tolerance,
-        label,
-        steps,
-    )
+        x, v, paddle.trajectory.kernel_args(), settings.kernel_args(), params.gravity, params.restitution,
+        paddle.join_time, paddle.design.period, paddle.switch_position, label, steps,
+    )  # fmt: skip
     return label, steps
 
 
@@ -114,26 +98,12 @@ def classify_states(
         raise ValueError(f"restitution values must lie in (0, 1); got {e[(e <= 0) | (e >= 1)][0]!r}")
     label = np.empty(x.size, dtype=np.int8)
     steps = np.empty(x.size, dtype=np.int16)
-    table, n_prefix, period, max_position = trajectory.kernel_args()
+    join_time = check_range("join_time", join_time, None, None)
+    stabilizing_period = check_range("stabilizing_period", stabilizing_period, 0.0)
     classify_states_kernel(
-        t0,
-        x,
-        v,
-        e,
-        table,
-        n_prefix,
-        period,
-        max_position,
-        params.gravity,
-        check_range("join_time", join_time, None, None),
-        check_range("stabilizing_period", stabilizing_period, 0.0),
-        settings.max_impacts,
-        settings.rest_interval,
-        settings.height_limit,
-        settings.orbit_tolerance,
-        label,
-        steps,
-    )
+        t0, x, v, e, trajectory.kernel_args(), settings.kernel_args(), params.gravity, join_time, stabilizing_period,
+        label, steps,
+    )  # fmt: skip
     return label.reshape(shape), steps.reshape(shape)
 
 
