@@ -49,7 +49,36 @@ def check_int(name, value, low, high=None):
     return number
 
 
-class ModelParameters:
+class _Bundle:
+    """An immutable, validated, hashable bundle of named numbers (the subclasses' ``__slots__``)."""
+
+    __slots__ = ()
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"{type(self).__name__} is immutable; use .replace(...)")
+
+    def replace(self, **changes):
+        """A copy with some fields changed (and validated again)."""
+        return type(self)(**{**self.as_dict(), **changes})
+
+    def as_dict(self):
+        return {name: getattr(self, name) for name in self.__slots__}
+
+    def __reduce__(self):
+        # Immutable with __slots__: pickle (dask, multiprocessing) through the validating constructor.
+        return _rebuild, (type(self), self.as_dict())
+
+    def __eq__(self, other):
+        return type(other) is type(self) and self.as_dict() == other.as_dict()
+
+    def __hash__(self):
+        return hash(tuple(self.as_dict().values()))
+
+    def __repr__(self):
+        return f"{type(self).__name__}(" + ", ".join(f"{k}={v!r}" for k, v in self.as_dict().items()) + ")"
+
+
+class ModelParameters(_Bundle):
     """Physical parameters of ball, stabilizing design, chaos stroke and transfer, in SI units.
 
     Attributes:
@@ -109,31 +138,9 @@ class ModelParameters:
         set_(self, "chaos_acceleration", check_range("chaos_acceleration", chaos_acceleration, 0.0))
         set_(self, "transition_acceleration", check_range("transition_acceleration", transition_acceleration, 0.0))
 
-    def __setattr__(self, name, value):
-        raise AttributeError("ModelParameters is immutable; use .replace(...)")
-
-    def replace(self, **changes):
-        """A copy with some fields changed (and validated again)."""
-        return ModelParameters(**{**self.as_dict(), **changes})
-
-    def __reduce__(self):
-        # Immutable with __slots__: pickle (dask, multiprocessing) through the validating constructor.
-        return _rebuild, (ModelParameters, self.as_dict())
-
-    def as_dict(self):
-        return {name: getattr(self, name) for name in self.__slots__}
-
-    def __eq__(self, other):
-        return isinstance(other, ModelParameters) and self.as_dict() == other.as_dict()
-
-    def __hash__(self):
-        return hash(tuple(self.as_dict().values()))
-
-    def __repr__(self):
-        return "ModelParameters(" + ", ".join(f"{k}={v!r}" for k, v in self.as_dict().items()) + ")"
 
 
-class SimulationSettings:
+class SimulationSettings(_Bundle):
     """Settings of one ball simulation (MODEL.md section 3).
 
     Attributes:
@@ -153,30 +160,10 @@ class SimulationSettings:
         set_(self, "height_limit", check_range("height_limit", height_limit, 0.0))
         set_(self, "orbit_tolerance", check_range("orbit_tolerance", orbit_tolerance, 0.0, 1.0))
 
-    def __setattr__(self, name, value):
-        raise AttributeError("SimulationSettings is immutable; use .replace(...)")
-
-    def replace(self, **changes):
-        return SimulationSettings(**{**self.as_dict(), **changes})
-
-    def __reduce__(self):
-        return _rebuild, (SimulationSettings, self.as_dict())
-
     def kernel_args(self):
         """``(max_impacts, rest_interval, height_limit, orbit_tolerance)`` for the numba kernels."""
         return self.max_impacts, self.rest_interval, self.height_limit, self.orbit_tolerance
 
-    def as_dict(self):
-        return {name: getattr(self, name) for name in self.__slots__}
-
-    def __eq__(self, other):
-        return isinstance(other, SimulationSettings) and self.as_dict() == other.as_dict()
-
-    def __hash__(self):
-        return hash(tuple(self.as_dict().values()))
-
-    def __repr__(self):
-        return "SimulationSettings(" + ", ".join(f"{k}={v!r}" for k, v in self.as_dict().items()) + ")"
 
 
 def _rebuild(cls, fields):
