@@ -298,7 +298,9 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
             arguments = ((str(store), tile, *tile_inputs(spec, tile)) for tile in pending)
             _run_window(client, _tile_task, arguments, window=window, retries=retries, on_result=record)
         computed += len(pending)
-        bad = _check_tiles(client, plan, store, ledger.tiles(), window, retries)
+        # The re-hash and the derived margin both only read the finished tiles, so they run side by
+        # side; a margin computed over a tile found bad is computed again on the next pass.
+        bad, margin_hashes = _check_tiles_and_margin(client, spec, plan, store, ledger.tiles(), window, retries)
         if not bad:
             break
         for tile_id, reason in bad.items():
@@ -308,7 +310,6 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
         raise IncompleteAtlasError(f"tiles still missing or altered after recomputing them: {sorted(bad)}")
 
     tile_hashes = {tile_id: record["hash"] for tile_id, record in sorted(ledger.tiles().items())}
-    margin_hashes = _compute_margin(client, spec, plan, store, window, retries)
     atlas_store.write_json_atomically(store / atlas_store.TILE_HASHES_NAME, {
         "spec_hash": spec.spec_hash, "algorithm": "pipeline.store.digest: sha256 over dtype, shape and little-endian bytes of label then steps",
         "tiles": tile_hashes, "margin": margin_hashes,
@@ -318,54 +319,69 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
     return computed, margin_hashes is not None
 
 
-def _check_tiles(client, plan, store, ledgered, window, retries) -> dict[str, str]:
-    """Tile id -> "missing" or "altered", for tiles absent from the store or not matching the ledger."""
+def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries):
+    """Re-hash the stored tiles against the ledger and compute the derived ``margin``, in one window of tasks.
+
+    Returns:
+        ``(bad, margin_hashes)``: tile id -> "missing" / "missing from the ledger" / "altered" for
+        the tiles that fail, and the margin digests (``None`` without ``kernels.basin_margin``).
+    """
     missing = {tile.tile_id for tile in atlas_store.missing_tiles(store, plan.tiles)}
     bad = {tile_id: "missing" for tile_id in missing}
     present = [tile for tile in plan.tiles if tile.tile_id not in missing]
     hashes: dict[str, str] = {}
     batch = max(1, min(64, len(present) // window))
-    batches = ((str(store), present[start:start + batch]) for start in range(0, len(present), batch))
-    _run_window(client, _rehash_task, batches, window=window, retries=retries, on_result=hashes.update)
+    calls = [(_rehash_task, (str(store), present[start:start + batch]), hashes.update)
+             for start in range(0, len(present), batch)]
+    margin_hashes: dict[str, str] | None = None
+    if _margin_kernel() is None:
+        logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
+    else:
+        atlas_store.add_margin_array(store, plan)
+        margin_hashes = {}
+        shape = (spec.grid_x.n, spec.grid_v.n)
+        # Margin tasks first: one per slice, they are the longest.
+        calls = [(_margin_task, (str(store), grid_slice, shape), margin_hashes.update)
+                 for grid_slice in plan.slices()] + calls
+    _run_tasks(client, calls, window=window, retries=retries)
     for tile in present:
         if tile.tile_id not in ledgered:
             bad[tile.tile_id] = "missing from the ledger"
         elif hashes[tile.tile_id] != ledgered[tile.tile_id]["hash"]:
             bad[tile.tile_id] = "altered"
-    return bad
-
-
-def _compute_margin(client, spec, plan, store, window, retries) -> dict[str, str] | None:
-    if _margin_kernel() is None:
-        logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
-        return None
-    atlas_store.add_margin_array(store, plan)
-    hashes: dict[str, str] = {}
-    shape = (spec.grid_x.n, spec.grid_v.n)
-    arguments = ((str(store), grid_slice, shape) for grid_slice in plan.slices())
-    _run_window(client, _margin_task, arguments, window=window, retries=retries, on_result=hashes.update)
-    return dict(sorted(hashes.items()))
+    return bad, (dict(sorted(margin_hashes.items())) if margin_hashes is not None else None)
 
 
 def _run_window(client: Client, function: Callable, arguments: Iterable[tuple], *, window: int, retries: int,
                 on_result: Callable[[Any], None]) -> None:
-    """Run ``function(*args)`` for every args tuple, at most ``window`` futures in flight, results in completion order.
+    """Run ``function(*args)`` for every args tuple, at most ``window`` futures in flight (see :func:`_run_tasks`)."""
+    _run_tasks(client, ((function, args, on_result) for args in arguments), window=window, retries=retries)
 
-    Never one giant graph: the next future is submitted as each one finishes. A task that still
-    fails after ``retries`` retries cancels the rest and re-raises its error.
+
+def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[Any], None]]], *, window: int,
+               retries: int) -> None:
+    """Run ``function(*args)`` for every ``(function, args, on_result)``, at most ``window`` futures in flight.
+
+    Results reach their ``on_result`` in completion order. Never one giant graph: the next future
+    is submitted as each one finishes. A task that still fails after ``retries`` retries cancels
+    the rest and re-raises its error.
     """
-    arguments = iter(arguments)
+    calls = iter(calls)
+    callbacks = {}
 
-    def submit(args: tuple):
-        return client.submit(function, *args, pure=False, retries=retries)
+    def submit(call: tuple):
+        function, args, on_result = call
+        future = client.submit(function, *args, pure=False, retries=retries)
+        callbacks[future.key] = on_result
+        return future
 
-    in_flight = as_completed([submit(args) for args in itertools.islice(arguments, window)])
+    in_flight = as_completed([submit(call) for call in itertools.islice(calls, window)])
     try:
         for future in in_flight:
-            on_result(future.result())
-            next_args = next(arguments, None)
-            if next_args is not None:
-                in_flight.add(submit(next_args))
+            callbacks.pop(future.key)(future.result())
+            next_call = next(calls, None)
+            if next_call is not None:
+                in_flight.add(submit(next_call))
     except BaseException:
         for future in list(in_flight.futures):
             future.cancel()
