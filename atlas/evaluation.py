@@ -23,7 +23,15 @@ import numpy as np
 
 import kernels
 
-from .switching import SwitchPoint, accepts, atlas_model, chaos_from_bottom, check_decision_method, switch_candidates
+from .switching import (
+    SwitchPoint,
+    accepts,
+    atlas_model,
+    chaos_from_bottom,
+    check_decision_method,
+    method_for,
+    switch_candidates,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -186,8 +194,9 @@ def reliability_study(
                         accepted[:, cols] = accepts(direct_labels[:, cols], orbit)
                     else:
                         member, unknown = slices[p].classify(
-                            seen_x[:, cols], seen_v[:, cols], orbit=orbit, method=method, alpha=alpha, d=d, radius=radius
-                        )
+                            seen_x[:, cols], seen_v[:, cols], orbit=orbit, method=method_for(method, orbit),
+                            alpha=alpha, d=d, radius=radius,
+                        )  # fmt: skip
                         accepted[:, cols] = member & ~unknown
                 rows.append(_verify(orbit, method, sigma, accepted, times, phase_index, true_x, true_v, switches, give_up))
     wall = time.perf_counter() - started

@@ -81,16 +81,16 @@ def patterns_figure(study, path):
     labels = [",".join(r.pattern) for r in rows]
     success = np.array([[r.success_rate] for r in rows])
     median = np.array([[r.median_time if np.isfinite(r.median_time) else np.nan] for r in rows])
-    fig, axes = plt.subplots(1, 2, figsize=(9, max(6, 0.16 * len(rows))), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(9, max(6, 0.16 * len(rows))), sharey=True, layout="constrained")
     im0 = axes[0].imshow(success, aspect="auto", cmap="viridis", vmin=0, vmax=1)
     im1 = axes[1].imshow(median, aspect="auto", cmap="magma_r", vmin=0, vmax=study.give_up)
     axes[0].set_yticks(np.arange(len(labels)), labels, fontsize=6)
     axes[0].set_xticks([0], ["success rate"])
     axes[1].set_xticks([0], ["median time to pattern [s]"])
-    fig.colorbar(im0, ax=axes[0], fraction=0.08)
-    fig.colorbar(im1, ax=axes[1], fraction=0.08)
-    fig.suptitle(f"All {len(rows)} patterns of 1-4 balls, method {study.method.upper()}, {study.seeds} seeds")
-    fig.tight_layout()
+    fig.colorbar(im0, ax=axes[0], location="top", shrink=0.8)
+    fig.colorbar(im1, ax=axes[1], location="top", shrink=0.8)
+    fig.suptitle(f"All {len(rows)} patterns of 1-4 balls, method {study.method.upper()}, {study.seeds} seeds, "
+                 f"within {study.give_up:g} s (blank: never reached)")  # fmt: skip
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

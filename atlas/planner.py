@@ -26,7 +26,7 @@ import kernels
 from kernels import StabilizingDesign
 from kernels.labels import LABEL_NAMES
 
-from .switching import SwitchPoint, accepts, atlas_model, check_decision_method, switch_candidates
+from .switching import SwitchPoint, accepts, atlas_model, check_decision_method, method_for, switch_candidates
 
 logger = logging.getLogger(__name__)
 
@@ -219,8 +219,8 @@ def plan(
     Args:
         atlas: an opened :class:`atlas.Atlas`.
         pattern: orbit names (multiset), e.g. ``"P11,P12A,P12B,P13"``; one per ball.
-        method: "nna", "waa", "ca", "ra", "margin" (atlas look-ups) or "direct" (simulate each
-            candidate: the thesis's shifting window).
+        method: "nna", "waa", "ca", "ra", "margin" (atlas look-ups), "thesis" (RA, but WAA for
+            P21, thesis 3.2.5) or "direct" (simulate each candidate: the shifting window, 3.4.2).
         seed: seeds the start perturbations, the restitution perturbations and the measurement noise.
         balls: number of balls; must equal ``len(pattern)`` (default).
         restitution_noise: standard deviation of each ball's restitution around the atlas's e.
@@ -298,8 +298,9 @@ def plan(
                         member[orbit][:, cols] = accepts(labels, orbit)
                     else:
                         ok, unknown = slices[p].classify(
-                            seen_x[:, cols], seen_v[:, cols], orbit=orbit, method=method, alpha=alpha, d=d, radius=radius
-                        )
+                            seen_x[:, cols], seen_v[:, cols], orbit=orbit, method=method_for(method, orbit),
+                            alpha=alpha, d=d, radius=radius,
+                        )  # fmt: skip
                         member[orbit][:, cols] = ok & ~unknown
             index, assignment = find_assignment(member, pattern)
             if index is not None:

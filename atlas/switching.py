@@ -18,8 +18,9 @@ import numpy as np
 import kernels
 from kernels import CHAOS_BOTTOM_PHASE, ModelParameters, SimulationSettings
 
-#: Methods a switching decision can use: the atlas classifiers, and "direct" simulation.
-DECISION_METHODS = ("nna", "waa", "ca", "ra", "margin", "direct")
+#: Methods a switching decision can use: the atlas classifiers, "thesis" (RA, but WAA for P21, as
+#: thesis 3.2.5 does: no 4x4 neighbourhood fits in the P21 basin) and "direct" simulation.
+DECISION_METHODS = ("nna", "waa", "ca", "ra", "margin", "thesis", "direct")
 
 
 def atlas_model(atlas, selection):
@@ -129,6 +130,13 @@ def _switched(params, phase):
 def accepts(labels, orbit):
     """Whether simulated labels count as ``orbit`` ("P13" is the union of its three phases)."""
     return np.isin(labels, kernels.orbit_codes(orbit))
+
+
+def method_for(method, orbit):
+    """The atlas classifier that ``method`` uses for ``orbit`` ("thesis" is RA, but WAA for P21)."""
+    if method == "thesis":
+        return "waa" if orbit == "P21" else "ra"
+    return method
 
 
 def check_decision_method(method):

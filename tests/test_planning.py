@@ -1,6 +1,7 @@
 """Reliability study, planner and pattern study on a small real atlas built by the pipeline."""
 
 import collections
+import dataclasses
 import json
 import math
 
@@ -204,3 +205,15 @@ def test_pattern_study_small(small_atlas):
         assert row.success_rate == row.successes / row.seeds
         assert math.isnan(row.median_time) == (row.successes == 0)
     assert study.rows[0].success_rate == 1.0
+
+
+def test_thesis_method_uses_waa_for_p21_only(small_atlas):
+    from atlas.switching import method_for
+
+    assert [method_for("thesis", o) for o in ("P11", "P12A", "P12B", "P13", "P21")] == ["ra"] * 4 + ["waa"]
+    assert method_for("ca", "P21") == "ca"
+    study = reliability_study(small_atlas, trials=10, seed=2, methods=["thesis", "ra", "waa"], give_up=60.0)
+    same = lambda a, b: repr(dataclasses.replace(a, method=b.method)) == repr(b)  # noqa: E731  (NaN-safe)
+    for orbit in ("P11", "P13"):
+        assert same(study.row(orbit, "ra"), study.row(orbit, "thesis"))
+    assert same(study.row("P21", "waa"), study.row("P21", "thesis"))

@@ -13,7 +13,7 @@ __all__ = ["command"]
 @click.command("patterns")
 @click.argument("store", type=click.Path(exists=True, file_okay=False))
 @click.option("--seeds", default=20, show_default=True, type=click.IntRange(min=1))
-@click.option("--method", default="ra", show_default=True, type=click.Choice(["nna", "waa", "ca", "ra", "margin", "direct"], case_sensitive=False))
+@click.option("--method", default="ra", show_default=True, type=click.Choice(["nna", "waa", "ca", "ra", "margin", "thesis", "direct"], case_sensitive=False))
 @click.option("--give-up", default=300.0, show_default=True, type=float, help="Reasonable time [s] (thesis: 5 minutes).")
 @click.option("--out", "out_dir", default="patterns", show_default=True, type=click.Path(file_okay=False))
 def command(store, seeds, method, give_up, out_dir):

@@ -12,7 +12,7 @@ __all__ = ["command"]
 @click.command("plan")
 @click.argument("store", type=click.Path(exists=True, file_okay=False))
 @click.option("--pattern", required=True, help="Orbits, one per ball, e.g. P11,P12A,P12B,P13 (from P11, P12A, P12B, P13, P21).")
-@click.option("--method", default="ra", show_default=True, type=click.Choice(["nna", "waa", "ca", "ra", "margin", "direct"], case_sensitive=False))
+@click.option("--method", default="ra", show_default=True, type=click.Choice(["nna", "waa", "ca", "ra", "margin", "thesis", "direct"], case_sensitive=False))
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--measurement-noise", default=0.0, show_default=True, type=float, help="Std of the state noise the method sees [m, m/s].")
 @click.option("--restitution-noise", default=None, type=float, help="Std of each ball's restitution around the atlas's.")
