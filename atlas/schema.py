@@ -29,6 +29,7 @@ import numpy as np
 import xarray as xr
 from zarr.codecs import ZstdCodec
 
+from kernels.fingerprint import kernels_fingerprint as _kernels_fingerprint
 from kernels.labels import FLAG_MEANINGS, FLAG_VALUES, ORBIT_NAMES
 
 __all__ = [
@@ -159,7 +160,8 @@ def catalogue_variables(
     return variables
 
 
-def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: datetime.datetime | None = None) -> dict:
+def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: datetime.datetime | None = None,
+                      kernels_fingerprint: str | None = None) -> dict:
     """CF/ACDD discovery attributes plus the spec (canonical TOML) and its hash and the package version."""
     created = created or datetime.datetime.now(datetime.timezone.utc)
     stamp = created.isoformat(timespec="seconds")
@@ -183,6 +185,8 @@ def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: da
         "basin_atlas_version": version,
         "spec_hash": spec_hash,
         "spec_toml": spec_toml,
+        # The label-deciding kernel source (kernels.kernels_fingerprint): a store is built by one version.
+        "kernels_fingerprint": kernels_fingerprint if kernels_fingerprint is not None else _kernels_fingerprint(),
     }
 
 

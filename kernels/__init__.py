@@ -19,6 +19,7 @@ from .designs import (
 from .tile import classify_states, default_grid, simulate_tile
 from .balls import BallStates, ImpactSequence, impact_sequence
 from .catalogue import OrbitInfo, impact_map, orbit_catalogue
+from .fingerprint import kernels_fingerprint
 
 __all__ = [
     "BallStates",
@@ -28,6 +29,7 @@ __all__ = [
     "default_grid",
     "impact_map",
     "impact_sequence",
+    "kernels_fingerprint",
     "orbit_catalogue",
     "simulate_tile",
     "CHAOS_BOTTOM_PHASE",

@@ -35,7 +35,7 @@ from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
 from atlas.schema import MARGIN_LIMIT
-from kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES
+from kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from pipeline import store as atlas_store
 from pipeline.ledger import BuildLock, Ledger
 from pipeline.plan import GridSlice, Tile, TilePlan
@@ -129,8 +129,21 @@ def _simulate(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.
     return simulate_tile(x, v, ModelParameters(**parameters), phase, SimulationSettings(**settings))
 
 
-def _tile_task(store: str, tile: Tile, x, v, parameters: dict, phase: float, settings: dict) -> dict[str, Any]:
-    """Dask task: compute one tile, write its chunks, return its id, digest and label counts."""
+def _tile_task(store: str, tile: Tile, x, v, parameters: dict, phase: float, settings: dict,
+               expected_kernels: str) -> dict[str, Any]:
+    """Dask task: compute one tile, write its chunks, return its id, digest and label counts.
+
+    ``expected_kernels`` is the driver's :func:`kernels.kernels_fingerprint`; a worker with other
+    kernels refuses the task before writing anything.
+    """
+    from kernels import kernels_fingerprint as worker_kernels
+
+    if worker_kernels() != expected_kernels:
+        # A worker running other kernel code must not write into this atlas at all.
+        raise StoreStateError(
+            f"worker kernels fingerprint {worker_kernels()!r} differs from the driver's {expected_kernels!r}; "
+            "install the same basin-atlas version on every worker"
+        )
     label, steps = _simulate(x, v, parameters, phase, settings)
     atlas_store.write_tile(store, tile, label, steps)
     return {"tile": tile.tile_id, "hash": atlas_store.digest(label, steps),
@@ -267,6 +280,14 @@ def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledge
             f"to {spec.spec_hash[:12]}; a store is never overwritten. Build into a new --store, or resume with "
             f"the spec the store was built from (its 'spec_toml' attribute). Differences:\n{diff}"
         )
+    stored_kernels = stored.get("kernels_fingerprint")
+    if stored_kernels != kernels_fingerprint():
+        raise StoreStateError(
+            f"store {str(store)!r} was built by kernels with fingerprint {stored_kernels!r}, but this basin-atlas "
+            f"has {kernels_fingerprint()!r}: its labels could differ, and an atlas must come from one version. "
+            "Resume it with the basin-atlas version that started it (its 'basin_atlas_version' attribute is "
+            f"{stored.get('basin_atlas_version')!r}), or build into a new --store."
+        )
     if ledger.template_hash() != spec.spec_hash:
         raise StoreStateError(
             f"store {str(store)!r} has no template record in its ledger ({atlas_store.LEDGER_NAME}); it was not "
@@ -295,7 +316,7 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
                 ledger.append({"event": "tile", **result})
                 bar.update(1)
 
-            arguments = ((str(store), tile, *tile_inputs(spec, tile)) for tile in pending)
+            arguments = ((str(store), tile, *tile_inputs(spec, tile), kernels_fingerprint()) for tile in pending)
             _run_window(client, _tile_task, arguments, window=window, retries=retries, on_result=record)
         computed += len(pending)
         # The re-hash and the derived margin both only read the finished tiles, so they run side by

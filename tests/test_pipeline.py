@@ -18,6 +18,7 @@ import zarr
 from click.testing import CliRunner
 
 from conftest import SMALL_SPEC, read_arrays
+import kernels
 from kernels import ModelParameters, SimulationSettings, simulate_tile
 from pipeline import (
     BuilderLockedError,
@@ -162,6 +163,26 @@ def test_resume_with_a_changed_spec_is_refused(small_store, tmp_path):
         build(changed, store, workers=1, progress=False)
     assert '-"model.restitution" = [0.75, 0.8]' in str(error.value)
     assert '+"model.restitution" = [0.7, 0.8]' in str(error.value)
+
+
+def test_resume_by_other_kernels_is_refused(small_spec, small_store, tmp_path):
+    """An atlas comes from one kernel version: a store started by other kernels is not resumed."""
+    store = tmp_path / "copy.zarr"
+    shutil.copytree(small_store, store)
+    group = zarr.open_group(str(store), mode="r+", use_consolidated=False)
+    assert group.attrs["kernels_fingerprint"] == kernels.kernels_fingerprint()
+    group.attrs["kernels_fingerprint"] = "0123456789abcdef"
+    with pytest.raises(StoreStateError, match="built by kernels with fingerprint '0123456789abcdef'"):
+        build(small_spec, store, workers=1, progress=False)
+
+
+def test_a_worker_with_other_kernels_writes_nothing(small_spec, tmp_path):
+    from pipeline.driver import _tile_task, tile_inputs
+
+    tile = TilePlan.from_spec(small_spec).tiles[0]
+    with pytest.raises(StoreStateError, match="worker kernels fingerprint"):
+        _tile_task(str(tmp_path / "absent.zarr"), tile, *tile_inputs(small_spec, tile), "0123456789abcdef")
+    assert not (tmp_path / "absent.zarr").exists()
 
 
 def test_same_spec_with_other_cluster_settings_resumes(small_store, tmp_path):
