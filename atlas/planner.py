@@ -276,12 +276,9 @@ def plan(
         first_chaos = chaos_begin if first_chaos is None else first_chaos
         deadline = first_chaos + give_up
         found = None
-        cursor = chaos_begin
-        while found is None and cursor < deadline:
-            times, phase_index = switch_candidates(chaos_begin, run.chaos_period, phases, deadline)
-            times, phase_index = times[times > cursor][:_CHUNK], phase_index[times > cursor][:_CHUNK]
-            if times.size == 0:
-                break
+        candidates, candidate_phases = switch_candidates(chaos_begin, run.chaos_period, phases, deadline)
+        for start in range(0, candidates.size, _CHUNK):
+            times, phase_index = candidates[start:start + _CHUNK], candidate_phases[start:start + _CHUNK]
             snapshot = run.balls.copy()  # to rewind to the switch, which may fall inside this batch
             true_x, true_v = run.sample(times)
             seen_x = true_x + measurement_noise * noise_rng.standard_normal(true_x.shape)
@@ -307,7 +304,7 @@ def plan(
                 run.balls = snapshot
                 found = (times[index], phase_index[index], assignment, true_x[:, index], true_v[:, index],
                          seen_x[:, index], seen_v[:, index])  # fmt: skip
-            cursor = times[-1]
+                break
         if found is None:
             logger.info("plan %s: gave up after %.0f s of chaos", ",".join(pattern), give_up)
             break
@@ -409,7 +406,7 @@ def replay(result, times):
             continue
         x, v, _ = balls.sample(trajectory, sample_times, gravity=result.params.gravity, rest_interval=result.settings.rest_interval)
         heights[:, inside] = x[:, : inside.size]
-        paddle[inside] = trajectory.position(times[inside]) if inside.size else paddle[inside]
+        paddle[inside] = trajectory.position(times[inside])
         if math.isfinite(end):
             balls = kernels.BallStates(end, x[:, -1], v[:, -1], restitution)
     return heights, paddle
