@@ -25,11 +25,11 @@ import kernels
 
 from .switching import (
     SwitchPoint,
+    acceptance,
     accepts,
     atlas_model,
     chaos_from_bottom,
     check_decision_method,
-    method_for,
     switch_candidates,
 )
 
@@ -173,7 +173,6 @@ def reliability_study(
     times, phase_index = switch_candidates(0.0, chaos.period, phases, give_up)
     balls = kernels.BallStates(0.0, x0, v0, params.restitution)
     true_x, true_v, _ = balls.sample(chaos, times)
-    columns = [np.flatnonzero(phase_index == p) for p in range(len(phases))]
     logger.info("reliability study: %d trials x %d candidates, %d phase(s)", trials, times.size, len(phases))
 
     rows = []
@@ -181,24 +180,15 @@ def reliability_study(
         noise_rng = np.random.default_rng([seed, noise_number])
         seen_x = true_x + sigma * noise_rng.standard_normal(true_x.shape)
         seen_v = true_v + sigma * noise_rng.standard_normal(true_v.shape)
-        direct_labels = None
-        if "direct" in methods:
-            direct_labels = np.empty(true_x.shape, dtype=np.int8)
-            for p, cols in enumerate(columns):
-                direct_labels[:, cols] = switches[p].outcome(seen_x[:, cols], seen_v[:, cols])[0]
-        for orbit in orbits:
-            for method in methods:
-                accepted = np.zeros(true_x.shape, dtype=bool)
-                for p, cols in enumerate(columns):
-                    if method == "direct":
-                        accepted[:, cols] = accepts(direct_labels[:, cols], orbit)
-                    else:
-                        member, unknown = slices[p].classify(
-                            seen_x[:, cols], seen_v[:, cols], orbit=orbit, method=method_for(method, orbit),
-                            alpha=alpha, d=d, radius=radius,
-                        )  # fmt: skip
-                        accepted[:, cols] = member & ~unknown
-                rows.append(_verify(orbit, method, sigma, accepted, times, phase_index, true_x, true_v, switches, give_up))
+        cells = {}
+        for method in methods:
+            accepted = acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index,
+                                  alpha=alpha, d=d, radius=radius)  # fmt: skip
+            for orbit in orbits:
+                cells[orbit, method] = _verify(
+                    orbit, method, sigma, accepted[orbit], times, phase_index, true_x, true_v, switches, give_up
+                )
+        rows += [cells[orbit, method] for orbit in orbits for method in methods]
     wall = time.perf_counter() - started
     logger.info("reliability study done in %.1f s", wall)
     return ReliabilityStudy(rows, trials, seed, give_up, dict(slices[0].selection), times.size, wall)

@@ -26,7 +26,7 @@ import kernels
 from kernels import StabilizingDesign
 from kernels.labels import LABEL_NAMES
 
-from .switching import SwitchPoint, accepts, atlas_model, check_decision_method, method_for, switch_candidates
+from .switching import SwitchPoint, acceptance, accepts, atlas_model, check_decision_method, switch_candidates
 
 logger = logging.getLogger(__name__)
 
@@ -283,22 +283,8 @@ def plan(
             true_x, true_v = run.sample(times)
             seen_x = true_x + measurement_noise * noise_rng.standard_normal(true_x.shape)
             seen_v = true_v + measurement_noise * noise_rng.standard_normal(true_v.shape)
-            member = {orbit: np.zeros(true_x.shape, dtype=bool) for orbit in distinct}
-            for p in range(len(phases)):
-                cols = np.flatnonzero(phase_index == p)
-                if cols.size == 0:
-                    continue
-                if method == "direct":
-                    labels = switches[p].outcome(seen_x[:, cols], seen_v[:, cols])[0]
-                for orbit in distinct:
-                    if method == "direct":
-                        member[orbit][:, cols] = accepts(labels, orbit)
-                    else:
-                        ok, unknown = slices[p].classify(
-                            seen_x[:, cols], seen_v[:, cols], orbit=orbit, method=method_for(method, orbit),
-                            alpha=alpha, d=d, radius=radius,
-                        )  # fmt: skip
-                        member[orbit][:, cols] = ok & ~unknown
+            member = acceptance(method, distinct, slices, switches, seen_x, seen_v, phase_index,
+                                alpha=alpha, d=d, radius=radius)  # fmt: skip
             index, assignment = find_assignment(member, pattern)
             if index is not None:
                 run.balls = snapshot

@@ -127,6 +127,34 @@ def _switched(params, phase):
     return kernels.switched_paddle(params, phase)
 
 
+def acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index, *, alpha, d, radius):
+    """Per orbit, whether ``method`` accepts each measured state at its candidate's phase.
+
+    Args:
+        slices, switches: the :class:`atlas.AtlasSlice` and :class:`SwitchPoint` of each phase.
+        seen_x, seen_v: measured states [m, m/s], (balls or trials) x candidates.
+        phase_index: (candidates,) index into ``slices`` of each candidate's phase.
+    Returns:
+        dict orbit -> bool array shaped like ``seen_x``; "unknown" never counts as accepted.
+    """
+    accepted = {orbit: np.zeros(seen_x.shape, dtype=bool) for orbit in orbits}
+    for p, (atlas_slice, switch) in enumerate(zip(slices, switches)):
+        cols = np.flatnonzero(phase_index == p)
+        if cols.size == 0:
+            continue
+        xs, vs = seen_x[:, cols], seen_v[:, cols]
+        labels = switch.outcome(xs, vs)[0] if method == "direct" else None  # one simulation serves every orbit
+        for orbit in orbits:
+            if labels is not None:
+                accepted[orbit][:, cols] = accepts(labels, orbit)
+            else:
+                member, unknown = atlas_slice.classify(
+                    xs, vs, orbit=orbit, method=method_for(method, orbit), alpha=alpha, d=d, radius=radius
+                )
+                accepted[orbit][:, cols] = member & ~unknown
+    return accepted
+
+
 def accepts(labels, orbit):
     """Whether simulated labels count as ``orbit`` ("P13" is the union of its three phases)."""
     return np.isin(labels, kernels.orbit_codes(orbit))
