@@ -69,6 +69,8 @@ STEPS_FILL = -1
 MARGIN_FILL = -128
 #: Saturation of ``margin`` [cells]; int8 holds at most 127.
 MARGIN_LIMIT = 127
+#: Largest margin chunk edge [grid points].
+MARGIN_CHUNK_EDGE = 1024
 
 LABEL_ATTRS = {
     "long_name": "orbit reached after switching from chaos to the stabilizing trajectory",
@@ -234,14 +236,17 @@ def margin_array(shape: Sequence[int], chunks: Sequence[int]) -> dict[str, Any]:
 
     Args:
         shape: the atlas shape over :data:`DIMS`.
-        chunks: the tile chunk shape over :data:`DIMS`; a margin chunk is one orbit of one tile (a
-            query reads one orbit), and the one task per (parameters, phase) slice is the only writer
-            of that slice's chunks.
+        chunks: the tile chunk shape over :data:`DIMS`.  A margin chunk is one orbit of one
+            (parameters, phase) slice, up to :data:`MARGIN_CHUNK_EDGE` points per grid axis: a query
+            reads one orbit's slice, and the one task per slice is the only writer of its chunks.
+            (Tile-sized margin chunks made finalize write 7 x 64 small chunks for a 2048^2 atlas:
+            0.4 s of zarr calls against 0.1 s for 28 large ones.)
     """
+    spatial = tuple(min(int(n), MARGIN_CHUNK_EDGE) for n in shape[-2:])
     return {
         "name": "margin",
         "shape": (len(ORBIT_NAMES), *shape),
-        "chunks": (1, *chunks),
+        "chunks": (1, *(1 for _ in shape[:-2]), *spatial),
         "dtype": "int8",
         "fill_value": MARGIN_FILL,
         "compressors": (ZstdCodec(level=3),),

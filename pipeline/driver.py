@@ -151,8 +151,18 @@ def _tile_task(store: str, tile: Tile, x, v, parameters: dict, phase: float, set
 
 
 def _rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
-    """Dask task: the digests of a batch of tiles as decoded from the store (batched: each is cheap)."""
-    return [(tile.tile_id, atlas_store.digest(*atlas_store.read_tile(store, tile))) for tile in tiles]
+    """Dask task: the digests of a row of tiles (same slice and x block) as decoded from the store.
+
+    The row is read with one zarr call per variable (zarr fetches its chunks concurrently), then
+    each tile's block is hashed: one call per tile and variable cost more than the hashing.
+    """
+    first = tiles[0]
+    v_start, v_stop = min(t.v_start for t in tiles), max(t.v_stop for t in tiles)
+    region = (*first.region[:-1], slice(v_start, v_stop))
+    rows = [atlas_store.read_slice(store, name, region).reshape(first.x_stop - first.x_start, v_stop - v_start)
+            for name in atlas_store.TILE_VARIABLES]
+    return [(tile.tile_id, atlas_store.digest(*(row[:, tile.v_start - v_start:tile.v_stop - v_start] for row in rows)))
+            for tile in tiles]
 
 
 def _margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int]) -> list[tuple[str, str]]:
@@ -351,9 +361,10 @@ def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries
     bad = {tile_id: "missing" for tile_id in missing}
     present = [tile for tile in plan.tiles if tile.tile_id not in missing]
     hashes: dict[str, str] = {}
-    batch = max(1, min(64, len(present) // window))
-    calls = [(_rehash_task, (str(store), present[start:start + batch]), hashes.update)
-             for start in range(0, len(present), batch)]
+    rows: dict[tuple, list[Tile]] = {}
+    for tile in present:
+        rows.setdefault((tile.parameter_index, tile.phase_index, tile.x_block), []).append(tile)
+    calls = [(_rehash_task, (str(store), row), hashes.update) for row in rows.values()]
     margin_hashes: dict[str, str] | None = None
     if _margin_kernel() is None:
         logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
