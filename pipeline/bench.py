@@ -52,11 +52,16 @@ def _with_grid(spec: AtlasSpec, n: int) -> AtlasSpec:
 
 
 def _interleaved(measurements: dict, runs: int) -> dict[str, list[float]]:
-    """Run every measurement once per round, ``runs`` rounds: drift of a shared machine hits all alike."""
+    """Run every measurement once per round, ``runs`` rounds: drift of a shared machine hits all alike.
+
+    The order alternates between rounds (forward, then backward), so that a machine that slows
+    down under sustained load does not always penalize the same measurement.
+    """
     times: dict[str, list[float]] = {name: [] for name in measurements}
-    for _ in range(runs):
-        for name, function in measurements.items():
-            times[name].append(_seconds(function))
+    names = list(measurements)
+    for round_number in range(runs):
+        for name in names if round_number % 2 == 0 else names[::-1]:
+            times[name].append(_seconds(measurements[name]))
     return times
 
 
