@@ -21,8 +21,7 @@ import time
 
 import numpy as np
 
-import kernels
-
+from .. import kernels
 from .switching import (
     SwitchPoint,
     acceptance,
@@ -32,6 +31,7 @@ from .switching import (
     check_decision_method,
     switch_candidates,
 )
+from ..kernels.errors import BasinAtlasError
 
 logger = logging.getLogger(__name__)
 
@@ -122,7 +122,7 @@ def _check_noise(noise_levels):
     levels = [float(s) for s in noise_levels]
     for s in levels:
         if not np.isfinite(s) or s < 0:
-            raise ValueError(f"noise level {s!r} must be a finite standard deviation >= 0 (m and m/s)")
+            raise BasinAtlasError(f"noise level {s!r} must be a finite standard deviation >= 0 (m and m/s)")
     return levels
 
 

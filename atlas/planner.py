@@ -22,11 +22,12 @@ import math
 
 import numpy as np
 
-import kernels
-from kernels import StabilizingDesign
-from kernels.labels import LABEL_NAMES
+from .. import kernels
+from ..kernels import StabilizingDesign
+from ..kernels.labels import LABEL_NAMES
 
 from .switching import SwitchPoint, acceptance, accepts, atlas_model, check_decision_method, switch_candidates
+from ..kernels.errors import BasinAtlasError
 
 logger = logging.getLogger(__name__)
 
@@ -50,12 +51,12 @@ def parse_pattern(pattern):
     """A tuple of orbit names from "P11,P12A" or a sequence; ValueError naming a bad entry."""
     names = [p.strip() for p in pattern.split(",")] if isinstance(pattern, str) else list(pattern)
     if not names or any(not isinstance(n, str) for n in names):
-        raise ValueError(f"pattern={pattern!r} must be a non-empty list of orbit names from {list(PATTERN_ORBITS)}")
+        raise BasinAtlasError(f"pattern={pattern!r} must be a non-empty list of orbit names from {list(PATTERN_ORBITS)}")
     for name in names:
         if name not in PATTERN_ORBITS:
-            raise ValueError(f"pattern entry {name!r} is not an orbit; valid names are {list(PATTERN_ORBITS)}")
+            raise BasinAtlasError(f"pattern entry {name!r} is not an orbit; valid names are {list(PATTERN_ORBITS)}")
     if len(names) > MAX_BALLS:
-        raise ValueError(f"pattern={pattern!r} has {len(names)} balls; the cloverleaf paddle juggles at most {MAX_BALLS}")
+        raise BasinAtlasError(f"pattern={pattern!r} has {len(names)} balls; the cloverleaf paddle juggles at most {MAX_BALLS}")
     return tuple(names)
 
 
@@ -186,7 +187,7 @@ def initial_balls(design, n_balls, seed, *, restitution_noise, start_perturbatio
     params = design.params
     restitution = params.restitution + restitution_noise * rng.standard_normal(n_balls)
     if np.any((restitution <= 0) | (restitution >= 1)):
-        raise ValueError(f"restitution_noise={restitution_noise!r} drew restitutions {restitution} outside (0, 1)")
+        raise BasinAtlasError(f"restitution_noise={restitution_noise!r} drew restitutions {restitution} outside (0, 1)")
     g = params.gravity
     to_impact = design.period - design.bottom_time  # the nominal impact (x = 0) follows the bottom
     v_impact = -g * design.period / 2
@@ -239,13 +240,13 @@ def plan(
     pattern = parse_pattern(pattern)
     n_balls = len(pattern) if balls is None else kernels.params.check_int("balls", balls, 1, MAX_BALLS)
     if n_balls != len(pattern):
-        raise ValueError(f"balls={balls!r} must equal the pattern's length {len(pattern)} (one orbit per ball)")
+        raise BasinAtlasError(f"balls={balls!r} must equal the pattern's length {len(pattern)} (one orbit per ball)")
     method = check_decision_method(method)
     noises = (("restitution_noise", restitution_noise), ("measurement_noise", measurement_noise),
               ("start_perturbation", start_perturbation))  # fmt: skip
     for name, value in noises:
         if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"{name}={value!r} must be a finite standard deviation >= 0")
+            raise BasinAtlasError(f"{name}={value!r} must be a finite standard deviation >= 0")
     chaos_start = kernels.params.check_range("chaos_start", chaos_start, 0.0, low_open=False)
     give_up = kernels.params.check_range("give_up", give_up, 0.0)
     retries = kernels.params.check_int("retries", retries, 0)
@@ -253,7 +254,7 @@ def plan(
     phases = available if phases is None else [float(p) for p in np.atleast_1d(phases)]
     missing = [p for p in phases if p not in available]
     if missing:
-        raise ValueError(f"phases {missing} are not in the atlas; it holds the switching phases {available}")
+        raise BasinAtlasError(f"phases {missing} are not in the atlas; it holds the switching phases {available}")
     slices = [atlas.slice(phase=p, **parameters) for p in phases]
     params, settings = atlas_model(atlas, slices[0].selection)
     switches = [SwitchPoint(params, settings, p) for p in phases]

@@ -21,7 +21,8 @@ import xarray as xr  # noqa: E402
 from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from kernels.labels import LABEL_NAMES, orbit_codes  # noqa: E402
+from ..kernels.labels import LABEL_NAMES, orbit_codes  # noqa: E402
+from ..kernels.errors import BasinAtlasError
 
 __all__ = ["LABEL_COLOURS", "THESIS_PANELS", "plot_basins"]
 
@@ -59,7 +60,7 @@ def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None =
         The matplotlib figure (save it with ``fig.savefig(path)``).
     """
     if set(basin.dims) != {"x", "v"}:
-        raise ValueError(f"basin has dims {basin.dims}; select one slice first so that only ('x', 'v') remain")
+        raise BasinAtlasError(f"basin has dims {basin.dims}; select one slice first so that only ('x', 'v') remain")
     basin = basin.transpose("x", "v")
     labels = np.asarray(basin.values)
     extent = (float(basin.x[0]), float(basin.x[-1]), float(basin.v[0]), float(basin.v[-1]))
@@ -68,7 +69,7 @@ def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None =
     elif layout == "panels":
         figure = _orbit_panels(labels, extent)
     else:
-        raise ValueError(f"layout={layout!r} is not valid; choose 'map' or 'panels'")
+        raise BasinAtlasError(f"layout={layout!r} is not valid; choose 'map' or 'panels'")
     figure.suptitle(title or _describe(basin), fontsize="medium")
     return figure
 

@@ -27,9 +27,9 @@ import threading
 import numpy as np
 import xarray as xr
 
-from atlas.schema import DIMS as ATLAS_DIMS
-from atlas.schema import LABEL_FILL, PARAMETER_DIMS
-from kernels.interpolate import (
+from .schema import DIMS as ATLAS_DIMS
+from .schema import LABEL_FILL, PARAMETER_DIMS
+from ..kernels.interpolate import (
     MARGIN,
     MAX_MARGIN,
     MEMBER,
@@ -42,8 +42,9 @@ from kernels.interpolate import (
     predict_batch,
     predict_one,
 )
-from kernels.labels import LABEL_NAMES, ORBIT_NAMES, orbit_codes
-from kernels.params import check_int, check_range
+from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, orbit_codes
+from ..kernels.params import check_int, check_range
+from ..kernels.errors import BasinAtlasError
 
 logger = logging.getLogger(__name__)
 
@@ -90,12 +91,12 @@ def _uniform_axis(dataset, name):
     """(coordinate values, origin, spacing) of a uniform, increasing grid axis of the atlas."""
     values = np.asarray(dataset[name].values, dtype=np.float64)
     if values.ndim != 1 or values.size < 2:
-        raise ValueError(f"the atlas axis {name!r} has {values.size} point(s); interpolation needs at least 2")
+        raise BasinAtlasError(f"the atlas axis {name!r} has {values.size} point(s); interpolation needs at least 2")
     origin = float(values[0])
     spacing = (float(values[-1]) - origin) / (values.size - 1)
     deviation = np.max(np.abs(values - (origin + spacing * np.arange(values.size))))
     if not spacing > 0 or not deviation <= _UNIFORM_TOLERANCE * spacing:
-        raise ValueError(
+        raise BasinAtlasError(
             f"the atlas axis {name!r} is not a uniform increasing grid (first {origin!r}, last {values[-1]!r}, "
             f"largest deviation from a linspace {deviation!r}); the interpolation kernels need x0 + i*dx"
         )
@@ -106,7 +107,7 @@ def _check_method(method):
     """The kernel id of a method name (case-insensitive)."""
     method_id = METHOD_IDS.get(method.lower()) if isinstance(method, str) else None
     if method_id is None:
-        raise ValueError(f"method={method!r} is not a known method; valid methods are {sorted(METHOD_IDS)}")
+        raise BasinAtlasError(f"method={method!r} is not a known method; valid methods are {sorted(METHOD_IDS)}")
     return method_id
 
 
@@ -134,11 +135,11 @@ def _states(x, v):
         try:
             array = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"{name}={value!r} is not an array of real numbers [m or m/s]") from None
+            raise BasinAtlasError(f"{name}={value!r} is not an array of real numbers [m or m/s]") from None
         arrays.append(array)
     x_array, v_array = arrays
     if x_array.shape != v_array.shape:
-        raise ValueError(
+        raise BasinAtlasError(
             f"x and v must have the same shape (one state per element); got x.shape={x_array.shape} "
             f"and v.shape={v_array.shape}"
         )
@@ -149,7 +150,7 @@ def _scalar(name, value):
     """A real scalar state component as a float (NaN allowed: it classifies as unknown)."""
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
         return float(value)
-    raise ValueError(f"{name}={value!r} is not a real number; the single-state call takes one float")
+    raise BasinAtlasError(f"{name}={value!r} is not a real number; the single-state call takes one float")
 
 
 class AtlasSlice:
@@ -330,14 +331,14 @@ class Atlas:
         self._dataset = dataset
         self.cache_size = check_int("cache_size", cache_size, 1)
         if "label" not in dataset.data_vars:
-            raise ValueError(f"the store has no 'label' variable (it has {sorted(dataset.data_vars)}); is it an atlas?")
+            raise BasinAtlasError(f"the store has no 'label' variable (it has {sorted(dataset.data_vars)}); is it an atlas?")
         dims = tuple(dataset["label"].dims)
         if sorted(dims) != sorted(ATLAS_DIMS):
-            raise ValueError(f"'label' has dimensions {dims}; an atlas has {ATLAS_DIMS}")
+            raise BasinAtlasError(f"'label' has dimensions {dims}; an atlas has {ATLAS_DIMS}")
         if "margin" in dataset.data_vars:
             margin_dims = tuple(dataset["margin"].dims)
             if sorted(margin_dims) != sorted(("orbit",) + ATLAS_DIMS) or dataset["margin"].dtype != np.int8:
-                raise ValueError(
+                raise BasinAtlasError(
                     f"'margin' has dimensions {margin_dims} and dtype {dataset['margin'].dtype}; "
                     f"expected int8 over {('orbit',) + ATLAS_DIMS}"
                 )
@@ -360,7 +361,7 @@ class Atlas:
         """Integer position along each selection axis, by exact coordinate value."""
         unknown = sorted(set(parameters) - set(PARAMETER_DIMS))
         if unknown:
-            raise ValueError(
+            raise BasinAtlasError(
                 f"unknown parameter keyword(s) {unknown}; valid ones are {list(PARAMETER_DIMS)} and phase"
             )
         requested = dict(parameters, phase=phase)
@@ -370,14 +371,14 @@ class Atlas:
             value = requested.get(name)
             if value is None:
                 if available.size != 1:
-                    raise ValueError(
+                    raise BasinAtlasError(
                         f"{name} must be given: the atlas holds {available.size} values, {available.tolist()}"
                     )
                 index.append(0)
                 continue
             matches = np.flatnonzero(available == value)
             if matches.size == 0:
-                raise ValueError(
+                raise BasinAtlasError(
                     f"{name}={value!r} is not in the atlas; available values are {available.tolist()} "
                     "(selection is by exact value)"
                 )
@@ -407,13 +408,13 @@ class Atlas:
         raw = self._dataset["label"].isel(positions).transpose("x", "v").values
         unwritten = int(np.count_nonzero(np.isnan(raw) if raw.dtype.kind == "f" else raw == LABEL_FILL))
         if unwritten:
-            raise ValueError(
+            raise BasinAtlasError(
                 f"the label slice at {selection} has {unwritten} points never written (fill value "
                 f"{LABEL_FILL} or NaN): the atlas is incomplete; resume its build, then `basin-atlas verify` it"
             )
         low, high = min(LABEL_NAMES), max(LABEL_NAMES)
         if raw.min() < low or raw.max() > high:
-            raise ValueError(
+            raise BasinAtlasError(
                 f"the label slice at {selection} holds codes in [{raw.min()}, {raw.max()}]; "
                 f"valid label codes are {low}..{high} (MODEL.md section 4)"
             )
@@ -425,7 +426,7 @@ class Atlas:
             def stored_margin(orbit):
                 array = margin_variable.sel(orbit=orbit).isel(positions).transpose("x", "v").values
                 if array.min() < 0:
-                    raise ValueError(
+                    raise BasinAtlasError(
                         f"the stored {orbit} margin at {selection} has negative values (never written); "
                         "finalize the atlas again"
                     )

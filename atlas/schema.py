@@ -29,8 +29,9 @@ import numpy as np
 import xarray as xr
 from zarr.codecs import ZstdCodec
 
-from kernels.fingerprint import kernels_fingerprint as _kernels_fingerprint
-from kernels.labels import FLAG_MEANINGS, FLAG_VALUES, ORBIT_NAMES
+from ..kernels.fingerprint import kernels_fingerprint as _kernels_fingerprint
+from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, ORBIT_NAMES
+from ..kernels.errors import BasinAtlasError
 
 __all__ = [
     "CATALOGUE_VARIABLES",
@@ -139,14 +140,14 @@ def catalogue_variables(
     for index, catalogue in catalogues.items():
         names = tuple(info.name for info in catalogue)
         if names != ORBIT_NAMES:
-            raise ValueError(f"catalogue at parameter index {index} lists orbits {names}; expected {ORBIT_NAMES}")
+            raise BasinAtlasError(f"catalogue at parameter index {index} lists orbits {names}; expected {ORBIT_NAMES}")
         for position, info in enumerate(catalogue):
             for name, value in (("orbit_code", info.code), ("orbit_l", info.l), ("orbit_k", info.k),
                                 ("orbit_phase_index", info.phase_index)):
                 if index == next(iter(catalogues)):
                     fixed[name][position] = value
                 elif fixed[name][position] != value:
-                    raise ValueError(f"{name} of orbit {info.name} changes with the parameters ({value!r} at {index})")
+                    raise BasinAtlasError(f"{name} of orbit {info.name} changes with the parameters ({value!r} at {index})")
             for name, values in (("orbit_impact_time", info.impact_times), ("orbit_impact_position", info.impact_positions),
                                  ("orbit_impact_velocity", info.impact_velocities), ("orbit_apex_height", info.apex_heights)):
                 per_impact[name][(position, slice(0, info.l), *index)] = values
@@ -211,7 +212,7 @@ def atlas_template(
     """
     missing = [dim for dim in DIMS if dim not in coords]
     if missing:
-        raise ValueError(f"coords lacks dimensions {missing}; an atlas has all of {DIMS}")
+        raise BasinAtlasError(f"coords lacks dimensions {missing}; an atlas has all of {DIMS}")
     shape = tuple(len(coords[dim]) for dim in DIMS)
     chunks = tuple(chunks)
     data = {

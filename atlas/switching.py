@@ -15,8 +15,9 @@ import tomllib
 
 import numpy as np
 
-import kernels
-from kernels import CHAOS_BOTTOM_PHASE, ModelParameters, SimulationSettings
+from .. import kernels
+from ..kernels import CHAOS_BOTTOM_PHASE, ModelParameters, SimulationSettings
+from ..kernels.errors import BasinAtlasError
 
 #: Methods a switching decision can use: the atlas classifiers, "thesis" (RA, but WAA for P21, as
 #: thesis 3.2.5 does: no 4x4 neighbourhood fits in the P21 basin) and "direct" simulation.
@@ -171,5 +172,5 @@ def check_decision_method(method):
     """Lower-cased method name, or a ValueError listing the valid ones."""
     name = str(method).lower() if isinstance(method, str) else method
     if name not in DECISION_METHODS:
-        raise ValueError(f"method={method!r} is not a known method; valid methods are {list(DECISION_METHODS)}")
+        raise BasinAtlasError(f"method={method!r} is not a known method; valid methods are {list(DECISION_METHODS)}")
     return name

@@ -9,6 +9,7 @@ import numpy as np
 
 from .params import GRAVITY, check_finite, check_int, check_range
 from .simulate import END_BUDGET, END_REST, END_TRAJECTORY, impact_sequence_kernel, sample_states_kernel
+from .errors import BasinAtlasError
 
 __all__ = ["ImpactSequence", "BallStates", "impact_sequence", "END_BUDGET", "END_REST", "END_TRAJECTORY"]
 
@@ -47,7 +48,7 @@ def impact_sequence(
     max_impacts = check_int("max_impacts", max_impacts, 0)
     rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
     if t0 < trajectory.start_time:
-        raise ValueError(f"t0={t0!r} s is before the trajectory starts at {trajectory.start_time!r} s")
+        raise BasinAtlasError(f"t0={t0!r} s is before the trajectory starts at {trajectory.start_time!r} s")
     out = [np.empty(max_impacts) for _ in range(4)]
     count, end = impact_sequence_kernel(
         *trajectory.kernel_args(), gravity, restitution, t0, x0, v0, rest_interval, release_at_rest, *out
@@ -71,12 +72,12 @@ class BallStates:
         n = x.size
         e = np.broadcast_to(np.asarray(restitution, dtype=float), (n,)).copy()
         if x.ndim != 1 or v.shape != x.shape:
-            raise ValueError(f"x and v must be 1-D arrays of the same length; got shapes {x.shape} and {v.shape}")
+            raise BasinAtlasError(f"x and v must be 1-D arrays of the same length; got shapes {x.shape} and {v.shape}")
         for name, values in (("x", x), ("v", v), ("restitution", e)):
             if not np.all(np.isfinite(values)):
-                raise ValueError(f"{name} contains non-finite values {values!r}")
+                raise BasinAtlasError(f"{name} contains non-finite values {values!r}")
         if np.any((e <= 0) | (e >= 1)):
-            raise ValueError(f"restitution={e!r}: every value must lie in (0, 1)")
+            raise BasinAtlasError(f"restitution={e!r}: every value must lie in (0, 1)")
         t = check_finite("t", t)
         self.flight = np.empty((n, 5))
         self.flight[:, 0] = t
@@ -107,11 +108,11 @@ class BallStates:
         """
         times = np.ascontiguousarray(np.atleast_1d(times), dtype=float)
         if times.ndim != 1 or times.size == 0 or not np.all(np.isfinite(times)):
-            raise ValueError(f"times must be a non-empty 1-D array of finite times; got {times!r}")
+            raise BasinAtlasError(f"times must be a non-empty 1-D array of finite times; got {times!r}")
         if np.any(np.diff(times) < 0):
-            raise ValueError("times must be ascending")
+            raise BasinAtlasError("times must be ascending")
         if times[0] < trajectory.start_time:
-            raise ValueError(f"times start at {times[0]!r} s, before the trajectory starts at {trajectory.start_time!r} s")
+            raise BasinAtlasError(f"times start at {times[0]!r} s, before the trajectory starts at {trajectory.start_time!r} s")
         n, m = len(self), times.size
         x_out, v_out = np.empty((n, m)), np.empty((n, m))
         rest_out = np.empty((n, m), dtype=np.bool_)

@@ -50,6 +50,7 @@ from .balls import BallStates
 from .designs import CHAOS_BOTTOM_PHASE, chaos_trajectory
 from .params import GRAVITY, check_finite, check_int, check_range
 from .simulate import END_BUDGET, END_REST, END_TRAJECTORY, locate_piece, next_impact, paddle_state, release_time
+from .errors import BasinAtlasError
 
 __all__ = [
     "BottomPointStates",
@@ -228,7 +229,7 @@ def impact_step(trajectory, time, post_velocity, *, restitution=0.8, gravity=GRA
     gravity = check_range("gravity", gravity, 0.0)
     out = np.empty(6)
     if not impact_step_kernel(*trajectory.kernel_args(), gravity, restitution, time, post_velocity, out):
-        raise ValueError(f"{trajectory.name} ends before the ball leaving at t={time!r} s comes back down")
+        raise BasinAtlasError(f"{trajectory.name} ends before the ball leaving at t={time!r} s comes back down")
     return float(out[0]), float(out[1]), out[2:].reshape(2, 2).copy()
 
 
@@ -288,7 +289,7 @@ def lyapunov_exponents(
     transient = check_int("transient", transient, 0)
     rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
     if not trajectory.periodic:
-        raise ValueError(f"{trajectory.name} is one-shot; Lyapunov exponents need a periodic trajectory")
+        raise BasinAtlasError(f"{trajectory.name} is one-shot; Lyapunov exponents need a periodic trajectory")
     sums = np.zeros(6)
     end = lyapunov_kernel(
         *trajectory.kernel_args(), gravity, restitution, rest_interval, start_time, position, velocity,
@@ -356,7 +357,7 @@ def bottom_point_states(
     trajectory = chaos_trajectory(stroke, acceleration)
     position = check_finite("position", position)
     if position < 0.0:
-        raise ValueError(f"position={position!r} m is below the paddle (x = 0 at t = 0); start the ball above it")
+        raise BasinAtlasError(f"position={position!r} m is below the paddle (x = 0 at t = 0); start the ball above it")
     samples = check_int("samples", samples, 1)
     burn_in = check_int("burn_in", burn_in, 0)
     balls = BallStates(0.0, [position], [velocity], restitution)

@@ -11,6 +11,7 @@ import math
 
 from .params import ModelParameters, check_range
 from .trajectory import Trajectory
+from .errors import BasinAtlasError
 
 #: Phase of the chaos bottom point (x = -A, v = 0), where the thesis switches.
 CHAOS_BOTTOM_PHASE = 0.75
@@ -43,7 +44,7 @@ class StabilizingDesign:
         x_top = v1 * q + 0.5 * a_p * q * q
         remaining = xi - p - q
         if remaining <= 0:
-            raise ValueError(
+            raise BasinAtlasError(
                 f"impact_acceleration={a_p!r} with start_velocity_factor={c!r}: the impact piece "
                 f"({p + q!r} s) does not fit in the period {xi!r} s; use a larger |impact_acceleration| "
                 "or a smaller start_velocity_factor"
@@ -55,7 +56,7 @@ class StabilizingDesign:
         disc = b * b - 8.0 * cc
         u = (-b + math.sqrt(disc)) / 4.0 if disc >= 0 else float("nan")
         if not u > 0:
-            raise ValueError(
+            raise BasinAtlasError(
                 f"no stabilizing design closes for apex_height={h1!r}, impact_acceleration={a_p!r}, "
                 f"start_velocity_factor={c!r}: the fall velocity u has no positive root"
             )

@@ -61,7 +61,8 @@ import math
 
 import numpy as np
 
-from kernels._numba import jit
+from ._numba import jit
+from .errors import BasinAtlasError
 
 #: Method ids of the kernels.
 NNA = 0
@@ -102,7 +103,7 @@ def membership_table(codes):
     table = np.zeros(MEMBER_TABLE_SIZE, dtype=np.bool_)
     for code in codes:
         if not FIRST_ORBIT_CODE - 1 <= code <= MEMBER_TABLE_SIZE - 2:
-            raise ValueError(f"codes contains {code!r}; valid member codes are 0..10 (OUTSIDE, -1, never counts)")
+            raise BasinAtlasError(f"codes contains {code!r}; valid member codes are 0..10 (OUTSIDE, -1, never counts)")
         table[code + 1] = True
     return table
 
@@ -495,14 +496,14 @@ def basin_margin(labels, member, limit=MAX_MARGIN):
     labels = np.ascontiguousarray(labels)
     member = np.asarray(member)
     if labels.ndim != 2 or labels.dtype != np.int8:
-        raise ValueError(f"labels must be a 2-D int8 array; got dtype {labels.dtype} and shape {labels.shape}")
+        raise BasinAtlasError(f"labels must be a 2-D int8 array; got dtype {labels.dtype} and shape {labels.shape}")
     if member.shape != (MEMBER_TABLE_SIZE,) or member.dtype != np.bool_:
-        raise ValueError(
+        raise BasinAtlasError(
             f"member must be a bool table of length {MEMBER_TABLE_SIZE} (codes -1..10); "
             f"got dtype {member.dtype} and shape {member.shape}; build one with membership_table(codes)"
         )
     if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or not 1 <= limit <= MAX_MARGIN:
-        raise ValueError(f"limit={limit!r} is not valid; expected an integer in [1, {MAX_MARGIN}] (int8 saturation)")
+        raise BasinAtlasError(f"limit={limit!r} is not valid; expected an integer in [1, {MAX_MARGIN}] (int8 saturation)")
     out = np.empty(labels.shape, dtype=np.int8)
     basin_margin_into(labels, member, int(limit), out)
     return out

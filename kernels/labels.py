@@ -1,5 +1,7 @@
 """Label codes of the atlas (MODEL.md section 4). They are part of the published dataset."""
 
+from .errors import BasinAtlasError
+
 OUTSIDE = -1
 UNRESOLVED = 0
 P11 = 1
@@ -60,6 +62,6 @@ def orbit_codes(orbit):
     try:
         return QUERY_ORBITS[orbit]
     except (KeyError, TypeError):
-        raise ValueError(
+        raise BasinAtlasError(
             f"orbit={orbit!r} is not a known orbit; valid orbits are {sorted(QUERY_ORBITS)}"
         ) from None

@@ -5,6 +5,7 @@ These are the boundary where names and units become numbers: everything below th
 """
 
 import math
+from .errors import BasinAtlasError
 
 GRAVITY = 9.81
 
@@ -14,9 +15,9 @@ def check_finite(name, value):
     try:
         number = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}={value!r} is not a real number; expected a finite float") from None
+        raise BasinAtlasError(f"{name}={value!r} is not a real number; expected a finite float") from None
     if not math.isfinite(number):
-        raise ValueError(f"{name}={value!r} is not finite; expected a finite float")
+        raise BasinAtlasError(f"{name}={value!r} is not finite; expected a finite float")
     return number
 
 
@@ -33,7 +34,7 @@ def check_range(name, value, low=None, high=None, *, low_open=True, high_open=Tr
         right = ")" if high_open else "]"
         lo = "-inf" if low is None else repr(low)
         hi = "inf" if high is None else repr(high)
-        raise ValueError(f"{name}={value!r} is outside the valid range {left}{lo}, {hi}{right}{hint}")
+        raise BasinAtlasError(f"{name}={value!r} is outside the valid range {left}{lo}, {hi}{right}{hint}")
     return number
 
 
@@ -42,10 +43,10 @@ def check_int(name, value, low, high=None):
     if isinstance(value, bool) or not isinstance(value, (int,)) and not (
         hasattr(value, "__index__") and not isinstance(value, float)
     ):
-        raise ValueError(f"{name}={value!r} is not an integer")
+        raise BasinAtlasError(f"{name}={value!r} is not an integer")
     number = int(value)
     if number < low or (high is not None and number > high):
-        raise ValueError(f"{name}={value!r} is outside the valid range [{low}, {'inf' if high is None else high}]")
+        raise BasinAtlasError(f"{name}={value!r} is outside the valid range [{low}, {'inf' if high is None else high}]")
     return number
 
 

@@ -12,16 +12,17 @@ import numpy as np
 from .designs import SwitchedPaddle
 from .params import ModelParameters, SimulationSettings, check_int, check_range
 from .simulate import classify_states_kernel, tile_kernel
+from .errors import BasinAtlasError
 
 
 def check_coordinates(name, values):
     """A finite 1-D float64 array of coordinates, or a ValueError naming ``name``."""
     array = np.ascontiguousarray(values, dtype=np.float64)
     if array.ndim != 1:
-        raise ValueError(f"{name} must be a 1-D array of coordinates; got shape {array.shape}")
+        raise BasinAtlasError(f"{name} must be a 1-D array of coordinates; got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         bad = float(array[~np.isfinite(array)][0])
-        raise ValueError(f"{name} contains a non-finite value {bad!r}; states must be finite")
+        raise BasinAtlasError(f"{name} contains a non-finite value {bad!r}; states must be finite")
     return array
 
 
@@ -33,9 +34,9 @@ def _paddle(params, phase):
 
 def _check_inputs(params, settings, phase):
     if not isinstance(params, ModelParameters):
-        raise ValueError(f"params={params!r} must be a kernels.ModelParameters")
+        raise BasinAtlasError(f"params={params!r} must be a kernels.ModelParameters")
     if not isinstance(settings, SimulationSettings):
-        raise ValueError(f"settings={settings!r} must be a kernels.SimulationSettings")
+        raise BasinAtlasError(f"settings={settings!r} must be a kernels.SimulationSettings")
     phase = check_range("phase", phase, 0.0, 1.0, low_open=False)
     return _paddle(params, phase)
 
@@ -90,12 +91,12 @@ def classify_states(
     x = check_coordinates("x", x.ravel())
     v = check_coordinates("v", np.asarray(v, dtype=np.float64).ravel())
     if v.shape != x.shape:
-        raise ValueError(f"x and v must have the same shape; got {shape} and {np.shape(v)}")
+        raise BasinAtlasError(f"x and v must have the same shape; got {shape} and {np.shape(v)}")
     t0 = check_coordinates("t0", np.broadcast_to(0.0 if t0 is None else t0, shape).ravel())
     e = params.restitution if restitution is None else restitution
     e = check_coordinates("restitution", np.broadcast_to(e, shape).ravel())
     if np.any((e <= 0) | (e >= 1)):
-        raise ValueError(f"restitution values must lie in (0, 1); got {e[(e <= 0) | (e >= 1)][0]!r}")
+        raise BasinAtlasError(f"restitution values must lie in (0, 1); got {e[(e <= 0) | (e >= 1)][0]!r}")
     label = np.empty(x.size, dtype=np.int8)
     steps = np.empty(x.size, dtype=np.int16)
     join_time = check_range("join_time", join_time, None, None)

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from .params import check_finite, check_range
+from .errors import BasinAtlasError
 
 #: Periodic trajectories must close to this tolerance in position [m] and velocity [m/s].
 CLOSURE_TOLERANCE = 1e-9
@@ -61,23 +62,23 @@ class Trajectory:
         durations = np.atleast_1d(np.asarray(durations, dtype=float))
         accelerations = np.atleast_1d(np.asarray(accelerations, dtype=float))
         if durations.ndim != 1 or durations.shape != accelerations.shape or durations.size == 0:
-            raise ValueError(
+            raise BasinAtlasError(
                 f"{name}: durations (shape {durations.shape}) and accelerations (shape {accelerations.shape}) "
                 "must be non-empty 1-D arrays of the same length"
             )
         for i, (duration, acceleration) in enumerate(zip(durations.tolist(), accelerations.tolist())):
             if not (math.isfinite(duration) and duration > 0):
-                raise ValueError(f"{name}: piece {i} has duration={duration!r}; durations must be finite and > 0 s")
+                raise BasinAtlasError(f"{name}: piece {i} has duration={duration!r}; durations must be finite and > 0 s")
             if not math.isfinite(acceleration):
-                raise ValueError(f"{name}: piece {i} has acceleration={acceleration!r}; it must be finite")
+                raise BasinAtlasError(f"{name}: piece {i} has acceleration={acceleration!r}; it must be finite")
             if acceleration_limit is not None and abs(acceleration) > acceleration_limit * (1 + 1e-12):
-                raise ValueError(
+                raise BasinAtlasError(
                     f"{name}: piece {i} has acceleration={acceleration!r} m/s^2, beyond the limit "
                     f"|a| <= {acceleration_limit!r} m/s^2"
                 )
         n_prefix = int(n_prefix)
         if not 0 <= n_prefix <= durations.size or (periodic and n_prefix == durations.size):
-            raise ValueError(
+            raise BasinAtlasError(
                 f"{name}: n_prefix={n_prefix!r} must leave at least one cycle piece of {durations.size} "
                 "when periodic" if periodic else f"{name}: n_prefix={n_prefix!r} out of range"
             )
@@ -107,7 +108,7 @@ class Trajectory:
             cycle_x, cycle_v = table[self.n_prefix, X_START], table[self.n_prefix, V_START]
             dx, dv = x - cycle_x, v - cycle_v
             if abs(dx) > CLOSURE_TOLERANCE or abs(dv) > CLOSURE_TOLERANCE:
-                raise ValueError(
+                raise BasinAtlasError(
                     f"{name}: the periodic cycle does not close: its end differs from its start by "
                     f"{dx!r} m in position and {dv!r} m/s in velocity (tolerance {CLOSURE_TOLERANCE})"
                 )
@@ -138,12 +139,12 @@ class Trajectory:
         t = check_finite("t", t)
         # A pure cycle extends backwards in time too; a trajectory with a prefix or a one-shot one does not.
         if t < self.start_time - 1e-12 and not (self.periodic and self.n_prefix == 0):
-            raise ValueError(f"{self.name}: t={t!r} s is before the trajectory starts at {self.start_time!r} s")
+            raise BasinAtlasError(f"{self.name}: t={t!r} s is before the trajectory starts at {self.start_time!r} s")
         prefix_end = self.table[self.n_prefix - 1, T_START] + self.durations[self.n_prefix - 1] if self.n_prefix else self.start_time
         offset = 0.0
         if not self.periodic:
             if t > self.end_time + 1e-12:
-                raise ValueError(f"{self.name}: t={t!r} s is after the one-shot trajectory ends at {self.end_time!r} s")
+                raise BasinAtlasError(f"{self.name}: t={t!r} s is after the one-shot trajectory ends at {self.end_time!r} s")
             first, last = 0, self.n_pieces
         elif self.n_prefix and t < prefix_end:
             first, last = 0, self.n_prefix
@@ -180,7 +181,7 @@ class Trajectory:
         The piece containing ``t`` is split in two; the result has no prefix.
         """
         if not self.periodic:
-            raise ValueError(f"{self.name}: only a periodic trajectory can be restarted at another phase")
+            raise BasinAtlasError(f"{self.name}: only a periodic trajectory can be restarted at another phase")
         index, offset = self._locate(max(t, self.cycle_start))
         x, v, _ = self.state(t)
         piece_start = self.table[index, T_START] + offset
@@ -219,16 +220,16 @@ class Trajectory:
     def then(self, periodic):
         """This one-shot trajectory followed by ``periodic``, which must start where and when it ends."""
         if self.periodic:
-            raise ValueError(f"{self.name}: only a one-shot trajectory can be followed by another")
+            raise BasinAtlasError(f"{self.name}: only a one-shot trajectory can be followed by another")
         if not periodic.periodic or periodic.n_prefix:
-            raise ValueError(f"{periodic.name}: the continuation must be periodic without a prefix")
+            raise BasinAtlasError(f"{periodic.name}: the continuation must be periodic without a prefix")
         gaps = (
             periodic.start_time - self.end_time,
             periodic.start_position - self.end_position,
             periodic.start_velocity - self.end_velocity,
         )
         if max(abs(g) for g in gaps) > CLOSURE_TOLERANCE:
-            raise ValueError(
+            raise BasinAtlasError(
                 f"{periodic.name} does not continue {self.name}: time/position/velocity gaps {gaps!r} "
                 f"exceed {CLOSURE_TOLERANCE}"
             )

@@ -1,6 +1,6 @@
 """The build pipeline: spec, tile plan, dask scheduling, store writes, ledger, resume, finalize, verify."""
 
-from pipeline.driver import (
+from .driver import (
     BuildReport,
     IncompleteAtlasError,
     SpecMismatchError,
@@ -10,10 +10,10 @@ from pipeline.driver import (
     dask_client,
     slurm_cluster,
 )
-from pipeline.ledger import BuilderLockedError
-from pipeline.plan import GridSlice, Tile, TilePlan
-from pipeline.spec import AtlasSpec, SpecError, load_spec, parse_spec
-from pipeline.verify import StoreStatus, VerifyReport, store_status, verify_store
+from .ledger import BuilderLockedError
+from .plan import GridSlice, Tile, TilePlan
+from .spec import AtlasSpec, SpecError, load_spec, parse_spec
+from .verify import StoreStatus, VerifyReport, store_status, verify_store
 
 __all__ = [
     "GridSlice",

@@ -34,12 +34,13 @@ import numpy as np
 from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
-from atlas.schema import MARGIN_LIMIT
-from kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
-from pipeline import store as atlas_store
-from pipeline.ledger import BuildLock, Ledger
-from pipeline.plan import GridSlice, Tile, TilePlan
-from pipeline.spec import AtlasSpec, ClusterSpec, SlurmSpec
+from ..atlas.schema import MARGIN_LIMIT
+from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
+from . import store as atlas_store
+from .ledger import BuildLock, Ledger
+from .plan import GridSlice, Tile, TilePlan
+from .spec import AtlasSpec, ClusterSpec, SlurmSpec
+from ..kernels.errors import BasinAtlasError
 
 __all__ = [
     "BuildReport",
@@ -60,15 +61,15 @@ FUTURES_PER_THREAD = 4
 MIN_WINDOW = 16
 
 
-class SpecMismatchError(RuntimeError):
+class SpecMismatchError(BasinAtlasError):
     """The store holds the atlas of another spec."""
 
 
-class StoreStateError(RuntimeError):
+class StoreStateError(BasinAtlasError):
     """The store path holds something a build cannot resume (not an atlas, or a half-written template)."""
 
 
-class IncompleteAtlasError(RuntimeError):
+class IncompleteAtlasError(BasinAtlasError):
     """Tiles are still missing or altered after finalize recomputed them."""
 
 
@@ -124,7 +125,7 @@ def compute_tile_eagerly(spec: AtlasSpec, tile: Tile) -> tuple[np.ndarray, np.nd
 
 
 def _simulate(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.ndarray, np.ndarray]:
-    from kernels import ModelParameters, SimulationSettings, simulate_tile
+    from ..kernels import ModelParameters, SimulationSettings, simulate_tile
 
     return simulate_tile(x, v, ModelParameters(**parameters), phase, SimulationSettings(**settings))
 
@@ -136,7 +137,7 @@ def _tile_task(store: str, tile: Tile, x, v, parameters: dict, phase: float, set
     ``expected_kernels`` is the driver's :func:`kernels.kernels_fingerprint`; a worker with other
     kernels refuses the task before writing anything.
     """
-    from kernels import kernels_fingerprint as worker_kernels
+    from ..kernels import kernels_fingerprint as worker_kernels
 
     if worker_kernels() != expected_kernels:
         # A worker running other kernel code must not write into this atlas at all.
@@ -170,7 +171,7 @@ def _margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int]) -> l
 
     One task per slice reads the labels once; it is the only writer of that slice's margin chunks.
     """
-    from kernels import membership_table
+    from ..kernels import membership_table
 
     basin_margin = _margin_kernel()
     labels = atlas_store.read_slice(store, "label", grid_slice.region).reshape(shape)
@@ -184,7 +185,7 @@ def _margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int]) -> l
 def _margin_kernel() -> Callable | None:
     """The derived-variable hook: ``kernels.basin_margin`` if the kernels provide it, else ``None``."""
     try:
-        from kernels import basin_margin
+        from ..kernels import basin_margin
     except ImportError:
         return None
     return basin_margin
@@ -259,7 +260,7 @@ def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None
     A store therefore either holds a complete template or does not exist. If another builder
     renamed its template in first, the rename fails and this one goes on as a resume.
     """
-    from kernels import orbit_catalogue
+    from ..kernels import orbit_catalogue
 
     store.parent.mkdir(parents=True, exist_ok=True)
     staging = store.with_name(f".{store.name}.{uuid.uuid4().hex[:8]}.init")
@@ -445,7 +446,7 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
         return
     threads = workers or cluster.workers or len(os.sched_getaffinity(0))
     if threads < 1:
-        raise ValueError(f"workers={threads!r} is invalid; give at least 1 tile at once")
+        raise BasinAtlasError(f"workers={threads!r} is invalid; give at least 1 tile at once")
     # A free port: several builds (or other dask clusters) may run on one machine.
     with LocalCluster(n_workers=1, threads_per_worker=threads, processes=False, dashboard_address=":0") as local, \
             Client(local) as client:
@@ -468,7 +469,7 @@ def slurm_cluster(slurm: SlurmSpec):
     try:
         from dask_jobqueue import SLURMCluster
     except ImportError:
-        raise ImportError("SLURM builds need dask-jobqueue: pip install 'basin-atlas[slurm]'") from None
+        raise BasinAtlasError("SLURM builds need dask-jobqueue: pip install 'basin-atlas[slurm]'") from None
     options = {
         "queue": slurm.queue,
         "account": slurm.account,

@@ -16,13 +16,14 @@ import os
 import socket
 from pathlib import Path
 from typing import Any
+from ..kernels.errors import BasinAtlasError
 
 __all__ = ["BuildLock", "BuilderLockedError", "Ledger"]
 
 logger = logging.getLogger(__name__)
 
 
-class BuilderLockedError(RuntimeError):
+class BuilderLockedError(BasinAtlasError):
     """Another builder holds the store's lock."""
 
 
@@ -53,7 +54,7 @@ class Ledger:
                 if number == len(lines):
                     logger.warning("ignoring a torn last ledger line (the previous builder was killed while writing it)")
                     continue
-                raise ValueError(f"ledger {str(self.path)!r} line {number} is corrupt: {line[:80]!r}") from None
+                raise BasinAtlasError(f"ledger {str(self.path)!r} line {number} is corrupt: {line[:80]!r}") from None
         return records
 
     def tiles(self) -> dict[str, dict[str, Any]]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 
-from pipeline.spec import PARAMETER_DIMS, AtlasSpec
+from .spec import PARAMETER_DIMS, AtlasSpec
 
 __all__ = ["GridSlice", "Tile", "TilePlan"]
 

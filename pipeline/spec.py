@@ -27,7 +27,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from kernels import ModelParameters, SimulationSettings
+from ..kernels import ModelParameters, SimulationSettings
+from ..kernels.errors import BasinAtlasError
 
 __all__ = [
     "AtlasSpec",
@@ -102,7 +103,7 @@ _SLURM_KEYS = (
 )
 
 
-class SpecError(ValueError):
+class SpecError(BasinAtlasError):
     """A spec that cannot describe an atlas; the message names the key, the value and what is valid."""
 
 
@@ -189,7 +190,7 @@ class AtlasSpec:
         if dim == "phase":
             return self.phases
         if dim not in PARAMETER_DIMS:
-            raise ValueError(f"dim={dim!r} is not an atlas parameter axis; valid axes are {[*PARAMETER_DIMS, 'phase']}")
+            raise BasinAtlasError(f"dim={dim!r} is not an atlas parameter axis; valid axes are {[*PARAMETER_DIMS, 'phase']}")
         swept = {SWEEPABLE_KEYS[key]: values for key, values in self.sweep}
         return swept.get(dim, (getattr(self.parameters, dim),))
 

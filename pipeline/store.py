@@ -19,9 +19,9 @@ from typing import Any, Iterable
 import numpy as np
 import zarr
 
-from atlas.schema import atlas_template, catalogue_variables, global_attributes, margin_array
-from pipeline.plan import Tile, TilePlan
-from pipeline.spec import AtlasSpec
+from ..atlas.schema import atlas_template, catalogue_variables, global_attributes, margin_array
+from .plan import Tile, TilePlan
+from .spec import AtlasSpec
 
 __all__ = [
     "LEDGER_NAME",

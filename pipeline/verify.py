@@ -14,11 +14,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from kernels.labels import ORBIT_NAMES
-from pipeline import store as atlas_store
-from pipeline.ledger import Ledger
-from pipeline.plan import Tile, TilePlan
-from pipeline.spec import AtlasSpec, parse_spec
+from ..kernels.labels import ORBIT_NAMES
+from . import store as atlas_store
+from .ledger import Ledger
+from .plan import Tile, TilePlan
+from .spec import AtlasSpec, parse_spec
+from ..kernels.errors import BasinAtlasError
 
 __all__ = ["StoreStatus", "VerifyReport", "store_status", "verify_store"]
 
@@ -72,7 +73,7 @@ def store_status(store: str | Path) -> StoreStatus:
     """
     attrs = atlas_store.read_root_attrs(store)
     if "spec_toml" not in attrs:
-        raise ValueError(f"store {str(store)!r} has no 'spec_toml' attribute; it is not an atlas built by basin-atlas")
+        raise BasinAtlasError(f"store {str(store)!r} has no 'spec_toml' attribute; it is not an atlas built by basin-atlas")
     spec = parse_spec(attrs["spec_toml"], source=f"{store} spec_toml attribute")
     plan = TilePlan.from_spec(spec)
     missing = tuple(tile.tile_id for tile in atlas_store.missing_tiles(store, plan.tiles))

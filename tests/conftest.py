@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import zarr
 
-from pipeline import build, parse_spec
+from basin_atlas.pipeline import build, parse_spec
 
 #: A 32 x 32 grid in 16 x 16 tiles, two restitution values: 8 tiles, fast on two cores.
 SMALL_SPEC = """

@@ -8,18 +8,18 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-import atlas
-from kernels import ModelParameters, chaos_trajectory, impact_sequence
-from kernels.chaos import bottom_point_states, height_bound, impact_step, lyapunov_exponents
-from pipeline import build, parse_spec
-from workflows.attractor import (
+from basin_atlas import atlas
+from basin_atlas.kernels import ModelParameters, chaos_trajectory, impact_sequence
+from basin_atlas.kernels.chaos import bottom_point_states, height_bound, impact_step, lyapunov_exponents
+from basin_atlas.pipeline import build, parse_spec
+from basin_atlas.workflows.attractor import (
     OVERLAP_METHODS,
     overlap_fractions,
     run_attractor_study,
     sensitivity_runs,
     study_cases,
 )
-from workflows.cli import main
+from basin_atlas.workflows.cli import main
 
 G = 9.81
 E = 0.8

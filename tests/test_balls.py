@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-import kernels
+from basin_atlas import kernels
 
 G = 9.81
 

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kernels.interpolate import (
+from basin_atlas.kernels.interpolate import (
     CA,
     MARGIN,
     METHOD_IDS,

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-import kernels
-from kernels import ModelParameters, SimulationSettings
-from kernels import labels as L
+from basin_atlas import kernels
+from basin_atlas.kernels import ModelParameters, SimulationSettings
+from basin_atlas.kernels import labels as L
 
 G = 9.81
 

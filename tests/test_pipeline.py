@@ -18,9 +18,9 @@ import zarr
 from click.testing import CliRunner
 
 from conftest import SMALL_SPEC, read_arrays
-import kernels
-from kernels import ModelParameters, SimulationSettings, simulate_tile
-from pipeline import (
+from basin_atlas import kernels
+from basin_atlas.kernels import ModelParameters, SimulationSettings, simulate_tile
+from basin_atlas.pipeline import (
     BuilderLockedError,
     SpecMismatchError,
     StoreStateError,
@@ -31,9 +31,9 @@ from pipeline import (
     slurm_cluster,
     verify_store,
 )
-from pipeline.ledger import BuildLock, Ledger
-from pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME, read_tile, write_tile
-from workflows.cli import main
+from basin_atlas.pipeline.ledger import BuildLock, Ledger
+from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME, read_tile, write_tile
+from basin_atlas.workflows.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -97,7 +97,7 @@ def test_open_zarr_gives_the_2d_basin(small_spec, small_store):
     np.testing.assert_allclose(ds.orbit_apex_height.sel(orbit="P11", impact=0).squeeze(), [0.1, 0.1])
     assert ds.orbit_stable.sel(orbit="P11").squeeze().values.tolist() == [1, 1]
     # The stored margin is the kernel's margin of the stored labels.
-    from kernels import basin_margin, membership_table
+    from basin_atlas.kernels import basin_margin, membership_table
 
     margin = ds.margin.sel(orbit="P11", phase=0.75, restitution=0.8).squeeze().values
     np.testing.assert_array_equal(margin, basin_margin(label, membership_table((1,)), 127))
@@ -128,7 +128,7 @@ def test_sigkill_mid_build_then_resume_equals_uninterrupted(tmp_path):
     build(spec, reference, workers=2, progress=False)
 
     killed = tmp_path / "killed.zarr"
-    command = [sys.executable, "-c", "from workflows.cli import main; main()",
+    command = [sys.executable, "-c", "from basin_atlas.workflows.cli import main; main()",
                "build", str(spec_path), "--store", str(killed), "--workers", "1", "--no-progress"]
     process = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ledger = killed / LEDGER_NAME
@@ -177,7 +177,7 @@ def test_resume_by_other_kernels_is_refused(small_spec, small_store, tmp_path):
 
 
 def test_a_worker_with_other_kernels_writes_nothing(small_spec, tmp_path):
-    from pipeline.driver import _tile_task, tile_inputs
+    from basin_atlas.pipeline.driver import _tile_task, tile_inputs
 
     tile = TilePlan.from_spec(small_spec).tiles[0]
     with pytest.raises(StoreStateError, match="worker kernels fingerprint"):

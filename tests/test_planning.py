@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-import atlas
-import kernels
-from atlas.evaluation import reliability_study
-from atlas.patterns import all_patterns, pattern_study
-from atlas.planner import assignments, find_assignment, initial_balls, orbit_name, plan, replay
-from atlas.switching import SwitchPoint, accepts, switch_candidates
-from pipeline import build, parse_spec
-from workflows.cli import main
+from basin_atlas import atlas
+from basin_atlas import kernels
+from basin_atlas.atlas.evaluation import reliability_study
+from basin_atlas.atlas.patterns import all_patterns, pattern_study
+from basin_atlas.atlas.planner import assignments, find_assignment, initial_balls, orbit_name, plan, replay
+from basin_atlas.atlas.switching import SwitchPoint, accepts, switch_candidates
+from basin_atlas.pipeline import build, parse_spec
+from basin_atlas.workflows.cli import main
 
 SPEC = """
 title = "planning test atlas"
@@ -208,7 +208,7 @@ def test_pattern_study_small(small_atlas):
 
 
 def test_thesis_method_uses_waa_for_p21_only(small_atlas):
-    from atlas.switching import method_for
+    from basin_atlas.atlas.switching import method_for
 
     assert [method_for("thesis", o) for o in ("P11", "P12A", "P12B", "P13", "P21")] == ["ra"] * 4 + ["waa"]
     assert method_for("ca", "P21") == "ca"

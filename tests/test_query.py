@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import xarray as xr
 
-import atlas
-from atlas.query import Atlas, AtlasSlice, open_atlas
-from atlas.schema import DIMS
-from kernels.interpolate import basin_margin, membership_table
-from kernels.labels import ORBIT_NAMES
+from basin_atlas import atlas
+from basin_atlas.atlas.query import Atlas, AtlasSlice, open_atlas
+from basin_atlas.atlas.schema import DIMS
+from basin_atlas.kernels.interpolate import basin_margin, membership_table
+from basin_atlas.kernels.labels import ORBIT_NAMES
 
 GRAVITY = 9.81
 DEFAULTS = {"restitution": [0.8], "apex_height": [0.1], "impact_acceleration": [-4.905], "stroke": [0.03],

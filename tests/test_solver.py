@@ -7,8 +7,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import kernels
-from kernels import ModelParameters
+from basin_atlas import kernels
+from basin_atlas.kernels import ModelParameters
 
 from reference_solver import next_impact as reference_next_impact
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from kernels import ModelParameters, SimulationSettings
-from pipeline import SpecError, load_spec, parse_spec
-from pipeline.spec import PARAMETER_DIMS, SWEEPABLE_KEYS, _toml_value
+from basin_atlas.kernels import ModelParameters, SimulationSettings
+from basin_atlas.pipeline import SpecError, load_spec, parse_spec
+from basin_atlas.pipeline.spec import PARAMETER_DIMS, SWEEPABLE_KEYS, _toml_value
 
 REFERENCE = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
 

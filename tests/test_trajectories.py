@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-import kernels
-from kernels import ModelParameters, Trajectory
+from basin_atlas import kernels
+from basin_atlas.kernels import ModelParameters, Trajectory
 
 TOL = 1e-9
 

@@ -35,10 +35,10 @@ matplotlib.use("Agg")  # figures are written to files; never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-import atlas as atlas_api  # noqa: E402
-from atlas.plots import THESIS_PANELS, plot_basins  # noqa: E402
-from atlas.schema import PARAMETER_DIMS  # noqa: E402
-from kernels import (  # noqa: E402
+from .. import atlas as atlas_api  # noqa: E402
+from ..atlas.plots import THESIS_PANELS, plot_basins  # noqa: E402
+from ..atlas.schema import PARAMETER_DIMS  # noqa: E402
+from ..kernels import (  # noqa: E402
     CHAOS_BOTTOM_PHASE,
     BallStates,
     ModelParameters,
@@ -46,9 +46,9 @@ from kernels import (  # noqa: E402
     chaos_trajectory,
     impact_sequence,
 )
-from kernels.chaos import bottom_point_states, height_bound, lyapunov_exponents  # noqa: E402
-from kernels.params import check_int  # noqa: E402
-from pipeline import (  # noqa: E402
+from ..kernels.chaos import bottom_point_states, height_bound, lyapunov_exponents  # noqa: E402
+from ..kernels.params import check_int  # noqa: E402
+from ..pipeline import (  # noqa: E402
     BuilderLockedError,
     IncompleteAtlasError,
     SpecError,
@@ -58,6 +58,7 @@ from pipeline import (  # noqa: E402
     load_spec,
     parse_spec,
 )
+from ..kernels.errors import BasinAtlasError
 
 __all__ = [
     "AttractorCase",
@@ -149,11 +150,11 @@ def study_cases(atlas: atlas_api.Atlas) -> tuple[list[AttractorCase], list[str]]
     """
     dataset = atlas.dataset
     if "spec_toml" not in dataset.attrs:
-        raise ValueError("the atlas has no 'spec_toml' attribute: the study needs the spec it was built from "
+        raise BasinAtlasError("the atlas has no 'spec_toml' attribute: the study needs the spec it was built from "
                          "(gravity, rest interval); build it with `basin-atlas build`")
     phases = np.asarray(dataset["phase"].values)
     if not np.any(phases == CHAOS_BOTTOM_PHASE):
-        raise ValueError(f"the atlas holds phases {phases.tolist()}; the attractor study samples the chaos bottom "
+        raise BasinAtlasError(f"the atlas holds phases {phases.tolist()}; the attractor study samples the chaos bottom "
                          f"points, so it needs phase = {CHAOS_BOTTOM_PHASE} in [switch] phase")
     spec = parse_spec(dataset.attrs["spec_toml"], source="the atlas's spec_toml attribute")
     axes = {dim: np.asarray(dataset[dim].values).tolist() for dim in PARAMETER_DIMS}
@@ -509,7 +510,7 @@ def run_attractor_study(atlas: atlas_api.Atlas, out: str | Path, *, samples: int
     for name, factors in (("onset_accelerations", onset_accelerations),
                           ("lyapunov_accelerations", lyapunov_accelerations)):
         if not len(factors) or not all(math.isfinite(f) and f > 0 for f in factors):
-            raise ValueError(f"{name}={list(factors)!r} must be a non-empty list of accelerations > 0 in units of g")
+            raise BasinAtlasError(f"{name}={list(factors)!r} must be a non-empty list of accelerations > 0 in units of g")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cases, swept = study_cases(atlas)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from pipeline import BuilderLockedError, SpecError, SpecMismatchError, StoreStateError, build, load_spec
+from ..pipeline import BuilderLockedError, SpecError, SpecMismatchError, StoreStateError, build, load_spec
 
 __all__ = ["command"]
 

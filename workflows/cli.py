@@ -18,7 +18,7 @@ __all__ = ["COMMAND_MODULES", "main"]
 COMMAND_MODULES = ("build", "info", "verify", "plot", "evaluate", "plan", "patterns", "attractor")
 
 #: Our loggers; distributed's own INFO chatter stays quiet (it reaches only Python's last-resort handler).
-_PROJECT_LOGGERS = ("pipeline", "atlas", "workflows", "kernels")
+_PROJECT_LOGGERS = ("basin_atlas",)
 
 
 class _LazyGroup(click.Group):
@@ -30,7 +30,7 @@ class _LazyGroup(click.Group):
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
         command = super().get_command(ctx, name)
         if command is None and name in COMMAND_MODULES:
-            command = importlib.import_module(f"workflows.{name}").command
+            command = importlib.import_module(f".{name}", __package__).command
         return command
 
 

@@ -26,9 +26,9 @@ def _floats(text: str) -> list[float]:
 @click.option("--out", "out_dir", default="evaluation", show_default=True, type=click.Path(file_okay=False))
 def command(store, trials, seed, noise, methods, give_up, out_dir):
     """Reliability and switching time of each interpolation method, per orbit (Table 3.1), written to --out."""
-    import atlas
-    from atlas.evaluation import reliability_study
-    from atlas.figures import reliability_figure
+    from .. import atlas
+    from ..atlas.evaluation import reliability_study
+    from ..atlas.figures import reliability_figure
 
     try:
         study = reliability_study(

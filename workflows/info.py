@@ -7,9 +7,9 @@ import dask.array
 import numpy as np
 import xarray as xr
 
-from atlas.schema import DIMS, LABEL_FILL
-from kernels.labels import LABEL_NAMES
-from pipeline import store_status
+from ..atlas.schema import DIMS, LABEL_FILL
+from ..kernels.labels import LABEL_NAMES
+from ..pipeline import store_status
 
 __all__ = ["command", "label_fractions"]
 

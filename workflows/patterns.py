@@ -18,9 +18,9 @@ __all__ = ["command"]
 @click.option("--out", "out_dir", default="patterns", show_default=True, type=click.Path(file_okay=False))
 def command(store, seeds, method, give_up, out_dir):
     """Plan every multiset of 1-4 orbits with SEEDS seeds; write a table and a heatmap to --out."""
-    import atlas
-    from atlas.figures import patterns_figure
-    from atlas.patterns import all_patterns, pattern_study
+    from .. import atlas
+    from ..atlas.figures import patterns_figure
+    from ..atlas.patterns import all_patterns, pattern_study
 
     patterns = all_patterns()
     with tqdm(total=len(patterns), unit="pattern", desc="patterns") as bar:

@@ -21,8 +21,8 @@ __all__ = ["command"]
 @click.option("--json", "json_path", default=None, type=click.Path(dir_okay=False), help="Write every field of the result as JSON.")
 def command(store, pattern, method, seed, measurement_noise, restitution_noise, give_up, figure, json_path):
     """Excite the balls with chaos and switch back when every ball lies in the basin of its wanted orbit."""
-    import atlas
-    from atlas.planner import DEFAULT_RESTITUTION_NOISE, plan
+    from .. import atlas
+    from ..atlas.planner import DEFAULT_RESTITUTION_NOISE, plan
 
     try:
         result = plan(
@@ -44,7 +44,7 @@ def command(store, pattern, method, seed, measurement_noise, restitution_noise, 
             json.dump(result.to_dict(), handle, indent=2)
         click.echo(f"wrote {json_path}")
     if figure:
-        from atlas.figures import timeline_figure
+        from ..atlas.figures import timeline_figure
 
         timeline_figure(result, figure)
         click.echo(f"wrote {figure}")

@@ -6,8 +6,8 @@ import click
 import numpy as np
 import xarray as xr
 
-from atlas.plots import plot_basins
-from atlas.schema import DIMS
+from ..atlas.plots import plot_basins
+from ..atlas.schema import DIMS
 
 __all__ = ["command", "select_slice"]
 

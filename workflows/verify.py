@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from pipeline import verify_store
+from ..pipeline import verify_store
 
 __all__ = ["command"]
 

@@ -1,4 +1,4 @@
-"""Benchmark: the end-to-end build against the bare kernel (``python -m pipeline.bench``).
+"""Benchmark: the end-to-end build against the bare kernel (``python -m benchmarks.pipeline``).
 
 Measures, on this machine, with the reference spec (workflows/specs/reference.toml):
 
@@ -29,10 +29,10 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from kernels import simulate_tile
-from pipeline.driver import build, compute_tile_eagerly
-from pipeline.plan import TilePlan
-from pipeline.spec import AtlasSpec, load_spec, parse_spec
+from basin_atlas.kernels import simulate_tile
+from basin_atlas.pipeline.driver import build, compute_tile_eagerly
+from basin_atlas.pipeline.plan import TilePlan
+from basin_atlas.pipeline.spec import AtlasSpec, load_spec, parse_spec
 
 REFERENCE_SPEC = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
 

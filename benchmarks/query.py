@@ -1,7 +1,7 @@
 """Benchmark of the query layer: batch throughput per core and single-state latency.
 
-Run ``python -m atlas.bench_query`` (a synthetic 512 x 512 slice) or
-``python -m atlas.bench_query --store PATH`` (the first slice of a real atlas).  It prints a
+Run ``python -m benchmarks.query`` (a synthetic 512 x 512 slice) or
+``python -m benchmarks.query --store PATH`` (the first slice of a real atlas).  It prints a
 Markdown table: for each method, batch classification of ``--states`` random states
 (median of ``--repeats`` runs, one thread, after a warm-up that compiles the kernels), batch
 ``predict`` throughput, and the median latency of one ``AtlasSlice.classify_one`` /
@@ -21,9 +21,9 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
-from atlas.query import open_atlas  # noqa: E402
-from atlas.schema import DIMS as ATLAS_DIMS  # noqa: E402
-from kernels.params import GRAVITY  # noqa: E402
+from basin_atlas.atlas.query import open_atlas  # noqa: E402
+from basin_atlas.atlas.schema import DIMS as ATLAS_DIMS  # noqa: E402
+from basin_atlas.kernels.params import GRAVITY  # noqa: E402
 
 METHODS = ("nna", "waa", "ca", "ra", "margin")
 TARGETS_MSTATES = {"nna": 10.0, "waa": 10.0, "ca": 10.0, "ra": 5.0, "margin": 5.0}

@@ -1,6 +1,6 @@
 """Kernel benchmark: impacts per second and grid points per second per core.
 
-Run ``python -m kernels.bench`` (add ``--repeats N``).  It times, in one process:
+Run ``python -m benchmarks.kernels`` (add ``--repeats N``).  It times, in one process:
 
 * the tile kernel on the reference 512 x 512 grid at phase 0.75, single-threaded (one core),
   counting OUTSIDE points, and with two threads on two halves of the grid (the kernels release
@@ -20,12 +20,12 @@ import time
 
 import numpy as np
 
-from . import labels as L
-from ._numba import jit
-from .balls import impact_sequence
-from .designs import switched_paddle
-from .simulate import in_region, locate_piece, next_impact, paddle_state
-from .tile import default_grid, simulate_tile
+from basin_atlas.kernels import labels as L
+from basin_atlas.kernels._numba import jit
+from basin_atlas.kernels.balls import impact_sequence
+from basin_atlas.kernels.designs import switched_paddle
+from basin_atlas.kernels.simulate import in_region, locate_piece, next_impact, paddle_state
+from basin_atlas.kernels.tile import default_grid, simulate_tile
 
 
 @jit

@@ -1,6 +1,6 @@
 """Benchmarks of the reliability study and the planner on a real atlas.
 
-Run ``python -m atlas.bench_planning --store reference.zarr`` (build it first with
+Run ``python -m benchmarks.planning --store reference.zarr`` (build it first with
 ``basin-atlas build workflows/specs/reference.toml --store reference.zarr``).  It measures:
 
 * the full Table 3.1 evaluation (100 trials x 5 orbits x 5 methods, no noise), median of runs;
@@ -17,13 +17,13 @@ import time
 
 import numpy as np
 
-import atlas
-import kernels
+from basin_atlas import atlas
+from basin_atlas import kernels
 
-from .evaluation import reliability_study
-from .patterns import pattern_study
-from .planner import plan
-from .switching import SwitchPoint, atlas_model
+from basin_atlas.atlas.evaluation import reliability_study
+from basin_atlas.atlas.patterns import pattern_study
+from basin_atlas.atlas.planner import plan
+from basin_atlas.atlas.switching import SwitchPoint, atlas_model
 
 
 def _median(function, repeats):
