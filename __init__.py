@@ -32,7 +32,7 @@ _LAZY = {
     "Atlas": (".atlas.query", "Atlas"),
     "AtlasSlice": (".atlas.query", "AtlasSlice"),
     "build": (".pipeline.driver", "build"),
-    "load_spec": (".pipeline.spec", "load_spec"),
+    "load_spec": (".workflows.spec_catalog", "load_spec"),
     "parse_spec": (".pipeline.spec", "parse_spec"),
     "verify_store": (".pipeline.verify", "verify_store"),
     "plan": (".atlas.planner", "plan"),

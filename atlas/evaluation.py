@@ -16,22 +16,24 @@ so their differences are not sampling noise between them.
 import csv
 import dataclasses
 import io
+import itertools
 import logging
 import time
 
 import numpy as np
 
 from .. import kernels
+from ..kernels.errors import BasinAtlasError
+from .model import atlas_model
 from .switching import (
     SwitchPoint,
     acceptance,
     accepts,
-    atlas_model,
     chaos_from_bottom,
     check_decision_method,
+    progress_bar,
     switch_candidates,
 )
-from ..kernels.errors import BasinAtlasError
 
 logger = logging.getLogger(__name__)
 
@@ -122,7 +124,8 @@ def _check_noise(noise_levels):
     levels = [float(s) for s in noise_levels]
     for s in levels:
         if not np.isfinite(s) or s < 0:
-            raise BasinAtlasError(f"noise level {s!r} must be a finite standard deviation >= 0 (m and m/s)")
+            raise BasinAtlasError(f"noise_levels={list(noise_levels)!r}: noise level {s!r} is invalid; each must be a "
+                                  "finite standard deviation >= 0 (m and m/s)")
     return levels
 
 
@@ -138,6 +141,7 @@ def reliability_study(
     alpha=0.85,
     d=None,
     radius=1,
+    progress=False,
     **parameters,
 ):
     """Run the reliability study on ``atlas`` (one parameter set; every phase the atlas holds).
@@ -149,6 +153,8 @@ def reliability_study(
         orbits, methods: which cells to run; methods are the atlas classifiers plus "direct".
         give_up: a trial that has not switched this long [s] after the chaos start fails.
         alpha, d, radius: classifier options (WAA threshold, CA thickness, margin radius).
+        progress: draw a ``tqdm.auto`` progress bar over the (noise level, method) cells; needs the
+            optional tqdm (without it the study runs without a bar).
         **parameters: exact parameter coordinates selecting the slice (when an axis is swept).
 
     Returns:
@@ -175,20 +181,22 @@ def reliability_study(
     true_x, true_v, _ = balls.sample(chaos, times)
     logger.info("reliability study: %d trials x %d candidates, %d phase(s)", trials, times.size, len(phases))
 
-    rows = []
-    for noise_number, sigma in enumerate(levels):
-        noise_rng = np.random.default_rng([seed, noise_number])
-        seen_x = true_x + sigma * noise_rng.standard_normal(true_x.shape)
-        seen_v = true_v + sigma * noise_rng.standard_normal(true_v.shape)
-        cells = {}
-        for method in methods:
-            accepted = acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index,
-                                  alpha=alpha, d=d, radius=radius)  # fmt: skip
-            for orbit in orbits:
-                cells[orbit, method] = _verify(
-                    orbit, method, sigma, accepted[orbit], times, phase_index, true_x, true_v, switches, give_up
-                )
-        rows += [cells[orbit, method] for orbit in orbits for method in methods]
+    cells = {}
+    seen = None  # (noise number, measured x, measured v): one noise draw serves every method
+    all_cells = progress_bar(itertools.product(enumerate(levels), methods), progress=progress,
+                             total=len(levels) * len(methods), description="reliability", unit="cell")
+    for (noise_number, sigma), method in all_cells:
+        if seen is None or seen[0] != noise_number:
+            noise_rng = np.random.default_rng([seed, noise_number])
+            seen = (noise_number, true_x + sigma * noise_rng.standard_normal(true_x.shape),
+                    true_v + sigma * noise_rng.standard_normal(true_v.shape))
+        accepted = acceptance(method, orbits, slices, switches, seen[1], seen[2], phase_index,
+                              alpha=alpha, d=d, radius=radius)  # fmt: skip
+        for orbit in orbits:
+            cells[noise_number, orbit, method] = _verify(
+                orbit, method, sigma, accepted[orbit], times, phase_index, true_x, true_v, switches, give_up
+            )
+    rows = [cells[number, orbit, method] for number in range(len(levels)) for orbit in orbits for method in methods]
     wall = time.perf_counter() - started
     logger.info("reliability study done in %.1f s", wall)
     return ReliabilityStudy(rows, trials, seed, give_up, dict(slices[0].selection), times.size, wall)

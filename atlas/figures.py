@@ -1,15 +1,18 @@
-"""Figures of the reliability study (thesis Fig. 3.9), planned runs (Fig. 3.14) and the pattern study.
+"""Figures of the studies: reliability (thesis Fig. 3.9), planned runs (Fig. 3.14), patterns, and the
+chaos attractor (Figs. 3.10-3.13 and the Lyapunov exponent against a_c).
 
-matplotlib is imported here only, with the Agg backend, so headless cluster nodes can draw.
+Figures are built with :class:`matplotlib.figure.Figure`, not pyplot: no backend is selected and no
+global figure registry is touched, so importing this module leaves the user's backend alone, headless
+cluster nodes can draw (``savefig`` needs no display), and a notebook shows a returned figure.
 """
 
-import matplotlib
+import math
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
-from .planner import PATTERN_ORBITS, replay  # noqa: E402
+from .planner import PATTERN_ORBITS, replay
+from .plots import plot_basins
 
 #: One colour per pattern orbit, and grey for anything else (REST, OTHER, ...).
 ORBIT_COLOURS = {"P11": "#1f77b4", "P12A": "#2ca02c", "P12B": "#98df8a", "P13": "#d62728", "P21": "#9467bd"}
@@ -19,7 +22,8 @@ OTHER_COLOUR = "#7f7f7f"
 def reliability_figure(study, path, noise=0.0):
     """Reliability and mean switching time per orbit and method (like thesis Fig. 3.9)."""
     orbits, methods = study.orbits, study.methods
-    fig, axes = plt.subplots(2, len(orbits), figsize=(3.0 * len(orbits), 5.5), sharey="row", squeeze=False)
+    fig = Figure(figsize=(3.0 * len(orbits), 5.5))
+    axes = fig.subplots(2, len(orbits), sharey="row", squeeze=False)
     positions = np.arange(len(methods))
     for col, orbit in enumerate(orbits):
         rows = [study.row(orbit, m, noise) for m in methods]
@@ -34,7 +38,6 @@ def reliability_figure(study, path, noise=0.0):
     fig.suptitle(f"Single-ball reliability, {study.trials} trials, noise sigma = {noise:g} (m, m/s)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
@@ -50,7 +53,8 @@ def timeline_figure(result, path, *, after=4.0, window=6.0, samples_per_second=4
     windows = [(0.0, end, "whole run"),
                (max(0.0, result.chaos_start - 1.0), result.chaos_start + window, "chaos starts: the balls separate"),
                (max(0.0, last - window), end, "the switch")]  # fmt: skip
-    fig, axes = plt.subplots(3, 1, figsize=(11, 9))
+    fig = Figure(figsize=(11, 9))
+    axes = fig.subplots(3, 1)
     for ax, (lo, hi, title) in zip(axes, windows):
         shown = (times >= lo) & (times <= hi)
         ax.plot(times[shown], paddle[shown], color="black", lw=0.8, label="paddle")
@@ -71,7 +75,6 @@ def timeline_figure(result, path, *, after=4.0, window=6.0, samples_per_second=4
                  f"(chaos from {result.chaos_start:.2f} s; {len(result.attempts)} switch(es), dashed: green ok, red failed)")  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -81,7 +84,8 @@ def patterns_figure(study, path):
     labels = [",".join(r.pattern) for r in rows]
     success = np.array([[r.success_rate] for r in rows])
     median = np.array([[r.median_time if np.isfinite(r.median_time) else np.nan] for r in rows])
-    fig, axes = plt.subplots(1, 2, figsize=(9, max(6, 0.16 * len(rows))), sharey=True, layout="constrained")
+    fig = Figure(figsize=(9, max(6, 0.16 * len(rows))), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=True)
     im0 = axes[0].imshow(success, aspect="auto", cmap="viridis", vmin=0, vmax=1)
     im1 = axes[1].imshow(median, aspect="auto", cmap="magma_r", vmin=0, vmax=study.give_up)
     axes[0].set_yticks(np.arange(len(labels)), labels, fontsize=6)
@@ -92,8 +96,146 @@ def patterns_figure(study, path):
     fig.suptitle(f"All {len(rows)} patterns of 1-4 balls, method {study.method.upper()}, {study.seeds} seeds, "
                  f"within {study.give_up:g} s (blank: never reached)")  # fmt: skip
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
-__all__ = ["ORBIT_COLOURS", "PATTERN_ORBITS", "patterns_figure", "reliability_figure", "timeline_figure"]
+# ------------------------------------------------------------------------------ the chaos attractor
+
+
+def _scatter(axes, position, velocity, **options) -> None:
+    """Bottom-point states (x [m], v [m/s]) as tiny rasterized dots (100,000 points stay light)."""
+    axes.scatter(position, velocity, s=0.2, linewidths=0, rasterized=True, **options)
+    axes.set_xlabel("ball position x [m]")
+    axes.set_ylabel("ball velocity v [m/s]")
+
+
+def strange_attractor_figure(tags, samples) -> Figure:
+    """The strange attractor at the chaos bottom points, one panel per parameter set (thesis Fig. 3.12).
+
+    Args:
+        tags: a short name per panel, e.g. ``"A0.03"``.
+        samples: a :class:`kernels.BottomPointStates` per panel.
+    """
+    figure = Figure(figsize=(5 * len(tags), 4.5), layout="constrained")
+    axes_row = figure.subplots(1, len(tags), squeeze=False, sharey=True)
+    for axes, tag, states in zip(axes_row[0], tags, samples):
+        _scatter(axes, states.position, states.velocity, color="black")
+        axes.set_title(f"{tag}: {states.position.size:,} bottom points")
+    figure.suptitle("Strange attractor of the chaos stroke at its bottom points (thesis Fig. 3.12)")
+    return figure
+
+
+def attractor_over_basins_figure(basin, states, *, stroke, chaos_acceleration) -> Figure:
+    """The attractor's bottom points over each orbit's basin (thesis Fig. 3.13).
+
+    Args:
+        basin: the 2-D (x, v) label slice at the chaos bottom phase (see :func:`atlas.plots.plot_basins`).
+        states: the attractor's :class:`kernels.BottomPointStates`.
+        stroke, chaos_acceleration: A [m] and a_c [m/s^2], for the title.
+    """
+    figure = plot_basins(basin, layout="panels",
+                         title=f"Attractor over the basins, A = {stroke:g} m, "
+                               f"a_c = {chaos_acceleration:g} m/s² (thesis Fig. 3.13)")
+    for axes in figure.axes:
+        _scatter(axes, states.position, states.velocity, color="black", alpha=0.5)
+        axes.set_xlim(float(basin.x[0]), float(basin.x[-1]))
+        axes.set_ylim(float(basin.v[0]), float(basin.v[-1]))
+    return figure
+
+
+def sensitivity_figure(result, *, separation_distance) -> Figure:
+    """Heights of two runs 1e-5 m apart at impact 0 (thesis Fig. 3.10).
+
+    Args:
+        result: the dict of :func:`atlas.attractor.sensitivity_runs`.
+        separation_distance: the height difference [m] at which the runs count as apart.
+    """
+    figure = Figure(figsize=(10, 4.5), layout="constrained")
+    axes = figure.subplots()
+    axes.plot(result["time"], result["height_a"], label="run A", color="tab:blue")
+    axes.plot(result["time"], result["height_b"], label="run B: 1e-5 m higher at impact 0", color="tab:red",
+              linestyle="--")
+    if result["separation_time"] is not None:
+        axes.axvline(result["separation_time"], color="grey", linewidth=0.8)
+        axes.annotate(f"> {separation_distance * 100:g} cm apart after impact {result['separation_impact']}",
+                      (result["separation_time"], axes.get_ylim()[1]), ha="left", va="top", fontsize=9)
+    axes.set_xlabel("time since impact 0 [s]")
+    axes.set_ylabel("ball height x [m]")
+    axes.set_title(f"Sensitive dependence on initial conditions, A = {result['stroke']:g} m, "
+                   f"a_c = {result['chaos_acceleration']:g} m/s² (thesis Fig. 3.10)")
+    axes.legend(loc="upper right")
+    return figure
+
+
+def onset_figure(factors, samples, stroke) -> Figure:
+    """Bottom-point states and their height histograms for each a_c (thesis Fig. 3.11).
+
+    Args:
+        factors: chaos accelerations a_c in units of g, one per column.
+        samples: a :class:`kernels.BottomPointStates` per column.
+        stroke: A [m].
+    """
+    figure = Figure(figsize=(3.2 * len(factors), 6.5), layout="constrained")
+    axes_grid = figure.subplots(2, len(factors), squeeze=False)
+    top = max(float(states.position.max()) for states in samples)
+    slowest = min(float(states.velocity.min()) for states in samples)
+    fastest = max(float(states.velocity.max()) for states in samples)
+    for column, (factor, states) in enumerate(zip(factors, samples)):
+        _scatter(axes_grid[0, column], states.position, states.velocity, color="black")
+        distinct = np.unique(np.round(np.stack([states.position, states.velocity]), 6), axis=1)
+        if distinct.shape[1] <= 100:  # a periodic motion: a few points, drawn large enough to see
+            axes_grid[0, column].scatter(*distinct, s=12, color="black")
+        axes_grid[0, column].set_xlim(-stroke - 0.01, top + 0.05)
+        axes_grid[0, column].set_ylim(slowest - 0.2, fastest + 0.2)
+        axes_grid[0, column].set_title(f"a_c = {factor:g} g" + (" (at rest)" if states.resting.all() else ""))
+        axes_grid[1, column].hist(states.position, bins=60, range=(-stroke, top), color="tab:blue")
+        axes_grid[1, column].set_xlabel("ball position x [m]")
+        axes_grid[1, column].set_ylabel("bottom points")
+    figure.suptitle(f"Onset of chaos: bottom-point states and their height histograms, A = {stroke:g} m "
+                    "(thesis Fig. 3.11)")
+    return figure
+
+
+def lyapunov_figure(rows, restitution) -> Figure:
+    """The largest Lyapunov exponent of the chaos impact map against a_c / g.
+
+    Args:
+        rows: the rows of :func:`atlas.attractor.lyapunov_sweep`.
+        restitution: e, for the ln e line and the P1 stability limit (4.17).
+    """
+    factors = np.array([row["a_c / g"] for row in rows])
+    largest = np.array([row["largest [1/impact]"] for row in rows])
+    low = np.array([row["largest min"] for row in rows])
+    high = np.array([row["largest max"] for row in rows])
+    finite = np.isfinite(largest)
+    figure = Figure(figsize=(8, 4.5), layout="constrained")
+    axes = figure.subplots()
+    axes.errorbar(factors[finite], largest[finite], yerr=[largest[finite] - low[finite], high[finite] - largest[finite]],
+                  fmt="o-", markersize=3, capsize=2, label="largest exponent (mean, min-max over balls)")
+    absorbed = ~finite
+    if absorbed.any():
+        axes.plot(factors[absorbed], np.full(absorbed.sum(), math.log(restitution) - 0.1), "kv",
+                  label="every ball absorbed: at rest or in a sticking cycle (−inf)")
+    axes.axhline(0.0, color="grey", linewidth=0.8)
+    axes.axhline(math.log(restitution), color="tab:green", linestyle=":", label=f"ln e = {math.log(restitution):.3f}")
+    flip = 2 * (1 + restitution**2) / (1 + restitution) ** 2
+    axes.axvline(flip, color="tab:red", linestyle=":", label=f"P1 orbit loses stability, a_c = {flip:.3f} g (4.17)")
+    axes.set_xlabel("chaos paddle acceleration a_c / g [1]")
+    axes.set_ylabel("largest Lyapunov exponent [1/impact]")
+    axes.set_title("Largest Lyapunov exponent of the chaos impact map")
+    axes.legend(loc="lower right", fontsize=8)
+    return figure
+
+
+__all__ = [
+    "ORBIT_COLOURS",
+    "PATTERN_ORBITS",
+    "attractor_over_basins_figure",
+    "lyapunov_figure",
+    "onset_figure",
+    "patterns_figure",
+    "reliability_figure",
+    "sensitivity_figure",
+    "strange_attractor_figure",
+    "timeline_figure",
+]

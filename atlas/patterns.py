@@ -15,13 +15,17 @@ import time
 
 import numpy as np
 
-from .planner import PATTERN_ORBITS, plan
+from ..kernels.errors import BasinAtlasError
+from ..kernels.params import check_int
+from .planner import MAX_BALLS, PATTERN_ORBITS, plan
+from .switching import progress_bar
 
 logger = logging.getLogger(__name__)
 
 
 def all_patterns(max_balls=4):
     """The multisets of 1..max_balls orbits from :data:`PATTERN_ORBITS`, in a stable order."""
+    max_balls = check_int("max_balls", max_balls, 1, MAX_BALLS)
     return [combo for n in range(1, max_balls + 1) for combo in itertools.combinations_with_replacement(PATTERN_ORBITS, n)]
 
 
@@ -64,11 +68,32 @@ class PatternStudy:
         return out.getvalue()
 
 
-def pattern_study(atlas, *, seeds=20, method="ra", give_up=300.0, patterns=None, progress=None, **plan_options):
-    """Plan every pattern with seeds ``0..seeds-1``; ``progress`` is called once per finished pattern."""
+def pattern_study(atlas, *, seeds=20, method="ra", give_up=300.0, patterns=None, progress=False, **plan_options):
+    """Plan every pattern with seeds ``0..seeds-1`` and summarise each pattern's successes.
+
+    Args:
+        atlas: an opened :class:`atlas.Atlas`.
+        seeds: seeds per pattern, >= 1.
+        method, give_up, **plan_options: passed to :func:`atlas.planner.plan`.
+        patterns: multisets of orbit names; default :func:`all_patterns` (the 125 of 1-4 balls).
+        progress: draw a ``tqdm.auto`` progress bar over the patterns (one tick per finished
+            pattern); needs the optional tqdm (without it the study runs without a bar).  For
+            backward compatibility a callable is also accepted: it is called with each finished
+            :class:`PatternRow` instead of drawing a bar.
+
+    Returns:
+        :class:`PatternStudy`, one row per pattern in the order given.
+    """
     started = time.perf_counter()
+    seeds = check_int("seeds", seeds, 1)
+    patterns = list(all_patterns() if patterns is None else patterns)
+    if not patterns:
+        raise BasinAtlasError("patterns=[] holds no pattern; pass multisets of orbit names, or None for all "
+                              f"{len(all_patterns())} patterns of 1-{MAX_BALLS} balls")
+    on_row = progress if callable(progress) else None
     rows = []
-    for pattern in patterns or all_patterns():
+    for pattern in progress_bar(patterns, progress=bool(progress) and on_row is None, total=len(patterns),
+                                description="patterns", unit="pattern"):
         results = [plan(atlas, pattern, method=method, seed=seed, give_up=give_up, **plan_options) for seed in range(seeds)]
         times = np.array([r.time_to_pattern for r in results if r.success])
         rows.append(
@@ -83,8 +108,8 @@ def pattern_study(atlas, *, seeds=20, method="ra", give_up=300.0, patterns=None,
                 mean_retries=float(np.mean([r.retries for r in results])),
             )
         )
-        if progress is not None:
-            progress(rows[-1])
+        if on_row is not None:
+            on_row(rows[-1])
     wall = time.perf_counter() - started
     logger.info("pattern study: %d patterns x %d seeds in %.1f s", len(rows), seeds, wall)
     return PatternStudy(rows, method, seeds, give_up, wall)

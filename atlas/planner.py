@@ -24,10 +24,10 @@ import numpy as np
 
 from .. import kernels
 from ..kernels import StabilizingDesign
-from ..kernels.labels import LABEL_NAMES
-
-from .switching import SwitchPoint, acceptance, accepts, atlas_model, check_decision_method, switch_candidates
 from ..kernels.errors import BasinAtlasError
+from ..kernels.labels import LABEL_NAMES
+from .model import atlas_model
+from .switching import SwitchPoint, acceptance, check_decision_method, switch_candidates
 
 logger = logging.getLogger(__name__)
 

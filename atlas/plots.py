@@ -5,24 +5,24 @@ Two layouts over one 2-D ``label`` slice (dims ``x``, ``v``):
 - ``"map"``: one categorical map, a colour per label, with a legend that names every label shown;
 - ``"panels"``: one panel per orbit as in the thesis (P13 as the union of its three phases,
   P12A, P12B, P11, P21), the basin in red and the rest of the set R in green, OUTSIDE in white.
+
+Figures are built with :class:`matplotlib.figure.Figure`, not pyplot: no backend is selected and no
+global figure registry is touched, so importing this module leaves the user's backend alone;
+``figure.savefig(path)`` works without a display, and a notebook shows the returned figure.
 """
 
 from __future__ import annotations
 
 import textwrap
 
-import matplotlib
+import numpy as np
+import xarray as xr
+from matplotlib.colors import BoundaryNorm, ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
-matplotlib.use("Agg")  # figures are written to files; never needs a display
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import xarray as xr  # noqa: E402
-from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-
-from ..kernels.labels import LABEL_NAMES, orbit_codes  # noqa: E402
 from ..kernels.errors import BasinAtlasError
+from ..kernels.labels import LABEL_NAMES, orbit_codes
 
 __all__ = ["LABEL_COLOURS", "THESIS_PANELS", "plot_basins"]
 
@@ -46,7 +46,7 @@ THESIS_PANELS = ("P13", "P12A", "P12B", "P11", "P21")
 _BASIN, _REST, _OUTSIDE = "#d62728", "#98df8a", "#ffffff"
 
 
-def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None = None) -> plt.Figure:
+def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None = None) -> Figure:
     """Draw a 2-D label slice; x [m] on the horizontal axis, v [m/s] on the vertical one.
 
     Args:
@@ -81,11 +81,12 @@ def _draw(axes, image, extent, **options) -> None:
     axes.set_ylabel("ball velocity v [m/s]")
 
 
-def _categorical_map(labels: np.ndarray, extent) -> plt.Figure:
+def _categorical_map(labels: np.ndarray, extent) -> Figure:
     codes = sorted(LABEL_COLOURS)
     colours = ListedColormap([LABEL_COLOURS[code] for code in codes])
     norm = BoundaryNorm(np.arange(codes[0] - 0.5, codes[-1] + 1.5), colours.N)
-    figure, axes = plt.subplots(figsize=(8, 6), layout="constrained")
+    figure = Figure(figsize=(8, 6), layout="constrained")
+    axes = figure.subplots()
     _draw(axes, labels, extent, cmap=colours, norm=norm)
     present = np.unique(labels)
     handles = [Patch(facecolor=LABEL_COLOURS[code], edgecolor="black", label=LABEL_NAMES[code])
@@ -94,9 +95,9 @@ def _categorical_map(labels: np.ndarray, extent) -> plt.Figure:
     return figure
 
 
-def _orbit_panels(labels: np.ndarray, extent) -> plt.Figure:
-    figure, axes_row = plt.subplots(1, len(THESIS_PANELS), figsize=(4 * len(THESIS_PANELS), 4.5),
-                                    layout="constrained", sharey=True)
+def _orbit_panels(labels: np.ndarray, extent) -> Figure:
+    figure = Figure(figsize=(4 * len(THESIS_PANELS), 4.5), layout="constrained")
+    axes_row = figure.subplots(1, len(THESIS_PANELS), sharey=True)
     colours = ListedColormap([_OUTSIDE, _REST, _BASIN])
     for letter, (axes, orbit) in zip("abcde", zip(axes_row, THESIS_PANELS)):
         image = np.where(labels == -1, 0, np.where(np.isin(labels, orbit_codes(orbit)), 2, 1))

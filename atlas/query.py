@@ -19,6 +19,7 @@ weights, the CA reading, "unknown", how RA relates to the margin) are documented
 """
 
 import collections
+import dataclasses
 import logging
 import math
 import numbers
@@ -51,8 +52,6 @@ logger = logging.getLogger(__name__)
 #: Everything a query selects to get one (x, v) slice: the five parameters and the phase.
 SELECTION_DIMS = ATLAS_DIMS[:6]
 
-DEFAULT_ALPHA = 0.85
-DEFAULT_RADIUS = 1
 DEFAULT_CACHE_SIZE = 16
 
 #: Largest margin radius a query may ask: it needs margins of radius + 1 <= 127 (int8).
@@ -117,15 +116,42 @@ def _check_method(method):
 CA_THICKNESS_FRACTION = 0.25
 
 
-def _check_options(cell_diagonal, alpha, d, radius):
-    """Validated (alpha, thickness, radius); d=None becomes CA_THICKNESS_FRACTION of a cell's diagonal."""
-    alpha = check_range("alpha", alpha, 0.0, 1.0, low_open=False, high_open=False)
-    if d is None:
-        thickness = CA_THICKNESS_FRACTION * cell_diagonal
-    else:
-        thickness = check_range("d", d, 0.0, hint="; d is CA's thickness in the units of (x [m], v [m/s])")
-    radius = check_int("radius", radius, 0, MAX_RADIUS)
-    return alpha, thickness, radius
+@dataclasses.dataclass(frozen=True)
+class QueryOptions:
+    """The classifiers' options, validated on construction: the one home of their defaults.
+
+    Attributes:
+        alpha: WAA threshold in [0, 1]; a state is a member when A(u) > alpha (the thesis uses 0.8-0.9).
+        d: CA thickness (> 0) in the units of (x [m], v [m/s]), or None for
+            :data:`CA_THICKNESS_FRACTION` of a cell's diagonal (see :meth:`thickness`).
+        radius: margin radius in cells, an integer in [0, 126]; radius 1 equals RA's membership.
+
+    Raises:
+        BasinAtlasError: naming the option, its value and the valid range.
+
+    >>> QueryOptions(alpha=0.9).thickness(cell_diagonal=0.04)
+    0.01
+    """
+
+    alpha: float = 0.85
+    d: float | None = None
+    radius: int = 1
+
+    def __post_init__(self):
+        # Keep the validated values (float, float or None, int), so equal options compare equal.
+        set_ = object.__setattr__
+        set_(self, "alpha", check_range("alpha", self.alpha, 0.0, 1.0, low_open=False, high_open=False))
+        if self.d is not None:
+            set_(self, "d", check_range("d", self.d, 0.0, hint="; d is CA's thickness in the units of (x [m], v [m/s])"))
+        set_(self, "radius", check_int("radius", self.radius, 0, MAX_RADIUS))
+
+    def thickness(self, cell_diagonal):
+        """CA's thickness on a grid whose cells have this diagonal: ``d``, or the default fraction of the diagonal."""
+        return CA_THICKNESS_FRACTION * cell_diagonal if self.d is None else self.d
+
+
+#: The defaults of every query's ``alpha``, ``d`` and ``radius`` keywords.
+DEFAULT_OPTIONS = QueryOptions()
 
 
 def _states(x, v):
@@ -165,6 +191,7 @@ class AtlasSlice:
         self.labels = labels
         self.x, self.x0, self.dx = x
         self.v, self.v0, self.dv = v
+        self.grid = (float(self.x0), float(self.dx), float(self.v0), float(self.dv))  # the kernels' grid tuple
         self.selection = dict(selection)
         self._stored_margin = stored_margin  # orbit name -> int8 (nx, nv), or None
         self._cell_diagonal = math.hypot(self.dx, self.dv)
@@ -181,7 +208,7 @@ class AtlasSlice:
 
     # --- margins --------------------------------------------------------------------------
 
-    def margin(self, orbit, radius=DEFAULT_RADIUS):
+    def margin(self, orbit, radius=DEFAULT_OPTIONS.radius):
         """int8 (nx, nv) distance in cells to the edge of ``orbit``'s basin, exact up to ``radius + 1``.
 
         Read from the store's ``margin`` variable when it has one and it resolves ``radius + 1``
@@ -221,16 +248,16 @@ class AtlasSlice:
         """(member table, margin, method id, alpha, thickness, radius) for the kernels."""
         method_id = _check_method(method)
         member = membership_table(orbit_codes(orbit))
-        alpha, thickness, radius = _check_options(self._cell_diagonal, alpha, d, radius)
-        margin = self.margin(orbit, radius) if method_id == MARGIN else self._no_margin
-        return member, margin, method_id, alpha, thickness, radius
+        options = QueryOptions(alpha, d, radius)
+        margin = self.margin(orbit, options.radius) if method_id == MARGIN else self._no_margin
+        return member, margin, method_id, options.alpha, options.thickness(self._cell_diagonal), options.radius
 
     def _predict_arguments(self, method, alpha, d, radius):
         """(label margin, method id, alpha, thickness, radius) for the kernels."""
         method_id = _check_method(method)
-        alpha, thickness, radius = _check_options(self._cell_diagonal, alpha, d, radius)
-        label_margin = self._orbit_label_margin(radius) if method_id == MARGIN else self._no_margin
-        return label_margin, method_id, alpha, thickness, radius
+        options = QueryOptions(alpha, d, radius)
+        label_margin = self._orbit_label_margin(options.radius) if method_id == MARGIN else self._no_margin
+        return label_margin, method_id, options.alpha, options.thickness(self._cell_diagonal), options.radius
 
     def _remember(self, cache, key, arguments):
         """Keep validated kernel ``arguments`` for the scalar fast paths under option set ``key``."""
@@ -246,16 +273,16 @@ class AtlasSlice:
 
     # --- queries --------------------------------------------------------------------------
 
-    def classify(self, x, v, *, orbit, method, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS):
+    def classify(self, x, v, *, orbit, method, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
+                 radius=DEFAULT_OPTIONS.radius):  # fmt: skip
         """Membership of states in ``orbit``'s basin: (member, unknown), bool arrays shaped like x.
 
         Args:
             x: ball positions [m], array or scalar.  v: velocities [m/s], the same shape.
             orbit: "P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21", or "P13" (union).
             method: "nna", "waa", "ca", "ra" or "margin" (case-insensitive).
-            alpha: WAA threshold in [0, 1]; a state is a member when A(u) > alpha.
-            d: CA thickness (> 0) in the units of (x [m], v [m/s]); None: a quarter of a cell's diagonal.
-            radius: margin radius in cells, integer in [0, 126]; radius 1 equals RA's membership.
+            alpha, d, radius: the classifier options, validated and documented by :class:`QueryOptions`
+                (WAA threshold, CA thickness [units of (x [m], v [m/s])], margin radius [cells]).
 
         ``member`` is never True where ``unknown`` is (off the grid, NaN, a cell touching OUTSIDE).
         """
@@ -264,12 +291,11 @@ class AtlasSlice:
         out_member = np.empty(xs.size, dtype=np.bool_)
         out_unknown = np.empty(xs.size, dtype=np.bool_)
         classify_batch(
-            self.labels, member, margin, self.x0, self.dx, self.v0, self.dv, xs, vs,
-            method_id, alpha, thickness, radius, out_member, out_unknown,
-        )  # fmt: skip
+            self.labels, member, margin, self.grid, xs, vs, method_id, alpha, thickness, radius, out_member, out_unknown
+        )
         return out_member.reshape(shape), out_unknown.reshape(shape)
 
-    def predict(self, x, v, *, method, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS):
+    def predict(self, x, v, *, method, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d, radius=DEFAULT_OPTIONS.radius):
         """Per state, the orbit code (MODEL.md section 4, 1..7) the method accepts, or -1: int8 array.
 
         -1 means no orbit is accepted, or unknown.  When WAA or CA accept two orbits, the rule of
@@ -278,13 +304,11 @@ class AtlasSlice:
         label_margin, method_id, alpha, thickness, radius = self._predict_arguments(method, alpha, d, radius)
         xs, vs, shape = _states(x, v)
         out_code = np.empty(xs.size, dtype=np.int8)
-        predict_batch(
-            self.labels, label_margin, self.x0, self.dx, self.v0, self.dv, xs, vs,
-            method_id, alpha, thickness, radius, out_code,
-        )  # fmt: skip
+        predict_batch(self.labels, label_margin, self.grid, xs, vs, method_id, alpha, thickness, radius, out_code)
         return out_code.reshape(shape)
 
-    def classify_one(self, x, v, *, orbit, method, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS):
+    def classify_one(self, x, v, *, orbit, method, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
+                     radius=DEFAULT_OPTIONS.radius):  # fmt: skip
         """Scalar fast path of :meth:`classify` for one state: (member, unknown) as Python bools."""
         key = (orbit, method, alpha, d, radius, type(radius))
         try:
@@ -296,12 +320,11 @@ class AtlasSlice:
             x = _scalar("x", x)
         if type(v) is not float:
             v = _scalar("v", v)
-        status = classify_one(
-            self.labels, member, margin, self.x0, self.dx, self.v0, self.dv, x, v, method_id, alpha, thickness, radius
-        )
+        status = classify_one(self.labels, member, margin, self.grid, x, v, method_id, alpha, thickness, radius)
         return status == MEMBER, status == UNKNOWN
 
-    def predict_one(self, x, v, *, method, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS):
+    def predict_one(self, x, v, *, method, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
+                    radius=DEFAULT_OPTIONS.radius):  # fmt: skip
         """Scalar fast path of :meth:`predict` for one state: the orbit code as an int, or -1."""
         key = (method, alpha, d, radius, type(radius))
         try:
@@ -313,9 +336,7 @@ class AtlasSlice:
             x = _scalar("x", x)
         if type(v) is not float:
             v = _scalar("v", v)
-        return predict_one(
-            self.labels, label_margin, self.x0, self.dx, self.v0, self.dv, x, v, method_id, alpha, thickness, radius
-        )
+        return predict_one(self.labels, label_margin, self.grid, x, v, method_id, alpha, thickness, radius)
 
 
 class Atlas:
@@ -434,8 +455,8 @@ class Atlas:
 
         return AtlasSlice(labels, self._x, self._v, selection, stored_margin)
 
-    def classify(self, x, v, *, orbit, method, phase=None, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS,
-                 **parameters):  # fmt: skip
+    def classify(self, x, v, *, orbit, method, phase=None, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
+                 radius=DEFAULT_OPTIONS.radius, **parameters):  # fmt: skip
         """Membership of states (x [m], v [m/s]) in ``orbit``'s basin: (member, unknown) bool arrays.
 
         ``phase`` and the parameter keywords select the slice (see :class:`Atlas`); the other
@@ -445,7 +466,8 @@ class Atlas:
             x, v, orbit=orbit, method=method, alpha=alpha, d=d, radius=radius
         )
 
-    def predict(self, x, v, *, method, phase=None, alpha=DEFAULT_ALPHA, d=None, radius=DEFAULT_RADIUS, **parameters):
+    def predict(self, x, v, *, method, phase=None, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
+                radius=DEFAULT_OPTIONS.radius, **parameters):  # fmt: skip
         """Per state, the MODEL.md section 4 orbit code the method accepts, or -1 (int8 array).
 
         See :meth:`AtlasSlice.predict`; ``phase`` and the parameter keywords select the slice.

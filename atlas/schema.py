@@ -21,7 +21,6 @@ variables into floats.
 from __future__ import annotations
 
 import datetime
-import importlib.metadata
 from typing import Any, Mapping, Sequence
 
 import dask.array
@@ -46,6 +45,7 @@ __all__ = [
     "global_attributes",
     "margin_array",
     "package_version",
+    "selection_index",
 ]
 
 #: The atlas dimensions, in storage order.
@@ -108,11 +108,40 @@ CATALOGUE_VARIABLES: dict[str, tuple[tuple[str, ...], str, str | None]] = {
 
 
 def package_version() -> str:
-    """The installed basin-atlas version, or "0+unknown" when running from an uninstalled tree."""
+    """The basin-atlas version (``basin_atlas.__version__``), recorded in every atlas."""
+    from .. import __version__
+
+    return __version__
+
+
+#: Relative tolerance of :func:`selection_index`: far below any real grid spacing of a parameter
+#: axis, far above the round-off of a value that went through text or arithmetic (0.1 + 0.2).
+SELECTION_RTOL = 1e-9
+
+
+def selection_index(dim: str, available: np.ndarray, value: float | None) -> int:
+    """Position of ``value`` on the selection axis ``dim`` (a parameter or ``phase``): the one rule.
+
+    Every selection (queries, the planner, ``plot``) uses this. A value matches a coordinate
+    within :data:`SELECTION_RTOL` (relative, with an absolute floor of 1e-12 for values near
+    0); ``None`` selects the only value of an axis of length 1.
+
+    Raises:
+        BasinAtlasError: the value matches no coordinate, or a swept axis was given none.
+    """
+    available = np.asarray(available, dtype=np.float64)
+    if value is None:
+        if available.size != 1:
+            raise BasinAtlasError(f"{dim} must be given: the atlas holds {available.size} values, {available.tolist()}")
+        return 0
     try:
-        return importlib.metadata.version("basin-atlas")
-    except importlib.metadata.PackageNotFoundError:
-        return "0+unknown"
+        number = float(value)
+    except (TypeError, ValueError):
+        raise BasinAtlasError(f"{dim}={value!r} is not a number; the atlas holds {available.tolist()}") from None
+    matches = np.flatnonzero(np.isclose(available, number, rtol=SELECTION_RTOL, atol=1e-12))
+    if matches.size == 0:
+        raise BasinAtlasError(f"{dim}={value!r} is not in the atlas; available values are {available.tolist()}")
+    return int(matches[np.argmin(np.abs(available[matches] - number))])
 
 
 def catalogue_variables(

@@ -1,54 +1,45 @@
-"""Switching from chaos to the stabilizing trajectory, shared by the reliability study and the planner.
+"""Switching from chaos to the stabilizing trajectory, and helpers the studies and the planner share.
 
-* :func:`atlas_model` recovers the model (parameters and simulation settings) an atlas slice was
-  built with, from the store's spec attribute and the slice's coordinates.
+* :func:`atlas_model` (from :mod:`atlas.model`, re-exported here) recovers the model (parameters and
+  simulation settings) an atlas slice was built with, from the store's spec attribute.
 * :func:`switch_candidates` lists the candidate switching instants under chaos: every instant at
   which the chaos phase equals a phase the atlas holds (thesis 3.4: the bottom points).
 * :class:`SwitchPoint` simulates a switch at one phase: the true outcome of balls' states
   (verification), or the "direct" decision of the shifting window (thesis 3.4.2), which simulates
   the measured state instead of looking it up.
+* :func:`progress_bar` wraps the long loops of the studies (reliability, patterns, attractor) in an
+  optional ``tqdm.auto`` bar.
 """
 
 import functools
+import logging
 import math
-import tomllib
 
 import numpy as np
 
 from .. import kernels
-from ..kernels import CHAOS_BOTTOM_PHASE, ModelParameters, SimulationSettings
+from ..kernels import CHAOS_BOTTOM_PHASE
 from ..kernels.errors import BasinAtlasError
+from .model import atlas_model
+
+__all__ = [
+    "DECISION_METHODS",
+    "SwitchPoint",
+    "acceptance",
+    "accepts",
+    "atlas_model",
+    "chaos_from_bottom",
+    "check_decision_method",
+    "method_for",
+    "progress_bar",
+    "switch_candidates",
+]
+
+logger = logging.getLogger(__name__)
 
 #: Methods a switching decision can use: the atlas classifiers, "thesis" (RA, but WAA for P21, as
 #: thesis 3.2.5 does: no 4x4 neighbourhood fits in the P21 basin) and "direct" simulation.
 DECISION_METHODS = ("nna", "waa", "ca", "ra", "margin", "thesis", "direct")
-
-
-def atlas_model(atlas, selection):
-    """``(ModelParameters, SimulationSettings)`` of one slice of ``atlas``.
-
-    Args:
-        selection: the slice's coordinate values (``AtlasSlice.selection``): restitution, apex_height,
-            impact_acceleration, stroke, chaos_acceleration and phase.
-    """
-    attrs = atlas.dataset.attrs
-    spec = tomllib.loads(attrs.get("spec_toml", "")) if attrs.get("spec_toml") else {}
-    model = spec.get("model", {})
-    stabilizing = spec.get("stabilizing", {})
-    simulation = spec.get("simulation", {})
-    defaults = ModelParameters()
-    params = ModelParameters(
-        gravity=model.get("gravity", defaults.gravity),
-        restitution=selection["restitution"],
-        apex_height=selection["apex_height"],
-        impact_acceleration=selection["impact_acceleration"],
-        start_velocity_factor=stabilizing.get("start_velocity_factor", defaults.start_velocity_factor),
-        stroke=selection["stroke"],
-        chaos_acceleration=selection["chaos_acceleration"],
-        transition_acceleration=spec.get("transition", {}).get("acceleration", defaults.transition_acceleration),
-    )
-    settings = SimulationSettings(**{key: simulation[key] for key in SimulationSettings.__slots__ if key in simulation})
-    return params, settings
 
 
 def chaos_from_bottom(params, start_time):
@@ -174,3 +165,26 @@ def check_decision_method(method):
     if name not in DECISION_METHODS:
         raise BasinAtlasError(f"method={method!r} is not a known method; valid methods are {list(DECISION_METHODS)}")
     return name
+
+
+def progress_bar(iterable, *, progress, total=None, description=None, unit="it"):
+    """``iterable``, wrapped in a ``tqdm.auto`` progress bar when ``progress`` is true.
+
+    ``tqdm.auto`` draws a widget in Jupyter and a text bar (on stderr) elsewhere.  tqdm is an
+    optional dependency (the ``[build]`` extra): without it the loop runs without a bar, and a
+    debug message says why.
+
+    Args:
+        progress: draw a bar (True) or not (False: ``iterable`` is returned as it is).
+        total: number of items, for iterables without ``len``.
+        description, unit: the bar's label and the name of one item.
+    """
+    if not progress:
+        return iterable
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:
+        logger.debug("progress bar requested but tqdm is not installed (pip install 'basin-atlas[build]'); "
+                     "running without one")
+        return iterable
+    return tqdm(iterable, total=total, desc=description, unit=unit)

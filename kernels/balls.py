@@ -51,7 +51,7 @@ def impact_sequence(
         raise BasinAtlasError(f"t0={t0!r} s is before the trajectory starts at {trajectory.start_time!r} s")
     out = [np.empty(max_impacts) for _ in range(4)]
     count, end = impact_sequence_kernel(
-        *trajectory.kernel_args(), gravity, restitution, t0, x0, v0, rest_interval, release_at_rest, *out
+        trajectory.kernel_args(), gravity, restitution, t0, x0, v0, rest_interval, release_at_rest, *out
     )
     return ImpactSequence(*(o[:count] for o in out), end)
 
@@ -117,7 +117,7 @@ class BallStates:
         x_out, v_out = np.empty((n, m)), np.empty((n, m))
         rest_out = np.empty((n, m), dtype=np.bool_)
         sample_states_kernel(
-            *trajectory.kernel_args(),
+            trajectory.kernel_args(),
             gravity,
             self.restitution,
             rest_interval,

@@ -15,6 +15,7 @@ from . import labels as L
 from .balls import impact_sequence
 from .designs import StabilizingDesign
 from .params import ModelParameters, SimulationSettings
+from .simulate import bounce
 from .tile import classify_states
 
 #: (name, code, impacts per cycle l, paddle periods k, phase index).
@@ -63,7 +64,7 @@ def impact_map(design: StabilizingDesign, t, v_pre, impacts=1):
     start = trajectory.start_time
     shift = math.floor((t - start) / design.period) * design.period  # the map is periodic in t
     x, v_paddle, _ = trajectory.state(t - shift)
-    v_post = -params.restitution * v_pre + (1.0 + params.restitution) * v_paddle
+    v_post = bounce(params.restitution, v_pre, v_paddle)
     seq = impact_sequence(
         trajectory,
         x,
@@ -143,7 +144,7 @@ def _describe(design, name, code, l, k, phase_index, fixed):
     start = design.trajectory.start_time
     shift = math.floor((t - start) / design.period) * design.period
     x, v_paddle, _ = design.trajectory.state(t - shift)
-    v_post = -params.restitution * v_pre + (1 + params.restitution) * v_paddle
+    v_post = bounce(params.restitution, v_pre, v_paddle)
     seq = impact_sequence(
         design.trajectory, x, v_post, t0=t - shift, restitution=params.restitution, gravity=params.gravity,
         max_impacts=l - 1, rest_interval=0.0,

@@ -49,7 +49,7 @@ from ._numba import jit
 from .balls import BallStates
 from .designs import CHAOS_BOTTOM_PHASE, chaos_trajectory
 from .params import GRAVITY, check_finite, check_int, check_range
-from .simulate import END_BUDGET, END_REST, END_TRAJECTORY, locate_piece, next_impact, paddle_state, release_time
+from .simulate import END_BUDGET, END_REST, END_TRAJECTORY, bounce, locate_piece, next_impact, paddle_state, release_time
 from .errors import BasinAtlasError
 
 __all__ = [
@@ -76,6 +76,7 @@ def _step_jacobian(gravity, restitution, tau, v_pre, u_before, u_after, a_after)
     dtau_dv = -tau / approach
     j11 = 1.0 + dtau_dt
     j12 = dtau_dv
+    # The derivative of bounce() through u(t_{n+1}): du/dt = a, so (1 + e) a per unit of t_{n+1}.
     kick = (1.0 + restitution) * a_after
     j21 = restitution * gravity * dtau_dt + kick * j11
     j22 = -restitution * (1.0 - gravity * dtau_dv) + kick * j12
@@ -83,46 +84,47 @@ def _step_jacobian(gravity, restitution, tau, v_pre, u_before, u_after, a_after)
 
 
 @jit
-def impact_step_kernel(table, n_prefix, period, max_position, gravity, restitution, t, v_post, out):
+def impact_step_kernel(paddle, gravity, restitution, t, v_post, out):
     """One step of the exact impact map from a ball on the paddle at ``t`` [s] leaving at ``v_post`` [m/s].
 
-    Writes ``out[:] = (t_next, v_post_next, j11, j12, j21, j22)``; returns False (``out`` untouched)
-    when a one-shot trajectory ends before the next impact.
+    ``paddle`` is ``Trajectory.kernel_args()``.  Writes ``out[:] = (t_next, v_post_next, j11, j12,
+    j21, j22)``; returns False (``out`` untouched) when a one-shot trajectory ends before the next impact.
     """
-    i, offset = locate_piece(table, n_prefix, period, t)
-    x, u_before = paddle_state(table, i, offset, t)
-    t_next, i, offset, found = next_impact(table, n_prefix, period, max_position, gravity, t, x, v_post, True, i, offset)
+    table = paddle[0]
+    i, offset = locate_piece(paddle, t)
+    x, u_before = paddle_state(paddle, i, offset, t)
+    t_next, i, offset, found = next_impact(paddle, gravity, t, x, v_post, True, i, offset)
     if not found:
         return False
-    _, u_after = paddle_state(table, i, offset, t_next)
+    _, u_after = paddle_state(paddle, i, offset, t_next)
     tau = t_next - t
     v_pre = v_post - gravity * tau
     out[0] = t_next
-    out[1] = -restitution * v_pre + (1.0 + restitution) * u_after
+    out[1] = bounce(restitution, v_pre, u_after)
     out[2], out[3], out[4], out[5] = _step_jacobian(gravity, restitution, tau, v_pre, u_before, u_after, table[i, 4])
     return True
 
 
 @jit
-def lyapunov_kernel(
-    table, n_prefix, period, max_position, gravity, restitution, rest_interval, t0, x0, v0, transient, impacts, out
-):
+def lyapunov_kernel(paddle, gravity, restitution, rest_interval, t0, x0, v0, transient, impacts, out):
     """Both Lyapunov exponents of the impact map by QR (Gram-Schmidt) on the exact 2x2 Jacobians.
 
-    The ball flies from (t0, x0, v0); the first ``transient`` impacts are not averaged, then
-    ``impacts`` impacts are.  Rest-and-release resets the tangent basis (module docstring).
+    ``paddle`` is ``Trajectory.kernel_args()``.  The ball flies from (t0, x0, v0); the first
+    ``transient`` impacts are not averaged, then ``impacts`` impacts are.  Rest-and-release resets
+    the tangent basis (module docstring).
 
     Writes ``out[:] = (sum log r11, sum log r22, steps averaged, rests, measured time [s],
     impacts per cycle of a sticking cycle or 0)`` and returns the end code (END_BUDGET, or
     END_REST when the ball is never released).
     """
+    table = paddle[0]
     total = transient + impacts
-    i, offset = locate_piece(table, n_prefix, period, t0)
-    t_hit, i, offset, found = next_impact(table, n_prefix, period, max_position, gravity, t0, x0, v0, False, i, offset)
+    i, offset = locate_piece(paddle, t0)
+    t_hit, i, offset, found = next_impact(paddle, gravity, t0, x0, v0, False, i, offset)
     if not found:
         return END_TRAJECTORY
-    _, u_hit = paddle_state(table, i, offset, t_hit)
-    v_post = -restitution * (v0 - gravity * (t_hit - t0)) + (1.0 + restitution) * u_hit
+    _, u_hit = paddle_state(paddle, i, offset, t_hit)
+    v_post = bounce(restitution, v0 - gravity * (t_hit - t0), u_hit)
     # Orthonormal tangent basis q1 = (q11, q21), q2 = (q12, q22) in (t [s], v / g [s]) coordinates.
     q11, q21, q12, q22 = 1.0, 0.0, 0.0, 1.0
     log1 = log2 = 0.0
@@ -137,14 +139,12 @@ def lyapunov_kernel(
     repeats = 0
     for n in range(1, total + 1):
         t_now, u_now = t_hit, u_hit
-        t_hit, i, offset, found = next_impact(
-            table, n_prefix, period, max_position, gravity, t_now, paddle_state(table, i, offset, t_now)[0], v_post,
-            True, i, offset,
-        )  # fmt: skip
+        x_now = paddle_state(paddle, i, offset, t_now)[0]
+        t_hit, i, offset, found = next_impact(paddle, gravity, t_now, x_now, v_post, True, i, offset)
         if not found:
             code = END_TRAJECTORY
             break
-        _, u_hit = paddle_state(table, i, offset, t_hit)
+        _, u_hit = paddle_state(paddle, i, offset, t_hit)
         tau = t_hit - t_now
         v_pre = v_post - gravity * tau
         if tau < rest_interval:
@@ -156,24 +156,22 @@ def lyapunov_kernel(
                 repeats = repeats + 1 if same else 0
                 gap_n, gap_t = n - last_rest_n, t_hit - last_rest_t
             last_rest_n, last_rest_t = n, t_hit
-            t_release, i, offset = release_time(table, n_prefix, period, gravity, t_hit, i, offset)
+            t_release, i, offset = release_time(paddle, gravity, t_hit, i, offset)
             if t_release == math.inf:
                 end_time = t_hit
                 code = END_REST
                 break
-            x_release, v_release = paddle_state(table, i, offset, t_release)
-            t_hit, i, offset, found = next_impact(
-                table, n_prefix, period, max_position, gravity, t_release, x_release, v_release, True, i, offset
-            )
+            x_release, v_release = paddle_state(paddle, i, offset, t_release)
+            t_hit, i, offset, found = next_impact(paddle, gravity, t_release, x_release, v_release, True, i, offset)
             if not found:
                 code = END_TRAJECTORY
                 break
-            _, u_hit = paddle_state(table, i, offset, t_hit)
-            v_post = -restitution * (v_release - gravity * (t_hit - t_release)) + (1.0 + restitution) * u_hit
+            _, u_hit = paddle_state(paddle, i, offset, t_hit)
+            v_post = bounce(restitution, v_release - gravity * (t_hit - t_release), u_hit)
             q11, q21, q12, q22 = 1.0, 0.0, 0.0, 1.0
             end_time = t_hit
             continue
-        v_post = -restitution * v_pre + (1.0 + restitution) * u_hit
+        v_post = bounce(restitution, v_pre, u_hit)
         end_time = t_hit
         if n <= transient:
             continue
@@ -228,7 +226,7 @@ def impact_step(trajectory, time, post_velocity, *, restitution=0.8, gravity=GRA
     restitution = check_range("restitution", restitution, 0.0, 1.0)
     gravity = check_range("gravity", gravity, 0.0)
     out = np.empty(6)
-    if not impact_step_kernel(*trajectory.kernel_args(), gravity, restitution, time, post_velocity, out):
+    if not impact_step_kernel(trajectory.kernel_args(), gravity, restitution, time, post_velocity, out):
         raise BasinAtlasError(f"{trajectory.name} ends before the ball leaving at t={time!r} s comes back down")
     return float(out[0]), float(out[1]), out[2:].reshape(2, 2).copy()
 
@@ -292,7 +290,7 @@ def lyapunov_exponents(
         raise BasinAtlasError(f"{trajectory.name} is one-shot; Lyapunov exponents need a periodic trajectory")
     sums = np.zeros(6)
     end = lyapunov_kernel(
-        *trajectory.kernel_args(), gravity, restitution, rest_interval, start_time, position, velocity,
+        trajectory.kernel_args(), gravity, restitution, rest_interval, start_time, position, velocity,
         transient, impacts, sums,
     )  # fmt: skip
     averaged, rests, duration, cycle = int(sums[2]), int(sums[3]), float(sums[4]), int(sums[5])

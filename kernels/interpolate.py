@@ -1,7 +1,8 @@
 """Interpolation classifiers over one 2-D label slice of the atlas (MODEL.md section 6, thesis 3.2).
 
 Every kernel works on one int8 slice ``labels[ix, iv]`` (codes of MODEL.md section 4) on the
-uniform grid ``x = x0 + ix*dx`` [m], ``v = v0 + iv*dv`` [m/s], and a boolean lookup table
+uniform grid ``x = x0 + ix*dx`` [m], ``v = v0 + iv*dv`` [m/s], passed as one tuple
+``grid = (x0, dx, v0, dv)`` (floats, spacings > 0), and a boolean lookup table
 ``member[code + 1]`` (length 12, codes -1..10; see :func:`membership_table`) that says which
 codes count as the orbit being asked about.  They import numpy, numba and math only; names
 and units become arrays at the boundary (``atlas/query.py``).
@@ -239,7 +240,8 @@ def _neighbourhood_on_grid(labels, ix, iv):
 
 
 @jit
-def _classify(labels, member, margin, x0, dx, v0, dv, x, v, method_id, alpha, thickness, radius):
+def _classify(labels, member, margin, grid, x, v, method_id, alpha, thickness, radius):
+    x0, dx, v0, dv = grid
     nx, nv = labels.shape
     ix, tx = _axis(x0, dx, nx, x)
     iv, tv = _axis(v0, dv, nv, v)
@@ -299,7 +301,7 @@ def _classify(labels, member, margin, x0, dx, v0, dv, x, v, method_id, alpha, th
 
 
 @jit
-def classify_one(labels, member, margin, x0, dx, v0, dv, x, v, method_id, alpha, thickness, radius):
+def classify_one(labels, member, margin, grid, x, v, method_id, alpha, thickness, radius):
     """Membership of one state (x [m], v [m/s]): MEMBER (1), NOT_MEMBER (0) or UNKNOWN (-1).
 
     Args:
@@ -307,22 +309,20 @@ def classify_one(labels, member, margin, x0, dx, v0, dv, x, v, method_id, alpha,
         member: bool (12,) table ``member[code + 1]``; ``member[0]`` (OUTSIDE) must be False.
         margin: int8 (nx, nv) :func:`basin_margin` of ``member``, read by MARGIN only (any 2-D
             int8 array otherwise).
-        x0, dx, v0, dv: grid origin [m, m/s] and spacings (> 0).
+        grid: ``(x0 [m], dx [m], v0 [m/s], dv [m/s])``, the grid origin and spacings (> 0).
         method_id: NNA, WAA, CA, RA or MARGIN.
         alpha: WAA threshold in [0, 1].  thickness: CA's d (> 0, physical units).
         radius: MARGIN's radius in cells (>= 0).
     """
-    return _classify(labels, member, margin, x0, dx, v0, dv, x, v, method_id, alpha, thickness, radius)
+    return _classify(labels, member, margin, grid, x, v, method_id, alpha, thickness, radius)
 
 
 @jit
-def classify_batch(
-    labels, member, margin, x0, dx, v0, dv, xs, vs, method_id, alpha, thickness, radius, out_member, out_unknown
-):
+def classify_batch(labels, member, margin, grid, xs, vs, method_id, alpha, thickness, radius, out_member, out_unknown):
     """:func:`classify_one` for every state ``(xs[k], vs[k])`` (1-D float64), into bool ``out_member``
     and ``out_unknown`` (same length).  ``out_member`` is never True where ``out_unknown`` is."""
     for k in range(xs.shape[0]):
-        status = _classify(labels, member, margin, x0, dx, v0, dv, xs[k], vs[k], method_id, alpha, thickness, radius)
+        status = _classify(labels, member, margin, grid, xs[k], vs[k], method_id, alpha, thickness, radius)
         out_member[k] = status == MEMBER
         out_unknown[k] = status == UNKNOWN
 
@@ -337,7 +337,8 @@ def _is_orbit(code):
 
 
 @jit
-def _predict(labels, label_margin, x0, dx, v0, dv, x, v, method_id, alpha, thickness, radius):
+def _predict(labels, label_margin, grid, x, v, method_id, alpha, thickness, radius):
+    x0, dx, v0, dv = grid
     nx, nv = labels.shape
     ix, tx = _axis(x0, dx, nx, x)
     iv, tv = _axis(v0, dv, nv, v)
@@ -418,7 +419,7 @@ def _predict(labels, label_margin, x0, dx, v0, dv, x, v, method_id, alpha, thick
 
 
 @jit
-def predict_one(labels, label_margin, x0, dx, v0, dv, x, v, method_id, alpha, thickness, radius):
+def predict_one(labels, label_margin, grid, x, v, method_id, alpha, thickness, radius):
     """Orbit code (1..7) that the method accepts for one state (x [m], v [m/s]), or -1.
 
     -1 means no orbit is accepted, or the answer is unknown (see the module docstring).
@@ -426,14 +427,14 @@ def predict_one(labels, label_margin, x0, dx, v0, dv, x, v, method_id, alpha, th
     basin of c (the sum over the seven orbits of their :func:`basin_margin` arrays); it is read
     by MARGIN only.  The other arguments are those of :func:`classify_one`.
     """
-    return _predict(labels, label_margin, x0, dx, v0, dv, x, v, method_id, alpha, thickness, radius)
+    return _predict(labels, label_margin, grid, x, v, method_id, alpha, thickness, radius)
 
 
 @jit
-def predict_batch(labels, label_margin, x0, dx, v0, dv, xs, vs, method_id, alpha, thickness, radius, out_code):
+def predict_batch(labels, label_margin, grid, xs, vs, method_id, alpha, thickness, radius, out_code):
     """:func:`predict_one` for every state ``(xs[k], vs[k])`` (1-D float64) into int8 ``out_code``."""
     for k in range(xs.shape[0]):
-        out_code[k] = _predict(labels, label_margin, x0, dx, v0, dv, xs[k], vs[k], method_id, alpha, thickness, radius)
+        out_code[k] = _predict(labels, label_margin, grid, xs[k], vs[k], method_id, alpha, thickness, radius)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,7 +1,8 @@
 """The exact next-impact solver, the orbit classifier and the simulation kernels (MODEL.md sections 1-5).
 
-Every kernel takes a paddle as ``(table, n_prefix, period, max_position)`` from
-:meth:`kernels.trajectory.Trajectory.kernel_args`.  Between impacts the ball-minus-paddle
+Every kernel takes the paddle as one tuple, ``paddle = (table, n_prefix, period, max_position)``
+from :meth:`kernels.trajectory.Trajectory.kernel_args`, and the impact law lives once, in
+:func:`bounce`.  Between impacts the ball-minus-paddle
 gap is a quadratic on each piece, ``d(tau) = d0 + dv tau - (g + a) tau^2 / 2``, so the next
 impact has a closed form:
 
@@ -32,8 +33,22 @@ END_BUDGET, END_REST, END_TRAJECTORY = 0, 1, 2
 
 
 @jit
-def locate_piece(table, n_prefix, period, t):
+def bounce(restitution, velocity_before, paddle_velocity):
+    """Ball velocity [m/s] right after an impact: Newton's law v+ = -e v- + (1 + e) u (MODEL.md 1, thesis 2.8).
+
+    Args:
+        restitution: e in (0, 1).  velocity_before: v- [m/s].  paddle_velocity: u [m/s].
+
+    The one home of the law, for every kernel and wrapper; this operation order is what makes
+    stored atlases bit-identical, so keep it.
+    """
+    return -restitution * velocity_before + (1.0 + restitution) * paddle_velocity
+
+
+@jit
+def locate_piece(paddle, t):
     """Index of the piece containing time ``t`` [s], and the offset (whole periods [s]) to add to its start time."""
+    table, n_prefix, period, _ = paddle
     n = table.shape[0]
     if period == 0.0 or (n_prefix > 0 and t < table[n_prefix, 0]):
         last = n if period == 0.0 else n_prefix
@@ -52,8 +67,10 @@ def locate_piece(table, n_prefix, period, t):
 
 
 @jit
-def next_piece(n, n_prefix, period, i, offset):
+def next_piece(paddle, i, offset):
     """The piece after ``i``: ``(index, offset)``, or index -1 when a one-shot trajectory ends."""
+    table, n_prefix, period, _ = paddle
+    n = table.shape[0]
     i += 1
     if i == n:
         if period == 0.0:
@@ -64,18 +81,21 @@ def next_piece(n, n_prefix, period, i, offset):
 
 
 @jit
-def paddle_state(table, i, offset, t):
+def paddle_state(paddle, i, offset, t):
     """Paddle position [m] and velocity [m/s] at time ``t`` on piece ``i`` (shifted by ``offset``)."""
+    table = paddle[0]
     dt = t - table[i, 0] - offset
     a = table[i, 4]
     return table[i, 2] + table[i, 3] * dt + 0.5 * a * dt * dt, table[i, 3] + a * dt
 
 
 @jit
-def next_impact(table, n_prefix, period, max_position, gravity, t0, x0, v0, contact, i, offset):
+def next_impact(paddle, gravity, t0, x0, v0, contact, i, offset):
     """Time of the next impact of a ball in free flight from (t0 [s], x0 [m], v0 [m/s]).
 
     Args:
+        paddle: ``(table, n_prefix, period, max_position)``; a ``max_position`` of inf turns off
+            the jump over pieces the ball flies above (a baseline for benchmarks).
         contact: the ball is on the paddle at ``t0`` (right after an impact or a release), so the
             gap is exactly 0 there and the factored root applies.
         i, offset: the piece containing ``t0`` (:func:`locate_piece`).
@@ -83,6 +103,7 @@ def next_impact(table, n_prefix, period, max_position, gravity, t0, x0, v0, cont
     Returns:
         ``(t_impact, i, offset, found)``; ``found`` is False when a one-shot trajectory ends first.
     """
+    table, _, period, max_position = paddle
     n = table.shape[0]
     s = t0
     first = contact
@@ -95,14 +116,14 @@ def next_impact(table, n_prefix, period, max_position, gravity, t0, x0, v0, cont
             # No contact while the ball is above the paddle's highest point: jump to where it comes back down.
             s = s + (ball_v + math.sqrt(ball_v * ball_v + 2.0 * gravity * (ball_x - max_position))) / gravity
             if s >= piece_end:
-                i, offset = locate_piece(table, n_prefix, period, s)
+                i, offset = locate_piece(paddle, s)
                 if period == 0.0 and s >= table[n - 1, 0] + table[n - 1, 1]:
                     return math.inf, i, offset, False
                 piece_end = table[i, 0] + offset + table[i, 1]
             flown = s - t0
             ball_x = x0 + v0 * flown - 0.5 * gravity * flown * flown
             ball_v = v0 - gravity * flown
-        paddle_x, paddle_v = paddle_state(table, i, offset, s)
+        paddle_x, paddle_v = paddle_state(paddle, i, offset, s)
         gap = ball_x - paddle_x
         closing = ball_v - paddle_v  # relative velocity dv; negative when approaching
         curvature = gravity + table[i, 4]  # g + a_i
@@ -129,7 +150,7 @@ def next_impact(table, n_prefix, period, max_position, gravity, t0, x0, v0, cont
         if tau >= 0.0 and s + tau <= piece_end + BOUNDARY_SLACK:
             return s + tau, i, offset, True
         first = False
-        i, offset = next_piece(n, n_prefix, period, i, offset)
+        i, offset = next_piece(paddle, i, offset)
         if i < 0:
             return math.inf, i, offset, False
         s = table[i, 0] + offset
@@ -137,11 +158,12 @@ def next_impact(table, n_prefix, period, max_position, gravity, t0, x0, v0, cont
 
 
 @jit
-def release_time(table, n_prefix, period, gravity, t, i, offset):
+def release_time(paddle, gravity, t, i, offset):
     """Start of the first piece after time ``t`` whose acceleration is below -g (ride-and-release), or inf."""
+    table = paddle[0]
     n = table.shape[0]
     for _ in range(2 * n + 1):  # one pass over the prefix and a whole cycle suffices
-        i, offset = next_piece(n, n_prefix, period, i, offset)
+        i, offset = next_piece(paddle, i, offset)
         if i < 0:
             return math.inf, i, offset
         if table[i, 4] < -gravity:
@@ -186,7 +208,6 @@ def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_pe
     periodic test for lag 1 then lag 2, then TOO_HIGH for the flight that impact n starts.  A ball
     still unclassified after ``max_impacts`` impacts is UNRESOLVED with ``steps = max_impacts``.
     """
-    table, n_prefix, period_paddle, max_position = paddle
     max_impacts, rest_interval, height_limit, tolerance = rules
     apex = x0 + 0.5 * v0 * v0 / gravity if v0 > 0.0 else x0
     if apex > height_limit:
@@ -199,12 +220,10 @@ def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_pe
     t1 = v1 = t2 = v2 = 0.0  # impacts n-1 and n-2
     streak1 = streak2 = 0
     k1 = k2 = 0
-    i, offset = locate_piece(table, n_prefix, period_paddle, t0)
+    i, offset = locate_piece(paddle, t0)
     contact = False
     for n in range(1, max_impacts + 1):
-        t_hit, i, offset, found = next_impact(
-            table, n_prefix, period_paddle, max_position, gravity, t0, x0, v0, contact, i, offset
-        )
+        t_hit, i, offset, found = next_impact(paddle, gravity, t0, x0, v0, contact, i, offset)
         if not found:
             return L.UNRESOLVED, n - 1
         v_pre = v0 - gravity * (t_hit - t0)
@@ -224,8 +243,8 @@ def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_pe
                 return orbit_label(2, k, t_hit, join_time, stabilizing_period), n
         t2, v2 = t1, v1
         t1, v1 = t_hit, v_pre
-        paddle_x, paddle_v = paddle_state(table, i, offset, t_hit)
-        v_post = -restitution * v_pre + (1.0 + restitution) * paddle_v
+        paddle_x, paddle_v = paddle_state(paddle, i, offset, t_hit)
+        v_post = bounce(restitution, v_pre, paddle_v)
         if v_post > 0.0 and paddle_x + 0.5 * v_post * v_post / gravity > height_limit:
             return L.TOO_HIGH, n
         t0, x0, v0 = t_hit, paddle_x, v_post
@@ -272,10 +291,7 @@ def classify_states_kernel(t0s, xs, vs, restitutions, paddle, rules, gravity, jo
 
 @jit
 def impact_sequence_kernel(
-    table,
-    n_prefix,
-    period_paddle,
-    max_position,
+    paddle,
     gravity,
     restitution,
     t0,
@@ -298,19 +314,17 @@ def impact_sequence_kernel(
         ``(count, end)``: impacts recorded, and why it stopped (END_BUDGET, END_REST, END_TRAJECTORY).
     """
     budget = times.shape[0]
-    i, offset = locate_piece(table, n_prefix, period_paddle, t0)
+    i, offset = locate_piece(paddle, t0)
     contact = False
     last = -math.inf
     count = 0
     while count < budget:
-        t_hit, i, offset, found = next_impact(
-            table, n_prefix, period_paddle, max_position, gravity, t0, x0, v0, contact, i, offset
-        )
+        t_hit, i, offset, found = next_impact(paddle, gravity, t0, x0, v0, contact, i, offset)
         if not found:
             return count, END_TRAJECTORY
-        paddle_x, paddle_v = paddle_state(table, i, offset, t_hit)
+        paddle_x, paddle_v = paddle_state(paddle, i, offset, t_hit)
         before = v0 - gravity * (t_hit - t0)
-        after = -restitution * before + (1.0 + restitution) * paddle_v
+        after = bounce(restitution, before, paddle_v)
         times[count] = t_hit
         positions[count] = paddle_x
         v_pre[count] = before
@@ -319,11 +333,11 @@ def impact_sequence_kernel(
         if t_hit - last < rest_interval:
             if not release_at_rest:
                 return count, END_REST
-            t_release, i, offset = release_time(table, n_prefix, period_paddle, gravity, t_hit, i, offset)
+            t_release, i, offset = release_time(paddle, gravity, t_hit, i, offset)
             if t_release == math.inf:
                 return count, END_REST
             t0 = t_release
-            x0, v0 = paddle_state(table, i, offset, t_release)
+            x0, v0 = paddle_state(paddle, i, offset, t_release)
             last = -math.inf
         else:
             t0, x0, v0 = t_hit, paddle_x, after
@@ -334,10 +348,7 @@ def impact_sequence_kernel(
 
 @jit
 def sample_states_kernel(
-    table,
-    n_prefix,
-    period_paddle,
-    max_position,
+    paddle,
     gravity,
     restitutions,
     rest_interval,
@@ -370,10 +381,8 @@ def sample_states_kernel(
         i, offset = 0, 0.0
         t_hit, found = math.inf, False
         if not at_rest:
-            i, offset = locate_piece(table, n_prefix, period_paddle, t0)
-            t_hit, i, offset, found = next_impact(
-                table, n_prefix, period_paddle, max_position, gravity, t0, x0, v0, contact, i, offset
-            )
+            i, offset = locate_piece(paddle, t0)
+            t_hit, i, offset, found = next_impact(paddle, gravity, t0, x0, v0, contact, i, offset)
         for m in range(sample_times.shape[0]):
             t_sample = sample_times[m]
             while True:
@@ -381,33 +390,29 @@ def sample_states_kernel(
                     if t0 > t_sample:
                         break
                     # Released at t0 with the paddle's state.
-                    i, offset = locate_piece(table, n_prefix, period_paddle, t0)
-                    x0, v0 = paddle_state(table, i, offset, t0)
+                    i, offset = locate_piece(paddle, t0)
+                    x0, v0 = paddle_state(paddle, i, offset, t0)
                     at_rest = False
                     contact = True
                     last = -math.inf
-                    t_hit, i, offset, found = next_impact(
-                        table, n_prefix, period_paddle, max_position, gravity, t0, x0, v0, True, i, offset
-                    )
+                    t_hit, i, offset, found = next_impact(paddle, gravity, t0, x0, v0, True, i, offset)
                     continue
                 if not found or t_hit > t_sample:
                     break
-                paddle_x, paddle_v = paddle_state(table, i, offset, t_hit)
+                paddle_x, paddle_v = paddle_state(paddle, i, offset, t_hit)
                 before = v0 - gravity * (t_hit - t0)
                 impacts_out[b] += 1
                 if t_hit - last < rest_interval:
                     at_rest = True
-                    t0, i, offset = release_time(table, n_prefix, period_paddle, gravity, t_hit, i, offset)
+                    t0, i, offset = release_time(paddle, gravity, t_hit, i, offset)
                     continue
                 last = t_hit
                 contact = True
-                t0, x0, v0 = t_hit, paddle_x, -e * before + (1.0 + e) * paddle_v
-                t_hit, i, offset, found = next_impact(
-                    table, n_prefix, period_paddle, max_position, gravity, t0, x0, v0, True, i, offset
-                )
+                t0, x0, v0 = t_hit, paddle_x, bounce(e, before, paddle_v)
+                t_hit, i, offset, found = next_impact(paddle, gravity, t0, x0, v0, True, i, offset)
             if at_rest:
-                j, off = locate_piece(table, n_prefix, period_paddle, t_sample)
-                x_out[b, m], v_out[b, m] = paddle_state(table, j, off, t_sample)
+                j, off = locate_piece(paddle, t_sample)
+                x_out[b, m], v_out[b, m] = paddle_state(paddle, j, off, t_sample)
                 rest_out[b, m] = True
             else:
                 flown = t_sample - t0

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import difflib
-import importlib.util
 import itertools
 import logging
 import os
@@ -31,7 +30,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
-from distributed import Client, LocalCluster, as_completed
+from distributed import Client, as_completed
 from tqdm import tqdm
 
 from ..atlas.schema import MARGIN_LIMIT
@@ -39,7 +38,8 @@ from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from . import store as atlas_store
 from .ledger import BuildLock, Ledger
 from .plan import GridSlice, Tile, TilePlan
-from .spec import AtlasSpec, ClusterSpec, SlurmSpec
+from .cluster import dask_client, slurm_cluster
+from .spec import AtlasSpec
 from ..kernels.errors import BasinAtlasError
 
 __all__ = [
@@ -419,67 +419,3 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
         for future in list(in_flight.futures):
             future.cancel()
         raise
-
-
-@contextlib.contextmanager
-def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: str | None = None) -> Iterator[Client]:
-    """A dask client for a build: an existing scheduler, a SLURM cluster, or the embedded LocalCluster.
-
-    Precedence: ``scheduler`` argument, then ``[cluster] scheduler``, then ``[cluster] kind``. The
-    local cluster is one in-process worker with ``workers`` threads (default: one per core); the
-    kernels release the GIL, so threads run tiles in parallel.
-    """
-    address = scheduler or cluster.scheduler
-    if address:
-        with Client(address) as client:
-            logger.info("using the dask scheduler at %s", address)
-            _log_dashboard(client)
-            yield client
-        return
-    if cluster.kind == "slurm":
-        with slurm_cluster(cluster.slurm) as slurm, Client(slurm) as client:
-            jobs = workers or cluster.slurm.jobs
-            slurm.scale(jobs=jobs)
-            logger.info("submitted %d SLURM job(s)", jobs)
-            _log_dashboard(client)
-            yield client
-        return
-    threads = workers or cluster.workers or len(os.sched_getaffinity(0))
-    if threads < 1:
-        raise BasinAtlasError(f"workers={threads!r} is invalid; give at least 1 tile at once")
-    # A free port: several builds (or other dask clusters) may run on one machine.
-    with LocalCluster(n_workers=1, threads_per_worker=threads, processes=False, dashboard_address=":0") as local, \
-            Client(local) as client:
-        logger.info("local dask cluster: %d thread(s) computing tiles", threads)
-        _log_dashboard(client)
-        yield client
-
-
-def _log_dashboard(client: Client) -> None:
-    # distributed serves the link without bokeh too, but then the page only says to install it.
-    hint = "" if importlib.util.find_spec("bokeh") else " (install bokeh to use it)"
-    logger.info("dask dashboard: %s%s", client.dashboard_link, hint)
-
-
-def slurm_cluster(slurm: SlurmSpec):
-    """A dask-jobqueue ``SLURMCluster`` from ``[cluster.slurm]``; workers get ``NUMBA_NUM_THREADS=1``.
-
-    ``slurm_cluster(spec.cluster.slurm).job_script()`` shows the batch script without submitting it.
-    """
-    try:
-        from dask_jobqueue import SLURMCluster
-    except ImportError:
-        raise BasinAtlasError("SLURM builds need dask-jobqueue: pip install 'basin-atlas[slurm]'") from None
-    options = {
-        "queue": slurm.queue,
-        "account": slurm.account,
-        "cores": slurm.cores,
-        "processes": slurm.processes,
-        "memory": slurm.memory,
-        "walltime": slurm.walltime,
-        "job_extra_directives": list(slurm.job_extra_directives),
-        "job_script_prologue": ["export NUMBA_NUM_THREADS=1"],
-        "local_directory": slurm.local_directory,
-        "log_directory": slurm.log_directory,
-    }
-    return SLURMCluster(**{key: value for key, value in options.items() if value is not None})

@@ -9,13 +9,14 @@ redoing it is a harmless overwrite).
 from __future__ import annotations
 
 import datetime
-import fcntl
 import json
 import logging
 import os
 import socket
 from pathlib import Path
 from typing import Any
+
+import filelock
 from ..kernels.errors import BasinAtlasError
 
 __all__ = ["BuildLock", "BuilderLockedError", "Ledger"]
@@ -97,42 +98,41 @@ class Ledger:
 
 
 class BuildLock:
-    """An exclusive, non-blocking ``fcntl.flock`` on the store's lock file, held for a whole build.
+    """An exclusive, non-blocking lock on the store's lock file, held for a whole build.
 
-    The kernel releases a flock when its holder dies, so a builder killed with SIGKILL leaves no
-    stale lock; the pid, host and start time written into the file only explain who holds it.
-    (flock is per host: run one driver per store, as a cluster build always does.)
+    ``filelock`` takes an OS lock (``flock`` on POSIX, ``msvcrt.locking`` on Windows) that the
+    kernel releases when its holder dies, so a builder killed with SIGKILL leaves no stale lock.
+    Who holds it (pid, host, start time) is written to a separate ``<lock>.owner`` file, only to
+    explain a refusal: the lock file itself may be truncated by the next contender's open.
+    (An OS lock is per host: run one driver per store, as a cluster build always does.)
     """
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self._handle = None
+        self.owner_path = self.path.with_name(self.path.name + ".owner")
+        self._lock = filelock.FileLock(self.path, timeout=0)
 
     def acquire(self) -> BuildLock:
-        handle = open(self.path, "a+", encoding="utf-8")
         try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "unknown holder"
-            handle.close()
+            self._lock.acquire()
+        except filelock.Timeout:
+            try:
+                holder = self.owner_path.read_text(encoding="utf-8").strip()
+            except OSError:
+                holder = ""
             raise BuilderLockedError(
-                f"another builder is running on this store ({holder}); wait for it to finish, "
-                f"or stop it: its lock is {str(self.path)!r}"
+                f"another builder is running on this store ({holder or 'unknown holder'}); wait for it to "
+                f"finish, or stop it: its lock is {str(self.path)!r}"
             ) from None
-        handle.seek(0)
-        handle.truncate()
         started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-        handle.write(f"pid {os.getpid()} on host {socket.gethostname()}, started {started}\n")
-        handle.flush()
-        self._handle = handle
+        self.owner_path.write_text(f"pid {os.getpid()} on host {socket.gethostname()}, started {started}\n",
+                                   encoding="utf-8")
         return self
 
     def release(self) -> None:
-        if self._handle is not None:
-            fcntl.flock(self._handle, fcntl.LOCK_UN)
-            self._handle.close()
-            self._handle = None
+        if self._lock.is_locked:
+            self.owner_path.unlink(missing_ok=True)
+            self._lock.release()
 
     def __enter__(self) -> BuildLock:
         return self.acquire()

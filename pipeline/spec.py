@@ -29,6 +29,7 @@ import numpy as np
 
 from ..kernels import ModelParameters, SimulationSettings
 from ..kernels.errors import BasinAtlasError
+from .cluster import ClusterSpec, SlurmSpec
 
 __all__ = [
     "AtlasSpec",
@@ -118,44 +119,6 @@ class GridAxis:
     def values(self) -> np.ndarray:
         """The coordinate values, float64, length ``n``."""
         return np.linspace(self.minimum, self.maximum, self.n)
-
-
-@dataclass(frozen=True)
-class SlurmSpec:
-    """Options of a dask-jobqueue ``SLURMCluster`` (``[cluster.slurm]``); ``None`` means jobqueue's default.
-
-    ``memory`` is per job ("4GB"), ``walltime`` is "HH:MM:SS", ``jobs`` is how many jobs to start.
-    """
-
-    queue: str | None = None
-    account: str | None = None
-    cores: int = 1
-    processes: int = 1
-    memory: str = "2GB"
-    walltime: str = "01:00:00"
-    jobs: int = 1
-    job_extra_directives: tuple[str, ...] = ()
-    local_directory: str | None = None
-    log_directory: str | None = None
-
-
-@dataclass(frozen=True)
-class ClusterSpec:
-    """Execution settings (``[cluster]``): where tiles compute. Never part of the spec hash.
-
-    Attributes:
-        kind: "local" (a LocalCluster of threads) or "slurm" (dask-jobqueue).
-        workers: tiles computing at once on the local cluster; ``None`` means one per core.
-        scheduler: address of an existing dask scheduler ("tcp://host:8786"); overrides ``kind``.
-        retries: how often a failed tile task is retried before the build fails.
-        slurm: options of the SLURM cluster.
-    """
-
-    kind: str = "local"
-    workers: int | None = None
-    scheduler: str | None = None
-    retries: int = 2
-    slurm: SlurmSpec = field(default_factory=SlurmSpec)
 
 
 @dataclass(frozen=True)

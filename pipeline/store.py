@@ -7,7 +7,6 @@ are plain files next to the zarr metadata inside it (zarr ignores them).
 
 from __future__ import annotations
 
-import asyncio
 import hashlib
 import json
 import logging
@@ -18,8 +17,10 @@ from typing import Any, Iterable
 
 import numpy as np
 import zarr
+from zarr.core.sync import sync as _zarr_sync
 
 from ..atlas.schema import atlas_template, catalogue_variables, global_attributes, margin_array
+from ..kernels.errors import BasinAtlasError
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec
 
@@ -33,7 +34,10 @@ __all__ = [
     "LOCK_NAME",
     "TILE_HASHES_NAME",
     "TILE_VARIABLES",
+    "check_store_exists",
     "configure_process",
+    "is_url",
+    "read_store_file",
     "consolidate",
     "initialize_store",
     "read_root_attrs",
@@ -151,7 +155,37 @@ def stored_chunk_keys(store: str | Path, name: str) -> set[str]:
         prefix = f"{name}/c/"
         return {key[len(name) + 1:] async for key in group.store.list_prefix(prefix) if not key.endswith(".partial")}
 
-    return asyncio.run(listing())
+    # zarr's own sync bridge runs the coroutine on zarr's I/O loop thread, so this also works
+    # where the caller's thread already runs an event loop (Jupyter); asyncio.run would raise there.
+    return _zarr_sync(listing())
+
+
+def is_url(store: str | Path) -> bool:
+    """Whether ``store`` is an fsspec URL (``s3://...``, ``https://...``) rather than a local path."""
+    return "://" in str(store)
+
+
+def read_store_file(store: str | Path, name: str) -> str | None:
+    """The text of the build file ``name`` (manifest, ledger) inside a local or fsspec store; None if absent."""
+    if is_url(store):
+        import fsspec
+
+        filesystem, root = fsspec.core.url_to_fs(str(store))
+        path = f"{root.rstrip('/')}/{name}"
+        return filesystem.cat_file(path).decode("utf-8") if filesystem.exists(path) else None
+    path = Path(store) / name
+    return path.read_text(encoding="utf-8") if path.is_file() else None
+
+
+def check_store_exists(store: str | Path) -> None:
+    """Raise a one-line error naming ``store`` when it is not an atlas there (no ``zarr.json``)."""
+    if is_url(store):
+        found = read_store_file(store, "zarr.json") is not None
+    else:
+        found = (Path(store) / "zarr.json").is_file()
+    if not found:
+        what = "does not exist" if not is_url(store) and not Path(store).exists() else "holds no zarr group (no zarr.json)"
+        raise BasinAtlasError(f"store {str(store)!r} {what}; give the path or URL of an atlas built by basin-atlas")
 
 
 def remove_partial_files(store: str | Path) -> list[Path]:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ..kernels.labels import ORBIT_NAMES
 from . import store as atlas_store
+from .cluster import available_cores
 from .ledger import Ledger
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec, parse_spec
@@ -71,13 +72,15 @@ def store_status(store: str | Path) -> StoreStatus:
     Raises:
         ValueError: if the path is not an atlas written by basin-atlas (no ``spec_toml`` attribute).
     """
+    atlas_store.check_store_exists(store)
     attrs = atlas_store.read_root_attrs(store)
     if "spec_toml" not in attrs:
         raise BasinAtlasError(f"store {str(store)!r} has no 'spec_toml' attribute; it is not an atlas built by basin-atlas")
     spec = parse_spec(attrs["spec_toml"], source=f"{store} spec_toml attribute")
     plan = TilePlan.from_spec(spec)
     missing = tuple(tile.tile_id for tile in atlas_store.missing_tiles(store, plan.tiles))
-    return StoreStatus(spec, plan, missing, (Path(store) / atlas_store.TILE_HASHES_NAME).exists())
+    finalized = atlas_store.read_store_file(store, atlas_store.TILE_HASHES_NAME) is not None
+    return StoreStatus(spec, plan, missing, finalized)
 
 
 def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
@@ -91,7 +94,6 @@ def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
         A report naming every missing tile, every altered tile (with why) and any inconsistency
         between the stored spec, its hash and the manifest.
     """
-    store = Path(store)
     status = store_status(store)
     problems = []
     stored_hash = atlas_store.read_root_attrs(store).get("spec_hash")
@@ -99,17 +101,19 @@ def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
         problems.append(f"the stored spec_hash {stored_hash!r} is not the hash of the stored spec_toml "
                         f"({status.spec.spec_hash!r}): the attributes were edited")
     if status.finalized:
-        manifest = json.loads((store / atlas_store.TILE_HASHES_NAME).read_text(encoding="utf-8"))
+        manifest = json.loads(atlas_store.read_store_file(store, atlas_store.TILE_HASHES_NAME))
         if manifest.get("spec_hash") != status.spec.spec_hash:
             problems.append(f"the tile-hash manifest belongs to spec hash {manifest.get('spec_hash')!r}")
         recorded, reference = manifest["tiles"], atlas_store.TILE_HASHES_NAME
         margin_recorded = manifest.get("margin")
     else:
-        recorded = {tile_id: r["hash"] for tile_id, r in Ledger(store / atlas_store.LEDGER_NAME).tiles().items()}
+        if atlas_store.is_url(store):
+            raise BasinAtlasError(f"store {str(store)!r} is not finalized; verify an unfinalized build on its local disk")
+        recorded = {tile_id: r["hash"] for tile_id, r in Ledger(Path(store) / atlas_store.LEDGER_NAME).tiles().items()}
         reference, margin_recorded = atlas_store.LEDGER_NAME + " (not finalized)", None
     missing = set(status.missing) | {tile.tile_id for tile in status.plan.tiles if tile.tile_id not in recorded}
     present = [tile for tile in status.plan.tiles if tile.tile_id not in missing]
-    with ThreadPoolExecutor(threads or len(os.sched_getaffinity(0))) as pool:
+    with ThreadPoolExecutor(threads or available_cores()) as pool:
         found = dict(pool.map(lambda tile: _stored_digest(store, tile), present))
     altered = {}
     for tile_id, found_hash in sorted(found.items()):
@@ -124,14 +128,14 @@ def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
     return report
 
 
-def _stored_digest(store: Path, tile: Tile) -> tuple[str, str]:
+def _stored_digest(store: str | Path, tile: Tile) -> tuple[str, str]:
     try:
         return tile.tile_id, atlas_store.digest(*atlas_store.read_tile(store, tile))
     except Exception as error:  # a corrupted chunk fails in the codec; name it, do not stop
         return tile.tile_id, f"undecodable: {type(error).__name__}: {error}"
 
 
-def _check_margin(store: Path, status: StoreStatus, recorded: dict[str, str]) -> list[str]:
+def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, str]) -> list[str]:
     problems = []
     shape = (status.spec.grid_x.n, status.spec.grid_v.n)
     for grid_slice in status.plan.slices():

@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 import zarr
 
-from basin_atlas.pipeline import build, parse_spec
+#: The repository root is the basin_atlas package directory (pyproject package-dir). On sys.path
+#: (``python -m pytest`` puts the working directory there) its folders would also import as
+#: top-level ``kernels``, ``pipeline``, ... : the same files under a second name. Remove it, so a
+#: stray absolute import fails in the tests exactly as it would for a user of the wheel.
+REPOSITORY = Path(__file__).resolve().parents[1]
+sys.path[:] = [entry for entry in sys.path if Path(entry or os.getcwd()).resolve() != REPOSITORY]
+
+from basin_atlas.pipeline import build, parse_spec  # noqa: E402
 
 #: A 32 x 32 grid in 16 x 16 tiles, two restitution values: 8 tiles, fast on two cores.
 SMALL_SPEC = """

@@ -6,20 +6,20 @@ import math
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
 from basin_atlas import atlas
-from basin_atlas.kernels import ModelParameters, chaos_trajectory, impact_sequence
-from basin_atlas.kernels.chaos import bottom_point_states, height_bound, impact_step, lyapunov_exponents
-from basin_atlas.pipeline import build, parse_spec
-from basin_atlas.workflows.attractor import (
+from basin_atlas.atlas.attractor import (
     OVERLAP_METHODS,
+    lyapunov_sweep,
     overlap_fractions,
     run_attractor_study,
     sensitivity_runs,
     study_cases,
 )
+from basin_atlas.kernels import ModelParameters, chaos_trajectory, impact_sequence
+from basin_atlas.kernels.chaos import bottom_point_states, height_bound, impact_step, lyapunov_exponents
+from basin_atlas.pipeline import build, parse_spec
 from basin_atlas.workflows.cli import main
+from click.testing import CliRunner
 
 G = 9.81
 E = 0.8
@@ -189,7 +189,7 @@ def test_overlap_fractions_are_fractions_and_reproducible(tiny_store):
         runs.append({method: overlap_fractions(atlas_slice, states.position, states.velocity, method)
                      for method in OVERLAP_METHODS})
     assert runs[0] == runs[1]
-    for method, fractions in runs[0].items():
+    for fractions in runs[0].values():
         orbit_total = sum(fractions[orbit] for orbit in ("P13", "P12A", "P12B", "P11", "P21"))
         assert all(0.0 <= value <= 1.0 for value in fractions.values())
         assert orbit_total + fractions["unknown"] + fractions["none"] == pytest.approx(1.0 + fractions["several"])
@@ -245,3 +245,47 @@ def test_run_attractor_study_rejects_bad_arguments(tiny_store, tmp_path):
         run_attractor_study(atlas.open(tiny_store), tmp_path, samples=0)
     with pytest.raises(ValueError, match=r"onset_accelerations=\[-1\.0\]"):
         run_attractor_study(atlas.open(tiny_store), tmp_path, samples=10, onset_accelerations=[-1.0])
+
+
+def test_study_rejects_a_store_without_its_spec(tiny_store, tmp_path):
+    from basin_atlas.kernels.errors import BasinAtlasError
+
+    dataset = atlas.open(tiny_store).dataset.copy()
+    dataset.attrs = {name: value for name, value in dataset.attrs.items() if name != "spec_toml"}
+    with pytest.raises(BasinAtlasError, match=r"no 'spec_toml' attribute"):
+        study_cases(atlas.Atlas(dataset))
+    with pytest.raises(BasinAtlasError, match=r"no 'spec_toml' attribute"):
+        run_attractor_study(atlas.Atlas(dataset), tmp_path / "study", samples=10)
+    assert not (tmp_path / "study").exists()  # nothing written before the error
+
+
+def test_study_cases_carry_the_stored_model(tiny_store):
+    opened = atlas.open(tiny_store)
+    spec = parse_spec(opened.dataset.attrs["spec_toml"])  # pipeline's parser is the reference
+    cases, _ = study_cases(opened)
+    assert [case.parameters for case in cases] == [spec.parameters_at(index) for index in spec.parameter_indices()]
+    assert all(case.settings == spec.settings for case in cases)
+
+
+def test_lyapunov_sweep_with_a_progress_bar_gives_the_same_rows():
+    rows = [lyapunov_sweep(ModelParameters(), [1.5, 2.0], np.random.default_rng(3), impacts=200, transient=50,
+                           runs=2, progress=progress) for progress in (False, True)]
+    assert rows[0] == rows[1] and [row["a_c / g"] for row in rows[0]] == [1.5, 2.0]
+
+
+def test_figures_are_plain_figures_and_importing_them_keeps_the_backend():
+    import subprocess
+    import sys
+
+    # A fresh interpreter: the user chose a backend before importing basin-atlas; it must stay chosen,
+    # and no pyplot (global figure state) may be loaded by the figures.
+    script = ("import sys, matplotlib; matplotlib.use('svg'); "
+              "import basin_atlas.atlas.plots, basin_atlas.atlas.figures, basin_atlas.atlas.attractor; "
+              "assert matplotlib.get_backend() == 'svg', matplotlib.get_backend(); "
+              "assert 'matplotlib.pyplot' not in sys.modules")
+    subprocess.run([sys.executable, "-c", script], check=True)
+    from basin_atlas.atlas.figures import lyapunov_figure
+    from matplotlib.figure import Figure
+
+    rows = lyapunov_sweep(ModelParameters(), [2.0], np.random.default_rng(0), impacts=100, transient=10, runs=1)
+    assert type(lyapunov_figure(rows, E)) is Figure

@@ -42,6 +42,7 @@ class Grid:
         self.v = np.linspace(v[0], v[1], nv)
         self.x0, self.dx = self.x[0], (self.x[-1] - self.x[0]) / (nx - 1)
         self.v0, self.dv = self.v[0], (self.v[-1] - self.v[0]) / (nv - 1)
+        self.grid = (float(self.x0), float(self.dx), float(self.v0), float(self.dv))  # the kernels' grid tuple
 
     def classify(self, member, xs, vs, method, alpha=0.85, d=0.3, radius=1):
         """(member, unknown) bool arrays of the batch kernel."""
@@ -50,10 +51,7 @@ class Grid:
         margin = basin_margin(self.labels, member)
         out_member = np.empty(xs.size, dtype=np.bool_)
         out_unknown = np.empty(xs.size, dtype=np.bool_)
-        classify_batch(
-            self.labels, member, margin, self.x0, self.dx, self.v0, self.dv, xs, vs,
-            method, alpha, d, radius, out_member, out_unknown,
-        )  # fmt: skip
+        classify_batch(self.labels, member, margin, self.grid, xs, vs, method, alpha, d, radius, out_member, out_unknown)
         return out_member, out_unknown
 
     def predict(self, xs, vs, method, alpha=0.85, d=0.3, radius=1):
@@ -61,10 +59,7 @@ class Grid:
         vs = np.atleast_1d(np.asarray(vs, dtype=np.float64))
         label_margin = sum(basin_margin(self.labels, membership_table((code,))) for code in range(1, 8))
         out = np.empty(xs.size, dtype=np.int8)
-        predict_batch(
-            self.labels, label_margin.astype(np.int8), self.x0, self.dx, self.v0, self.dv, xs, vs,
-            method, alpha, d, radius, out,
-        )  # fmt: skip
+        predict_batch(self.labels, label_margin.astype(np.int8), self.grid, xs, vs, method, alpha, d, radius, out)
         return out
 
 
@@ -228,8 +223,7 @@ def test_kernels_equal_the_pure_python_reference(labels, member, method, seed, a
     np.testing.assert_array_equal(got_member, [e == 1 for e in expected])
     margin = basin_margin(grid.labels, member)
     for k in range(xs.size):  # the scalar path agrees with the batch path
-        status = classify_one(grid.labels, member, margin, grid.x0, grid.dx, grid.v0, grid.dv, xs[k], vs[k],
-                              method, alpha, d, radius)  # fmt: skip
+        status = classify_one(grid.labels, member, margin, grid.grid, xs[k], vs[k], method, alpha, d, radius)
         assert status == expected[k]
 
 
@@ -472,8 +466,7 @@ def test_predict_agrees_with_classify_per_orbit(labels, method, seed, alpha):
         else:
             assert accepted[codes[k] - 1, k]
             assert accepted[:, k].sum() == 1 or method == CA
-        single = predict_one(grid.labels, label_margin, grid.x0, grid.dx, grid.v0, grid.dv, xs[k], vs[k],
-                             method, alpha, 0.3, 1)  # fmt: skip
+        single = predict_one(grid.labels, label_margin, grid.grid, xs[k], vs[k], method, alpha, 0.3, 1)
         assert single == codes[k]
 
 

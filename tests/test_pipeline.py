@@ -267,7 +267,9 @@ def test_cli_build_info_plot(tmp_path):
     assert result.exit_code == 0, result.output
     assert out.stat().st_size > 10_000
     result = runner.invoke(main, ["plot", str(store), "--out", str(out)])
-    assert result.exit_code == 2 and "restitution has 2 values [0.75, 0.8]; choose one" in result.output
+    assert result.exit_code == 1 and "restitution must be given: the atlas holds 2 values, [0.75, 0.8]" in result.output
+    result = runner.invoke(main, ["plot", str(store), "--out", str(out), "--restitution", str(0.7 + 0.1)])
+    assert result.exit_code == 0, result.output  # 0.7999999999999999 selects 0.8: the one selection rule
 
     bad_spec = tmp_path / "bad.toml"
     bad_spec.write_text("[model]\nrestitution = 1.5\n")

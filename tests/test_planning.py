@@ -7,16 +7,15 @@ import math
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from basin_atlas import atlas
-from basin_atlas import kernels
+from basin_atlas import atlas, kernels
 from basin_atlas.atlas.evaluation import reliability_study
 from basin_atlas.atlas.patterns import all_patterns, pattern_study
 from basin_atlas.atlas.planner import assignments, find_assignment, initial_balls, orbit_name, plan, replay
-from basin_atlas.atlas.switching import SwitchPoint, accepts, switch_candidates
+from basin_atlas.atlas.switching import SwitchPoint, switch_candidates
+from basin_atlas.kernels.errors import BasinAtlasError
 from basin_atlas.pipeline import build, parse_spec
 from basin_atlas.workflows.cli import main
+from click.testing import CliRunner
 
 SPEC = """
 title = "planning test atlas"
@@ -217,3 +216,114 @@ def test_thesis_method_uses_waa_for_p21_only(small_atlas):
     for orbit in ("P11", "P13"):
         assert same(study.row(orbit, "ra"), study.row(orbit, "thesis"))
     assert same(study.row("P21", "waa"), study.row("P21", "thesis"))
+
+
+# ------------------------------------------------------------------------- the model of an atlas
+
+
+def _without(dataset, key):
+    """A copy of an atlas Dataset whose attributes lack ``key`` (the store itself is untouched)."""
+    copy = dataset.copy()
+    copy.attrs = {name: value for name, value in dataset.attrs.items() if name != key}
+    return copy
+
+
+def test_atlas_model_is_the_stored_spec_at_the_selection(small_atlas):
+    from basin_atlas.atlas.model import atlas_model
+
+    spec = parse_spec(small_atlas.dataset.attrs["spec_toml"])  # pipeline's own parser is the reference
+    params, settings = atlas_model(small_atlas, small_atlas.slice(phase=0.75).selection)
+    assert params == spec.parameters and settings == spec.settings
+    assert atlas_model(small_atlas.dataset) == (params, settings)  # the Dataset serves as well
+
+
+def test_atlas_model_of_a_swept_atlas_takes_the_slice_values(small_store):
+    from basin_atlas.atlas.model import atlas_model
+
+    swept = atlas.open(small_store)  # conftest's store sweeps the restitution over [0.75, 0.8]
+    spec = parse_spec(swept.dataset.attrs["spec_toml"])
+    for index, restitution in enumerate((0.75, 0.8)):
+        params, settings = atlas_model(swept, swept.slice(phase=0.75, restitution=restitution).selection)
+        assert params == spec.parameters_at((index, 0, 0, 0, 0)) and params.restitution == restitution
+        assert settings == spec.settings
+
+
+def test_atlas_model_keys_are_the_spec_format():
+    from basin_atlas.atlas import model
+    from basin_atlas.pipeline import spec
+
+    assert model.MODEL_KEYS == spec.PARAMETER_KEYS
+    assert model.SIMULATION_KEYS == spec.SIMULATION_KEYS
+
+
+def test_a_store_without_its_spec_is_an_error_never_the_defaults(small_atlas):
+    from basin_atlas.atlas.model import atlas_model
+
+    bare = atlas.Atlas(_without(small_atlas.dataset, "spec_toml"))
+    for run in (lambda: atlas_model(bare, {}), lambda: plan(bare, "P11"),
+                lambda: reliability_study(bare, trials=2)):
+        with pytest.raises(BasinAtlasError, match=r"no 'spec_toml' attribute .* built by `basin-atlas build`"):
+            run()
+
+
+def test_a_stored_spec_missing_a_key_or_a_bad_selection_is_an_error(small_atlas, small_store):
+    from basin_atlas.atlas.model import atlas_model
+
+    dataset = small_atlas.dataset.copy()
+    dataset.attrs = {**dataset.attrs, "spec_toml": dataset.attrs["spec_toml"].replace("max_impacts = 100\n", "")}
+    with pytest.raises(BasinAtlasError, match=r"has no \[simulation\] max_impacts"):
+        atlas_model(dataset)
+    dataset.attrs["spec_toml"] = "[model\n"
+    with pytest.raises(BasinAtlasError, match="not valid TOML"):
+        atlas_model(dataset)
+    with pytest.raises(BasinAtlasError, match=r"unknown key\(s\) \['speed'\]"):
+        atlas_model(small_atlas, {"speed": 1.0})
+    with pytest.raises(BasinAtlasError, match=r"restitution=0.7 is not on the atlas's restitution axis; "
+                                              r"available values are \[0.8\]"):
+        atlas_model(small_atlas, {"restitution": 0.7})
+    dataset.attrs["spec_toml"] = small_atlas.dataset.attrs["spec_toml"].replace("gravity = 9.81", "gravity = -1.0")
+    with pytest.raises(BasinAtlasError, match=r"does not describe a valid model: gravity=-1.0 is outside"):
+        atlas_model(dataset)
+    swept = atlas.open(small_store)  # conftest's store sweeps the restitution
+    with pytest.raises(BasinAtlasError, match=r"gives no restitution; the atlas sweeps it over \[0.75, 0.8\]"):
+        atlas_model(swept, {"phase": 0.75})
+
+
+# ------------------------------------------------------------------------------- progress bars
+
+
+def test_progress_bars_change_no_result(small_atlas):
+    kwargs = dict(trials=5, seed=1, noise_levels=(0.0, 1e-2), methods=["waa", "direct"], give_up=20.0)
+    assert reliability_study(small_atlas, progress=True, **kwargs).to_csv() == \
+        reliability_study(small_atlas, **kwargs).to_csv()
+    patterns = [("P11",), ("P11", "P12A")]
+    seen = []
+    with_bar = pattern_study(small_atlas, seeds=2, method="waa", give_up=20.0, patterns=patterns, progress=True)
+    legacy = pattern_study(small_atlas, seeds=2, method="waa", give_up=20.0, patterns=patterns, progress=seen.append)
+    assert with_bar.to_csv() == legacy.to_csv()
+    assert seen == legacy.rows  # a callable (the old interface) is called once per finished pattern
+
+
+def test_progress_bar_uses_tqdm_auto_or_runs_without_it(monkeypatch, caplog):
+    import logging
+    import sys
+
+    from basin_atlas.atlas.switching import progress_bar
+
+    items = [1, 2, 3]
+    assert progress_bar(items, progress=False) is items
+    bar = progress_bar(items, progress=True, description="test")
+    assert type(bar).__module__.startswith("tqdm") and list(bar) == items
+    monkeypatch.setitem(sys.modules, "tqdm.auto", None)  # as if tqdm were not installed
+    with caplog.at_level(logging.DEBUG, logger="basin_atlas"):
+        assert progress_bar(items, progress=True) is items
+    assert "tqdm is not installed" in caplog.text
+
+
+def test_pattern_study_bad_input(small_atlas):
+    with pytest.raises(BasinAtlasError, match="seeds=0 is outside the valid range"):
+        pattern_study(small_atlas, seeds=0)
+    with pytest.raises(BasinAtlasError, match=r"patterns=\[\] holds no pattern"):
+        pattern_study(small_atlas, patterns=[])
+    with pytest.raises(BasinAtlasError, match="max_balls=5 is outside the valid range"):
+        all_patterns(5)

@@ -1,49 +1,107 @@
 """The ``basin-atlas`` command line: a click group with one module per command.
 
-Each command lives in ``workflows/<name>.py`` and exposes a click command named ``command``;
-to add one, write the module and append its name to :data:`COMMAND_MODULES`. A command's module
-is imported only when that command runs, so ``basin-atlas build`` never pays for matplotlib.
+Each command lives in ``workflows/<name>.py`` and exposes a click command named ``command``; to
+add one, write the module and add a line to :data:`COMMANDS`. The group lists the commands from
+that table, so ``basin-atlas --help`` imports no command module (and none of dask, zarr, numba or
+matplotlib); a command's module is imported only when that command runs.
+
+Errors: every error a command can meet on bad input derives from
+:class:`basin_atlas.BasinAtlasError`; the group prints it as one line (``Error: ...``) with exit
+code 1. Anything else is a bug: it is reported in one line too, exit code 2, and
+``--log-level debug`` shows its traceback.
 """
 
 from __future__ import annotations
 
 import importlib
 import logging
+import sys
 
-import click
+try:
+    import click
+except ImportError:  # the query-only install has no CLI; say which extra brings it
+    click = None
 
-__all__ = ["COMMAND_MODULES", "main"]
+__all__ = ["COMMANDS", "main"]
 
-#: Modules under ``workflows`` that each define a click ``command``, in help order.
-COMMAND_MODULES = ("build", "info", "verify", "plot", "evaluate", "plan", "patterns", "attractor")
+#: Command name -> one-line help, in help order. The module ``workflows/<name>.py`` defines it.
+COMMANDS = {
+    "build": "Build the atlas of SPEC (a built-in spec name or a TOML file) into --store, or resume it.",
+    "info": "Summarize an atlas: dimensions, parameters, completeness and label fractions.",
+    "verify": "Check that every tile of an atlas is present and matches its recorded hash.",
+    "plot": "Plot the basins of one (parameters, phase) slice of an atlas.",
+    "evaluate": "Reliability and switching time of each interpolation method per orbit (thesis Table 3.1).",
+    "plan": "Plan one juggling pattern: chaos, atlas look-up, switch, verify (thesis Fig. 3.14).",
+    "patterns": "Plan all 125 patterns of 1-4 balls over several seeds; table and heatmap.",
+    "attractor": "The chaos attractor study: bottom-point states, overlaps, Lyapunov exponents (Sec. 3.3).",
+}
 
-#: Our loggers; distributed's own INFO chatter stays quiet (it reaches only Python's last-resort handler).
-_PROJECT_LOGGERS = ("basin_atlas",)
-
-
-class _LazyGroup(click.Group):
-    """A click group whose commands are the ``command`` objects of the :data:`COMMAND_MODULES`, imported on use."""
-
-    def list_commands(self, ctx: click.Context) -> list[str]:
-        return sorted({*super().list_commands(ctx), *COMMAND_MODULES})
-
-    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
-        command = super().get_command(ctx, name)
-        if command is None and name in COMMAND_MODULES:
-            command = importlib.import_module(f".{name}", __package__).command
-        return command
+#: Our loggers all live under this name; distributed's own chatter stays at its defaults.
+_PROJECT_LOGGER = "basin_atlas"
 
 
-@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--log-level", type=click.Choice(["debug", "info", "warning", "error"]), default="info",
-              show_default=True, help="Verbosity of basin-atlas's own log messages (on stderr).")
-@click.version_option(package_name="basin-atlas")
-def main(log_level: str) -> None:
-    """Build, inspect, verify and plot basin-of-attraction atlases of the juggling robot."""
-    handler = logging.StreamHandler()
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", "%H:%M:%S"))
-    for name in _PROJECT_LOGGERS:
-        logger = logging.getLogger(name)
+def _missing_click() -> None:
+    sys.stderr.write("Error: the basin-atlas command line needs the [build] extra: pip install 'basin-atlas[build]'\n")
+    raise SystemExit(1)
+
+
+if click is None:
+    main = _missing_click
+else:
+
+    class _LazyGroup(click.Group):
+        """A click group whose commands are listed from :data:`COMMANDS` and imported on use."""
+
+        def list_commands(self, ctx: click.Context) -> list[str]:
+            return list(COMMANDS)
+
+        def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+            if name not in COMMANDS:
+                return None
+            return importlib.import_module(f".{name}", __package__).command
+
+        def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+            # The static table, so that --help imports no command module.
+            with formatter.section("Commands"):
+                formatter.write_dl(list(COMMANDS.items()))
+
+        def invoke(self, ctx: click.Context):
+            try:
+                return super().invoke(ctx)
+            except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
+                raise
+            except (Exception, KeyboardInterrupt) as error:
+                _report(ctx, error)
+
+    def _report(ctx: click.Context, error: BaseException) -> None:
+        """One line for ``error`` (exit 1 for bad input, 2 for a bug); the traceback only at debug level."""
+        from ..kernels.errors import BasinAtlasError
+
+        if logging.getLogger(_PROJECT_LOGGER).isEnabledFor(logging.DEBUG):
+            raise error
+        if isinstance(error, BasinAtlasError):
+            click.echo(f"Error: {error}", err=True)
+            ctx.exit(1)
+        if isinstance(error, (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError)):
+            click.echo(f"Error: {error}", err=True)
+            ctx.exit(1)
+        if isinstance(error, KeyboardInterrupt):
+            click.echo("Interrupted; finished tiles are kept, rerun the same build to resume.", err=True)
+            ctx.exit(130)
+        click.echo(f"Internal error: {type(error).__name__}: {error} (rerun with --log-level debug for the traceback)",
+                   err=True)
+        ctx.exit(2)
+
+    @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+    @click.option("--log-level", type=click.Choice(["debug", "info", "warning", "error"]), default="info",
+                  show_default=True, help="Verbosity of basin-atlas's own log messages (on stderr); debug also "
+                                          "shows the traceback of an error.")
+    @click.version_option(package_name="basin-atlas", message="%(prog)s %(version)s")
+    def main(log_level: str) -> None:
+        """Build, inspect, verify, plot and plan with basin-of-attraction atlases of the juggling robot."""
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", "%H:%M:%S"))
+        logger = logging.getLogger(_PROJECT_LOGGER)
         logger.handlers[:] = [handler]
         logger.setLevel(log_level.upper())
         logger.propagate = False

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from ._options import open_store, seed_option, store_argument
+
 __all__ = ["command"]
 
 
@@ -13,30 +15,32 @@ def _floats(text: str) -> list[float]:
     try:
         return [float(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise click.BadParameter(f"{text!r} is not a comma-separated list of numbers") from None
+        raise click.BadParameter(f"{text!r} is not a comma-separated list of numbers", param_hint="--noise") from None
 
 
 @click.command("evaluate")
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
-@click.option("--trials", default=100, show_default=True, type=click.IntRange(min=1), help="Seeded single-ball trials per orbit and method.")
-@click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--noise", default="0,1e-3,1e-2", show_default=True, help="Measurement-noise standard deviations [m and m/s], comma-separated.")
-@click.option("--methods", default="nna,waa,ca,ra,direct", show_default=True)
-@click.option("--give-up", default=300.0, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Seconds of chaos before a trial fails.")
-@click.option("--out", "out_dir", default="evaluation", show_default=True, type=click.Path(file_okay=False))
-def command(store, trials, seed, noise, methods, give_up, out_dir):
+@store_argument
+@click.option("--trials", default=100, show_default=True, type=click.IntRange(min=1),
+              help="Seeded single-ball trials per orbit and method.")
+@seed_option("Seed of the trials' initial states and noise draws; every method sees the same trials.")
+@click.option("--noise", default="0,1e-3,1e-2", show_default=True,
+              help="Measurement-noise standard deviations [m and m/s], comma-separated.")
+@click.option("--methods", default="nna,waa,ca,ra,direct", show_default=True,
+              help="Decision methods to compare, comma-separated (nna, waa, ca, ra, margin, thesis, direct).")
+@click.option("--give-up", default=300.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="Seconds of chaos before a trial fails.")
+@click.option("--out", "out_dir", default="evaluation", show_default=True, type=click.Path(file_okay=False),
+              help="Folder for table.md, table.csv and the reliability figures.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the trials.")
+def command(store, trials, seed, noise, methods, give_up, out_dir, progress):
     """Reliability and switching time of each interpolation method, per orbit (Table 3.1), written to --out."""
-    from .. import atlas
     from ..atlas.evaluation import reliability_study
     from ..atlas.figures import reliability_figure
 
-    try:
-        study = reliability_study(
-            atlas.open(store), trials=trials, seed=seed, noise_levels=_floats(noise),
-            methods=[m.strip() for m in methods.split(",")], give_up=give_up,
-        )  # fmt: skip
-    except ValueError as error:
-        raise click.ClickException(str(error)) from None
+    study = reliability_study(
+        open_store(store), trials=trials, seed=seed, noise_levels=_floats(noise),
+        methods=[m.strip() for m in methods.split(",")], give_up=give_up, progress=progress,
+    )  # fmt: skip
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     sections = [f"# Reliability study of {store}\n",

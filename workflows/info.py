@@ -3,55 +3,80 @@
 from __future__ import annotations
 
 import click
-import dask.array
-import numpy as np
-import xarray as xr
 
-from ..atlas.schema import DIMS, LABEL_FILL
-from ..kernels.labels import LABEL_NAMES
-from ..pipeline import store_status
+from ._options import echo_json, json_option, store_argument
 
 __all__ = ["command", "label_fractions"]
 
 
-def label_fractions(label: xr.DataArray) -> tuple[dict[str, float], int]:
+def label_fractions(label) -> tuple[dict[str, float], int]:
     """Fraction of each label among the written grid points, and how many points are unwritten.
 
     Unwritten points (tiles not built yet) hold the fill value and are left out of the fractions.
     """
-    counts = dask.array.bincount(label.data.ravel().astype(np.int16) - LABEL_FILL, minlength=256).compute()
+    import dask.array
+    import numpy as np
+
+    from ..atlas.schema import LABEL_FILL
+    from ..kernels.labels import LABEL_NAMES
+
+    # An explicit scheduler: dask would otherwise import distributed just to look for a client.
+    counts = dask.array.bincount(label.data.ravel().astype(np.int16) - LABEL_FILL, minlength=256).compute(scheduler="threads")
     unwritten = int(counts[0])
     written = counts.sum() - unwritten
     fractions = {name: float(counts[code - LABEL_FILL]) / written if written else 0.0 for code, name in LABEL_NAMES.items()}
     return fractions, unwritten
 
 
-@click.command("info")
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
-def command(store: str) -> None:
-    """Summarize the atlas in STORE."""
-    try:
-        status = store_status(store)
-    except ValueError as error:
-        raise click.ClickException(str(error)) from None
+def summary(store: str) -> dict:
+    """Everything ``info`` reports, as plain data (the ``--json`` document)."""
+    import xarray as xr
+
+    from ..atlas.schema import DIMS
+    from ..pipeline.verify import store_status
+
+    status = store_status(store)
     dataset = xr.open_zarr(store, consolidated=status.finalized)
-    click.echo(f"store: {store}")
-    click.echo(f"title: {dataset.attrs.get('title')}")
-    click.echo(f"spec hash: {dataset.attrs.get('spec_hash')}  (basin-atlas {dataset.attrs.get('basin_atlas_version')})")
-    click.echo("dimensions: " + ", ".join(f"{dim}={size}" for dim, size in dataset.sizes.items()))
+    fractions, unwritten = label_fractions(dataset.label)
+    return {
+        "store": str(store),
+        "title": dataset.attrs.get("title"),
+        "spec_hash": dataset.attrs.get("spec_hash"),
+        "basin_atlas_version": dataset.attrs.get("basin_atlas_version"),
+        "dimensions": dict(dataset.sizes),
+        "coordinates": {dim: {"units": dataset[dim].attrs.get("units", ""), "values": dataset[dim].values.tolist()}
+                        for dim in DIMS},
+        "tiles_total": len(status.plan.tiles),
+        "tiles_present": len(status.plan.tiles) - len(status.missing),
+        "finalized": status.finalized,
+        "unwritten_points": unwritten,
+        "label_fractions": fractions,
+    }
+
+
+@click.command("info")
+@store_argument
+@json_option
+def command(store: str, as_json: bool) -> None:
+    """Summarize the atlas in STORE (a local directory or an fsspec URL)."""
+    info = summary(store)
+    if as_json:
+        echo_json(info)
+        return
+    click.echo(f"store: {info['store']}")
+    click.echo(f"title: {info['title']}")
+    click.echo(f"spec hash: {info['spec_hash']}  (basin-atlas {info['basin_atlas_version']})")
+    click.echo("dimensions: " + ", ".join(f"{dim}={size}" for dim, size in info["dimensions"].items()))
     click.echo("parameters:")
-    for dim in DIMS:
-        coord = dataset[dim]
-        units = coord.attrs.get("units", "")
-        values = coord.values
+    for dim, coordinate in info["coordinates"].items():
+        values = coordinate["values"]
         shown = (f"{values[0]:g} .. {values[-1]:g} ({len(values)} points)" if dim in ("x", "v")
                  else ", ".join(f"{value:g}" for value in values))
-        click.echo(f"  {dim} [{units}]: {shown}")
-    total = len(status.plan.tiles)
-    present = total - len(status.missing)
-    state = "finalized" if status.finalized else "not finalized (build incomplete or interrupted)"
-    click.echo(f"completeness: {present}/{total} tiles ({100 * status.complete_fraction:.1f}%), {state}")
-    fractions, unwritten = label_fractions(dataset.label)
+        click.echo(f"  {dim} [{coordinate['units']}]: {shown}")
+    total, present = info["tiles_total"], info["tiles_present"]
+    state = "finalized" if info["finalized"] else "not finalized (build incomplete or interrupted)"
+    click.echo(f"completeness: {present}/{total} tiles ({100 * present / total:.1f}%), {state}")
+    unwritten = info["unwritten_points"]
     click.echo("label fractions" + (f" (of written points; {unwritten} points unwritten)" if unwritten else "") + ":")
-    for name, fraction in fractions.items():
+    for name, fraction in info["label_fractions"].items():
         click.echo(f"  {name:<10} {fraction:.4f}")

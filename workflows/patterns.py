@@ -5,29 +5,27 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from tqdm import tqdm
+
+from ._options import method_option, open_store, store_argument
 
 __all__ = ["command"]
 
 
 @click.command("patterns")
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
-@click.option("--seeds", default=20, show_default=True, type=click.IntRange(min=1))
-@click.option("--method", default="ra", show_default=True, type=click.Choice(["nna", "waa", "ca", "ra", "margin", "thesis", "direct"], case_sensitive=False))
+@store_argument
+@click.option("--seeds", default=20, show_default=True, type=click.IntRange(min=1),
+              help="Planner runs (seeds 0..SEEDS-1) per pattern.")
+@method_option()
 @click.option("--give-up", default=300.0, show_default=True, type=float, help="Reasonable time [s] (thesis: 5 minutes).")
-@click.option("--out", "out_dir", default="patterns", show_default=True, type=click.Path(file_okay=False))
-def command(store, seeds, method, give_up, out_dir):
+@click.option("--out", "out_dir", default="patterns", show_default=True, type=click.Path(file_okay=False),
+              help="Folder for patterns.md, patterns.csv and the heatmap patterns.png.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the patterns.")
+def command(store, seeds, method, give_up, out_dir, progress):
     """Plan every multiset of 1-4 orbits with SEEDS seeds; write a table and a heatmap to --out."""
-    from .. import atlas
     from ..atlas.figures import patterns_figure
-    from ..atlas.patterns import all_patterns, pattern_study
+    from ..atlas.patterns import pattern_study
 
-    patterns = all_patterns()
-    with tqdm(total=len(patterns), unit="pattern", desc="patterns") as bar:
-        try:
-            study = pattern_study(atlas.open(store), seeds=seeds, method=method, give_up=give_up, progress=lambda _: bar.update())
-        except ValueError as error:
-            raise click.ClickException(str(error)) from None
+    study = pattern_study(open_store(store), seeds=seeds, method=method, give_up=give_up, progress=progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     table = study.to_markdown()

@@ -6,32 +6,34 @@ import json
 
 import click
 
+from ._options import method_option, open_store, seed_option, store_argument
+
 __all__ = ["command"]
 
 
 @click.command("plan")
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
-@click.option("--pattern", required=True, help="Orbits, one per ball, e.g. P11,P12A,P12B,P13 (from P11, P12A, P12B, P13, P21).")
-@click.option("--method", default="ra", show_default=True, type=click.Choice(["nna", "waa", "ca", "ra", "margin", "thesis", "direct"], case_sensitive=False))
-@click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--measurement-noise", default=0.0, show_default=True, type=float, help="Std of the state noise the method sees [m, m/s].")
-@click.option("--restitution-noise", default=None, type=float, help="Std of each ball's restitution around the atlas's.")
+@store_argument
+@click.option("--pattern", required=True,
+              help="Orbits, one per ball, e.g. P11,P12A,P12B,P13 (from P11, P12A, P12B, P13, P21).")
+@method_option()
+@seed_option("Seed of the balls' restitution and state noise.")
+@click.option("--measurement-noise", default=0.0, show_default=True, type=float,
+              help="Std of the state noise the method sees [m, m/s].")
+@click.option("--restitution-noise", default=None, type=float,
+              help="Std of each ball's restitution around the atlas's (default: the planner's 0.005).")
 @click.option("--give-up", default=300.0, show_default=True, type=float, help="Seconds of chaos before giving up.")
 @click.option("--out", "figure", default=None, type=click.Path(dir_okay=False), help="Timeline figure (PNG).")
-@click.option("--json", "json_path", default=None, type=click.Path(dir_okay=False), help="Write every field of the result as JSON.")
+@click.option("--json", "json_path", default=None, type=click.Path(dir_okay=False),
+              help="Write every field of the result as JSON to this file.")
 def command(store, pattern, method, seed, measurement_noise, restitution_noise, give_up, figure, json_path):
     """Excite the balls with chaos and switch back when every ball lies in the basin of its wanted orbit."""
-    from .. import atlas
     from ..atlas.planner import DEFAULT_RESTITUTION_NOISE, plan
 
-    try:
-        result = plan(
-            atlas.open(store), pattern, method=method, seed=seed, measurement_noise=measurement_noise,
-            restitution_noise=DEFAULT_RESTITUTION_NOISE if restitution_noise is None else restitution_noise,
-            give_up=give_up,
-        )  # fmt: skip
-    except ValueError as error:
-        raise click.ClickException(str(error)) from None
+    result = plan(
+        open_store(store), pattern, method=method, seed=seed, measurement_noise=measurement_noise,
+        restitution_noise=DEFAULT_RESTITUTION_NOISE if restitution_noise is None else restitution_noise,
+        give_up=give_up,
+    )  # fmt: skip
     status = "success" if result.success else "failed"
     click.echo(f"pattern {','.join(result.pattern)} with {result.method.upper()}, seed {result.seed}: {status}")
     if result.success:

@@ -3,42 +3,24 @@
 from __future__ import annotations
 
 import click
-import numpy as np
-import xarray as xr
 
-from ..atlas.plots import plot_basins
-from ..atlas.schema import DIMS
+from ._options import store_argument
 
 __all__ = ["command", "select_slice"]
 
-_SELECTABLE = DIMS[:6]  # every dimension but x and v
 
-
-def select_slice(label: xr.DataArray, selection: dict[str, float | None]) -> xr.DataArray:
+def select_slice(label, selection: dict[str, float | None]):
     """The 2-D (x, v) slice of ``label`` at the given values; an axis of length 1 needs no value.
 
-    Raises:
-        click.BadParameter: a value is not on its axis, or a swept axis was not given one.
+    Selection follows :func:`basin_atlas.atlas.schema.selection_index`, the rule of every query.
     """
-    chosen = {}
-    for dim in _SELECTABLE:
-        values = label[dim].values
-        value = selection.get(dim)
-        option = "--" + dim.replace("_", "-")
-        if value is None:
-            if len(values) > 1:
-                raise click.BadParameter(f"{dim} has {len(values)} values {values.tolist()}; choose one", param_hint=option)
-            value = values[0]
-        matches = np.flatnonzero(np.isclose(values, value, rtol=1e-9, atol=1e-12))
-        if not len(matches):
-            raise click.BadParameter(f"{value!r} is not on the {dim} axis; valid values are {values.tolist()}",
-                                     param_hint=option)
-        chosen[dim] = matches[0]
-    return label.isel(chosen)
+    from ..atlas.schema import DIMS, selection_index
+
+    return label.isel({dim: selection_index(dim, label[dim].values, selection.get(dim)) for dim in DIMS[:6]})
 
 
 @click.command("plot")
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@store_argument
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output image (.png, .pdf, .svg).")
 @click.option("--layout", type=click.Choice(["map", "panels"]), default="map", show_default=True,
               help="One categorical map, or one panel per orbit as in thesis Fig. 3.3.")
@@ -49,9 +31,16 @@ def select_slice(label: xr.DataArray, selection: dict[str, float | None]) -> xr.
 @click.option("--stroke", type=float, help="Chaos stroke A [m].")
 @click.option("--chaos-acceleration", type=float, help="Chaos paddle acceleration [m/s^2].")
 def command(store: str, out: str, layout: str, **selection: float | None) -> None:
-    """Plot the basins of one slice of STORE into --out."""
-    dataset = xr.open_zarr(store, consolidated=None)
+    """Plot the basins of one slice of STORE (a local directory or an fsspec URL) into --out.
+
+    An axis with one value needs no option; a swept axis needs its value.
+    """
+    from ..atlas.plots import plot_basins
+    from ._options import open_store
+
+    dataset = open_store(store).dataset
     basin = select_slice(dataset.label, selection).load()
     figure = plot_basins(basin, layout=layout)
     figure.savefig(out, dpi=150)
     click.echo(f"wrote {out}")
+
