@@ -21,7 +21,7 @@ shadow the builtin ``open``; it exports ``open_atlas`` instead.
 
 from __future__ import annotations
 
-import importlib
+from .kernels._lazy import attach
 
 __version__ = "0.2.0"
 
@@ -40,17 +40,4 @@ _LAZY = {
 }
 
 __all__ = sorted({*_LAZY} - {"open"}) + ["__version__"]
-
-
-def __getattr__(name: str):
-    try:
-        module, attribute = _LAZY[name]
-    except KeyError:
-        raise AttributeError(f"module 'basin_atlas' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module, __name__), attribute)
-    globals()[name] = value  # later look-ups skip __getattr__
-    return value
-
-
-def __dir__():
-    return sorted({*globals(), *_LAZY})
+__getattr__, __dir__ = attach(__name__, _LAZY)

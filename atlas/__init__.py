@@ -1,13 +1,20 @@
-"""The atlas: its schema, the opened-atlas object and its queries."""
+"""The atlas: its schema, the opened-atlas object and its queries, the studies, the planner, figures.
 
-from .query import Atlas, AtlasSlice, open_atlas
+Names are imported on first use, so ``import basin_atlas.atlas`` stays cheap and figures
+(matplotlib) load only when asked for.
+"""
 
-#: ``atlas.open(path_or_url)``: open an atlas store (see :func:`atlas.query.open_atlas`).
-open = open_atlas
+from ..kernels._lazy import attach
 
-__all__ = ["Atlas", "AtlasSlice", "open", "open_atlas"]
+#: Public name -> (submodule, attribute).
+_LAZY = {
+    "Atlas": ("query", "Atlas"),
+    "AtlasSlice": ("query", "AtlasSlice"),
+    "open_atlas": ("query", "open_atlas"),
+    # ``atlas.open(path_or_url)``; not in __all__, so ``from basin_atlas.atlas import *`` keeps the builtin.
+    "open": ("query", "open_atlas"),
+    "atlas_model": ("model", "atlas_model"),
+}
 
-# The store schema (dimensions, variables, attributes); figures live in atlas.plots (imported on demand: matplotlib).
-from . import schema  # noqa: E402
-
-__all__ += ["schema"]
+__all__ = ["Atlas", "AtlasSlice", "atlas_model", "open_atlas", "schema"]
+__getattr__, __dir__ = attach(__name__, _LAZY)

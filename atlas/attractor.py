@@ -439,6 +439,7 @@ def run_attractor_study(atlas: Atlas, out: str | Path, *, samples: int = 100_000
     """
     started = time.perf_counter()
     samples = check_int("samples", samples, 1)
+    seed = check_int("seed", seed, 0)
     burn_in = check_int("burn_in", burn_in, 0)
     lyapunov_impacts = check_int("lyapunov_impacts", lyapunov_impacts, 1)
     for name, factors in (("onset_accelerations", onset_accelerations),

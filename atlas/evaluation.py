@@ -25,6 +25,7 @@ import numpy as np
 from .. import kernels
 from ..kernels.errors import BasinAtlasError
 from .model import atlas_model
+from .query import DEFAULT_OPTIONS
 from .switching import (
     SwitchPoint,
     acceptance,
@@ -121,7 +122,13 @@ class ReliabilityStudy:
 
 
 def _check_noise(noise_levels):
-    levels = [float(s) for s in noise_levels]
+    try:
+        levels = [float(s) for s in noise_levels]
+    except (TypeError, ValueError):
+        levels = []
+    if not levels:
+        raise BasinAtlasError(f"noise_levels={noise_levels!r} must be a non-empty list of finite standard "
+                              "deviations >= 0 (m and m/s), e.g. (0.0, 1e-3)")
     for s in levels:
         if not np.isfinite(s) or s < 0:
             raise BasinAtlasError(f"noise_levels={list(noise_levels)!r}: noise level {s!r} is invalid; each must be a "
@@ -138,9 +145,9 @@ def reliability_study(
     orbits=EVALUATION_ORBITS,
     methods=EVALUATION_METHODS,
     give_up=300.0,
-    alpha=0.85,
-    d=None,
-    radius=1,
+    alpha=DEFAULT_OPTIONS.alpha,
+    d=DEFAULT_OPTIONS.d,
+    radius=DEFAULT_OPTIONS.radius,
     progress=False,
     **parameters,
 ):
@@ -162,8 +169,13 @@ def reliability_study(
     """
     started = time.perf_counter()
     trials = kernels.params.check_int("trials", trials, 1)
+    seed = kernels.params.check_int("seed", seed, 0)
     give_up = kernels.params.check_range("give_up", give_up, 0.0)
     levels = _check_noise(noise_levels)
+    for name, names, valid in (("methods", methods, EVALUATION_METHODS),
+                               ("orbits", orbits, EVALUATION_ORBITS)):
+        if isinstance(names, str) or not len(names):
+            raise BasinAtlasError(f"{name}={names!r} must be a non-empty list of names, e.g. {list(valid)}")
     methods = [check_decision_method(m) for m in methods]
     for orbit in orbits:
         kernels.orbit_codes(orbit)

@@ -9,8 +9,8 @@ are exactly those the labels were computed with.  A store without its spec, or a
 key, is an error: a default would be a silent guess at how the atlas was built.
 
 ``atlas`` does not import ``pipeline`` (dependencies flow workflows -> atlas, pipeline -> kernels),
-so the stored TOML is read with :mod:`tomllib` and the key names below, which are those of the spec
-format (``workflows/specs/reference.toml``, ``pipeline.spec``).
+so the stored TOML is read with :mod:`tomllib` and the key names below. They are the spec format's
+names (``workflows/specs/reference.toml``), kept here once: ``pipeline.spec`` imports them.
 
 >>> params, settings = atlas_model(atlas.open("reference.zarr"), {"restitution": 0.8})  # doctest: +SKIP
 """

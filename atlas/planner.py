@@ -27,6 +27,7 @@ from ..kernels import StabilizingDesign
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES
 from .model import atlas_model
+from .query import DEFAULT_OPTIONS
 from .switching import SwitchPoint, acceptance, check_decision_method, switch_candidates
 
 logger = logging.getLogger(__name__)
@@ -209,9 +210,9 @@ def plan(
     chaos_start=3.0,
     give_up=300.0,
     retries=20,
-    alpha=0.85,
-    d=None,
-    radius=1,
+    alpha=DEFAULT_OPTIONS.alpha,
+    d=DEFAULT_OPTIONS.d,
+    radius=DEFAULT_OPTIONS.radius,
     phases=None,
     **parameters,
 ):
@@ -250,6 +251,7 @@ def plan(
     chaos_start = kernels.params.check_range("chaos_start", chaos_start, 0.0, low_open=False)
     give_up = kernels.params.check_range("give_up", give_up, 0.0)
     retries = kernels.params.check_int("retries", retries, 0)
+    seed = kernels.params.check_int("seed", seed, 0)
     available = [float(p) for p in np.atleast_1d(atlas.dataset["phase"].values)]
     phases = available if phases is None else [float(p) for p in np.atleast_1d(phases)]
     missing = [p for p in phases if p not in available]

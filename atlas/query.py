@@ -23,13 +23,14 @@ import dataclasses
 import logging
 import math
 import numbers
+import os
 import threading
 
 import numpy as np
 import xarray as xr
+import zarr
 
-from .schema import DIMS as ATLAS_DIMS
-from .schema import LABEL_FILL, PARAMETER_DIMS
+from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import (
     MARGIN,
     MAX_MARGIN,
@@ -45,7 +46,8 @@ from ..kernels.interpolate import (
 )
 from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, orbit_codes
 from ..kernels.params import check_int, check_range
-from ..kernels.errors import BasinAtlasError
+from .schema import DIMS as ATLAS_DIMS
+from .schema import LABEL_FILL, PARAMETER_DIMS
 
 logger = logging.getLogger(__name__)
 
@@ -66,6 +68,9 @@ def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
     """Open an atlas store (local path or fsspec URL such as ``s3://bucket/atlas.zarr``).
 
     Consolidated metadata is used when the store has it, otherwise the store is read directly.
+    Slices are read through xarray's lazy indexing straight from zarr, without dask: a
+    controller's look-up never builds a graph, and never makes dask import ``distributed`` to look
+    for a client. :attr:`Atlas.dataset`, the dask-backed view for analysis, is opened on first use.
 
     Args:
         store: path or URL of the zarr store.
@@ -73,17 +78,28 @@ def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
         storage_options: passed to fsspec for URLs (credentials, endpoints).
 
     Raises:
-        ValueError: the store does not follow the atlas schema.
+        BasinAtlasError: there is no atlas at ``store``, or it does not follow the atlas schema.
     """
     cache_size = check_int("cache_size", cache_size, 1)
     location = str(store)
+    if "://" not in location and not os.path.exists(location):
+        raise BasinAtlasError(f"store={location!r} does not exist; give the path or URL of an atlas")
     try:
-        dataset = xr.open_zarr(location, consolidated=True, storage_options=storage_options)
-    except (KeyError, ValueError) as error:
-        logger.debug("no consolidated metadata in %s (%s); reading it unconsolidated", location, error)
-        dataset = xr.open_zarr(location, consolidated=False, storage_options=storage_options)
+        try:
+            reader = xr.open_zarr(location, consolidated=True, chunks=None, storage_options=storage_options)
+            consolidated = True
+        except (KeyError, ValueError) as error:
+            logger.debug("no consolidated metadata in %s (%s); reading it unconsolidated", location, error)
+            reader = xr.open_zarr(location, consolidated=False, chunks=None, storage_options=storage_options)
+            consolidated = False
+    except (FileNotFoundError, zarr.errors.NodeNotFoundError) as error:
+        raise BasinAtlasError(f"store={location!r} holds no zarr group ({error}); is it an atlas?") from None
+
+    def open_dataset():
+        return xr.open_zarr(location, consolidated=consolidated, storage_options=storage_options)
+
     logger.info("opened atlas %s", location)
-    return Atlas(dataset, cache_size=cache_size)
+    return Atlas(reader, cache_size=cache_size, open_dataset=open_dataset)
 
 
 def _uniform_axis(dataset, name):
@@ -348,8 +364,12 @@ class Atlas:
     1.  Slices are loaded on first use and kept in an LRU cache of ``cache_size`` slices.
     """
 
-    def __init__(self, dataset, *, cache_size=DEFAULT_CACHE_SIZE):
-        self._dataset = dataset
+    def __init__(self, dataset, *, cache_size=DEFAULT_CACHE_SIZE, open_dataset=None):
+        # Slices are read from ``dataset`` (lazily indexed, no dask, when it comes from open_atlas);
+        # ``open_dataset`` gives the dask-backed view that ``.dataset`` shows, made on first use.
+        self._reader = dataset
+        self._dataset = None if open_dataset is not None else dataset
+        self._open_dataset = open_dataset
         self.cache_size = check_int("cache_size", cache_size, 1)
         if "label" not in dataset.data_vars:
             raise BasinAtlasError(f"the store has no 'label' variable (it has {sorted(dataset.data_vars)}); is it an atlas?")
@@ -372,10 +392,13 @@ class Atlas:
     @property
     def dataset(self):
         """The atlas as an xarray Dataset (lazy, dask-backed)."""
+        with self._lock:
+            if self._dataset is None:
+                self._dataset = self._open_dataset()
         return self._dataset
 
     def __repr__(self):
-        sizes = ", ".join(f"{name}={size}" for name, size in self._dataset["label"].sizes.items())
+        sizes = ", ".join(f"{name}={size}" for name, size in self._reader["label"].sizes.items())
         return f"Atlas({sizes})"
 
     def _index(self, phase, parameters):
@@ -426,7 +449,7 @@ class Atlas:
         positions = dict(zip(SELECTION_DIMS, index))
         selection = {name: self._selection_values[name][i].item() for name, i in positions.items()}
         logger.debug("loading the label slice at %s", selection)
-        raw = self._dataset["label"].isel(positions).transpose("x", "v").values
+        raw = self._reader["label"].isel(positions).transpose("x", "v").values
         unwritten = int(np.count_nonzero(np.isnan(raw) if raw.dtype.kind == "f" else raw == LABEL_FILL))
         if unwritten:
             raise BasinAtlasError(
@@ -441,8 +464,8 @@ class Atlas:
             )
         labels = np.ascontiguousarray(raw, dtype=np.int8)
         stored_margin = None
-        if "margin" in self._dataset.data_vars:
-            margin_variable = self._dataset["margin"]
+        if "margin" in self._reader.data_vars:
+            margin_variable = self._reader["margin"]
 
             def stored_margin(orbit):
                 array = margin_variable.sel(orbit=orbit).isel(positions).transpose("x", "v").values

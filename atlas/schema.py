@@ -21,16 +21,17 @@ variables into floats.
 from __future__ import annotations
 
 import datetime
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
-import dask.array
 import numpy as np
-import xarray as xr
-from zarr.codecs import ZstdCodec
 
+if TYPE_CHECKING:  # xarray, dask and zarr are imported where a template is built: queries and specs stay light
+    import xarray as xr
+
+from ..kernels.errors import BasinAtlasError
 from ..kernels.fingerprint import kernels_fingerprint as _kernels_fingerprint
 from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, ORBIT_NAMES
-from ..kernels.errors import BasinAtlasError
 
 __all__ = [
     "CATALOGUE_VARIABLES",
@@ -157,6 +158,7 @@ def catalogue_variables(
     Returns:
         name -> ``xarray.Variable``; impact arrays shorter than the longest orbit are NaN-padded.
     """
+    import xarray as xr
     axis_lengths = tuple(axis_lengths)
     first = next(iter(catalogues.values()))
     impacts = max(info.l for info in first)
@@ -195,7 +197,7 @@ def catalogue_variables(
 def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: datetime.datetime | None = None,
                       kernels_fingerprint: str | None = None) -> dict:
     """CF/ACDD discovery attributes plus the spec (canonical TOML) and its hash and the package version."""
-    created = created or datetime.datetime.now(datetime.timezone.utc)
+    created = created or datetime.datetime.now(datetime.UTC)
     stamp = created.isoformat(timespec="seconds")
     version = package_version()
     return {
@@ -239,6 +241,9 @@ def atlas_template(
         catalogue: output of :func:`catalogue_variables`.
         attrs: global attributes, e.g. from :func:`global_attributes`.
     """
+    import dask.array
+    import xarray as xr
+    from zarr.codecs import ZstdCodec
     missing = [dim for dim in DIMS if dim not in coords]
     if missing:
         raise BasinAtlasError(f"coords lacks dimensions {missing}; an atlas has all of {DIMS}")
@@ -272,6 +277,7 @@ def margin_array(shape: Sequence[int], chunks: Sequence[int]) -> dict[str, Any]:
             (Tile-sized margin chunks made finalize write 7 x 64 small chunks for a 2048^2 atlas:
             0.4 s of zarr calls against 0.1 s for 28 large ones.)
     """
+    from zarr.codecs import ZstdCodec
     spatial = tuple(min(int(n), MARGIN_CHUNK_EDGE) for n in shape[-2:])
     return {
         "name": "margin",

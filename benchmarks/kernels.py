@@ -19,17 +19,16 @@ import statistics
 import time
 
 import numpy as np
-
 from basin_atlas.kernels import labels as L
 from basin_atlas.kernels._numba import jit
 from basin_atlas.kernels.balls import impact_sequence
 from basin_atlas.kernels.designs import switched_paddle
-from basin_atlas.kernels.simulate import in_region, locate_piece, next_impact, paddle_state
+from basin_atlas.kernels.simulate import bounce, in_region, locate_piece, next_impact, paddle_state
 from basin_atlas.kernels.tile import default_grid, simulate_tile
 
 
 @jit
-def _baseline_tile(xs, vs, table, n_prefix, period, gravity, restitution, switch_position, height_limit, impacts, out):
+def _baseline_tile(xs, vs, paddle, gravity, restitution, switch_position, height_limit, impacts, out):
     """Always simulate ``impacts`` impacts, scanning every piece (no jump), and record the last impact time."""
     for i in range(xs.shape[0]):
         for j in range(vs.shape[0]):
@@ -37,15 +36,15 @@ def _baseline_tile(xs, vs, table, n_prefix, period, gravity, restitution, switch
                 out[i, j] = -1.0
                 continue
             t0, x0, v0 = 0.0, xs[i], vs[j]
-            p, offset = locate_piece(table, n_prefix, period, t0)
+            p, offset = locate_piece(paddle, t0)
             contact = False
             for _ in range(impacts):
-                t_hit, p, offset, found = next_impact(table, n_prefix, period, math.inf, gravity, t0, x0, v0, contact, p, offset)
+                t_hit, p, offset, found = next_impact(paddle, gravity, t0, x0, v0, contact, p, offset)
                 if not found:
                     break
-                px, pv = paddle_state(table, p, offset, t_hit)
+                px, pv = paddle_state(paddle, p, offset, t_hit)
                 v_pre = v0 - gravity * (t_hit - t0)
-                t0, x0, v0 = t_hit, px, -restitution * v_pre + (1.0 + restitution) * pv
+                t0, x0, v0 = t_hit, px, bounce(restitution, v_pre, pv)
                 contact = True
             out[i, j] = t0
 
@@ -69,10 +68,11 @@ def main(argv=None):
     points = x.size * v.size
     paddle = switched_paddle(phase=0.75)
     table, n_prefix, period, _ = paddle.trajectory.kernel_args()
+    no_skip = (table, n_prefix, period, math.inf)  # max_position inf: scan every piece
 
     simulate_tile(x[:4], v[:4])  # compile (or load from cache) outside the timings
     baseline_out = np.empty((x.size, v.size))
-    _baseline_tile(x[:4], v[:4], table, n_prefix, period, 9.81, 0.8, paddle.switch_position, 2.0, 100, baseline_out[:4, :4])
+    _baseline_tile(x[:4], v[:4], no_skip, 9.81, 0.8, paddle.switch_position, 2.0, 100, baseline_out[:4, :4])
 
     label, steps = simulate_tile(x, v)
     inside = label != L.OUTSIDE
@@ -84,7 +84,7 @@ def main(argv=None):
 
     baseline, _ = _median_time(
         lambda: _baseline_tile(
-            x, v, table, n_prefix, period, 9.81, 0.8, paddle.switch_position, 2.0, 100, baseline_out
+            x, v, no_skip, 9.81, 0.8, paddle.switch_position, 2.0, 100, baseline_out
         ),
         max(1, args.repeats // 2),
     )

@@ -1,79 +1,56 @@
 """Numba kernels of basin-atlas: trajectories, the exact impact solver, simulation and classification.
 
 Imports numpy, numba and math only (plus the standard library); no I/O, no dask, no xarray.
+
+Every name is imported on first use (:mod:`._lazy`).
 """
 
-from .labels import FLAG_MEANINGS, FLAG_VALUES, LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, QUERY_ORBITS, orbit_codes
-from .params import ModelParameters, SimulationSettings
-from .trajectory import Trajectory
-from .designs import (
-    CHAOS_BOTTOM_PHASE,
-    StabilizingDesign,
-    SwitchedPaddle,
-    chaos_paddle,
-    chaos_trajectory,
-    stabilizing_design,
-    switched_paddle,
-    transfer_trajectory,
-)
-from .tile import classify_states, default_grid, simulate_tile
-from .balls import BallStates, ImpactSequence, impact_sequence
-from .catalogue import OrbitInfo, impact_map, orbit_catalogue
-from .fingerprint import kernels_fingerprint
+from ._lazy import attach
 
-__all__ = [
-    "BallStates",
-    "ImpactSequence",
-    "OrbitInfo",
-    "classify_states",
-    "default_grid",
-    "impact_map",
-    "impact_sequence",
-    "kernels_fingerprint",
-    "orbit_catalogue",
-    "simulate_tile",
-    "CHAOS_BOTTOM_PHASE",
-    "FLAG_MEANINGS",
-    "FLAG_VALUES",
-    "LABEL_CODES",
-    "LABEL_NAMES",
-    "ORBIT_NAMES",
-    "QUERY_ORBITS",
-    "ModelParameters",
-    "SimulationSettings",
-    "StabilizingDesign",
-    "SwitchedPaddle",
-    "Trajectory",
-    "chaos_paddle",
-    "chaos_trajectory",
-    "orbit_codes",
-    "stabilizing_design",
-    "switched_paddle",
-    "transfer_trajectory",
-]
+#: Public name -> (module, attribute).
+_LAZY = {
+    "BallStates": ("balls", "BallStates"),
+    "ImpactSequence": ("balls", "ImpactSequence"),
+    "impact_sequence": ("balls", "impact_sequence"),
+    "OrbitInfo": ("catalogue", "OrbitInfo"),
+    "impact_map": ("catalogue", "impact_map"),
+    "orbit_catalogue": ("catalogue", "orbit_catalogue"),
+    "CHAOS_BOTTOM_PHASE": ("designs", "CHAOS_BOTTOM_PHASE"),
+    "StabilizingDesign": ("designs", "StabilizingDesign"),
+    "SwitchedPaddle": ("designs", "SwitchedPaddle"),
+    "chaos_paddle": ("designs", "chaos_paddle"),
+    "chaos_trajectory": ("designs", "chaos_trajectory"),
+    "stabilizing_design": ("designs", "stabilizing_design"),
+    "switched_paddle": ("designs", "switched_paddle"),
+    "transfer_trajectory": ("designs", "transfer_trajectory"),
+    "kernels_fingerprint": ("fingerprint", "kernels_fingerprint"),
+    "FLAG_MEANINGS": ("labels", "FLAG_MEANINGS"),
+    "FLAG_VALUES": ("labels", "FLAG_VALUES"),
+    "LABEL_CODES": ("labels", "LABEL_CODES"),
+    "LABEL_NAMES": ("labels", "LABEL_NAMES"),
+    "ORBIT_NAMES": ("labels", "ORBIT_NAMES"),
+    "QUERY_ORBITS": ("labels", "QUERY_ORBITS"),
+    "orbit_codes": ("labels", "orbit_codes"),
+    "ModelParameters": ("params", "ModelParameters"),
+    "SimulationSettings": ("params", "SimulationSettings"),
+    "classify_states": ("tile", "classify_states"),
+    "default_grid": ("tile", "default_grid"),
+    "simulate_tile": ("tile", "simulate_tile"),
+    "Trajectory": ("trajectory", "Trajectory"),
+    "METHOD_IDS": ("interpolate", "METHOD_IDS"),
+    "basin_margin": ("interpolate", "basin_margin"),
+    "classify_batch": ("interpolate", "classify_batch"),
+    "classify_one": ("interpolate", "classify_one"),
+    "membership_table": ("interpolate", "membership_table"),
+    "predict_batch": ("interpolate", "predict_batch"),
+    "predict_one": ("interpolate", "predict_one"),
+    "BottomPointStates": ("chaos", "BottomPointStates"),
+    "LyapunovEstimate": ("chaos", "LyapunovEstimate"),
+    "bottom_point_states": ("chaos", "bottom_point_states"),
+    "height_bound": ("chaos", "height_bound"),
+    "impact_step": ("chaos", "impact_step"),
+    "lyapunov_exponents": ("chaos", "lyapunov_exponents"),
+}
 
-# Interpolation classifiers and the robust margin (MODEL.md section 6).
-from .interpolate import (
-    METHOD_IDS,
-    basin_margin,
-    classify_batch,
-    classify_one,
-    membership_table,
-    predict_batch,
-    predict_one,
-)
-
-__all__ += [
-    "METHOD_IDS",
-    "basin_margin",
-    "classify_batch",
-    "classify_one",
-    "membership_table",
-    "predict_batch",
-    "predict_one",
-]
-
-# The chaos stroke's impact map: exact Jacobian, Lyapunov exponents, bottom-point states, Proposition 1.
-from .chaos import BottomPointStates, LyapunovEstimate, bottom_point_states, height_bound, impact_step, lyapunov_exponents
-
-__all__ += ["BottomPointStates", "LyapunovEstimate", "bottom_point_states", "height_bound", "impact_step", "lyapunov_exponents"]
+__all__ = sorted(_LAZY)
+__getattr__, __dir__ = attach(__name__, _LAZY)

@@ -7,9 +7,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .errors import BasinAtlasError
 from .params import GRAVITY, check_finite, check_int, check_range
 from .simulate import END_BUDGET, END_REST, END_TRAJECTORY, impact_sequence_kernel, sample_states_kernel
-from .errors import BasinAtlasError
 
 __all__ = ["ImpactSequence", "BallStates", "impact_sequence", "END_BUDGET", "END_REST", "END_TRAJECTORY"]
 

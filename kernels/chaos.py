@@ -48,9 +48,18 @@ import numpy as np
 from ._numba import jit
 from .balls import BallStates
 from .designs import CHAOS_BOTTOM_PHASE, chaos_trajectory
-from .params import GRAVITY, check_finite, check_int, check_range
-from .simulate import END_BUDGET, END_REST, END_TRAJECTORY, bounce, locate_piece, next_impact, paddle_state, release_time
 from .errors import BasinAtlasError
+from .params import GRAVITY, check_finite, check_int, check_range
+from .simulate import (
+    END_BUDGET,
+    END_REST,
+    END_TRAJECTORY,
+    bounce,
+    locate_piece,
+    next_impact,
+    paddle_state,
+    release_time,
+)
 
 __all__ = [
     "BottomPointStates",

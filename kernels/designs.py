@@ -9,9 +9,9 @@
 
 import math
 
+from .errors import BasinAtlasError
 from .params import ModelParameters, check_range
 from .trajectory import Trajectory
-from .errors import BasinAtlasError
 
 #: Phase of the chaos bottom point (x = -A, v = 0), where the thesis switches.
 CHAOS_BOTTOM_PHASE = 0.75

@@ -5,6 +5,7 @@ These are the boundary where names and units become numbers: everything below th
 """
 
 import math
+
 from .errors import BasinAtlasError
 
 GRAVITY = 9.81

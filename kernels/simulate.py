@@ -2,9 +2,8 @@
 
 Every kernel takes the paddle as one tuple, ``paddle = (table, n_prefix, period, max_position)``
 from :meth:`kernels.trajectory.Trajectory.kernel_args`, and the impact law lives once, in
-:func:`bounce`.  Between impacts the ball-minus-paddle
-gap is a quadratic on each piece, ``d(tau) = d0 + dv tau - (g + a) tau^2 / 2``, so the next
-impact has a closed form:
+:func:`bounce`.  Between impacts the ball-minus-paddle gap is a quadratic on each piece,
+``d(tau) = d0 + dv tau - (g + a) tau^2 / 2``, so the next impact has a closed form:
 
 * right after an impact (``d0 = 0``) the factored root ``tau = 2 dv / (g + a)``, never the
   generic formula, which cancels catastrophically;
@@ -17,8 +16,6 @@ paddle's highest point jumps straight to the piece where it comes back down (fou
 """
 
 import math
-
-import numpy as np
 
 from . import labels as L
 from ._numba import jit
@@ -39,8 +36,8 @@ def bounce(restitution, velocity_before, paddle_velocity):
     Args:
         restitution: e in (0, 1).  velocity_before: v- [m/s].  paddle_velocity: u [m/s].
 
-    The one home of the law, for every kernel and wrapper; this operation order is what makes
-    stored atlases bit-identical, so keep it.
+    The one home of the law, for every kernel and wrapper.  Keep this operation order: another
+    one changes results in the last bit, and with them every stored atlas.
     """
     return -restitution * velocity_before + (1.0 + restitution) * paddle_velocity
 

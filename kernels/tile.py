@@ -10,9 +10,9 @@ import math
 import numpy as np
 
 from .designs import SwitchedPaddle
+from .errors import BasinAtlasError
 from .params import ModelParameters, SimulationSettings, check_int, check_range
 from .simulate import classify_states_kernel, tile_kernel
-from .errors import BasinAtlasError
 
 
 def check_coordinates(name, values):

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from .params import check_finite, check_range
 from .errors import BasinAtlasError
+from .params import check_finite, check_range
 
 #: Periodic trajectories must close to this tolerance in position [m] and velocity [m/s].
 CLOSURE_TOLERANCE = 1e-9

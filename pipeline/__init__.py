@@ -4,45 +4,34 @@ Names are imported on first use, so reading a spec or verifying a store never lo
 dask.distributed (which only :mod:`.driver` and :mod:`.cluster` clients need).
 """
 
-import importlib
+from ..kernels._lazy import attach
 
-#: Public name -> submodule that defines it.
+#: Public name -> (submodule, attribute).
 _LAZY = {
-    "BuildReport": "driver",
-    "IncompleteAtlasError": "driver",
-    "SpecMismatchError": "driver",
-    "StoreStateError": "driver",
-    "build": "driver",
-    "compute_tile_eagerly": "driver",
-    "ClusterSpec": "cluster",
-    "SlurmSpec": "cluster",
-    "available_cores": "cluster",
-    "dask_client": "cluster",
-    "slurm_cluster": "cluster",
-    "BuilderLockedError": "ledger",
-    "GridSlice": "plan",
-    "Tile": "plan",
-    "TilePlan": "plan",
-    "AtlasSpec": "spec",
-    "SpecError": "spec",
-    "load_spec": "spec",
-    "parse_spec": "spec",
-    "StoreStatus": "verify",
-    "VerifyReport": "verify",
-    "store_status": "verify",
-    "verify_store": "verify",
+    "BuildReport": ("driver", "BuildReport"),
+    "IncompleteAtlasError": ("driver", "IncompleteAtlasError"),
+    "SpecMismatchError": ("driver", "SpecMismatchError"),
+    "StoreStateError": ("driver", "StoreStateError"),
+    "build": ("driver", "build"),
+    "compute_tile_eagerly": ("driver", "compute_tile_eagerly"),
+    "ClusterSpec": ("cluster", "ClusterSpec"),
+    "SlurmSpec": ("cluster", "SlurmSpec"),
+    "available_cores": ("cluster", "available_cores"),
+    "dask_client": ("cluster", "dask_client"),
+    "slurm_cluster": ("cluster", "slurm_cluster"),
+    "BuilderLockedError": ("ledger", "BuilderLockedError"),
+    "GridSlice": ("plan", "GridSlice"),
+    "Tile": ("plan", "Tile"),
+    "TilePlan": ("plan", "TilePlan"),
+    "AtlasSpec": ("spec", "AtlasSpec"),
+    "SpecError": ("spec", "SpecError"),
+    "load_spec": ("spec", "load_spec"),
+    "parse_spec": ("spec", "parse_spec"),
+    "StoreStatus": ("verify", "StoreStatus"),
+    "VerifyReport": ("verify", "VerifyReport"),
+    "store_status": ("verify", "store_status"),
+    "verify_store": ("verify", "verify_store"),
 }
 
 __all__ = sorted(_LAZY)
-
-
-def __getattr__(name):
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted({*globals(), *_LAZY})
+__getattr__, __dir__ = attach(__name__, _LAZY)

@@ -25,9 +25,10 @@ import os
 import shutil
 import time
 import uuid
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any
 
 import numpy as np
 from distributed import Client, as_completed
@@ -35,12 +36,12 @@ from tqdm import tqdm
 
 from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
+from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
+from .cluster import dask_client, slurm_cluster
 from .ledger import BuildLock, Ledger
 from .plan import GridSlice, Tile, TilePlan
-from .cluster import dask_client, slurm_cluster
 from .spec import AtlasSpec
-from ..kernels.errors import BasinAtlasError
 
 __all__ = [
     "BuildReport",
@@ -316,7 +317,7 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
     retries = spec.cluster.retries
     computed = 0
     # A tile finalize finds missing or altered is invalidated and computed once more.
-    for attempt in range(2):
+    for _attempt in range(2):
         done = ledger.tiles()
         # Longest first (LPT): with uneven tiles this keeps every worker busy until the end.
         pending = sorted((tile for tile in plan.tiles if tile.tile_id not in done),

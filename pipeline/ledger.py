@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import filelock
+
 from ..kernels.errors import BasinAtlasError
 
 __all__ = ["BuildLock", "BuilderLockedError", "Ledger"]
@@ -124,7 +125,7 @@ class BuildLock:
                 f"another builder is running on this store ({holder or 'unknown holder'}); wait for it to "
                 f"finish, or stop it: its lock is {str(self.path)!r}"
             ) from None
-        started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
         self.owner_path.write_text(f"pid {os.getpid()} on host {socket.gethostname()}, started {started}\n",
                                    encoding="utf-8")
         return self

@@ -20,13 +20,16 @@ import hashlib
 import itertools
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
+from ..atlas.model import MODEL_KEYS as PARAMETER_KEYS  # the spec format's names, one home
+from ..atlas.model import SIMULATION_KEYS
 from ..kernels import ModelParameters, SimulationSettings
 from ..kernels.errors import BasinAtlasError
 from .cluster import ClusterSpec, SlurmSpec
@@ -49,18 +52,6 @@ DEFAULT_PHASES = (0.75,)
 DEFAULT_TILE = 256
 DEFAULT_GRID_POINTS = 512
 
-#: Spec key (section, key) -> field of :class:`kernels.ModelParameters`, in spec order.
-PARAMETER_KEYS: dict[tuple[str, str], str] = {
-    ("model", "gravity"): "gravity",
-    ("model", "restitution"): "restitution",
-    ("stabilizing", "apex_height"): "apex_height",
-    ("stabilizing", "impact_acceleration"): "impact_acceleration",
-    ("stabilizing", "start_velocity_factor"): "start_velocity_factor",
-    ("chaos", "stroke"): "stroke",
-    ("chaos", "acceleration"): "chaos_acceleration",
-    ("transition", "acceleration"): "transition_acceleration",
-}
-
 #: Sweepable dotted spec keys -> atlas dimension (= ModelParameters field), in atlas dimension order.
 SWEEPABLE_KEYS: dict[str, str] = {
     "model.restitution": "restitution",
@@ -73,7 +64,6 @@ SWEEPABLE_KEYS: dict[str, str] = {
 #: The five parameter dimensions of the atlas, in order (the atlas adds phase, x, v after them).
 PARAMETER_DIMS: tuple[str, ...] = tuple(SWEEPABLE_KEYS.values())
 
-SIMULATION_KEYS = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance")
 GRID_AXIS_KEYS = ("min", "max", "n")
 CLUSTER_KINDS = ("local", "slurm")
 

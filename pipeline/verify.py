@@ -9,18 +9,17 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
 from . import store as atlas_store
 from .cluster import available_cores
 from .ledger import Ledger
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec, parse_spec
-from ..kernels.errors import BasinAtlasError
 
 __all__ = ["StoreStatus", "VerifyReport", "store_status", "verify_store"]
 

@@ -4,7 +4,6 @@ It shares no code with the kernels: the paddle is integrated here from the durat
 accelerations, and the gap is evaluated point by point.
 """
 
-import math
 
 import numpy as np
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from basin_atlas import kernels
 
 G = 9.81

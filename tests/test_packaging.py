@@ -14,10 +14,9 @@ import venv
 import zipfile
 from pathlib import Path
 
+import basin_atlas
 import numpy as np
 import pytest
-
-import basin_atlas
 from conftest import REPOSITORY, SMALL_SPEC
 
 #: The design card's folders; none may ever be installed or imported as a top-level module.
@@ -116,9 +115,8 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path):
 
 
 def test_cli_json_output(small_store):
-    from click.testing import CliRunner
-
     from basin_atlas.workflows.cli import main
+    from click.testing import CliRunner
 
     info = CliRunner().invoke(main, ["info", str(small_store), "--json"])
     assert info.exit_code == 0, info.output

@@ -80,6 +80,10 @@ def test_reliability_study_bad_input(small_atlas):
         reliability_study(small_atlas, trials=2, noise_levels=[-0.1])
     with pytest.raises(ValueError, match="trials=0"):
         reliability_study(small_atlas, trials=0)
+    with pytest.raises(BasinAtlasError, match=r"noise_levels=\[\] must be a non-empty list"):
+        reliability_study(small_atlas, trials=2, noise_levels=[])
+    with pytest.raises(BasinAtlasError, match=r"methods=\[\] must be a non-empty list of names, e.g. \['nna'"):
+        reliability_study(small_atlas, trials=2, methods=[])
 
 
 def test_identical_balls_without_noise_stay_together():
@@ -169,6 +173,7 @@ def test_plan_is_reproducible(small_atlas):
         (dict(pattern="P11", phases=[0.5]), r"phases \[0.5\] are not in the atlas; it holds the switching phases \[0.75\]"),
         (dict(pattern="P11", method="best"), r"method='best' is not a known method"),
         (dict(pattern="P11", restitution=0.9), r"restitution=0.9 is not in the atlas"),
+        (dict(pattern="P11", seed=-1), r"seed=-1 is outside the valid range \[0, inf\]"),
     ],
 )
 def test_plan_bad_input(small_atlas, kwargs, match):
@@ -246,14 +251,6 @@ def test_atlas_model_of_a_swept_atlas_takes_the_slice_values(small_store):
         params, settings = atlas_model(swept, swept.slice(phase=0.75, restitution=restitution).selection)
         assert params == spec.parameters_at((index, 0, 0, 0, 0)) and params.restitution == restitution
         assert settings == spec.settings
-
-
-def test_atlas_model_keys_are_the_spec_format():
-    from basin_atlas.atlas import model
-    from basin_atlas.pipeline import spec
-
-    assert model.MODEL_KEYS == spec.PARAMETER_KEYS
-    assert model.SIMULATION_KEYS == spec.SIMULATION_KEYS
 
 
 def test_a_store_without_its_spec_is_an_error_never_the_defaults(small_atlas):

@@ -1,11 +1,13 @@
 """Tests of atlas/query.py: opening real zarr stores, selection, classification, fast paths, errors."""
 
+import dataclasses
+import inspect
+
 import numpy as np
 import pytest
 import xarray as xr
-
 from basin_atlas import atlas
-from basin_atlas.atlas.query import Atlas, AtlasSlice, open_atlas
+from basin_atlas.atlas.query import CA_THICKNESS_FRACTION, DEFAULT_OPTIONS, Atlas, AtlasSlice, QueryOptions, open_atlas
 from basin_atlas.atlas.schema import DIMS
 from basin_atlas.kernels.interpolate import basin_margin, membership_table
 from basin_atlas.kernels.labels import ORBIT_NAMES
@@ -310,3 +312,53 @@ def test_the_scalar_fast_path_rejects_bad_input_too(reference_store):
         fast.classify_one(0.1, 0.0, orbit="P11", method="margin", radius=1.0)  # ... but 1.0 is not 1
     with pytest.raises(ValueError, match="orbit=\\['P11'\\]"):
         fast.classify_one(0.1, 0.0, orbit=["P11"], method="nna")
+
+
+# ------------------------------------------------------------------------------------------------
+# The options object.
+
+
+def test_query_options_are_validated_frozen_and_the_one_home_of_the_defaults():
+    assert DEFAULT_OPTIONS == QueryOptions() == QueryOptions(alpha=0.85, d=None, radius=1)
+    assert QueryOptions(alpha=1, d=2, radius=np.int64(3)) == QueryOptions(alpha=1.0, d=2.0, radius=3)
+    assert type(QueryOptions(alpha=1).alpha) is float and type(QueryOptions(radius=np.int64(3)).radius) is int
+    assert hash(QueryOptions(alpha=1)) == hash(QueryOptions(alpha=1.0))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        DEFAULT_OPTIONS.alpha = 0.5
+    # d=None is a quarter of the cell diagonal; a given d is used as is.
+    assert QueryOptions().thickness(0.04) == CA_THICKNESS_FRACTION * 0.04
+    assert QueryOptions(d=0.3).thickness(0.04) == 0.3
+    # Every query's keywords default to the options' defaults.
+    for function in (Atlas.classify, Atlas.predict, AtlasSlice.classify, AtlasSlice.predict,
+                     AtlasSlice.classify_one, AtlasSlice.predict_one):  # fmt: skip
+        parameters = inspect.signature(function).parameters
+        for field in dataclasses.fields(QueryOptions):
+            assert parameters[field.name].default == getattr(DEFAULT_OPTIONS, field.name), (function, field.name)
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        (dict(alpha=-0.1), r"alpha=-0.1 is outside the valid range \[0.0, 1.0\]"),
+        (dict(alpha="high"), r"alpha='high' is not a real number"),
+        (dict(d=np.inf), r"d=inf is not finite"),
+        (dict(d=-2.0), r"d=-2.0 is outside the valid range \(0.0, inf\); d is CA's thickness"),
+        (dict(radius=True), r"radius=True is not an integer"),
+        (dict(radius=200), r"radius=200 is outside the valid range \[0, 126\]"),
+    ],
+)
+def test_query_options_errors_name_the_option_the_value_and_the_range(options, message):
+    with pytest.raises(ValueError, match=message):
+        QueryOptions(**options)
+
+
+def test_the_default_ca_thickness_is_a_quarter_of_the_cell_diagonal(reference_store):
+    path, labels, x, v = reference_store
+    fast = open_atlas(path).slice()
+    diagonal = float(np.hypot(x[1] - x[0], v[1] - v[0]))
+    xs, vs = np.meshgrid(np.linspace(x[0], x[-1], 97), np.linspace(v[0], v[-1], 89), indexing="ij")
+    default, _ = fast.classify(xs, vs, orbit="P11", method="ca")
+    explicit, _ = fast.classify(xs, vs, orbit="P11", method="ca", d=CA_THICKNESS_FRACTION * diagonal)
+    np.testing.assert_array_equal(default, explicit)
+    wider, _ = fast.classify(xs, vs, orbit="P11", method="ca", d=0.5 * diagonal)
+    assert wider.sum() > default.sum()

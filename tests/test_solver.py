@@ -1,15 +1,12 @@
 """The exact impact solver against the slow reference solver (hypothesis, >= 1000 cases) and grazing cases."""
 
-import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
 from basin_atlas import kernels
 from basin_atlas.kernels import ModelParameters
-
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from reference_solver import next_impact as reference_next_impact
 
 G = 9.81
@@ -128,3 +125,17 @@ def test_no_contact_when_paddle_falls_faster_than_gravity():
     traj = kernels.Trajectory([0.2], [-15.0], 0.0, 0.0, periodic=False)
     seq = kernel_impacts(traj, 0.0, 0.0, 0.0, 0.8, 1)
     assert seq.times.size == 0 and seq.end == kernels.balls.END_TRAJECTORY
+
+
+def test_bounce_is_newtons_law_and_every_recorded_impact_obeys_it():
+    """v+ = -e v- + (1 + e) u (MODEL.md 1), bit for bit in this operation order; relative velocity flips by -e."""
+    from basin_atlas.kernels.simulate import bounce
+
+    for e, before, paddle in ((0.8, -2.0, 0.5), (0.3, -0.123456789, -0.987654321), (0.95, 1e-9, 3.0)):
+        assert bounce(e, before, paddle) == -e * before + (1.0 + e) * paddle
+        assert bounce(e, before, paddle) - paddle == pytest.approx(-e * (before - paddle), rel=1e-12, abs=1e-15)
+    traj = kernels.stabilizing_design().trajectory
+    seq = kernel_impacts(traj, 0.0, 0.3, 0.0, 0.7, 30)
+    paddle_velocity = traj.velocity(seq.times)
+    assert seq.times.size == 30
+    np.testing.assert_allclose(seq.v_post, [bounce(0.7, b, u) for b, u in zip(seq.v_pre, paddle_velocity)], atol=1e-12)

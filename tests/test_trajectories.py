@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-
 from basin_atlas import kernels
 from basin_atlas.kernels import ModelParameters, Trajectory
 
