@@ -24,6 +24,7 @@ import numpy as np
 
 from .. import kernels
 from ..kernels.errors import BasinAtlasError
+from ..kernels.params import check_int, check_range
 from .model import atlas_model
 from .query import DEFAULT_OPTIONS
 from .switching import (
@@ -168,9 +169,9 @@ def reliability_study(
         :class:`ReliabilityStudy`.
     """
     started = time.perf_counter()
-    trials = kernels.params.check_int("trials", trials, 1)
-    seed = kernels.params.check_int("seed", seed, 0)
-    give_up = kernels.params.check_range("give_up", give_up, 0.0)
+    trials = check_int("trials", trials, 1)
+    seed = check_int("seed", seed, 0)
+    give_up = check_range("give_up", give_up, 0.0)
     levels = _check_noise(noise_levels)
     for name, names, valid in (("methods", methods, EVALUATION_METHODS),
                                ("orbits", orbits, EVALUATION_ORBITS)):

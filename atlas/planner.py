@@ -26,8 +26,10 @@ from .. import kernels
 from ..kernels import StabilizingDesign
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES
+from ..kernels.params import check_int, check_range
 from .model import atlas_model
 from .query import DEFAULT_OPTIONS
+from .schema import selection_index
 from .switching import SwitchPoint, acceptance, check_decision_method, switch_candidates
 
 logger = logging.getLogger(__name__)
@@ -239,7 +241,7 @@ def plan(
         :class:`PlanResult`.
     """
     pattern = parse_pattern(pattern)
-    n_balls = len(pattern) if balls is None else kernels.params.check_int("balls", balls, 1, MAX_BALLS)
+    n_balls = len(pattern) if balls is None else check_int("balls", balls, 1, MAX_BALLS)
     if n_balls != len(pattern):
         raise BasinAtlasError(f"balls={balls!r} must equal the pattern's length {len(pattern)} (one orbit per ball)")
     method = check_decision_method(method)
@@ -248,15 +250,14 @@ def plan(
     for name, value in noises:
         if not (np.isfinite(value) and value >= 0):
             raise BasinAtlasError(f"{name}={value!r} must be a finite standard deviation >= 0")
-    chaos_start = kernels.params.check_range("chaos_start", chaos_start, 0.0, low_open=False)
-    give_up = kernels.params.check_range("give_up", give_up, 0.0)
-    retries = kernels.params.check_int("retries", retries, 0)
-    seed = kernels.params.check_int("seed", seed, 0)
-    available = [float(p) for p in np.atleast_1d(atlas.dataset["phase"].values)]
-    phases = available if phases is None else [float(p) for p in np.atleast_1d(phases)]
-    missing = [p for p in phases if p not in available]
-    if missing:
-        raise BasinAtlasError(f"phases {missing} are not in the atlas; it holds the switching phases {available}")
+    chaos_start = check_range("chaos_start", chaos_start, 0.0, low_open=False)
+    give_up = check_range("give_up", give_up, 0.0)
+    retries = check_int("retries", retries, 0)
+    seed = check_int("seed", seed, 0)
+    available = atlas.selection_values("phase")
+    # The one selection rule (atlas.schema.selection_index); the planner then uses the atlas's own values.
+    phases = available if phases is None else [available[selection_index("phase", available, p)]
+                                               for p in np.atleast_1d(phases)]
     slices = [atlas.slice(phase=p, **parameters) for p in phases]
     params, settings = atlas_model(atlas, slices[0].selection)
     switches = [SwitchPoint(params, settings, p) for p in phases]

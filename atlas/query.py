@@ -1,8 +1,8 @@
 """The opened atlas and its queries: which basin does a measured state (x, v) lie in?
 
-``atlas.open(store)`` returns an :class:`Atlas`.  It selects a 2-D (x, v) label slice by exact
-parameter and phase values, loads it lazily through a bounded LRU cache, and runs the
-interpolation classifiers of MODEL.md section 6 (``kernels.interpolate``) over it:
+``atlas.open(store)`` returns an :class:`Atlas`.  It selects a 2-D (x, v) label slice by parameter
+and phase values (:func:`atlas.schema.selection_index`), loads it lazily through a bounded LRU
+cache, and runs the interpolation classifiers of MODEL.md section 6 (``kernels.interpolate``) over it:
 
 >>> atlas = open_atlas("reference.zarr")                          # doctest: +SKIP
 >>> member, unknown = atlas.classify(x, v, orbit="P11", method="waa")   # doctest: +SKIP
@@ -47,7 +47,7 @@ from ..kernels.interpolate import (
 from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, orbit_codes
 from ..kernels.params import check_int, check_range
 from .schema import DIMS as ATLAS_DIMS
-from .schema import LABEL_FILL, PARAMETER_DIMS
+from .schema import LABEL_FILL, PARAMETER_DIMS, selection_index
 
 logger = logging.getLogger(__name__)
 
@@ -358,7 +358,7 @@ class AtlasSlice:
 class Atlas:
     """An opened basin atlas: the xarray Dataset (``.dataset``) and queries over its slices.
 
-    A query selects one (x, v) slice by the exact coordinate values of the parameter axes
+    A query selects one (x, v) slice by the coordinate values of the parameter axes
     (keywords ``restitution``, ``apex_height``, ``impact_acceleration``, ``stroke``,
     ``chaos_acceleration``) and ``phase``.  Any of them may be omitted when that axis has length
     1.  Slices are loaded on first use and kept in an LRU cache of ``cache_size`` slices.
@@ -402,35 +402,24 @@ class Atlas:
         return f"Atlas({sizes})"
 
     def _index(self, phase, parameters):
-        """Integer position along each selection axis, by exact coordinate value."""
+        """Integer position along each selection axis (:func:`atlas.schema.selection_index`, the one rule)."""
         unknown = sorted(set(parameters) - set(PARAMETER_DIMS))
         if unknown:
             raise BasinAtlasError(
                 f"unknown parameter keyword(s) {unknown}; valid ones are {list(PARAMETER_DIMS)} and phase"
             )
         requested = dict(parameters, phase=phase)
-        index = []
-        for name in SELECTION_DIMS:
-            available = self._selection_values[name]
-            value = requested.get(name)
-            if value is None:
-                if available.size != 1:
-                    raise BasinAtlasError(
-                        f"{name} must be given: the atlas holds {available.size} values, {available.tolist()}"
-                    )
-                index.append(0)
-                continue
-            matches = np.flatnonzero(available == value)
-            if matches.size == 0:
-                raise BasinAtlasError(
-                    f"{name}={value!r} is not in the atlas; available values are {available.tolist()} "
-                    "(selection is by exact value)"
-                )
-            index.append(int(matches[0]))
-        return tuple(index)
+        return tuple(selection_index(name, self._selection_values[name], requested.get(name))
+                     for name in SELECTION_DIMS)
+
+    def selection_values(self, name):
+        """The coordinate values (floats) of selection axis ``name`` (a parameter or ``"phase"``)."""
+        if name not in self._selection_values:
+            raise BasinAtlasError(f"name={name!r} is not a selection axis; valid axes are {list(SELECTION_DIMS)}")
+        return [float(value) for value in self._selection_values[name]]
 
     def slice(self, *, phase=None, **parameters):
-        """The :class:`AtlasSlice` at exact ``phase`` and parameter values (loaded lazily, cached)."""
+        """The :class:`AtlasSlice` at ``phase`` and parameter values (loaded lazily, cached)."""
         index = self._index(phase, parameters)
         with self._lock:
             cached = self._slices.get(index)

@@ -21,6 +21,7 @@ variables into floats.
 from __future__ import annotations
 
 import datetime
+import numbers
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -135,13 +136,12 @@ def selection_index(dim: str, available: np.ndarray, value: float | None) -> int
         if available.size != 1:
             raise BasinAtlasError(f"{dim} must be given: the atlas holds {available.size} values, {available.tolist()}")
         return 0
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise BasinAtlasError(f"{dim}={value!r} is not a number; the atlas holds {available.tolist()}") from None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise BasinAtlasError(f"{dim}={value!r} is not a number; the atlas holds {available.tolist()}")
+    number = float(value)
     matches = np.flatnonzero(np.isclose(available, number, rtol=SELECTION_RTOL, atol=1e-12))
     if matches.size == 0:
-        raise BasinAtlasError(f"{dim}={value!r} is not in the atlas; available values are {available.tolist()}")
+        raise BasinAtlasError(f"{dim}={number!r} is not in the atlas; available values are {available.tolist()}")
     return int(matches[np.argmin(np.abs(available[matches] - number))])
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import logging
-import os
 import platform
 import statistics
 import subprocess
@@ -30,6 +29,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from basin_atlas.kernels import simulate_tile
+from basin_atlas.pipeline.cluster import available_cores
 from basin_atlas.pipeline.driver import build, compute_tile_eagerly
 from basin_atlas.pipeline.plan import TilePlan
 from basin_atlas.pipeline.spec import AtlasSpec, load_spec, parse_spec
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> None:
 
     def command_line():
         store = Path(scratch.name) / f"cli-{next(counter)}.zarr"
-        subprocess.run([sys.executable, "-c", "from workflows.cli import main; main()", "--log-level", "warning",
+        subprocess.run([sys.executable, "-c", "from basin_atlas.workflows.cli import main; main()", "--log-level", "warning",
                         "build", str(REFERENCE_SPEC), "--store", str(store), "--workers", str(workers),
                         "--no-progress"], check=True, stdout=subprocess.DEVNULL)
 
@@ -108,8 +108,8 @@ def main(argv: list[str] | None = None) -> None:
         large = _interleaved({"bare": single_call(large_spec), "pooled": pooled(large_spec),
                               "build": in_process(large_spec)}, arguments.large_runs)
 
-    cores = len(os.sched_getaffinity(0))
-    print(f"Machine: {platform.machine()}, {cores} cores (os.sched_getaffinity), Python {platform.python_version()}. "
+    cores = available_cores()
+    print(f"Machine: {platform.machine()}, {cores} cores available, Python {platform.python_version()}. "
           f"Reference spec (tiles {spec.tile_x} x {spec.tile_v}), {workers} workers; medians of {arguments.runs} "
           f"interleaved rounds (2048 x 2048: {arguments.large_runs}).\n")
     print(f"| grid | measurement | median wall [s] | runs [s] | vs bare kernel, 1 thread | "

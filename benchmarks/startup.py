@@ -26,9 +26,18 @@ import time
 from pathlib import Path
 
 
+def _first_slice(store: str) -> dict[str, float]:
+    """The parameter and phase values of the store's first slice (read once, here, not in the timed runs)."""
+    import xarray as xr
+
+    dataset = xr.open_zarr(store, chunks=None)
+    dims = ("restitution", "apex_height", "impact_acceleration", "stroke", "chaos_acceleration", "phase")
+    return {dim: float(dataset[dim].values[0]) for dim in dims}
+
+
 def _query_code(store: str, package: str) -> str:
     opener = "import basin_atlas as b; a = b.open" if package == "basin_atlas" else "import atlas as b; a = b.open"
-    return (f"{opener}({store!r}); s = a.slice(phase=0.75); "
+    return (f"{opener}({store!r}); s = a.slice(**{_first_slice(store)!r}); "
             "s.classify_one(0.05, -0.5, orbit='P11', method='ra')")
 
 

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 from distributed import Client, as_completed
-from tqdm import tqdm
+from tqdm.auto import tqdm
 
 from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint

@@ -206,6 +206,7 @@ def test_study_rejects_an_atlas_without_the_bottom_phase(tmp_path):
         study_cases(atlas.open(store))
 
 
+@pytest.mark.slow
 def test_cli_builds_the_spec_and_writes_every_file_reproducibly(tmp_path):
     spec = tmp_path / "attractor.toml"
     spec.write_text(TINY_ATTRACTOR_SPEC)

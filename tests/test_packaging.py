@@ -139,7 +139,7 @@ def test_help_imports_no_command_module():
     assert result.stdout.strip().splitlines()[-1] == "['basin_atlas.workflows.cli']"
 
 
-@pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
+@pytest.mark.slow
 def test_wheel_installs_one_package_and_works_outside_the_checkout(tmp_path):
     """Build the wheel, install it into a fresh venv, and use it from a directory outside the checkout."""
     # Build from a copy: setuptools writes build/ beside the sources, which must not litter the checkout.
@@ -183,3 +183,39 @@ def test_wheel_installs_one_package_and_works_outside_the_checkout(tmp_path):
          cwd=outside, env=env)
     assert "OK:" in _run([str(cli), "verify", "reference.zarr"], cwd=outside, env=env)
     assert _run([str(python), "-c", _light_import_check(outside / "small.zarr")], cwd=outside, env=env).strip() == "[]"
+
+
+def test_every_option_of_every_command_has_help_text():
+    import click
+    from basin_atlas.workflows.cli import COMMANDS, main
+
+    context = click.Context(main)
+    assert main.list_commands(context) == list(COMMANDS)
+    missing = []
+    for name in COMMANDS:
+        command = main.get_command(context, name)
+        assert command.help, f"{name} has no help text"
+        missing += [f"{name} {parameter.opts}" for parameter in command.params
+                    if isinstance(parameter, click.Option) and not parameter.help]
+    missing += [f"basin-atlas {p.opts}" for p in main.params if isinstance(p, click.Option) and not p.help]
+    assert not missing, f"options without help text: {missing}"
+
+
+def test_read_only_commands_take_fsspec_urls(small_store, tmp_path):
+    """``file://`` goes through fsspec exactly as ``s3://`` or ``https://`` do."""
+    from basin_atlas.workflows.cli import main
+    from click.testing import CliRunner
+
+    url = small_store.resolve().as_uri()
+    assert url.startswith("file://")
+    runner = CliRunner()
+    info = runner.invoke(main, ["info", url, "--json"])
+    assert info.exit_code == 0, info.output
+    assert json.loads(info.stdout)["finalized"] is True
+    verify = runner.invoke(main, ["verify", url])
+    assert verify.exit_code == 0 and "OK: 8 tiles" in verify.stdout, verify.output
+    figure = tmp_path / "url.png"
+    plot = runner.invoke(main, ["plot", url, "--out", str(figure), "--restitution", "0.8"])
+    assert plot.exit_code == 0 and figure.stat().st_size > 1000, plot.output
+    missing = runner.invoke(main, ["info", url.replace("small.zarr", "absent.zarr")])
+    assert missing.exit_code == 1 and "holds no zarr group" in missing.stderr, missing.output

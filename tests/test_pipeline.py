@@ -66,6 +66,7 @@ def test_pipeline_tile_equals_eager_tile(small_spec, small_store):
         np.testing.assert_array_equal(stored_steps, eager_steps)
 
 
+@pytest.mark.slow
 def test_one_worker_two_workers_and_dask_processes_are_bit_identical(small_spec, small_store, tmp_path, dask_processes):
     two = tmp_path / "two.zarr"
     build(small_spec, two, workers=2, progress=False)
@@ -116,6 +117,7 @@ def test_sweep_over_restitution_has_correct_slices(small_spec, small_store):
     assert (slices[0] != slices[1]).any()  # the two slices really are different atlases
 
 
+@pytest.mark.slow
 def test_sigkill_mid_build_then_resume_equals_uninterrupted(tmp_path):
     spec_text = SMALL_SPEC.replace("n = 32", "n = 48").replace("x = 16\nv = 16", "x = 8\nv = 8")
     spec_path = tmp_path / "spec.toml"

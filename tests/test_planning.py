@@ -170,7 +170,7 @@ def test_plan_is_reproducible(small_atlas):
         (dict(pattern="P11", balls=2), r"balls=2 must equal the pattern's length 1"),
         (dict(pattern="P11", measurement_noise=-1e-3), r"measurement_noise=-0.001 must be"),
         (dict(pattern="P11", restitution_noise=-0.1), r"restitution_noise=-0.1 must be"),
-        (dict(pattern="P11", phases=[0.5]), r"phases \[0.5\] are not in the atlas; it holds the switching phases \[0.75\]"),
+        (dict(pattern="P11", phases=[0.5]), r"phase=0.5 is not in the atlas; available values are \[0.75\]"),
         (dict(pattern="P11", method="best"), r"method='best' is not a known method"),
         (dict(pattern="P11", restitution=0.9), r"restitution=0.9 is not in the atlas"),
         (dict(pattern="P11", seed=-1), r"seed=-1 is outside the valid range \[0, inf\]"),

@@ -99,7 +99,7 @@ def test_slices_load_lazily_through_a_bounded_lru_cache(tmp_path):
     assert first.selection["phase"] == 0.25
 
 
-def test_selection_is_by_exact_value_and_reaches_the_right_slice(tmp_path):
+def test_selection_by_value_reaches_the_right_slice(tmp_path):
     nx, nv = 6, 6
     # Each (restitution, phase) slice is filled with its own orbit code.
     codes = np.array([[1, 2], [3, 7]], dtype=np.int8)  # [restitution index, phase index]
@@ -120,8 +120,14 @@ def test_selection_is_by_exact_value_and_reaches_the_right_slice(tmp_path):
         opened.classify(x, v, orbit="P11", method="nna", restitution=0.8)
     with pytest.raises(ValueError, match="unknown parameter keyword.*'restitutoin'.*'restitution'"):
         opened.classify(x, v, orbit="P11", method="nna", restitutoin=0.8, phase=0.25)
-    # The length-1 axes may be given, by their exact value.
+    # The length-1 axes may be given too. Values match within a relative 1e-9 (atlas.schema.selection_index),
+    # so a value that went through arithmetic or text still selects its slice, and only that one.
     assert opened.predict(x, v, method="nna", restitution=0.8, phase=0.75, stroke=0.03) == 7
+    assert 0.7 + 0.1 != 0.8 and opened.predict(x, v, method="nna", restitution=0.7 + 0.1, phase=0.75) == 7
+    with pytest.raises(ValueError, match=r"restitution=0.8000001 is not in the atlas"):
+        opened.predict(x, v, method="nna", restitution=0.8000001, phase=0.75)
+    with pytest.raises(ValueError, match=r"restitution='0.8' is not a number"):
+        opened.predict(x, v, method="nna", restitution="0.8", phase=0.75)
     with pytest.raises(ValueError, match=r"stroke=0.031 is not in the atlas; available values are \[0.03\]"):
         opened.predict(x, v, method="nna", restitution=0.8, phase=0.75, stroke=0.031)
 

@@ -75,10 +75,22 @@ def cases(draw):
     return traj, t0, xp + draw(st.floats(1e-6, 1.5)), draw(st.floats(-4.0, 4.0)), False, e
 
 
-@settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cases())
 def test_kernel_matches_reference_solver(case):
     """First impact, then two more from the kernel's own post-impact states, each against the reference."""
+    check_against_reference(case)
+
+
+@pytest.mark.slow
+@settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(cases())
+def test_kernel_matches_reference_solver_thoroughly(case):
+    """The same property over 5000 cases (``pytest -m slow``)."""
+    check_against_reference(case)
+
+
+def check_against_reference(case):
     traj, t0, x0, v0, contact, e = case
     seq = kernel_impacts(traj, t0, x0, v0, e, 3)
     expected = reference_next_impact(traj, t0, x0, v0, contact=contact)
