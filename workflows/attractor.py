@@ -11,11 +11,13 @@ from pathlib import Path
 
 import click
 
+from ._options import open_store
+
 __all__ = ["command"]
 
 
 @click.command("attractor")
-@click.argument("source", metavar="SPEC_OR_STORE", type=click.Path(exists=True))
+@click.argument("source", metavar="SPEC_OR_STORE")
 @click.option("--out", default="attractor", show_default=True, type=click.Path(file_okay=False),
               help="Output directory; a spec's atlas is built (or resumed) in OUT/atlas.zarr.")
 @click.option("--samples", type=click.IntRange(min=1), default=100_000, show_default=True,
@@ -31,22 +33,26 @@ __all__ = ["command"]
               help="Progress bars over the attractors, the onset accelerations and the Lyapunov sweep.")
 def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapunov_impacts: int,
             workers: int | None, progress: bool) -> None:
-    """Sample the chaos attractor, overlap it with the basins of SPEC_OR_STORE's atlas, and write figures and tables."""
-    from .. import atlas
+    """Sample the chaos attractor, overlap it with the basins of SPEC_OR_STORE's atlas, and write figures and tables.
+
+    SPEC_OR_STORE is a built-in spec name (attractor), a TOML spec file (its atlas is built or
+    resumed in OUT/atlas.zarr first), or an atlas store (a directory or an fsspec URL).
+    """
     from ..atlas.attractor import OVERLAP_METHODS, run_attractor_study
     from ..atlas.plots import THESIS_PANELS
-    from ..pipeline import build, load_spec
+    from ..pipeline import build
+    from .spec_catalog import builtin_spec_names, load_spec
 
     # Bad input raises BasinAtlasError, which the basin-atlas group prints as one line (workflows.cli).
     path = Path(source)
-    if path.is_file():
+    if path.is_file() or (not path.exists() and source in builtin_spec_names()):
         store = Path(out) / "atlas.zarr"
         Path(out).mkdir(parents=True, exist_ok=True)
-        report = build(load_spec(path), store, workers=workers, progress=False)
+        report = build(load_spec(source), store, workers=workers, progress=progress)
         click.echo(f"atlas {store}: {report.tiles_computed} tiles computed, {report.tiles_resumed} resumed")
     else:
         store = path
-    study = run_attractor_study(atlas.open(store), out, samples=samples, seed=seed, burn_in=burn_in,
+    study = run_attractor_study(open_store(str(store)), out, samples=samples, seed=seed, burn_in=burn_in,
                                 lyapunov_impacts=lyapunov_impacts, progress=progress)
     for method in OVERLAP_METHODS:
         click.echo(f"overlap with the basins ({method.upper()}):")

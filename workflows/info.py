@@ -13,15 +13,21 @@ def label_fractions(label) -> tuple[dict[str, float], int]:
     """Fraction of each label among the written grid points, and how many points are unwritten.
 
     Unwritten points (tiles not built yet) hold the fill value and are left out of the fractions.
+    ``label`` is read one (x, v) slice at a time, so memory stays at one slice; with a lazily
+    indexed (non-dask) variable this also keeps dask, and with it distributed, unimported.
     """
-    import dask.array
+    import itertools
+
     import numpy as np
 
     from ..atlas.schema import LABEL_FILL
     from ..kernels.labels import LABEL_NAMES
 
-    # An explicit scheduler: dask would otherwise import distributed just to look for a client.
-    counts = dask.array.bincount(label.data.ravel().astype(np.int16) - LABEL_FILL, minlength=256).compute(scheduler="threads")
+    counts = np.zeros(256, dtype=np.int64)
+    outer = [dim for dim in label.dims if dim not in ("x", "v")]
+    for index in itertools.product(*(range(label.sizes[dim]) for dim in outer)):
+        block = np.asarray(label.isel(dict(zip(outer, index))).values)
+        counts += np.bincount(block.ravel().astype(np.int16) - LABEL_FILL, minlength=256)
     unwritten = int(counts[0])
     written = counts.sum() - unwritten
     fractions = {name: float(counts[code - LABEL_FILL]) / written if written else 0.0 for code, name in LABEL_NAMES.items()}
@@ -36,7 +42,7 @@ def summary(store: str) -> dict:
     from ..pipeline.verify import store_status
 
     status = store_status(store)
-    dataset = xr.open_zarr(store, consolidated=status.finalized)
+    dataset = xr.open_zarr(store, consolidated=status.finalized, chunks=None)
     fractions, unwritten = label_fractions(dataset.label)
     return {
         "store": str(store),
