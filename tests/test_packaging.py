@@ -32,11 +32,15 @@ def _run(command, cwd, env=None, timeout=600):
 def test_every_module_imports_under_basin_atlas_only():
     import pkgutil
 
-    names = [info.name for info in pkgutil.walk_packages(basin_atlas.__path__, "basin_atlas.")
-             if not info.name.startswith(("basin_atlas.tests", "basin_atlas.benchmarks")) and not info.name.endswith("__main__")]
+    import importlib
+
+    names = []
+    for package in ("kernels", "pipeline", "atlas", "workflows"):  # each its own folder (package-dir)
+        module = importlib.import_module(f"basin_atlas.{package}")
+        names += [info.name for info in pkgutil.walk_packages(module.__path__, f"basin_atlas.{package}.")
+                  if not info.name.endswith("__main__")]
     assert {"basin_atlas.kernels.simulate", "basin_atlas.pipeline.driver", "basin_atlas.atlas.query",
             "basin_atlas.workflows.cli"} <= set(names)
-    import importlib
 
     for name in names:
         importlib.import_module(name)
@@ -219,3 +223,14 @@ def test_read_only_commands_take_fsspec_urls(small_store, tmp_path):
     assert plot.exit_code == 0 and figure.stat().st_size > 1000, plot.output
     missing = runner.invoke(main, ["info", url.replace("small.zarr", "absent.zarr")])
     assert missing.exit_code == 1 and "holds no zarr group" in missing.stderr, missing.output
+
+
+def test_a_missing_optional_dependency_names_its_extra(small_store, tmp_path):
+    """``plot`` without matplotlib (the [plots] extra) is one line that says what to install."""
+    code = ("import sys; sys.modules['matplotlib'] = None\n"  # makes `import matplotlib` fail as if absent
+            "from basin_atlas.workflows.cli import main\n"
+            f"main(['plot', {str(small_store)!r}, '--out', {str(tmp_path / 'a.png')!r}, '--restitution', '0.8'])")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1, result
+    assert result.stderr.strip().splitlines()[-1] == "Error: this command needs matplotlib: pip install 'basin-atlas[plots]'"
+    assert "Traceback" not in result.stderr

@@ -36,6 +36,10 @@ COMMANDS = {
     "attractor": "The chaos attractor study: bottom-point states, overlaps, Lyapunov exponents (Sec. 3.3).",
 }
 
+#: Optional dependency (top-level module) -> the extra that installs it, for a one-line hint.
+OPTIONAL_MODULES = {"matplotlib": "plots", "distributed": "build", "tqdm": "build", "filelock": "build",
+                    "dask_jobqueue": "slurm", "s3fs": "s3"}
+
 #: Our loggers all live under this name; distributed's own chatter stays at its defaults.
 _PROJECT_LOGGER = "basin_atlas"
 
@@ -81,6 +85,11 @@ else:
             raise error
         if isinstance(error, BasinAtlasError):
             click.echo(f"Error: {error}", err=True)
+            ctx.exit(1)
+        missing = getattr(error, "name", None) or ""
+        if isinstance(error, ModuleNotFoundError) and missing.split(".")[0] in OPTIONAL_MODULES:
+            extra = OPTIONAL_MODULES[missing.split(".")[0]]
+            click.echo(f"Error: this command needs {missing.split('.')[0]}: pip install 'basin-atlas[{extra}]'", err=True)
             ctx.exit(1)
         if isinstance(error, (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError)):
             click.echo(f"Error: {error}", err=True)

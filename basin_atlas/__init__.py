@@ -1,9 +1,9 @@
 """basin-atlas: basin-of-attraction atlases of the ball-on-paddle juggling robot.
 
-This file is the top of the one import package ``basin_atlas``. The repository root is mapped
-onto it (``[tool.setuptools.package-dir]`` in pyproject.toml), so the four folders of the design
-card install as ``basin_atlas.kernels``, ``basin_atlas.pipeline``, ``basin_atlas.atlas`` and
-``basin_atlas.workflows`` and never as generic top-level modules.
+This file is the top of the one import package ``basin_atlas``. ``[tool.setuptools.package-dir]``
+in pyproject.toml maps the four folders of the design card, which stay at the repository root, to
+``basin_atlas.kernels``, ``basin_atlas.pipeline``, ``basin_atlas.atlas`` and
+``basin_atlas.workflows``, so they never install as generic top-level modules.
 
 The user-facing surface, imported lazily so that ``import basin_atlas`` costs milliseconds and a
 query-only user never loads dask.distributed, click or matplotlib:
