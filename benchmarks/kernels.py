@@ -19,6 +19,7 @@ import statistics
 import time
 
 import numpy as np
+
 from basin_atlas.kernels import labels as L
 from basin_atlas.kernels._numba import jit
 from basin_atlas.kernels.balls import impact_sequence

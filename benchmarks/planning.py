@@ -16,6 +16,7 @@ import statistics
 import time
 
 import numpy as np
+
 from basin_atlas import atlas, kernels
 from basin_atlas.atlas.evaluation import reliability_study
 from basin_atlas.atlas.patterns import pattern_study

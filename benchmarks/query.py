@@ -20,6 +20,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
+
 from basin_atlas.atlas.query import open_atlas  # noqa: E402
 from basin_atlas.atlas.schema import DIMS as ATLAS_DIMS  # noqa: E402
 from basin_atlas.kernels.params import GRAVITY  # noqa: E402

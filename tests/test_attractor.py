@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
+
 from basin_atlas import atlas
 from basin_atlas.atlas.attractor import (
     OVERLAP_METHODS,
@@ -19,7 +21,6 @@ from basin_atlas.kernels import ModelParameters, chaos_trajectory, impact_sequen
 from basin_atlas.kernels.chaos import bottom_point_states, height_bound, impact_step, lyapunov_exponents
 from basin_atlas.pipeline import build, parse_spec
 from basin_atlas.workflows.cli import main
-from click.testing import CliRunner
 
 G = 9.81
 E = 0.8
@@ -285,8 +286,9 @@ def test_figures_are_plain_figures_and_importing_them_keeps_the_backend():
               "assert matplotlib.get_backend() == 'svg', matplotlib.get_backend(); "
               "assert 'matplotlib.pyplot' not in sys.modules")
     subprocess.run([sys.executable, "-c", script], check=True)
-    from basin_atlas.atlas.figures import lyapunov_figure
     from matplotlib.figure import Figure
+
+    from basin_atlas.atlas.figures import lyapunov_figure
 
     rows = lyapunov_sweep(ModelParameters(), [2.0], np.random.default_rng(0), impacts=100, transient=10, runs=1)
     assert type(lyapunov_figure(rows, E)) is Figure

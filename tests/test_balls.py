@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from basin_atlas import kernels
 
 G = 9.81

@@ -6,6 +6,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+
 from basin_atlas.kernels import fingerprint
 from basin_atlas.kernels.fingerprint import FINGERPRINT_MODULES, code_fingerprint, kernels_fingerprint
 

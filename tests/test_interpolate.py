@@ -9,6 +9,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from basin_atlas.kernels.interpolate import (
     CA,
     MARGIN,
@@ -24,8 +27,6 @@ from basin_atlas.kernels.interpolate import (
     predict_batch,
     predict_one,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 ALL_METHODS = (NNA, WAA, CA, RA, MARGIN)
 PROPERTY = settings(max_examples=80, deadline=None)

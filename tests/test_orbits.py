@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from basin_atlas import kernels
 from basin_atlas.kernels import ModelParameters, SimulationSettings
 from basin_atlas.kernels import labels as L

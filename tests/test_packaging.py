@@ -14,9 +14,11 @@ import venv
 import zipfile
 from pathlib import Path
 
-import basin_atlas
 import numpy as np
 import pytest
+
+import basin_atlas
+
 from conftest import REPOSITORY, SMALL_SPEC
 
 #: The design card's folders; none may ever be installed or imported as a top-level module.
@@ -30,9 +32,8 @@ def _run(command, cwd, env=None, timeout=600):
 
 
 def test_every_module_imports_under_basin_atlas_only():
-    import pkgutil
-
     import importlib
+    import pkgutil
 
     names = []
     for package in ("kernels", "pipeline", "atlas", "workflows"):  # each its own folder (package-dir)
@@ -119,8 +120,9 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path):
 
 
 def test_cli_json_output(small_store):
-    from basin_atlas.workflows.cli import main
     from click.testing import CliRunner
+
+    from basin_atlas.workflows.cli import main
 
     info = CliRunner().invoke(main, ["info", str(small_store), "--json"])
     assert info.exit_code == 0, info.output
@@ -191,6 +193,7 @@ def test_wheel_installs_one_package_and_works_outside_the_checkout(tmp_path):
 
 def test_every_option_of_every_command_has_help_text():
     import click
+
     from basin_atlas.workflows.cli import COMMANDS, main
 
     context = click.Context(main)
@@ -207,8 +210,9 @@ def test_every_option_of_every_command_has_help_text():
 
 def test_read_only_commands_take_fsspec_urls(small_store, tmp_path):
     """``file://`` goes through fsspec exactly as ``s3://`` or ``https://`` do."""
-    from basin_atlas.workflows.cli import main
     from click.testing import CliRunner
+
+    from basin_atlas.workflows.cli import main
 
     url = small_store.resolve().as_uri()
     assert url.startswith("file://")

@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 import xarray as xr
 import zarr
+from click.testing import CliRunner
+
 from basin_atlas import kernels
 from basin_atlas.kernels import ModelParameters, SimulationSettings, simulate_tile
 from basin_atlas.pipeline import (
@@ -31,7 +33,7 @@ from basin_atlas.pipeline import (
 from basin_atlas.pipeline.ledger import BuildLock, Ledger
 from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME, read_tile, write_tile
 from basin_atlas.workflows.cli import main
-from click.testing import CliRunner
+
 from conftest import SMALL_SPEC, read_arrays
 
 REPO = Path(__file__).resolve().parents[1]

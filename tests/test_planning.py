@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
+
 from basin_atlas import atlas, kernels
 from basin_atlas.atlas.evaluation import reliability_study
 from basin_atlas.atlas.patterns import all_patterns, pattern_study
@@ -15,7 +17,6 @@ from basin_atlas.atlas.switching import SwitchPoint, switch_candidates
 from basin_atlas.kernels.errors import BasinAtlasError
 from basin_atlas.pipeline import build, parse_spec
 from basin_atlas.workflows.cli import main
-from click.testing import CliRunner
 
 SPEC = """
 title = "planning test atlas"

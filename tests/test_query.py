@@ -6,6 +6,7 @@ import inspect
 import numpy as np
 import pytest
 import xarray as xr
+
 from basin_atlas import atlas
 from basin_atlas.atlas.query import CA_THICKNESS_FRACTION, DEFAULT_OPTIONS, Atlas, AtlasSlice, QueryOptions, open_atlas
 from basin_atlas.atlas.schema import DIMS

@@ -3,10 +3,12 @@
 
 import numpy as np
 import pytest
-from basin_atlas import kernels
-from basin_atlas.kernels import ModelParameters
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+from basin_atlas import kernels
+from basin_atlas.kernels import ModelParameters
+
 from reference_solver import next_impact as reference_next_impact
 
 G = 9.81

@@ -7,11 +7,12 @@ import random
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from basin_atlas.kernels import ModelParameters, SimulationSettings
 from basin_atlas.pipeline import SpecError, load_spec, parse_spec
 from basin_atlas.pipeline.spec import PARAMETER_DIMS, SWEEPABLE_KEYS, _toml_value
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 REFERENCE = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
 
