@@ -8,6 +8,8 @@ accelerations, and the gap is evaluated point by point.
 import numpy as np
 
 G = 9.81
+#: With ``contact``, sample points this close after t0 [s] are not trusted as roots (round-off).
+CONTACT_BLIND_TIME = 1e-9
 
 
 def paddle_pieces(traj, until):
@@ -65,8 +67,11 @@ def next_impact(traj, t0, x0, v0, *, contact, gravity=G, horizon=30.0):
         points.sort()
         previous = s
         for q in points:
-            if contact and q - t0 < 1e-12:
-                # Within round-off of the departure (sub-ulp sliver pieces); a real return takes longer.
+            if contact and q - t0 < CONTACT_BLIND_TIME:
+                # Within round-off of the departure: a ball leaving at w m/s is w * 1e-12 m above the
+                # paddle 1e-12 s later, below the ulp of positions ~2 m up (4e-16 m), so the sampled gap
+                # can read <= 0 there. A real return takes 2 w / (g + a) >= 1e-9 s for every departure
+                # the tests compare (w >= 1e-4 m/s; slower ones are checked against the factored root).
                 previous = q
                 continue
             if gap(q) <= 0.0:

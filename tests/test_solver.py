@@ -84,11 +84,29 @@ def test_kernel_matches_reference_solver(case):
     check_against_reference(case)
 
 
+def test_slow_departure_high_up_matches_the_closed_form():
+    """Found by the 5000-case run: a ball leaving a paddle at 2.5 m with 2.5e-4 m/s relative speed.
+
+    The sampled reference once took round-off 1e-12 s after the departure for an impact; the kernel's
+    factored root is exact: the return comes 2 w / g later on a constant-velocity piece.
+    """
+    traj = kernels.Trajectory([0.625, 0.25, 0.25, 0.125], [6.0, 0.0, 0.0, 0.0], 0.0, 0.0, periodic=False)
+    t0 = 0.984375
+    x0, paddle_velocity, _ = traj.state(t0)
+    seq = kernel_impacts(traj, t0, x0, paddle_velocity + 0.001, 0.5, 3)
+    for j in range(1, 3):
+        departure = seq.v_post[j - 1] - traj.state(seq.times[j - 1])[1]
+        exact = seq.times[j - 1] + 2 * departure / G
+        assert abs(seq.times[j] - exact) < 1e-15
+        reference = reference_next_impact(traj, seq.times[j - 1], seq.positions[j - 1], seq.v_post[j - 1], contact=True)
+        assert abs(reference - exact) < TIME_TOL
+
+
 @pytest.mark.slow
-@settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=5000, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(cases())
 def test_kernel_matches_reference_solver_thoroughly(case):
-    """The same property over 5000 cases (``pytest -m slow``)."""
+    """The same property over 5000 cases (``pytest -m slow``), the same ones every run (derandomized) so CI is reproducible."""
     check_against_reference(case)
 
 
