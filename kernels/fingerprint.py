@@ -9,8 +9,9 @@ The fingerprint hashes the *code*, not the bytes of the files: each module is pa
 :mod:`ast`, its docstrings (every bare string statement, which is a no-op) are dropped, and the
 dump of the tree is hashed.  Comments, docstrings, blank lines and line breaks inside an
 expression therefore leave it unchanged, while any change to a statement, a name or a constant
-changes it.  The dump's format belongs to the Python version, so a store built under another
-minor version of Python may be refused (the safe side).
+changes it.  The dump leaves out empty node fields, which Python versions add (``type_params``
+in 3.12), so the fingerprint is the same on Python 3.11, 3.12 and 3.13 (a test runs it on each
+interpreter it finds): a driver and workers on different Pythons agree when their kernels do.
 """
 
 import ast
@@ -60,13 +61,31 @@ def _without_docstrings(tree):
     return tree
 
 
+def _canonical(node):
+    """A text form of an AST that is the same on every Python version that parses the code alike.
+
+    Like ``ast.dump`` but without empty fields: versions add node fields (``type_params=[]`` on
+    every function since 3.12), and ``ast.unparse`` chooses f-string quotes by version.
+    """
+    if isinstance(node, ast.AST):
+        fields = ", ".join(f"{name}={_canonical(value)}" for name, value in ast.iter_fields(node)
+                           if value is not None and value != [])
+        return f"{type(node).__name__}({fields})"
+    if isinstance(node, list):
+        return "[" + ", ".join(_canonical(item) for item in node) + "]"
+    return repr(node)
+
+
 def code_digest(source, filename="<source>"):
-    """The normalized code of one module's ``source`` text: ``ast.dump`` of its tree without docstrings.
+    """The normalized code of one module's ``source`` text: its tree without docstrings, canonically dumped.
+
+    Comments and formatting vanish in the tree; :func:`_canonical` keeps the text independent of
+    the Python version, so a driver and workers on different Pythons agree when their kernels do.
 
     Raises:
         SyntaxError: ``source`` is not valid Python (naming ``filename``).
     """
-    return ast.dump(_without_docstrings(ast.parse(source, filename=filename)), include_attributes=False)
+    return _canonical(_without_docstrings(ast.parse(source, filename=filename)))
 
 
 def code_fingerprint(folder, modules=FINGERPRINT_MODULES):

@@ -114,3 +114,29 @@ def test_a_syntax_error_names_the_file(copy):
     (copy / "tile.py").write_text("def broken(:\n")
     with pytest.raises(SyntaxError, match="tile.py"):
         code_fingerprint(copy, FINGERPRINT_MODULES)
+
+
+@pytest.mark.parametrize("version", ["3.12", "3.13"])
+def test_the_fingerprint_is_the_same_on_other_pythons(version):
+    """A driver and its workers may run different Python versions; equal kernels must agree.
+
+    kernels/fingerprint.py uses the standard library only, so another interpreter can load it alone.
+    """
+    import glob
+    import os
+    import subprocess
+
+    # pyenv keeps other versions without putting them on PATH (its shims then refuse to run them).
+    found = sorted(glob.glob(os.path.expanduser(f"~/.pyenv/versions/{version}.*/bin/python")))
+    interpreter = found[-1] if found else shutil.which(f"python{version}")
+    if interpreter is None:
+        pytest.skip(f"no python{version} on this machine")
+    code = ("import importlib.util, sys\n"
+            f"spec = importlib.util.spec_from_file_location('fingerprint', {str(KERNELS / 'fingerprint.py')!r})\n"
+            "module = importlib.util.module_from_spec(spec); spec.loader.exec_module(module)\n"
+            f"print(module.code_fingerprint({str(KERNELS)!r}))")
+    result = subprocess.run([interpreter, "-c", code], capture_output=True, text=True, timeout=120)
+    if result.returncode != 0 and "pyenv: python" in result.stderr:
+        pytest.skip(result.stderr.strip().splitlines()[0])
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == kernels_fingerprint()
