@@ -1,7 +1,7 @@
 # pre-commit install   (then ruff runs on every commit; CI runs `ruff check .` too)
 repos:
   - repo: https://github.com/astral-sh/ruff-pre-commit
-    rev: v0.8.4
+    rev: v0.17.7  # the same minor as the [test] extra pins
     hooks:
       - id: ruff
         args: [--fix]

@@ -10,11 +10,12 @@ from ..kernels._lazy import attach
 _LAZY = {
     "Atlas": ("query", "Atlas"),
     "AtlasSlice": ("query", "AtlasSlice"),
+    "QueryOptions": ("query", "QueryOptions"),
     "open_atlas": ("query", "open_atlas"),
     # ``atlas.open(path_or_url)``; not in __all__, so ``from basin_atlas.atlas import *`` keeps the builtin.
     "open": ("query", "open_atlas"),
     "atlas_model": ("model", "atlas_model"),
 }
 
-__all__ = ["Atlas", "AtlasSlice", "atlas_model", "open_atlas", "schema"]
+__all__ = ["Atlas", "AtlasSlice", "QueryOptions", "atlas_model", "open_atlas", "schema"]
 __getattr__, __dir__ = attach(__name__, _LAZY)

@@ -42,7 +42,7 @@ from ..kernels import (
     chaos_trajectory,
     impact_sequence,
 )
-from ..kernels.chaos import bottom_point_states, height_bound, lyapunov_exponents
+from ..kernels.chaos import bottom_point_states, height_bound, lyapunov_exponents, stability_limit
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import check_int
 from .figures import (
@@ -55,7 +55,7 @@ from .figures import (
 from .model import atlas_model
 from .plots import THESIS_PANELS
 from .query import Atlas
-from .schema import PARAMETER_DIMS
+from .schema import PARAMETER_DIMS, select_slice, selection_index
 from .switching import progress_bar
 
 __all__ = [
@@ -155,9 +155,11 @@ def study_cases(atlas: Atlas) -> tuple[list[AttractorCase], list[str]]:
     """
     dataset = atlas.dataset
     phases = np.asarray(dataset["phase"].values)
-    if not np.any(phases == CHAOS_BOTTOM_PHASE):
+    try:
+        selection_index("phase", phases, CHAOS_BOTTOM_PHASE)
+    except BasinAtlasError:
         raise BasinAtlasError(f"the atlas holds phases {phases.tolist()}; the attractor study samples the chaos bottom "
-                              f"points, so it needs phase = {CHAOS_BOTTOM_PHASE} in [switch] phase")
+                              f"points, so it needs phase = {CHAOS_BOTTOM_PHASE} in [switch] phase") from None
     axes = {dim: np.asarray(dataset[dim].values).tolist() for dim in PARAMETER_DIMS}
     swept = [dim for dim in PARAMETER_DIMS if len(axes[dim]) > 1]
     cases = []
@@ -362,7 +364,7 @@ def _attractor_part(atlas, cases, swept, out, rng, files, *, samples, burn_in, p
     files["attractor_figure"] = _save(strange_attractor_figure([case.tag(swept) for case in cases], attractors),
                                       out / "strange_attractor.png")
     for case, states in zip(cases, attractors):
-        basin = atlas.dataset["label"].sel(phase=CHAOS_BOTTOM_PHASE, **case.selection).load()
+        basin = select_slice(atlas.dataset["label"], {"phase": CHAOS_BOTTOM_PHASE, **case.selection}).load()
         figure = attractor_over_basins_figure(basin, states, stroke=case.parameters.stroke,
                                               chaos_acceleration=case.parameters.chaos_acceleration)
         files[f"over_basins_{case.tag(swept)}"] = _save(figure, out / f"attractor_over_basins_{case.tag(swept)}.png")
@@ -530,7 +532,7 @@ def _summary(study: AttractorStudy, reference: AttractorCase, *, samples, seed, 
         f"({two_g['largest [1/s]']:.2f} per second); ln e = {math.log(p.restitution):.4f} where the ball is on a "
         "stable P1 orbit.",
         f"- Onset of chaos: the largest exponent is first positive at a_c = {_onset(study.lyapunov)}; the P1 orbit "
-        f"loses stability at a_c = {2 * (1 + p.restitution**2) / (1 + p.restitution) ** 2:.3f} g (4.17). Rows with "
+        f"loses stability at a_c = {stability_limit(p.restitution, gravity=1.0):.3f} g (4.17). Rows with "
         "−inf are absorbing (at rest for good, or a sticking cycle): "
         f"{absorbing or 'none'}.",
         *[f"- {case.describe(study.swept)}: Proposition 1 bound {row['Proposition 1 bound [m]']:.3f} m, max apex "

@@ -26,7 +26,7 @@ from .. import kernels
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import check_int, check_range
 from .model import atlas_model
-from .query import DEFAULT_OPTIONS
+from .query import query_options
 from .switching import (
     SwitchPoint,
     acceptance,
@@ -146,9 +146,7 @@ def reliability_study(
     orbits=EVALUATION_ORBITS,
     methods=EVALUATION_METHODS,
     give_up=300.0,
-    alpha=DEFAULT_OPTIONS.alpha,
-    d=DEFAULT_OPTIONS.d,
-    radius=DEFAULT_OPTIONS.radius,
+    options=None,
     progress=False,
     **parameters,
 ):
@@ -160,7 +158,7 @@ def reliability_study(
         noise_levels: standard deviations sigma of the measurement noise [m and m/s].
         orbits, methods: which cells to run; methods are the atlas classifiers plus "direct".
         give_up: a trial that has not switched this long [s] after the chaos start fails.
-        alpha, d, radius: classifier options (WAA threshold, CA thickness, margin radius).
+        options: the classifier options, a :class:`atlas.query.QueryOptions` (None: the defaults).
         progress: draw a ``tqdm.auto`` progress bar over the (noise level, method) cells; needs the
             optional tqdm (without it the study runs without a bar).
         **parameters: exact parameter coordinates selecting the slice (when an axis is swept).
@@ -171,6 +169,7 @@ def reliability_study(
     started = time.perf_counter()
     trials = check_int("trials", trials, 1)
     seed = check_int("seed", seed, 0)
+    options = query_options(options)  # validated before any simulation
     give_up = check_range("give_up", give_up, 0.0)
     levels = _check_noise(noise_levels)
     for name, names, valid in (("methods", methods, EVALUATION_METHODS),
@@ -203,8 +202,7 @@ def reliability_study(
             noise_rng = np.random.default_rng([seed, noise_number])
             seen = (noise_number, true_x + sigma * noise_rng.standard_normal(true_x.shape),
                     true_v + sigma * noise_rng.standard_normal(true_v.shape))
-        accepted = acceptance(method, orbits, slices, switches, seen[1], seen[2], phase_index,
-                              alpha=alpha, d=d, radius=radius)  # fmt: skip
+        accepted = acceptance(method, orbits, slices, switches, seen[1], seen[2], phase_index, options=options)
         for orbit in orbits:
             cells[noise_number, orbit, method] = _verify(
                 orbit, method, sigma, accepted[orbit], times, phase_index, true_x, true_v, switches, give_up

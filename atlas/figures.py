@@ -11,6 +11,7 @@ import math
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..kernels.chaos import stability_limit
 from .planner import PATTERN_ORBITS, replay
 from .plots import plot_basins
 
@@ -218,7 +219,7 @@ def lyapunov_figure(rows, restitution) -> Figure:
                   label="every ball absorbed: at rest or in a sticking cycle (−inf)")
     axes.axhline(0.0, color="grey", linewidth=0.8)
     axes.axhline(math.log(restitution), color="tab:green", linestyle=":", label=f"ln e = {math.log(restitution):.3f}")
-    flip = 2 * (1 + restitution**2) / (1 + restitution) ** 2
+    flip = stability_limit(restitution, gravity=1.0)  # in units of g
     axes.axvline(flip, color="tab:red", linestyle=":", label=f"P1 orbit loses stability, a_c = {flip:.3f} g (4.17)")
     axes.set_xlabel("chaos paddle acceleration a_c / g [1]")
     axes.set_ylabel("largest Lyapunov exponent [1/impact]")

@@ -23,7 +23,7 @@ from typing import Any
 
 from ..kernels import ModelParameters, SimulationSettings
 from ..kernels.errors import BasinAtlasError
-from .schema import PARAMETER_DIMS
+from .schema import PARAMETER_DIMS, selection_index
 
 __all__ = ["MODEL_KEYS", "SIMULATION_KEYS", "atlas_model"]
 
@@ -78,10 +78,9 @@ def atlas_model(atlas, selection: Mapping[str, float] | None = None) -> tuple[Mo
     for dim in PARAMETER_DIMS:
         available = dataset[dim].values.tolist() if dim in dataset.coords else None
         if dim in selection:
-            if available is not None and selection[dim] not in available:
-                raise BasinAtlasError(f"selection {dim}={selection[dim]!r} is not on the atlas's {dim} axis; "
-                                      f"available values are {available} (selection is by exact value)")
-            values[dim] = selection[dim]
+            # The one selection rule; the model then takes the atlas's own coordinate value.
+            values[dim] = (selection[dim] if available is None
+                           else available[selection_index(dim, available, selection[dim])])
         elif available is not None and len(available) > 1:
             raise BasinAtlasError(f"selection={selection!r} gives no {dim}; the atlas sweeps it over "
                                   f"{available}, so choose one of those values")

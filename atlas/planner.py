@@ -28,7 +28,7 @@ from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES
 from ..kernels.params import check_int, check_range
 from .model import atlas_model
-from .query import DEFAULT_OPTIONS
+from .query import query_options
 from .schema import selection_index
 from .switching import SwitchPoint, acceptance, check_decision_method, switch_candidates
 
@@ -212,9 +212,7 @@ def plan(
     chaos_start=3.0,
     give_up=300.0,
     retries=20,
-    alpha=DEFAULT_OPTIONS.alpha,
-    d=DEFAULT_OPTIONS.d,
-    radius=DEFAULT_OPTIONS.radius,
+    options=None,
     phases=None,
     **parameters,
 ):
@@ -233,7 +231,7 @@ def plan(
         chaos_start: the paddle leaves for chaos at the first stabilizing bottom at or after it [s].
         give_up: total chaos time [s] after which the planner stops trying.
         retries: how many failed switches are retried (trial and error).
-        alpha, d, radius: classifier options.
+        options: the classifier options, a :class:`atlas.query.QueryOptions` (None: the defaults).
         phases: candidate switching phases (default: every phase in the atlas).
         **parameters: exact parameter coordinates selecting the atlas slice when swept.
 
@@ -254,6 +252,7 @@ def plan(
     give_up = check_range("give_up", give_up, 0.0)
     retries = check_int("retries", retries, 0)
     seed = check_int("seed", seed, 0)
+    options = query_options(options)  # validated before any simulation
     available = atlas.selection_values("phase")
     # The one selection rule (atlas.schema.selection_index); the planner then uses the atlas's own values.
     phases = available if phases is None else [available[selection_index("phase", available, p)]
@@ -287,8 +286,7 @@ def plan(
             true_x, true_v = run.sample(times)
             seen_x = true_x + measurement_noise * noise_rng.standard_normal(true_x.shape)
             seen_v = true_v + measurement_noise * noise_rng.standard_normal(true_v.shape)
-            member = acceptance(method, distinct, slices, switches, seen_x, seen_v, phase_index,
-                                alpha=alpha, d=d, radius=radius)  # fmt: skip
+            member = acceptance(method, distinct, slices, switches, seen_x, seen_v, phase_index, options=options)
             index, assignment = find_assignment(member, pattern)
             if index is not None:
                 run.balls = snapshot

@@ -19,6 +19,7 @@ weights, the CA reading, "unknown", how RA relates to the margin) are documented
 """
 
 import collections
+import collections.abc
 import dataclasses
 import logging
 import math
@@ -28,7 +29,6 @@ import threading
 
 import numpy as np
 import xarray as xr
-import zarr
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import (
@@ -48,6 +48,7 @@ from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, orbit_codes
 from ..kernels.params import check_int, check_range
 from .schema import DIMS as ATLAS_DIMS
 from .schema import LABEL_FILL, PARAMETER_DIMS, selection_index
+from .stores import ignoring_build_files, is_url, store_error
 
 logger = logging.getLogger(__name__)
 
@@ -82,21 +83,26 @@ def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
     """
     cache_size = check_int("cache_size", cache_size, 1)
     location = str(store)
-    if "://" not in location and not os.path.exists(location):
+    if not is_url(location) and not os.path.exists(location):
         raise BasinAtlasError(f"store={location!r} does not exist; give the path or URL of an atlas")
     try:
-        try:
-            reader = xr.open_zarr(location, consolidated=True, chunks=None, storage_options=storage_options)
-            consolidated = True
-        except (KeyError, ValueError) as error:
-            logger.debug("no consolidated metadata in %s (%s); reading it unconsolidated", location, error)
-            reader = xr.open_zarr(location, consolidated=False, chunks=None, storage_options=storage_options)
-            consolidated = False
-    except (FileNotFoundError, zarr.errors.NodeNotFoundError) as error:
-        raise BasinAtlasError(f"store={location!r} holds no zarr group ({error}); is it an atlas?") from None
+        with ignoring_build_files():
+            try:
+                reader = xr.open_zarr(location, consolidated=True, chunks=None, storage_options=storage_options)
+                consolidated = True
+            except (KeyError, ValueError) as error:
+                logger.debug("no consolidated metadata in %s (%s); reading it unconsolidated", location, error)
+                reader = xr.open_zarr(location, consolidated=False, chunks=None, storage_options=storage_options)
+                consolidated = False
+    except Exception as error:  # noqa: BLE001 - translated to one clear line where it is a store problem
+        translated = store_error(location, error)
+        if translated is None:
+            raise
+        raise translated from None
 
     def open_dataset():
-        return xr.open_zarr(location, consolidated=consolidated, storage_options=storage_options)
+        with ignoring_build_files():
+            return xr.open_zarr(location, consolidated=consolidated, storage_options=storage_options)
 
     logger.info("opened atlas %s", location)
     return Atlas(reader, cache_size=cache_size, open_dataset=open_dataset)
@@ -166,8 +172,26 @@ class QueryOptions:
         return CA_THICKNESS_FRACTION * cell_diagonal if self.d is None else self.d
 
 
-#: The defaults of every query's ``alpha``, ``d`` and ``radius`` keywords.
+#: The options of every query that is given none.
 DEFAULT_OPTIONS = QueryOptions()
+
+
+def query_options(options):
+    """``options`` as a :class:`QueryOptions`: ``None`` gives :data:`DEFAULT_OPTIONS`; a mapping is its fields.
+
+    >>> query_options({"alpha": 0.9}) == QueryOptions(alpha=0.9)
+    True
+    """
+    if options is None:
+        return DEFAULT_OPTIONS
+    if isinstance(options, QueryOptions):
+        return options
+    if isinstance(options, collections.abc.Mapping):
+        unknown = sorted(set(options) - {field.name for field in dataclasses.fields(QueryOptions)})
+        if unknown:
+            raise BasinAtlasError(f"options has unknown key(s) {unknown}; valid keys are ['alpha', 'd', 'radius']")
+        return QueryOptions(**options)
+    raise BasinAtlasError(f"options={options!r} is not a QueryOptions or a mapping of alpha, d and radius")
 
 
 def _states(x, v):
@@ -260,18 +284,18 @@ class AtlasSlice:
 
     # --- option handling ------------------------------------------------------------------
 
-    def _classify_arguments(self, orbit, method, alpha, d, radius):
+    def _classify_arguments(self, orbit, method, options):
         """(member table, margin, method id, alpha, thickness, radius) for the kernels."""
         method_id = _check_method(method)
         member = membership_table(orbit_codes(orbit))
-        options = QueryOptions(alpha, d, radius)
+        options = query_options(options)
         margin = self.margin(orbit, options.radius) if method_id == MARGIN else self._no_margin
         return member, margin, method_id, options.alpha, options.thickness(self._cell_diagonal), options.radius
 
-    def _predict_arguments(self, method, alpha, d, radius):
+    def _predict_arguments(self, method, options):
         """(label margin, method id, alpha, thickness, radius) for the kernels."""
         method_id = _check_method(method)
-        options = QueryOptions(alpha, d, radius)
+        options = query_options(options)
         label_margin = self._orbit_label_margin(options.radius) if method_id == MARGIN else self._no_margin
         return label_margin, method_id, options.alpha, options.thickness(self._cell_diagonal), options.radius
 
@@ -289,20 +313,20 @@ class AtlasSlice:
 
     # --- queries --------------------------------------------------------------------------
 
-    def classify(self, x, v, *, orbit, method, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
-                 radius=DEFAULT_OPTIONS.radius):  # fmt: skip
+    def classify(self, x, v, *, orbit, method, options=None):
         """Membership of states in ``orbit``'s basin: (member, unknown), bool arrays shaped like x.
 
         Args:
             x: ball positions [m], array or scalar.  v: velocities [m/s], the same shape.
             orbit: "P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21", or "P13" (union).
             method: "nna", "waa", "ca", "ra" or "margin" (case-insensitive).
-            alpha, d, radius: the classifier options, validated and documented by :class:`QueryOptions`
-                (WAA threshold, CA thickness [units of (x [m], v [m/s])], margin radius [cells]).
+            options: the classifier options, a :class:`QueryOptions` (or a mapping of its fields):
+                WAA threshold ``alpha``, CA thickness ``d`` [units of (x [m], v [m/s])], margin
+                ``radius`` [cells]; ``None`` means :data:`DEFAULT_OPTIONS`.
 
         ``member`` is never True where ``unknown`` is (off the grid, NaN, a cell touching OUTSIDE).
         """
-        member, margin, method_id, alpha, thickness, radius = self._classify_arguments(orbit, method, alpha, d, radius)
+        member, margin, method_id, alpha, thickness, radius = self._classify_arguments(orbit, method, options)
         xs, vs, shape = _states(x, v)
         out_member = np.empty(xs.size, dtype=np.bool_)
         out_unknown = np.empty(xs.size, dtype=np.bool_)
@@ -311,26 +335,29 @@ class AtlasSlice:
         )
         return out_member.reshape(shape), out_unknown.reshape(shape)
 
-    def predict(self, x, v, *, method, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d, radius=DEFAULT_OPTIONS.radius):
+    def predict(self, x, v, *, method, options=None):
         """Per state, the orbit code (MODEL.md section 4, 1..7) the method accepts, or -1: int8 array.
 
         -1 means no orbit is accepted, or unknown.  When WAA or CA accept two orbits, the rule of
         :mod:`kernels.interpolate` picks one.  Arguments as for :meth:`classify`.
         """
-        label_margin, method_id, alpha, thickness, radius = self._predict_arguments(method, alpha, d, radius)
+        label_margin, method_id, alpha, thickness, radius = self._predict_arguments(method, options)
         xs, vs, shape = _states(x, v)
         out_code = np.empty(xs.size, dtype=np.int8)
         predict_batch(self.labels, label_margin, self.grid, xs, vs, method_id, alpha, thickness, radius, out_code)
         return out_code.reshape(shape)
 
-    def classify_one(self, x, v, *, orbit, method, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
-                     radius=DEFAULT_OPTIONS.radius):  # fmt: skip
-        """Scalar fast path of :meth:`classify` for one state: (member, unknown) as Python bools."""
-        key = (orbit, method, alpha, d, radius, type(radius))
+    def classify_one(self, x, v, *, orbit, method, options=None):
+        """Scalar fast path of :meth:`classify` for one state: (member, unknown) as Python bools.
+
+        The validated kernel arguments are remembered per (orbit, method, options), so a controller
+        that passes the same :class:`QueryOptions` object pays for validation once.
+        """
+        key = (orbit, method, options)
         try:
             member, margin, method_id, alpha, thickness, radius = self._classify_options[key]
         except (KeyError, TypeError):
-            arguments = self._classify_arguments(orbit, method, alpha, d, radius)
+            arguments = self._classify_arguments(orbit, method, options)
             member, margin, method_id, alpha, thickness, radius = self._remember(self._classify_options, key, arguments)
         if type(x) is not float:
             x = _scalar("x", x)
@@ -339,14 +366,13 @@ class AtlasSlice:
         status = classify_one(self.labels, member, margin, self.grid, x, v, method_id, alpha, thickness, radius)
         return status == MEMBER, status == UNKNOWN
 
-    def predict_one(self, x, v, *, method, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
-                    radius=DEFAULT_OPTIONS.radius):  # fmt: skip
+    def predict_one(self, x, v, *, method, options=None):
         """Scalar fast path of :meth:`predict` for one state: the orbit code as an int, or -1."""
-        key = (method, alpha, d, radius, type(radius))
+        key = (method, options)
         try:
             label_margin, method_id, alpha, thickness, radius = self._predict_options[key]
         except (KeyError, TypeError):
-            arguments = self._predict_arguments(method, alpha, d, radius)
+            arguments = self._predict_arguments(method, options)
             label_margin, method_id, alpha, thickness, radius = self._remember(self._predict_options, key, arguments)
         if type(x) is not float:
             x = _scalar("x", x)
@@ -467,22 +493,18 @@ class Atlas:
 
         return AtlasSlice(labels, self._x, self._v, selection, stored_margin)
 
-    def classify(self, x, v, *, orbit, method, phase=None, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
-                 radius=DEFAULT_OPTIONS.radius, **parameters):  # fmt: skip
+    def classify(self, x, v, *, orbit, method, options=None, phase=None, **parameters):
         """Membership of states (x [m], v [m/s]) in ``orbit``'s basin: (member, unknown) bool arrays.
 
         ``phase`` and the parameter keywords select the slice (see :class:`Atlas`); the other
         arguments are those of :meth:`AtlasSlice.classify`.
         """
-        return self.slice(phase=phase, **parameters).classify(
-            x, v, orbit=orbit, method=method, alpha=alpha, d=d, radius=radius
-        )
+        return self.slice(phase=phase, **parameters).classify(x, v, orbit=orbit, method=method, options=options)
 
-    def predict(self, x, v, *, method, phase=None, alpha=DEFAULT_OPTIONS.alpha, d=DEFAULT_OPTIONS.d,
-                radius=DEFAULT_OPTIONS.radius, **parameters):  # fmt: skip
+    def predict(self, x, v, *, method, options=None, phase=None, **parameters):
         """Per state, the MODEL.md section 4 orbit code the method accepts, or -1 (int8 array).
 
         See :meth:`AtlasSlice.predict`; ``phase`` and the parameter keywords select the slice.
         """
-        return self.slice(phase=phase, **parameters).predict(x, v, method=method, alpha=alpha, d=d, radius=radius)
+        return self.slice(phase=phase, **parameters).predict(x, v, method=method, options=options)
 

@@ -47,6 +47,7 @@ __all__ = [
     "global_attributes",
     "margin_array",
     "package_version",
+    "select_slice",
     "selection_index",
 ]
 
@@ -143,6 +144,18 @@ def selection_index(dim: str, available: np.ndarray, value: float | None) -> int
     if matches.size == 0:
         raise BasinAtlasError(f"{dim}={number!r} is not in the atlas; available values are {available.tolist()}")
     return int(matches[np.argmin(np.abs(available[matches] - number))])
+
+
+def select_slice(variable, selection: Mapping[str, float | None]):
+    """The 2-D (x, v) slice of an atlas variable (``label``, ``steps``, ...) at the given values.
+
+    ``selection`` maps parameter names and ``phase`` to values; an axis of length 1 needs none.
+    Every axis is matched by :func:`selection_index`, the rule of every query.
+    """
+    unknown = sorted(set(selection) - set(DIMS[:6]))
+    if unknown:
+        raise BasinAtlasError(f"selection has unknown key(s) {unknown}; valid keys are {list(DIMS[:6])}")
+    return variable.isel({dim: selection_index(dim, variable[dim].values, selection.get(dim)) for dim in DIMS[:6]})
 
 
 def catalogue_variables(

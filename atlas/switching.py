@@ -119,13 +119,14 @@ def _switched(params, phase):
     return kernels.switched_paddle(params, phase)
 
 
-def acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index, *, alpha, d, radius):
+def acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index, *, options=None):
     """Per orbit, whether ``method`` accepts each measured state at its candidate's phase.
 
     Args:
         slices, switches: the :class:`atlas.AtlasSlice` and :class:`SwitchPoint` of each phase.
         seen_x, seen_v: measured states [m, m/s], (balls or trials) x candidates.
         phase_index: (candidates,) index into ``slices`` of each candidate's phase.
+        options: the classifier options (:class:`atlas.query.QueryOptions`; None: the defaults).
     Returns:
         dict orbit -> bool array shaped like ``seen_x``; "unknown" never counts as accepted.
     """
@@ -141,7 +142,7 @@ def acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index, *,
                 accepted[orbit][:, cols] = accepts(labels, orbit)
             else:
                 member, unknown = atlas_slice.classify(
-                    xs, vs, orbit=orbit, method=method_for(method, orbit), alpha=alpha, d=d, radius=radius
+                    xs, vs, orbit=orbit, method=method_for(method, orbit), options=options
                 )
                 accepted[orbit][:, cols] = member & ~unknown
     return accepted

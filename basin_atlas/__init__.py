@@ -31,6 +31,7 @@ _LAZY = {
     "open_atlas": (".atlas.query", "open_atlas"),
     "Atlas": (".atlas.query", "Atlas"),
     "AtlasSlice": (".atlas.query", "AtlasSlice"),
+    "QueryOptions": (".atlas.query", "QueryOptions"),
     "build": (".pipeline.driver", "build"),
     "load_spec": (".workflows.spec_catalog", "load_spec"),
     "parse_spec": (".pipeline.spec", "parse_spec"),

@@ -48,6 +48,7 @@ _LAZY = {
     "LyapunovEstimate": ("chaos", "LyapunovEstimate"),
     "bottom_point_states": ("chaos", "bottom_point_states"),
     "height_bound": ("chaos", "height_bound"),
+    "stability_limit": ("chaos", "stability_limit"),
     "impact_step": ("chaos", "impact_step"),
     "lyapunov_exponents": ("chaos", "lyapunov_exponents"),
 }

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import BasinAtlasError
-from .params import GRAVITY, check_finite, check_int, check_range
+from .params import DEFAULT_REST_INTERVAL, DEFAULT_RESTITUTION, GRAVITY, check_finite, check_int, check_range
 from .simulate import END_BUDGET, END_REST, END_TRAJECTORY, impact_sequence_kernel, sample_states_kernel
 
 __all__ = ["ImpactSequence", "BallStates", "impact_sequence", "END_BUDGET", "END_REST", "END_TRAJECTORY"]
@@ -30,10 +30,10 @@ def impact_sequence(
     v0,
     *,
     t0=None,
-    restitution=0.8,
+    restitution=DEFAULT_RESTITUTION,
     gravity=GRAVITY,
     max_impacts=100,
-    rest_interval=1e-3,
+    rest_interval=DEFAULT_REST_INTERVAL,
     release_at_rest=False,
 ):
     """The impacts of a ball in free flight from (x0 [m], v0 [m/s]) at time ``t0`` [s] under ``trajectory``.
@@ -100,7 +100,7 @@ class BallStates:
         other.impacts = self.impacts.copy()
         return other
 
-    def sample(self, trajectory, times, *, gravity=GRAVITY, rest_interval=1e-3):
+    def sample(self, trajectory, times, *, gravity=GRAVITY, rest_interval=DEFAULT_REST_INTERVAL):
         """Advance under ``trajectory`` and return the states at ascending ``times`` [s].
 
         Returns:

@@ -49,7 +49,7 @@ from ._numba import jit
 from .balls import BallStates
 from .designs import CHAOS_BOTTOM_PHASE, chaos_trajectory
 from .errors import BasinAtlasError
-from .params import GRAVITY, check_finite, check_int, check_range
+from .params import DEFAULT_REST_INTERVAL, DEFAULT_RESTITUTION, GRAVITY, check_finite, check_int, check_range
 from .simulate import (
     END_BUDGET,
     END_REST,
@@ -218,7 +218,7 @@ def lyapunov_kernel(paddle, gravity, restitution, rest_interval, t0, x0, v0, tra
 # ---------------------------------------------------------------------------------------- wrappers
 
 
-def impact_step(trajectory, time, post_velocity, *, restitution=0.8, gravity=GRAVITY):
+def impact_step(trajectory, time, post_velocity, *, restitution=DEFAULT_RESTITUTION, gravity=GRAVITY):
     """One step of the exact impact map and its exact Jacobian (module docstring).
 
     Args:
@@ -271,11 +271,11 @@ def lyapunov_exponents(
     velocity,
     *,
     start_time=None,
-    restitution=0.8,
+    restitution=DEFAULT_RESTITUTION,
     gravity=GRAVITY,
     impacts=20_000,
     transient=1_000,
-    rest_interval=1e-3,
+    rest_interval=DEFAULT_REST_INTERVAL,
 ):
     """Both Lyapunov exponents of the impact map of a ball in flight from (position [m], velocity [m/s]).
 
@@ -346,9 +346,9 @@ def bottom_point_states(
     *,
     samples=100_000,
     burn_in=1_000,
-    restitution=0.8,
+    restitution=DEFAULT_RESTITUTION,
     gravity=GRAVITY,
-    rest_interval=1e-3,
+    rest_interval=DEFAULT_REST_INTERVAL,
 ):
     """Sample one ball on the chaos stroke at ``samples`` bottom points, after ``burn_in`` of them.
 
@@ -379,7 +379,7 @@ def bottom_point_states(
     return BottomPointStates(times, x, v, resting, float(apex.max()), int(balls.impacts[0]) - before)
 
 
-def height_bound(stroke, acceleration, restitution=0.8, gravity=GRAVITY):
+def height_bound(stroke, acceleration, restitution=DEFAULT_RESTITUTION, gravity=GRAVITY):
     """Proposition 1: the ball stays below ((1 + e) / (1 - e))^2 a_c A / g [m] under the chaos stroke.
 
     >>> round(height_bound(0.03, 2 * 9.81), 6)
@@ -390,3 +390,12 @@ def height_bound(stroke, acceleration, restitution=0.8, gravity=GRAVITY):
     restitution = check_range("restitution", restitution, 0.0, 1.0)
     gravity = check_range("gravity", gravity, 0.0)
     return ((1.0 + restitution) / (1.0 - restitution)) ** 2 * acceleration * stroke / gravity
+
+
+def stability_limit(restitution=DEFAULT_RESTITUTION, gravity=GRAVITY):
+    """|a| [m/s^2] past which an orbit of one impact per period on a paddle accelerating at -|a| is unstable.
+
+    (4.17), MODEL.md section 7: stable for -2 g (1 + e^2) / (1 + e)^2 < a < 0; at the limit an
+    eigenvalue crosses -1 (period doubling). With ``gravity=1`` it is in units of g.
+    """
+    return 2.0 * gravity * (1.0 + restitution**2) / (1.0 + restitution) ** 2

@@ -9,6 +9,10 @@ import math
 from .errors import BasinAtlasError
 
 GRAVITY = 9.81
+#: Default coefficient of restitution e (MODEL.md section 1).
+DEFAULT_RESTITUTION = 0.8
+#: Default rest interval [s]: two impacts closer than this mean the ball rests (MODEL.md section 3).
+DEFAULT_REST_INTERVAL = 1e-3
 
 
 def check_finite(name, value):
@@ -112,7 +116,7 @@ class ModelParameters(_Bundle):
         self,
         *,
         gravity=GRAVITY,
-        restitution=0.8,
+        restitution=DEFAULT_RESTITUTION,
         apex_height=0.1,
         impact_acceleration=-GRAVITY / 2,
         start_velocity_factor=3.5,
@@ -154,7 +158,7 @@ class SimulationSettings(_Bundle):
 
     __slots__ = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance")
 
-    def __init__(self, *, max_impacts=100, rest_interval=1e-3, height_limit=2.0, orbit_tolerance=1e-5):
+    def __init__(self, *, max_impacts=100, rest_interval=DEFAULT_REST_INTERVAL, height_limit=2.0, orbit_tolerance=1e-5):
         set_ = object.__setattr__
         # steps is stored as int16, so the budget must fit.
         set_(self, "max_impacts", check_int("max_impacts", max_impacts, 1, 32767))

@@ -96,9 +96,9 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
     if address:
         try:
             client = Client(address, timeout=CONNECT_TIMEOUT)
-        except (OSError, TimeoutError) as error:
+        except (OSError, TimeoutError, ValueError) as error:  # ValueError: a malformed address
             raise BasinAtlasError(
-                f"scheduler={address!r}: no dask scheduler answered within {CONNECT_TIMEOUT} s ({error}); "
+                f"scheduler={address!r}: could not connect to a dask scheduler within {CONNECT_TIMEOUT} s ({error}); "
                 "check the address (tcp://host:8786) and that the scheduler is running"
             ) from None
         with client:

@@ -253,6 +253,12 @@ def _check_store_path(store: Path) -> None:
             f"--store {str(store)!r} exists and is not an atlas (it holds {sorted(p.name for p in store.iterdir())[:5]}); "
             "choose a new path"
         )
+    if (store / "zarr.json").exists() and not (store / atlas_store.LEDGER_NAME).exists():
+        # Checked before the lock is taken, so nothing is written into a store that is not ours.
+        raise StoreStateError(
+            f"--store {str(store)!r} holds a zarr store that basin-atlas build did not write (it has no "
+            f"{atlas_store.LEDGER_NAME}); a build never writes into it. Choose a new path"
+        )
 
 
 def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None:

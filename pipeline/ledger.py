@@ -16,8 +16,6 @@ import socket
 from pathlib import Path
 from typing import Any
 
-import filelock
-
 from ..kernels.errors import BasinAtlasError
 
 __all__ = ["BuildLock", "BuilderLockedError", "Ledger"]
@@ -111,12 +109,15 @@ class BuildLock:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.owner_path = self.path.with_name(self.path.name + ".owner")
+        import filelock  # the [build] extra; verify and the query layer never take the lock
+
+        self._timeout = filelock.Timeout
         self._lock = filelock.FileLock(self.path, timeout=0)
 
     def acquire(self) -> BuildLock:
         try:
             self._lock.acquire()
-        except filelock.Timeout:
+        except self._timeout:
             try:
                 holder = self.owner_path.read_text(encoding="utf-8").strip()
             except OSError:

@@ -16,6 +16,7 @@ True
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import math
@@ -30,6 +31,7 @@ import numpy as np
 
 from ..atlas.model import MODEL_KEYS as PARAMETER_KEYS  # the spec format's names, one home
 from ..atlas.model import SIMULATION_KEYS
+from ..atlas.schema import PARAMETER_DIMS as SCHEMA_PARAMETER_DIMS
 from ..kernels import ModelParameters, SimulationSettings
 from ..kernels.errors import BasinAtlasError
 from .cluster import ClusterSpec, SlurmSpec
@@ -52,46 +54,34 @@ DEFAULT_PHASES = (0.75,)
 DEFAULT_TILE = 256
 DEFAULT_GRID_POINTS = 512
 
-#: Sweepable dotted spec keys -> atlas dimension (= ModelParameters field), in atlas dimension order.
-SWEEPABLE_KEYS: dict[str, str] = {
-    "model.restitution": "restitution",
-    "stabilizing.apex_height": "apex_height",
-    "stabilizing.impact_acceleration": "impact_acceleration",
-    "chaos.stroke": "stroke",
-    "chaos.acceleration": "chaos_acceleration",
-}
-
 #: The five parameter dimensions of the atlas, in order (the atlas adds phase, x, v after them).
-PARAMETER_DIMS: tuple[str, ...] = tuple(SWEEPABLE_KEYS.values())
+PARAMETER_DIMS: tuple[str, ...] = SCHEMA_PARAMETER_DIMS
+
+#: Sweepable dotted spec keys -> atlas dimension (= ModelParameters field), in atlas dimension order:
+#: the spec keys (atlas.model.MODEL_KEYS) of the schema's parameter dimensions.
+SWEEPABLE_KEYS: dict[str, str] = {
+    f"{section}.{key}": field
+    for dim in PARAMETER_DIMS
+    for (section, key), field in PARAMETER_KEYS.items()
+    if field == dim
+}
 
 GRID_AXIS_KEYS = ("min", "max", "n")
 CLUSTER_KINDS = ("local", "slurm")
 
+#: Section -> its keys, in canonical (spec file) order; the model sections come from MODEL_KEYS.
 _SECTIONS = {
-    "model": ("gravity", "restitution"),
-    "stabilizing": ("apex_height", "impact_acceleration", "start_velocity_factor"),
-    "chaos": ("stroke", "acceleration"),
-    "transition": ("acceleration",),
+    **{section: tuple(key for (s, key) in PARAMETER_KEYS if s == section)
+       for section in dict.fromkeys(section for section, _ in PARAMETER_KEYS)},
     "switch": ("phase",),
     "grid": ("x", "v"),
     "simulation": SIMULATION_KEYS,
     "sweep": tuple(SWEEPABLE_KEYS),
     "tiles": ("x", "v"),
-    "cluster": ("kind", "workers", "scheduler", "retries", "slurm"),
+    "cluster": tuple(field.name for field in dataclasses.fields(ClusterSpec)),
 }
 _TOP_LEVEL_KEYS = ("title", *_SECTIONS)
-_SLURM_KEYS = (
-    "queue",
-    "account",
-    "cores",
-    "processes",
-    "memory",
-    "walltime",
-    "jobs",
-    "job_extra_directives",
-    "local_directory",
-    "log_directory",
-)
+_SLURM_KEYS = tuple(field.name for field in dataclasses.fields(SlurmSpec))
 
 
 class SpecError(BasinAtlasError):

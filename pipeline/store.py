@@ -21,6 +21,7 @@ import zarr
 from zarr.core.sync import sync as _zarr_sync
 
 from ..atlas.schema import atlas_template, catalogue_variables, global_attributes, margin_array
+from ..atlas.stores import ignoring_build_files, is_url, store_error
 from ..kernels.errors import BasinAtlasError
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec
@@ -161,17 +162,15 @@ def stored_chunk_keys(store: str | Path, name: str) -> set[str]:
     return _zarr_sync(listing())
 
 
-def is_url(store: str | Path) -> bool:
-    """Whether ``store`` is an fsspec URL (``s3://...``, ``https://...``) rather than a local path."""
-    return "://" in str(store)
-
-
 def read_store_file(store: str | Path, name: str) -> str | None:
     """The text of the build file ``name`` (manifest, ledger) inside a local or fsspec store; None if absent."""
     if is_url(store):
         import fsspec
 
-        filesystem, root = fsspec.core.url_to_fs(str(store))
+        try:
+            filesystem, root = fsspec.core.url_to_fs(str(store))
+        except (ImportError, ValueError) as error:
+            raise store_error(str(store), error) from None
         path = f"{root.rstrip('/')}/{name}"
         return filesystem.cat_file(path).decode("utf-8") if filesystem.exists(path) else None
     path = Path(store) / name
@@ -206,11 +205,9 @@ def read_root_attrs(store: str | Path) -> dict[str, Any]:
 
 def consolidate(store: str | Path) -> None:
     """Consolidate the metadata; the last write of a build."""
-    with warnings.catch_warnings():
-        # Deliberate: consolidated v3 metadata is a zarr-python extension that xarray reads, and the
-        # build's own files (ledger, lock, manifest) are not zarr nodes.
+    with ignoring_build_files(), warnings.catch_warnings():
+        # Deliberate: consolidated v3 metadata is a zarr-python extension that xarray reads.
         warnings.filterwarnings("ignore", "Consolidated metadata is currently not part", UserWarning)
-        warnings.filterwarnings("ignore", "Object at .* is not recognized as a component", UserWarning)
         zarr.consolidate_metadata(str(store), zarr_format=3)
 
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import zarr
 
-#: The repository root is the basin_atlas package directory (pyproject package-dir). On sys.path
-#: (``python -m pytest`` puts the working directory there) its folders would also import as
+#: The repository root holds the package's folders (pyproject package-dir). On sys.path
+#: (``python -m pytest`` puts the working directory there) they would also import as
 #: top-level ``kernels``, ``pipeline``, ... : the same files under a second name. Remove it, so a
 #: stray absolute import fails in the tests exactly as it would for a user of the wheel.
 REPOSITORY = Path(__file__).resolve().parents[1]

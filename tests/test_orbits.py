@@ -225,3 +225,16 @@ def test_tile_bad_states(x, v, match):
 def test_bad_settings(field, value, match):
     with pytest.raises(ValueError, match=match):
         SimulationSettings(**{field: value})
+
+
+@pytest.mark.parametrize("restitution", [0.5, 0.8, 0.95])
+def test_stability_limit_is_where_the_analytic_eigenvalue_crosses_minus_one(restitution):
+    """MODEL.md section 7: stable for -2g(1+e^2)/(1+e)^2 < a < 0; (4.17) gives lambda = -1 at the limit."""
+    from basin_atlas.kernels import stability_limit
+
+    g, e = 9.81, restitution
+    a = -stability_limit(e, gravity=g)
+    b = g + a * (1 + e) ** 2 + g * e**2
+    smaller = (b - math.sqrt(b * b - 4 * e * e * g * g)) / (2 * g)
+    assert smaller == pytest.approx(-1.0, abs=1e-12)
+    assert stability_limit(e, gravity=1.0) == pytest.approx(stability_limit(e) / 9.81)

@@ -107,16 +107,36 @@ def test_build_verify_and_classify_inside_a_running_event_loop(small_spec, tmp_p
     assert member.shape == unknown.shape == (1,)
 
 
-def test_cli_errors_are_one_line_without_traceback(tmp_path):
+def test_cli_errors_are_one_line_without_traceback(tmp_path, small_store):
+    import zarr
+
     missing = tmp_path / "missing.zarr"
-    for arguments in (["info", str(missing)], ["verify", str(missing)], ["build", "nonexistent-spec", "--store",
-                                                                           str(tmp_path / "a.zarr")]):
-        result = subprocess.run([sys.executable, "-m", "basin_atlas.workflows", *arguments], capture_output=True,
-                                text=True, timeout=120, cwd=tmp_path)
-        assert result.returncode == 1, result
+    plain = tmp_path / "plain.zarr"  # a zarr store, but not an atlas
+    zarr.open_group(str(plain), mode="w").create_array("a", shape=(3,), dtype="i1")
+    cases = {
+        ("info", str(missing)): "does not exist",
+        ("verify", str(missing)): "does not exist",
+        ("build", "nonexistent-spec", "--store", str(tmp_path / "a.zarr")): "built-in specs are",
+        ("build", "reference", "--store", str(plain)): "basin-atlas build did not write",
+        ("plot", str(plain), "--out", str(tmp_path / "a.png")): "not an atlas built by basin-atlas",
+        ("plot", str(small_store), "--out", str(tmp_path / "a.txt"), "--restitution", "0.8"): "is not an image format",
+        ("plot", str(small_store), "--out", str(tmp_path / "a.png"), "--restitution", "0.9"): "restitution=0.9 is not in",
+        ("plan", str(small_store), "--pattern", "P99"): "is not an orbit",
+        ("info", "zzz://nowhere/a.zarr"): "is not a known fsspec protocol",
+        ("plan", str(small_store), "--pattern", "P11"): "restitution must be given: the atlas holds 2 values",
+    }
+    for arguments, message in cases.items():
+        result = subprocess.run([sys.executable, "-m", "basin_atlas.workflows", "--log-level", "warning", *arguments],
+                                capture_output=True, text=True, timeout=120, cwd=tmp_path)
+        assert result.returncode == 1, (arguments, result)
         assert "Traceback" not in result.stderr
         lines = [line for line in result.stderr.splitlines() if line.strip()]
-        assert len(lines) == 1 and lines[0].startswith("Error: "), result.stderr
+        assert len(lines) == 1 and lines[0].startswith("Error: ") and message in lines[0], (arguments, result.stderr)
+    assert sorted(path.name for path in plain.iterdir()) == ["a", "zarr.json"]  # build wrote nothing into it
+    # The swept axis chosen with its option, as for plot.
+    chosen = subprocess.run([sys.executable, "-m", "basin_atlas.workflows", "plan", str(small_store), "--pattern", "P11",
+                             "--restitution", "0.8", "--give-up", "5"], capture_output=True, text=True, timeout=120)
+    assert chosen.returncode == 0 and "pattern P11 with RA, seed 0" in chosen.stdout, chosen.stderr
 
 
 def test_cli_json_output(small_store):
@@ -225,6 +245,10 @@ def test_read_only_commands_take_fsspec_urls(small_store, tmp_path):
     figure = tmp_path / "url.png"
     plot = runner.invoke(main, ["plot", url, "--out", str(figure), "--restitution", "0.8"])
     assert plot.exit_code == 0 and figure.stat().st_size > 1000, plot.output
+    attractor = runner.invoke(main, ["attractor", url, "--out", str(tmp_path / "attractor"), "--samples", "50",
+                                     "--lyapunov-impacts", "50", "--no-progress"])
+    assert attractor.exit_code == 0, attractor.output
+    assert (tmp_path / "attractor" / "attractor.md").is_file()
     missing = runner.invoke(main, ["info", url.replace("small.zarr", "absent.zarr")])
     assert missing.exit_code == 1 and "holds no zarr group" in missing.stderr, missing.output
 

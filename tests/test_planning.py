@@ -276,9 +276,10 @@ def test_a_stored_spec_missing_a_key_or_a_bad_selection_is_an_error(small_atlas,
         atlas_model(dataset)
     with pytest.raises(BasinAtlasError, match=r"unknown key\(s\) \['speed'\]"):
         atlas_model(small_atlas, {"speed": 1.0})
-    with pytest.raises(BasinAtlasError, match=r"restitution=0.7 is not on the atlas's restitution axis; "
-                                              r"available values are \[0.8\]"):
+    with pytest.raises(BasinAtlasError, match=r"restitution=0.7 is not in the atlas; available values are \[0.8\]"):
         atlas_model(small_atlas, {"restitution": 0.7})
+    # The one selection rule: a value within 1e-9 selects the axis value, which the model then takes.
+    assert atlas_model(small_atlas, {"restitution": 0.7 + 0.1})[0].restitution == 0.8
     dataset.attrs["spec_toml"] = small_atlas.dataset.attrs["spec_toml"].replace("gravity = 9.81", "gravity = -1.0")
     with pytest.raises(BasinAtlasError, match=r"does not describe a valid model: gravity=-1.0 is outside"):
         atlas_model(dataset)

@@ -8,7 +8,15 @@ import pytest
 import xarray as xr
 
 from basin_atlas import atlas
-from basin_atlas.atlas.query import CA_THICKNESS_FRACTION, DEFAULT_OPTIONS, Atlas, AtlasSlice, QueryOptions, open_atlas
+from basin_atlas.atlas.query import (
+    CA_THICKNESS_FRACTION,
+    DEFAULT_OPTIONS,
+    Atlas,
+    AtlasSlice,
+    QueryOptions,
+    open_atlas,
+    query_options,
+)
 from basin_atlas.atlas.schema import DIMS
 from basin_atlas.kernels.interpolate import basin_margin, membership_table
 from basin_atlas.kernels.labels import ORBIT_NAMES
@@ -187,7 +195,7 @@ def test_grid_points_return_their_labels_through_the_atlas(reference_store):
     grid_x, grid_v = np.meshgrid(x, v, indexing="ij")
     for method in ("nna", "waa", "ca", "ra", "margin"):
         for orbit in ("P11", "P12A", "P13", "P13B"):
-            member, unknown = opened.classify(grid_x, grid_v, orbit=orbit, method=method, alpha=0.99, d=1e-6)
+            member, unknown = opened.classify(grid_x, grid_v, orbit=orbit, method=method, options=QueryOptions(alpha=0.99, d=1e-6))
             np.testing.assert_array_equal(unknown, labels == -1)
             np.testing.assert_array_equal(member, np.isin(labels, {"P11": [1], "P12A": [2], "P13": [4, 5, 6],
                                                                    "P13B": [5]}[orbit]))  # fmt: skip
@@ -201,8 +209,8 @@ def test_p13_is_the_union_of_its_three_phases(reference_store):
     rng = np.random.default_rng(3)
     xs = rng.uniform(x[0], x[4], 2000)
     vs = rng.uniform(v[14], v[19], 2000)
-    union, _ = opened.classify(xs, vs, orbit="P13", method="waa", alpha=0.6)
-    phases = [opened.classify(xs, vs, orbit=name, method="waa", alpha=0.6)[0] for name in ("P13A", "P13B", "P13C")]
+    union, _ = opened.classify(xs, vs, orbit="P13", method="waa", options={"alpha": 0.6})
+    phases = [opened.classify(xs, vs, orbit=name, method="waa", options={"alpha": 0.6})[0] for name in ("P13A", "P13B", "P13C")]
     # Each phase alone is a thin strip that WAA at 0.6 rarely accepts; their union is accepted more.
     assert np.all(union[np.logical_or.reduce(phases)])
     assert union.sum() > np.logical_or.reduce(phases).sum()
@@ -217,14 +225,14 @@ def test_arrays_keep_their_shape_and_scalars_match_the_batch(reference_store):
     xs[0, 0] = np.nan
     fast = opened.slice()
     for method in ("nna", "waa", "ca", "ra", "margin"):
-        member, unknown = opened.classify(xs, vs, orbit="P11", method=method, d=0.2)
-        codes = opened.predict(xs, vs, method=method, d=0.2)
+        member, unknown = opened.classify(xs, vs, orbit="P11", method=method, options=QueryOptions(d=0.2))
+        codes = opened.predict(xs, vs, method=method, options=QueryOptions(d=0.2))
         assert member.shape == unknown.shape == codes.shape == (30, 7) and codes.dtype == np.int8
         assert unknown[0, 0] and not member[0, 0] and codes[0, 0] == -1
         for k in range(0, xs.size, 7):
             i, j = divmod(k, 7)
-            assert fast.classify_one(xs[i, j], vs[i, j], orbit="P11", method=method, d=0.2) == (member[i, j], unknown[i, j])
-            assert fast.predict_one(float(xs[i, j]), float(vs[i, j]), method=method, d=0.2) == codes[i, j]
+            assert fast.classify_one(xs[i, j], vs[i, j], orbit="P11", method=method, options=QueryOptions(d=0.2)) == (member[i, j], unknown[i, j])
+            assert fast.predict_one(float(xs[i, j]), float(vs[i, j]), method=method, options=QueryOptions(d=0.2)) == codes[i, j]
 
 
 def test_margin_method_uses_the_stored_margin_unless_it_is_saturated_below_the_radius(tmp_path):
@@ -245,18 +253,18 @@ def test_margin_method_uses_the_stored_margin_unless_it_is_saturated_below_the_r
     np.testing.assert_array_equal(fast.margin("P12A", radius=2), computed[1])  # saturated below 3: computed
     np.testing.assert_array_equal(fast.margin("P13"), basin_margin(labels, membership_table((4, 5, 6))))
     hole = centre_of(x, v, 15, 8)
-    assert not opened.classify(*hole, orbit="P12A", method="margin", radius=1)[0]  # the stored hole
-    assert opened.predict(*hole, method="margin", radius=1) == -1
+    assert not opened.classify(*hole, orbit="P12A", method="margin", options=QueryOptions(radius=1))[0]  # the stored hole
+    assert opened.predict(*hole, method="margin", options=QueryOptions(radius=1)) == -1
     assert opened.classify(*hole, orbit="P12A", method="ra")[0]  # RA reads the labels
-    assert opened.classify(*hole, orbit="P12A", method="margin", radius=2)[0]  # computed: corners >= 3
-    assert opened.predict(*hole, method="margin", radius=2) == 2
+    assert opened.classify(*hole, orbit="P12A", method="margin", options=QueryOptions(radius=2))[0]  # computed: corners >= 3
+    assert opened.predict(*hole, method="margin", options=QueryOptions(radius=2)) == 2
 
 
 def test_margin_radius_zero_with_a_stored_margin_of_zero_falls_back_to_the_labels(tmp_path):
     labels, x, v = reference_like_labels()
     stored = np.zeros((7,) + (1,) * 6 + labels.shape, dtype=np.int8)  # a broken store, or one never finalized
     opened = open_atlas(write_atlas(tmp_path / "zero.zarr", labels, x=x, v=v, margin=stored))
-    member, unknown = opened.classify(*centre_of(x, v, 5, 8), orbit="P11", method="margin", radius=0)
+    member, unknown = opened.classify(*centre_of(x, v, 5, 8), orbit="P11", method="margin", options=QueryOptions(radius=0))
     assert bool(member) and not bool(unknown)
 
 
@@ -268,10 +276,10 @@ def test_ra_equals_margin_radius_one_through_the_atlas(reference_store):
     vs = rng.uniform(v[0], v[-1], 5000)
     for orbit in ("P11", "P12A", "P13"):
         ra, _ = opened.classify(xs, vs, orbit=orbit, method="ra")
-        margin, _ = opened.classify(xs, vs, orbit=orbit, method="margin", radius=1)
+        margin, _ = opened.classify(xs, vs, orbit=orbit, method="margin", options=QueryOptions(radius=1))
         np.testing.assert_array_equal(ra, margin)
         assert ra.any() or orbit == "P13"
-        wider, _ = opened.classify(xs, vs, orbit=orbit, method="margin", radius=2)
+        wider, _ = opened.classify(xs, vs, orbit=orbit, method="margin", options=QueryOptions(radius=2))
         assert np.all(ra[wider]) and wider.sum() < max(ra.sum(), 1)
 
 
@@ -287,14 +295,17 @@ def test_ra_equals_margin_radius_one_through_the_atlas(reference_store):
         (dict(orbit="P31"), r"orbit='P31' is not a known orbit; valid orbits are \['P11'"),
         (dict(orbit=None), r"orbit=None is not a known orbit"),
         (dict(method="bilinear"), r"method='bilinear' is not a known method; valid methods are \['ca', 'margin'"),
-        (dict(alpha=1.5), r"alpha=1.5 is outside the valid range \[0.0, 1.0\]"),
-        (dict(alpha=np.nan), r"alpha=nan is not finite"),
-        (dict(d=0.0), r"d=0.0 is outside the valid range \(0.0, inf\)"),
-        (dict(d=-1), r"d=-1 is outside the valid range"),
-        (dict(radius=-1), r"radius=-1 is outside the valid range \[0, 126\]"),
-        (dict(radius=1.5), r"radius=1.5 is not an integer"),
-        (dict(radius=127), r"radius=127 is outside the valid range \[0, 126\]"),
+        (dict(options=dict(alpha=1.5)), r"alpha=1.5 is outside the valid range \[0.0, 1.0\]"),
+        (dict(options=dict(alpha=np.nan)), r"alpha=nan is not finite"),
+        (dict(options=dict(d=0.0)), r"d=0.0 is outside the valid range \(0.0, inf\)"),
+        (dict(options=dict(d=-1)), r"d=-1 is outside the valid range"),
+        (dict(options=dict(radius=-1)), r"radius=-1 is outside the valid range \[0, 126\]"),
+        (dict(options=dict(radius=1.5)), r"radius=1.5 is not an integer"),
+        (dict(options=dict(radius=127)), r"radius=127 is outside the valid range \[0, 126\]"),
         (dict(restitution=0.85), r"restitution=0.85 is not in the atlas; available values are \[0.8\]"),
+        (dict(options=dict(alpha=0.9, beta=1)), r"options has unknown key\(s\) \['beta'\]"),
+        (dict(options=0.9), r"options=0.9 is not a QueryOptions or a mapping"),
+        (dict(alpha=0.9), r"unknown parameter keyword\(s\) \['alpha'\]"),  # options go in options=
     ],
 )
 def test_bad_input_raises_value_errors_that_name_the_argument(reference_store, arguments, message):
@@ -314,9 +325,9 @@ def test_the_scalar_fast_path_rejects_bad_input_too(reference_store):
         fast.predict_one(0.1, np.zeros(2), method="waa")
     with pytest.raises(ValueError, match="method='waa2'"):
         fast.classify_one(0.1, 0.0, orbit="P11", method="waa2")
-    fast.classify_one(0.1, 0.0, orbit="P11", method="margin", radius=1)  # remembered ...
+    fast.classify_one(0.1, 0.0, orbit="P11", method="margin", options={"radius": 1})  # remembered ...
     with pytest.raises(ValueError, match=r"radius=1.0 is not an integer"):
-        fast.classify_one(0.1, 0.0, orbit="P11", method="margin", radius=1.0)  # ... but 1.0 is not 1
+        fast.classify_one(0.1, 0.0, orbit="P11", method="margin", options={"radius": 1.0})  # ... but 1.0 is not 1
     with pytest.raises(ValueError, match="orbit=\\['P11'\\]"):
         fast.classify_one(0.1, 0.0, orbit=["P11"], method="nna")
 
@@ -335,12 +346,13 @@ def test_query_options_are_validated_frozen_and_the_one_home_of_the_defaults():
     # d=None is a quarter of the cell diagonal; a given d is used as is.
     assert QueryOptions().thickness(0.04) == CA_THICKNESS_FRACTION * 0.04
     assert QueryOptions(d=0.3).thickness(0.04) == 0.3
-    # Every query's keywords default to the options' defaults.
+    # Every query takes the options as one object (None: the defaults), never as separate keywords.
     for function in (Atlas.classify, Atlas.predict, AtlasSlice.classify, AtlasSlice.predict,
                      AtlasSlice.classify_one, AtlasSlice.predict_one):  # fmt: skip
         parameters = inspect.signature(function).parameters
-        for field in dataclasses.fields(QueryOptions):
-            assert parameters[field.name].default == getattr(DEFAULT_OPTIONS, field.name), (function, field.name)
+        assert parameters["options"].default is None, function
+        assert not {field.name for field in dataclasses.fields(QueryOptions)} & set(parameters), function
+    assert query_options(None) is DEFAULT_OPTIONS and query_options({"d": 0.3}) == QueryOptions(d=0.3)
 
 
 @pytest.mark.parametrize(
@@ -365,7 +377,7 @@ def test_the_default_ca_thickness_is_a_quarter_of_the_cell_diagonal(reference_st
     diagonal = float(np.hypot(x[1] - x[0], v[1] - v[0]))
     xs, vs = np.meshgrid(np.linspace(x[0], x[-1], 97), np.linspace(v[0], v[-1], 89), indexing="ij")
     default, _ = fast.classify(xs, vs, orbit="P11", method="ca")
-    explicit, _ = fast.classify(xs, vs, orbit="P11", method="ca", d=CA_THICKNESS_FRACTION * diagonal)
+    explicit, _ = fast.classify(xs, vs, orbit="P11", method="ca", options={"d": CA_THICKNESS_FRACTION * diagonal})
     np.testing.assert_array_equal(default, explicit)
-    wider, _ = fast.classify(xs, vs, orbit="P11", method="ca", d=0.5 * diagonal)
+    wider, _ = fast.classify(xs, vs, orbit="P11", method="ca", options={"d": 0.5 * diagonal})
     assert wider.sum() > default.sum()

@@ -7,7 +7,16 @@ from typing import Any
 
 import click
 
-__all__ = ["DECISION_METHOD_CHOICES", "echo_json", "json_option", "open_store", "seed_option", "store_argument"]
+__all__ = [
+    "DECISION_METHOD_CHOICES",
+    "echo_json",
+    "json_option",
+    "open_store",
+    "parameter_options",
+    "seed_option",
+    "selected",
+    "store_argument",
+]
 
 #: The decision methods of the planner and the studies (atlas.switching.DECISION_METHODS), for --method.
 DECISION_METHOD_CHOICES = ("nna", "waa", "ca", "ra", "margin", "thesis", "direct")
@@ -17,6 +26,28 @@ store_argument = click.argument("store", metavar="STORE")
 
 json_option = click.option("--json", "as_json", is_flag=True, default=False,
                            help="Print one JSON document on stdout instead of the text summary.")
+
+
+#: The atlas's parameter axes as options: (option, help). A swept axis needs its value.
+_PARAMETER_OPTIONS = (
+    ("--restitution", "Coefficient of restitution e (needed when the atlas sweeps it)."),
+    ("--apex-height", "Apex height h1 [m] (needed when the atlas sweeps it)."),
+    ("--impact-acceleration", "Paddle acceleration on the impact piece [m/s^2] (needed when swept)."),
+    ("--stroke", "Chaos stroke A [m] (needed when the atlas sweeps it)."),
+    ("--chaos-acceleration", "Chaos paddle acceleration a_c [m/s^2] (needed when the atlas sweeps it)."),
+)
+
+
+def parameter_options(command):
+    """Add the five parameter-axis options (``--restitution`` ...) that select an atlas slice."""
+    for option, help_text in reversed(_PARAMETER_OPTIONS):
+        command = click.option(option, type=float, default=None, help=help_text)(command)
+    return command
+
+
+def selected(values: dict) -> dict:
+    """The parameter options that were given, as keywords for a query, the planner or a study."""
+    return {name: value for name, value in values.items() if value is not None}
 
 
 def seed_option(help_text: str = "Seed of every random draw, for reproducible runs."):

@@ -51,7 +51,7 @@ def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapun
         report = build(load_spec(source), store, workers=workers, progress=progress)
         click.echo(f"atlas {store}: {report.tiles_computed} tiles computed, {report.tiles_resumed} resumed")
     else:
-        store = path
+        store = source  # a path or an fsspec URL (Path() would fold the URL's //)
     study = run_attractor_study(open_store(str(store)), out, samples=samples, seed=seed, burn_in=burn_in,
                                 lyapunov_impacts=lyapunov_impacts, progress=progress)
     for method in OVERLAP_METHODS:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ._options import open_store, seed_option, store_argument
+from ._options import open_store, parameter_options, seed_option, selected, store_argument
 
 __all__ = ["command"]
 
@@ -32,14 +32,15 @@ def _floats(text: str) -> list[float]:
 @click.option("--out", "out_dir", default="evaluation", show_default=True, type=click.Path(file_okay=False),
               help="Folder for table.md, table.csv and the reliability figures.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the trials.")
-def command(store, trials, seed, noise, methods, give_up, out_dir, progress):
+@parameter_options
+def command(store, trials, seed, noise, methods, give_up, out_dir, progress, **parameters):
     """Reliability and switching time of each interpolation method, per orbit (Table 3.1), written to --out."""
     from ..atlas.evaluation import reliability_study
     from ..atlas.figures import reliability_figure
 
     study = reliability_study(
         open_store(store), trials=trials, seed=seed, noise_levels=_floats(noise),
-        methods=[m.strip() for m in methods.split(",")], give_up=give_up, progress=progress,
+        methods=[m.strip() for m in methods.split(",")], give_up=give_up, progress=progress, **selected(parameters),
     )  # fmt: skip
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

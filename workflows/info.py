@@ -39,10 +39,12 @@ def summary(store: str) -> dict:
     import xarray as xr
 
     from ..atlas.schema import DIMS
+    from ..atlas.stores import ignoring_build_files
     from ..pipeline.verify import store_status
 
     status = store_status(store)
-    dataset = xr.open_zarr(store, consolidated=status.finalized, chunks=None)
+    with ignoring_build_files():
+        dataset = xr.open_zarr(store, consolidated=status.finalized, chunks=None)
     fractions, unwritten = label_fractions(dataset.label)
     return {
         "store": str(store),

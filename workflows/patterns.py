@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ._options import method_option, open_store, store_argument
+from ._options import method_option, open_store, parameter_options, selected, store_argument
 
 __all__ = ["command"]
 
@@ -20,12 +20,14 @@ __all__ = ["command"]
 @click.option("--out", "out_dir", default="patterns", show_default=True, type=click.Path(file_okay=False),
               help="Folder for patterns.md, patterns.csv and the heatmap patterns.png.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the patterns.")
-def command(store, seeds, method, give_up, out_dir, progress):
+@parameter_options
+def command(store, seeds, method, give_up, out_dir, progress, **parameters):
     """Plan every multiset of 1-4 orbits with SEEDS seeds; write a table and a heatmap to --out."""
     from ..atlas.figures import patterns_figure
     from ..atlas.patterns import pattern_study
 
-    study = pattern_study(open_store(store), seeds=seeds, method=method, give_up=give_up, progress=progress)
+    study = pattern_study(open_store(store), seeds=seeds, method=method, give_up=give_up, progress=progress,
+                          **selected(parameters))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     table = study.to_markdown()

@@ -6,7 +6,7 @@ import json
 
 import click
 
-from ._options import method_option, open_store, seed_option, store_argument
+from ._options import method_option, open_store, parameter_options, seed_option, selected, store_argument
 
 __all__ = ["command"]
 
@@ -25,14 +25,16 @@ __all__ = ["command"]
 @click.option("--out", "figure", default=None, type=click.Path(dir_okay=False), help="Timeline figure (PNG).")
 @click.option("--json", "json_path", default=None, type=click.Path(dir_okay=False),
               help="Write every field of the result as JSON to this file.")
-def command(store, pattern, method, seed, measurement_noise, restitution_noise, give_up, figure, json_path):
+@parameter_options
+def command(store, pattern, method, seed, measurement_noise, restitution_noise, give_up, figure, json_path,
+            **parameters):
     """Excite the balls with chaos and switch back when every ball lies in the basin of its wanted orbit."""
     from ..atlas.planner import DEFAULT_RESTITUTION_NOISE, plan
 
     result = plan(
         open_store(store), pattern, method=method, seed=seed, measurement_noise=measurement_noise,
         restitution_noise=DEFAULT_RESTITUTION_NOISE if restitution_noise is None else restitution_noise,
-        give_up=give_up,
+        give_up=give_up, **selected(parameters),
     )  # fmt: skip
     status = "success" if result.success else "failed"
     click.echo(f"pattern {','.join(result.pattern)} with {result.method.upper()}, seed {result.seed}: {status}")

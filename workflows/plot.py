@@ -2,21 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
-from ._options import store_argument
+from ._options import parameter_options, store_argument
 
-__all__ = ["command", "select_slice"]
-
-
-def select_slice(label, selection: dict[str, float | None]):
-    """The 2-D (x, v) slice of ``label`` at the given values; an axis of length 1 needs no value.
-
-    Selection follows :func:`basin_atlas.atlas.schema.selection_index`, the rule of every query.
-    """
-    from ..atlas.schema import DIMS, selection_index
-
-    return label.isel({dim: selection_index(dim, label[dim].values, selection.get(dim)) for dim in DIMS[:6]})
+__all__ = ["command"]
 
 
 @click.command("plot")
@@ -25,22 +17,29 @@ def select_slice(label, selection: dict[str, float | None]):
 @click.option("--layout", type=click.Choice(["map", "panels"]), default="map", show_default=True,
               help="One categorical map, or one panel per orbit as in thesis Fig. 3.3.")
 @click.option("--phase", type=float, help="Switching phase (fraction of the chaos period).")
-@click.option("--restitution", type=float, help="Coefficient of restitution.")
-@click.option("--apex-height", type=float, help="Apex height h1 [m].")
-@click.option("--impact-acceleration", type=float, help="Paddle acceleration on the impact piece [m/s^2].")
-@click.option("--stroke", type=float, help="Chaos stroke A [m].")
-@click.option("--chaos-acceleration", type=float, help="Chaos paddle acceleration [m/s^2].")
+@parameter_options
 def command(store: str, out: str, layout: str, **selection: float | None) -> None:
     """Plot the basins of one slice of STORE (a local directory or an fsspec URL) into --out.
 
     An axis with one value needs no option; a swept axis needs its value.
     """
     from ..atlas.plots import plot_basins
+    from ..atlas.schema import LABEL_FILL, select_slice
+    from ..kernels.errors import BasinAtlasError
     from ._options import open_store
 
     dataset = open_store(store).dataset
     basin = select_slice(dataset.label, selection).load()
+    unwritten = int((basin.values == LABEL_FILL).sum())
+    if unwritten:
+        raise BasinAtlasError(f"the selected slice of {store!r} has {unwritten} points never written (the build is "
+                              "incomplete); resume it with basin-atlas build, then plot")
     figure = plot_basins(basin, layout=layout)
+    formats = figure.canvas.get_supported_filetypes()
+    suffix = Path(out).suffix.lstrip(".").lower()
+    if suffix not in formats:
+        raise BasinAtlasError(f"--out {out!r}: {suffix or 'no suffix'!r} is not an image format; valid suffixes are "
+                              f"{sorted(formats)}")
     figure.savefig(out, dpi=150)
     click.echo(f"wrote {out}")
 
