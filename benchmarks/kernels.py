@@ -15,8 +15,6 @@ Medians over the repeats are printed as a Markdown table.
 import argparse
 import concurrent.futures
 import math
-import statistics
-import time
 
 import numpy as np
 
@@ -26,6 +24,8 @@ from basin_atlas.kernels.balls import impact_sequence
 from basin_atlas.kernels.designs import switched_paddle
 from basin_atlas.kernels.simulate import bounce, in_region, locate_piece, next_impact, paddle_state
 from basin_atlas.kernels.tile import default_grid, simulate_tile
+
+from ._timing import timed_runs
 
 
 @jit
@@ -50,15 +50,6 @@ def _baseline_tile(xs, vs, paddle, gravity, restitution, switch_position, height
             out[i, j] = t0
 
 
-def _median_time(function, repeats):
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), times
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=5)
@@ -77,13 +68,13 @@ def main(argv=None):
 
     label, steps = simulate_tile(x, v)
     inside = label != L.OUTSIDE
-    one_core, one_runs = _median_time(lambda: simulate_tile(x, v), args.repeats)
+    one_core, one_runs, _ = timed_runs(lambda: simulate_tile(x, v), args.repeats)
 
     halves = (x[: x.size // 2], x[x.size // 2 :])
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
-        two_threads, _ = _median_time(lambda: list(pool.map(lambda xs: simulate_tile(xs, v), halves)), args.repeats)
+        two_threads, _, _ = timed_runs(lambda: list(pool.map(lambda xs: simulate_tile(xs, v), halves)), args.repeats)
 
-    baseline, _ = _median_time(
+    baseline, _, _ = timed_runs(
         lambda: _baseline_tile(
             x, v, no_skip, 9.81, 0.8, paddle.switch_position, 2.0, 100, baseline_out
         ),
@@ -94,7 +85,7 @@ def main(argv=None):
     t_star = design.period / 2
     n_impacts = 1_000_000
     impact_sequence(design.trajectory, 0.0, 9.81 * t_star * 1.01, t0=0.0, max_impacts=10, rest_interval=0.0)
-    impacts_time, _ = _median_time(
+    impacts_time, _, _ = timed_runs(
         lambda: impact_sequence(design.trajectory, 0.0, 9.81 * t_star * 1.01, t0=0.0, max_impacts=n_impacts, rest_interval=0.0),
         args.repeats,
     )

@@ -24,7 +24,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -34,13 +33,9 @@ from basin_atlas.pipeline.driver import build, compute_tile_eagerly
 from basin_atlas.pipeline.plan import TilePlan
 from basin_atlas.pipeline.spec import AtlasSpec, load_spec, parse_spec
 
+from ._timing import timed_runs
+
 REFERENCE_SPEC = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
-
-
-def _seconds(function) -> float:
-    started = time.perf_counter()
-    function()
-    return time.perf_counter() - started
 
 
 def _with_grid(spec: AtlasSpec, n: int) -> AtlasSpec:
@@ -61,7 +56,7 @@ def _interleaved(measurements: dict, runs: int) -> dict[str, list[float]]:
     names = list(measurements)
     for round_number in range(runs):
         for name in names if round_number % 2 == 0 else names[::-1]:
-            times[name].append(_seconds(measurements[name]))
+            times[name].append(timed_runs(measurements[name], 1)[0])
     return times
 
 

@@ -23,14 +23,7 @@ from basin_atlas.atlas.patterns import pattern_study
 from basin_atlas.atlas.planner import plan
 from basin_atlas.atlas.switching import SwitchPoint, atlas_model
 
-
-def _median(function, repeats):
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), result
+from ._timing import timed_runs
 
 
 def main(argv=None):
@@ -43,7 +36,7 @@ def main(argv=None):
     rows = []
 
     reliability_study(opened, trials=5, give_up=10.0)  # compile and load the slice first
-    evaluation_time, study = _median(lambda: reliability_study(opened, trials=100, seed=0), args.repeats)
+    evaluation_time, _, study = timed_runs(lambda: reliability_study(opened, trials=100, seed=0), args.repeats)
     rows.append(("Table 3.1 evaluation, 100 trials x 5 orbits x 5 methods, no noise [s]", evaluation_time))
 
     pattern = "P11,P12A,P12B,P13"

@@ -25,6 +25,8 @@ from basin_atlas.atlas.query import open_atlas  # noqa: E402
 from basin_atlas.atlas.schema import DIMS as ATLAS_DIMS  # noqa: E402
 from basin_atlas.kernels.params import GRAVITY  # noqa: E402
 
+from ._timing import timed_runs
+
 METHODS = ("nna", "waa", "ca", "ra", "margin")
 TARGETS_MSTATES = {"nna": 10.0, "waa": 10.0, "ca": 10.0, "ra": 5.0, "margin": 5.0}
 LATENCY_TARGET_US = 5.0
@@ -69,15 +71,6 @@ def write_synthetic_atlas(path, nx=512, nv=512):
     return path
 
 
-def _median_seconds(function, repeats):
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
 def _median_call_microseconds(call, calls, rounds=21):
     """Median over ``rounds`` of the mean time of ``calls`` consecutive calls, in microseconds."""
     per_round = calls // rounds
@@ -107,8 +100,8 @@ def run(store=None, *, states=10_000_000, repeats=5, calls=200_000, orbit="P11",
             options = dict(orbit=orbit, method=method)
             atlas_slice.classify(xs[:10], vs[:10], **options)  # compile and build tables
             atlas_slice.predict(xs[:10], vs[:10], method=method)
-            classify_s = _median_seconds(lambda: atlas_slice.classify(xs, vs, **options), repeats)
-            predict_s = _median_seconds(lambda: atlas_slice.predict(xs, vs, method=method), repeats)
+            classify_s = timed_runs(lambda: atlas_slice.classify(xs, vs, **options), repeats)[0]
+            predict_s = timed_runs(lambda: atlas_slice.predict(xs, vs, method=method), repeats)[0]
             member, unknown = atlas_slice.classify(xs, vs, **options)
             classify_us = _median_call_microseconds(lambda: atlas_slice.classify_one(one_x, one_v, **options), calls)
             predict_us = _median_call_microseconds(lambda: atlas_slice.predict_one(one_x, one_v, method=method), calls)

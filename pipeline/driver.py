@@ -38,7 +38,7 @@ from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
-from .cluster import dask_client, slurm_cluster
+from .cluster import dask_client
 from .ledger import BuildLock, Ledger
 from .plan import GridSlice, Tile, TilePlan
 from .spec import AtlasSpec
@@ -50,8 +50,6 @@ __all__ = [
     "StoreStateError",
     "build",
     "compute_tile_eagerly",
-    "dask_client",
-    "slurm_cluster",
 ]
 
 logger = logging.getLogger(__name__)

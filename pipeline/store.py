@@ -179,11 +179,7 @@ def read_store_file(store: str | Path, name: str) -> str | None:
 
 def check_store_exists(store: str | Path) -> None:
     """Raise a one-line error naming ``store`` when it is not an atlas there (no ``zarr.json``)."""
-    if is_url(store):
-        found = read_store_file(store, "zarr.json") is not None
-    else:
-        found = (Path(store) / "zarr.json").is_file()
-    if not found:
+    if read_store_file(store, "zarr.json") is None:
         what = "does not exist" if not is_url(store) and not Path(store).exists() else "holds no zarr group (no zarr.json)"
         raise BasinAtlasError(f"store {str(store)!r} {what}; give the path or URL of an atlas built by basin-atlas")
 

@@ -7,6 +7,8 @@ from typing import Any
 
 import click
 
+from ..atlas.switching import DECISION_METHODS
+
 __all__ = [
     "DECISION_METHOD_CHOICES",
     "echo_json",
@@ -18,8 +20,8 @@ __all__ = [
     "store_argument",
 ]
 
-#: The decision methods of the planner and the studies (atlas.switching.DECISION_METHODS), for --method.
-DECISION_METHOD_CHOICES = ("nna", "waa", "ca", "ra", "margin", "thesis", "direct")
+#: The decision methods of the planner and the studies, for --method (atlas.switching imports numpy only).
+DECISION_METHOD_CHOICES = DECISION_METHODS
 
 #: STORE: a local directory, a zip, or an fsspec URL (s3://..., https://...); checked when opened.
 store_argument = click.argument("store", metavar="STORE")
@@ -63,11 +65,12 @@ def method_option(default: str = "ra"):
 
 
 def open_store(store: str):
-    """``basin_atlas.open(store)`` after checking that STORE is an atlas (one clear line if not)."""
-    from ..atlas import open_atlas
-    from ..pipeline.store import check_store_exists
+    """``basin_atlas.open(store)``, imported when a command runs (xarray is not needed for ``--help``).
 
-    check_store_exists(store)
+    ``open_atlas`` itself turns a missing store, a non-atlas store or a bad URL into one clear line.
+    """
+    from ..atlas import open_atlas
+
     return open_atlas(store)
 
 

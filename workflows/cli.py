@@ -83,16 +83,14 @@ else:
 
         if logging.getLogger(_PROJECT_LOGGER).isEnabledFor(logging.DEBUG):
             raise error
-        if isinstance(error, BasinAtlasError):
+        if isinstance(error, (BasinAtlasError, FileNotFoundError, PermissionError, IsADirectoryError,
+                              NotADirectoryError)):
             click.echo(f"Error: {error}", err=True)
             ctx.exit(1)
-        missing = getattr(error, "name", None) or ""
-        if isinstance(error, ModuleNotFoundError) and missing.split(".")[0] in OPTIONAL_MODULES:
-            extra = OPTIONAL_MODULES[missing.split(".")[0]]
-            click.echo(f"Error: this command needs {missing.split('.')[0]}: pip install 'basin-atlas[{extra}]'", err=True)
-            ctx.exit(1)
-        if isinstance(error, (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError)):
-            click.echo(f"Error: {error}", err=True)
+        module = (getattr(error, "name", None) or "").split(".")[0]
+        if isinstance(error, ModuleNotFoundError) and module in OPTIONAL_MODULES:
+            click.echo(f"Error: this command needs {module}: pip install 'basin-atlas[{OPTIONAL_MODULES[module]}]'",
+                       err=True)
             ctx.exit(1)
         if isinstance(error, KeyboardInterrupt):
             click.echo("Interrupted; finished tiles are kept, rerun the same build to resume.", err=True)
