@@ -15,7 +15,9 @@ _LAZY = {
     # ``atlas.open(path_or_url)``; not in __all__, so ``from basin_atlas.atlas import *`` keeps the builtin.
     "open": ("query", "open_atlas"),
     "atlas_model": ("model", "atlas_model"),
+    "atlas_metrics": ("metrics", "atlas_metrics"),
+    "slice_metrics": ("metrics", "slice_metrics"),
 }
 
-__all__ = ["Atlas", "AtlasSlice", "QueryOptions", "atlas_model", "open_atlas", "schema"]
+__all__ = ["Atlas", "AtlasSlice", "QueryOptions", "atlas_metrics", "atlas_model", "open_atlas", "schema", "slice_metrics"]
 __getattr__, __dir__ = attach(__name__, _LAZY)

@@ -228,10 +228,63 @@ def lyapunov_figure(rows, restitution) -> Figure:
     return figure
 
 
+
+
+# ------------------------------------------------------------------------------ basin metrics over a sweep
+
+#: Colours of the metrics' orbits: the pattern colours, shades of red for the three P13 phases.
+METRIC_ORBIT_COLOURS = {**ORBIT_COLOURS, "P13A": "#ff9896", "P13B": "#e377c2", "P13C": "#8c564b", "P13": "#d62728"}
+
+
+def continuation_figure(metrics, *, radius=2) -> Figure:
+    """Continuation of basins over a sweep: one column per swept axis (parameters and phase).
+
+    Rows: each orbit's basin fraction, its robust-core fraction at ``radius``, and the boundary basin entropy
+    S_bb (with Daza's ln 2 threshold) against the axis; lines per orbit (the P13 union dashed). Where the atlas
+    sweeps several axes, each column holds the others at their first value (named in the column's title).
+
+    Args:
+        metrics: the Dataset of :func:`atlas.metrics.atlas_metrics`.
+        radius: the robust-core radius r shown, one of :data:`atlas.metrics.RADII`.
+    """
+    from .metrics import ORBITS, SELECTION_DIMS, swept_dims
+
+    dims = swept_dims(metrics) or [SELECTION_DIMS[-1]]
+    figure = Figure(figsize=(4.5 * len(dims), 9.5), layout="constrained")
+    axes_grid = figure.subplots(3, len(dims), squeeze=False, sharey="row")
+    for column, dim in enumerate(dims):
+        held = {other: 0 for other in SELECTION_DIMS if other != dim}
+        line = metrics.isel(held)
+        values = line[dim].values
+        for orbit in ORBITS:
+            style = dict(color=METRIC_ORBIT_COLOURS.get(orbit, OTHER_COLOUR), marker="o", markersize=3,
+                         linestyle="--" if orbit == "P13" else "-", label=orbit)
+            axes_grid[0, column].plot(values, line.fraction.sel(outcome=orbit).values, **style)
+            axes_grid[1, column].plot(values, line.robust_core_fraction.sel(orbit=orbit, radius=radius).values, **style)
+        for partition, style in (("outcomes", "-"), ("p13_union", "--")):
+            axes_grid[2, column].plot(values, line.boundary_basin_entropy.sel(partition=partition).values, color="black",
+                                      linestyle=style, marker="o", markersize=3,
+                                      label="S_bb" + (" (P13 merged)" if partition == "p13_union" else ""))
+        axes_grid[2, column].axhline(math.log(2.0), color="tab:red", linestyle=":", label="ln 2 (fractal if above)")
+        others = [f"{other}={float(metrics[other].values[0]):g}" for other in swept_dims(metrics) if other != dim]
+        axes_grid[0, column].set_title(dim + (f" ({', '.join(others)})" if others else ""), fontsize=9)
+        units = metrics[dim].attrs.get("units", "")
+        axes_grid[2, column].set_xlabel(f"{metrics[dim].attrs.get('long_name', dim)} [{units}]", fontsize=8)
+    axes_grid[0, 0].set_ylabel("basin fraction")
+    axes_grid[1, 0].set_ylabel(f"robust-core fraction, margin ≥ {radius}")
+    axes_grid[2, 0].set_ylabel("boundary basin entropy S_bb")
+    axes_grid[0, -1].legend(loc="upper right", fontsize=7, ncol=2)
+    axes_grid[2, -1].legend(loc="best", fontsize=7)
+    figure.suptitle(f"Continuation of basins over the sweep (box b = {metrics.attrs.get('box_size')})")
+    return figure
+
+
 __all__ = [
+    "METRIC_ORBIT_COLOURS",
     "ORBIT_COLOURS",
     "PATTERN_ORBITS",
     "attractor_over_basins_figure",
+    "continuation_figure",
     "lyapunov_figure",
     "onset_figure",
     "patterns_figure",

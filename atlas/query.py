@@ -416,6 +416,15 @@ class Atlas:
         self._lock = threading.Lock()
 
     @property
+    def reader(self):
+        """The atlas as a lazily indexed xarray Dataset without dask: ``isel`` reads only what it selects.
+
+        For streaming over slices (e.g. :func:`atlas.metrics.atlas_metrics`); :attr:`dataset` is the
+        dask-backed view for analysis.
+        """
+        return self._reader
+
+    @property
     def dataset(self):
         """The atlas as an xarray Dataset (lazy, dask-backed)."""
         with self._lock:

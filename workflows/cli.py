@@ -34,6 +34,7 @@ COMMANDS = {
     "plan": "Plan one juggling pattern: chaos, atlas look-up, switch, verify (thesis Fig. 3.14).",
     "patterns": "Plan all 125 patterns of 1-4 balls over several seeds; table and heatmap.",
     "attractor": "The chaos attractor study: bottom-point states, overlaps, Lyapunov exponents (Sec. 3.3).",
+    "metrics": "Basin metrics of every slice (fractions, entropies, uncertainty exponent, robust cores) and plots.",
 }
 
 #: Optional dependency (top-level module) -> the extra that installs it, for a one-line hint.

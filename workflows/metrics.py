@@ -1,0 +1,72 @@
+"""``basin-atlas metrics SPEC_OR_STORE --out DIR [--box 5]``: basin metrics of every slice (MODEL.md section 8).
+
+A thin command around :func:`atlas.metrics.write_metrics`: it writes ``OUT/metrics.zarr`` (the metrics cube),
+``OUT/metrics.csv`` (one row per slice and outcome), ``OUT/metrics.md`` (tables and the best design) and
+``OUT/continuation.png``, and prints a short summary. Given a spec, its atlas is first built (or resumed) in
+``OUT/atlas.zarr``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import click
+
+__all__ = ["command"]
+
+
+def _value(value: float) -> str:
+    return "—" if not math.isfinite(value) else f"{value:.3f}"
+
+
+@click.command("metrics")
+@click.argument("source", metavar="SPEC_OR_STORE")
+@click.option("--out", default="metrics", show_default=True, type=click.Path(file_okay=False),
+              help="Output directory; a spec's atlas is built (or resumed) in OUT/atlas.zarr.")
+@click.option("--box", type=click.IntRange(min=1), default=5, show_default=True,
+              help="Box edge b [grid points] of the basin entropy S_b and S_bb.")
+@click.option("--radius", type=click.Choice(["1", "2", "4", "8"]), default="2", show_default=True,
+              help="Robust-core radius r [cells] of the figure and the best-design table.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Tiles computed at once when building from a spec (default: one per core).")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the slices.")
+def command(source: str, out: str, box: int, radius: str, workers: int | None, progress: bool) -> None:
+    """Basin fractions, entropies, uncertainty exponent, convergence and robust cores of every slice.
+
+    SPEC_OR_STORE is an atlas store (a directory or an fsspec URL), a built-in spec name (metrics) or a
+    TOML spec file (its atlas is built or resumed in OUT/atlas.zarr first).
+    """
+    from ..atlas.metrics import best_designs, swept_dims, write_metrics
+    from ..pipeline import build
+    from .spec_catalog import builtin_spec_names, load_spec
+
+    path = Path(source)
+    if path.is_file() or (not path.exists() and source in builtin_spec_names()):
+        store = Path(out) / "atlas.zarr"
+        Path(out).mkdir(parents=True, exist_ok=True)
+        report = build(load_spec(source), store, workers=workers, progress=progress)
+        click.echo(f"atlas {store}: {report.tiles_computed} tiles computed, {report.tiles_resumed} resumed")
+    else:
+        store = source  # a path or an fsspec URL (Path() would fold the URL's //)
+    written = write_metrics(str(store), out, box=box, radius=int(radius), progress=progress)
+    metrics = written.metrics
+    slices = int(metrics["points_in_region"].size)
+    swept = swept_dims(metrics)
+    click.echo(f"{slices} slice(s), swept: {', '.join(swept) if swept else 'nothing'}; box b = {box}")
+    for name, label in (("basin_entropy", "S_b"), ("boundary_basin_entropy", "S_bb"),
+                        ("boundary_dimension", "D")):
+        values = metrics[name].sel(partition="outcomes").values.ravel()
+        finite = values[[math.isfinite(value) for value in values]]
+        shown = f"{finite.min():.3f} .. {finite.max():.3f}" if finite.size else "undefined"
+        click.echo(f"  {label:<5} {shown}")
+    click.echo(f"best design (largest robust-core fraction at r = {radius}):")
+    for row in best_designs(metrics, int(radius)):
+        if row["selection"] is None:
+            click.echo(f"  {row['orbit']:<5} no basin at any sweep point")
+            continue
+        where = ", ".join(f"{dim}={row['selection'][dim]:g}" for dim in (swept or ["phase"]))
+        click.echo(f"  {row['orbit']:<5} {_value(row['robust_core_fraction'])} at {where} "
+                   f"(basin fraction {_value(row['fraction'])})")
+    files = [written.dataset, written.table, written.report, *written.figures]
+    click.echo("wrote " + ", ".join(str(file) for file in files))
