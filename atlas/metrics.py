@@ -27,6 +27,7 @@ import dataclasses
 import itertools
 import logging
 import math
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -514,7 +515,9 @@ def write_metrics(store, out, *, box=DEFAULT_BOX, radius=2, progress=False, figu
     out.mkdir(parents=True, exist_ok=True)
     metrics = atlas_metrics(store, box=box, progress=progress)
     dataset_path = out / "metrics.zarr"
-    metrics.to_zarr(dataset_path, mode="w", zarr_format=3, consolidated=False)
+    with warnings.catch_warnings():  # consolidated v3 metadata is a zarr-python extension that xarray reads
+        warnings.filterwarnings("ignore", "Consolidated metadata is currently not part", UserWarning)
+        metrics.to_zarr(dataset_path, mode="w", zarr_format=3, consolidated=True)
     table_path = out / "metrics.csv"
     metrics_table(metrics).to_csv(table_path, index=False)
     report_path = out / "metrics.md"

@@ -56,3 +56,9 @@ def test_startup_benchmark(small_store):
 def test_pipeline_benchmark():
     output = _run_benchmark("pipeline", "--runs", "1", "--large-runs", "0")
     assert _numbers_in_rows(output, "| 512 x 512 | `pipeline.build()` end to end")[0] > 0
+
+
+def test_metrics_benchmark():
+    output = _run_benchmark("metrics", "--slices", "2", "--n", "64", "--repeats", "1")
+    for row in ("| atlas_metrics", "| write_metrics", "| basin-atlas metrics"):
+        assert _numbers_in_rows(output, row)[0] > 0

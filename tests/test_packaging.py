@@ -64,7 +64,7 @@ def test_builtin_specs_load_by_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # outside the checkout: no path "reference" or "reference.toml" here
     spec = basin_atlas.load_spec("reference")
     assert spec.spec_hash == basin_atlas.load_spec(REPOSITORY / "workflows" / "specs" / "reference.toml").spec_hash
-    with pytest.raises(basin_atlas.BasinAtlasError, match="built-in specs are \\['attractor', 'reference'\\]"):
+    with pytest.raises(basin_atlas.BasinAtlasError, match="built-in specs are \\['attractor', .*'metrics', .*'reference'"):
         basin_atlas.load_spec("referenc")
 
 
