@@ -451,9 +451,24 @@ def _number(value, digits=4) -> str:
     return "—" if value is None or (isinstance(value, float) and not math.isfinite(value)) else f"{value:.{digits}g}"
 
 
+def _arrays(metrics, name, *extra) -> np.ndarray:
+    """``metrics[name]`` as numpy, selection dims first (indexing numpy is far cheaper than xarray per slice)."""
+    return metrics[name].transpose(*SELECTION_DIMS, *extra).values
+
+
 def metrics_markdown(metrics, radius=2) -> str:
     """The ``metrics.md`` report: per-slice partition metrics, orbit fractions, and the best-design table."""
+    if radius not in RADII:
+        raise BasinAtlasError(f"radius={radius!r} is not a robust-core radius; valid radii are {list(RADII)}")
     dims = list(SELECTION_DIMS)
+    coordinates = [metrics[dim].values for dim in dims]
+    shape = tuple(len(values) for values in coordinates)
+    first, union = PARTITIONS.index("outcomes"), PARTITIONS.index("p13_union")
+    partition = {name: _arrays(metrics, name, "partition") for name in
+                 ("basin_entropy", "boundary_basin_entropy", "boxes", "boundary_boxes", "uncertainty_exponent",
+                  "boundary_dimension")}
+    fraction = _arrays(metrics, "fraction", "outcome")
+    core = _arrays(metrics, "robust_core_fraction", "orbit", "radius")[..., RADII.index(radius)]
     lines = [f"# {metrics.attrs.get('title', 'Basin metrics')}", "",
              f"Source: `{metrics.attrs.get('source_store', '')}`; box b = {metrics.attrs.get('box_size')}; "
              "definitions: MODEL.md section 8 (natural log; alpha fitted over k = 1, 2, 4, 8, 16; D = 2 - alpha). "
@@ -461,26 +476,24 @@ def metrics_markdown(metrics, radius=2) -> str:
              "## Per slice", ""]
     header = [*dims, "S_b", "S_bb", "N_b / N", "alpha", "D", "S_bb (P13 union)", "D (P13 union)"]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    shape = tuple(metrics.sizes[dim] for dim in dims)
-    for index in itertools.product(*(range(n) for n in shape)):
-        point = metrics.isel(dict(zip(dims, index)))
-        cells = [f"{float(point[dim]):g}" for dim in dims]
-        values = [float(point[name].sel(partition="outcomes")) for name in
-                  ("basin_entropy", "boundary_basin_entropy")]
-        boxes = f"{int(point.boundary_boxes.sel(partition='outcomes'))} / {int(point.boxes.sel(partition='outcomes'))}"
-        alpha = float(point.uncertainty_exponent.sel(partition="outcomes"))
-        cells += [_number(values[0]), _number(values[1]), boxes, _number(alpha), _number(2.0 - alpha),
-                  _number(float(point.boundary_basin_entropy.sel(partition="p13_union"))),
-                  _number(float(point.boundary_dimension.sel(partition="p13_union")))]
+    indices = list(itertools.product(*(range(n) for n in shape)))
+    for index in indices:
+        cells = [f"{values[i]:g}" for values, i in zip(coordinates, index)]
+        cells += [_number(float(partition["basin_entropy"][index][first])),
+                  _number(float(partition["boundary_basin_entropy"][index][first])),
+                  f"{int(partition['boundary_boxes'][index][first])} / {int(partition['boxes'][index][first])}",
+                  _number(float(partition["uncertainty_exponent"][index][first])),
+                  _number(float(partition["boundary_dimension"][index][first])),
+                  _number(float(partition["boundary_basin_entropy"][index][union])),
+                  _number(float(partition["boundary_dimension"][index][union]))]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"## Orbit fractions and robust-core fractions (r = {radius})", ""]
     header = [*dims, *(f"{orbit} f / core" for orbit in ORBITS)]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for index in itertools.product(*(range(n) for n in shape)):
-        point = metrics.isel(dict(zip(dims, index)))
-        cells = [f"{float(point[dim]):g}" for dim in dims]
-        cells += [f"{_number(float(point.fraction.sel(outcome=orbit)), 3)} / "
-                  f"{_number(float(point.robust_core_fraction.sel(orbit=orbit, radius=radius)), 3)}" for orbit in ORBITS]
+    for index in indices:
+        cells = [f"{values[i]:g}" for values, i in zip(coordinates, index)]
+        cells += [f"{_number(float(fraction[index][OUTCOMES.index(orbit)]), 3)} / "
+                  f"{_number(float(core[index][position]), 3)}" for position, orbit in enumerate(ORBITS)]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"## Best design: the sweep point maximising each orbit's robust-core fraction at r = {radius}", "",
               "| orbit | " + " | ".join(dims) + " | robust-core fraction | basin fraction | robust share of R |",

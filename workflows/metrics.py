@@ -38,11 +38,12 @@ def command(source: str, out: str, box: int, radius: str, workers: int | None, p
     TOML spec file (its atlas is built or resumed in OUT/atlas.zarr first).
     """
     from ..atlas.metrics import best_designs, swept_dims, write_metrics
-    from ..pipeline import build
     from .spec_catalog import builtin_spec_names, load_spec
 
     path = Path(source)
     if path.is_file() or (not path.exists() and source in builtin_spec_names()):
+        from ..pipeline import build  # distributed only when there is something to build
+
         store = Path(out) / "atlas.zarr"
         Path(out).mkdir(parents=True, exist_ok=True)
         report = build(load_spec(source), store, workers=workers, progress=progress)
