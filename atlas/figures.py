@@ -228,10 +228,60 @@ def lyapunov_figure(rows, restitution) -> Figure:
     return figure
 
 
+
+# ------------------------------------------------------------------ feasibility and stability (Ch. 2, 4)
+
+#: Colours of the feasibility diagram's orbits (P12A/B and P13A/B/C share their fixed point).
+FEASIBILITY_COLOURS = {"P11": "#1f77b4", "P12A": "#2ca02c", "P12B": "#98df8a", "P13A": "#d62728",
+                       "P13B": "#ff9896", "P13C": "#e377c2", "P21": "#9467bd", "OTHER": OTHER_COLOUR}
+
+
+def feasibility_figure(dataset) -> Figure:
+    """Apex heights of the orbits dropped balls reach against the paddle frequency (thesis Fig. 2.6).
+
+    Args:
+        dataset: the :func:`atlas.feasibility.feasibility_study` dataset.  Filled markers: reached
+            orbits (both apexes of P21); open markers: catalogue orbits that are stable but that no
+            drop reached.  The lower panel shows the share of drops per outcome.
+    """
+    frequency = dataset["frequency"].values
+    figure = Figure(figsize=(10, 8), layout="constrained")
+    top, bottom = figure.subplots(2, 1, sharex=True, height_ratios=[3, 1.4])
+    drops = float(dataset.attrs["drops"])
+    for name in dataset["orbit"].values.tolist():
+        colour = FEASIBILITY_COLOURS.get(name, OTHER_COLOUR)
+        count = dataset["count"].sel(orbit=name).values
+        for impact in (0, 1):
+            apex = dataset["apex"].sel(orbit=name, impact=impact).values
+            shown = (count > 0) & np.isfinite(apex)
+            if shown.any():
+                top.scatter(frequency[shown], apex[shown], s=6, color=colour,
+                            label=name if impact == 0 else None)
+        if name in ("P11", "P12A", "P13A"):
+            never = dataset["catalogue_stable"].sel(orbit=name).values & (count == 0)
+            if never.any():
+                k = int(name[2])
+                h1 = dataset["apex_height"].values
+                top.scatter(frequency[never], k * k * h1[never], s=10, facecolors="none", edgecolors=colour,
+                            linewidths=0.6, label=f"{name[:3]}: stable, never reached")
+    top.set_ylabel("apex height [m]")
+    top.set_title("Orbits reached by balls dropped from U(0, 2] m, over the paddle frequency (thesis Fig. 2.6)")
+    top.legend(loc="upper right", fontsize=8, ncol=2, markerscale=2)
+    shares = dataset["outcome_count"].values / drops
+    for j, name in enumerate(dataset["outcome"].values.tolist()):
+        if shares[:, j].any():
+            bottom.plot(frequency, shares[:, j], lw=1, label=name,
+                        color=FEASIBILITY_COLOURS.get(name, None))  # fmt: skip
+    bottom.set_xlabel("paddle frequency 1/xi [Hz]")
+    bottom.set_ylabel("share of drops")
+    bottom.legend(loc="upper right", fontsize=7, ncol=5)
+    return figure
+
 __all__ = [
     "ORBIT_COLOURS",
     "PATTERN_ORBITS",
     "attractor_over_basins_figure",
+    "feasibility_figure",
     "lyapunov_figure",
     "onset_figure",
     "patterns_figure",

@@ -1,0 +1,329 @@
+"""The feasibility diagram of thesis Sec. 2.3 (Fig. 2.6): which orbits dropped balls reach, over the paddle frequency.
+
+The paddle frequency 1/xi is swept through the P11 apex height h1 (xi = 2 sqrt(2 h1 / g)), from a
+small h1 up to where P13's apex 9 h1 reaches the height limit (thesis 2.20).  At each frequency
+``drops`` balls fall from rest from seeded random heights in (0, 2] m onto the stabilizing trajectory
+(:func:`kernels.feasibility.drop_balls`, the atlas's classifier).  Every orbit a ball reaches is
+refined by Newton's method on the exact impact map (:mod:`kernels.continuation`), its apex
+heights and |lambda| computed from the exact fixed point, and cross-checked against the orbit
+catalogue (:func:`kernels.orbit_catalogue`: existence, fixed point and |lambda|).  Catalogue orbits
+that are stable but that no ball reached are reported.
+
+The result is an :class:`xarray.Dataset` (dimensions ``apex_height`` with the ``frequency``
+coordinate, ``orbit``, ``impact`` and ``outcome``), written next to the figure by
+:func:`run_feasibility_study`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..kernels import labels as L
+from ..kernels.catalogue import orbit_catalogue
+from ..kernels.chaos import impact_step
+from ..kernels.continuation import OrbitNotFound, solve_fixed_point
+from ..kernels.errors import BasinAtlasError
+from ..kernels.feasibility import drop_balls
+from ..kernels.params import check_int, check_range
+from .study_spec import StudySpec
+
+__all__ = [
+    "FEASIBILITY_KEYS",
+    "FEASIBILITY_ORBITS",
+    "FeasibilityResult",
+    "feasibility_study",
+    "run_feasibility_study",
+]
+
+logger = logging.getLogger(__name__)
+
+#: The orbit axis of the dataset: the catalogue's orbits, then anything else (OTHER).
+FEASIBILITY_ORBITS = ("P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21", "OTHER")
+#: Outcome axis: every label a drop can get.
+OUTCOMES = tuple(name for code, name in sorted(L.LABEL_NAMES.items()) if code != L.OUTSIDE)
+#: The ``[feasibility]`` section of a study spec, with its defaults.
+FEASIBILITY_KEYS = {
+    "apex_height_min": 0.02,       # h1 [m] of the highest frequency
+    "apex_height_max": 0.0,        # h1 [m] of the lowest frequency; 0: height_limit / 9 (thesis 2.20)
+    "frequencies": 200,            # frequencies, uniform in 1/xi
+    "drops": 1000,                 # balls dropped per frequency
+    "drop_height_max": 2.0,        # drops fall from rest from U(0, max] [m]
+    "seed": 0,
+}
+#: A ball's last state belongs to a refined orbit when |dt|/xi + |dv|/(g xi) is below this.
+SAME_ORBIT = 1e-3
+#: A reached orbit matches the catalogue's when its fixed point agrees to this [s, m/s] ...
+CATALOGUE_STATE_TOLERANCE = 1e-8
+#: ... and |lambda| to this (the catalogue's Jacobian is a central difference).
+CATALOGUE_MODULUS_TOLERANCE = 1e-5
+
+
+@dataclass
+class FeasibilityResult:
+    """The dataset, the stable-but-unreached catalogue orbits (orbit -> list of h1), and problems found."""
+
+    dataset: object
+    unreached: dict[str, list[float]]
+    problems: list[str]
+    seconds: float
+    files: dict[str, Path] = field(default_factory=dict)
+
+
+def _frequencies(spec_section, settings, gravity):
+    low = check_range("apex_height_min", spec_section["apex_height_min"], 0.0)
+    high = float(spec_section["apex_height_max"]) or settings.height_limit / 9.0
+    high = check_range("apex_height_max", high, low)
+    n = check_int("frequencies", spec_section["frequencies"], 2)
+    period = lambda h: 2.0 * math.sqrt(2.0 * h / gravity)  # noqa: E731
+    frequency = np.linspace(1.0 / period(high), 1.0 / period(low), n)
+    return 2.0 * gravity / 16.0 / frequency**2  # h1 = g xi^2 / 8
+
+
+def _apexes(design, point):
+    """Absolute apex [m] and apex above the impact [m] of each impact of the cycle of ``point``, first impact first."""
+    g, e = design.params.gravity, design.params.restitution
+    t, v = point.time, point.velocity
+    absolute, above = [], []
+    for j in range(point.l):
+        x = design.trajectory.state(t)[0]
+        rise = v * v / (2 * g) if v > 0 else 0.0
+        absolute.append(x + rise)
+        above.append(rise)
+        if j + 1 < point.l:
+            t, v, _ = impact_step(design.trajectory, t, v, restitution=e, gravity=g)
+            t = design.trajectory.start_time + (t - design.trajectory.start_time) % design.period
+    return absolute, above
+
+
+def _cycle_states(design, point):
+    """(times folded into one period, pre-impact velocities) of the cycle's impacts."""
+    g, e = design.params.gravity, design.params.restitution
+    start, xi = design.trajectory.start_time, design.period
+    times, befores = [point.time], [point.velocity_before]
+    t, v = point.time, point.velocity
+    for _ in range(point.l - 1):
+        t_next, v_next, _ = impact_step(design.trajectory, t, v, restitution=e, gravity=g)
+        before = v - g * (t_next - t)
+        t, v = t_next, v_next
+        times.append(start + (t - start) % xi)
+        befores.append(before)
+    return np.array(times), np.array(befores)
+
+
+def _orbit_slot(code, lag, order):
+    if code == L.OTHER:
+        return FEASIBILITY_ORBITS.index("OTHER")
+    return FEASIBILITY_ORBITS.index(L.LABEL_NAMES[code])
+
+
+def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
+    """Run the feasibility sweep of ``spec`` (its model and ``[feasibility]`` section); see the module docstring."""
+    import xarray as xr
+
+    from .switching import progress_bar
+
+    started = time.perf_counter()
+    section = spec.section("feasibility")
+    params, settings = spec.params, spec.settings
+    g = params.gravity
+    apex_heights = _frequencies(section, settings, g)
+    drops = check_int("drops", section["drops"], 1)
+    top = check_range("drop_height_max", section["drop_height_max"], 0.0)
+    rng = np.random.default_rng(check_int("seed", section["seed"], 0))
+    heights = top * (1.0 - rng.random(drops))  # U(0, top]
+    n_h, n_o = apex_heights.size, len(FEASIBILITY_ORBITS)
+    count = np.zeros((n_h, n_o), np.int64)
+    apex = np.full((n_h, n_o, 2), np.nan)
+    above = np.full((n_h, n_o, 2), np.nan)
+    modulus = np.full((n_h, n_o), np.nan)
+    lag_k = np.zeros((n_h, n_o, 2), np.int64)
+    in_catalogue = np.zeros((n_h, n_o), bool)
+    catalogue_modulus = np.full((n_h, n_o), np.nan)
+    catalogue_stable = np.zeros((n_h, n_o), bool)
+    outcome = np.zeros((n_h, len(OUTCOMES)), np.int64)
+    problems: list[str] = []
+    for i, h1 in enumerate(progress_bar(apex_heights, progress=progress, description="feasibility", unit="freq")):
+        p = params.replace(apex_height=float(h1))
+        drop = drop_balls(heights, p, settings)
+        design = drop.design
+        codes, counts = np.unique(drop.labels, return_counts=True)
+        for code, n in zip(codes.tolist(), counts.tolist()):
+            outcome[i, OUTCOMES.index(L.LABEL_NAMES[code])] = n
+        catalogue = {o.name: o for o in orbit_catalogue(p, settings)}
+        for name, entry in catalogue.items():
+            slot = FEASIBILITY_ORBITS.index(name)
+            catalogue_modulus[i, slot] = entry.eigenvalue_modulus
+            catalogue_stable[i, slot] = entry.stable
+        reached = np.flatnonzero(np.isfinite(drop.times))
+        remaining = reached
+        while remaining.size:
+            b = remaining[0]
+            code, lag, order = int(drop.labels[b]), int(drop.lags[b]), int(drop.orders[b])
+            same = remaining[(drop.labels[remaining] == code)]
+            try:
+                point = solve_fixed_point(design, lag, order, drop.times[b], drop.velocities[b])
+            except OrbitNotFound as error:
+                problems.append(f"h1={h1:.6g}: {L.LABEL_NAMES[code]} reached by a drop from {heights[b]:.4g} m, "
+                                f"but {error}")  # fmt: skip
+                remaining = remaining[remaining != b]
+                continue
+            times, befores = _cycle_states(design, point)
+            # Which balls of this label sit on this refined orbit (near any impact of its cycle)?
+            folded = (drop.times[same][:, None] - times[None, :]) % design.period
+            dt = np.minimum(folded, design.period - folded)
+            posts = _posts(design, times, befores)
+            dv = np.abs(drop.velocities[same][:, None] - posts[None, :])
+            on = np.min(dt / design.period + dv / (g * design.period), axis=1) < SAME_ORBIT
+            members = same[on]
+            if members.size == 0:
+                members = np.array([b])
+            remaining = np.setdiff1d(remaining, members)
+            slot = _orbit_slot(code, lag, order)
+            if count[i, slot]:
+                problems.append(f"h1={h1:.6g}: two distinct {FEASIBILITY_ORBITS[slot]} orbits reached "
+                                f"(P{lag}{order}); the dataset keeps the first")  # fmt: skip
+                count[i, slot] += members.size
+                continue
+            count[i, slot] = members.size
+            absolute, rise = _apexes(design, point)
+            order_desc = np.argsort(absolute)[::-1]
+            apex[i, slot, : point.l] = np.array(absolute)[order_desc]
+            above[i, slot, : point.l] = np.array(rise)[order_desc]
+            modulus[i, slot] = point.modulus
+            lag_k[i, slot] = (lag, order)
+            entry = catalogue.get(FEASIBILITY_ORBITS[slot])
+            if entry is None:
+                problems.append(f"h1={h1:.6g}: a P{lag}{order} orbit (OTHER) was reached, which the catalogue "
+                                "does not list")  # fmt: skip
+                continue
+            ok = _matches(entry, times, befores, point.modulus, design.period)
+            in_catalogue[i, slot] = ok
+            if not ok:
+                problems.append(f"h1={h1:.6g}: the {entry.name} orbit reached (t={times.tolist()}, "
+                                f"v-={befores.tolist()}, |lambda|={point.modulus:.6g}) is not the catalogue's "
+                                f"(t={entry.impact_times.tolist()}, v-={entry.impact_velocities.tolist()}, "
+                                f"|lambda|={entry.eigenvalue_modulus:.6g})")  # fmt: skip
+    xi = 2.0 * np.sqrt(2.0 * apex_heights / g)
+    dataset = xr.Dataset(
+        {
+            "count": (("apex_height", "orbit"), count, {"long_name": "drops that reached the orbit"}),
+            "apex": (("apex_height", "orbit", "impact"), apex,
+                     {"units": "m", "long_name": "apex height of the Newton-refined orbit (absolute), highest first"}),
+            "apex_above_impact": (("apex_height", "orbit", "impact"), above,
+                                  {"units": "m", "long_name": "apex above the impact point"}),
+            "modulus": (("apex_height", "orbit"), modulus, {"long_name": "largest |lambda| of the reached orbit"}),
+            "lk": (("apex_height", "orbit", "lk_index"), lag_k, {"long_name": "(l, k) of the reached orbit"}),
+            "in_catalogue": (("apex_height", "orbit"), in_catalogue,
+                             {"long_name": "reached orbit equals the catalogue's (fixed point, |lambda|)"}),
+            "catalogue_modulus": (("apex_height", "orbit"), catalogue_modulus),
+            "catalogue_stable": (("apex_height", "orbit"), catalogue_stable),
+            "outcome_count": (("apex_height", "outcome"), outcome, {"long_name": "drops per label"}),
+        },
+        coords={
+            "apex_height": ("apex_height", apex_heights, {"units": "m", "long_name": "P11 apex height h1"}),
+            "frequency": ("apex_height", 1.0 / xi, {"units": "Hz", "long_name": "paddle frequency 1/xi"}),
+            "orbit": list(FEASIBILITY_ORBITS),
+            "outcome": list(OUTCOMES),
+            "impact": [0, 1],
+            "lk_index": ["l", "k"],
+        },
+        attrs={"title": spec.title or "feasibility diagram (thesis Fig. 2.6)", "drops": drops,
+               "drop_height_max": top, "seed": int(section["seed"]), "spec": spec.source},  # fmt: skip
+    )
+    unreached = {}
+    for slot, name in enumerate(FEASIBILITY_ORBITS[:-1]):
+        never = catalogue_stable[:, slot] & (count[:, slot] == 0)
+        if never.any():
+            unreached[name] = apex_heights[never].tolist()
+    seconds = time.perf_counter() - started
+    logger.info("feasibility: %d frequencies x %d drops in %.1f s", n_h, drops, seconds)
+    return FeasibilityResult(dataset, unreached, problems, seconds)
+
+
+def _posts(design, times, befores):
+    e = design.params.restitution
+    return np.array([-e * vb + (1.0 + e) * design.trajectory.state(t)[1] for t, vb in zip(times, befores)])
+
+
+def _matches(entry, times, befores, modulus, period):
+    if not np.all(np.isfinite(entry.impact_times)):
+        return False
+    for t, vb in zip(times, befores):
+        dt = np.abs(entry.impact_times - t)
+        dt = np.minimum(dt % period, period - dt % period)
+        if not np.any((dt < CATALOGUE_STATE_TOLERANCE) & (np.abs(entry.impact_velocities - vb) < CATALOGUE_STATE_TOLERANCE)):
+            return False
+    return abs(entry.eigenvalue_modulus - modulus) < CATALOGUE_MODULUS_TOLERANCE
+
+
+def _intervals(h, mask):
+    """Runs of consecutive sweep points where ``mask`` holds, as (first h1, last h1) pairs."""
+    index = np.flatnonzero(mask)
+    if index.size == 0:
+        return []
+    splits = np.flatnonzero(np.diff(index) > 1) + 1
+    return [(float(h[run[0]]), float(h[run[-1]])) for run in np.split(index, splits)]
+
+
+def _runs_text(h, mask):
+    return ", ".join(f"{a:.4f}" if a == b else f"{a:.4f}-{b:.4f}" for a, b in _intervals(h, mask)) or "never"
+
+
+def run_feasibility_study(spec: StudySpec, out, *, progress=False) -> FeasibilityResult:
+    """Run the study and write ``feasibility.zarr``, ``feasibility.png`` and ``feasibility.md`` into ``out``."""
+    from .figures import feasibility_figure
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = feasibility_study(spec, progress=progress)
+    store = out / "feasibility.zarr"
+    write_dataset(result.dataset, store)
+    figure = feasibility_figure(result.dataset)
+    figure.savefig(out / "feasibility.png", dpi=120)
+    result.files = {"dataset": store, "figure": out / "feasibility.png", "summary": out / "feasibility.md"}
+    (out / "feasibility.md").write_text(feasibility_markdown(result), encoding="utf-8")
+    return result
+
+
+def write_dataset(dataset, store):
+    """Write ``dataset`` as a zarr store (string coordinates have no zarr v3 spec yet; that warning is expected)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
+        dataset.to_zarr(store, mode="w", consolidated=False)
+
+
+def feasibility_markdown(result: FeasibilityResult) -> str:
+    ds = result.dataset
+    h = ds["apex_height"].values
+    lines = [f"# {ds.attrs['title']}", "",
+             f"{h.size} frequencies ({float(ds['frequency'].min()):.3f}-{float(ds['frequency'].max()):.3f} Hz, "
+             f"h1 {h.min():.4f}-{h.max():.4f} m) x {ds.attrs['drops']} drops from U(0, {ds.attrs['drop_height_max']:g}] m.",
+             "", "| orbit | reached at h1 [m] | drops | in catalogue |", "|---|---|---|---|"]  # fmt: skip
+    for name in FEASIBILITY_ORBITS:
+        counts = ds["count"].sel(orbit=name).values
+        runs = _runs_text(h, counts > 0)
+        checked = ds["in_catalogue"].sel(orbit=name).values[counts > 0]
+        lines.append(f"| {name} | {runs} | {int(counts.sum())} | {int(checked.sum())}/{int((counts > 0).sum())} |")
+    lines += ["", "Catalogue orbits stable but never reached:"]
+    if not result.unreached:
+        lines.append("- none")
+    for name, values in result.unreached.items():
+        runs = _runs_text(h, np.isin(h, values))
+        lines.append(f"- {name}: h1 {runs} m ({len(values)} frequencies)")
+    lines += ["", "Problems:"] + ([f"- {p}" for p in result.problems] or ["- none"])
+    lines += ["", f"Computed in {result.seconds:.1f} s."]
+    return "\n".join(lines) + "\n"
+
+
+def check_feasibility(result: FeasibilityResult):
+    """Raise :class:`BasinAtlasError` listing the problems (reached orbits not in the catalogue), if any."""
+    if result.problems:
+        raise BasinAtlasError("feasibility cross-check failed: " + "; ".join(result.problems[:5]))
