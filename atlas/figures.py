@@ -277,10 +277,84 @@ def feasibility_figure(dataset) -> Figure:
     bottom.legend(loc="upper right", fontsize=7, ncol=5)
     return figure
 
+
+#: Symbols and units of the continuation parameters.
+_BRANCH_LABELS = {"impact_acceleration": "a_p [m/s²]", "restitution": "e [1]", "apex_height": "h1 [m]",
+                  "start_velocity_factor": "c [1]"}
+
+
+def continuation_figure(branches) -> Figure:
+    """Largest |lambda| along every continuation branch, one panel per parameter, a line per orbit."""
+    parameters = list(dict.fromkeys(b.parameter for b in branches))
+    figure = Figure(figsize=(4.2 * len(parameters), 4), layout="constrained")
+    axes_row = figure.subplots(1, len(parameters), squeeze=False, sharey=True)[0]
+    colours = {"P11": ORBIT_COLOURS["P11"], "P12": ORBIT_COLOURS["P12A"], "P13": ORBIT_COLOURS["P13"],
+               "P21": ORBIT_COLOURS["P21"]}
+    for axes, parameter in zip(axes_row, parameters):
+        seen = set()
+        for b in (b for b in branches if b.parameter == parameter):
+            axes.plot(b.values, b.modulus, color=colours.get(b.name, OTHER_COLOUR), lw=1.2,
+                      label=b.name if b.name not in seen else None)
+            seen.add(b.name)
+            for event in b.events:
+                axes.plot(event.value, 1.0, "kx" if event.kind == "fold" else "k^", ms=6)
+            if b.end_reason:
+                axes.plot(b.end_value, b.modulus[-1], "o", mfc="none", color=colours.get(b.name, OTHER_COLOUR))
+        axes.axhline(1.0, color="grey", lw=0.8, ls=":")
+        axes.set_xlabel(_BRANCH_LABELS.get(parameter, parameter))
+        axes.legend(fontsize=8)
+    axes_row[0].set_ylabel("largest |λ|")
+    figure.suptitle("Continuation by Newton on the exact impact map (^: period doubling, x: fold, o: branch end)")
+    return figure
+
+
+def local_stability_figure(params, fd_accelerations, fd_moduli, branches, analytic) -> Figure:
+    """Largest |lambda| against a_p: (4.17), finite-difference eigenvalues and the P11 branch (thesis Fig. 4.2)."""
+    g, e = params.gravity, params.restitution
+    limit = stability_limit(e, g)
+    a = np.linspace(-1.5 * limit, -1e-3, 2000)
+    figure = Figure(figsize=(8, 4.5), layout="constrained")
+    axes = figure.subplots()
+    axes.axvspan(-limit, 0.0, color="tab:green", alpha=0.12, label=f"stable: {-limit:.3f} < a_p < 0")
+    axes.plot(a, analytic(a, e, g), color="black", lw=1.5, label="(4.17)")
+    for i, b in enumerate(branches):
+        axes.plot(b.values, b.modulus, color="tab:orange", lw=3, alpha=0.6,
+                  label="continuation (P11, exact map)" if i == 0 else None)
+    shown = np.isfinite(fd_moduli)
+    axes.plot(fd_accelerations[shown], fd_moduli[shown], "o", ms=4, mfc="none", color="tab:blue",
+              label="finite differences of the simulated map")
+    axes.axhline(1.0, color="grey", lw=0.8, ls=":")
+    axes.axvline(params.impact_acceleration, color="tab:red", lw=0.8, ls="--", label=f"a_p = {params.impact_acceleration:g}")
+    axes.set_xlabel("paddle acceleration at impact a_p [m/s²]")
+    axes.set_ylabel("max |λ1,2|")
+    axes.set_title(f"Local stability of the P11 orbit, e = {e:g} (thesis Fig. 4.2)")
+    axes.legend(fontsize=8, loc="upper left")
+    return figure
+
+
+def impact_basins_figure(basins, iterations) -> Figure:
+    """Each orbit's basin on its impact piece in (tau, w), converged within each iteration count (thesis Fig. 4.3)."""
+    figure = Figure(figsize=(3.2 * len(iterations), 2.9 * len(basins)), layout="constrained")
+    grid = figure.subplots(len(basins), len(iterations), squeeze=False)
+    for row, basin in zip(grid, basins):
+        for axes, n in zip(row, iterations):
+            shown = np.where(basin.iterations == -3, np.nan, basin.converged(n).astype(float))
+            axes.imshow(shown.T, origin="lower", aspect="auto", cmap="Greens", vmin=0, vmax=1.2,
+                        extent=(basin.taus[0], basin.taus[-1], basin.ws[0], basin.ws[-1]))
+            axes.plot(0, 0, "r+", ms=8)
+            axes.set_title(f"{basin.orbit}, ≤ {n} iterations: {basin.converged(n).mean():.3f}", fontsize=9)
+            axes.set_xlabel("τ [s]")
+            axes.set_ylabel("w [s]")
+    figure.suptitle(f"Non-local basins on the impact piece, |τ| + |w| < {basins[0].epsilon:g} s (thesis Fig. 4.3)")
+    return figure
+
 __all__ = [
     "ORBIT_COLOURS",
     "PATTERN_ORBITS",
     "attractor_over_basins_figure",
+    "continuation_figure",
+    "impact_basins_figure",
+    "local_stability_figure",
     "feasibility_figure",
     "lyapunov_figure",
     "onset_figure",

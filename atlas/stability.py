@@ -1,0 +1,449 @@
+"""Local and non-local stability of the stabilizing trajectory's orbits (thesis Chapter 4), and orbit continuation.
+
+:func:`run_stability_study` computes and writes into its output directory:
+
+- **continuation branches** (``branches.zarr``, ``continuation.png``): each fixed point of the
+  catalogue (P11, P12, P13, P21) continued by Newton on the exact impact map over each parameter
+  of the spec (a_p, e, h1, c), both ways from the spec's value, with |lambda| along the branch and
+  the located folds (+1) and period doublings (-1) (:mod:`kernels.continuation`);
+- **local stability** (``local_stability.png``, thesis Fig. 4.2): the largest |lambda| of (4.17)
+  against a_p, the eigenvalues of central-difference Jacobians of the simulated map at the P11
+  fixed point, and the continuation branch, with the stable interval marked;
+- **non-local basins on the impact piece** (``impact_basins.zarr``, ``impact_basins.png``,
+  thesis Sec. 4.2, Fig. 4.3) for every orbit, in the normalised coordinates (tau, w), converged
+  after 10, 20, 50 and 100 iterations (:mod:`kernels.impact_basin`);
+- **Chapter 3 against Chapter 4 switching** (``switching.csv``, Table 3.1 layout): seeded balls on
+  the chaos trajectory; Chapter 3 switches at chaos bottom points when the state's nearest grid
+  point in the bottom-phase basin grid (the atlas's NNA) is in the wanted orbit's basin;
+  Chapter 4 switches at any of ``phases`` instants per chaos period when the ball's first impact
+  after the join lands on the impact piece inside the orbit's impact-piece basin (NNA on that grid,
+  converged within the largest iteration count).  Each switch is verified by simulating the true
+  state (MODEL.md section 4); reliability and mean switching time are those of Table 3.1.
+- ``stability.md`` lists every figure and number.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import kernels
+from ..kernels import labels as L
+from ..kernels.catalogue import map_jacobian
+from ..kernels.chaos import stability_limit
+from ..kernels.continuation import (
+    BRANCH_PARAMETERS,
+    FIXED_POINT_ORBITS,
+    OrbitNotFound,
+    continue_orbit,
+    orbit_fixed_point,
+)
+from ..kernels.designs import CHAOS_BOTTOM_PHASE, StabilizingDesign
+from ..kernels.errors import BasinAtlasError
+from ..kernels.impact_basin import first_impact_kernel, impact_basin_kernel
+from ..kernels.params import check_int, check_range
+from .feasibility import write_dataset
+from .study_spec import StudySpec
+from .switching import SwitchPoint, chaos_from_bottom, progress_bar, switch_candidates
+
+__all__ = ["COMPARISON_ORBITS", "STABILITY_KEYS", "SWITCHING_KEYS", "StabilityResult", "analytic_modulus", "impact_piece_basins", "run_stability_study",
+           "stability_branches", "switching_comparison"]  # fmt: skip
+
+logger = logging.getLogger(__name__)
+
+#: The ``[stability]`` section of a study spec, with its defaults.
+STABILITY_KEYS = {
+    "parameters": list(BRANCH_PARAMETERS),
+    "impact_acceleration": [-12.0, -0.5],  # continuation range [m/s^2] (from the spec's value both ways)
+    "restitution": [0.3, 0.97],
+    "apex_height": [0.02, 0.3],            # [m]
+    "start_velocity_factor": [1.05, 5.0],
+    "steps": 400,                          # continuation steps each way
+    "fd_points": 25,                       # a_p values of the finite-difference eigenvalues
+    "epsilon": 1e-3,                       # convergence |tau| + |w| < epsilon [s] (4.23)
+    "iterations": [10, 20, 50, 100],
+    "tau_points": 161,
+    "w_points": 161,
+    "w_range": 0.12,                       # |w| <= w_range [s] (w = dv / g)
+}
+#: The ``[switching]`` section: the Chapter 3 vs Chapter 4 comparison.
+SWITCHING_KEYS = {
+    "trials": 100,
+    "seed": 0,
+    "give_up": 60.0,        # [s] after the chaos start
+    "phases": 20,           # Chapter 4 candidate instants per chaos period
+    "grid": 256,            # Chapter 3 bottom-phase basin grid, grid x grid points (MODEL.md section 5)
+}
+#: The orbits of the comparison and the label codes that verify each.
+COMPARISON_ORBITS = {"P11": (L.P11,), "P12": (L.P12A, L.P12B), "P13": (L.P13A, L.P13B, L.P13C), "P21": (L.P21,)}
+
+
+def analytic_modulus(acceleration, restitution, gravity):
+    """Largest |lambda| of (4.17) at paddle accelerations ``acceleration`` [m/s^2] (array)."""
+    a = np.asarray(acceleration, dtype=float)
+    b = gravity + a * (1 + restitution) ** 2 + gravity * restitution**2
+    disc = (b * b - 4 * restitution**2 * gravity**2).astype(complex)
+    roots = np.stack([(b + np.sqrt(disc)) / (2 * gravity), (b - np.sqrt(disc)) / (2 * gravity)])
+    return np.max(np.abs(roots), axis=0)
+
+
+# ----------------------------------------------------------------------------------- continuation
+
+
+def stability_branches(params, section, *, progress=False):
+    """Every (orbit, parameter, direction) branch: a list of :class:`kernels.continuation.Branch`, and failures."""
+    steps = check_int("steps", section["steps"], 2)
+    branches, failures = [], []
+    jobs = [(orbit, parameter) for orbit in FIXED_POINT_ORBITS for parameter in section["parameters"]]
+    for orbit, parameter in progress_bar(jobs, progress=progress, description="continuation", unit="branch"):
+        if parameter not in BRANCH_PARAMETERS:
+            raise BasinAtlasError(f"[stability] parameters: {parameter!r} cannot be continued; choose from "
+                                  f"{list(BRANCH_PARAMETERS)}")  # fmt: skip
+        try:
+            start = orbit_fixed_point(params, orbit)
+        except OrbitNotFound as error:
+            failures.append(f"{orbit}: {error}")
+            continue
+        base = getattr(params, parameter)
+        low, high = (float(v) for v in section[parameter])
+        for end in (low, high):
+            if (end - base) == 0:
+                continue
+            values = np.linspace(base, end, steps)
+            try:
+                branches.append(continue_orbit(start, parameter, values, params, name=orbit))
+            except OrbitNotFound as error:
+                failures.append(str(error))
+    return branches, failures
+
+
+def branches_dataset(branches):
+    """The branches as one xarray Dataset: dimension ``branch`` x ``step`` (NaN-padded)."""
+    import xarray as xr
+
+    n = max(b.values.size for b in branches)
+
+    def pad(values):
+        out = np.full(n, np.nan)
+        out[: values.size] = values
+        return out
+
+    data = {
+        "value": [pad(b.values) for b in branches],
+        "time": [pad(b.times) for b in branches],
+        "velocity_before": [pad(b.velocities_before) for b in branches],
+        "modulus": [pad(b.modulus) for b in branches],
+        "fold_test": [pad(b.fold) for b in branches],
+        "flip_test": [pad(b.flip) for b in branches],
+    }
+    return xr.Dataset(
+        {key: (("branch", "step"), np.array(rows)) for key, rows in data.items()},
+        coords={
+            "orbit": ("branch", [b.name for b in branches]),
+            "parameter": ("branch", [b.parameter for b in branches]),
+            "end_value": ("branch", [b.end_value for b in branches]),
+            "end_reason": ("branch", [b.end_reason or "none" for b in branches]),
+        },
+        attrs={"events": "; ".join(f"{b.name} over {b.parameter}: {e.kind} at {e.value!r} (|bracket| {e.bracket:.1e})"
+                                   for b in branches for e in b.events) or "none"},  # fmt: skip
+    )
+
+
+def finite_difference_moduli(params, accelerations):
+    """Largest |lambda| of the central-difference Jacobian of the simulated map at the P11 fixed point, per a_p."""
+    out = []
+    for a in accelerations:
+        p = params.replace(impact_acceleration=float(a))
+        try:
+            design = StabilizingDesign(p)
+        except BasinAtlasError:
+            out.append(np.nan)
+            continue
+        jac = map_jacobian(design, 0.0, -p.gravity * design.period / 2)
+        out.append(float(np.max(np.abs(np.linalg.eigvals(jac)))))
+    return np.array(out)
+
+
+# ------------------------------------------------------------------------------ impact-piece basins
+
+
+@dataclass
+class ImpactBasin:
+    """One orbit's impact-piece basin: ``iterations[i, j]`` at (taus[i] [s], ws[j] [s]); codes of kernels.impact_basin."""
+
+    orbit: str
+    point: object
+    taus: np.ndarray
+    ws: np.ndarray
+    iterations: np.ndarray
+    windows: np.ndarray
+    epsilon: float
+
+    def converged(self, within):
+        return (self.iterations >= 0) & (self.iterations <= within)
+
+    def lookup(self, tau, w, within):
+        """NNA: whether the nearest grid point of each (tau, w) converged within ``within`` iterations."""
+        tau, w = np.asarray(tau, dtype=float), np.asarray(w, dtype=float)
+        dt, dw = self.taus[1] - self.taus[0], self.ws[1] - self.ws[0]
+        i = np.rint((tau - self.taus[0]) / dt)
+        j = np.rint((w - self.ws[0]) / dw)
+        inside = np.isfinite(i) & np.isfinite(j) & (i >= 0) & (i < self.taus.size) & (j >= 0) & (j < self.ws.size)
+        result = np.zeros(tau.shape, dtype=bool)
+        ii, jj = i[inside].astype(int), j[inside].astype(int)
+        result[inside] = self.converged(within)[ii, jj]
+        return result
+
+
+def _windows(design, times):
+    """The [start, end] of the trajectory pieces holding each impact time (phase-0 frame)."""
+    table = design.trajectory.kernel_args()[0]
+    windows = []
+    for t in times:
+        s = design.trajectory.start_time + (t - design.trajectory.start_time) % design.period
+        for row in table:
+            if row[0] <= s <= row[0] + row[1]:
+                windows.append((row[0], row[0] + row[1]))
+                break
+    return np.unique(np.array(windows), axis=0)
+
+
+def impact_piece_basins(params, settings, section):
+    """Every orbit's :class:`ImpactBasin` (thesis Fig. 4.3, for every orbit), and failures."""
+    from .feasibility import _cycle_states
+
+    design = StabilizingDesign(params)
+    epsilon = check_range("epsilon", section["epsilon"], 0.0)
+    iterations = [check_int("iterations", n, 1) for n in section["iterations"]]
+    n_tau = check_int("tau_points", section["tau_points"], 2)
+    n_w = check_int("w_points", section["w_points"], 2)
+    w_range = check_range("w_range", section["w_range"], 0.0)
+    basins, failures = [], []
+    for orbit in FIXED_POINT_ORBITS:
+        try:
+            point = orbit_fixed_point(params, orbit)
+        except OrbitNotFound as error:
+            failures.append(f"{orbit}: {error}")
+            continue
+        times, befores = _cycle_states(design, point)
+        windows = _windows(design, times)
+        first = _windows(design, times[:1])[0]
+        taus = np.linspace(first[0] - times[0], first[1] - times[0], n_tau)
+        ws = np.linspace(-w_range, w_range, n_w)
+        out = np.empty((n_tau, n_w), np.int16)
+        impact_basin_kernel(design.trajectory.kernel_args(), params.gravity, params.restitution, settings.rest_interval,
+                            settings.height_limit, design.period, times, befores, windows, taus, ws, epsilon,
+                            max(iterations), out)  # fmt: skip
+        basins.append(ImpactBasin(orbit, point, taus, ws, out, windows, epsilon))
+    return basins, failures
+
+
+def basins_dataset(basins, iterations):
+    import xarray as xr
+
+    variables = {}
+    for basin in basins:
+        variables[f"{basin.orbit}_iterations"] = ((f"{basin.orbit}_tau", f"{basin.orbit}_w"), basin.iterations,
+                                                  {"long_name": "iterations to |tau| + |w| < epsilon; -1 never, "
+                                                                "-2 left the pieces, -3 not an impact"})  # fmt: skip
+        for n in iterations:
+            variables[f"{basin.orbit}_fraction_{n}"] = ((), float(basin.converged(n).mean()))
+    coords = {}
+    for basin in basins:
+        coords[f"{basin.orbit}_tau"] = (f"{basin.orbit}_tau", basin.taus, {"units": "s"})
+        coords[f"{basin.orbit}_w"] = (f"{basin.orbit}_w", basin.ws, {"units": "s"})
+    return xr.Dataset(variables, coords=coords, attrs={"epsilon": basins[0].epsilon if basins else math.nan,
+                                                         "iterations": list(iterations)})  # fmt: skip
+
+
+# ------------------------------------------------------------------------------ switching comparison
+
+
+@dataclass
+class SwitchingRow:
+    chapter: int
+    orbit: str
+    trials: int
+    switched: int
+    verified: int
+    reliability: float
+    mean_switch_time: float
+
+
+def _frame(design, join_time, t_hit):
+    """Impact time after the join in the design's phase-0 frame, folded into one period."""
+    s = design.bottom_time + (t_hit - join_time)
+    return design.trajectory.start_time + (s - design.trajectory.start_time) % design.period
+
+
+def switching_comparison(params, settings, basins, section, within, *, progress=False):
+    """Reliability and mean switching time of Chapter 3 and Chapter 4 switching per orbit (module docstring)."""
+    trials = check_int("trials", section["trials"], 1)
+    give_up = check_range("give_up", section["give_up"], 0.0)
+    n_phases = check_int("phases", section["phases"], 1)
+    grid_n = check_int("grid", section["grid"], 4)
+    rng = np.random.default_rng(check_int("seed", section["seed"], 0))
+    x0 = -params.stroke + rng.uniform(0.05, 1.0, trials)  # as the Table 3.1 study draws them
+    v0 = rng.uniform(-2.0, 2.0, trials)
+    chaos = chaos_from_bottom(params, 0.0)
+    design = StabilizingDesign(params)
+    by_name = {b.orbit: b for b in basins}
+    rows = []
+    # Chapter 3: bottom points, NNA on the bottom-phase basin grid.
+    x_grid, v_grid = kernels.default_grid(params, settings, grid_n, grid_n)
+    labels, _ = kernels.simulate_tile(x_grid, v_grid, params, CHAOS_BOTTOM_PHASE, settings)
+    times3, _ = switch_candidates(0.0, chaos.period, [CHAOS_BOTTOM_PHASE], give_up)
+    x3, v3, _ = kernels.BallStates(0.0, x0, v0, params.restitution).sample(chaos, times3)
+    ix = np.rint((x3 - x_grid[0]) / (x_grid[1] - x_grid[0]))
+    iv = np.rint((v3 - v_grid[0]) / (v_grid[1] - v_grid[0]))
+    inside = (ix >= 0) & (ix < grid_n) & (iv >= 0) & (iv < grid_n)
+    looked = np.full(x3.shape, L.OUTSIDE, dtype=np.int8)
+    looked[inside] = labels[ix[inside].astype(int), iv[inside].astype(int)]
+    bottom = SwitchPoint(params, settings, CHAOS_BOTTOM_PHASE)
+    for orbit, codes in COMPARISON_ORBITS.items():
+        accepted = np.isin(looked, codes)
+        rows.append(_verify(3, orbit, codes, accepted, times3, np.zeros(times3.size, int), x3, v3, [bottom]))
+    # Chapter 4: any of n_phases instants per chaos period, first impact after the join on the impact piece.
+    phases = (np.arange(n_phases) / n_phases).tolist()
+    times4, phase_index = switch_candidates(0.0, chaos.period, phases, give_up)
+    x4, v4, _ = kernels.BallStates(0.0, x0, v0, params.restitution).sample(chaos, times4)
+    switches = [SwitchPoint(params, settings, phase) for phase in phases]
+    tau = np.full(x4.shape, np.nan)
+    w_first = np.full(x4.shape, np.nan)
+    for p, switch in enumerate(progress_bar(switches, progress=progress, description="chapter 4", unit="phase")):
+        columns = np.flatnonzero(phase_index == p)
+        xs = np.ascontiguousarray(x4[:, columns].ravel())
+        vs = np.ascontiguousarray(v4[:, columns].ravel())
+        t_hit, v_hit = np.empty(xs.size), np.empty(xs.size)
+        first_impact_kernel(switch.paddle.trajectory.kernel_args(), params.gravity, xs, vs, t_hit, v_hit)
+        after_join = np.isfinite(t_hit) & (t_hit >= switch.paddle.join_time)
+        frame = np.where(after_join, _frame(design, switch.paddle.join_time, np.where(after_join, t_hit, 0.0)), np.nan)
+        tau[:, columns] = frame.reshape(trials, columns.size)
+        w_first[:, columns] = v_hit.reshape(trials, columns.size)
+    for orbit, codes in COMPARISON_ORBITS.items():
+        basin = by_name.get(orbit)
+        if basin is None:
+            continue
+        t_bar, v_bar = basin.point.time, basin.point.velocity_before
+        accepted = basin.lookup(tau - t_bar, (w_first - v_bar) / params.gravity, within)
+        rows.append(_verify(4, orbit, codes, accepted, times4, phase_index, x4, v4, switches))
+    return rows
+
+
+def _verify(chapter, orbit, codes, accepted, times, phase_index, true_x, true_v, switches):
+    switched = accepted.any(axis=1)
+    first = np.argmax(accepted, axis=1)
+    trial_ids = np.flatnonzero(switched)
+    verified = 0
+    for p, switch in enumerate(switches):
+        chosen = trial_ids[phase_index[first[trial_ids]] == p]
+        if chosen.size:
+            labels, _ = switch.outcome(true_x[chosen, first[chosen]], true_v[chosen, first[chosen]])
+            verified += int(np.isin(labels, codes).sum())
+    trials = accepted.shape[0]
+    mean = float(times[first[trial_ids]].mean()) if trial_ids.size else math.nan
+    return SwitchingRow(chapter, orbit, trials, int(trial_ids.size), verified, verified / trials, mean)
+
+
+# ---------------------------------------------------------------------------------------- the study
+
+
+@dataclass
+class StabilityResult:
+    branches: list
+    failures: list
+    fd_accelerations: np.ndarray
+    fd_moduli: np.ndarray
+    basins: list
+    switching: list
+    seconds: float
+    files: dict = field(default_factory=dict)
+
+
+def run_stability_study(spec: StudySpec, out, *, progress=False, switching=True) -> StabilityResult:
+    """Run the whole study of the module docstring for ``spec`` and write its files into ``out``."""
+    from .figures import continuation_figure, impact_basins_figure, local_stability_figure
+
+    started = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    params, settings = spec.params, spec.settings
+    section = spec.section("stability")
+    branches, failures = stability_branches(params, section, progress=progress)
+    limit = stability_limit(params.restitution, params.gravity)
+    fd_a = np.linspace(-1.2 * limit, -0.5, check_int("fd_points", section["fd_points"], 2))
+    fd_m = finite_difference_moduli(params, fd_a)
+    basins, basin_failures = impact_piece_basins(params, settings, section)
+    failures += basin_failures
+    iterations = [int(n) for n in section["iterations"]]
+    rows = []
+    if switching:
+        rows = switching_comparison(params, settings, basins, spec.section("switching"), max(iterations),
+                                    progress=progress)  # fmt: skip
+    result = StabilityResult(branches, failures, fd_a, fd_m, basins, rows, 0.0)
+    files = {}
+    if branches:
+        write_dataset(branches_dataset(branches), out / "branches.zarr")
+        files["branches"] = out / "branches.zarr"
+        figure = continuation_figure(branches)
+        figure.savefig(out / "continuation.png", dpi=110)
+        files["continuation figure"] = out / "continuation.png"
+    p11 = [b for b in branches if b.name == "P11" and b.parameter == "impact_acceleration"]
+    figure = local_stability_figure(params, fd_a, fd_m, p11, analytic_modulus)
+    figure.savefig(out / "local_stability.png", dpi=110)
+    files["local stability figure (Fig. 4.2)"] = out / "local_stability.png"
+    if basins:
+        write_dataset(basins_dataset(basins, iterations), out / "impact_basins.zarr")
+        files["impact-piece basins"] = out / "impact_basins.zarr"
+        figure = impact_basins_figure(basins, iterations)
+        figure.savefig(out / "impact_basins.png", dpi=110)
+        files["impact-piece basins figure (Fig. 4.3)"] = out / "impact_basins.png"
+    if rows:
+        with open(out / "switching.csv", "w", newline="", encoding="utf-8") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["chapter", "orbit", "trials", "switched", "verified", "reliability", "mean_switch_time"])
+            for r in rows:
+                writer.writerow([r.chapter, r.orbit, r.trials, r.switched, r.verified, r.reliability, r.mean_switch_time])
+        files["switching comparison"] = out / "switching.csv"
+    result.seconds = time.perf_counter() - started
+    files["summary"] = out / "stability.md"
+    result.files = files
+    (out / "stability.md").write_text(stability_markdown(result, params, iterations), encoding="utf-8")
+    return result
+
+
+def stability_markdown(result, params, iterations):
+    g, e = params.gravity, params.restitution
+    limit = stability_limit(e, g)
+    lines = ["# Local and non-local stability (thesis Chapter 4)", "",
+             f"Stable interval of (4.17): {-limit:.6f} < a_p < 0 m/s^2 (e = {e:g}).", "",
+             "## Continuation branches", "", "| orbit | parameter | from | to | events | end |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for b in result.branches:
+        events = "; ".join(f"{ev.kind} at {ev.value:.9g} (stable {ev.stable_side})" for ev in b.events) or "–"
+        end = f"{b.end_value:.9g}: {b.end_reason}" if b.end_reason else "–"
+        lines.append(f"| {b.name} | {b.parameter} | {b.values[0]:.6g} | {b.values[-1]:.6g} | {events} | {end} |")
+    lines += ["", "## Impact-piece basins (fraction of the (tau, w) grid converged within N iterations)", "",
+              "| orbit | " + " | ".join(f"N = {n}" for n in iterations) + " |", "|---|" + "---|" * len(iterations)]
+    for basin in result.basins:
+        lines.append(f"| {basin.orbit} | " + " | ".join(f"{basin.converged(n).mean():.4f}" for n in iterations) + " |")
+    if result.switching:
+        lines += ["", "## Switching: Chapter 3 (bottom points, NNA) vs Chapter 4 (anywhere, impact-piece basin)", "",
+                  "reliability / mean switching time [s]", "", "| orbit | Chapter 3 | Chapter 4 |", "|---|---|---|"]
+        for orbit in COMPARISON_ORBITS:
+            cells = []
+            for chapter in (3, 4):
+                row = next((r for r in result.switching if r.chapter == chapter and r.orbit == orbit), None)
+                cells.append("–" if row is None else
+                             f"{row.reliability:.2f} / {'–' if math.isnan(row.mean_switch_time) else f'{row.mean_switch_time:.1f}'}")
+            lines.append(f"| {orbit} | {cells[0]} | {cells[1]} |")
+    lines += ["", "## Failures", ""] + ([f"- {f}" for f in result.failures] or ["- none"])
+    lines += ["", "## Files", ""] + [f"- {name}: {path.name}" for name, path in result.files.items()]
+    lines += ["", f"Computed in {result.seconds:.1f} s."]
+    return "\n".join(lines) + "\n"
+
