@@ -146,6 +146,7 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
     in_catalogue = np.zeros((n_h, n_o), bool)
     catalogue_modulus = np.full((n_h, n_o), np.nan)
     catalogue_stable = np.zeros((n_h, n_o), bool)
+    catalogue_apex = np.full((n_h, n_o, 2), np.nan)
     outcome = np.zeros((n_h, len(OUTCOMES)), np.int64)
     problems: list[str] = []
     for i, h1 in enumerate(progress_bar(apex_heights, progress=progress, description="feasibility", unit="freq")):
@@ -160,6 +161,7 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
             slot = FEASIBILITY_ORBITS.index(name)
             catalogue_modulus[i, slot] = entry.eigenvalue_modulus
             catalogue_stable[i, slot] = entry.stable
+            catalogue_apex[i, slot, : entry.l] = np.sort(entry.apex_heights)[::-1]
         reached = np.flatnonzero(np.isfinite(drop.times))
         remaining = reached
         while remaining.size:
@@ -223,6 +225,8 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
                              {"long_name": "reached orbit equals the catalogue's (fixed point, |lambda|)"}),
             "catalogue_modulus": (("apex_height", "orbit"), catalogue_modulus),
             "catalogue_stable": (("apex_height", "orbit"), catalogue_stable),
+            "catalogue_apex": (("apex_height", "orbit", "impact"), catalogue_apex,
+                               {"units": "m", "long_name": "apex heights of the catalogue's orbit, highest first"}),
             "outcome_count": (("apex_height", "outcome"), outcome, {"long_name": "drops per label"}),
         },
         coords={

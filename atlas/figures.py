@@ -231,47 +231,51 @@ def lyapunov_figure(rows, restitution) -> Figure:
 
 # ------------------------------------------------------------------ feasibility and stability (Ch. 2, 4)
 
-#: Colours of the feasibility diagram's orbits (P12A/B and P13A/B/C share their fixed point).
-FEASIBILITY_COLOURS = {"P11": "#1f77b4", "P12A": "#2ca02c", "P12B": "#98df8a", "P13A": "#d62728",
-                       "P13B": "#ff9896", "P13C": "#e377c2", "P21": "#9467bd", "OTHER": OTHER_COLOUR}
+#: The branches of the feasibility diagram (thesis Fig. 2.6): name -> the dataset's orbits it merges, colour.
+FEASIBILITY_BRANCHES = {"P11": (("P11",), ORBIT_COLOURS["P11"]), "P12": (("P12A", "P12B"), ORBIT_COLOURS["P12A"]),
+                        "P13": (("P13A", "P13B", "P13C"), ORBIT_COLOURS["P13"]), "P21": (("P21",), ORBIT_COLOURS["P21"]),
+                        "OTHER": (("OTHER",), OTHER_COLOUR)}
+_OUTCOME_COLOURS = {"P11": ORBIT_COLOURS["P11"], "P12A": ORBIT_COLOURS["P12A"], "P12B": ORBIT_COLOURS["P12B"],
+                    "P13A": ORBIT_COLOURS["P13"], "P13B": "#ff9896", "P13C": "#e377c2", "P21": ORBIT_COLOURS["P21"],
+                    "OTHER": OTHER_COLOUR, "REST": "#8c564b", "UNRESOLVED": "#17becf", "TOO_HIGH": "#bcbd22"}
 
 
 def feasibility_figure(dataset) -> Figure:
     """Apex heights of the orbits dropped balls reach against the paddle frequency (thesis Fig. 2.6).
 
     Args:
-        dataset: the :func:`atlas.feasibility.feasibility_study` dataset.  Filled markers: reached
-            orbits (both apexes of P21); open markers: catalogue orbits that are stable but that no
-            drop reached.  The lower panel shows the share of drops per outcome.
+        dataset: the :func:`atlas.feasibility.feasibility_study` dataset.  Filled markers: orbits some
+            drop reached (P12 and P13 merge their phases, as the thesis does; both apexes of P21); open
+            markers: catalogue orbits that are stable but that no drop reached.  The lower panel shows
+            the share of drops per outcome, phases apart.
     """
     frequency = dataset["frequency"].values
     figure = Figure(figsize=(10, 8), layout="constrained")
     top, bottom = figure.subplots(2, 1, sharex=True, height_ratios=[3, 1.4])
     drops = float(dataset.attrs["drops"])
-    for name in dataset["orbit"].values.tolist():
-        colour = FEASIBILITY_COLOURS.get(name, OTHER_COLOUR)
-        count = dataset["count"].sel(orbit=name).values
+    for name, (members, colour) in FEASIBILITY_BRANCHES.items():
+        count = dataset["count"].sel(orbit=list(members)).values.sum(axis=1)
+        first = members[0]
         for impact in (0, 1):
-            apex = dataset["apex"].sel(orbit=name, impact=impact).values
+            apex = np.nanmax(dataset["apex"].sel(orbit=list(members), impact=impact).values, axis=1, initial=-np.inf)
             shown = (count > 0) & np.isfinite(apex)
             if shown.any():
-                top.scatter(frequency[shown], apex[shown], s=6, color=colour,
-                            label=name if impact == 0 else None)
-        if name in ("P11", "P12A", "P13A"):
-            never = dataset["catalogue_stable"].sel(orbit=name).values & (count == 0)
+                top.scatter(frequency[shown], apex[shown], s=6, color=colour, label=name if impact == 0 else None)
+            if name == "OTHER":
+                continue
+            stable = dataset["catalogue_stable"].sel(orbit=first).values
+            catalogue = dataset["catalogue_apex"].sel(orbit=first, impact=impact).values
+            never = stable & (count == 0) & np.isfinite(catalogue)
             if never.any():
-                k = int(name[2])
-                h1 = dataset["apex_height"].values
-                top.scatter(frequency[never], k * k * h1[never], s=10, facecolors="none", edgecolors=colour,
-                            linewidths=0.6, label=f"{name[:3]}: stable, never reached")
+                top.scatter(frequency[never], catalogue[never], s=12, facecolors="none", edgecolors=colour,
+                            linewidths=0.7, label=f"{name}: stable, never reached" if impact == 0 else None)
     top.set_ylabel("apex height [m]")
     top.set_title("Orbits reached by balls dropped from U(0, 2] m, over the paddle frequency (thesis Fig. 2.6)")
     top.legend(loc="upper right", fontsize=8, ncol=2, markerscale=2)
     shares = dataset["outcome_count"].values / drops
     for j, name in enumerate(dataset["outcome"].values.tolist()):
         if shares[:, j].any():
-            bottom.plot(frequency, shares[:, j], lw=1, label=name,
-                        color=FEASIBILITY_COLOURS.get(name, None))  # fmt: skip
+            bottom.plot(frequency, shares[:, j], lw=1, label=name, color=_OUTCOME_COLOURS.get(name, OTHER_COLOUR))
     bottom.set_xlabel("paddle frequency 1/xi [Hz]")
     bottom.set_ylabel("share of drops")
     bottom.legend(loc="upper right", fontsize=7, ncol=5)

@@ -34,6 +34,8 @@ COMMANDS = {
     "plan": "Plan one juggling pattern: chaos, atlas look-up, switch, verify (thesis Fig. 3.14).",
     "patterns": "Plan all 125 patterns of 1-4 balls over several seeds; table and heatmap.",
     "attractor": "The chaos attractor study: bottom-point states, overlaps, Lyapunov exponents (Sec. 3.3).",
+    "feasibility": "Orbits reached by dropped balls over the paddle frequency (thesis Fig. 2.6).",
+    "stability": "Orbit continuation, local (Fig. 4.2) and impact-piece (Fig. 4.3) stability, Ch. 3 vs 4.",
 }
 
 #: Optional dependency (top-level module) -> the extra that installs it, for a one-line hint.

@@ -1,0 +1,49 @@
+"""``basin-atlas stability [SPEC] --out DIR``: thesis Chapter 4 and orbit continuation (issue 11 items 2-4).
+
+A thin command around :func:`atlas.stability.run_stability_study`, which writes the branches and the
+impact-piece basins as zarr datasets, the continuation, local-stability (Fig. 4.2) and basin
+(Fig. 4.3) figures, ``switching.csv`` and ``stability.md``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import click
+
+__all__ = ["command"]
+
+
+@click.command("stability")
+@click.argument("spec", default="stability", metavar="[SPEC]")
+@click.option("--out", default="stability", show_default=True, type=click.Path(file_okay=False),
+              help="Output directory.")
+@click.option("--switching/--no-switching", default=True, show_default=True,
+              help="Run the Chapter 3 vs Chapter 4 switching comparison.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bars.")
+def command(spec: str, out: str, switching: bool, progress: bool) -> None:
+    """Continue the orbits over a_p, e, h1 and c; local and impact-piece stability; Chapter 3 vs 4 switching.
+
+    SPEC is a built-in study spec name (stability, the default) or a TOML file.
+    """
+    from ..atlas.stability import STABILITY_KEYS, SWITCHING_KEYS, run_stability_study
+    from ..atlas.study_spec import load_study_spec
+    from ..kernels.chaos import stability_limit
+    from .spec_catalog import builtin_spec_text
+
+    study = load_study_spec(spec, {"stability": STABILITY_KEYS, "switching": SWITCHING_KEYS}, builtin_spec_text)
+    result = run_stability_study(study, out, progress=progress, switching=switching)
+    p = study.params
+    click.echo(f"stable interval (4.17): {-stability_limit(p.restitution, p.gravity):.6f} < a_p < 0 m/s^2")
+    for b in result.branches:
+        for event in b.events:
+            click.echo(f"  {b.name} over {b.parameter}: {event.kind} at {event.value:.9g} (stable {event.stable_side})")
+    ends = sum(1 for b in result.branches if b.end_reason)
+    click.echo(f"{len(result.branches)} branches ({ends} ended early, see stability.md); failures: {len(result.failures)}")
+    for basin in result.basins:
+        n = max(int(i) for i in study.section("stability")["iterations"])
+        click.echo(f"  {basin.orbit} impact-piece basin: {basin.converged(n).mean():.4f} of the (tau, w) grid within {n}")
+    for row in result.switching:
+        time_text = "–" if math.isnan(row.mean_switch_time) else f"{row.mean_switch_time:.1f} s"
+        click.echo(f"  Chapter {row.chapter} {row.orbit}: reliability {row.reliability:.2f}, mean switch {time_text}")
+    click.echo(f"wrote {result.files['summary']} in {result.seconds:.1f} s")
