@@ -51,6 +51,13 @@ _LAZY = {
     "stability_limit": ("chaos", "stability_limit"),
     "impact_step": ("chaos", "impact_step"),
     "lyapunov_exponents": ("chaos", "lyapunov_exponents"),
+    "Branch": ("continuation", "Branch"),
+    "FixedPoint": ("continuation", "FixedPoint"),
+    "OrbitNotFound": ("continuation", "OrbitNotFound"),
+    "continue_orbit": ("continuation", "continue_orbit"),
+    "orbit_fixed_point": ("continuation", "orbit_fixed_point"),
+    "solve_fixed_point": ("continuation", "solve_fixed_point"),
+    "drop_balls": ("feasibility", "drop_balls"),
 }
 
 __all__ = sorted(_LAZY)

@@ -56,3 +56,10 @@ def test_startup_benchmark(small_store):
 def test_pipeline_benchmark():
     output = _run_benchmark("pipeline", "--runs", "1", "--large-runs", "0")
     assert _numbers_in_rows(output, "| 512 x 512 | `pipeline.build()` end to end")[0] > 0
+
+
+def test_thesis_benchmark():
+    output = _run_benchmark("thesis", "--frequencies", "3", "--drops", "40", "--steps", "50", "--repeats", "1")
+    assert _numbers_in_rows(output, "| feasibility sweep")[0] > 0
+    assert _numbers_in_rows(output, "| continuation branch")[0] > 0
+    assert _numbers_in_rows(output, "| problems in the sweep")[0] == 0
