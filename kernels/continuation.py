@@ -341,8 +341,9 @@ def continue_orbit(start, parameter, values, params=None, *, name=None, locate_t
             if not points:
                 raise OrbitNotFound(f"{name}: no fixed point at {parameter}={value!r} from the start guess "
                                     f"(t={guess[0]!r} s, v+={guess[1]!r} m/s): {reason}")  # fmt: skip
-            end_reason = reason
-            end_value = _locate_end(params, parameter, l, k, values[index - 1], value, points[-1], locate_tolerance)
+            end_value, last = _locate_end(params, parameter, l, k, values[index - 1], value, points[-1],
+                                          locate_tolerance)  # fmt: skip
+            end_reason = _border_collision(_design(params, parameter, end_value), last) + reason
             break
         if points:
             point = point._replace(time=points[-1].time + _unwrap(point.time, points[-1].time,
@@ -389,7 +390,31 @@ def _locate_end(params, parameter, l, k, good, bad, last, tolerance):
         return point is not None
 
     low, _ = _bisect(exists, good, bad, tolerance)
-    return float(low)
+    point, _ = _try_solve(params, parameter, low, l, k, state["guess"])
+    return float(low), point if point is not None else last
+
+
+#: An impact closer than this [s] to a piece boundary at a branch end is a border collision.
+BORDER_TOLERANCE = 1e-6
+
+
+def _border_collision(design, point):
+    """"border collision (...): " when an impact of ``point``'s cycle sits on a piece boundary of ``design``, else ""."""
+    table = design.trajectory.kernel_args()[0]
+    starts = np.concatenate([table[:, 0], [table[0, 0] + design.period]])
+    g, e = design.params.gravity, design.params.restitution
+    paddle = design.trajectory.kernel_args()
+    t, v = point.time, point.velocity
+    step = np.empty(6)
+    for j in range(point.l):
+        folded = design.trajectory.start_time + (t - design.trajectory.start_time) % design.period
+        distance = np.min(np.abs(starts - folded))
+        if distance < BORDER_TOLERANCE:
+            return (f"border collision (impact {j} of the cycle at t={folded:.9g} s reaches the boundary of a "
+                    "trajectory piece); ")  # fmt: skip
+        if j + 1 < point.l and impact_step_kernel(paddle, g, e, t, v, step):
+            t, v = step[0], step[1]
+    return ""
 
 
 def _locate_events(params, parameter, l, k, values, points, tolerance):

@@ -85,7 +85,7 @@ def test_p1k_branch_over_c_ends_at_its_closed_form(orbit, k):
     # P1k sits on the impact piece where the paddle moves at k v1, so it exists for c > k only.
     branch = continue_orbit(orbit_fixed_point(orbit=orbit), "start_velocity_factor", np.linspace(3.5, 1.5, 100),
                             name=orbit)
-    assert branch.end_reason.startswith("newton")
+    assert branch.end_reason.startswith("border collision (impact 0") and "newton" in branch.end_reason
     assert abs(branch.end_value - k) < 1e-6
 
 
