@@ -25,6 +25,7 @@ from pathlib import Path
 #: ``margin`` (``interpolate.basin_margin``), and the orbit catalogue variables (``catalogue``,
 #: which also runs ``balls.impact_sequence``).  Not listed, because no stored value depends on
 #: them: ``errors`` (the exception class), ``chaos`` (attractor studies, not stored in an atlas),
+#: ``continuation``, ``feasibility`` and ``impact_basin`` (the Chapter 2 and 4 studies, not stored either),
 #: ``fingerprint``, ``__init__`` and ``_lazy`` (lazy re-exports).  A test checks that the list is closed under
 #: the modules' relative imports, apart from those.
 FINGERPRINT_MODULES = (
