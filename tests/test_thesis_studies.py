@@ -198,6 +198,20 @@ def test_study_spec_errors():
     assert stability_limit(0.75) == pytest.approx(2 * G * (1 + 0.75**2) / 1.75**2)
 
 
+def test_builtin_study_specs_spell_out_the_defaults():
+    from basin_atlas.atlas.study_spec import load_study_spec
+    from basin_atlas.workflows.spec_catalog import builtin_spec_names, builtin_study_spec_text
+
+    sections = {"feasibility": {"feasibility": FEASIBILITY_KEYS},
+                "stability": {"stability": STABILITY_KEYS, "switching": SWITCHING_KEYS}}
+    for name, keys in sections.items():
+        spec = load_study_spec(name, keys, builtin_study_spec_text)
+        assert spec.params == ModelParameters() and spec.settings == SimulationSettings()
+        for section, defaults in keys.items():
+            assert spec.section(section) == defaults, (name, section)
+        assert name not in builtin_spec_names()  # not an atlas spec
+
+
 def test_cli_feasibility(tmp_path):
     from basin_atlas.workflows.cli import main
 

@@ -23,9 +23,9 @@ def command(spec: str, out: str, progress: bool) -> None:
     """
     from ..atlas.feasibility import FEASIBILITY_KEYS, FEASIBILITY_ORBITS, run_feasibility_study
     from ..atlas.study_spec import load_study_spec
-    from .spec_catalog import builtin_spec_text
+    from .spec_catalog import builtin_study_spec_text
 
-    study = load_study_spec(spec, {"feasibility": FEASIBILITY_KEYS}, builtin_spec_text)
+    study = load_study_spec(spec, {"feasibility": FEASIBILITY_KEYS}, builtin_study_spec_text)
     result = run_feasibility_study(study, out, progress=progress)
     ds = result.dataset
     click.echo(f"{ds.sizes['apex_height']} frequencies ({float(ds['frequency'].min()):.2f}-"

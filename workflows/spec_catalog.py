@@ -14,7 +14,11 @@ from ..kernels.errors import BasinAtlasError
 from ..pipeline.spec import AtlasSpec, parse_spec
 from ..pipeline.spec import load_spec as load_spec_file
 
-__all__ = ["builtin_spec_names", "builtin_spec_text", "load_spec"]
+__all__ = ["STUDY_SPEC_NAMES", "builtin_spec_names", "builtin_spec_text", "builtin_study_spec_text", "load_spec"]
+
+#: Built-in specs of the atlas-free studies (``basin-atlas feasibility``, ``stability``; format
+#: :mod:`atlas.study_spec`): they live in the same folder but are not atlas specs.
+STUDY_SPEC_NAMES = ("feasibility", "stability")
 
 
 def _specs_folder():
@@ -22,8 +26,17 @@ def _specs_folder():
 
 
 def builtin_spec_names() -> list[str]:
-    """Names of the built-in specs, e.g. ``["attractor", "reference"]``."""
-    return sorted(entry.name[: -len(".toml")] for entry in _specs_folder().iterdir() if entry.name.endswith(".toml"))
+    """Names of the built-in atlas specs, e.g. ``["attractor", "reference"]`` (not the study specs)."""
+    names = (entry.name[: -len(".toml")] for entry in _specs_folder().iterdir() if entry.name.endswith(".toml"))
+    return sorted(name for name in names if name not in STUDY_SPEC_NAMES)
+
+
+def builtin_study_spec_text(name: str) -> str:
+    """The TOML text of built-in study spec ``name`` (one of :data:`STUDY_SPEC_NAMES`)."""
+    if name not in STUDY_SPEC_NAMES:
+        raise BasinAtlasError(f"spec={name!r} is neither a spec file nor a built-in study spec; built-in study specs "
+                              f"are {list(STUDY_SPEC_NAMES)}")  # fmt: skip
+    return _specs_folder().joinpath(f"{name}.toml").read_text(encoding="utf-8")
 
 
 def builtin_spec_text(name: str) -> str:

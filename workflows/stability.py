@@ -29,9 +29,9 @@ def command(spec: str, out: str, switching: bool, progress: bool) -> None:
     from ..atlas.stability import STABILITY_KEYS, SWITCHING_KEYS, run_stability_study
     from ..atlas.study_spec import load_study_spec
     from ..kernels.chaos import stability_limit
-    from .spec_catalog import builtin_spec_text
+    from .spec_catalog import builtin_study_spec_text
 
-    study = load_study_spec(spec, {"stability": STABILITY_KEYS, "switching": SWITCHING_KEYS}, builtin_spec_text)
+    study = load_study_spec(spec, {"stability": STABILITY_KEYS, "switching": SWITCHING_KEYS}, builtin_study_spec_text)
     result = run_stability_study(study, out, progress=progress, switching=switching)
     p = study.params
     click.echo(f"stable interval (4.17): {-stability_limit(p.restitution, p.gravity):.6f} < a_p < 0 m/s^2")
