@@ -13,11 +13,11 @@
   thesis Sec. 4.2, Fig. 4.3) for every orbit, in the normalised coordinates (tau, w), converged
   after 10, 20, 50 and 100 iterations (:mod:`kernels.impact_basin`);
 - **Chapter 3 against Chapter 4 switching** (``switching.csv``, Table 3.1 layout): seeded balls on
-  the chaos trajectory; Chapter 3 switches at chaos bottom points when the state's nearest grid
-  point in the bottom-phase basin grid (the atlas's NNA) is in the wanted orbit's basin;
-  Chapter 4 switches at any of ``phases`` instants per chaos period when the ball's first impact
-  after the join lands on the impact piece inside the orbit's impact-piece basin (NNA on that grid,
-  converged within the largest iteration count).  Each switch is verified by simulating the true
+  the chaos trajectory; Chapter 3 switches at chaos bottom points when an interpolation method
+  (NNA, WAA, CA, RA of MODEL.md section 6) puts the state in the wanted orbit's basin on the
+  bottom-phase basin grid; Chapter 4 switches at any of ``phases`` instants per chaos period when
+  the same method puts the ball's first impact after the join, in (tau, w), in the orbit's
+  impact-piece basin (converged within the largest iteration count).  Each switch is verified by simulating the true
   state (MODEL.md section 4); reliability and mean switching time are those of Table 3.1.
 - ``stability.md`` lists every figure and number.
 """
@@ -79,7 +79,10 @@ SWITCHING_KEYS = {
     "give_up": 60.0,        # [s] after the chaos start
     "phases": 20,           # Chapter 4 candidate instants per chaos period
     "grid": 256,            # Chapter 3 bottom-phase basin grid, grid x grid points (MODEL.md section 5)
+    "methods": ["nna", "waa", "ca", "ra"],  # the atlas's interpolation methods (MODEL.md section 6), Table 3.1
 }
+#: Methods the comparison can use on both grids.
+SWITCHING_METHODS = ("nna", "waa", "ca", "ra")
 #: The orbits of the comparison and the label codes that verify each.
 COMPARISON_ORBITS = {"P11": (L.P11,), "P12": (L.P12A, L.P12B), "P13": (L.P13A, L.P13B, L.P13C), "P21": (L.P21,)}
 
@@ -267,8 +270,11 @@ def basins_dataset(basins, iterations):
 
 @dataclass
 class SwitchingRow:
+    """One (chapter, orbit, method) cell of the comparison, as a Table 3.1 cell: reliability = verified / trials."""
+
     chapter: int
     orbit: str
+    method: str
     trials: int
     switched: int
     verified: int
@@ -282,12 +288,38 @@ def _frame(design, join_time, t_hit):
     return design.trajectory.start_time + (s - design.trajectory.start_time) % design.period
 
 
+def _grid_members(labels, axis0, axis1, codes, query0, query1, method):
+    """Whether ``method`` (an atlas interpolation method) puts each query into the basin of ``codes`` on the grid.
+
+    The grid is ``labels[i, j]`` at (axis0[i], axis1[j]), uniform; unknown answers (off the grid,
+    next to OUTSIDE, NaN) count as "no", as a switching decision must.
+    """
+    from ..kernels.interpolate import METHOD_IDS, classify_batch, membership_table
+    from .query import CA_THICKNESS_FRACTION, QueryOptions
+
+    member = membership_table(codes)
+    d0, d1 = axis0[1] - axis0[0], axis1[1] - axis1[0]
+    grid = (float(axis0[0]), float(d0), float(axis1[0]), float(d1))
+    options = QueryOptions()
+    q0 = np.ascontiguousarray(query0, dtype=np.float64).ravel()
+    q1 = np.ascontiguousarray(query1, dtype=np.float64).ravel()
+    out_member, out_unknown = np.empty(q0.size, np.bool_), np.empty(q0.size, np.bool_)
+    labels = np.ascontiguousarray(labels, dtype=np.int8)
+    classify_batch(labels, member, np.zeros_like(labels), grid, q0, q1, METHOD_IDS[method], options.alpha,
+                   CA_THICKNESS_FRACTION * math.hypot(d0, d1), options.radius, out_member, out_unknown)  # fmt: skip
+    return out_member.reshape(np.shape(query0))
+
+
 def switching_comparison(params, settings, basins, section, within, *, progress=False):
-    """Reliability and mean switching time of Chapter 3 and Chapter 4 switching per orbit (module docstring)."""
+    """Reliability and mean switching time of Chapter 3 and Chapter 4 switching per orbit and method (module docstring)."""
     trials = check_int("trials", section["trials"], 1)
     give_up = check_range("give_up", section["give_up"], 0.0)
     n_phases = check_int("phases", section["phases"], 1)
     grid_n = check_int("grid", section["grid"], 4)
+    methods = list(section["methods"])
+    for method in methods:
+        if method not in SWITCHING_METHODS:
+            raise BasinAtlasError(f"[switching] methods: {method!r} is not one of {list(SWITCHING_METHODS)}")
     rng = np.random.default_rng(check_int("seed", section["seed"], 0))
     x0 = -params.stroke + rng.uniform(0.05, 1.0, trials)  # as the Table 3.1 study draws them
     v0 = rng.uniform(-2.0, 2.0, trials)
@@ -295,48 +327,49 @@ def switching_comparison(params, settings, basins, section, within, *, progress=
     design = StabilizingDesign(params)
     by_name = {b.orbit: b for b in basins}
     rows = []
-    # Chapter 3: bottom points, NNA on the bottom-phase basin grid.
+    # Chapter 3: bottom points, the atlas's methods on the bottom-phase basin grid.
     x_grid, v_grid = kernels.default_grid(params, settings, grid_n, grid_n)
     labels, _ = kernels.simulate_tile(x_grid, v_grid, params, CHAOS_BOTTOM_PHASE, settings)
     times3, _ = switch_candidates(0.0, chaos.period, [CHAOS_BOTTOM_PHASE], give_up)
     x3, v3, _ = kernels.BallStates(0.0, x0, v0, params.restitution).sample(chaos, times3)
-    ix = np.rint((x3 - x_grid[0]) / (x_grid[1] - x_grid[0]))
-    iv = np.rint((v3 - v_grid[0]) / (v_grid[1] - v_grid[0]))
-    inside = (ix >= 0) & (ix < grid_n) & (iv >= 0) & (iv < grid_n)
-    looked = np.full(x3.shape, L.OUTSIDE, dtype=np.int8)
-    looked[inside] = labels[ix[inside].astype(int), iv[inside].astype(int)]
     bottom = SwitchPoint(params, settings, CHAOS_BOTTOM_PHASE)
     for orbit, codes in COMPARISON_ORBITS.items():
-        accepted = np.isin(looked, codes)
-        rows.append(_verify(3, orbit, codes, accepted, times3, np.zeros(times3.size, int), x3, v3, [bottom]))
+        for method in methods:
+            accepted = _grid_members(labels, x_grid, v_grid, codes, x3, v3, method)
+            rows.append(_verify(3, orbit, method, codes, accepted, times3, np.zeros(times3.size, int), x3, v3,
+                                [bottom]))  # fmt: skip
     # Chapter 4: any of n_phases instants per chaos period, first impact after the join on the impact piece.
     phases = (np.arange(n_phases) / n_phases).tolist()
     times4, phase_index = switch_candidates(0.0, chaos.period, phases, give_up)
     x4, v4, _ = kernels.BallStates(0.0, x0, v0, params.restitution).sample(chaos, times4)
     switches = [SwitchPoint(params, settings, phase) for phase in phases]
-    tau = np.full(x4.shape, np.nan)
-    w_first = np.full(x4.shape, np.nan)
+    first_time = np.full(x4.shape, np.nan)
+    first_velocity = np.full(x4.shape, np.nan)
     for p, switch in enumerate(progress_bar(switches, progress=progress, description="chapter 4", unit="phase")):
         columns = np.flatnonzero(phase_index == p)
         xs = np.ascontiguousarray(x4[:, columns].ravel())
         vs = np.ascontiguousarray(v4[:, columns].ravel())
         t_hit, v_hit = np.empty(xs.size), np.empty(xs.size)
         first_impact_kernel(switch.paddle.trajectory.kernel_args(), params.gravity, xs, vs, t_hit, v_hit)
+        # An impact during the transfer is not on the stabilizing trajectory: no Chapter 4 decision.
         after_join = np.isfinite(t_hit) & (t_hit >= switch.paddle.join_time)
         frame = np.where(after_join, _frame(design, switch.paddle.join_time, np.where(after_join, t_hit, 0.0)), np.nan)
-        tau[:, columns] = frame.reshape(trials, columns.size)
-        w_first[:, columns] = v_hit.reshape(trials, columns.size)
+        first_time[:, columns] = frame.reshape(trials, columns.size)
+        first_velocity[:, columns] = v_hit.reshape(trials, columns.size)
     for orbit, codes in COMPARISON_ORBITS.items():
         basin = by_name.get(orbit)
         if basin is None:
             continue
-        t_bar, v_bar = basin.point.time, basin.point.velocity_before
-        accepted = basin.lookup(tau - t_bar, (w_first - v_bar) / params.gravity, within)
-        rows.append(_verify(4, orbit, codes, accepted, times4, phase_index, x4, v4, switches))
+        tau = first_time - basin.point.time
+        w = (first_velocity - basin.point.velocity_before) / params.gravity
+        converged = np.where(basin.iterations == -3, L.OUTSIDE, basin.converged(within)).astype(np.int8)
+        for method in methods:
+            accepted = _grid_members(converged, basin.taus, basin.ws, (1,), tau, w, method)
+            rows.append(_verify(4, orbit, method, codes, accepted, times4, phase_index, x4, v4, switches))
     return rows
 
 
-def _verify(chapter, orbit, codes, accepted, times, phase_index, true_x, true_v, switches):
+def _verify(chapter, orbit, method, codes, accepted, times, phase_index, true_x, true_v, switches):
     switched = accepted.any(axis=1)
     first = np.argmax(accepted, axis=1)
     trial_ids = np.flatnonzero(switched)
@@ -348,7 +381,7 @@ def _verify(chapter, orbit, codes, accepted, times, phase_index, true_x, true_v,
             verified += int(np.isin(labels, codes).sum())
     trials = accepted.shape[0]
     mean = float(times[first[trial_ids]].mean()) if trial_ids.size else math.nan
-    return SwitchingRow(chapter, orbit, trials, int(trial_ids.size), verified, verified / trials, mean)
+    return SwitchingRow(chapter, orbit, method, trials, int(trial_ids.size), verified, verified / trials, mean)
 
 
 # ---------------------------------------------------------------------------------------- the study
@@ -407,9 +440,11 @@ def run_stability_study(spec: StudySpec, out, *, progress=False, switching=True)
     if rows:
         with open(out / "switching.csv", "w", newline="", encoding="utf-8") as handle:
             writer = csv.writer(handle)
-            writer.writerow(["chapter", "orbit", "trials", "switched", "verified", "reliability", "mean_switch_time"])
+            writer.writerow(["chapter", "orbit", "method", "trials", "switched", "verified", "reliability",
+                             "mean_switch_time"])  # fmt: skip
             for r in rows:
-                writer.writerow([r.chapter, r.orbit, r.trials, r.switched, r.verified, r.reliability, r.mean_switch_time])
+                writer.writerow([r.chapter, r.orbit, r.method, r.trials, r.switched, r.verified, r.reliability,
+                                 r.mean_switch_time])  # fmt: skip
         files["switching comparison"] = out / "switching.csv"
     result.seconds = time.perf_counter() - started
     files["summary"] = out / "stability.md"
@@ -433,15 +468,20 @@ def stability_markdown(result, params, iterations):
     for basin in result.basins:
         lines.append(f"| {basin.orbit} | " + " | ".join(f"{basin.converged(n).mean():.4f}" for n in iterations) + " |")
     if result.switching:
-        lines += ["", "## Switching: Chapter 3 (bottom points, NNA) vs Chapter 4 (anywhere, impact-piece basin)", "",
-                  "reliability / mean switching time [s]", "", "| orbit | Chapter 3 | Chapter 4 |", "|---|---|---|"]
+        methods = list(dict.fromkeys(r.method for r in result.switching))
+        columns = [(chapter, method) for chapter in (3, 4) for method in methods]
+        lines += ["", "## Switching: Chapter 3 (bottom points, bottom-phase grid) vs Chapter 4 (anywhere, "
+                  "impact-piece basin)", "", "reliability / mean switching time [s], as in Table 3.1", "",
+                  "| orbit | " + " | ".join(f"Ch. {c} {m.upper()}" for c, m in columns) + " |",
+                  "|---|" + "---|" * len(columns)]  # fmt: skip
         for orbit in COMPARISON_ORBITS:
             cells = []
-            for chapter in (3, 4):
-                row = next((r for r in result.switching if r.chapter == chapter and r.orbit == orbit), None)
-                cells.append("–" if row is None else
-                             f"{row.reliability:.2f} / {'–' if math.isnan(row.mean_switch_time) else f'{row.mean_switch_time:.1f}'}")
-            lines.append(f"| {orbit} | {cells[0]} | {cells[1]} |")
+            for chapter, method in columns:
+                row = next((r for r in result.switching if (r.chapter, r.orbit, r.method) == (chapter, orbit, method)),
+                           None)  # fmt: skip
+                mean = "–" if row is None or math.isnan(row.mean_switch_time) else f"{row.mean_switch_time:.1f}"
+                cells.append("–" if row is None else f"{row.reliability:.2f} / {mean}")
+            lines.append(f"| {orbit} | " + " | ".join(cells) + " |")
     lines += ["", "## Failures", ""] + ([f"- {f}" for f in result.failures] or ["- none"])
     lines += ["", "## Files", ""] + [f"- {name}: {path.name}" for name, path in result.files.items()]
     lines += ["", f"Computed in {result.seconds:.1f} s."]

@@ -179,13 +179,19 @@ def test_switching_comparison_rows():
     basins, _ = impact_piece_basins(params, settings, {**STABILITY_KEYS, "tau_points": 61, "w_points": 61})
     section = {**SWITCHING_KEYS, "trials": 12, "give_up": 15.0, "phases": 8, "grid": 96}
     rows = switching_comparison(params, settings, basins, section, 100)
-    assert {(r.chapter, r.orbit) for r in rows} == {(c, o) for c in (3, 4) for o in ("P11", "P12", "P13", "P21")}
+    assert {(r.chapter, r.orbit, r.method) for r in rows} == {
+        (c, o, m) for c in (3, 4) for o in ("P11", "P12", "P13", "P21") for m in ("nna", "waa", "ca", "ra")}
     for r in rows:
         assert 0 <= r.verified <= r.switched <= r.trials == 12
         assert r.reliability == r.verified / 12
         assert math.isnan(r.mean_switch_time) == (r.switched == 0)
-    p11 = next(r for r in rows if r.chapter == 4 and r.orbit == "P11")
+    p11 = next(r for r in rows if (r.chapter, r.orbit, r.method) == (4, "P11", "nna"))
     assert p11.reliability >= 0.75
+    # RA accepts a subset of what NNA accepts around every grid point, so it never switches earlier.
+    for chapter in (3, 4):
+        nna = next(r for r in rows if (r.chapter, r.orbit, r.method) == (chapter, "P11", "nna"))
+        ra = next(r for r in rows if (r.chapter, r.orbit, r.method) == (chapter, "P11", "ra"))
+        assert ra.switched <= nna.switched
 
 
 def test_study_spec_errors():

@@ -43,7 +43,11 @@ def command(spec: str, out: str, switching: bool, progress: bool) -> None:
     for basin in result.basins:
         n = max(int(i) for i in study.section("stability")["iterations"])
         click.echo(f"  {basin.orbit} impact-piece basin: {basin.converged(n).mean():.4f} of the (tau, w) grid within {n}")
-    for row in result.switching:
-        time_text = "–" if math.isnan(row.mean_switch_time) else f"{row.mean_switch_time:.1f} s"
-        click.echo(f"  Chapter {row.chapter} {row.orbit}: reliability {row.reliability:.2f}, mean switch {time_text}")
+    for chapter in (3, 4):
+        for orbit in dict.fromkeys(r.orbit for r in result.switching):
+            cells = [f"{r.method.upper()} {r.reliability:.2f}/"
+                     + ("–" if math.isnan(r.mean_switch_time) else f"{r.mean_switch_time:.1f}s")
+                     for r in result.switching if r.chapter == chapter and r.orbit == orbit]
+            if cells:
+                click.echo(f"  Chapter {chapter} {orbit} (reliability/mean switch): {', '.join(cells)}")
     click.echo(f"wrote {result.files['summary']} in {result.seconds:.1f} s")
