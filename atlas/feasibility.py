@@ -28,7 +28,6 @@ from ..kernels import labels as L
 from ..kernels.catalogue import orbit_catalogue
 from ..kernels.chaos import impact_step
 from ..kernels.continuation import OrbitNotFound, solve_fixed_point
-from ..kernels.errors import BasinAtlasError
 from ..kernels.feasibility import drop_balls
 from ..kernels.params import check_int, check_range
 from .study_spec import StudySpec
@@ -80,9 +79,12 @@ def _frequencies(spec_section, settings, gravity):
     high = float(spec_section["apex_height_max"]) or settings.height_limit / 9.0
     high = check_range("apex_height_max", high, low)
     n = check_int("frequencies", spec_section["frequencies"], 2)
-    period = lambda h: 2.0 * math.sqrt(2.0 * h / gravity)  # noqa: E731
-    frequency = np.linspace(1.0 / period(high), 1.0 / period(low), n)
-    return 2.0 * gravity / 16.0 / frequency**2  # h1 = g xi^2 / 8
+    frequency = np.linspace(1.0 / _period(high, gravity), 1.0 / _period(low, gravity), n)  # uniform in 1/xi
+    return gravity / (8.0 * frequency**2)  # xi = 2 sqrt(2 h1 / g), so h1 = g xi^2 / 8
+
+
+def _period(apex_height, gravity):
+    return 2.0 * math.sqrt(2.0 * apex_height / gravity)
 
 
 def _apexes(design, point):
@@ -116,9 +118,7 @@ def _cycle_states(design, point):
     return np.array(times), np.array(befores)
 
 
-def _orbit_slot(code, lag, order):
-    if code == L.OTHER:
-        return FEASIBILITY_ORBITS.index("OTHER")
+def _orbit_slot(code):
     return FEASIBILITY_ORBITS.index(L.LABEL_NAMES[code])
 
 
@@ -186,7 +186,7 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
             if members.size == 0:
                 members = np.array([b])
             remaining = np.setdiff1d(remaining, members)
-            slot = _orbit_slot(code, lag, order)
+            slot = _orbit_slot(code)
             if count[i, slot]:
                 problems.append(f"h1={h1:.6g}: two distinct {FEASIBILITY_ORBITS[slot]} orbits reached "
                                 f"(P{lag}{order}); the dataset keeps the first")  # fmt: skip
@@ -326,8 +326,3 @@ def feasibility_markdown(result: FeasibilityResult) -> str:
     lines += ["", f"Computed in {result.seconds:.1f} s."]
     return "\n".join(lines) + "\n"
 
-
-def check_feasibility(result: FeasibilityResult):
-    """Raise :class:`BasinAtlasError` listing the problems (reached orbits not in the catalogue), if any."""
-    if result.problems:
-        raise BasinAtlasError("feasibility cross-check failed: " + "; ".join(result.problems[:5]))
