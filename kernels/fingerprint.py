@@ -23,7 +23,8 @@ from pathlib import Path
 #: ``tile`` -> ``simulate``, on the paddles of ``designs``/``trajectory``, with the codes of
 #: ``labels``, the defaults of ``params`` and the numba settings of ``_numba``), the derived
 #: ``margin`` (``interpolate.basin_margin``), and the orbit catalogue variables (``catalogue``,
-#: which also runs ``balls.impact_sequence``).  Not listed, because no stored value depends on
+#: which also runs ``balls.impact_sequence``), and the certified regions of classification
+#: "certified" (``certify`` with ``interval``: labels, steps and the certificate variables).  Not listed, because no stored value depends on
 #: them: ``errors`` (the exception class), ``chaos`` (attractor studies, not stored in an atlas),
 #: ``fingerprint``, ``__init__`` and ``_lazy`` (lazy re-exports).  A test checks that the list is closed under
 #: the modules' relative imports, apart from those.
@@ -38,6 +39,8 @@ FINGERPRINT_MODULES = (
     "interpolate.py",
     "balls.py",
     "catalogue.py",
+    "interval.py",
+    "certify.py",
 )
 
 #: Length of the fingerprint in hex characters (64 bits of SHA-256).

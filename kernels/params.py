@@ -13,6 +13,8 @@ GRAVITY = 9.81
 DEFAULT_RESTITUTION = 0.8
 #: Default rest interval [s]: two impacts closer than this mean the ball rests (MODEL.md section 3).
 DEFAULT_REST_INTERVAL = 1e-3
+#: Classification modes: MODEL.md section 4 exactly, or with certified early decisions (section 9).
+CLASSIFICATIONS = ("model", "certified")
 
 
 def check_finite(name, value):
@@ -154,17 +156,23 @@ class SimulationSettings(_Bundle):
         rest_interval: [s] two consecutive impacts closer than this mean REST. >= 0.
         height_limit: [m] a flight whose apex exceeds it is TOO_HIGH; also h_max of the set R. > 0.
         orbit_tolerance: relative tolerance of the periodic-orbit test, in (0, 1).
+        classification: ``"model"`` (MODEL.md section 4 exactly, the default) or ``"certified"``
+            (also decide at the first impact inside a proven trapping region, MODEL.md section 9).
     """
 
-    __slots__ = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance")
+    __slots__ = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance", "classification")
 
-    def __init__(self, *, max_impacts=100, rest_interval=DEFAULT_REST_INTERVAL, height_limit=2.0, orbit_tolerance=1e-5):
+    def __init__(self, *, max_impacts=100, rest_interval=DEFAULT_REST_INTERVAL, height_limit=2.0, orbit_tolerance=1e-5,
+                 classification="model"):
         set_ = object.__setattr__
         # steps is stored as int16, so the budget must fit.
         set_(self, "max_impacts", check_int("max_impacts", max_impacts, 1, 32767))
         set_(self, "rest_interval", check_range("rest_interval", rest_interval, 0.0, low_open=False))
         set_(self, "height_limit", check_range("height_limit", height_limit, 0.0))
         set_(self, "orbit_tolerance", check_range("orbit_tolerance", orbit_tolerance, 0.0, 1.0))
+        if not isinstance(classification, str) or classification not in CLASSIFICATIONS:
+            raise BasinAtlasError(f"classification={classification!r} is not valid; valid modes are {list(CLASSIFICATIONS)}")
+        set_(self, "classification", classification)
 
     def kernel_args(self):
         """``(max_impacts, rest_interval, height_limit, orbit_tolerance)`` for the numba kernels."""

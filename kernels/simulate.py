@@ -17,6 +17,8 @@ paddle's highest point jumps straight to the piece where it comes back down (fou
 
 import math
 
+import numpy as np
+
 from . import labels as L
 from ._numba import jit
 
@@ -24,6 +26,9 @@ from ._numba import jit
 MAX_PIECES_PER_FLIGHT = 1_000_000
 #: A root this far [s] beyond a piece end still counts on that piece (continuity makes it exact to O(slack^2)).
 BOUNDARY_SLACK = 1e-13
+
+#: Columns of a certified region row (see :func:`classify_ball`).
+REGION_COLUMNS = 9
 
 # Termination codes of impact_sequence / the sampling kernel.
 END_BUDGET, END_REST, END_TRAJECTORY = 0, 1, 2
@@ -195,11 +200,16 @@ def orbit_label(lag, k, impact_time, join_time, period):
 
 
 @jit
-def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_period, t0, x0, v0):
+def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_period, regions, t0, x0, v0):
     """Label code and deciding impact index of one ball in flight from (t0, x0, v0) (MODEL.md sections 3-4).
 
     ``paddle`` is ``Trajectory.kernel_args()``; ``rules`` is ``SimulationSettings.kernel_args()``
-    (max_impacts, rest_interval [s], height_limit [m], orbit tolerance).
+    (max_impacts, rest_interval [s], height_limit [m], orbit tolerance).  ``regions`` holds the
+    certified trapping regions (``kernels.certify.kernel_regions``, MODEL.md 9), one row
+    ``[theta*, w*, C00, C01, C10, C11, r^2, l, k]`` each; with zero rows (mode "model") this is
+    MODEL.md section 4 exactly.  Otherwise, after the tests below, an impact on the stabilizing
+    trajectory whose state (time since the start of its stabilizing period, post-impact velocity)
+    satisfies |C (z - z*)|^2 <= r^2 decides P_l^k, with the phase index m of that impact.
 
     Order of tests after impact n: REST (interval to impact n-1 below ``rest_interval``), then the
     periodic test for lag 1 then lag 2, then TOO_HIGH for the flight that impact n starts.  A ball
@@ -215,6 +225,7 @@ def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_pe
     inverse_period = 1.0 / stabilizing_period
     inverse_velocity_scale = 1.0 / (gravity * stabilizing_period)
     t1 = v1 = t2 = v2 = 0.0  # impacts n-1 and n-2
+    n_regions = regions.shape[0]
     streak1 = streak2 = 0
     k1 = k2 = 0
     i, offset = locate_piece(paddle, t0)
@@ -244,6 +255,16 @@ def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_pe
         v_post = bounce(restitution, v_pre, paddle_v)
         if v_post > 0.0 and paddle_x + 0.5 * v_post * v_post / gravity > height_limit:
             return L.TOO_HIGH, n
+        if n_regions > 0 and t_hit >= join_time:
+            m = math.floor((t_hit - join_time) / stabilizing_period)
+            theta = (t_hit - join_time) - m * stabilizing_period
+            for r in range(n_regions):
+                dt = theta - regions[r, 0]
+                dw = v_post - regions[r, 1]
+                y0 = regions[r, 2] * dt + regions[r, 3] * dw
+                y1 = regions[r, 4] * dt + regions[r, 5] * dw
+                if y0 * y0 + y1 * y1 <= regions[r, 6]:
+                    return orbit_label(int(regions[r, 7]), int(regions[r, 8]), t_hit, join_time, stabilizing_period), n
         t0, x0, v0 = t_hit, paddle_x, v_post
         contact = True
     return L.UNRESOLVED, max_impacts
@@ -259,10 +280,11 @@ def in_region(x, v, floor_position, height_limit, gravity):
 
 @jit
 def tile_kernel(xs, vs, paddle, rules, gravity, restitution, join_time, stabilizing_period, switch_position,
-                label_out, steps_out):  # fmt: skip
+                regions, label_out, steps_out):  # fmt: skip
     """Fill ``label_out[i, j]`` (int8) and ``steps_out[i, j]`` (int16) for the states (xs[i], vs[j]) at t = 0.
 
     States outside R (``switch_position`` is the paddle's position x_c at the switch) are OUTSIDE.
+    ``regions``: certified regions of :func:`classify_ball` (zero rows: mode "model").
     """
     height_limit = rules[2]
     for i in range(xs.shape[0]):
@@ -272,17 +294,18 @@ def tile_kernel(xs, vs, paddle, rules, gravity, restitution, join_time, stabiliz
                 steps_out[i, j] = 0
                 continue
             label_out[i, j], steps_out[i, j] = classify_ball(
-                paddle, rules, gravity, restitution, join_time, stabilizing_period, 0.0, xs[i], vs[j]
+                paddle, rules, gravity, restitution, join_time, stabilizing_period, regions, 0.0, xs[i], vs[j]
             )
 
 
 @jit
 def classify_states_kernel(t0s, xs, vs, restitutions, paddle, rules, gravity, join_time, stabilizing_period,
                            label_out, steps_out):  # fmt: skip
-    """Classify balls in flight from (t0s[b], xs[b], vs[b]) with their own restitutions (no R test)."""
+    """Classify balls in flight from (t0s[b], xs[b], vs[b]) with their own restitutions (no R test; mode "model")."""
+    regions = np.empty((0, REGION_COLUMNS))
     for b in range(xs.shape[0]):
         label_out[b], steps_out[b] = classify_ball(
-            paddle, rules, gravity, restitutions[b], join_time, stabilizing_period, t0s[b], xs[b], vs[b]
+            paddle, rules, gravity, restitutions[b], join_time, stabilizing_period, regions, t0s[b], xs[b], vs[b]
         )
 
 

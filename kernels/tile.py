@@ -9,10 +9,13 @@ import math
 
 import numpy as np
 
-from .designs import SwitchedPaddle
+from .designs import StabilizingDesign, SwitchedPaddle
 from .errors import BasinAtlasError
 from .params import ModelParameters, SimulationSettings, check_int, check_range
-from .simulate import classify_states_kernel, tile_kernel
+from .simulate import REGION_COLUMNS, classify_states_kernel, tile_kernel
+
+_NO_REGIONS = np.empty((0, REGION_COLUMNS))
+_NO_REGIONS.setflags(write=False)
 
 
 def check_coordinates(name, values):
@@ -24,6 +27,18 @@ def check_coordinates(name, values):
         bad = float(array[~np.isfinite(array)][0])
         raise BasinAtlasError(f"{name} contains a non-finite value {bad!r}; states must be finite")
     return array
+
+
+@functools.lru_cache(maxsize=64)
+def certified_regions(params, settings):
+    """The kernel rows of the proven regions for ``settings.classification`` (zero rows for "model")."""
+    if settings.classification != "certified":
+        return _NO_REGIONS
+    from .certify import kernel_regions, orbit_certificates
+
+    regions = kernel_regions(orbit_certificates(params, settings), StabilizingDesign(params))
+    regions.setflags(write=False)
+    return regions
 
 
 @functools.lru_cache(maxsize=256)
@@ -51,6 +66,10 @@ def simulate_tile(x, v, params=None, phase=0.75, settings=None):
         phase: switching phase, a fraction of the chaos period in [0, 1).
         settings: :class:`SimulationSettings` (defaults: MODEL.md section 3).
 
+    With ``settings.classification == "certified"`` the stable orbits' trapping regions are proven
+    first (once per parameters and settings, :func:`kernels.certify.orbit_certificates`), and a
+    ball is also decided at its first impact inside one (MODEL.md section 9).
+
     Returns:
         ``(label, steps)``: int8 and int16 arrays of shape ``(len(x), len(v))``; states outside
         the set R are OUTSIDE (-1) with steps 0.  Pure and deterministic.
@@ -68,7 +87,7 @@ def simulate_tile(x, v, params=None, phase=0.75, settings=None):
     steps = np.empty((x.size, v.size), dtype=np.int16)
     tile_kernel(
         x, v, paddle.trajectory.kernel_args(), settings.kernel_args(), params.gravity, params.restitution,
-        paddle.join_time, paddle.design.period, paddle.switch_position, label, steps,
+        paddle.join_time, paddle.design.period, paddle.switch_position, certified_regions(params, settings), label, steps,
     )  # fmt: skip
     return label, steps
 
