@@ -39,7 +39,7 @@ MODEL_KEYS: dict[tuple[str, str], str] = {
     ("transition", "acceleration"): "transition_acceleration",
 }
 #: Keys of the spec's ``[simulation]`` section, each a field of :class:`kernels.SimulationSettings`.
-SIMULATION_KEYS: tuple[str, ...] = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance")
+SIMULATION_KEYS: tuple[str, ...] = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance", "classification")
 
 _SPEC_ATTRIBUTE = "spec_toml"
 _SELECTABLE = (*PARAMETER_DIMS, "phase")

@@ -49,6 +49,7 @@ __all__ = [
     "package_version",
     "select_slice",
     "selection_index",
+    "stored_certificates",
 ]
 
 #: The atlas dimensions, in storage order.
@@ -107,6 +108,18 @@ CATALOGUE_VARIABLES: dict[str, tuple[tuple[str, ...], str, str | None]] = {
     "orbit_apex_height": (("orbit", "impact", *PARAMETER_DIMS), "apex height of the flight after each impact", "m"),
     "orbit_eigenvalue_modulus": (("orbit", *PARAMETER_DIMS), "largest eigenvalue modulus of the return map", "1"),
     "orbit_stable": (("orbit", *PARAMETER_DIMS), "1 if the orbit is locally stable", None),
+    # Certified trapping regions (MODEL.md 9, kernels.certify): |C (z - z*)| <= r around the fixed point
+    # z* = (impact time, post-impact velocity) of each impact; re-check with kernels.check_certificate.
+    "orbit_certificate_status": (("orbit", "impact", *PARAMETER_DIMS), "trapping-region certificate status", None),
+    "orbit_certificate_time": (("orbit", "impact", *PARAMETER_DIMS),
+                               "certificate center: fixed-point impact time, phase-0 frame", "s"),
+    "orbit_certificate_velocity": (("orbit", "impact", *PARAMETER_DIMS),
+                                   "certificate center: fixed-point post-impact ball velocity", "m s-1"),
+    "orbit_certificate_shape": (("orbit", "impact", "shape_entry", *PARAMETER_DIMS),
+                                "certificate shape matrix C (row major C_tt, C_tv, C_vt, C_vv; 1/s and s/m)", None),
+    "orbit_certificate_radius": (("orbit", "impact", *PARAMETER_DIMS), "certificate radius r of |C (z - z*)| <= r", "1"),
+    "orbit_certificate_rho": (("orbit", "impact", *PARAMETER_DIMS),
+                              "proven bound of the return map's Jacobian norm over the region", "1"),
 }
 
 
@@ -159,7 +172,8 @@ def select_slice(variable, selection: Mapping[str, float | None]):
 
 
 def catalogue_variables(
-    catalogues: Mapping[tuple[int, ...], Sequence[Any]], axis_lengths: Sequence[int]
+    catalogues: Mapping[tuple[int, ...], Sequence[Any]], axis_lengths: Sequence[int],
+    certificates: Mapping[tuple[int, ...], Sequence[Any]] | None = None,
 ) -> dict[str, xr.Variable]:
     """Stack per-parameter orbit catalogues into the atlas's catalogue variables.
 
@@ -167,6 +181,8 @@ def catalogue_variables(
         catalogues: parameter index (five ints, atlas order) -> ``kernels.orbit_catalogue(...)``
             result, one ``OrbitInfo`` per name in ``ORBIT_NAMES``.
         axis_lengths: lengths of the five parameter axes.
+        certificates: parameter index -> ``kernels.orbit_certificates(...)`` (classification
+            "certified"), or None: every certificate variable then says "not certified" (NaN).
 
     Returns:
         name -> ``xarray.Variable``; impact arrays shorter than the longest orbit are NaN-padded.
@@ -197,18 +213,69 @@ def catalogue_variables(
                 per_impact[name][(position, slice(0, info.l), *index)] = values
             modulus[(position, *index)] = info.eigenvalue_modulus
             stable[(position, *index)] = bool(info.stable)
-    arrays = {**fixed, **per_impact, "orbit_eigenvalue_modulus": modulus, "orbit_stable": stable}
+    arrays = {**fixed, **per_impact, "orbit_eigenvalue_modulus": modulus, "orbit_stable": stable,
+              **_certificate_arrays(certificates or {}, impacts, axis_lengths)}
     variables = {}
     for name, (dims, long_name, units) in CATALOGUE_VARIABLES.items():
         attrs = {"long_name": long_name, **({"units": units} if units else {})}
         if name == "orbit_stable":
             attrs.update(flag_values=[0, 1], flag_meanings="unstable stable")
+        if name == "orbit_certificate_status":
+            attrs.update(flag_values=[0, 1, 2], flag_meanings="not_certified proven failed")
         variables[name] = xr.Variable(dims, arrays[name], attrs)
     return variables
 
 
+def _certificate_arrays(certificates, impacts, axis_lengths):
+    """The ``orbit_certificate_*`` arrays; an orbit shares the certificate of its fixed point (P12A/B, P13A/B/C)."""
+    shape = (len(ORBIT_NAMES), impacts, *axis_lengths)
+    arrays = {name: np.full(shape, np.nan) for name in (
+        "orbit_certificate_time", "orbit_certificate_velocity", "orbit_certificate_radius", "orbit_certificate_rho")}
+    arrays["orbit_certificate_shape"] = np.full((len(ORBIT_NAMES), impacts, 4, *axis_lengths), np.nan)
+    arrays["orbit_certificate_status"] = np.zeros(shape, dtype=np.int8)
+    for index, certs in certificates.items():
+        for cert in certs:
+            for position, name in enumerate(ORBIT_NAMES):
+                if name[:3] != cert.orbit:
+                    continue
+                at = (position, cert.impact, *index)
+                arrays["orbit_certificate_status"][at] = cert.status
+                arrays["orbit_certificate_time"][at] = cert.center_time
+                arrays["orbit_certificate_velocity"][at] = cert.center_velocity
+                arrays["orbit_certificate_radius"][at] = cert.radius
+                arrays["orbit_certificate_rho"][at] = cert.rho
+                arrays["orbit_certificate_shape"][(position, cert.impact, slice(None), *index)] = np.ravel(cert.shape)
+    return arrays
+
+
+def stored_certificates(dataset, index: Sequence[int]) -> list:
+    """The proven certificates an atlas stores at parameter index ``index`` (five ints), as ``kernels.Certificate``.
+
+    Re-check each with ``kernels.check_certificate(cert, params, settings)`` (``atlas.model.atlas_model``).
+    """
+    from ..kernels.certify import PROVEN, Certificate
+
+    certificates, seen = [], set()
+    status = dataset["orbit_certificate_status"].values
+    for position, name in enumerate(ORBIT_NAMES):
+        for impact in range(status.shape[1]):
+            at = (position, impact, *index)
+            if status[at] != PROVEN or (name[:3], impact) in seen:
+                continue
+            seen.add((name[:3], impact))
+            entries = dataset["orbit_certificate_shape"].values[(position, impact, slice(None), *index)]
+            certificates.append(Certificate(
+                name[:3], int(dataset["orbit_l"].values[position]), int(dataset["orbit_k"].values[position]), impact,
+                float(dataset["orbit_certificate_time"].values[at]),
+                float(dataset["orbit_certificate_velocity"].values[at]),
+                ((float(entries[0]), float(entries[1])), (float(entries[2]), float(entries[3]))),
+                float(dataset["orbit_certificate_radius"].values[at]), float(dataset["orbit_certificate_rho"].values[at]),
+                float("nan"), PROVEN))
+    return certificates
+
+
 def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: datetime.datetime | None = None,
-                      kernels_fingerprint: str | None = None) -> dict:
+                      kernels_fingerprint: str | None = None, classification: str = "model") -> dict:
     """CF/ACDD discovery attributes plus the spec (canonical TOML) and its hash and the package version."""
     created = created or datetime.datetime.now(datetime.UTC)
     stamp = created.isoformat(timespec="seconds")
@@ -232,6 +299,8 @@ def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: da
         "basin_atlas_version": version,
         "spec_hash": spec_hash,
         "spec_toml": spec_toml,
+        # MODEL.md 9: "model" (section 4 exactly) or "certified" (early decisions in proven regions).
+        "classification": classification,
         # The label-deciding kernel source (kernels.kernels_fingerprint): a store is built by one version.
         "kernels_fingerprint": kernels_fingerprint if kernels_fingerprint is not None else _kernels_fingerprint(),
     }

@@ -49,12 +49,13 @@ from .simulate import bounce, locate_piece, next_impact, next_piece, paddle_stat
 NOT_CERTIFIED, PROVEN, FAILED = 0, 1, 2
 STATUS_NAMES = {NOT_CERTIFIED: "not_certified", PROVEN: "proven", FAILED: "failed"}
 #: Squares per axis of the cover of the disk |y| <= r (y = C (z - z*)), and subdivision depth of a failing square.
-COVER_SQUARES = 6
-COVER_DEPTH = 2
+COVER_SQUARES = 4
+COVER_DEPTH = 3
 #: The kernel accepts |C dz|^2 <= (1 - KERNEL_SHRINK) r^2: a margin for its own float rounding.
 KERNEL_SHRINK = 1e-6
-#: Radius search: start, growth factor, bisection steps, and the largest radius tried (scaled units).
-_R_START, _R_GROWTH, _R_BISECT, _R_MAX = 1e-3, 2.0, 6, 1.0
+#: Radius search (scaled units): start, growth factor, largest radius; shrink factor and steps; bisection steps.
+_R_START, _R_GROWTH, _R_MAX = 1e-2, 2.0, 1.0
+_R_SHRINK, _R_SHRINK_STEPS, _R_BISECT = 10.0, 3, 2
 
 
 class Certificate(NamedTuple):
@@ -309,22 +310,32 @@ def _certify_point(model, name, l, k, impact, s, w):
         except (_Fail, ZeroDivisionError, ValueError):
             return None
 
-    best, proof = 0.0, None
+    # Grow by _R_GROWTH from _R_START while the proof holds (or shrink while it fails), then bisect.
+    best, proof, failed = 0.0, None, None
     radius = _R_START
-    failed = None
-    while radius <= _R_MAX:
-        result = attempt(radius)
-        if result is None:
-            failed = radius
-            break
+    result = attempt(radius)
+    if result is not None:
         best, proof = radius, result
-        radius *= _R_GROWTH
-    if failed is not None:
+        while radius * _R_GROWTH <= _R_MAX:
+            result = attempt(radius * _R_GROWTH)
+            if result is None:
+                failed = radius * _R_GROWTH
+                break
+            radius *= _R_GROWTH
+            best, proof = radius, result
+    else:
+        failed = radius
+        for _ in range(_R_SHRINK_STEPS):
+            radius /= _R_SHRINK
+            result = attempt(radius)
+            if result is not None:
+                best, proof = radius, result
+                break
+            failed = radius
+    if proof is not None and failed is not None:
         low, high = best, failed
-        if proof is None:  # even the first radius failed: search downwards
-            low = 0.0
         for _ in range(_R_BISECT):
-            middle = 0.5 * (low + high) if low > 0 else high / 4.0
+            middle = 0.5 * (low + high)
             result = attempt(middle)
             if result is None:
                 high = middle

@@ -27,12 +27,15 @@ def point(x):
     return (x, x)
 
 
+_next = math.nextafter
+
+
 def add(a, b):
-    return (down(a[0] + b[0]), up(a[1] + b[1]))
+    return (_next(a[0] + b[0], -_INF), _next(a[1] + b[1], _INF))
 
 
 def sub(a, b):
-    return (down(a[0] - b[1]), up(a[1] - b[0]))
+    return (_next(a[0] - b[1], -_INF), _next(a[1] - b[0], _INF))
 
 
 def neg(a):
@@ -40,14 +43,19 @@ def neg(a):
 
 
 def mul(a, b):
-    p = (a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1])
-    return (down(min(p)), up(max(p)))
+    a0, a1 = a
+    b0, b1 = b
+    if a0 >= 0.0 and b0 >= 0.0:
+        return (_next(a0 * b0, -_INF), _next(a1 * b1, _INF))
+    p = (a0 * b0, a0 * b1, a1 * b0, a1 * b1)
+    return (_next(min(p), -_INF), _next(max(p), _INF))
 
 
 def scale(c, a):
     """``c * a`` for a float ``c`` (exact as given)."""
-    lo, hi = (c * a[0], c * a[1]) if c >= 0 else (c * a[1], c * a[0])
-    return (down(lo), up(hi))
+    if c >= 0:
+        return (_next(c * a[0], -_INF), _next(c * a[1], _INF))
+    return (_next(c * a[1], -_INF), _next(c * a[0], _INF))
 
 
 def sqr(a):

@@ -270,7 +270,14 @@ def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None
     store.parent.mkdir(parents=True, exist_ok=True)
     staging = store.with_name(f".{store.name}.{uuid.uuid4().hex[:8]}.init")
     catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
-    atlas_store.initialize_store(staging, spec, plan, catalogues)
+    certificates = None
+    if spec.settings.classification == "certified":
+        from ..kernels import orbit_certificates
+
+        # The proofs the tiles decide by (each worker proves the same again, deterministically).
+        certificates = {index: orbit_certificates(spec.parameters_at(index), spec.settings)
+                        for index in spec.parameter_indices()}
+    atlas_store.initialize_store(staging, spec, plan, catalogues, certificates)
     ledger = Ledger(staging / atlas_store.LEDGER_NAME)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.close()

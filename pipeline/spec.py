@@ -34,6 +34,7 @@ from ..atlas.model import SIMULATION_KEYS
 from ..atlas.schema import PARAMETER_DIMS as SCHEMA_PARAMETER_DIMS
 from ..kernels import ModelParameters, SimulationSettings
 from ..kernels.errors import BasinAtlasError
+from ..kernels.params import CLASSIFICATIONS
 from .cluster import ClusterSpec, SlurmSpec
 
 __all__ = [
@@ -261,7 +262,15 @@ def _settings(check: _Checker, table: Mapping[str, Any]) -> SimulationSettings:
     for key in SIMULATION_KEYS:
         value = table.get(key, getattr(defaults, key))
         label = f"[simulation] {key}"
-        values[key] = check.integer(value, label, low=1) if key == "max_impacts" else check.real(value, label)
+        if key == "max_impacts":
+            values[key] = check.integer(value, label, low=1)
+        elif key == "classification":
+            values[key] = check.string(value, label)
+            if values[key] not in CLASSIFICATIONS:
+                raise SpecError(f"{check.source}: {label} = {value!r} is not valid; valid modes are "
+                                f"{list(CLASSIFICATIONS)} (MODEL.md sections 4 and 9)")
+        else:
+            values[key] = check.real(value, label)
     return check.build(SimulationSettings, values, {key: f"[simulation] {key}" for key in SIMULATION_KEYS})
 
 

@@ -72,16 +72,22 @@ def configure_process() -> None:
     zarr.config.set({"async.concurrency": ZARR_ASYNC_CONCURRENCY})
 
 
-def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalogues: dict) -> None:
+def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalogues: dict,
+                     certificates: dict | None = None) -> None:
     """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
+
+    ``certificates``: parameter index -> ``kernels.orbit_certificates(...)`` (classification
+    "certified"), stored in the ``orbit_certificate_*`` variables; None stores "not certified".
 
     Raises:
         zarr.errors.ContainsGroupError: if an atlas already exists there; it is never overwritten.
     """
     coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
-    attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash)
+    attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
+                              classification=spec.settings.classification)
     axis_lengths = plan.shape[:5]
-    dataset, encoding = atlas_template(coords, plan.chunks, catalogue_variables(catalogues, axis_lengths), attrs)
+    catalogue = catalogue_variables(catalogues, axis_lengths, certificates)
+    dataset, encoding = atlas_template(coords, plan.chunks, catalogue, attrs)
     dataset.to_zarr(
         str(store), mode="w-", compute=False, zarr_format=3, consolidated=False,
         write_empty_chunks=True, encoding=encoding,

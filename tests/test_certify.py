@@ -1,0 +1,160 @@
+"""Certified early decisions (MODEL.md 9): the prover, its certificates, and certified vs model labels."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from basin_atlas import kernels
+from basin_atlas.atlas.schema import stored_certificates
+from basin_atlas.kernels import ModelParameters, SimulationSettings, simulate_tile
+from basin_atlas.kernels import interval as iv
+from basin_atlas.kernels.certify import FAILED, KERNEL_SHRINK, PROVEN, check_certificate, orbit_certificates
+from basin_atlas.pipeline import build, parse_spec
+from basin_atlas.pipeline.spec import SpecError
+
+CERTIFIED = SimulationSettings(classification="certified")
+ORBIT_LABELS = {kernels.LABEL_CODES[name] for name in kernels.ORBIT_NAMES}
+
+
+def test_interval_operations_enclose_the_exact_result():
+    # 0.1 + 0.2 is not 0.3 in floats; the enclosure must contain both neighbours' exact sum.
+    a = iv.add(iv.point(0.1), iv.point(0.2))
+    assert a[0] < 0.1 + 0.2 < a[1]
+    assert iv.sqrt((2.0, 2.0))[0] < math.sqrt(2.0) < iv.sqrt((2.0, 2.0))[1]
+    assert iv.mul((-1.0, 2.0), (-3.0, 1.0))[0] <= -6.0 and iv.mul((-1.0, 2.0), (-3.0, 1.0))[1] >= 3.0
+    with pytest.raises(ZeroDivisionError):
+        iv.div((1.0, 1.0), (-1.0, 1.0))
+    # A scaled rotation: both singular values 0.8.
+    rotation = iv.points(((0.0, 0.8), (-0.8, 0.0)))
+    assert 0.8 <= iv.spectral_norm_bound(rotation) < 0.8 + 1e-7  # sqrt(rounding) at the double root
+
+
+def test_stable_orbits_are_certified_and_recheck():
+    certificates = orbit_certificates()
+    by_orbit = {(c.orbit, c.impact): c for c in certificates}
+    assert set(by_orbit) == {("P11", 0), ("P12", 0), ("P13", 0), ("P21", 0), ("P21", 1)}
+    for name in ("P11", "P12", "P13"):
+        cert = by_orbit[name, 0]
+        assert cert.status == PROVEN and cert.radius >= 0.01 and cert.rho < 1.0, cert
+        # The center is the catalogue's fixed point (post-impact velocity k g T, MODEL.md 7).
+        assert cert.center_velocity == pytest.approx(cert.k * 9.81 * math.sqrt(0.2 / 9.81), rel=1e-9)
+        assert check_certificate(cert)
+    for cert in certificates:
+        assert cert.status in (PROVEN, FAILED)
+
+
+def test_a_region_ten_times_too_large_is_rejected_by_the_prover():
+    for cert in orbit_certificates():
+        if cert.status == PROVEN:
+            assert check_certificate(cert)
+            assert not check_certificate(cert._replace(radius=10 * cert.radius)), cert.orbit
+    # A region around a point that is not the fixed point (1 ms off) is rejected too.
+    p11 = orbit_certificates()[0]
+    assert not check_certificate(p11._replace(center_time=p11.center_time + 1e-3))
+
+
+def _converges(cert, params, n_states, impacts, seed):
+    """Sample states the kernel's test accepts; every one must converge to the certified fixed point."""
+    rng = np.random.default_rng(seed)
+    shape = np.array(cert.shape)
+    inverse = np.linalg.inv(shape)
+    angle = rng.uniform(0.0, 2.0 * math.pi, n_states)
+    radius = cert.radius * np.sqrt(rng.uniform(0.0, 1.0, n_states))
+    y = np.stack([radius * np.cos(angle), radius * np.sin(angle)])
+    z = np.array([[cert.center_time], [cert.center_velocity]]) + inverse @ y
+    design = kernels.stabilizing_design(params)
+    paddle = design.trajectory.kernel_args()
+    from basin_atlas.kernels.simulate import impact_sequence_kernel, locate_piece, paddle_state
+
+    times, positions, v_pre, v_post = (np.empty(impacts) for _ in range(4))
+    accepted = exceptions = 0
+    xi = design.period
+    for s, w in z.T:
+        d = shape @ np.array([s - cert.center_time, w - cert.center_velocity])
+        if d @ d > cert.radius**2 * (1 - KERNEL_SHRINK):
+            continue
+        accepted += 1
+        i, offset = locate_piece(paddle, s)
+        x, _ = paddle_state(paddle, i, offset, s)
+        count, _ = impact_sequence_kernel(paddle, params.gravity, params.restitution, s, x, w, 0.0, False,
+                                          times, positions, v_pre, v_post)
+        last = (count // cert.l) * cert.l - 1  # after a whole number of cycles
+        phase_error = (times[last] - cert.center_time) / xi
+        if (count < impacts or abs(phase_error - round(phase_error)) > 1e-9
+                or abs(v_post[last] - cert.center_velocity) > 1e-8):
+            exceptions += 1
+    return accepted, exceptions
+
+
+@pytest.mark.parametrize("n_states,impacts", [pytest.param(40, 1000, id="small"),
+                                              pytest.param(100_000, 1000, id="1e5", marks=pytest.mark.slow)])
+def test_states_the_certificate_accepts_converge(n_states, impacts):
+    params = ModelParameters()
+    for cert in orbit_certificates(params, SimulationSettings()):
+        if cert.status != PROVEN:
+            continue
+        accepted, exceptions = _converges(cert, params, n_states, impacts, seed=cert.k + 10 * cert.impact)
+        assert accepted >= 0.95 * n_states
+        assert exceptions == 0, cert
+
+
+def _compare(params, n, phase=0.75):
+    x, v = kernels.default_grid(params, nx=n, nv=n)
+    model_label, model_steps = simulate_tile(x, v, params, phase)
+    cert_label, cert_steps = simulate_tile(x, v, params, phase, CERTIFIED)
+    decided = model_label != kernels.LABEL_CODES["UNRESOLVED"]
+    np.testing.assert_array_equal(cert_label[decided], model_label[decided])
+    assert np.all(cert_steps[decided] <= model_steps[decided])
+    changed = ~decided & (cert_label != model_label)
+    assert np.all(np.isin(cert_label[changed], list(ORBIT_LABELS)))
+    inside = model_label != kernels.LABEL_CODES["OUTSIDE"]
+    return model_steps[inside].mean(), cert_steps[inside].mean()
+
+
+@pytest.mark.parametrize("n", [pytest.param(32, id="32"), pytest.param(512, id="512", marks=pytest.mark.slow)])
+def test_certified_equals_model_on_the_reference(n):
+    model_steps, cert_steps = _compare(ModelParameters(), n)
+    assert cert_steps < 0.6 * model_steps  # it decides earlier: the point of the mode
+
+
+@pytest.mark.parametrize("n,restitution", [
+    pytest.param(24, 0.6, id="24-0.6"),
+    *(pytest.param(512, e, id=f"512-{e}", marks=pytest.mark.slow) for e in (0.6, 0.7, 0.8, 0.9)),
+])
+def test_certified_equals_model_on_the_restitution_sweep(n, restitution):
+    _compare(ModelParameters(restitution=restitution), n)
+
+
+def test_model_mode_has_no_regions_and_is_the_default():
+    assert SimulationSettings().classification == "model"
+    with pytest.raises(ValueError, match=r"classification='fast' is not valid; valid modes are \['model', 'certified'\]"):
+        SimulationSettings(classification="fast")
+
+
+def test_spec_classification_is_validated_hashed_and_recorded(tmp_path):
+    base = parse_spec("")
+    certified = parse_spec('[simulation]\nclassification = "certified"')
+    assert base.settings.classification == "model"
+    assert certified.settings.classification == "certified"
+    assert certified.spec_hash != base.spec_hash
+    assert parse_spec(certified.to_toml()) == certified
+    with pytest.raises(SpecError, match=r"\[simulation\] classification = 'fast' is not valid"):
+        parse_spec('[simulation]\nclassification = "fast"')
+    with pytest.raises(SpecError, match=r"\[simulation\] classification = 1 is invalid"):
+        parse_spec("[simulation]\nclassification = 1")
+    spec = parse_spec('[simulation]\nclassification = "certified"\n[grid]\nx = { n = 24 }\nv = { n = 24 }\n'
+                      "[tiles]\nx = 12\nv = 24\n")
+    store = tmp_path / "certified.zarr"
+    build(spec, store, workers=1, progress=False)
+    dataset = xr.open_zarr(store, consolidated=False)
+    assert dataset.attrs["classification"] == "certified"
+    expected, _ = simulate_tile(spec.x(), spec.v(), spec.parameters, 0.75, spec.settings)
+    np.testing.assert_array_equal(dataset["label"].values[0, 0, 0, 0, 0, 0], expected)
+    certificates = stored_certificates(dataset, (0, 0, 0, 0, 0))
+    assert {c.orbit for c in certificates} >= {"P11", "P12", "P13"}
+    assert all(check_certificate(c, spec.parameters, spec.settings) for c in certificates)
+    assert dataset["orbit_certificate_status"].values[0, 0, 0, 0, 0, 0, 0] == PROVEN
