@@ -28,8 +28,8 @@ The map between impacts, with G(t) the ball-minus-paddle gap on the landing piec
 at departure, v- the ball's velocity at landing, q = -G'(t) > 0), ``dv-/ds = g (1 - dt/ds)``,
 ``dv-/dw = 1 - g dt/dw``, and ``w' = -e v- + (1 + e) u(t)`` with ``du/dt = a_j``.
 
-Pure Python, imports math and numpy only (numpy for the float linear algebra that *chooses* the
-shape C; the proof itself is interval arithmetic).
+Pure Python with numpy (no numba): the proof evaluates the whole cover of boxes as arrays of
+intervals; numpy's float linear algebra only *chooses* the shape C.
 """
 
 import functools
@@ -49,13 +49,17 @@ from .simulate import bounce, locate_piece, next_impact, next_piece, paddle_stat
 NOT_CERTIFIED, PROVEN, FAILED = 0, 1, 2
 STATUS_NAMES = {NOT_CERTIFIED: "not_certified", PROVEN: "proven", FAILED: "failed"}
 #: Squares per axis of the cover of the disk |y| <= r (y = C (z - z*)), and subdivision depth of a failing square.
-COVER_SQUARES = 4
-COVER_DEPTH = 3
+COVER_SQUARES = 8
+COVER_DEPTH = 4
+COVER_MAX_BOXES = 8192  # a proof that needs more boxes at one level fails
 #: The kernel accepts |C dz|^2 <= (1 - KERNEL_SHRINK) r^2: a margin for its own float rounding.
 KERNEL_SHRINK = 1e-6
-#: Radius search (scaled units): start, growth factor, largest radius; shrink factor and steps; bisection steps.
-_R_START, _R_GROWTH, _R_MAX = 1e-2, 2.0, 1.0
-_R_SHRINK, _R_SHRINK_STEPS, _R_BISECT = 10.0, 3, 2
+#: Radius search (scaled units): sampled radii of the guess, the fraction of the way from the center's
+#: Jacobian norm to 1 that the guess aims below; the shrink factor and number of proofs tried from the
+#: guess down, growth steps (by 1 / shrink) when the guess holds, and bisection steps at the end.
+_R_SAMPLES = tuple(float(r) for r in np.geomspace(1e-5, 1.0, 21))
+_R_TARGET = 0.6
+_R_SHRINK, _R_SHRINK_STEPS, _R_GROW_STEPS, _R_BISECT = 0.6, 5, 3, 2
 
 
 class Certificate(NamedTuple):
@@ -140,70 +144,76 @@ def _itinerary(model, s, w, impacts):
 
 
 def _flight(model, box, flight):
-    """One impact-to-impact flight over an interval box: ``((S', W'), J, flight_time)``; raises _Fail."""
+    """One impact-to-impact flight over a batch of boxes: ``((S', W'), J, ok)``.
+
+    ``ok`` (bool array) marks the boxes on which every condition of the proof holds; entries of the
+    other boxes are meaningless.  Raises _Fail where the itinerary itself breaks a condition.
+    """
     S, W = box
     i, j, n, between = flight
     g, table = model.g, model.table
     T, d, X, V, a = table[i]
     tau0 = iv.sub(S, iv.point(T))
     remaining = iv.sub(iv.point(d), tau0)
-    _require(tau0[0] > 0.0 and remaining[0] > 0.0)  # departs strictly inside piece i
+    ok = (tau0[0] > 0.0) & (remaining[0] > 0.0)  # departs strictly inside piece i
     # The region must sit inside one stabilizing period counted from the join (phase index, section 4).
-    _require(S[0] > model.bottom - model.period and S[1] < model.bottom)
+    ok &= (S[0] > model.bottom - model.period) & (S[1] < model.bottom)
     x_dep = iv.add(iv.point(X), iv.add(iv.scale(V, tau0), iv.scale(0.5 * a, iv.sqr(tau0))))
     u0 = iv.add(iv.point(V), iv.scale(a, tau0))
     leaving = iv.sub(W, u0)
-    _require(leaving[0] > 0.0)
+    ok &= leaving[0] > 0.0
     curvature = iv.add(iv.point(g), iv.point(a))
-    if W[1] > 0.0:
-        apex = iv.add(x_dep, iv.div(iv.sqr((max(W[0], 0.0), W[1])), iv.point(2.0 * g)))
-        _require(apex[1] < model.height_limit)
+    rising = (np.maximum(W[0], 0.0), np.maximum(W[1], 0.0))
+    apex = iv.add(x_dep, iv.div(iv.sqr(rising), iv.point(2.0 * g)))
+    ok &= apex[1] < model.height_limit
     if between == () and j == i and n == 0:
         # Lands on the departure piece: the factored root tau = 2 dv / (g + a).
         _require(curvature[0] > 0.0)
         tau = iv.div(iv.scale(2.0, leaving), curvature)
-        _require(tau[1] < remaining[0])
+        ok &= tau[1] < remaining[0]
         land_tau = iv.add(tau0, tau)
         flight_time = tau
         closing = leaving
     else:
         if curvature[1] > 0.0:  # the ball must not come back down on the departure piece
-            _require(iv.sub(leaving, iv.mul(curvature, iv.scale(0.5, remaining)))[0] > 0.0)
+            ok &= iv.sub(leaving, iv.mul(curvature, iv.scale(0.5, remaining)))[0] > 0.0
         for index, periods in (*between, (j, n)):
             Tp, dp, Xp, Vp, ap = table[index]
-            start = iv.add(iv.point(Tp), iv.scale(float(periods), iv.point(model.paddle_period))) if periods else iv.point(Tp)
+            start = iv.point(Tp)
+            if periods:
+                start = iv.add(start, iv.scale(float(periods), iv.point(model.paddle_period)))
             flown = iv.sub(start, S)
             ball_x = iv.add(x_dep, iv.sub(iv.mul(W, flown), iv.scale(0.5 * g, iv.sqr(flown))))
             ball_v = iv.sub(W, iv.scale(g, flown))
             gap = iv.sub(ball_x, iv.point(Xp))
             rel = iv.sub(ball_v, iv.point(Vp))
             c = iv.add(iv.point(g), iv.point(ap))
-            _require(gap[0] > 0.0)
+            _require(c[0] > 0.0 or c[1] < 0.0)
+            ok &= gap[0] > 0.0
             if index == j and periods == n:
                 break
             # Above the paddle on all of [0, dp]: the gap gap + rel tau - c tau^2 / 2 stays positive.
             end = iv.add(gap, iv.sub(iv.scale(dp, rel), iv.scale(0.5 * dp * dp, c)))
-            _require(end[0] > 0.0)
-            _require(c[0] > 0.0 or c[1] < 0.0)
+            ok &= end[0] > 0.0
             if c[1] < 0.0:
                 vertex = iv.div(rel, c)
-                if vertex[1] > 0.0 and vertex[0] < dp:
-                    _require(iv.add(gap, iv.div(iv.sqr(rel), iv.scale(2.0, c)))[0] > 0.0)
+                inside = (vertex[1] > 0.0) & (vertex[0] < dp)
+                ok &= ~inside | (iv.add(gap, iv.div(iv.sqr(rel), iv.scale(2.0, c)))[0] > 0.0)
         # Landing piece: the smallest positive root 2 gap / (sqrt(rel^2 + 2 c gap) - rel), transversal.
-        _require(c[0] > 0.0 or c[1] < 0.0)
         if c[1] < 0.0:
-            _require(rel[1] < 0.0)
+            ok &= rel[1] < 0.0
         disc = iv.add(iv.sqr(rel), iv.mul(iv.scale(2.0, c), gap))
-        _require(disc[0] > 0.0)
-        closing = iv.sqrt(disc)
+        ok &= disc[0] > 0.0
+        closing = iv.sqrt((np.maximum(disc[0], 0.0), disc[1]))
         denominator = iv.sub(closing, rel)
-        _require(denominator[0] > 0.0)
+        ok &= denominator[0] > 0.0
         tau = iv.div(iv.scale(2.0, gap), denominator)
-        _require(tau[0] > 0.0 and tau[1] < dp)
+        ok &= (tau[0] > 0.0) & (tau[1] < dp)
         land_tau = tau
         flight_time = iv.add(flown, tau)
         T, X, V, a = Tp, Xp, Vp, ap
-    _require(flight_time[0] > model.rest_interval)
+    ok &= flight_time[0] > model.rest_interval
+    ok &= closing[0] > 0.0
     s_new = iv.add(iv.point(T), land_tau)
     u = iv.add(iv.point(V), iv.scale(a, land_tau))
     v_minus = iv.sub(u, closing)
@@ -214,16 +224,19 @@ def _flight(model, box, flight):
     vw = iv.sub(iv.point(1.0), iv.scale(g, tw))
     ws = iv.add(iv.scale(-model.e, vs), iv.mul(model.one_plus_e, iv.scale(a, ts)))
     ww = iv.add(iv.scale(-model.e, vw), iv.mul(model.one_plus_e, iv.scale(a, tw)))
-    return (s_new, w_new), ((ts, tw), (ws, ww)), flight_time
+    ok &= np.isfinite(s_new[0]) & np.isfinite(s_new[1]) & np.isfinite(w_new[0]) & np.isfinite(w_new[1])
+    return (s_new, w_new), ((ts, tw), (ws, ww)), ok
 
 
 def _return_map(model, box, flights):
-    """The l-impact map over a box: ``(image box, interval Jacobian)``; raises _Fail."""
+    """The l-impact map over a batch of boxes: ``(image boxes, interval Jacobians, ok)``."""
     jac = iv.points(((1.0, 0.0), (0.0, 1.0)))
+    ok = np.ones(np.shape(box[0][0]), dtype=bool)
     for flight in flights:
-        box, step, _ = _flight(model, box, flight)
+        box, step, good = _flight(model, box, flight)
+        ok &= good
         jac = iv.matmul(step, jac)
-    return box, jac
+    return box, jac, ok
 
 
 def _inverse(shape):
@@ -235,47 +248,66 @@ def _inverse(shape):
             (iv.div(iv.point(-c), det), iv.div(iv.point(a), det)))
 
 
+def _box_norm(model, flights, center, inverse, cmat, y0, y1):
+    """Bound of |C DF C^-1| over the z-boxes z* + C^-1 (y0, y1); inf where a condition of the proof fails."""
+    dz = iv.matvec(inverse, (y0, y1))
+    box = (iv.add(iv.point(center[0]), dz[0]), iv.add(iv.point(center[1]), dz[1]))
+    with np.errstate(all="ignore"):
+        _, jac, ok = _return_map(model, box, flights)
+        norm = iv.spectral_norm_bound(iv.matmul(iv.matmul(cmat, jac), inverse))
+    return np.where(ok & np.isfinite(norm), norm, math.inf)
+
+
 def _prove(model, flights, center, shape, radius):
-    """Prove the region; return ``(rho, defect)`` or raise _Fail (see the module docstring)."""
+    """Prove the region; return ``(rho, defect)`` or raise _Fail (see the module docstring).
+
+    The disk |y| <= r (y = C (z - z*)) is covered by COVER_SQUARES^2 squares; a square that misses
+    the disk is dropped, one on which a condition fails is cut in four, down to COVER_DEPTH levels.
+    Each square maps to the z-box z* + C^-1 y (interval arithmetic), so the boxes cover the region.
+    """
     s0, w0 = center
     inverse = _inverse(shape)
     cmat = iv.points(shape)
     # The defect: where F sends the (float) center.
-    image, _ = _return_map(model, (iv.point(s0), iv.point(w0)), flights)
+    image, _, ok = _return_map(model, (iv.point(np.array([s0])), iv.point(np.array([w0]))), flights)
+    _require(bool(ok[0]))
     y = iv.matvec(cmat, (iv.sub(image[0], iv.point(s0)), iv.sub(image[1], iv.point(w0))))
-    defect = iv.up(math.sqrt(iv.add(iv.sqr(y[0]), iv.sqr(y[1]))[1]))
+    defect = float(iv.up(np.sqrt(iv.add(iv.sqr(y[0]), iv.sqr(y[1]))[1]))[0])
+    edges = np.linspace(-radius, radius, COVER_SQUARES + 1)
+    lo0, lo1 = (grid.ravel() for grid in np.meshgrid(edges[:-1], edges[:-1], indexing="ij"))
+    hi0, hi1 = (grid.ravel() for grid in np.meshgrid(edges[1:], edges[1:], indexing="ij"))
     rho = 0.0
-    side = 2.0 * radius / COVER_SQUARES
-    stack = [((-radius + a * side, -radius + (a + 1) * side), (-radius + b * side, -radius + (b + 1) * side), 0)
-             for a in range(COVER_SQUARES) for b in range(COVER_SQUARES)]
-    while stack:
-        y0, y1, depth = stack.pop()
-        nearest = math.hypot(min(abs(y0[0]), abs(y0[1])) if y0[0] * y0[1] > 0 else 0.0,
-                             min(abs(y1[0]), abs(y1[1])) if y1[0] * y1[1] > 0 else 0.0)
-        if nearest > radius:
-            continue  # the square misses the disk
-        dz = iv.matvec(inverse, (y0, y1))
-        box = (iv.add(iv.point(s0), dz[0]), iv.add(iv.point(w0), dz[1]))
-        try:
-            _, jac = _return_map(model, box, flights)
-            norm = iv.spectral_norm_bound(iv.matmul(iv.matmul(cmat, jac), inverse))
-            _require(norm < 1.0)
-        except (_Fail, ZeroDivisionError, ValueError):
-            _require(depth < COVER_DEPTH)
-            m0, m1 = iv.midpoint(y0), iv.midpoint(y1)
-            for a in ((y0[0], m0), (m0, y0[1])):
-                for b in ((y1[0], m1), (m1, y1[1])):
-                    stack.append((a, b, depth + 1))
-            continue
-        rho = max(rho, norm)
-    _require(iv.up(iv.up(rho * radius) + defect) <= radius)
+    for depth in range(COVER_DEPTH + 1):
+        # Drop squares that miss the disk (their nearest point is farther than r).
+        near0 = np.where(lo0 * hi0 > 0, np.minimum(np.abs(lo0), np.abs(hi0)), 0.0)
+        near1 = np.where(lo1 * hi1 > 0, np.minimum(np.abs(lo1), np.abs(hi1)), 0.0)
+        keep = near0 * near0 + near1 * near1 <= radius * radius
+        lo0, hi0, lo1, hi1 = lo0[keep], hi0[keep], lo1[keep], hi1[keep]
+        if lo0.size == 0:
+            break
+        _require(lo0.size <= COVER_MAX_BOXES)
+        norm = _box_norm(model, flights, center, inverse, cmat, (lo0, hi0), (lo1, hi1))
+        ok = norm < 1.0
+        if np.any(ok):
+            rho = max(rho, float(np.max(norm[ok])))
+        bad = ~ok
+        if not np.any(bad):
+            break
+        _require(depth < COVER_DEPTH)
+        lo0, hi0, lo1, hi1 = lo0[bad], hi0[bad], lo1[bad], hi1[bad]
+        m0, m1 = 0.5 * (lo0 + hi0), 0.5 * (lo1 + hi1)
+        # Hopeless if a failing square's midpoint fails by itself: no subdivision can help.
+        _require(np.all(_box_norm(model, flights, center, inverse, cmat, iv.point(m0), iv.point(m1)) < 1.0))
+        lo0, hi0, lo1, hi1 = (np.concatenate(parts) for parts in (
+            (lo0, m0, lo0, m0), (m0, hi0, m0, hi0), (lo1, lo1, m1, m1), (m1, m1, hi1, hi1)))
+    _require(float(iv.up(iv.up(rho * radius) + defect)) <= radius)
     return rho, defect
 
 
 def _shape(model, flights, center):
     """C: the real eigenbasis of the Jacobian at the center (in units of xi and g xi), inverted."""
-    _, jac = _return_map(model, (iv.point(center[0]), iv.point(center[1])), flights)
-    jac = np.array([[iv.midpoint(jac[r][c]) for c in range(2)] for r in range(2)])
+    _, jac, _ = _return_map(model, (iv.point(np.array([center[0]])), iv.point(np.array([center[1]]))), flights)
+    jac = np.array([[float(iv.midpoint(jac[r][c])[0]) for c in range(2)] for r in range(2)])
     scale = np.diag([1.0 / model.period, 1.0 / (model.g * model.period)])
     scaled = scale @ jac @ np.linalg.inv(scale)
     values, vectors = np.linalg.eig(scaled)
@@ -297,6 +329,25 @@ def _shape(model, flights, center):
     return tuple(tuple(float(value) for value in row) for row in shape)
 
 
+def _estimate_radius(model, flights, center, shape):
+    """A guess of the provable radius from float samples on circles |C (z - z*)| = r (not a proof)."""
+    inverse = np.linalg.inv(np.array(shape))
+    angles = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
+    guess, target = _R_SAMPLES[0], None
+    for radius in _R_SAMPLES:
+        dz = inverse @ np.stack([radius * np.cos(angles), radius * np.sin(angles)])
+        box = (iv.point(center[0] + dz[0]), iv.point(center[1] + dz[1]))
+        with np.errstate(all="ignore"):
+            _, jac, ok = _return_map(model, box, flights)
+            norm = iv.spectral_norm_bound(iv.matmul(iv.matmul(iv.points(shape), jac), _inverse(shape)))
+        if target is None:  # aim part of the way from the center's norm to 1
+            target = float(np.max(norm)) + _R_TARGET * (1.0 - float(np.max(norm)))
+        if not np.all(ok) or np.max(norm) > target:
+            break
+        guess = radius
+    return guess
+
+
 def _certify_point(model, name, l, k, impact, s, w):
     try:
         flights = _itinerary(model, s, w, l)
@@ -310,28 +361,25 @@ def _certify_point(model, name, l, k, impact, s, w):
         except (_Fail, ZeroDivisionError, ValueError):
             return None
 
-    # Grow by _R_GROWTH from _R_START while the proof holds (or shrink while it fails), then bisect.
-    best, proof, failed = 0.0, None, None
-    radius = _R_START
-    result = attempt(radius)
-    if result is not None:
-        best, proof = radius, result
-        while radius * _R_GROWTH <= _R_MAX:
-            result = attempt(radius * _R_GROWTH)
-            if result is None:
-                failed = radius * _R_GROWTH
-                break
-            radius *= _R_GROWTH
+    # Where to try: the largest sampled radius on whose circle the float Jacobian norm stays below
+    # _R_TARGET (no proof, only a guess); then proofs at that radius and smaller ones, and a bisection.
+    best, proof = 0.0, None
+    radius = _estimate_radius(model, flights, (s, w), shape)
+    failed = None
+    for _ in range(_R_SHRINK_STEPS):
+        result = attempt(radius)
+        if result is not None:
             best, proof = radius, result
-    else:
+            break
         failed = radius
-        for _ in range(_R_SHRINK_STEPS):
-            radius /= _R_SHRINK
-            result = attempt(radius)
-            if result is not None:
-                best, proof = radius, result
+        radius *= _R_SHRINK
+    if proof is not None and failed is None:  # the guess held: grow while it holds
+        for _ in range(_R_GROW_STEPS):
+            result = attempt(best / _R_SHRINK)
+            if result is None:
+                failed = best / _R_SHRINK
                 break
-            failed = radius
+            best, proof = best / _R_SHRINK, result
     if proof is not None and failed is not None:
         low, high = best, failed
         for _ in range(_R_BISECT):

@@ -1,41 +1,45 @@
 """Closed intervals of floats with outward rounding, for proofs (:mod:`kernels.certify`).
 
-An interval is a tuple ``(lo, hi)`` of floats with ``lo <= hi``.  Every operation computes its
-bounds in round-to-nearest and widens each one by one ulp with :func:`math.nextafter`, so the
-result contains the exact real result for every pair of reals in the operands: IEEE arithmetic
-(``+ - * /`` and ``math.sqrt``) is correctly rounded, so the exact value lies within half an ulp
-of the computed one.  Plain Python floats, no numba: a proof runs once, before the tiles.
+An interval is a tuple ``(lo, hi)`` of floats, or of equal-shape float64 arrays (a batch of
+intervals, one per element: the prover evaluates a whole cover of boxes at once).  Every operation
+computes its bounds in round-to-nearest and widens each by one ulp (``nextafter``, the array form
+of :func:`math.nextafter`), so the result contains the exact real result for all reals in the
+operands: IEEE ``+ - * /`` and ``sqrt`` are correctly rounded, so the exact value lies within half
+an ulp of the computed one.  No numba: a proof runs once, before the tiles.
+
+Division by an interval that contains 0 and the square root of negative members give the whole
+line ``(-inf, inf)`` (or NaN): callers test their preconditions (a divisor of one sign) and any
+comparison with such a result fails.
 """
 
 import math
+
+import numpy as np
 
 _INF = math.inf
 
 
 def down(x):
-    """The float below ``x`` (one ulp), the lower bound of an exact result rounded to ``x``."""
-    return math.nextafter(x, -_INF)
+    """The float(s) below ``x`` (one ulp): the lower bound of an exact result rounded to ``x``."""
+    return np.nextafter(x, -_INF)
 
 
 def up(x):
-    """The float above ``x`` (one ulp)."""
-    return math.nextafter(x, _INF)
+    """The float(s) above ``x`` (one ulp)."""
+    return np.nextafter(x, _INF)
 
 
 def point(x):
-    """The degenerate interval ``[x, x]`` of a float (exact)."""
+    """The degenerate interval ``[x, x]`` (exact)."""
     return (x, x)
 
 
-_next = math.nextafter
-
-
 def add(a, b):
-    return (_next(a[0] + b[0], -_INF), _next(a[1] + b[1], _INF))
+    return (down(a[0] + b[0]), up(a[1] + b[1]))
 
 
 def sub(a, b):
-    return (_next(a[0] - b[1], -_INF), _next(a[1] - b[0], _INF))
+    return (down(a[0] - b[1]), up(a[1] - b[0]))
 
 
 def neg(a):
@@ -43,51 +47,40 @@ def neg(a):
 
 
 def mul(a, b):
-    a0, a1 = a
-    b0, b1 = b
-    if a0 >= 0.0 and b0 >= 0.0:
-        return (_next(a0 * b0, -_INF), _next(a1 * b1, _INF))
-    p = (a0 * b0, a0 * b1, a1 * b0, a1 * b1)
-    return (_next(min(p), -_INF), _next(max(p), _INF))
+    p, q, r, s = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
+    return (down(np.minimum(np.minimum(p, q), np.minimum(r, s))), up(np.maximum(np.maximum(p, q), np.maximum(r, s))))
 
 
 def scale(c, a):
     """``c * a`` for a float ``c`` (exact as given)."""
     if c >= 0:
-        return (_next(c * a[0], -_INF), _next(c * a[1], _INF))
-    return (_next(c * a[1], -_INF), _next(c * a[0], _INF))
+        return (down(c * a[0]), up(c * a[1]))
+    return (down(c * a[1]), up(c * a[0]))
 
 
 def sqr(a):
     lo, hi = a
-    if lo >= 0:
-        return (down(lo * lo), up(hi * hi))
-    if hi <= 0:
-        return (down(hi * hi), up(lo * lo))
-    return (0.0, up(max(lo * lo, hi * hi)))
+    low_sq, high_sq = lo * lo, hi * hi
+    smallest = np.where(lo >= 0, low_sq, np.where(hi <= 0, high_sq, 0.0))
+    return (np.maximum(down(smallest), 0.0), up(np.maximum(low_sq, high_sq)))
 
 
 def div(a, b):
-    """``a / b``; raises ZeroDivisionError when ``b`` contains 0 (a proof then fails)."""
-    if b[0] <= 0.0 <= b[1]:
-        raise ZeroDivisionError("interval divisor contains 0")
-    q = (a[0] / b[0], a[0] / b[1], a[1] / b[0], a[1] / b[1])
-    return (down(min(q)), up(max(q)))
+    """``a / b``; the whole line where ``b`` contains 0."""
+    zero = (b[0] <= 0.0) & (b[1] >= 0.0)
+    b0, b1 = np.where(zero, 1.0, b[0]), np.where(zero, 1.0, b[1])
+    p, q, r, s = a[0] / b0, a[0] / b1, a[1] / b0, a[1] / b1
+    lo = down(np.minimum(np.minimum(p, q), np.minimum(r, s)))
+    hi = up(np.maximum(np.maximum(p, q), np.maximum(r, s)))
+    return (np.where(zero, -_INF, lo), np.where(zero, _INF, hi))
 
 
 def sqrt(a):
-    """``sqrt(a)``; raises ValueError when ``a`` has negative members."""
-    if a[0] < 0.0:
-        raise ValueError("sqrt of an interval with negative members")
-    return (max(0.0, down(math.sqrt(a[0]))), up(math.sqrt(a[1])))
-
-
-def hull(a, b):
-    return (min(a[0], b[0]), max(a[1], b[1]))
-
-
-def width(a):
-    return a[1] - a[0]
+    """``sqrt(a)``; NaN where ``a`` has negative members."""
+    negative = a[0] < 0.0
+    lo = np.sqrt(np.where(negative, 0.0, a[0]))
+    hi = np.sqrt(np.maximum(a[1], 0.0))
+    return (np.where(negative, np.nan, np.maximum(down(lo), 0.0)), up(hi))
 
 
 def midpoint(a):
@@ -96,9 +89,7 @@ def midpoint(a):
 
 def matmul(a, b):
     """Product of two 2x2 interval matrices (nested tuples, row major)."""
-    return tuple(
-        tuple(add(mul(a[i][0], b[0][j]), mul(a[i][1], b[1][j])) for j in range(2)) for i in range(2)
-    )
+    return tuple(tuple(add(mul(a[i][0], b[0][j]), mul(a[i][1], b[1][j])) for j in range(2)) for i in range(2))
 
 
 def matvec(a, x):
@@ -114,31 +105,27 @@ def points(matrix):
 def spectral_norm_bound(b):
     """An upper bound of the largest singular value over every real 2x2 matrix in the interval matrix ``b``.
 
-    ``|B| <= |mid B| + |B - mid B|_F``: linear in the widths.  (The closed form below alone is not:
-    near a scaled rotation, where both singular values meet, its square root turns a width eps
-    into an error of order sqrt(eps).)
+    ``|B| <= |mid B| + |B - mid B|_F``: linear in the widths.  (The closed form of
+    :func:`_closed_form_norm` alone is not: near a scaled rotation, where both singular values
+    meet, its square root turns a width eps into an error of order sqrt(eps).)
     """
     mid = tuple(tuple(midpoint(entry) for entry in row) for row in b)
     radius = 0.0
     for row, mrow in zip(b, mid, strict=True):
         for entry, m in zip(row, mrow, strict=True):
-            r = up(max(up(entry[1] - m), up(m - entry[0])))
+            r = up(np.maximum(up(entry[1] - m), up(m - entry[0])))
             radius = up(radius + up(r * r))
-    return up(_closed_form_norm(points(mid)) + up(math.sqrt(radius)))
+    return up(_closed_form_norm(tuple(tuple(point(m) for m in row) for row in mid)) + up(np.sqrt(radius)))
 
 
 def _closed_form_norm(b):
-    """An upper bound of the largest singular value over every real 2x2 matrix in the interval matrix ``b``.
+    """sigma_max of a 2x2 matrix from F = |B|_F^2 and D = det B: sigma_max^2 = (F + sqrt(F^2 - 4 D^2)) / 2.
 
-    For a 2x2 matrix with squared Frobenius norm F and determinant D, sigma_max^2 =
-    (F + sqrt(F^2 - 4 D^2)) / 2, increasing in F and decreasing in D^2: take F's upper and D^2's
-    lower bound.
+    Increasing in F and decreasing in D^2: an upper bound from F's upper and D^2's lower bound.
     """
     frobenius = add(add(sqr(b[0][0]), sqr(b[0][1])), add(sqr(b[1][0]), sqr(b[1][1])))
-    det = sub(mul(b[0][0], b[1][1]), mul(b[0][1], b[1][0]))
-    det_sq_lo = sqr(det)[0]
+    det_sq_lo = sqr(sub(mul(b[0][0], b[1][1]), mul(b[0][1], b[1][0])))[0]
     f_hi = frobenius[1]
-    # F^2 - 4 D^2 >= 0 for every real matrix; rounding may push the bound slightly negative.
     disc = sub(sqr(point(f_hi)), scale(4.0, point(det_sq_lo)))
-    root = math.sqrt(max(disc[1], 0.0))
-    return up(math.sqrt(up(up(f_hi + up(root)) * 0.5)))
+    root = np.sqrt(np.maximum(disc[1], 0.0))  # F^2 - 4 D^2 >= 0 for real matrices
+    return up(np.sqrt(up(up(f_hi + up(root)) * 0.5)))

@@ -56,3 +56,10 @@ def test_startup_benchmark(small_store):
 def test_pipeline_benchmark():
     output = _run_benchmark("pipeline", "--runs", "1", "--large-runs", "0")
     assert _numbers_in_rows(output, "| 512 x 512 | `pipeline.build()` end to end")[0] > 0
+
+
+def test_certified_benchmark():
+    output = _run_benchmark("certified", "--n", "24", "--repeats", "1")
+    assert "speed-up certified / model" in output
+    model, certified = _numbers_in_rows(output, "| model |"), _numbers_in_rows(output, "| certified |")
+    assert model[0] > 0 and certified[2] < model[2]  # certified decides at earlier impacts

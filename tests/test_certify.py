@@ -26,8 +26,10 @@ def test_interval_operations_enclose_the_exact_result():
     assert a[0] < 0.1 + 0.2 < a[1]
     assert iv.sqrt((2.0, 2.0))[0] < math.sqrt(2.0) < iv.sqrt((2.0, 2.0))[1]
     assert iv.mul((-1.0, 2.0), (-3.0, 1.0))[0] <= -6.0 and iv.mul((-1.0, 2.0), (-3.0, 1.0))[1] >= 3.0
-    with pytest.raises(ZeroDivisionError):
-        iv.div((1.0, 1.0), (-1.0, 1.0))
+    assert iv.div((1.0, 1.0), (-1.0, 1.0)) == (-math.inf, math.inf)
+    assert math.isnan(iv.sqrt((-1.0, 1.0))[0])
+    lo, hi = iv.mul((np.array([0.1, -2.0]), np.array([0.3, 1.0])), (np.array([3.0, 1.0]), np.array([3.0, 2.0])))
+    assert lo[0] < 0.1 * 3.0 and hi[0] > 0.3 * 3.0 and lo[1] <= -4.0 and hi[1] >= 2.0  # batches of intervals
     # A scaled rotation: both singular values 0.8.
     rotation = iv.points(((0.0, 0.8), (-0.8, 0.0)))
     assert 0.8 <= iv.spectral_norm_bound(rotation) < 0.8 + 1e-7  # sqrt(rounding) at the double root
