@@ -84,7 +84,10 @@ def atlas_model(atlas, selection: Mapping[str, float] | None = None) -> tuple[Mo
         elif available is not None and len(available) > 1:
             raise BasinAtlasError(f"selection={selection!r} gives no {dim}; the atlas sweeps it over "
                                   f"{available}, so choose one of those values")
-    simulation = {key: _stored_value(tables, "simulation", key) for key in SIMULATION_KEYS}
+    simulation = {key: _stored_value(tables, "simulation", key) for key in SIMULATION_KEYS
+                  if not (key == "classification" and key not in tables.get("simulation", {}))}
+    # A spec stored before the key existed has none: every such atlas was built in mode "model",
+    # SimulationSettings' default (a fact about those builds, not a guess).
     try:
         return ModelParameters(**values), SimulationSettings(**simulation)
     except BasinAtlasError as error:

@@ -160,3 +160,14 @@ def test_spec_classification_is_validated_hashed_and_recorded(tmp_path):
     assert {c.orbit for c in certificates} >= {"P11", "P12", "P13"}
     assert all(check_certificate(c, spec.parameters, spec.settings) for c in certificates)
     assert dataset["orbit_certificate_status"].values[0, 0, 0, 0, 0, 0, 0] == PROVEN
+
+
+def test_atlas_model_reads_the_mode_and_takes_model_for_specs_stored_before_it():
+    from basin_atlas.atlas.model import atlas_model
+
+    certified = parse_spec('[simulation]\nclassification = "certified"')
+    _, settings = atlas_model(xr.Dataset(attrs={"spec_toml": certified.to_toml()}))
+    assert settings.classification == "certified"
+    legacy = "\n".join(line for line in parse_spec("").to_toml().splitlines() if not line.startswith("classification"))
+    _, settings = atlas_model(xr.Dataset(attrs={"spec_toml": legacy}))
+    assert settings.classification == "model"
