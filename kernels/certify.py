@@ -281,7 +281,7 @@ def _prove(model, flights, center, shape, radius):
         # Drop squares that miss the disk (their nearest point is farther than r).
         near0 = np.where(lo0 * hi0 > 0, np.minimum(np.abs(lo0), np.abs(hi0)), 0.0)
         near1 = np.where(lo1 * hi1 > 0, np.minimum(np.abs(lo1), np.abs(hi1)), 0.0)
-        keep = near0 * near0 + near1 * near1 <= radius * radius
+        keep = near0 * near0 + near1 * near1 <= radius * radius * (1.0 + 1e-9)  # keep a square rounding might drop
         lo0, hi0, lo1, hi1 = lo0[keep], hi0[keep], lo1[keep], hi1[keep]
         if lo0.size == 0:
             break
@@ -361,8 +361,8 @@ def _certify_point(model, name, l, k, impact, s, w):
         except (_Fail, ZeroDivisionError, ValueError):
             return None
 
-    # Where to try: the largest sampled radius on whose circle the float Jacobian norm stays below
-    # _R_TARGET (no proof, only a guess); then proofs at that radius and smaller ones, and a bisection.
+    # Where to try: the largest sampled radius on whose circle the Jacobian norm at sample points stays
+    # below the target (no proof, only a guess); then proofs from there (shrink or grow) and a bisection.
     best, proof = 0.0, None
     radius = _estimate_radius(model, flights, (s, w), shape)
     failed = None

@@ -171,3 +171,24 @@ def test_atlas_model_reads_the_mode_and_takes_model_for_specs_stored_before_it()
     legacy = "\n".join(line for line in parse_spec("").to_toml().splitlines() if not line.startswith("classification"))
     _, settings = atlas_model(xr.Dataset(attrs={"spec_toml": legacy}))
     assert settings.classification == "model"
+
+
+def test_the_proofs_jacobian_is_the_impact_maps():
+    # The interval Jacobian (implicit-function formulas) at each fixed point has the eigenvalues of
+    # the catalogue's finite-difference Jacobian of the simulated map, and of (4.17) for P1k.
+    from basin_atlas.kernels import certify
+
+    params, settings = ModelParameters(), SimulationSettings()
+    model = certify._Model(params, settings)
+    catalogue = {info.name[:3]: info for info in kernels.orbit_catalogue(params, settings)}
+    for name, l, _, _, s, w in certify._fixed_points(kernels.orbit_catalogue(params, settings), model):
+        flights = certify._itinerary(model, s, w, l)
+        _, jac, ok = certify._return_map(model, (iv.point(np.array([s])), iv.point(np.array([w]))), flights)
+        assert ok[0]
+        matrix = np.array([[iv.midpoint(jac[r][c])[0] for c in range(2)] for r in range(2)])
+        width = max(float(jac[r][c][1][0] - jac[r][c][0][0]) for r in range(2) for c in range(2))
+        assert width < 1e-9
+        # The map in (t, v+) is conjugate to the catalogue's map in (t, v-): same eigenvalues.
+        got = np.sort_complex(np.linalg.eigvals(matrix).astype(complex))
+        expected = np.sort_complex(catalogue[name].eigenvalues)
+        np.testing.assert_allclose(got, expected, atol=1e-5, err_msg=name)
