@@ -69,3 +69,10 @@ def test_thesis_benchmark():
     assert _numbers_in_rows(output, "| feasibility sweep")[0] > 0
     assert _numbers_in_rows(output, "| continuation branch")[0] > 0
     assert _numbers_in_rows(output, "| problems in the sweep")[0] == 0
+
+
+def test_certified_benchmark():
+    output = _run_benchmark("certified", "--n", "24", "--repeats", "1")
+    assert "speed-up certified / model" in output
+    model, certified = _numbers_in_rows(output, "| model |"), _numbers_in_rows(output, "| certified |")
+    assert model[0] > 0 and certified[2] < model[2]  # certified decides at earlier impacts
