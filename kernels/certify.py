@@ -54,12 +54,13 @@ COVER_DEPTH = 4
 COVER_MAX_BOXES = 8192  # a proof that needs more boxes at one level fails
 #: The kernel accepts |C dz|^2 <= (1 - KERNEL_SHRINK) r^2: a margin for its own float rounding.
 KERNEL_SHRINK = 1e-6
-#: Radius search (scaled units): sampled radii of the guess, the fraction of the way from the center's
-#: Jacobian norm to 1 that the guess aims below; the shrink factor and number of proofs tried from the
-#: guess down, growth steps (by 1 / shrink) when the guess holds, and bisection steps at the end.
-_R_SAMPLES = tuple(float(r) for r in np.geomspace(1e-5, 1.0, 21))
-_R_TARGET = 0.6
-_R_SHRINK, _R_SHRINK_STEPS, _R_GROW_STEPS, _R_BISECT = 0.6, 5, 3, 2
+#: Radius search (scaled units): a ladder of radii (ratio 10^(1/4)); float samples (_SAMPLES per circle)
+#: rule out the rungs that cannot be proven, proofs run _BATCH rungs at a time from the largest plausible
+#: one down, then _REFINE radii between the largest proven rung and the next, in one batch.
+_LADDER = tuple(float(r) for r in np.geomspace(1e-6, 1.0, 25))
+_SAMPLES = 32
+_BATCH = 2
+_REFINE = 3
 
 
 class Certificate(NamedTuple):
@@ -248,60 +249,189 @@ def _inverse(shape):
             (iv.div(iv.point(-c), det), iv.div(iv.point(a), det)))
 
 
-def _box_norm(model, flights, center, inverse, cmat, y0, y1):
-    """Bound of |C DF C^-1| over the z-boxes z* + C^-1 (y0, y1); inf where a condition of the proof fails."""
-    dz = iv.matvec(inverse, (y0, y1))
-    box = (iv.add(iv.point(center[0]), dz[0]), iv.add(iv.point(center[1]), dz[1]))
+def _float_inverse(matrix):
+    """The inverse of a float 2x2 matrix in closed form (plain floats: the same bits on every machine)."""
+    (a, b), (c, d) = matrix
+    det = a * d - b * c
+    _require(det != 0.0 and math.isfinite(det))
+    return ((d / det, -b / det), (-c / det, a / det))
+
+
+def _float_product(x, y):
+    """The product of two float 2x2 matrices (plain floats)."""
+    return tuple(tuple(x[r][0] * y[0][c] + x[r][1] * y[1][c] for c in range(2)) for r in range(2))
+
+
+def _float_norm(matrix):
+    """sigma_max of a float 2x2 matrix (a choice of the proof's parameters, not a bound)."""
+    return float(np.linalg.norm(np.array(matrix, dtype=np.float64), 2))
+
+
+class _Link(NamedTuple):
+    """One flight of a proof: from the ellipse |C (z - z*)| <= r to the ellipse |C' (z - z')| <= r'."""
+
+    flight: tuple
+    center: tuple  # z*, floats
+    shape: tuple  # C, floats
+    inverse: tuple  # interval enclosure of C^-1
+    target_shape: tuple  # C' as a degenerate interval matrix
+    threshold: float  # a box of the cover whose norm bound is not below it is cut in four
+    defect: float  # proven bound of |C' (F(z*) - z')|
+    cover: tuple  # z-boxes (offsets from z*) covering the ellipse of radius 1: (lo0, hi0, lo1, hi1)
+
+
+def _unit_cover(shape):
+    """Axis-aligned z-boxes (offsets from z*) that cover the ellipse |C dz| <= 1, with a margin of one box.
+
+    A box is 1 / (COVER_SQUARES max(|C00|, |C10|)) wide in s and 1 / (COVER_SQUARES max(|C01|, |C11|)) in
+    w, so its image under C spans at most 2 / COVER_SQUARES in each y-coordinate, however thin and
+    tilted the ellipse is in z (a y-square's box hull in z would be cond(C) times larger).  Column by
+    column, the rows span the ellipse's w-range over the column (float, widened by one box each side:
+    far more than any rounding); boxes scaled by r cover the ellipse of radius r.
+    """
+    (c00, c01), (c10, c11) = shape
+    inverse = _float_inverse(shape)
+    width_s = 1.0 / (COVER_SQUARES * max(abs(c00), abs(c10)))
+    width_w = 1.0 / (COVER_SQUARES * max(abs(c01), abs(c11)))
+    columns = math.ceil(math.hypot(*inverse[0]) / width_s) + 1
+    a01, a11 = c00 * c01 + c10 * c11, c01 * c01 + c11 * c11
+    det = (c00 * c11 - c01 * c10) ** 2
+    lo0, hi0, lo1, hi1 = [], [], [], []
+    for column in range(-columns, columns):
+        s0, s1 = column * width_s, (column + 1) * width_s
+        nearest = 0.0 if s0 <= 0.0 <= s1 else min(s0 * s0, s1 * s1)
+        half = math.sqrt(max(a11 - det * nearest, 0.0)) / a11
+        centers = (-a01 * s0 / a11, -a01 * s1 / a11)
+        first = math.floor((min(centers) - half) / width_w) - 1
+        last = math.ceil((max(centers) + half) / width_w) + 1
+        rows = np.arange(first, last)
+        lo0.append(np.full(rows.size, s0))
+        hi0.append(np.full(rows.size, s1))
+        lo1.append(rows * width_w)
+        hi1.append((rows + 1) * width_w)
+    return tuple(np.concatenate(part) for part in (lo0, hi0, lo1, hi1))
+
+
+def _chain(model, flights, center, shape):
+    """The links of the proof of the region |C (z - z*)| <= r of the l-impact return map.
+
+    Flight i maps the ellipse E_i = |C_i (z - z_i)| <= r_i towards E_{i+1}, where E_0 is the region,
+    z_{i+1} the (float) image of z_i, and C_{i+1} = C_i J_i^-1 with J_i the flight's Jacobian at z_i,
+    so that in the pair of norms the linear part of flight i is the identity for i < l - 1, and the
+    last flight, back to E_0, carries the whole contraction C_0 J C_0^-1 of the return map.  Each flight
+    is proven on its own (the box hull of one flight's image never enters the next flight's proof).
+    """
+    shapes, centers, images, jacobians = [shape], [center], [], []
+    for index, flight in enumerate(flights):
+        z = centers[index]
+        with np.errstate(all="ignore"):
+            image, jac, ok = _flight(model, (iv.point(np.array([z[0]])), iv.point(np.array([z[1]]))), flight)
+        _require(bool(ok[0]))
+        images.append(image)
+        jacobians.append(tuple(tuple(float(iv.midpoint(jac[r][c])[0]) for c in range(2)) for r in range(2)))
+        if index + 1 < len(flights):
+            centers.append((float(iv.midpoint(image[0])[0]), float(iv.midpoint(image[1])[0])))
+            shapes.append(_float_product(shapes[index], _float_inverse(jacobians[index])))
+    count = len(flights)
+    norms = [_float_norm(_float_product(_float_product(shapes[(i + 1) % count], jacobians[i]),
+                                        _float_inverse(shapes[i]))) for i in range(count)]
+    product = math.prod(norms)
+    _require(math.isfinite(product) and 0.0 < product < 1.0)
+    links = []
+    for i, flight in enumerate(flights):
+        target, target_shape = centers[(i + 1) % count], iv.points(shapes[(i + 1) % count])
+        image = images[i]
+        y = iv.matvec(target_shape, (iv.sub(image[0], iv.point(target[0])), iv.sub(image[1], iv.point(target[1]))))
+        defect = float(iv.up(np.sqrt(iv.add(iv.sqr(y[0]), iv.sqr(y[1]))[1]))[0])
+        # The product of the thresholds is 1: the centre's norms, each scaled by the same factor.
+        threshold = 1.0 if count == 1 else norms[i] / product ** (1.0 / count)
+        links.append(_Link(flight, centers[i], shapes[i], _inverse(shapes[i]), target_shape, threshold, defect,
+                           _unit_cover(shapes[i])))
+    return tuple(links)
+
+
+def _box_norm(model, link, d0, d1):
+    """Bound of |C' DF C^-1| over the z-boxes z* + (d0, d1); inf where a condition of the proof fails."""
+    box = (iv.add(iv.point(link.center[0]), d0), iv.add(iv.point(link.center[1]), d1))
     with np.errstate(all="ignore"):
-        _, jac, ok = _return_map(model, box, flights)
-        norm = iv.spectral_norm_bound(iv.matmul(iv.matmul(cmat, jac), inverse))
+        _, jac, ok = _flight(model, box, link.flight)
+        norm = iv.spectral_norm_bound(iv.matmul(iv.matmul(link.target_shape, jac), link.inverse))
     return np.where(ok & np.isfinite(norm), norm, math.inf)
 
 
-def _prove(model, flights, center, shape, radius):
-    """Prove the region; return ``(rho, defect)`` or raise _Fail (see the module docstring).
+def _cover_norms(model, link, radii):
+    """Bound of |C' DF C^-1| over the ellipse |C (z - z*)| <= r for each radius r; inf where the proof fails.
 
-    The disk |y| <= r (y = C (z - z*)) is covered by COVER_SQUARES^2 squares; a square that misses
-    the disk is dropped, one on which a condition fails is cut in four, down to COVER_DEPTH levels.
-    Each square maps to the z-box z* + C^-1 y (interval arithmetic), so the boxes cover the region.
+    The ellipse is covered by the link's z-boxes scaled by r (:func:`_unit_cover`); a box whose image
+    under C (an interval hull) misses the disk |y| <= r is dropped, one whose bound is not below the
+    link's threshold (or on which a condition fails) is cut in four, down to COVER_DEPTH levels.  A
+    radius fails when a box still fails at the last level, when a failing box's midpoint fails by
+    itself (no subdivision can help), or when one level needs more than COVER_MAX_BOXES boxes.  All
+    radii are evaluated as one batch of boxes; each radius's result depends on its own boxes only.
     """
-    s0, w0 = center
-    inverse = _inverse(shape)
-    cmat = iv.points(shape)
-    # The defect: where F sends the (float) center.
-    image, _, ok = _return_map(model, (iv.point(np.array([s0])), iv.point(np.array([w0]))), flights)
-    _require(bool(ok[0]))
-    y = iv.matvec(cmat, (iv.sub(image[0], iv.point(s0)), iv.sub(image[1], iv.point(w0))))
-    defect = float(iv.up(np.sqrt(iv.add(iv.sqr(y[0]), iv.sqr(y[1]))[1]))[0])
-    edges = np.linspace(-radius, radius, COVER_SQUARES + 1)
-    lo0, lo1 = (grid.ravel() for grid in np.meshgrid(edges[:-1], edges[:-1], indexing="ij"))
-    hi0, hi1 = (grid.ravel() for grid in np.meshgrid(edges[1:], edges[1:], indexing="ij"))
-    rho = 0.0
+    count = radii.size
+    unit = link.cover
+    owner = np.repeat(np.arange(count), unit[0].size)
+    scale = radii[owner]
+    lo0, hi0, lo1, hi1 = (np.tile(edge, count) * scale for edge in unit)
+    cmat = iv.points(link.shape)
+    mid0 = mid1 = np.empty(0)
+    mid_owner = np.empty(0, dtype=np.int64)
+    rho = np.zeros(count)
+    failed = np.zeros(count, dtype=bool)
     for depth in range(COVER_DEPTH + 1):
-        # Drop squares that miss the disk (their nearest point is farther than r).
-        near0 = np.where(lo0 * hi0 > 0, np.minimum(np.abs(lo0), np.abs(hi0)), 0.0)
-        near1 = np.where(lo1 * hi1 > 0, np.minimum(np.abs(lo1), np.abs(hi1)), 0.0)
-        keep = near0 * near0 + near1 * near1 <= radius * radius * (1.0 + 1e-9)  # keep a square rounding might drop
-        lo0, hi0, lo1, hi1 = lo0[keep], hi0[keep], lo1[keep], hi1[keep]
-        if lo0.size == 0:
+        # Drop boxes whose image hull misses the disk; keep those only rounding would drop.
+        y0, y1 = iv.matvec(cmat, ((lo0, hi0), (lo1, hi1)))
+        near0 = np.where(y0[0] * y0[1] > 0, np.minimum(np.abs(y0[0]), np.abs(y0[1])), 0.0)
+        near1 = np.where(y1[0] * y1[1] > 0, np.minimum(np.abs(y1[0]), np.abs(y1[1])), 0.0)
+        r = radii[owner]
+        keep = (near0 * near0 + near1 * near1 <= r * r * (1.0 + 1e-9)) & ~failed[owner]
+        failed |= np.bincount(owner[keep], minlength=count) > COVER_MAX_BOXES
+        keep &= ~failed[owner]
+        lo0, hi0, lo1, hi1, owner = lo0[keep], hi0[keep], lo1[keep], hi1[keep], owner[keep]
+        boxes = owner.size
+        if boxes + mid_owner.size == 0:
             break
-        _require(lo0.size <= COVER_MAX_BOXES)
-        norm = _box_norm(model, flights, center, inverse, cmat, (lo0, hi0), (lo1, hi1))
-        ok = norm < 1.0
-        if np.any(ok):
-            rho = max(rho, float(np.max(norm[ok])))
-        bad = ~ok
-        if not np.any(bad):
+        norm = _box_norm(model, link, (np.concatenate([lo0, mid0]), np.concatenate([hi0, mid0])),
+                         (np.concatenate([lo1, mid1]), np.concatenate([hi1, mid1])))
+        failed[mid_owner[~(norm[boxes:] < link.threshold)]] = True  # a failing box's midpoint fails
+        norm = norm[:boxes]
+        good = norm < link.threshold
+        np.maximum.at(rho, owner[good], norm[good])
+        bad = ~good & ~failed[owner]
+        if depth == COVER_DEPTH:
+            failed[owner[bad]] = True
             break
-        _require(depth < COVER_DEPTH)
-        lo0, hi0, lo1, hi1 = lo0[bad], hi0[bad], lo1[bad], hi1[bad]
-        m0, m1 = 0.5 * (lo0 + hi0), 0.5 * (lo1 + hi1)
-        # Hopeless if a failing square's midpoint fails by itself: no subdivision can help.
-        _require(np.all(_box_norm(model, flights, center, inverse, cmat, iv.point(m0), iv.point(m1)) < 1.0))
+        lo0, hi0, lo1, hi1, owner = lo0[bad], hi0[bad], lo1[bad], hi1[bad], owner[bad]
+        mid0, mid1, mid_owner = 0.5 * (lo0 + hi0), 0.5 * (lo1 + hi1), owner
         lo0, hi0, lo1, hi1 = (np.concatenate(parts) for parts in (
-            (lo0, m0, lo0, m0), (m0, hi0, m0, hi0), (lo1, lo1, m1, m1), (m1, m1, hi1, hi1)))
-    _require(float(iv.up(iv.up(rho * radius) + defect)) <= radius)
-    return rho, defect
+            (lo0, mid0, lo0, mid0), (mid0, hi0, mid0, hi0), (lo1, lo1, mid1, mid1), (mid1, mid1, hi1, hi1)))
+        owner = np.tile(owner, 4)
+    return np.where(failed, math.inf, rho)
+
+
+def _prove(model, links, radii):
+    """Prove the regions of the given radii (one array); return ``(proven, rho, defect)`` arrays.
+
+    Flight i is proven on E_i with r_0 = r and r_{i+1} = rho_i r_i + defect_i (rounded up), so that it
+    maps E_i into E_{i+1} (mean value inequality on the convex E_i); the region is proven when the last
+    flight lands back in it, r_l <= r, and the return map's Lipschitz bound rho = prod rho_i in the
+    C-norm is below 1.  ``defect`` bounds |C (F(z*) - z*)| (D_{i+1} = rho_i D_i + defect_i).
+    """
+    radii = np.asarray(radii, dtype=np.float64)
+    alive = radii > 0.0
+    radius, rho, defect = radii.copy(), np.ones(radii.size), np.zeros(radii.size)
+    for link in links:
+        step = np.full(radii.size, math.inf)
+        if np.any(alive):
+            step[alive] = _cover_norms(model, link, radius[alive])
+        alive &= np.isfinite(step)
+        with np.errstate(all="ignore"):
+            radius = np.where(alive, iv.up(iv.up(step * radius) + link.defect), 0.0)
+            defect = iv.up(iv.up(step * defect) + link.defect)
+            rho = iv.up(rho * step)
+    proven = alive & (radius <= radii) & (rho < 1.0)
+    return proven, rho, defect
 
 
 def _shape(model, flights, center):
@@ -329,69 +459,53 @@ def _shape(model, flights, center):
     return tuple(tuple(float(value) for value in row) for row in shape)
 
 
-def _estimate_radius(model, flights, center, shape):
-    """A guess of the provable radius from float samples on circles |C (z - z*)| = r (not a proof)."""
-    inverse = np.linalg.inv(np.array(shape))
-    angles = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
-    guess, target = _R_SAMPLES[0], None
-    for radius in _R_SAMPLES:
-        dz = inverse @ np.stack([radius * np.cos(angles), radius * np.sin(angles)])
-        box = (iv.point(center[0] + dz[0]), iv.point(center[1] + dz[1]))
-        with np.errstate(all="ignore"):
-            _, jac, ok = _return_map(model, box, flights)
-            norm = iv.spectral_norm_bound(iv.matmul(iv.matmul(iv.points(shape), jac), _inverse(shape)))
-        if target is None:  # aim part of the way from the center's norm to 1
-            target = float(np.max(norm)) + _R_TARGET * (1.0 - float(np.max(norm)))
-        if not np.all(ok) or np.max(norm) > target:
-            break
-        guess = radius
-    return guess
+def _plausible(model, links, radii):
+    """Which radii might be provable: at float samples on each E_i's boundary circle every link's norm is
+    below its threshold and the chained radii close (a guess from points, no proof; it only rules out
+    radii that the proof, which bounds the norm over every box, would reject anyway)."""
+    angles = np.linspace(0.0, 2.0 * math.pi, _SAMPLES, endpoint=False)
+    radius, product = radii.copy(), np.ones(radii.size)
+    plausible = np.ones(radii.size, dtype=bool)
+    for link in links:
+        inverse = np.array(_float_inverse(link.shape))
+        y = np.stack([np.outer(radius, np.cos(angles)).ravel(), np.outer(radius, np.sin(angles)).ravel()])
+        dz = inverse @ y
+        norm = _box_norm(model, link, iv.point(dz[0]), iv.point(dz[1])).reshape(radii.size, _SAMPLES).max(axis=1)
+        plausible &= norm < link.threshold
+        product *= norm
+        radius = np.where(plausible, norm * radius + link.defect, 0.0)
+    return plausible & (product < 1.0) & (radius <= radii)
 
 
 def _certify_point(model, name, l, k, impact, s, w):
     try:
         flights = _itinerary(model, s, w, l)
         shape = _shape(model, flights, (s, w))
+        links = _chain(model, flights, (s, w), shape)
     except (_Fail, ZeroDivisionError, ValueError):
         return Certificate(name, l, k, impact, s, w, ((0.0, 0.0), (0.0, 0.0)), 0.0, math.nan, math.nan, FAILED)
-
-    def attempt(radius):
-        try:
-            return _prove(model, flights, (s, w), shape, radius)
-        except (_Fail, ZeroDivisionError, ValueError):
-            return None
-
-    # Where to try: the largest sampled radius on whose circle the Jacobian norm at sample points stays
-    # below the target (no proof, only a guess); then proofs from there (shrink or grow) and a bisection.
-    best, proof = 0.0, None
-    radius = _estimate_radius(model, flights, (s, w), shape)
-    failed = None
-    for _ in range(_R_SHRINK_STEPS):
-        result = attempt(radius)
-        if result is not None:
-            best, proof = radius, result
-            break
-        failed = radius
-        radius *= _R_SHRINK
-    if proof is not None and failed is None:  # the guess held: grow while it holds
-        for _ in range(_R_GROW_STEPS):
-            result = attempt(best / _R_SHRINK)
-            if result is None:
-                failed = best / _R_SHRINK
-                break
-            best, proof = best / _R_SHRINK, result
-    if proof is not None and failed is not None:
-        low, high = best, failed
-        for _ in range(_R_BISECT):
-            middle = 0.5 * (low + high)
-            result = attempt(middle)
-            if result is None:
-                high = middle
-            else:
-                low, best, proof = middle, middle, result
+    # Proofs, _BATCH rungs of the ladder at a time, from the largest plausible rung down; then _REFINE
+    # radii between the largest proven rung and the next one up, in one batch.
+    ladder = np.array(_LADDER)
+    plausible = np.flatnonzero(_plausible(model, links, ladder))
+    top = int(plausible[-1]) if plausible.size else -1
+    radius, proof, best = 0.0, None, -1
+    while top >= 0 and proof is None:
+        rungs = ladder[max(top - _BATCH + 1, 0):top + 1]
+        proven, rho, defect = _prove(model, links, rungs)
+        if np.any(proven):
+            index = int(np.flatnonzero(proven)[-1])
+            radius, proof, best = float(rungs[index]), (float(rho[index]), float(defect[index])), top - rungs.size + 1 + index
+        top -= _BATCH
     if proof is None:
         return Certificate(name, l, k, impact, s, w, shape, 0.0, math.nan, math.nan, FAILED)
-    return Certificate(name, l, k, impact, s, w, shape, best, proof[0], proof[1], PROVEN)
+    if best + 1 < ladder.size:
+        fine = radius * (ladder[best + 1] / radius) ** (np.arange(1, _REFINE + 1) / (_REFINE + 1))
+        proven, rho, defect = _prove(model, links, fine)
+        if np.any(proven):
+            index = int(np.flatnonzero(proven)[-1])
+            radius, proof = float(fine[index]), (float(rho[index]), float(defect[index]))
+    return Certificate(name, l, k, impact, s, w, shape, radius, proof[0], proof[1], PROVEN)
 
 
 def _fixed_points(catalogue, model):
@@ -445,10 +559,11 @@ def check_certificate(certificate, params=None, settings=None):
     shape = tuple(tuple(float(value) for value in row) for row in certificate.shape)
     try:
         flights = _itinerary(model, *center, int(certificate.l))
-        rho, _ = _prove(model, flights, center, shape, float(certificate.radius))
+        links = _chain(model, flights, center, shape)
+        proven, rho, _ = _prove(model, links, np.array([float(certificate.radius)]))
     except (_Fail, ZeroDivisionError, ValueError):
         return False
-    return rho < 1.0
+    return bool(proven[0]) and float(rho[0]) < 1.0
 
 
 def kernel_regions(certificates, design):
