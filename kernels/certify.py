@@ -13,23 +13,35 @@ with a proof, in interval arithmetic with outward rounding (:mod:`kernels.interv
    transversally (a positive discriminant, so no tangency or chatter) on the intended piece with the
    intended root, strictly inside the piece; every flight lasts longer than ``rest_interval`` and
    stays below ``height_limit``, so the rules of MODEL.md section 3 never fire inside E;
-2. the l-impact map F is, on E, the closed-form map of that itinerary, and its interval Jacobian
-   over a cover of E by boxes has induced norm ``|C DF C^-1|_2 <= rho < 1``;
-3. ``rho r + delta <= r``, where delta bounds ``|C (F(z*) - z*)|`` (z* is a float, not the exact
-   fixed point).
+2. the flights are proven one at a time, through a chain of ellipses E_0 = E, E_1, ..., E_{l-1}
+   (E_i = |C_i (z - z_i)| <= r_i, z_{i+1} the float image of z_i, C_{i+1} = C_i J_i^-1 with J_i the
+   flight's Jacobian at z_i; see :func:`_chain`): on E_i, flight i is the closed-form map F_i of its
+   itinerary, and its interval Jacobian over a cover of E_i by boxes has induced norm
+   ``|C_{i+1} DF_i C_i^-1|_2 <= rho_i`` (C_l = C_0, z_l = z_0);
+3. ``r_{i+1} = rho_i r_i + delta_i`` (rounded up), with delta_i a bound of ``|C_{i+1} (F_i(z_i) - z_{i+1})|``
+   (the centers are floats, not the exact fixed point), closes: ``r_l <= r_0 = r``; and
+   ``rho = rho_0 ... rho_{l-1} < 1``.
 
-Then F is a contraction of the convex set E into itself (mean value inequality), so it has one
-fixed point in E and every orbit from E converges to it.  The region also lies inside one
-stabilizing period counted from the join, so the phase index m of MODEL.md section 4 grows by
-exactly k per cycle inside E: a label decided at the first impact in E is the label of the limit.
+Then each F_i maps the convex E_i into E_{i+1} (mean value inequality), so the return map F maps E
+into itself, with Lipschitz constant rho < 1 in the C-norm: it has one fixed point in E and every
+orbit from E converges to it.  For l = 1 the chain is the single ellipse E.  For l > 1 it avoids
+the interval composition of the flights (the box hull of one flight's image is never fed to the
+next), which overestimates a strongly non-normal return map like P21's badly.  The region also lies
+inside one stabilizing period counted from the join (every E_i does), so the phase index m of
+MODEL.md section 4 grows by exactly k per cycle inside E: a label decided at the first impact in E
+is the label of the limit.
 
 The map between impacts, with G(t) the ball-minus-paddle gap on the landing piece j:
 ``dt/ds = (u0 - v-)/q``, ``dt/dw = (t - s)/q`` (implicit function theorem; u0 the paddle velocity
 at departure, v- the ball's velocity at landing, q = -G'(t) > 0), ``dv-/ds = g (1 - dt/ds)``,
 ``dv-/dw = 1 - g dt/dw``, and ``w' = -e v- + (1 + e) u(t)`` with ``du/dt = a_j``.
 
-Pure Python with numpy (no numba): the proof evaluates the whole cover of boxes as arrays of
-intervals; numpy's float linear algebra only *chooses* the shape C.
+The covers are axis-aligned boxes in z (:func:`_unit_cover`) sized so that each spans at most
+2 r / COVER_SQUARES in both coordinates of y = C (z - z*): a thin, tilted ellipse (cond C in the
+hundreds for P21) is covered by many small boxes rather than by the z-hulls of y-squares, which are
+cond C times too large.  Pure Python with numpy (no numba): the proof evaluates whole covers, for
+several radii at once, as arrays of intervals; float arithmetic only *chooses* the shapes, the
+radii and the subdivision thresholds.
 """
 
 import functools
@@ -48,10 +60,11 @@ from .simulate import bounce, locate_piece, next_impact, next_piece, paddle_stat
 #: Certificate status codes (stored in the atlas's ``orbit_certificate_status``).
 NOT_CERTIFIED, PROVEN, FAILED = 0, 1, 2
 STATUS_NAMES = {NOT_CERTIFIED: "not_certified", PROVEN: "proven", FAILED: "failed"}
-#: Squares per axis of the cover of the disk |y| <= r (y = C (z - z*)), and subdivision depth of a failing square.
+#: A box of a cover spans at most 2 r / COVER_SQUARES in each coordinate of y = C (z - z*); subdivision
+#: depth of a failing box; a radius whose proof of one flight needs more boxes at one level fails.
 COVER_SQUARES = 8
 COVER_DEPTH = 4
-COVER_MAX_BOXES = 8192  # a proof that needs more boxes at one level fails
+COVER_MAX_BOXES = 8192
 #: The kernel accepts |C dz|^2 <= (1 - KERNEL_SHRINK) r^2: a margin for its own float rounding.
 KERNEL_SHRINK = 1e-6
 #: Radius search (scaled units): a ladder of radii (ratio 10^(1/4)); float samples (_SAMPLES per circle)
@@ -73,7 +86,8 @@ class Certificate(NamedTuple):
         center_velocity: w* [m/s], post-impact ball velocity.
         shape: C, 2x2 row-major tuple of floats [[1/s, s/m], ...]: the region is |C (z - z*)| <= radius.
         radius: r (dimensionless); 0 when nothing was proven.
-        rho: proven bound of the induced C-norm of the Jacobian over the region.
+        rho: proven Lipschitz bound of the return map on the region in the C-norm (for l > 1 the
+            product of the flights' bounds along the chain of ellipses, see the module docstring).
         defect: proven bound of |C (F(z*) - z*)|.
         status: PROVEN or FAILED.
     """

@@ -59,6 +59,63 @@ def test_a_region_ten_times_too_large_is_rejected_by_the_prover():
     assert not check_certificate(p11._replace(center_time=p11.center_time + 1e-3))
 
 
+@pytest.mark.parametrize("restitution", [0.8, 0.9])
+def test_p21_is_certified_at_both_impacts(restitution):
+    # Its two-impact map is strongly non-normal: proven flight by flight through a chain of ellipses.
+    params = ModelParameters(restitution=restitution)
+    p21 = [c for c in orbit_certificates(params, SimulationSettings()) if c.orbit == "P21"]
+    assert [c.impact for c in p21] == [0, 1]
+    for cert in p21:
+        assert cert.status == PROVEN and cert.radius >= 1e-3 and cert.rho < 1.0, cert
+        assert 0.0 <= cert.defect < 1e-9 * cert.radius
+        assert check_certificate(cert, params)
+        assert not check_certificate(cert._replace(radius=10 * cert.radius), params)
+        assert not check_certificate(cert._replace(radius=2 * cert.radius), params)
+
+
+def test_the_chain_of_ellipses_maps_each_flight_into_the_next():
+    from basin_atlas.kernels import certify
+
+    params, settings = ModelParameters(), SimulationSettings()
+    model = certify._Model(params, settings)
+    name, l, _, _, s, w = [p for p in certify._fixed_points(kernels.orbit_catalogue(params, settings), model)
+                           if p[0] == "P21"][0]
+    flights = certify._itinerary(model, s, w, l)
+    shape = certify._shape(model, flights, (s, w))
+    links = certify._chain(model, flights, (s, w), shape)
+    assert len(links) == 2 and links[0].shape == shape and np.array_equal(
+        np.array(links[1].target_shape)[:, :, 0], np.array(shape))
+    # In the pair of norms the first flight's linear part is the identity; the second carries the contraction.
+    _, jac, _ = certify._flight(model, (iv.point(np.array([s])), iv.point(np.array([w]))), flights[0])
+    j1 = np.array([[iv.midpoint(jac[r][c])[0] for c in range(2)] for r in range(2)])
+    c1 = np.array(links[1].shape)
+    np.testing.assert_allclose(c1 @ j1 @ np.linalg.inv(np.array(shape)), np.eye(2), atol=1e-9)
+    assert links[0].threshold * links[1].threshold == pytest.approx(1.0)
+    assert np.linalg.cond(np.array(shape)) > 100  # the thin, tilted ellipse the z-box covers are for
+    # The proof of one radius: each flight's bound, the chained radii close, the product below 1.
+    cert = [c for c in orbit_certificates(params, settings) if c.orbit == "P21" and c.impact == 0][0]
+    proven, rho, _ = certify._prove(model, links, np.array([cert.radius, 10 * cert.radius]))
+    assert proven.tolist() == [True, False] and rho[0] == cert.rho < 1.0
+
+
+@pytest.mark.parametrize("shape", [((1.0, 0.0), (0.0, 1.0)), ((3.0, -40.0), (0.5, 7.0)),
+                                   ((-2.68448176, 0.22921182), (-152.84766934, -18.60134135))])
+def test_the_z_box_cover_covers_the_ellipse_with_small_boxes(shape):
+    from basin_atlas.kernels import certify
+
+    lo0, hi0, lo1, hi1 = certify._unit_cover(shape)
+    matrix = np.array(shape)
+    rng = np.random.default_rng(7)
+    angle = rng.uniform(0.0, 2.0 * math.pi, 1500)
+    radius = np.concatenate([np.ones(500), np.sqrt(rng.uniform(0.0, 1.0, 1000))])  # boundary and inside
+    dz = np.linalg.solve(matrix, np.stack([radius * np.cos(angle), radius * np.sin(angle)]))
+    for ds, dw in dz.T:
+        assert np.any((lo0 <= ds) & (ds <= hi0) & (lo1 <= dw) & (dw <= hi1)), (ds, dw)
+    # Each box spans at most 2 / COVER_SQUARES in each coordinate of y = C dz.
+    spans = np.abs(matrix) @ np.stack([hi0 - lo0, hi1 - lo1])
+    assert np.all(spans <= 2.0 / certify.COVER_SQUARES * (1 + 1e-12))
+
+
 def _converges(cert, params, n_states, impacts, seed):
     """Sample states the kernel's test accepts; every one must converge to the certified fixed point."""
     rng = np.random.default_rng(seed)
