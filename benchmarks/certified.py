@@ -3,7 +3,7 @@
 Times ``simulate_tile`` on one thread over the reference grid at phase 0.75 and over a 4-slice
 restitution sweep (e = 0.6, 0.7, 0.8, 0.9), alternating the two modes call by call so machine
 drift hits both alike; prints medians, grid points/s/core, the same-run ratio, the mean ``steps``,
-and the prover's time per parameter point (uncached).  It checks MODEL.md 9 on the way: labels are
+and the prover's wall and CPU time per parameter point (uncached).  It checks MODEL.md 9 on the way: labels are
 identical wherever "model" decides, and differ elsewhere only by a certified orbit.
 """
 
@@ -63,15 +63,15 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=512, help="grid points per axis (default 512)")
     parser.add_argument("--repeats", type=int, default=5, help="timed calls per mode (default 5)")
     arguments = parser.parse_args()
-    print("| restitution | prover [s] | certified orbits (radius) |\n|---|---|---|")
+    print("| restitution | prover wall [s] | prover CPU [s] | certified orbits (radius) |\n|---|---|---|---|")
     for e in SWEEP:
         params = ModelParameters(restitution=e)
         kernels.orbit_catalogue(params, MODES["certified"])
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         certificates = orbit_certificates.__wrapped__(params, MODES["certified"])
-        elapsed = time.perf_counter() - started
+        elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
         proven = ", ".join(f"{c.orbit}/{c.impact} ({c.radius:.3g})" for c in certificates if c.radius > 0)
-        print(f"| {e} | {elapsed:.2f} | {proven} |")
+        print(f"| {e} | {elapsed:.2f} | {cpu:.2f} | {proven} |")
     _case("reference (e = 0.8, phase 0.75)", [ModelParameters()], arguments.n, arguments.repeats)
     _case("restitution sweep e = 0.6-0.9", [ModelParameters(restitution=e) for e in SWEEP], arguments.n,
           max(1, arguments.repeats // 2))

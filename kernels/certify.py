@@ -65,6 +65,7 @@ STATUS_NAMES = {NOT_CERTIFIED: "not_certified", PROVEN: "proven", FAILED: "faile
 COVER_SQUARES = 8
 COVER_DEPTH = 4
 COVER_MAX_BOXES = 8192
+_UNIT_COVER_MAX = 200_000  # boxes generated for one ellipse (before the boxes that miss it are dropped)
 #: The kernel accepts |C dz|^2 <= (1 - KERNEL_SHRINK) r^2: a margin for its own float rounding.
 KERNEL_SHRINK = 1e-6
 #: Radius search (scaled units): a ladder of radii (ratio 10^(1/4)); float samples (_SAMPLES per circle)
@@ -308,6 +309,7 @@ def _unit_cover(shape):
     width_s = 1.0 / (COVER_SQUARES * max(abs(c00), abs(c10)))
     width_w = 1.0 / (COVER_SQUARES * max(abs(c01), abs(c11)))
     columns = math.ceil(math.hypot(*inverse[0]) / width_s) + 1
+    _require(columns * (2.0 * math.hypot(*inverse[1]) / width_w + 4.0) <= _UNIT_COVER_MAX)  # e.g. a forged shape
     a01, a11 = c00 * c01 + c10 * c11, c01 * c01 + c11 * c11
     det = (c00 * c11 - c01 * c10) ** 2
     lo0, hi0, lo1, hi1 = [], [], [], []
@@ -486,8 +488,9 @@ def _plausible(model, links, radii):
         dz = inverse @ y
         norm = _box_norm(model, link, iv.point(dz[0]), iv.point(dz[1])).reshape(radii.size, _SAMPLES).max(axis=1)
         plausible &= norm < link.threshold
+        norm = np.where(plausible, norm, 0.0)
         product *= norm
-        radius = np.where(plausible, norm * radius + link.defect, 0.0)
+        radius = norm * radius + link.defect
     return plausible & (product < 1.0) & (radius <= radii)
 
 
