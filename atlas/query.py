@@ -483,7 +483,7 @@ class Atlas:
             margin_variable = self._reader["margin"]
 
             def stored_margin(orbit):
-                array = margin_variable.sel(orbit=orbit).isel(positions).transpose("x", "v").values
+                array = margin_variable.isel(orbit=ORBIT_NAMES.index(orbit), **positions).transpose("x", "v").values
                 if array.min() < 0:
                     raise BasinAtlasError(
                         f"the stored {orbit} margin at {selection} has negative values (never written); "

@@ -32,7 +32,7 @@ if TYPE_CHECKING:  # xarray, dask and zarr are imported where a template is buil
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.fingerprint import kernels_fingerprint as _kernels_fingerprint
-from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, ORBIT_NAMES
+from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, LABEL_CODES, ORBIT_NAMES
 
 __all__ = [
     "CATALOGUE_VARIABLES",
@@ -40,12 +40,16 @@ __all__ = [
     "LABEL_FILL",
     "MARGIN_FILL",
     "MARGIN_LIMIT",
+    "ORBIT_CODES",
     "PARAMETER_DIMS",
     "STEPS_FILL",
     "atlas_template",
     "catalogue_variables",
+    "append_history",
+    "creator_attributes",
     "global_attributes",
     "margin_array",
+    "orbit_coordinate",
     "package_version",
     "select_slice",
     "selection_index",
@@ -68,6 +72,20 @@ COORDINATE_ATTRS: dict[str, dict[str, str]] = {
     "orbit": {"long_name": "periodic orbit of the stabilizing trajectory (MODEL.md section 4)"},
 }
 
+#: The ``orbit`` coordinate's values: each orbit's label code (MODEL.md section 4), int8, in
+#: :data:`ORBIT_NAMES` order, with the names as CF flags. Integer codes need no string data type,
+#: which zarr v3 has only as extensions that other readers may not know.
+ORBIT_CODES = tuple(LABEL_CODES[name] for name in ORBIT_NAMES)
+ORBIT_ATTRS = {**COORDINATE_ATTRS["orbit"], "flag_values": list(ORBIT_CODES), "flag_meanings": " ".join(ORBIT_NAMES),
+               "comment": "label code of the orbit; flag_meanings names it (select by position in ORBIT_NAMES or by code)"}
+
+
+def orbit_coordinate() -> xr.Variable:
+    """The ``orbit`` coordinate: int8 label codes with the orbit names as CF flags."""
+    import xarray as xr
+
+    return xr.Variable(("orbit",), np.array(ORBIT_CODES, dtype=np.int8), ORBIT_ATTRS)
+
 LABEL_FILL = -128
 STEPS_FILL = -1
 MARGIN_FILL = -128
@@ -79,12 +97,16 @@ MARGIN_CHUNK_EDGE = 1024
 LABEL_ATTRS = {
     "long_name": "orbit reached after switching from chaos to the stabilizing trajectory",
     "flag_values": list(FLAG_VALUES),
+    "valid_min": min(FLAG_VALUES),
+    "valid_max": max(FLAG_VALUES),
     "flag_meanings": FLAG_MEANINGS,
     "comment": f"{LABEL_FILL} marks a tile that was never written",
 }
 STEPS_ATTRS = {
     "long_name": "impact index at which the label was decided",
     "units": "1",
+    "valid_min": 0,
+    "valid_max": 32767,
     "comment": f"{STEPS_FILL} marks a tile that was never written",
 }
 MARGIN_ATTRS = {
@@ -93,7 +115,17 @@ MARGIN_ATTRS = {
     "comment": "0 outside the basin, 1 on its edge or on the grid's edge; margin >= k means the "
     "(2k-1) x (2k-1) block around the point lies on the grid and in the basin",
     "margin_limit_cells": MARGIN_LIMIT,
+    "valid_min": 0,
+    "valid_max": MARGIN_LIMIT,
 }
+
+#: The data licence a built atlas carries until ``basin-atlas publish --license`` sets another
+#: (SPDX id); the code's own licence is recorded separately as ``code_license``.
+DATA_LICENSE = "CC-BY-4.0"
+CODE_LICENSE = "MIT"
+PROJECT_URL = "https://github.com/basin-atlas/basin-atlas"
+KEYWORDS = ("basins of attraction, juggling robot, bouncing ball, impact map, chaos control, "
+            "periodic orbits, dynamical systems")
 
 #: Catalogue variables: name -> (dims, long_name, units). ``impact`` indexes the l impacts of one period.
 CATALOGUE_VARIABLES: dict[str, tuple[tuple[str, ...], str, str | None]] = {
@@ -207,9 +239,37 @@ def catalogue_variables(
     return variables
 
 
+def append_history(history: str | None, what: str, *, when: datetime.datetime | None = None) -> str:
+    """``history`` with one more line: a UTC time stamp, the basin-atlas version and ``what`` happened.
+
+    The one rule for the CF ``history`` attribute, which build, resume, finalize and publish append to.
+    """
+    stamp = (when or datetime.datetime.now(datetime.UTC)).isoformat(timespec="seconds")
+    line = f"{stamp} basin-atlas {package_version()}: {what}"
+    return f"{history}\n{line}" if history else line
+
+
+def creator_attributes(creators: Sequence[tuple[str, str | None, str | None]]) -> dict[str, str]:
+    """ACDD ``creator_*`` attributes of people given as (name, e-mail or None, URL such as an ORCID or None).
+
+    Several creators are listed comma-separated in each attribute, as ACDD asks.
+    """
+    return {
+        "creator_name": ", ".join(name for name, _, _ in creators),
+        "creator_email": ", ".join(email or "" for _, email, _ in creators),
+        "creator_url": ", ".join(url or "" for _, _, url in creators),
+        "creator_type": ", ".join("person" for _ in creators),
+    }
+
+
 def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: datetime.datetime | None = None,
                       kernels_fingerprint: str | None = None) -> dict:
-    """CF/ACDD discovery attributes plus the spec (canonical TOML) and its hash and the package version."""
+    """CF/ACDD discovery attributes plus the spec (canonical TOML) and its hash and the package version.
+
+    ``id`` is the spec hash's first 16 hex digits under ``naming_authority``; the data carry
+    :data:`DATA_LICENSE` (``license``), distinct from the code's ``code_license``; creator and
+    publisher are the basin-atlas project until ``basin-atlas publish`` names the creators.
+    """
     created = created or datetime.datetime.now(datetime.UTC)
     stamp = created.isoformat(timespec="seconds")
     version = package_version()
@@ -221,14 +281,32 @@ def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: da
             "after switching from a chaotic paddle trajectory to a stabilizing one, on a grid of ball "
             "states (x, v) at the switching instant, per switching phase and model parameters."
         ),
-        "history": f"{stamp} created by basin-atlas {version} (basin-atlas build)",
+        "id": f"basin-atlas-{spec_hash[:16]}",
+        "naming_authority": "io.github.basin-atlas",
+        "keywords": KEYWORDS,
+        "history": append_history(None, "created (basin-atlas build)", when=created),
         "source": f"basin-atlas {version}: exact impact-time simulation of every grid state (MODEL.md)",
-        "license": "MIT",
+        "processing_level": "model output, exact event-driven simulation",
+        "license": DATA_LICENSE,
+        "code_license": CODE_LICENSE,
         "references": (
             "T. Sutter, A Dynamical Approach to Create Different Juggling Patterns Using Chaos, "
             "bachelor thesis, ETH Zurich IDSC, 2010"
         ),
+        "creator_name": "basin-atlas project",
+        "creator_type": "group",
+        "creator_url": PROJECT_URL,
+        "creator_email": "",
+        "creator_institution": "basin-atlas project",
+        "institution": "basin-atlas project",
+        "project": "basin-atlas",
+        "publisher_name": "basin-atlas project",
+        "publisher_type": "group",
+        "publisher_url": PROJECT_URL,
+        "publisher_email": "",
         "date_created": stamp,
+        "date_modified": stamp,
+        "date_metadata_modified": stamp,
         "basin_atlas_version": version,
         "spec_hash": spec_hash,
         "spec_toml": spec_toml,
@@ -269,12 +347,14 @@ def atlas_template(
     }
     coordinates = {dim: xr.Variable((dim,), np.asarray(coords[dim], dtype=np.float64), COORDINATE_ATTRS[dim])
                    for dim in DIMS}
-    coordinates["orbit"] = xr.Variable(("orbit",), np.array(ORBIT_NAMES, dtype=object), COORDINATE_ATTRS["orbit"])
+    coordinates["orbit"] = orbit_coordinate()
     dataset = xr.Dataset(data, coords=coordinates, attrs=dict(attrs))
     compressors = (ZstdCodec(level=3),)
     encoding = {
         "label": {"chunks": chunks, "compressors": compressors, "fill_value": LABEL_FILL},
         "steps": {"chunks": chunks, "compressors": compressors, "fill_value": STEPS_FILL},
+        # CF: no _FillValue on coordinate variables (xarray would otherwise record NaN for floats).
+        **{dim: {"_FillValue": None} for dim in (*DIMS, "orbit")},
     }
     return dataset, encoding
 

@@ -313,6 +313,7 @@ def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledge
     done = len(set(ledger.tiles()) & set(plan.by_id()))
     if done:
         logger.info("resuming %s: %d of %d tiles already done", store, done, len(plan.tiles))
+        atlas_store.append_history(store, f"resumed with {done} of {len(plan.tiles)} tiles done (basin-atlas build)")
     return done
 
 
@@ -352,6 +353,7 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
         "tiles": tile_hashes, "margin": margin_hashes,
     })
     ledger.append({"event": "finalized", "tiles": len(tile_hashes), "margin": margin_hashes is not None})
+    atlas_store.append_history(store, f"finalized: {len(tile_hashes)} tiles verified, margin derived")
     atlas_store.consolidate(store)  # last: readers see a complete atlas or no consolidated metadata
     return computed, margin_hashes is not None
 

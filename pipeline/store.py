@@ -29,6 +29,7 @@ from .spec import AtlasSpec
 __all__ = [
     "LEDGER_NAME",
     "add_margin_array",
+    "append_history",
     "label_counts",
     "missing_tiles",
     "read_slice",
@@ -197,6 +198,14 @@ def remove_partial_files(store: str | Path) -> list[Path]:
 def read_root_attrs(store: str | Path) -> dict[str, Any]:
     """The store's global attributes, read from the root group's own metadata (not the consolidated copy)."""
     return dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+
+
+def append_history(store: str | Path, what: str) -> None:
+    """Append one line to the store's ``history`` attribute (:func:`atlas.schema.append_history`)."""
+    from ..atlas.schema import append_history as history_line
+
+    group = zarr.open_group(str(store), mode="r+", use_consolidated=False)
+    group.attrs.update({"history": history_line(group.attrs.get("history"), what)})
 
 
 def consolidate(store: str | Path) -> None:
