@@ -48,7 +48,7 @@ from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, orbit_codes
 from ..kernels.params import check_int, check_range
 from .schema import DIMS as ATLAS_DIMS
 from .schema import LABEL_FILL, PARAMETER_DIMS, selection_index
-from .stores import ignoring_build_files, is_url, store_error
+from .stores import ignoring_build_files, is_url, reader_store, store_error
 
 logger = logging.getLogger(__name__)
 
@@ -68,6 +68,9 @@ _FAST_PATH_CACHE_SIZE = 256
 def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
     """Open an atlas store (local path or fsspec URL such as ``s3://bucket/atlas.zarr``).
 
+    A local path may also be a publication directory (its ``atlas.zarr`` is opened) or the
+    publication's ``atlas.zarr.zip``; a remote zip opens as ``zip::https://.../atlas.zarr.zip``.
+
     Consolidated metadata is used when the store has it, otherwise the store is read directly.
     Slices are read through xarray's lazy indexing straight from zarr, without dask: a
     controller's look-up never builds a graph, and never makes dask import ``distributed`` to look
@@ -85,14 +88,15 @@ def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
     location = str(store)
     if not is_url(location) and not os.path.exists(location):
         raise BasinAtlasError(f"store={location!r} does not exist; give the path or URL of an atlas")
+    target = reader_store(location)
     try:
         with ignoring_build_files():
             try:
-                reader = xr.open_zarr(location, consolidated=True, chunks=None, storage_options=storage_options)
+                reader = xr.open_zarr(target, consolidated=True, chunks=None, storage_options=storage_options)
                 consolidated = True
             except (KeyError, ValueError) as error:
                 logger.debug("no consolidated metadata in %s (%s); reading it unconsolidated", location, error)
-                reader = xr.open_zarr(location, consolidated=False, chunks=None, storage_options=storage_options)
+                reader = xr.open_zarr(target, consolidated=False, chunks=None, storage_options=storage_options)
                 consolidated = False
     except Exception as error:  # noqa: BLE001 - translated to one clear line where it is a store problem
         translated = store_error(location, error)
@@ -102,7 +106,7 @@ def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
 
     def open_dataset():
         with ignoring_build_files():
-            return xr.open_zarr(location, consolidated=consolidated, storage_options=storage_options)
+            return xr.open_zarr(target, consolidated=consolidated, storage_options=storage_options)
 
     logger.info("opened atlas %s", location)
     return Atlas(reader, cache_size=cache_size, open_dataset=open_dataset)

@@ -11,7 +11,7 @@ import warnings
 
 from ..kernels.errors import BasinAtlasError
 
-__all__ = ["PROTOCOL_EXTRAS", "ignoring_build_files", "is_url", "store_error"]
+__all__ = ["PROTOCOL_EXTRAS", "ignoring_build_files", "is_url", "reader_store", "store_error"]
 
 #: URL protocol -> how to install its fsspec backend.
 PROTOCOL_EXTRAS = {
@@ -62,3 +62,20 @@ def store_error(location: str, error: BaseException) -> BasinAtlasError | None:
     if isinstance(error, (KeyError, ValueError)):
         return BasinAtlasError(f"store={location!r} is a zarr store but not an atlas built by basin-atlas ({error!r})")
     return None
+
+
+def reader_store(location: str):
+    """What ``xarray.open_zarr`` should read for ``location``: a zarr ``ZipStore`` for a local ``.zip``
+    file, the ``atlas.zarr`` inside a publication directory (``basin-atlas publish``), else ``location``.
+    """
+    import os
+
+    if not is_url(location):
+        if os.path.isfile(location) and location.lower().endswith(".zip"):
+            import zarr.storage
+
+            return zarr.storage.ZipStore(location, mode="r")
+        inner = os.path.join(location, "atlas.zarr")
+        if not os.path.exists(os.path.join(location, "zarr.json")) and os.path.exists(os.path.join(inner, "zarr.json")):
+            return inner
+    return location

@@ -255,6 +255,9 @@ def write_read_copy(store: str | Path, target: Path, plan: TilePlan, attrs: dict
         slice_id = ".".join(map(str, index))
         margins = ({f"{orbit}/{slice_id}": atlas_store.digest(blocks["margin"][position])
                     for position, orbit in enumerate(ORBIT_NAMES)} if "margin" in blocks else {})
+        if (label == schema.LABEL_FILL).any() or (steps == schema.STEPS_FILL).any():
+            raise BasinAtlasError(f"slice {slice_id} of {str(store)!r} holds never-written fill values; nothing was "
+                                  "published")
         return tiles, margins, slice_id, atlas_store.label_counts(label)
 
     tile_digests, margin_digests, counts = {}, {}, {}
@@ -303,9 +306,7 @@ def stored_digests(zarr_root: str, plan: TilePlan, storage_options: dict | None 
 
 def shard_file(variable: str, tile_id: str) -> str:
     """The file of the read copy (relative to the publication) that holds ``tile_id`` of ``variable``."""
-    lead = tile_id.split(".")[:6]
-    prefix = ["0"] if variable == "margin" else []
-    return f"{ZARR_NAME}/{variable}/c/" + "/".join([*prefix, *lead, "0", "0"])
+    return f"{ZARR_NAME}/{variable}/c/" + "/".join([*tile_id.split(".")[:6], "0", "0"])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -702,15 +703,13 @@ def _stage(store, staging: Path, status, attrs, *, version, license_id, creators
     if found_tiles != tiles or found_margins != margins:
         bad = sorted(k for k in {**tiles, **margins} if {**found_tiles, **found_margins}.get(k) != {**tiles, **margins}[k])
         raise BasinAtlasError(f"the read copy differs from the store in {bad[:5]}; nothing was published")
-    unwritten = sum(slice_counts[schema.LABEL_FILL + 1] if schema.LABEL_FILL >= -1 else 0
-                    for slice_counts in counts.values())
     checks = [
         f"`basin-atlas verify` of the build store: all {len(plan.tiles)} tiles present and equal to their recorded "
         "SHA-256 digests (label and steps), every margin slice equal to its recorded digest.",
         f"The read copy decodes to the same values: the digests of all {len(plan.tiles)} tiles and "
         f"{len(margins)} margin slices, recomputed from the copy, equal those of the store "
         f"(`{ZARR_NAME}/{atlas_store.TILE_HASHES_NAME}`).",
-        f"No grid point holds the never-written fill value ({unwritten} found).",
+        "No grid point holds a never-written fill value.",
         "Every chunk and every shard index carries a crc32c checksum; the metadata are consolidated.",
         f"`{DATACITE_NAME}` validates against the DataCite 4.5 JSON schema and `{STAC_NAME}` against the STAC 1.1 "
         "collection and datacube 2.2 schemas (offline).",
@@ -868,8 +867,10 @@ def _verify_tiles(location, zarr_root, filesystem, storage_options, altered, pro
     if attrs.get("spec_hash") != spec.spec_hash or hashes.get("spec_hash") != spec.spec_hash:
         problems.append("the read copy's spec_hash, spec_toml and tile hashes disagree: the attributes were edited")
     plan = TilePlan.from_spec(spec)
-    url = zarr_root if is_url(location) else zarr_root
-    found_tiles, found_margins = stored_digests(url, plan, storage_options if is_url(location) else None)
+    if is_url(location):
+        found_tiles, found_margins = stored_digests(f"{str(location).rstrip('/')}/{ZARR_NAME}", plan, storage_options)
+    else:
+        found_tiles, found_margins = stored_digests(zarr_root, plan)
     for tile_id, found in sorted(found_tiles.items()):
         if found != hashes["tiles"].get(tile_id):
             why = found if found.startswith("undecodable") else "hash differs"

@@ -93,6 +93,10 @@ def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
         A report naming every missing tile, every altered tile (with why) and any inconsistency
         between the stored spec, its hash and the manifest.
     """
+    from .publish import is_publication, verify_publication
+
+    if is_publication(store):  # a publication directory (basin-atlas publish): its manifest and tile hashes
+        return verify_publication(store)
     status = store_status(store)
     problems = []
     stored_hash = atlas_store.read_root_attrs(store).get("spec_hash")

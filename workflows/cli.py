@@ -34,11 +34,14 @@ COMMANDS = {
     "plan": "Plan one juggling pattern: chaos, atlas look-up, switch, verify (thesis Fig. 3.14).",
     "patterns": "Plan all 125 patterns of 1-4 balls over several seeds; table and heatmap.",
     "attractor": "The chaos attractor study: bottom-point states, overlaps, Lyapunov exponents (Sec. 3.3).",
+    "publish": "Publish a finished atlas as a citable dataset: read copy, data card, manifest, DataCite, STAC.",
+    "export": "Write one (x, v) slice for a controller: netCDF, npz or a C header.",
 }
 
 #: Optional dependency (top-level module) -> the extra that installs it, for a one-line hint.
 OPTIONAL_MODULES = {"matplotlib": "plots", "distributed": "build", "tqdm": "build", "filelock": "build",
-                    "dask_jobqueue": "slurm", "s3fs": "s3"}
+                    "dask_jobqueue": "slurm", "s3fs": "s3",
+                    "pystac": "publish", "jsonschema": "publish", "datacite": "publish", "netCDF4": "publish"}
 
 #: Our loggers all live under this name; distributed's own chatter stays at its defaults.
 _PROJECT_LOGGER = "basin_atlas"

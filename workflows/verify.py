@@ -17,7 +17,9 @@ __all__ = ["command"]
 def command(store: str, as_json: bool) -> None:
     """Check that every tile of STORE is present and matches its recorded hash (exit 1 if not).
 
-    STORE is a local directory or an fsspec URL.
+    STORE is a local directory or an fsspec URL: a build store, or a publication directory
+    (basin-atlas publish), whose MANIFEST.sha256 and per-tile hashes are checked, naming every
+    altered, missing or extra file.
     """
     from ..pipeline import verify_store
 
@@ -25,10 +27,13 @@ def command(store: str, as_json: bool) -> None:
     if as_json:
         echo_json({**dataclasses.asdict(report), "ok": report.ok})
     else:
+        kind = getattr(report, "item_prefix", "tile ")  # a publication's report names files and tiles itself
         for tile_id in report.missing:
-            click.echo(f"MISSING tile {tile_id}")
+            click.echo(f"MISSING {kind}{tile_id}")
         for tile_id, why in report.altered.items():
-            click.echo(f"ALTERED tile {tile_id}: {why}")
+            click.echo(f"ALTERED {kind}{tile_id}: {why}")
+        for name in getattr(report, "extra", ()):
+            click.echo(f"EXTRA {name}: not in the manifest")
         for problem in report.problems:
             click.echo(f"PROBLEM {problem}")
         verdict = "OK" if report.ok else "FAILED"
