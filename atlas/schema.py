@@ -71,6 +71,9 @@ COORDINATE_ATTRS: dict[str, dict[str, str]] = {
     "v": {"long_name": "ball velocity at the switching instant", "units": "m s-1"},
     "orbit": {"long_name": "periodic orbit of the stabilizing trajectory (MODEL.md section 4)"},
 }
+# ACDD: every coordinate is a coordinate. (No CF standard names exist for these quantities.)
+for _attrs in COORDINATE_ATTRS.values():
+    _attrs["coverage_content_type"] = "coordinate"
 
 #: The ``orbit`` coordinate's values: each orbit's label code (MODEL.md section 4), int8, in
 #: :data:`ORBIT_NAMES` order, with the names as CF flags. Integer codes need no string data type,
@@ -99,6 +102,7 @@ LABEL_ATTRS = {
     "flag_values": list(FLAG_VALUES),
     "valid_min": min(FLAG_VALUES),
     "valid_max": max(FLAG_VALUES),
+    "coverage_content_type": "modelResult",
     "flag_meanings": FLAG_MEANINGS,
     "comment": f"{LABEL_FILL} marks a tile that was never written",
 }
@@ -107,6 +111,7 @@ STEPS_ATTRS = {
     "units": "1",
     "valid_min": 0,
     "valid_max": 32767,
+    "coverage_content_type": "auxiliaryInformation",
     "comment": f"{STEPS_FILL} marks a tile that was never written",
 }
 MARGIN_ATTRS = {
@@ -117,6 +122,7 @@ MARGIN_ATTRS = {
     "margin_limit_cells": MARGIN_LIMIT,
     "valid_min": 0,
     "valid_max": MARGIN_LIMIT,
+    "coverage_content_type": "auxiliaryInformation",
 }
 
 #: The data licence a built atlas carries until ``basin-atlas publish --license`` sets another
@@ -254,12 +260,13 @@ def creator_attributes(creators: Sequence[tuple[str, str | None, str | None]]) -
 
     Several creators are listed comma-separated in each attribute, as ACDD asks.
     """
-    return {
+    attributes = {
         "creator_name": ", ".join(name for name, _, _ in creators),
         "creator_email": ", ".join(email or "" for _, email, _ in creators),
         "creator_url": ", ".join(url or "" for _, _, url in creators),
         "creator_type": ", ".join("person" for _ in creators),
     }
+    return {key: value for key, value in attributes.items() if value.strip(", ")}
 
 
 def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: datetime.datetime | None = None,
@@ -296,14 +303,14 @@ def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: da
         "creator_name": "basin-atlas project",
         "creator_type": "group",
         "creator_url": PROJECT_URL,
-        "creator_email": "",
         "creator_institution": "basin-atlas project",
         "institution": "basin-atlas project",
         "project": "basin-atlas",
         "publisher_name": "basin-atlas project",
         "publisher_type": "group",
         "publisher_url": PROJECT_URL,
-        "publisher_email": "",
+        "acknowledgment": "Model and thesis: T. Sutter, ETH Zurich, Institute for Dynamic Systems and Control (IDSC)",
+        "standard_name_vocabulary": "CF Standard Name Table v93",
         "date_created": stamp,
         "date_modified": stamp,
         "date_metadata_modified": stamp,

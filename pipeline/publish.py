@@ -317,7 +317,8 @@ def publication_attrs(source_attrs: dict[str, Any], *, version: str, license_id:
                       creators: Sequence[Creator], issued: datetime.datetime) -> dict[str, Any]:
     """The read copy's global attributes: the store's, with the publication's licence, creators and history."""
     stamp = issued.isoformat(timespec="seconds")
-    attrs = dict(source_attrs)
+    attrs = {key: value for key, value in source_attrs.items()
+             if key not in ("creator_email", "creator_url", "creator_institution", "creator_type")}
     attrs.update(schema.creator_attributes([(c.name, c.email, f"https://orcid.org/{c.orcid}" if c.orcid else None)
                                             for c in creators]))
     attrs.update({
@@ -556,7 +557,7 @@ def data_card(attrs: dict[str, Any], spec, plan: TilePlan, *, version: str, lice
         lines += [f"![basins of slice {slice_id}]({path})" for slice_id, path in figures]
     lines += ["", "## Open it", "", "```python", "import xarray as xr",
               f'atlas = xr.open_zarr("{ZARR_NAME}")   # or an https:// or s3:// URL of it',
-              "basin = atlas.label.isel(phase=0).squeeze()  # with basin_atlas: basin_atlas.open(...).slice(...)",
+              "basin = atlas.label[0, 0, 0, 0, 0, 0].load()  # first (x, v) slice; .sel(phase=..., restitution=...)",
               "```", "", "## How to cite", "",
               f"{'; '.join(c.name for c in creators)} ({issued.year}). *{attrs.get('title')}*, version {version}. "
               f"{PUBLISHER}. Dataset, licence {license_id} ({DATA_LICENSES[license_id]}). "

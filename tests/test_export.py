@@ -1,0 +1,124 @@
+"""basin-atlas export: one slice as netCDF, npz or a C header whose look-ups match classify_one."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+import xarray as xr
+from click.testing import CliRunner
+
+import basin_atlas
+from basin_atlas.atlas.export import export_slice
+from basin_atlas.workflows.cli import main
+
+METHODS = {"nna": 0, "ra": 3}
+ORBITS = ("P11", "P12A", "P13", "P21")
+
+
+def _states(atlas_slice, count, seed=3):
+    """Random states over the grid and a little beyond, some exactly on grid points, a few NaN."""
+    rng = np.random.default_rng(seed)
+    x0, dx, v0, dv = atlas_slice.grid
+    nx, nv = atlas_slice.labels.shape
+    x = rng.uniform(x0 - 2 * dx, x0 + (nx + 1) * dx, count)
+    v = rng.uniform(v0 - 2 * dv, v0 + (nv + 1) * dv, count)
+    on_grid = rng.random(count) < 0.1
+    x[on_grid] = x0 + dx * rng.integers(0, nx, on_grid.sum())
+    v[on_grid] = v0 + dv * rng.integers(0, nv, on_grid.sum())
+    x[:5] = np.nan
+    return x, v
+
+
+def test_c_header_lookups_match_classify_one(small_store, tmp_path):
+    compiler = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if compiler is None:
+        pytest.skip("no C compiler (cc, gcc or clang) on PATH: the header cannot be compiled here")
+    header = export_slice(small_store, tmp_path / "slice.h", format="c-header", restitution=0.8)
+    atlas_slice = basin_atlas.open(small_store).slice(restitution=0.8)
+    x, v = _states(atlas_slice, 10_000)
+    np.savetxt(tmp_path / "states.txt", np.column_stack([x, v]), fmt="%.17g")
+    members = "\n".join(f'  if (!strcmp(argv[1], "{orbit}")) member = basin_atlas_member_{orbit};' for orbit in ORBITS)
+    (tmp_path / "lookup.c").write_text(f"""#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "slice.h"
+int main(int argc, char **argv) {{
+  const unsigned char *member = 0;
+  int method = atoi(argv[2]);
+  char a[64], b[64];
+{members}
+  if (!member) return 2;
+  while (scanf("%63s %63s", a, b) == 2) printf("%d\\n", basin_atlas_classify(strtod(a, 0), strtod(b, 0), member, method));
+  return 0;
+}}
+""")
+    program = tmp_path / "lookup"
+    subprocess.run([compiler, "-std=c99", "-O2", "-Wall", "-Werror", "-o", str(program), str(tmp_path / "lookup.c")],
+                   check=True, cwd=tmp_path, capture_output=True)
+    assert header.read_text().count("static const int8_t basin_atlas_label") == 1
+    compared = 0
+    for orbit in ORBITS:
+        for method, method_id in METHODS.items():
+            with open(tmp_path / "states.txt") as states:
+                result = subprocess.run([str(program), orbit, str(method_id)], stdin=states, capture_output=True,
+                                        text=True, check=True)
+            got = np.array(result.stdout.split(), dtype=int)
+            expected = []
+            for xi, vi in zip(x, v):
+                member, unknown = atlas_slice.classify_one(float(xi), float(vi), orbit=orbit, method=method)
+                expected.append(-1 if unknown else int(member))
+            expected = np.array(expected)
+            np.testing.assert_array_equal(got, expected, err_msg=f"{orbit} {method}")
+            compared += got.size
+            if orbit == "P11":
+                assert {-1, 0, 1} <= set(expected.tolist()) or method == "ra"
+    assert compared == 10_000 * len(ORBITS) * len(METHODS)
+
+
+def test_netcdf_and_npz_hold_the_slice(small_store, tmp_path):
+    atlas = basin_atlas.open(small_store)
+    atlas_slice = atlas.slice(restitution=0.75)
+    result = CliRunner().invoke(main, ["export", str(small_store), "--format", "netcdf", "--restitution", "0.75",
+                                       "--out", str(tmp_path / "slice.nc")])
+    assert result.exit_code == 0, result.output
+    exported = xr.open_dataset(tmp_path / "slice.nc", engine="netcdf4", mask_and_scale=False)
+    np.testing.assert_array_equal(exported.label.values, atlas_slice.labels)
+    np.testing.assert_array_equal(exported.margin.values[0], atlas_slice.margin("P11", 1))
+    assert float(exported.restitution) == 0.75
+    for name in ("x", "v", "orbit", "restitution"):
+        assert "_FillValue" not in exported[name].encoding, name
+    import netCDF4
+
+    with netCDF4.Dataset(tmp_path / "slice.nc") as raw:
+        assert raw["label"].getncattr("flag_values").dtype == np.int8
+        assert raw["label"].getncattr("valid_min").dtype == np.int8
+        assert "basin-atlas export" in raw.getncattr("history").splitlines()[-1]
+    export_slice(small_store, tmp_path / "slice.npz", format="npz", restitution=0.75)
+    with np.load(tmp_path / "slice.npz") as data:
+        np.testing.assert_array_equal(data["label"], atlas_slice.labels)
+        assert tuple(data["grid"]) == atlas_slice.grid
+        assert data["margin"].shape == (7, 32, 32)
+    result = CliRunner().invoke(main, ["export", str(small_store), "--format", "netcdf", "--out", str(tmp_path / "a.nc")])
+    assert result.exit_code == 1 and "restitution must be given" in result.output
+
+
+@pytest.mark.slow
+def test_compliance_checker_finds_no_cf_failures_on_an_export(small_store, tmp_path):
+    pytest.importorskip("compliance_checker")
+    import sys
+
+    sys.path.insert(0, str(__import__("conftest").REPOSITORY))
+    try:
+        from benchmarks.compliance import check
+    finally:
+        sys.path.pop(0)
+    path = export_slice(small_store, tmp_path / "slice.nc", format="netcdf", restitution=0.8)
+    scores = check(path, tmp_path / "report.json")
+    scored, possible, failed = scores["cf:1.10"]
+    assert scored == possible and not failed
+    _, _, failed = scores["acdd:1.3"]
+    # the only high-priority ACDD finding: no CF standard name exists for steps and margin
+    assert all("standard_name" in item for item in failed), failed

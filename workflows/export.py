@@ -1,0 +1,27 @@
+"""``basin-atlas export STORE --phase ... --format netcdf|npz|c-header --out F``: one slice for a controller."""
+
+from __future__ import annotations
+
+import click
+
+from ._options import parameter_options, selected, store_argument
+
+__all__ = ["command"]
+
+
+@click.command("export")
+@store_argument
+@click.option("--format", "format_", required=True, type=click.Choice(["netcdf", "npz", "c-header"]),
+              help="netCDF-4 (CF/ACDD), numpy npz, or a C99 header with an int8 table and NNA/RA look-ups.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output file.")
+@click.option("--phase", type=float, help="Switching phase (fraction of the chaos period).")
+@parameter_options
+def command(store: str, format_: str, out: str, phase: float | None, **parameters: float | None) -> None:
+    """Write one (x, v) slice of STORE (its grid, label codes, steps and margin) into --out.
+
+    An axis with one value needs no option; a swept axis needs its value.
+    """
+    from ..atlas.export import export_slice
+
+    path = export_slice(store, out, format=format_, phase=phase, **selected(parameters))
+    click.echo(f"wrote {path}")
