@@ -32,14 +32,19 @@ def _states(atlas_slice, count, seed=3):
     return x, v
 
 
-def test_c_header_lookups_match_classify_one(small_store, tmp_path):
-    compiler = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
-    if compiler is None:
-        pytest.skip("no C compiler (cc, gcc or clang) on PATH: the header cannot be compiled here")
-    header = export_slice(small_store, tmp_path / "slice.h", format="c-header", restitution=0.8)
-    atlas_slice = basin_atlas.open(small_store).slice(restitution=0.8)
-    x, v = _states(atlas_slice, 10_000)
-    np.savetxt(tmp_path / "states.txt", np.column_stack([x, v]), fmt="%.17g")
+def _blocky_slice():
+    """A 64 x 64 slice of large label blocks (and an OUTSIDE corner), so RA has members too."""
+    from basin_atlas.atlas.query import AtlasSlice
+
+    rng = np.random.default_rng(5)
+    codes = np.array([-1, 2, 2, 3, 5, 8, 9, 2, 4, 6])
+    labels = np.repeat(np.repeat(rng.choice(codes, size=(8, 8)), 8, axis=0), 8, axis=1).astype(np.int8)
+    x, v = np.linspace(-0.03, 2.0, 64), np.linspace(-6.0, 6.0, 64)
+    return AtlasSlice(labels, (x, x[0], (x[-1] - x[0]) / 63), (v, v[0], (v[-1] - v[0]) / 63), {"phase": 0.75})
+
+
+def _compiled_lookup(tmp_path, header_text, compiler):
+    (tmp_path / "slice.h").write_text(header_text)
     members = "\n".join(f'  if (!strcmp(argv[1], "{orbit}")) member = basin_atlas_member_{orbit};' for orbit in ORBITS)
     (tmp_path / "lookup.c").write_text(f"""#include <stdio.h>
 #include <stdlib.h>
@@ -58,24 +63,42 @@ int main(int argc, char **argv) {{
     program = tmp_path / "lookup"
     subprocess.run([compiler, "-std=c99", "-O2", "-Wall", "-Werror", "-o", str(program), str(tmp_path / "lookup.c")],
                    check=True, cwd=tmp_path, capture_output=True)
-    assert header.read_text().count("static const int8_t basin_atlas_label") == 1
-    compared = 0
+    return program
+
+
+@pytest.mark.parametrize("which", ["store", "blocky"])
+def test_c_header_lookups_match_classify_one(small_store, tmp_path, which):
+    from basin_atlas.atlas.export import c_header
+
+    compiler = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if compiler is None:
+        pytest.skip("no C compiler (cc, gcc or clang) on PATH: the header cannot be compiled here")
+    if which == "store":
+        header = export_slice(small_store, tmp_path / "exported.h", format="c-header", restitution=0.8).read_text()
+        atlas_slice = basin_atlas.open(small_store).slice(restitution=0.8)
+    else:
+        atlas_slice = _blocky_slice()
+        header = c_header(atlas_slice, {"title": "blocky"})
+    assert header.count("static const int8_t basin_atlas_label") == 1
+    program = _compiled_lookup(tmp_path, header, compiler)
+    x, v = _states(atlas_slice, 10_000)
+    np.savetxt(tmp_path / "states.txt", np.column_stack([x, v]), fmt="%.17g")
+    outcomes = set()
     for orbit in ORBITS:
         for method, method_id in METHODS.items():
             with open(tmp_path / "states.txt") as states:
                 result = subprocess.run([str(program), orbit, str(method_id)], stdin=states, capture_output=True,
                                         text=True, check=True)
             got = np.array(result.stdout.split(), dtype=int)
-            expected = []
-            for xi, vi in zip(x, v):
-                member, unknown = atlas_slice.classify_one(float(xi), float(vi), orbit=orbit, method=method)
-                expected.append(-1 if unknown else int(member))
-            expected = np.array(expected)
+            expected = np.array([-1 if unknown else int(member) for member, unknown in
+                                 (atlas_slice.classify_one(float(a), float(b), orbit=orbit, method=method)
+                                  for a, b in zip(x, v))])
             np.testing.assert_array_equal(got, expected, err_msg=f"{orbit} {method}")
-            compared += got.size
-            if orbit == "P11":
-                assert {-1, 0, 1} <= set(expected.tolist()) or method == "ra"
-    assert compared == 10_000 * len(ORBITS) * len(METHODS)
+            outcomes |= {(method, int(value)) for value in expected}
+    # every answer occurs: member, not a member and unknown, for NNA (and for RA on the blocky slice)
+    assert {("nna", -1), ("nna", 0), ("nna", 1)} <= outcomes
+    if which == "blocky":
+        assert {("ra", -1), ("ra", 0), ("ra", 1)} <= outcomes
 
 
 def test_netcdf_and_npz_hold_the_slice(small_store, tmp_path):
