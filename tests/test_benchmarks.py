@@ -56,3 +56,10 @@ def test_startup_benchmark(small_store):
 def test_pipeline_benchmark():
     output = _run_benchmark("pipeline", "--runs", "1", "--large-runs", "0")
     assert _numbers_in_rows(output, "| 512 x 512 | `pipeline.build()` end to end")[0] > 0
+
+
+def test_publish_benchmark():
+    output = _run_benchmark("publish", "--n", "48", "--runs", "1", "--states", "20000")
+    assert _numbers_in_rows(output, "| publish() without figures")[0] > 0
+    assert _numbers_in_rows(output, "| ratio HTTP / directory")[0] > 0
+    assert _numbers_in_rows(output, "| HTTP requests for one slice (label + margin), publication")[0] == 2
