@@ -58,6 +58,7 @@ def test_pipeline_benchmark():
     assert _numbers_in_rows(output, "| 512 x 512 | `pipeline.build()` end to end")[0] > 0
 
 
+@pytest.mark.slow
 def test_publish_benchmark():
     output = _run_benchmark("publish", "--n", "48", "--runs", "1", "--states", "20000")
     assert _numbers_in_rows(output, "| publish() without figures")[0] > 0
