@@ -19,6 +19,7 @@ from click.testing import CliRunner
 
 from basin_atlas import kernels
 from basin_atlas.kernels import ModelParameters, SimulationSettings, simulate_tile
+from basin_atlas.kernels.labels import LABEL_CODES
 from basin_atlas.pipeline import (
     BuilderLockedError,
     SpecMismatchError,
@@ -33,8 +34,9 @@ from basin_atlas.pipeline import (
 from basin_atlas.pipeline.ledger import BuildLock, Ledger
 from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME, read_tile, write_tile
 from basin_atlas.workflows.cli import main
-
 from conftest import SMALL_SPEC, read_arrays
+
+P11_CODE = LABEL_CODES["P11"]  # the orbit coordinate holds label codes
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -90,18 +92,20 @@ def test_open_zarr_gives_the_2d_basin(small_spec, small_store):
     assert ds.label.attrs["flag_values"] == list(range(-1, 11))
     assert ds.label.attrs["flag_meanings"].split()[:3] == ["outside", "unresolved", "p11"]
     assert ds.x.attrs["units"] == "m" and ds.v.attrs["units"] == "m s-1"
-    assert list(ds.orbit.values) == ["P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21"]
+    # the orbit coordinate: int8 label codes, named by CF flags (no zarr string extension)
+    assert ds.orbit.dtype == np.int8 and list(ds.orbit.values) == list(ds.orbit_code.values)
+    assert ds.orbit.attrs["flag_meanings"].split() == ["P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21"]
     assert ds.attrs["spec_hash"] == small_spec.spec_hash
     assert parse_spec(ds.attrs["spec_toml"]) == small_spec
     for key in ("title", "summary", "history", "source", "license", "references", "Conventions", "date_created"):
         assert ds.attrs[key], key
     # Catalogue: P11's apex is h1 and its fixed point is stable, in both restitution slices.
-    np.testing.assert_allclose(ds.orbit_apex_height.sel(orbit="P11", impact=0).squeeze(), [0.1, 0.1])
-    assert ds.orbit_stable.sel(orbit="P11").squeeze().values.tolist() == [1, 1]
+    np.testing.assert_allclose(ds.orbit_apex_height.sel(orbit=P11_CODE, impact=0).squeeze(), [0.1, 0.1])
+    assert ds.orbit_stable.sel(orbit=P11_CODE).squeeze().values.tolist() == [1, 1]
     # The stored margin is the kernel's margin of the stored labels.
     from basin_atlas.kernels import basin_margin, membership_table
 
-    margin = ds.margin.sel(orbit="P11", phase=0.75, restitution=0.8).squeeze().values
+    margin = ds.margin.sel(orbit=P11_CODE, phase=0.75, restitution=0.8).squeeze().values
     np.testing.assert_array_equal(margin, basin_margin(label, membership_table((1,)), 127))
     assert "consolidated_metadata" in json.loads((small_store / "zarr.json").read_text())
 

@@ -18,6 +18,7 @@ from basin_atlas.atlas.schema import DIMS
 from basin_atlas.pipeline import publish as publication
 from basin_atlas.pipeline.verify import verify_store
 from basin_atlas.workflows.cli import main
+
 from conftest import read_arrays
 from servers import s3_server, static_http_server
 
