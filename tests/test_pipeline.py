@@ -34,6 +34,7 @@ from basin_atlas.pipeline import (
 from basin_atlas.pipeline.ledger import BuildLock, Ledger
 from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME, read_tile, write_tile
 from basin_atlas.workflows.cli import main
+
 from conftest import SMALL_SPEC, read_arrays
 
 P11_CODE = LABEL_CODES["P11"]  # the orbit coordinate holds label codes
