@@ -15,7 +15,8 @@ _LAZY = {
     # ``atlas.open(path_or_url)``; not in __all__, so ``from basin_atlas.atlas import *`` keeps the builtin.
     "open": ("query", "open_atlas"),
     "atlas_model": ("model", "atlas_model"),
+    "export_slice": ("export", "export_slice"),
 }
 
-__all__ = ["Atlas", "AtlasSlice", "QueryOptions", "atlas_model", "open_atlas", "schema"]
+__all__ = ["Atlas", "AtlasSlice", "QueryOptions", "atlas_model", "export_slice", "open_atlas", "schema"]
 __getattr__, __dir__ = attach(__name__, _LAZY)

@@ -161,6 +161,9 @@ def test_sigkill_mid_build_then_resume_equals_uninterrupted(tmp_path):
     assert not stray.exists()
     assert_same_atlas(reference, killed)
     assert verify_store(killed).ok
+    history = zarr.open_group(str(killed), mode="r").attrs["history"].splitlines()
+    assert [("created" in h, "resumed" in h, "finalized" in h) for h in history] == [
+        (True, False, False), (False, True, False), (False, False, True)], history
 
 
 def test_resume_with_a_changed_spec_is_refused(small_store, tmp_path):
