@@ -29,7 +29,6 @@ _LAZY = {
     "parse_spec": ("spec", "parse_spec"),
     "PublicationReport": ("publish", "PublicationReport"),
     "PublishReport": ("publish", "PublishReport"),
-    "publish": ("publish", "publish"),
     "verify_publication": ("publish", "verify_publication"),
     "StoreStatus": ("verify", "StoreStatus"),
     "VerifyReport": ("verify", "VerifyReport"),

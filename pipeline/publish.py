@@ -825,7 +825,7 @@ def verify_publication(location: str | Path, storage_options: dict | None = None
                 listed[match[2]] = match[1]
     try:
         present = sorted(path[len(root) + 1:] for path in filesystem.find(root) if path != manifest_path)
-    except (NotImplementedError, OSError):  # HTTP: no listing; only the manifest's files are checked
+    except Exception:  # noqa: BLE001 - HTTP has no listing (403, 404): only the manifest's files are checked
         present = None
 
     def check(name: str) -> tuple[str, str | None]:

@@ -228,6 +228,30 @@ def test_bad_input_and_faults_are_refused(small_store, tmp_path, monkeypatch):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".cut")]
 
 
+@pytest.mark.slow
+def test_a_publish_killed_midway_leaves_nothing_that_verifies(small_store, tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "pub"
+    process = subprocess.Popen([sys.executable, "-c", "from basin_atlas.workflows.cli import main; main()", "publish",
+                                str(small_store), "--out", str(out), "--creator", CREATOR, "--zip"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    staged = []
+    while time.monotonic() < deadline and process.poll() is None and not staged:
+        staged = [p for p in tmp_path.glob(".pub.*.publishing") if (p / "atlas.zarr" / "zarr.json").exists()]
+        time.sleep(0.002)
+    assert process.poll() is None and staged, "publish ended before it could be killed"
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    assert not out.exists()
+    assert not publication.verify_publication(staged[0]).ok
+    # the next publish into the same --out is not disturbed by the leftover staging directory
+    publication.publish(small_store, out, creators=[CREATOR], figures=False)
+    assert publication.verify_publication(out).ok
+
+
 def test_a_staged_publication_without_its_manifest_does_not_verify(published, tmp_path):
     pub = _copy(published, tmp_path)
     (pub / "MANIFEST.sha256").unlink()
@@ -277,6 +301,9 @@ def test_open_over_http_with_range_requests_one_object_per_slice(published, smal
             handle.seek(10)
             assert handle.read(5) == (published / "MANIFEST.sha256").read_bytes()[10:15]
         assert requests.ranged >= 1
+        # verify over HTTP: no listing there, so the manifest's files and every tile are checked
+        report = verify_store(f"{url}/{published.name}")
+        assert report.ok and report.files_total > 60 and report.tiles_total == 8
     # the build store over HTTP costs one object per tile
     with static_http_server(small_store.parent) as (url, requests):
         build_atlas = basin_atlas.open(f"{url}/{small_store.name}")
