@@ -58,6 +58,12 @@ def test_pipeline_benchmark():
     assert _numbers_in_rows(output, "| 512 x 512 | `pipeline.build()` end to end")[0] > 0
 
 
+def test_metrics_benchmark():
+    output = _run_benchmark("metrics", "--slices", "2", "--n", "64", "--repeats", "1")
+    for row in ("| atlas_metrics", "| write_metrics", "| basin-atlas metrics"):
+        assert _numbers_in_rows(output, row)[0] > 0
+
+
 @pytest.mark.slow
 def test_publish_benchmark():
     output = _run_benchmark("publish", "--n", "48", "--runs", "1", "--states", "20000")
