@@ -35,7 +35,7 @@ import numpy as np
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, OUTSIDE, P13A, P13B, P13C
-from .schema import LABEL_FILL, MARGIN_LIMIT, PARAMETER_DIMS
+from .schema import LABEL_FILL, MARGIN_LIMIT, ORBIT_CODES, PARAMETER_DIMS
 
 logger = logging.getLogger(__name__)
 
@@ -330,7 +330,9 @@ def atlas_metrics(store, *, box=DEFAULT_BOX, progress=False, storage_options=Non
     reader = open_atlas(store, cache_size=1, storage_options=storage_options).reader
     shape = tuple(reader.sizes[dim] for dim in SELECTION_DIMS)
     has_margin = "margin" in reader.data_vars
-    if has_margin and tuple(str(name) for name in reader["orbit"].values) != ORBIT_NAMES:
+    stored_orbits = reader["orbit"].values.tolist() if has_margin else []
+    # the orbit axis holds label codes (atlas.schema.ORBIT_CODES); stores built before held the names
+    if has_margin and stored_orbits != list(ORBIT_CODES) and tuple(map(str, stored_orbits)) != ORBIT_NAMES:
         raise BasinAtlasError(f"the atlas's orbit axis is {reader['orbit'].values.tolist()}; expected {ORBIT_NAMES}")
     if not has_margin:
         logger.info("%s has no stored margin (not finalized); the robust core is computed from the labels", store)
