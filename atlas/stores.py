@@ -11,7 +11,7 @@ import warnings
 
 from ..kernels.errors import BasinAtlasError
 
-__all__ = ["PROTOCOL_EXTRAS", "ignoring_build_files", "is_url", "store_error"]
+__all__ = ["PROTOCOL_EXTRAS", "StoreLocation", "ignoring_build_files", "is_url", "parse_storage_options", "store_error"]
 
 #: URL protocol -> how to install its fsspec backend.
 PROTOCOL_EXTRAS = {
@@ -62,3 +62,130 @@ def store_error(location: str, error: BaseException) -> BasinAtlasError | None:
     if isinstance(error, (KeyError, ValueError)):
         return BasinAtlasError(f"store={location!r} is a zarr store but not an atlas built by basin-atlas ({error!r})")
     return None
+
+
+#: Seconds an object-store request may wait for a connection or a read, and how many times botocore
+#: tries it, unless the user's storage options say otherwise: an unreachable endpoint must fail in
+#: seconds with one clear line, never hang in a retry loop.
+S3_CONNECT_TIMEOUT = 5
+S3_READ_TIMEOUT = 60
+S3_MAX_ATTEMPTS = 3
+
+
+def parse_storage_options(pairs) -> dict:
+    """``["key=value", ...]`` (the CLI's ``--storage-option``) as fsspec keyword arguments.
+
+    A value that reads as JSON (``true``, ``3``, ``{"region_name": "eu-west-1"}``) is taken as
+    that; any other value is a string.
+    """
+    import json
+
+    options = {}
+    for pair in pairs or ():
+        key, separator, value = str(pair).partition("=")
+        if not separator or not key.strip():
+            raise BasinAtlasError(f"--storage-option {pair!r} is not key=value (e.g. endpoint_url=http://host:9000)")
+        try:
+            options[key.strip()] = json.loads(value)
+        except ValueError:
+            options[key.strip()] = value
+    return options
+
+
+class StoreLocation:
+    """Where a store lives, resolved once, picklable for workers: an absolute local path or an fsspec URL.
+
+    ``storage_options`` (credentials, endpoint) travel with the location to the workers but never
+    into the spec or its hash; ``repr`` shows their keys only.
+    """
+
+    __slots__ = ("url", "storage_options")
+
+    def __init__(self, url: str, storage_options: dict | None = None):
+        self.url = url
+        self.storage_options = dict(storage_options or {})
+
+    @classmethod
+    def of(cls, store, storage_options: dict | None = None) -> StoreLocation:
+        """``store`` (path, URL or location) resolved: a local path made absolute, ``file://`` made a path."""
+        import os
+
+        if isinstance(store, StoreLocation):
+            return store if storage_options is None else cls(store.url, {**store.storage_options, **storage_options})
+        text = os.fspath(store) if not isinstance(store, str) else store
+        if text.startswith("file://"):
+            text = text[len("file://"):]
+        if is_url(text):
+            return cls(text.rstrip("/"), storage_options)
+        return cls(os.path.abspath(os.path.expanduser(text)), storage_options)
+
+    def __getstate__(self):
+        return (self.url, self.storage_options)
+
+    def __setstate__(self, state):
+        self.url, self.storage_options = state
+
+    def __eq__(self, other):
+        return isinstance(other, StoreLocation) and (self.url, self.storage_options) == (other.url, other.storage_options)
+
+    def __hash__(self):
+        return hash(self.url)
+
+    def __str__(self) -> str:
+        return self.url
+
+    def __fspath__(self) -> str:
+        if self.remote:
+            raise TypeError(f"store {self.url!r} is a URL, not a local path")
+        return self.url
+
+    def __repr__(self) -> str:
+        return f"StoreLocation({self.url!r}, storage options {sorted(self.storage_options)})"
+
+    @property
+    def remote(self) -> bool:
+        """Whether the store is a URL (object storage) rather than a local directory."""
+        return is_url(self.url)
+
+    @property
+    def protocol(self) -> str | None:
+        return self.url.split("://", 1)[0] if self.remote else None
+
+    def fsspec_options(self) -> dict:
+        """The storage options with this project's bounded timeouts and retries filled in for s3://."""
+        options = dict(self.storage_options)
+        if self.protocol in ("s3", "s3a"):
+            config = dict(options.get("config_kwargs") or {})
+            config.setdefault("connect_timeout", S3_CONNECT_TIMEOUT)
+            config.setdefault("read_timeout", S3_READ_TIMEOUT)
+            config.setdefault("retries", {"max_attempts": S3_MAX_ATTEMPTS, "mode": "standard"})
+            options["config_kwargs"] = config
+        return options
+
+    def filesystem(self):
+        """``(fsspec filesystem, root path)`` of the store (a local store gets fsspec's local filesystem)."""
+        import fsspec
+
+        if not self.remote:
+            return fsspec.filesystem("file"), self.url
+        try:
+            return fsspec.core.url_to_fs(self.url, **self.fsspec_options())
+        except (ImportError, ValueError) as error:
+            raise store_error(self.url, error) from None
+
+    def zarr_store(self, read_only: bool = False):
+        """A zarr v3 store object for this location (``LocalStore`` or ``FsspecStore``)."""
+        import zarr.storage
+
+        if not self.remote:
+            return zarr.storage.LocalStore(self.url, read_only=read_only)
+        try:
+            return zarr.storage.FsspecStore.from_url(self.url, storage_options=self.fsspec_options(),
+                                                     read_only=read_only)
+        except (ImportError, ValueError) as error:
+            raise store_error(self.url, error) from None
+
+    def key(self, name: str) -> str:
+        """The filesystem path of ``name`` inside the store (for :meth:`filesystem`)."""
+        _, root = self.filesystem()
+        return f"{root.rstrip('/')}/{name}"

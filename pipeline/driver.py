@@ -39,7 +39,7 @@ from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
 from .cluster import dask_client
-from .ledger import BuildLock, Ledger
+from .ledger import LedgerState, builder_lock, open_ledger
 from .plan import GridSlice, Tile, TilePlan
 from .spec import AtlasSpec
 
@@ -118,6 +118,29 @@ def _estimated_cost(spec: AtlasSpec, tile: Tile) -> int:
     return int(np.count_nonzero(np.abs(v)[None, :] < np.sqrt(headroom)[:, None]))
 
 
+def _longest_first(spec: AtlasSpec, tiles: list[Tile]) -> list[Tile]:
+    """``tiles`` sorted by decreasing :func:`_estimated_cost`, computed once per (parameters, x, v) block.
+
+    The cost does not depend on the phase, and the grid and parameter bundles are built once, so
+    ordering 10^5 tiles takes well under a second.
+    """
+    x_all, v_all = spec.x(), spec.v()
+    height_limit = spec.settings.as_dict()["height_limit"]
+    gravity = {index: spec.parameters_at(index).as_dict()["gravity"]
+               for index in {tile.parameter_index for tile in tiles}}
+    costs: dict[tuple, int] = {}
+
+    def cost(tile: Tile) -> int:
+        key = (tile.parameter_index, tile.x_block, tile.v_block)
+        if key not in costs:
+            x, v = x_all[tile.x_start:tile.x_stop], v_all[tile.v_start:tile.v_stop]
+            headroom = 2.0 * gravity[tile.parameter_index] * np.clip(height_limit - x, 0.0, None)
+            costs[key] = int(np.count_nonzero(np.abs(v)[None, :] < np.sqrt(headroom)[:, None]))
+        return costs[key]
+
+    return sorted(tiles, key=lambda tile: -cost(tile))
+
+
 def compute_tile_eagerly(spec: AtlasSpec, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
     """One tile's ``label`` (int8) and ``steps`` (int16) in memory: the eager twin of a tile task."""
     return _simulate(*tile_inputs(spec, tile))
@@ -129,12 +152,13 @@ def _simulate(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.
     return simulate_tile(x, v, ModelParameters(**parameters), phase, SimulationSettings(**settings))
 
 
-def _tile_task(store: str, tile: Tile, x, v, parameters: dict, phase: float, settings: dict,
-               expected_kernels: str) -> dict[str, Any]:
+def _tile_task(store: atlas_store.StoreLocation, tile: Tile, x, v, parameters: dict, phase: float, settings: dict,
+               expected_kernels: str, simulate: Callable | None = None) -> dict[str, Any]:
     """Dask task: compute one tile, write its chunks, return its id, digest and label counts.
 
     ``expected_kernels`` is the driver's :func:`kernels.kernels_fingerprint`; a worker with other
-    kernels refuses the task before writing anything.
+    kernels refuses the task before writing anything. ``simulate`` replaces the kernels (same
+    signature as :func:`_simulate`) to measure the driver without computing tiles.
     """
     from ..kernels import kernels_fingerprint as worker_kernels
 
@@ -144,7 +168,8 @@ def _tile_task(store: str, tile: Tile, x, v, parameters: dict, phase: float, set
             f"worker kernels fingerprint {worker_kernels()!r} differs from the driver's {expected_kernels!r}; "
             "install the same basin-atlas version on every worker"
         )
-    label, steps = _simulate(x, v, parameters, phase, settings)
+    atlas_store.check_worker_sees_store(store)
+    label, steps = (simulate or _simulate)(x, v, parameters, phase, settings)
     atlas_store.write_tile(store, tile, label, steps)
     return {"tile": tile.tile_id, "hash": atlas_store.digest(label, steps),
             "counts": atlas_store.label_counts(label)}
@@ -198,48 +223,73 @@ def build(
     scheduler: str | None = None,
     client: Client | None = None,
     progress: bool = True,
+    storage_options: dict | None = None,
+    break_lock: bool = False,
+    simulate: Callable | None = None,
 ) -> BuildReport:
-    """Build (or resume) the atlas of ``spec`` in the local directory ``store``.
+    """Build (or resume) the atlas of ``spec`` in ``store``: a local directory or an object-store URL.
 
     Args:
         spec: the atlas spec.
-        store: the store directory; created if absent, resumed if it holds this spec's atlas.
+        store: the store directory (made absolute before any worker sees it) or an fsspec URL such
+            as ``s3://bucket/atlas.zarr``; created if absent, resumed if it holds this spec's atlas.
         workers: tiles computing at once on the local cluster (default: one per core); with a
             ``[cluster] kind = "slurm"`` spec, the number of SLURM jobs.
         scheduler: address of an existing dask scheduler ("tcp://host:8786").
         client: an existing dask client (overrides ``workers`` and ``scheduler``).
         progress: show a progress bar over finished tiles.
+        storage_options: fsspec options of a URL store (credentials, ``endpoint_url``); they
+            travel to the workers with the store's location, never into the spec or its hash.
+            Without them s3fs reads the standard AWS environment variables (``AWS_ENDPOINT_URL``...).
+        break_lock: take over the lock of an object store whose builder died (see
+            :mod:`pipeline.ledger`); a local store's OS lock never outlives its holder.
+        simulate: replaces the kernels in the tile tasks (``(x, v, parameters, phase, settings)
+            -> (label, steps)``), to measure the driver without computing tiles.
 
     Raises:
         SpecMismatchError: the store holds an atlas of a different spec.
         pipeline.ledger.BuilderLockedError: another builder is running on the store.
         StoreStateError: the path holds something that is not a resumable atlas.
         IncompleteAtlasError: tiles stayed missing or altered after being recomputed.
+        BasinAtlasError: an object store cannot be reached (missing bucket, refused credentials, no endpoint).
     """
     started = time.perf_counter()
-    store = Path(store)
-    _check_store_path(store)
+    location = atlas_store.StoreLocation.of(store, storage_options)
     plan = TilePlan.from_spec(spec)
-    if not (store / "zarr.json").exists():
-        _initialize_atomically(spec, plan, store)
-    with BuildLock(store / atlas_store.LOCK_NAME):
-        ledger = Ledger(store / atlas_store.LEDGER_NAME)
+    if location.remote:
+        atlas_store.check_reachable(location)
+        _check_remote_store(location)
+        lock = builder_lock(location, break_lock=break_lock)
+    else:
+        _check_store_path(Path(location.url))
+        if not (Path(location.url) / "zarr.json").exists():
+            _initialize_atomically(spec, plan, Path(location.url))
+        lock = builder_lock(location)
+    with lock:
+        ledger = open_ledger(location)
+        ledger.lock = lock if location.remote else None
         try:
-            resumed = _check_resumable(spec, plan, store, ledger)
+            if location.remote and ledger.template_hash() is None:
+                _initialize_remote(spec, plan, location, ledger)
+            state = ledger.state(plan)
+            resumed = _check_resumable(spec, plan, location, state)
+            if location.remote and resumed:
+                ledger.compact()
             with contextlib.ExitStack() as stack:
                 if client is None:
                     client = stack.enter_context(dask_client(spec.cluster, workers=workers, scheduler=scheduler))
                 client.run(atlas_store.configure_process)
                 atlas_store.configure_process()
-                computed, margin = _compute_and_finalize(client, spec, plan, store, ledger, progress)
+                computed, margin = _compute_and_finalize(client, spec, plan, location, ledger, state, progress,
+                                                         simulate)
         finally:
             ledger.close()
-    counts = np.sum([record["counts"] for record in Ledger(store / atlas_store.LEDGER_NAME).tiles().values()], axis=0)
+    counts = state.total_counts()
     fractions = {LABEL_NAMES[code]: float(count) / float(counts.sum()) for code, count in zip(LABEL_NAMES, counts)}
-    report = BuildReport(str(store), spec.spec_hash, len(plan.tiles), computed, resumed, fractions, margin,
+    report = BuildReport(location.url, spec.spec_hash, len(plan.tiles), computed, resumed, fractions, margin,
                          time.perf_counter() - started)
     logger.info("atlas %s complete: %d tiles (%d computed, %d resumed) in %.1f s",
-                store, report.tiles_total, computed, resumed, report.seconds)
+                location.url, report.tiles_total, computed, resumed, report.seconds)
     return report
 
 
@@ -259,6 +309,40 @@ def _check_store_path(store: Path) -> None:
         )
 
 
+#: The object a remote build writes first (under its lock), before the template: it marks the prefix as ours.
+INIT_MARKER = f"{atlas_store.LEDGER_PREFIX}/init.json"
+
+
+def _check_remote_store(location) -> None:
+    """Refuse, before any write, an object-store prefix that holds something basin-atlas build did not start."""
+    filesystem, root = location.filesystem()
+    try:
+        names = [name.rsplit("/", 1)[-1] for name in filesystem.ls(root, detail=False, refresh=True)]
+    except FileNotFoundError:
+        return
+    ours = atlas_store.read_store_file(location, INIT_MARKER) is not None
+    if names and not ours and set(names) - {"build.lock"}:
+        raise StoreStateError(
+            f"--store {location.url!r} already holds objects that basin-atlas build did not write "
+            f"({sorted(names)[:5]}); a build never writes into them. Choose a new prefix"
+        )
+
+
+def _initialize_remote(spec: AtlasSpec, plan: TilePlan, location, ledger) -> None:
+    """Write the template of an object store under the lock: marker, template (overwriting a killed attempt's), record.
+
+    There is no rename on object stores, so the ``template`` ledger record, written last, is what
+    says the template is complete; a store without it is initialized again.
+    """
+    from ..kernels import orbit_catalogue
+
+    atlas_store.write_store_file(location, INIT_MARKER, f'{{"spec_hash": "{spec.spec_hash}"}}\n')
+    catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
+    atlas_store.initialize_store(location, spec, plan, catalogues, overwrite=True)
+    ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
+    ledger.flush()
+
+
 def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None:
     """Write the template (``mode="w-"``) and its ledger record beside the store, then rename it into place.
 
@@ -271,7 +355,7 @@ def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None
     staging = store.with_name(f".{store.name}.{uuid.uuid4().hex[:8]}.init")
     catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
     atlas_store.initialize_store(staging, spec, plan, catalogues)
-    ledger = Ledger(staging / atlas_store.LEDGER_NAME)
+    ledger = open_ledger(staging)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.close()
     try:
@@ -283,7 +367,7 @@ def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None
         logger.info("another builder initialized %s first; resuming it", store)
 
 
-def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledger) -> int:
+def _check_resumable(spec: AtlasSpec, plan: TilePlan, store, state: LedgerState) -> int:
     """Check that the store holds this spec's atlas; remove partial files; return how many tiles are done."""
     stored = atlas_store.read_root_attrs(store)
     stored_hash = stored.get("spec_hash")
@@ -304,50 +388,53 @@ def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledge
             "Resume it with the basin-atlas version that started it (its 'basin_atlas_version' attribute is "
             f"{stored.get('basin_atlas_version')!r}), or build into a new --store."
         )
-    if ledger.template_hash() != spec.spec_hash:
+    if state.template_hash != spec.spec_hash:
         raise StoreStateError(
             f"store {str(store)!r} has no template record in its ledger ({atlas_store.LEDGER_NAME}); it was not "
             "written by basin-atlas build. Build into a new --store."
         )
     atlas_store.remove_partial_files(store)
-    done = len(set(ledger.tiles()) & set(plan.by_id()))
+    done = state.done_count
     if done:
         logger.info("resuming %s: %d of %d tiles already done", store, done, len(plan.tiles))
     return done
 
 
-def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[int, bool]:
+def _compute_and_finalize(client, spec, plan, store, ledger, state, progress, simulate=None) -> tuple[int, bool]:
     window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(client.nthreads().values()))
     retries = spec.cluster.retries
     computed = 0
     # A tile finalize finds missing or altered is invalidated and computed once more.
     for _attempt in range(2):
-        done = ledger.tiles()
         # Longest first (LPT): with uneven tiles this keeps every worker busy until the end.
-        pending = sorted((tile for tile in plan.tiles if tile.tile_id not in done),
-                         key=lambda tile: -_estimated_cost(spec, tile))
+        pending = _longest_first(spec, state.pending())
         with tqdm(total=len(plan.tiles), initial=len(plan.tiles) - len(pending), unit="tile",
                   desc="tiles", disable=not progress, dynamic_ncols=True) as bar:
             def record(result: dict[str, Any]) -> None:
                 ledger.append({"event": "tile", **result})
+                state.add({"event": "tile", **result})
                 bar.update(1)
 
-            arguments = ((str(store), tile, *tile_inputs(spec, tile), kernels_fingerprint()) for tile in pending)
+            fingerprint = kernels_fingerprint()
+            arguments = ((store, tile, *tile_inputs(spec, tile), fingerprint, simulate) for tile in pending)
             _run_window(client, _tile_task, arguments, window=window, retries=retries, on_result=record)
         computed += len(pending)
         # The re-hash and the derived margin both only read the finished tiles, so they run side by
         # side; a margin computed over a tile found bad is computed again on the next pass.
-        bad, margin_hashes = _check_tiles_and_margin(client, spec, plan, store, ledger.tiles(), window, retries)
+        if hasattr(ledger, "flush"):
+            ledger.flush()  # an object-store ledger: every finished tile durable before finalize reads
+        bad, margin_hashes = _check_tiles_and_margin(client, spec, plan, store, state, window, retries)
         if not bad:
             break
         for tile_id, reason in bad.items():
             logger.warning("tile %s is %s; computing it again", tile_id, reason)
             ledger.append({"event": "invalid", "tile": tile_id, "reason": reason})
+            state.add({"event": "invalid", "tile": tile_id})
     else:
         raise IncompleteAtlasError(f"tiles still missing or altered after recomputing them: {sorted(bad)}")
 
-    tile_hashes = {tile_id: record["hash"] for tile_id, record in sorted(ledger.tiles().items())}
-    atlas_store.write_json_atomically(store / atlas_store.TILE_HASHES_NAME, {
+    tile_hashes = state.tile_hashes()
+    atlas_store.write_manifest(store, {
         "spec_hash": spec.spec_hash, "algorithm": "pipeline.store.digest: sha256 over dtype, shape and little-endian bytes of label then steps",
         "tiles": tile_hashes, "margin": margin_hashes,
     })
@@ -356,7 +443,7 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
     return computed, margin_hashes is not None
 
 
-def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries):
+def _check_tiles_and_margin(client, spec, plan, store, state: LedgerState, window, retries):
     """Re-hash the stored tiles against the ledger and compute the derived ``margin``, in one window of tasks.
 
     Returns:
@@ -370,7 +457,7 @@ def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries
     rows: dict[tuple, list[Tile]] = {}
     for tile in present:
         rows.setdefault((tile.parameter_index, tile.phase_index, tile.x_block), []).append(tile)
-    calls = [(_rehash_task, (str(store), row), hashes.update) for row in rows.values()]
+    calls = [(_rehash_task, (store, row), hashes.update) for row in rows.values()]
     margin_hashes: dict[str, str] | None = None
     if _margin_kernel() is None:
         logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
@@ -379,13 +466,14 @@ def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries
         margin_hashes = {}
         shape = (spec.grid_x.n, spec.grid_v.n)
         # Margin tasks first: one per slice, they are the longest.
-        calls = [(_margin_task, (str(store), grid_slice, shape), margin_hashes.update)
+        calls = [(_margin_task, (store, grid_slice, shape), margin_hashes.update)
                  for grid_slice in plan.slices()] + calls
     _run_tasks(client, calls, window=window, retries=retries)
     for tile in present:
-        if tile.tile_id not in ledgered:
+        recorded = state.hash_of(tile.tile_id)
+        if recorded is None:
             bad[tile.tile_id] = "missing from the ledger"
-        elif hashes[tile.tile_id] != ledgered[tile.tile_id]["hash"]:
+        elif hashes[tile.tile_id] != recorded:
             bad[tile.tile_id] = "altered"
     return bad, (dict(sorted(margin_hashes.items())) if margin_hashes is not None else None)
 

@@ -1,9 +1,32 @@
-"""The build ledger (append-only JSON lines, written by the driver only) and the builder lock.
+"""The build ledger (written by the driver only) and the builder lock, for local and object stores.
 
-Every finished tile is one line, flushed and fsynced before the driver counts it, so a build
-killed at any instant resumes from exactly the tiles that are on disk in the ledger. A line cut
-short by the kill is ignored; that tile is simply computed again (kernels are deterministic, so
-redoing it is a harmless overwrite).
+Local directory store: the ledger is one append-only JSON-lines file. Every finished tile is one
+line, flushed and fsynced before the driver counts it, so a build killed at any instant resumes
+from exactly the tiles that are on disk in the ledger. A line cut short by the kill is ignored;
+that tile is simply computed again (kernels are deterministic, so redoing it is a harmless
+overwrite). The lock is an OS file lock (released by the kernel when its holder dies).
+
+Object store (S3 and any fsspec URL): objects cannot be appended to, and there is no OS lock.
+
+- The ledger is a prefix ``build-ledger/`` of immutable *segment* objects ``<seq>.jsonl``, each a
+  batch of complete records, created with a conditional PUT (``If-None-Match: *``). A PUT is
+  atomic, so a reader never sees half a segment; a killed driver loses at most the records it
+  had not flushed yet (at most :data:`SEGMENT_SECONDS` of finished tiles), which are simply
+  computed again. Replay lists the prefix and reads the segments in sequence order. A builder
+  that resumes writes one ``checkpoint-<seq>.jsonl`` holding every record up to ``seq`` and then
+  deletes those segments, so replay stays a handful of GETs however often a build was resumed.
+- The lock is one object ``build.lock`` created with a conditional PUT, holding its owner (pid,
+  host, a token) and a lease that a background thread renews with ``If-Match`` on the object's
+  ETag. A second builder is refused, naming the holder and whether its lease has run out; a dead
+  builder's lock is taken over only explicitly (``break_lock`` / ``--break-lock``), itself with
+  ``If-Match``, so two breakers cannot both win. A builder whose lock was taken over finds out at
+  its next renewal or segment write (both conditional) and stops with
+  :class:`BuilderLockedError`; it never writes a ledger record after losing the lock.
+
+icechunk was considered: its transactions would give the same one-writer rule, but an atlas in
+icechunk's format is no longer a plain zarr store that ``xarray.open_zarr(url)`` and the query
+layer read, and its conflict model is per commit rather than per tile, so a killed builder would
+lose everything since its last commit. Two conditional PUTs per flush keep the plain format.
 """
 
 from __future__ import annotations
@@ -13,12 +36,34 @@ import json
 import logging
 import os
 import socket
+import threading
+import time
+import uuid
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ..atlas.stores import StoreLocation
 from ..kernels.errors import BasinAtlasError
 
-__all__ = ["BuildLock", "BuilderLockedError", "Ledger"]
+__all__ = [
+    "BuildLock",
+    "BuilderLockedError",
+    "Ledger",
+    "LedgerState",
+    "ObjectLock",
+    "SegmentLedger",
+    "builder_lock",
+    "open_ledger",
+]
+
+#: A segment is written when this many records are buffered, or this many seconds after the last one.
+SEGMENT_RECORDS = 2000
+SEGMENT_SECONDS = 2.0
+#: Default lease of an object-store lock [s]; renewed every third of it. Override with the
+#: environment variable BASIN_ATLAS_LOCK_LEASE_S (tests use a short one).
+LOCK_LEASE_SECONDS = 60.0
 
 logger = logging.getLogger(__name__)
 
@@ -59,17 +104,18 @@ class Ledger:
 
     def tiles(self) -> dict[str, dict[str, Any]]:
         """The currently valid tile records by tile id (a later ``invalid`` record cancels a tile)."""
-        done: dict[str, dict[str, Any]] = {}
-        for record in self.records():
-            if record["event"] == "tile":
-                done[record["tile"]] = record
-            elif record["event"] == "invalid":
-                done.pop(record["tile"], None)
-        return done
+        return _valid_tiles(self.records())
 
     def template_hash(self) -> str | None:
         """The spec hash of the ``template`` record, or ``None`` if the template was never completed."""
-        return next((r["spec_hash"] for r in self.records() if r["event"] == "template"), None)
+        return _template_hash(self.records())
+
+    def state(self, plan) -> LedgerState:
+        """Replay the ledger into a compact :class:`LedgerState` over ``plan``."""
+        return LedgerState.replay(plan, self.records())
+
+    def finalized(self) -> bool:
+        return any(record["event"] == "finalized" for record in self.records())
 
     def append(self, record: dict[str, Any]) -> None:
         """Append one record and make it durable (flush + fsync) before returning."""
@@ -141,3 +187,348 @@ class BuildLock:
 
     def __exit__(self, *exc_info) -> None:
         self.release()
+
+
+def _valid_tiles(records) -> dict[str, dict[str, Any]]:
+    done: dict[str, dict[str, Any]] = {}
+    for record in records:
+        if record["event"] == "tile":
+            done[record["tile"]] = record
+        elif record["event"] == "invalid":
+            done.pop(record["tile"], None)
+    return done
+
+
+def _template_hash(records) -> str | None:
+    return next((r["spec_hash"] for r in records if r["event"] == "template"), None)
+
+
+class LedgerState:
+    """The ledger replayed into fixed-size arrays over the plan: memory flat in the number of finished tiles.
+
+    Per planned tile (in plan order): whether it is done, its 32-byte digest and its 12 label
+    counts; 137 bytes a tile, allocated once for the plan (about 14 MB at 10^5 tiles), however many
+    tiles are finished or how often they were recorded.
+    """
+
+    def __init__(self, plan):
+        self.plan = plan
+        self.grid = tuple(int(np.ceil(size / chunk)) for size, chunk in zip(plan.shape, plan.chunks))
+        n = len(plan.tiles)
+        self.done = np.zeros(n, dtype=bool)
+        self.hashes = np.zeros((n, 32), dtype=np.uint8)
+        self.counts = np.zeros((n, 12), dtype=np.int64)
+        self.template_hash: str | None = None
+        self.finalized = False
+
+    @classmethod
+    def replay(cls, plan, records) -> LedgerState:
+        state = cls(plan)
+        for record in records:
+            state.add(record)
+        return state
+
+    def index(self, tile_id: str) -> int | None:
+        """The plan position of ``tile_id``, or None when it is not a tile of this plan."""
+        try:
+            coords = tuple(int(part) for part in tile_id.split("."))
+            return int(np.ravel_multi_index(coords, self.grid))
+        except ValueError:
+            return None
+
+    def add(self, record: dict[str, Any]) -> None:
+        event = record["event"]
+        if event == "tile":
+            index = self.index(record["tile"])
+            if index is not None:
+                self.done[index] = True
+                self.hashes[index] = np.frombuffer(bytes.fromhex(record["hash"]), dtype=np.uint8)
+                self.counts[index] = record["counts"]
+        elif event == "invalid":
+            index = self.index(record["tile"])
+            if index is not None:
+                self.done[index] = False
+        elif event == "template":
+            self.template_hash = self.template_hash or record["spec_hash"]
+        elif event == "finalized":
+            self.finalized = True
+
+    def is_done(self, tile) -> bool:
+        return bool(self.done[self.index(tile.tile_id)])
+
+    def hash_of(self, tile_id: str) -> str | None:
+        index = self.index(tile_id)
+        return self.hashes[index].tobytes().hex() if index is not None and self.done[index] else None
+
+    @property
+    def done_count(self) -> int:
+        return int(self.done.sum())
+
+    def pending(self) -> list:
+        """The planned tiles not done, in plan order."""
+        tiles = self.plan.tiles
+        return [tiles[i] for i in np.flatnonzero(~self.done)]
+
+    def total_counts(self) -> np.ndarray:
+        return self.counts[self.done].sum(axis=0)
+
+    def tile_hashes(self) -> dict[str, str]:
+        """Tile id -> digest (hex) of every done tile, sorted by id (the manifest's ``tiles``)."""
+        tiles = self.plan.tiles
+        return dict(sorted((tiles[i].tile_id, self.hashes[i].tobytes().hex()) for i in np.flatnonzero(self.done)))
+
+
+class SegmentLedger:
+    """The ledger of an object store: immutable segment objects under ``build-ledger/`` (see the module text)."""
+
+    def __init__(self, location: StoreLocation, prefix: str = "build-ledger"):
+        self.location = StoreLocation.of(location)
+        self.filesystem, root = self.location.filesystem()
+        self.prefix = f"{root.rstrip('/')}/{prefix}"
+        self._buffer: list[str] = []
+        self._last_flush = 0.0
+        self._next_seq: int | None = None
+        self.lock: ObjectLock | None = None
+
+    def _names(self) -> list[str]:
+        try:
+            names = self.filesystem.ls(self.prefix, detail=False, refresh=True)
+        except FileNotFoundError:
+            return []
+        return sorted(name.rsplit("/", 1)[-1] for name in names if name.endswith(".jsonl"))
+
+    @staticmethod
+    def _seq(name: str) -> int:
+        return int(name.removeprefix("checkpoint-").removesuffix(".jsonl"))
+
+    def _plan_reading(self) -> tuple[list[str], int]:
+        """The objects to read (the newest checkpoint, then later segments, in order) and the last seq."""
+        names = self._names()
+        checkpoints = [name for name in names if name.startswith("checkpoint-")]
+        base = max((self._seq(name) for name in checkpoints), default=-1)
+        segments = sorted((name for name in names if not name.startswith("checkpoint-") and self._seq(name) > base),
+                          key=self._seq)
+        last = max([base, *(self._seq(name) for name in segments)])
+        return ([f"checkpoint-{base:09d}.jsonl"] if base >= 0 else []) + segments, last
+
+    def records(self) -> list[dict[str, Any]]:
+        """Every record, in order (segments are whole objects: there is no torn record to skip)."""
+        names, last = self._plan_reading()
+        if self._next_seq is None:
+            self._next_seq = last + 1
+        if not names:
+            return []
+        paths = [f"{self.prefix}/{name}" for name in names]
+        contents = self.filesystem.cat(paths) if len(paths) > 1 else {paths[0]: self.filesystem.cat_file(paths[0])}
+        records = []
+        for path in paths:
+            for number, line in enumerate(contents[path].decode("utf-8").splitlines(), start=1):
+                try:
+                    records.append(json.loads(line))
+                except ValueError:
+                    raise BasinAtlasError(f"ledger object {path!r} line {number} is corrupt: {line[:80]!r}") from None
+        return records
+
+    def tiles(self) -> dict[str, dict[str, Any]]:
+        return _valid_tiles(self.records())
+
+    def template_hash(self) -> str | None:
+        return _template_hash(self.records())
+
+    def state(self, plan) -> LedgerState:
+        return LedgerState.replay(plan, self.records())
+
+    def finalized(self) -> bool:
+        return any(record["event"] == "finalized" for record in self.records())
+
+    def append(self, record: dict[str, Any]) -> None:
+        """Buffer one record; write a segment when enough are buffered, time has passed, or it is not a tile."""
+        self._buffer.append(json.dumps(record, sort_keys=True))
+        if (record["event"] != "tile" or len(self._buffer) >= SEGMENT_RECORDS
+                or time.monotonic() - self._last_flush >= SEGMENT_SECONDS):
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered records as the next segment (conditional create: a second writer is refused)."""
+        if not self._buffer:
+            return
+        if self.lock is not None:
+            self.lock.check()
+        if self._next_seq is None:
+            self._next_seq = self._plan_reading()[1] + 1
+        name = f"{self.prefix}/{self._next_seq:09d}.jsonl"
+        body = ("\n".join(self._buffer) + "\n").encode("utf-8")
+        _create_object(self.filesystem, name, body, what="ledger segment")
+        self._next_seq += 1
+        self._buffer.clear()
+        self._last_flush = time.monotonic()
+
+    def compact(self) -> None:
+        """Fold every record so far into one checkpoint object, then delete the segments it covers."""
+        names, last = self._plan_reading()
+        if len(names) <= 1:
+            return
+        records = self.records()
+        body = "".join(json.dumps(record, sort_keys=True) + "\n" for record in records).encode("utf-8")
+        _create_object(self.filesystem, f"{self.prefix}/checkpoint-{last:09d}.jsonl", body, what="ledger checkpoint")
+        self.filesystem.rm([f"{self.prefix}/{name}" for name in names])
+        self._next_seq = last + 1
+        logger.info("compacted %d ledger objects into checkpoint %d", len(names), last)
+
+    def close(self) -> None:
+        self.flush()
+
+
+def _create_object(filesystem, path: str, body: bytes, *, what: str) -> None:
+    """PUT ``body`` at ``path`` only if nothing is there (If-None-Match: *); another writer's object is an error."""
+    try:
+        filesystem.pipe_file(path, body, mode="create")
+    except FileExistsError:
+        raise BuilderLockedError(
+            f"{what} {path!r} was written by another builder: this builder's lock was taken over (--break-lock); "
+            "it stops without writing more"
+        ) from None
+
+
+def open_ledger(store) -> Ledger | SegmentLedger:
+    """The ledger of ``store``: the JSON-lines file of a local store, the segment prefix of an object store."""
+    location = StoreLocation.of(store)
+    if location.remote:
+        return SegmentLedger(location)
+    return Ledger(Path(location.url) / "build-ledger.jsonl")
+
+
+def _now() -> float:
+    return time.time()
+
+
+def _iso(seconds: float) -> str:
+    return datetime.datetime.fromtimestamp(seconds, datetime.UTC).isoformat(timespec="seconds")
+
+
+class ObjectLock:
+    """The builder lock of an object store: one ``build.lock`` object with an owner and a renewed lease.
+
+    Args:
+        location: the store.
+        break_lock: take over a lock another builder holds (a dead builder's; see the module text).
+        lease_seconds: how long the lock stays valid without renewal (default
+            :data:`LOCK_LEASE_SECONDS`, or the environment variable ``BASIN_ATLAS_LOCK_LEASE_S``).
+    """
+
+    def __init__(self, location: StoreLocation, *, break_lock: bool = False, lease_seconds: float | None = None):
+        self.location = StoreLocation.of(location)
+        self.filesystem, root = self.location.filesystem()
+        self.path = f"{root.rstrip('/')}/build.lock"
+        self.break_lock = break_lock
+        self.lease = float(lease_seconds or os.environ.get("BASIN_ATLAS_LOCK_LEASE_S") or LOCK_LEASE_SECONDS)
+        self.token = uuid.uuid4().hex
+        self.owner = f"pid {os.getpid()} on host {socket.gethostname()}"
+        self.started = _now()
+        self._etag: str | None = None
+        self._lost: str | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._s3 = self.location.protocol in ("s3", "s3a")
+
+    def _body(self) -> bytes:
+        now = _now()
+        return json.dumps({"owner": self.owner, "token": self.token, "started": _iso(self.started),
+                           "renewed": _iso(now), "expires": now + self.lease, "lease_seconds": self.lease}).encode()
+
+    def _put(self, body: bytes, *, if_match: str | None = None, create: bool = False) -> str | None:
+        """One conditional PUT; returns the new ETag (S3) or None."""
+        if self._s3:
+            bucket, key = self.path.split("/", 1)
+            condition = {"IfNoneMatch": "*"} if create else ({"IfMatch": if_match} if if_match else {})
+            try:
+                return self.filesystem.call_s3("put_object", Bucket=bucket, Key=key, Body=body, **condition)["ETag"]
+            except FileExistsError:
+                raise
+            except OSError as error:
+                if "pre-condition" in str(error).lower() or "precondition" in str(error).lower():
+                    raise FileExistsError(str(error)) from None
+                raise
+        # Other fsspec backends: exclusive create where supported; renewals overwrite (weaker, documented).
+        self.filesystem.pipe_file(self.path, body, **({"mode": "create"} if create else {}))
+        return None
+
+    def _holder(self) -> tuple[dict, str | None]:
+        try:
+            info = self.filesystem.info(self.path, refresh=True) if self._s3 else {}
+            return json.loads(self.filesystem.cat_file(self.path)), info.get("ETag")
+        except FileNotFoundError:
+            return {}, None
+        except ValueError:
+            return {"owner": "an unreadable lock object"}, None
+
+    def acquire(self) -> ObjectLock:
+        try:
+            self._etag = self._put(self._body(), create=True)
+        except FileExistsError:
+            holder, etag = self._holder()
+            expires = float(holder.get("expires", 0))
+            state = (f"its lease ran out at {_iso(expires)}, so it is probably dead" if expires < _now()
+                     else f"its lease is live until {_iso(expires)}")
+            who = f"{holder.get('owner', 'unknown holder')}, started {holder.get('started', '?')}"
+            if not self.break_lock:
+                raise BuilderLockedError(
+                    f"another builder holds the lock of {self.location.url!r} ({who}; {state}); wait for it, or, "
+                    "if that builder is dead, take the lock over with --break-lock"
+                ) from None
+            logger.warning("breaking the lock of %s held by %s (%s)", self.location.url, who, state)
+            try:
+                self._etag = self._put(self._body(), if_match=etag) if self._s3 else self._put(self._body())
+            except FileExistsError:
+                raise BuilderLockedError(f"the lock of {self.location.url!r} changed while breaking it: another "
+                                         "builder took it first") from None
+        self._thread = threading.Thread(target=self._renew_loop, name="basin-atlas-lock-lease", daemon=True)
+        self._thread.start()
+        return self
+
+    def _renew_loop(self) -> None:
+        while not self._stop.wait(self.lease / 3.0):
+            try:
+                if self._s3:
+                    self._etag = self._put(self._body(), if_match=self._etag)
+                else:
+                    holder, _ = self._holder()
+                    if holder.get("token") != self.token:
+                        raise FileExistsError("token changed")
+                    self._put(self._body())
+            except FileExistsError:
+                self._lost = f"the lock of {self.location.url!r} was taken over by another builder (--break-lock)"
+                logger.error("%s; this builder stops", self._lost)
+                return
+            except Exception as error:  # noqa: BLE001 - a transient failure; the next renewal tries again
+                logger.warning("could not renew the lock of %s: %s", self.location.url, error)
+
+    def check(self) -> None:
+        """Raise :class:`BuilderLockedError` when this builder has lost its lock."""
+        if self._lost:
+            raise BuilderLockedError(f"{self._lost}; this builder stops without writing more")
+
+    def release(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+        if self._lost:
+            return
+        holder, _ = self._holder()
+        if holder.get("token") == self.token:
+            self.filesystem.rm_file(self.path)
+
+    def __enter__(self) -> ObjectLock:
+        return self.acquire()
+
+    def __exit__(self, *exc_info) -> None:
+        self.release()
+
+
+def builder_lock(store, *, break_lock: bool = False, lease_seconds: float | None = None) -> BuildLock | ObjectLock:
+    """The builder lock of ``store``: an OS file lock locally (never stale), a leased lock object remotely."""
+    location = StoreLocation.of(store)
+    if location.remote:
+        return ObjectLock(location, break_lock=break_lock, lease_seconds=lease_seconds)
+    return BuildLock(Path(location.url) / "build.lock")

@@ -1,8 +1,11 @@
 """Store I/O of a build: the template, tile region writes and reads, key listing, digests.
 
 Only plain zarr (v3) is used for tiles, from inside the task that owns them; xarray writes the
-template once. The store is a local directory: the ledger, the lock and the tile-hash manifest
-are plain files next to the zarr metadata inside it (zarr ignores them).
+template once. The store is a local directory or an fsspec URL (object storage), always passed as
+an :class:`atlas.stores.StoreLocation` (a resolved absolute path, or a URL with its storage
+options) so that every worker opens the same store. The ledger, the lock and the tile-hash
+manifest live inside the store next to the zarr metadata (zarr ignores them); see
+:mod:`pipeline.ledger` for their object-store form.
 """
 
 from __future__ import annotations
@@ -21,13 +24,18 @@ import zarr
 from zarr.core.sync import sync as _zarr_sync
 
 from ..atlas.schema import atlas_template, catalogue_variables, global_attributes, margin_array
-from ..atlas.stores import ignoring_build_files, is_url, store_error
+from ..atlas.stores import StoreLocation, ignoring_build_files, is_url, store_error
 from ..kernels.errors import BasinAtlasError
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec
 
 __all__ = [
     "LEDGER_NAME",
+    "LEDGER_PREFIX",
+    "StoreLocation",
+    "check_worker_sees_store",
+    "location",
+    "write_store_file",
     "add_margin_array",
     "label_counts",
     "missing_tiles",
@@ -36,6 +44,7 @@ __all__ = [
     "LOCK_NAME",
     "TILE_HASHES_NAME",
     "TILE_VARIABLES",
+    "check_reachable",
     "check_store_exists",
     "configure_process",
     "is_url",
@@ -48,6 +57,8 @@ __all__ = [
     "stored_chunk_keys",
     "digest",
     "write_json_atomically",
+    "write_manifest",
+    "write_text_atomically",
     "write_tile",
 ]
 
@@ -56,10 +67,39 @@ logger = logging.getLogger(__name__)
 #: The variables a tile task writes, one chunk each per tile.
 TILE_VARIABLES = ("label", "steps")
 LEDGER_NAME = "build-ledger.jsonl"
+#: On object stores the ledger is a prefix of immutable segment objects (pipeline.ledger.SegmentLedger).
+LEDGER_PREFIX = "build-ledger"
 LOCK_NAME = "build.lock"
 TILE_HASHES_NAME = "tile_hashes.json"
 #: zarr's own I/O concurrency per process; dask already runs several tiles at once.
 ZARR_ASYNC_CONCURRENCY = 4
+
+
+def location(store) -> StoreLocation:
+    """``store`` (path, URL or :class:`StoreLocation`) as a resolved :class:`StoreLocation`."""
+    return StoreLocation.of(store)
+
+
+def _zarr(store):
+    """The zarr store object of ``store``."""
+    return location(store).zarr_store()
+
+
+def check_worker_sees_store(store) -> None:
+    """Raise a one-line error naming the path and this host when a local store is not visible here.
+
+    A worker of an external scheduler on another machine (or in another container) does not share
+    the driver's disk; it must fail its task clearly instead of writing somewhere else.
+    """
+    where = location(store)
+    if not where.remote and not os.path.isfile(os.path.join(where.url, "zarr.json")):
+        import socket
+
+        raise BasinAtlasError(
+            f"worker on host {socket.gethostname()!r} cannot see the store {where.url!r} (no zarr.json there); "
+            "a local --store must be on a filesystem every worker mounts at the same path, or use an object "
+            "store URL (s3://...)"
+        )
 
 
 def configure_process() -> None:
@@ -72,8 +112,11 @@ def configure_process() -> None:
     zarr.config.set({"async.concurrency": ZARR_ASYNC_CONCURRENCY})
 
 
-def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalogues: dict) -> None:
+def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *, overwrite: bool = False) -> None:
     """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
+
+    ``overwrite`` (``mode="w"``) is only for an object store whose earlier initialization was
+    killed, under the builder lock: there is no atomic rename there.
 
     Raises:
         zarr.errors.ContainsGroupError: if an atlas already exists there; it is never overwritten.
@@ -83,7 +126,7 @@ def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalog
     axis_lengths = plan.shape[:5]
     dataset, encoding = atlas_template(coords, plan.chunks, catalogue_variables(catalogues, axis_lengths), attrs)
     dataset.to_zarr(
-        str(store), mode="w-", compute=False, zarr_format=3, consolidated=False,
+        _zarr(store), mode="w" if overwrite else "w-", compute=False, zarr_format=3, consolidated=False,
         write_empty_chunks=True, encoding=encoding,
     )
     logger.info("initialized atlas template %s (spec hash %s)", store, spec.spec_hash[:12])
@@ -91,13 +134,13 @@ def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalog
 
 def add_margin_array(store: str | Path, plan: TilePlan) -> None:
     """Add the (empty) derived ``margin`` array to an initialized store, unless it is there already."""
-    group = zarr.open_group(str(store), mode="r+", use_consolidated=False)
+    group = zarr.open_group(_zarr(store), mode="r+", use_consolidated=False)
     if "margin" not in group:
         group.create_array(**margin_array(plan.shape, plan.chunks))
 
 
 def _array(store: str | Path, name: str, mode: str = "r") -> zarr.Array:
-    array = zarr.open_array(str(store), path=name, mode=mode, zarr_format=3)
+    array = zarr.open_array(_zarr(store), path=name, mode=mode, zarr_format=3)
     # write_empty_chunks is a runtime setting, not stored metadata; every chunk must land, so a
     # tile whose values equal the fill value is still a key that finalize can list.
     return array.with_config({"write_empty_chunks": True})
@@ -151,7 +194,7 @@ def stored_chunk_keys(store: str | Path, name: str) -> set[str]:
     zarr 3.1 reads a missing chunk as the fill value without complaint (``read_missing_chunks`` is
     accepted and ignored), so completeness is decided by listing keys, never by reading.
     """
-    group = zarr.open_group(str(store), mode="r")
+    group = zarr.open_group(_zarr(store), mode="r")
 
     async def listing() -> set[str]:
         prefix = f"{name}/c/"
@@ -162,31 +205,43 @@ def stored_chunk_keys(store: str | Path, name: str) -> set[str]:
     return _zarr_sync(listing())
 
 
-def read_store_file(store: str | Path, name: str) -> str | None:
+def read_store_file(store, name: str) -> str | None:
     """The text of the build file ``name`` (manifest, ledger) inside a local or fsspec store; None if absent."""
-    if is_url(store):
-        import fsspec
-
-        try:
-            filesystem, root = fsspec.core.url_to_fs(str(store))
-        except (ImportError, ValueError) as error:
-            raise store_error(str(store), error) from None
-        path = f"{root.rstrip('/')}/{name}"
-        return filesystem.cat_file(path).decode("utf-8") if filesystem.exists(path) else None
-    path = Path(store) / name
-    return path.read_text(encoding="utf-8") if path.is_file() else None
+    where = location(store)
+    if not where.remote:
+        path = Path(where.url) / name
+        return path.read_text(encoding="utf-8") if path.is_file() else None
+    filesystem, _ = where.filesystem()
+    try:
+        return filesystem.cat_file(where.key(name)).decode("utf-8")
+    except FileNotFoundError:
+        return None
 
 
-def check_store_exists(store: str | Path) -> None:
+def write_store_file(store, name: str, text: str) -> None:
+    """Write the build file ``name`` whole: a fsynced temporary and a rename locally, one PUT on object stores."""
+    where = location(store)
+    if not where.remote:
+        write_text_atomically(Path(where.url) / name, text)
+        return
+    filesystem, _ = where.filesystem()
+    filesystem.pipe_file(where.key(name), text.encode("utf-8"))
+
+
+def check_store_exists(store) -> None:
     """Raise a one-line error naming ``store`` when it is not an atlas there (no ``zarr.json``)."""
     if read_store_file(store, "zarr.json") is None:
-        what = "does not exist" if not is_url(store) and not Path(store).exists() else "holds no zarr group (no zarr.json)"
+        where = location(store)
+        what = "does not exist" if not where.remote and not Path(where.url).exists() else "holds no zarr group (no zarr.json)"
         raise BasinAtlasError(f"store {str(store)!r} {what}; give the path or URL of an atlas built by basin-atlas")
 
 
 def remove_partial_files(store: str | Path) -> list[Path]:
     """Delete the ``*.partial`` files a killed writer left (zarr writes ``<key>.<uuid>.partial`` then renames)."""
-    removed = sorted(Path(store).rglob("*.partial"))
+    where = location(store)
+    if where.remote:
+        return []  # an object PUT is atomic: nothing partial is ever visible
+    removed = sorted(Path(where.url).rglob("*.partial"))
     for path in removed:
         path.unlink(missing_ok=True)
     if removed:
@@ -196,7 +251,7 @@ def remove_partial_files(store: str | Path) -> list[Path]:
 
 def read_root_attrs(store: str | Path) -> dict[str, Any]:
     """The store's global attributes, read from the root group's own metadata (not the consolidated copy)."""
-    return dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+    return dict(zarr.open_group(_zarr(store), mode="r", use_consolidated=False).attrs)
 
 
 def consolidate(store: str | Path) -> None:
@@ -204,20 +259,71 @@ def consolidate(store: str | Path) -> None:
     with ignoring_build_files(), warnings.catch_warnings():
         # Deliberate: consolidated v3 metadata is a zarr-python extension that xarray reads.
         warnings.filterwarnings("ignore", "Consolidated metadata is currently not part", UserWarning)
-        zarr.consolidate_metadata(str(store), zarr_format=3)
+        zarr.consolidate_metadata(_zarr(store), zarr_format=3)
 
 
 def write_json_atomically(path: Path, payload: Any) -> None:
     """Write JSON to ``path`` through a fsynced temporary file and a rename, so readers never see half of it."""
+    write_text_atomically(path, json.dumps(payload, indent=1, sort_keys=True))
+
+
+def write_text_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a fsynced temporary file and a rename."""
     temporary = path.with_name(path.name + ".tmp")
     with open(temporary, "w", encoding="utf-8") as handle:
-        json.dump(payload, handle, indent=1, sort_keys=True)
+        handle.write(text)
         handle.flush()
         os.fsync(handle.fileno())
     os.replace(temporary, path)
+
+
+def write_manifest(store, payload: Any) -> None:
+    """Write the tile-hash manifest (:data:`TILE_HASHES_NAME`) whole."""
+    write_store_file(store, TILE_HASHES_NAME, json.dumps(payload, indent=1, sort_keys=True))
 
 
 def missing_tiles(store: str | Path, tiles: Iterable[Tile]) -> list[Tile]:
     """The tiles whose chunk is absent from the store in any of :data:`TILE_VARIABLES`."""
     present = [stored_chunk_keys(store, name) for name in TILE_VARIABLES]
     return [tile for tile in tiles if any(tile.chunk_key not in keys for keys in present)]
+
+
+def check_reachable(store) -> None:
+    """Fail fast, in one line, when an object store cannot be used: missing bucket, refused credentials, no endpoint.
+
+    One request (``HeadBucket`` on S3, a listing elsewhere), under the bounded timeouts and retries
+    of :meth:`StoreLocation.fsspec_options`. A local store needs no check.
+    """
+    where = location(store)
+    if not where.remote:
+        return
+    filesystem, root = where.filesystem()
+    bucket = root.split("/", 1)[0]
+    endpoint = (where.storage_options.get("endpoint_url")
+                or (where.storage_options.get("client_kwargs") or {}).get("endpoint_url")
+                or os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL") or "the default endpoint")
+    try:
+        if where.protocol in ("s3", "s3a"):
+            filesystem.call_s3("head_bucket", Bucket=bucket)
+        else:
+            filesystem.ls(bucket, detail=False)
+    except FileNotFoundError:
+        raise BasinAtlasError(f"store={where.url!r}: the bucket {bucket!r} does not exist at {endpoint}; create it "
+                              "first (basin-atlas never creates buckets)") from None
+    except PermissionError as error:
+        raise BasinAtlasError(f"store={where.url!r}: {endpoint} refused the credentials for bucket {bucket!r} "
+                              f"({error}); check AWS_ACCESS_KEY_ID/AWS_SECRET_ACCESS_KEY or --storage-option "
+                              "key=... secret=...") from None
+    except Exception as error:  # noqa: BLE001 - botocore's connection and credential errors share no base we can import lazily
+        name = type(error).__name__
+        if "Credential" in name:
+            what = ("found no credentials; set AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY (or AWS_PROFILE), "
+                    "or pass --storage-option key=... secret=..., or anon=true for a public bucket")
+        elif "Connect" in name or "Timeout" in name or isinstance(error, OSError):
+            what = f"cannot reach the endpoint {endpoint} ({name}: {error}); check AWS_ENDPOINT_URL or --storage-option endpoint_url=..."
+        else:
+            translated = store_error(where.url, error)
+            if translated is not None:
+                raise translated from None
+            what = f"{name}: {error}"
+        raise BasinAtlasError(f"store={where.url!r}: {what}") from None

@@ -17,7 +17,7 @@ from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
 from . import store as atlas_store
 from .cluster import available_cores
-from .ledger import Ledger
+from .ledger import open_ledger
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec, parse_spec
 
@@ -82,17 +82,19 @@ def store_status(store: str | Path) -> StoreStatus:
     return StoreStatus(spec, plan, missing, finalized)
 
 
-def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
+def verify_store(store: str | Path, threads: int | None = None, *, storage_options: dict | None = None) -> VerifyReport:
     """Recompute every tile's hash from the decoded store and compare it with the recorded one.
 
     Args:
-        store: the store directory.
+        store: the store directory or URL.
         threads: tiles decoded at once (default: one per core).
 
     Returns:
         A report naming every missing tile, every altered tile (with why) and any inconsistency
         between the stored spec, its hash and the manifest.
     """
+    store = atlas_store.StoreLocation.of(store, storage_options)
+    atlas_store.check_reachable(store)
     status = store_status(store)
     problems = []
     stored_hash = atlas_store.read_root_attrs(store).get("spec_hash")
@@ -106,13 +108,14 @@ def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
         recorded, reference = manifest["tiles"], atlas_store.TILE_HASHES_NAME
         margin_recorded = manifest.get("margin")
     else:
-        if atlas_store.is_url(store):
-            raise BasinAtlasError(f"store {str(store)!r} is not finalized; verify an unfinalized build on its local disk")
-        recorded = {tile_id: r["hash"] for tile_id, r in Ledger(Path(store) / atlas_store.LEDGER_NAME).tiles().items()}
-        reference, margin_recorded = atlas_store.LEDGER_NAME + " (not finalized)", None
+        state = open_ledger(store).state(status.plan)
+        recorded = state.tile_hashes()
+        name = atlas_store.LEDGER_PREFIX + "/" if atlas_store.location(store).remote else atlas_store.LEDGER_NAME
+        reference, margin_recorded = name + " (not finalized)", None
     missing = set(status.missing) | {tile.tile_id for tile in status.plan.tiles if tile.tile_id not in recorded}
     present = [tile for tile in status.plan.tiles if tile.tile_id not in missing]
-    with ThreadPoolExecutor(threads or available_cores()) as pool:
+    # One tile decoded at a time per thread: memory holds a few tiles, never the atlas.
+    with ThreadPoolExecutor(threads or max(4, available_cores())) as pool:
         found = dict(pool.map(lambda tile: _stored_digest(store, tile), present))
     altered = {}
     for tile_id, found_hash in sorted(found.items()):
@@ -120,7 +123,7 @@ def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
             altered[tile_id] = found_hash if found_hash.startswith("undecodable") else "hash differs"
     if margin_recorded is not None:
         problems += _check_margin(store, status, margin_recorded)
-    report = VerifyReport(str(store), len(status.plan.tiles), reference, tuple(sorted(missing)), altered,
+    report = VerifyReport(store.url, len(status.plan.tiles), reference, tuple(sorted(missing)), altered,
                           tuple(problems))
     logger.info("verified %s: %d tiles, %d missing, %d altered", store, report.tiles_total, len(report.missing),
                 len(report.altered))
