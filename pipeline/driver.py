@@ -118,26 +118,33 @@ def _estimated_cost(spec: AtlasSpec, tile: Tile) -> int:
     return int(np.count_nonzero(np.abs(v)[None, :] < np.sqrt(headroom)[:, None]))
 
 
-def _longest_first(spec: AtlasSpec, tiles: list[Tile]) -> list[Tile]:
-    """``tiles`` sorted by decreasing :func:`_estimated_cost`, computed once per (parameters, x, v) block.
+def _tile_cost_function(spec: AtlasSpec) -> Callable[[Tile], int]:
+    """:func:`_estimated_cost` as a function, computed once per (parameters, x, v) block.
 
     The cost does not depend on the phase, and the grid and parameter bundles are built once, so
-    ordering 10^5 tiles takes well under a second.
+    costing 10^5 tiles takes well under a second.
     """
     x_all, v_all = spec.x(), spec.v()
     height_limit = spec.settings.as_dict()["height_limit"]
-    gravity = {index: spec.parameters_at(index).as_dict()["gravity"]
-               for index in {tile.parameter_index for tile in tiles}}
+    gravity: dict[tuple, float] = {}
     costs: dict[tuple, int] = {}
 
     def cost(tile: Tile) -> int:
         key = (tile.parameter_index, tile.x_block, tile.v_block)
         if key not in costs:
+            if tile.parameter_index not in gravity:
+                gravity[tile.parameter_index] = spec.parameters_at(tile.parameter_index).as_dict()["gravity"]
             x, v = x_all[tile.x_start:tile.x_stop], v_all[tile.v_start:tile.v_stop]
             headroom = 2.0 * gravity[tile.parameter_index] * np.clip(height_limit - x, 0.0, None)
             costs[key] = int(np.count_nonzero(np.abs(v)[None, :] < np.sqrt(headroom)[:, None]))
         return costs[key]
 
+    return cost
+
+
+def _longest_first(spec: AtlasSpec, tiles: list[Tile]) -> list[Tile]:
+    """``tiles`` sorted by decreasing estimated cost (LPT order)."""
+    cost = _tile_cost_function(spec)
     return sorted(tiles, key=lambda tile: -cost(tile))
 
 
@@ -226,6 +233,9 @@ def build(
     storage_options: dict | None = None,
     break_lock: bool = False,
     simulate: Callable | None = None,
+    max_store_size: int | str | None = None,
+    max_memory: int | str | None = None,
+    confirmed: bool = False,
 ) -> BuildReport:
     """Build (or resume) the atlas of ``spec`` in ``store``: a local directory or an object-store URL.
 
@@ -245,6 +255,9 @@ def build(
             :mod:`pipeline.ledger`); a local store's OS lock never outlives its holder.
         simulate: replaces the kernels in the tile tasks (``(x, v, parameters, phase, settings)
             -> (label, steps)``), to measure the driver without computing tiles.
+        max_store_size, max_memory: limits on the plan's store size and driver memory (bytes or
+            "200GB"; defaults in :mod:`pipeline.estimate`); a plan over either is refused unless
+            ``confirmed``.
 
     Raises:
         SpecMismatchError: the store holds an atlas of a different spec.
@@ -252,10 +265,17 @@ def build(
         StoreStateError: the path holds something that is not a resumable atlas.
         IncompleteAtlasError: tiles stayed missing or altered after being recomputed.
         BasinAtlasError: an object store cannot be reached (missing bucket, refused credentials, no endpoint).
+        pipeline.estimate.PlanTooLargeError: the plan exceeds a limit and was not confirmed.
     """
+    from .estimate import check_limits, estimate_build, parse_size
+
     started = time.perf_counter()
     location = atlas_store.StoreLocation.of(store, storage_options)
     plan = TilePlan.from_spec(spec)
+    check_limits(estimate_build(spec, calibrate=False, plan=plan),
+                 max_store_bytes=None if max_store_size is None else parse_size(max_store_size, "max_store_size"),
+                 max_memory_bytes=None if max_memory is None else parse_size(max_memory, "max_memory"),
+                 confirmed=confirmed)
     if location.remote:
         atlas_store.check_reachable(location)
         _check_remote_store(location)
@@ -332,13 +352,23 @@ def _initialize_remote(spec: AtlasSpec, plan: TilePlan, location, ledger) -> Non
     """Write the template of an object store under the lock: marker, template (overwriting a killed attempt's), record.
 
     There is no rename on object stores, so the ``template`` ledger record, written last, is what
-    says the template is complete; a store without it is initialized again.
+    says the template is complete; a store with the marker but without that record is the partial
+    template of a killed initialization, removed and written again.
     """
     from ..kernels import orbit_catalogue
 
-    atlas_store.write_store_file(location, INIT_MARKER, f'{{"spec_hash": "{spec.spec_hash}"}}\n')
+    filesystem, root = location.filesystem()
+    if atlas_store.read_store_file(location, INIT_MARKER) is not None:
+        # A killed initialization: remove its partial template (never the ledger or the lock), then redo it.
+        leftovers = [path for path in filesystem.ls(root, detail=False, refresh=True)
+                     if path.rsplit("/", 1)[-1] not in (atlas_store.LEDGER_PREFIX, "build.lock")]
+        if leftovers:
+            logger.info("removing the partial template of a killed initialization of %s", location.url)
+            filesystem.rm(leftovers, recursive=True)
+    else:
+        atlas_store.write_store_file(location, INIT_MARKER, f'{{"spec_hash": "{spec.spec_hash}"}}\n')
     catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
-    atlas_store.initialize_store(location, spec, plan, catalogues, overwrite=True)
+    atlas_store.initialize_store(location, spec, plan, catalogues, beside_build_files=True)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.flush()
 

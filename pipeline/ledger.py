@@ -213,7 +213,12 @@ class LedgerState:
 
     def __init__(self, plan):
         self.plan = plan
-        self.grid = tuple(int(np.ceil(size / chunk)) for size, chunk in zip(plan.shape, plan.chunks))
+        self.grid = tuple(-(-int(size) // int(chunk)) for size, chunk in zip(plan.shape, plan.chunks))
+        strides, stride = [], 1
+        for extent in reversed(self.grid):
+            strides.append(stride)
+            stride *= extent
+        self._strides = tuple(reversed(strides))
         n = len(plan.tiles)
         self.done = np.zeros(n, dtype=bool)
         self.hashes = np.zeros((n, 32), dtype=np.uint8)
@@ -230,11 +235,16 @@ class LedgerState:
 
     def index(self, tile_id: str) -> int | None:
         """The plan position of ``tile_id``, or None when it is not a tile of this plan."""
-        try:
-            coords = tuple(int(part) for part in tile_id.split("."))
-            return int(np.ravel_multi_index(coords, self.grid))
-        except ValueError:
+        parts = tile_id.split(".")
+        if len(parts) != len(self.grid):
             return None
+        index = 0
+        for part, extent, stride in zip(parts, self.grid, self._strides):
+            coordinate = int(part)
+            if not 0 <= coordinate < extent:
+                return None
+            index += coordinate * stride
+        return index
 
     def add(self, record: dict[str, Any]) -> None:
         event = record["event"]

@@ -112,11 +112,11 @@ def configure_process() -> None:
     zarr.config.set({"async.concurrency": ZARR_ASYNC_CONCURRENCY})
 
 
-def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *, overwrite: bool = False) -> None:
+def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *, beside_build_files: bool = False) -> None:
     """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
 
-    ``overwrite`` (``mode="w"``) is only for an object store whose earlier initialization was
-    killed, under the builder lock: there is no atomic rename there.
+    ``beside_build_files`` (``mode="a"``): an object store that already holds this build's lock
+    and ledger marker, and nothing else (checked by the driver under the lock).
 
     Raises:
         zarr.errors.ContainsGroupError: if an atlas already exists there; it is never overwritten.
@@ -126,7 +126,7 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *
     axis_lengths = plan.shape[:5]
     dataset, encoding = atlas_template(coords, plan.chunks, catalogue_variables(catalogues, axis_lengths), attrs)
     dataset.to_zarr(
-        _zarr(store), mode="w" if overwrite else "w-", compute=False, zarr_format=3, consolidated=False,
+        _zarr(store), mode="a" if beside_build_files else "w-", compute=False, zarr_format=3, consolidated=False,
         write_empty_chunks=True, encoding=encoding,
     )
     logger.info("initialized atlas template %s (spec hash %s)", store, spec.spec_hash[:12])

@@ -17,6 +17,7 @@ __all__ = [
     "parameter_options",
     "seed_option",
     "selected",
+    "storage_option",
     "store_argument",
 ]
 
@@ -25,6 +26,12 @@ DECISION_METHOD_CHOICES = DECISION_METHODS
 
 #: STORE: a local directory, a zip, or an fsspec URL (s3://..., https://...); checked when opened.
 store_argument = click.argument("store", metavar="STORE")
+
+#: --storage-option key=value (repeatable): fsspec options of a URL store, e.g. endpoint_url=..., anon=true.
+storage_option = click.option(
+    "--storage-option", "storage_options", multiple=True, metavar="KEY=VALUE",
+    help="fsspec option of an object store (repeatable), e.g. endpoint_url=http://host:9000 or anon=true; "
+         "credentials otherwise come from the standard AWS environment variables.")
 
 json_option = click.option("--json", "as_json", is_flag=True, default=False,
                            help="Print one JSON document on stdout instead of the text summary.")

@@ -6,22 +6,24 @@ import dataclasses
 
 import click
 
-from ._options import echo_json, json_option, store_argument
+from ._options import echo_json, json_option, storage_option, store_argument
 
 __all__ = ["command"]
 
 
 @click.command("verify")
 @store_argument
+@storage_option
 @json_option
-def command(store: str, as_json: bool) -> None:
+def command(store: str, storage_options: tuple[str, ...], as_json: bool) -> None:
     """Check that every tile of STORE is present and matches its recorded hash (exit 1 if not).
 
     STORE is a local directory or an fsspec URL.
     """
+    from ..atlas.stores import parse_storage_options
     from ..pipeline import verify_store
 
-    report = verify_store(store)
+    report = verify_store(store, storage_options=parse_storage_options(storage_options) or None)
     if as_json:
         echo_json({**dataclasses.asdict(report), "ok": report.ok})
     else:
