@@ -125,10 +125,11 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *
     attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash)
     axis_lengths = plan.shape[:5]
     dataset, encoding = atlas_template(coords, plan.chunks, catalogue_variables(catalogues, axis_lengths), attrs)
-    dataset.to_zarr(
-        _zarr(store), mode="a" if beside_build_files else "w-", compute=False, zarr_format=3, consolidated=False,
-        write_empty_chunks=True, encoding=encoding,
-    )
+    with ignoring_build_files():
+        dataset.to_zarr(
+            _zarr(store), mode="a" if beside_build_files else "w-", compute=False, zarr_format=3, consolidated=False,
+            write_empty_chunks=True, encoding=encoding,
+        )
     logger.info("initialized atlas template %s (spec hash %s)", store, spec.spec_hash[:12])
 
 
