@@ -332,11 +332,16 @@ class SegmentLedger:
         contents = self.filesystem.cat(paths) if len(paths) > 1 else {paths[0]: self.filesystem.cat_file(paths[0])}
         records = []
         for path in paths:
-            for number, line in enumerate(contents[path].decode("utf-8").splitlines(), start=1):
-                try:
-                    records.append(json.loads(line))
-                except ValueError:
-                    raise BasinAtlasError(f"ledger object {path!r} line {number} is corrupt: {line[:80]!r}") from None
+            lines = contents[path].decode("utf-8").splitlines()
+            try:  # one parse per object (a segment is whole: PUTs are atomic)
+                records += json.loads("[" + ",".join(lines) + "]")
+            except ValueError:
+                for number, line in enumerate(lines, start=1):
+                    try:
+                        json.loads(line)
+                    except ValueError:
+                        raise BasinAtlasError(f"ledger object {path!r} line {number} is corrupt: {line[:80]!r}") from None
+                raise
         return records
 
     def tiles(self) -> dict[str, dict[str, Any]]:
