@@ -99,11 +99,14 @@ class StoreLocation:
     into the spec or its hash; ``repr`` shows their keys only.
     """
 
-    __slots__ = ("url", "storage_options")
+    __slots__ = ("url", "storage_options", "token")
 
-    def __init__(self, url: str, storage_options: dict | None = None):
+    def __init__(self, url: str, storage_options: dict | None = None, token: str | None = None):
         self.url = url
         self.storage_options = dict(storage_options or {})
+        #: Set by a build run (a fresh id each run): the store's array metadata is fixed while it
+        #: runs, so processes may cache opened arrays under it (pipeline.store); None: no caching.
+        self.token = token
 
     @classmethod
     def of(cls, store, storage_options: dict | None = None) -> StoreLocation:
@@ -120,13 +123,18 @@ class StoreLocation:
         return cls(os.path.abspath(os.path.expanduser(text)), storage_options)
 
     def __getstate__(self):
-        return (self.url, self.storage_options)
+        return (self.url, self.storage_options, self.token)
 
     def __setstate__(self, state):
-        self.url, self.storage_options = state
+        self.url, self.storage_options, self.token = state
 
     def __eq__(self, other):
-        return isinstance(other, StoreLocation) and (self.url, self.storage_options) == (other.url, other.storage_options)
+        return isinstance(other, StoreLocation) and (self.url, self.storage_options, self.token) == (
+            other.url, other.storage_options, other.token)
+
+    def with_token(self, token: str | None) -> StoreLocation:
+        """This location with a build run's cache token (see :attr:`token`)."""
+        return StoreLocation(self.url, self.storage_options, token)
 
     def __hash__(self):
         return hash(self.url)

@@ -295,6 +295,8 @@ def build(
             resumed = _check_resumable(spec, plan, location, state)
             if location.remote and resumed:
                 ledger.compact()
+            # The template is fixed from here on: every process may cache its opened arrays for this run.
+            location = location.with_token(uuid.uuid4().hex)
             with contextlib.ExitStack() as stack:
                 if client is None:
                     client = stack.enter_context(dask_client(spec.cluster, workers=workers, scheduler=scheduler))

@@ -10,10 +10,12 @@ manifest live inside the store next to the zarr metadata (zarr ignores them); se
 
 from __future__ import annotations
 
+import collections
 import hashlib
 import json
 import logging
 import os
+import threading
 import warnings
 from collections.abc import Iterable
 from pathlib import Path
@@ -125,6 +127,22 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *
     attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash)
     axis_lengths = plan.shape[:5]
     dataset, encoding = atlas_template(coords, plan.chunks, catalogue_variables(catalogues, axis_lengths), attrs)
+    where = location(store)
+    if where.remote and beside_build_files:
+        # One array at a time over the network is a dozen sequential requests each; write the
+        # small template (metadata and coordinates) to a local scratch directory and upload its
+        # files in one concurrent batch. The driver's template ledger record, written after this
+        # returns, is what says it is complete.
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="basin-atlas-template-") as scratch:
+            dataset.to_zarr(scratch, mode="w-", compute=False, zarr_format=3, consolidated=False,
+                            write_empty_chunks=True, encoding=encoding)
+            filesystem, root = where.filesystem()
+            files = sorted(str(path.relative_to(scratch)) for path in Path(scratch).rglob("*") if path.is_file())
+            filesystem.put([os.path.join(scratch, name) for name in files], [f"{root}/{name}" for name in files])
+        logger.info("initialized atlas template %s (spec hash %s)", where.url, spec.spec_hash[:12])
+        return
     with ignoring_build_files():
         dataset.to_zarr(
             _zarr(store), mode="a" if beside_build_files else "w-", compute=False, zarr_format=3, consolidated=False,
@@ -140,8 +158,33 @@ def add_margin_array(store: str | Path, plan: TilePlan) -> None:
         group.create_array(**margin_array(plan.shape, plan.chunks))
 
 
+#: Opened arrays of the running build (keyed by its location's token): on an object store each
+#: open is one or two requests, as many as the chunk write itself.
+_ARRAYS: collections.OrderedDict = collections.OrderedDict()
+_ARRAYS_LOCK = threading.Lock()
+_ARRAYS_SIZE = 32
+
+
 def _array(store: str | Path, name: str, mode: str = "r") -> zarr.Array:
-    array = zarr.open_array(_zarr(store), path=name, mode=mode, zarr_format=3)
+    where = location(store)
+    if where.token is None:
+        return _open_array(where, name, mode)
+    key = (where.token, where.url, name, mode)
+    with _ARRAYS_LOCK:
+        array = _ARRAYS.get(key)
+        if array is not None:
+            _ARRAYS.move_to_end(key)
+            return array
+    array = _open_array(where, name, mode)
+    with _ARRAYS_LOCK:
+        _ARRAYS[key] = array
+        while len(_ARRAYS) > _ARRAYS_SIZE:
+            _ARRAYS.popitem(last=False)
+    return array
+
+
+def _open_array(store: StoreLocation, name: str, mode: str) -> zarr.Array:
+    array = zarr.open_array(store.zarr_store(), path=name, mode=mode, zarr_format=3)
     # write_empty_chunks is a runtime setting, not stored metadata; every chunk must land, so a
     # tile whose values equal the fill value is still a key that finalize can list.
     return array.with_config({"write_empty_chunks": True})
