@@ -52,10 +52,10 @@ def start_moto() -> tuple[subprocess.Popen, str]:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=512, help="grid points per axis")
-    parser.add_argument("--tile", type=int, default=128, help="tile edge")
+    parser.add_argument("--n", type=int, default=1024, help="grid points per axis")
+    parser.add_argument("--tile", type=int, default=256, help="tile edge")
     parser.add_argument("--workers", type=int, default=2, help="threads of the local cluster")
-    parser.add_argument("--runs", type=int, default=3, help="interleaved rounds")
+    parser.add_argument("--runs", type=int, default=5, help="interleaved rounds")
     arguments = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     text = load_spec(REFERENCE_SPEC).to_toml()
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> None:
     import statistics
 
     local, s3 = statistics.median(times["local"]), statistics.median(times["s3"])
-    tiles = -(-arguments.n // arguments.tile) ** 2
+    tiles = (-(-arguments.n // arguments.tile)) ** 2
     print(f"Reference spec at {arguments.n} x {arguments.n}, {tiles} tiles of {arguments.tile}^2, "
           f"{arguments.workers} threads; moto S3 server in its own process; medians of {arguments.runs} "
           "interleaved rounds.\n")

@@ -75,6 +75,8 @@ LOCK_NAME = "build.lock"
 TILE_HASHES_NAME = "tile_hashes.json"
 #: zarr's own I/O concurrency per process; dask already runs several tiles at once.
 ZARR_ASYNC_CONCURRENCY = 4
+#: The driver's concurrency for its own metadata passes over an object store (latency-bound, not CPU-bound).
+REMOTE_ASYNC_CONCURRENCY = 32
 
 
 def location(store) -> StoreLocation:
@@ -303,7 +305,9 @@ def consolidate(store: str | Path) -> None:
     with ignoring_build_files(), warnings.catch_warnings():
         # Deliberate: consolidated v3 metadata is a zarr-python extension that xarray reads.
         warnings.filterwarnings("ignore", "Consolidated metadata is currently not part", UserWarning)
-        zarr.consolidate_metadata(_zarr(store), zarr_format=3)
+        with zarr.config.set({"async.concurrency": REMOTE_ASYNC_CONCURRENCY if location(store).remote
+                              else ZARR_ASYNC_CONCURRENCY}):
+            zarr.consolidate_metadata(_zarr(store), zarr_format=3)
 
 
 def write_json_atomically(path: Path, payload: Any) -> None:
