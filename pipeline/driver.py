@@ -289,9 +289,10 @@ def build(
         ledger = open_ledger(location)
         ledger.lock = lock if location.remote else None
         try:
-            if location.remote and ledger.template_hash() is None:
-                _initialize_remote(spec, plan, location, ledger)
             state = ledger.state(plan)
+            if location.remote and state.template_hash is None:
+                _initialize_remote(spec, plan, location, ledger)
+                state = ledger.state(plan)
             resumed = _check_resumable(spec, plan, location, state)
             if location.remote and resumed:
                 ledger.compact()

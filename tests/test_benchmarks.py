@@ -56,3 +56,10 @@ def test_startup_benchmark(small_store):
 def test_pipeline_benchmark():
     output = _run_benchmark("pipeline", "--runs", "1", "--large-runs", "0")
     assert _numbers_in_rows(output, "| 512 x 512 | `pipeline.build()` end to end")[0] > 0
+
+
+@pytest.mark.slow
+def test_object_store_benchmark():
+    output = _run_benchmark("object_store", "--n", "64", "--tile", "32", "--runs", "1")
+    assert _numbers_in_rows(output, "| local directory")[0] > 0
+    assert _numbers_in_rows(output, "| s3:// (moto")[0] > 0
