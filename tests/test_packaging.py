@@ -250,7 +250,7 @@ def test_read_only_commands_take_fsspec_urls(small_store, tmp_path):
     assert attractor.exit_code == 0, attractor.output
     assert (tmp_path / "attractor" / "attractor.md").is_file()
     missing = runner.invoke(main, ["info", url.replace("small.zarr", "absent.zarr")])
-    assert missing.exit_code == 1 and "holds no zarr group" in missing.stderr, missing.output
+    assert missing.exit_code == 1 and "absent.zarr' does not exist" in missing.stderr, missing.output
 
 
 def test_a_missing_optional_dependency_names_its_extra(small_store, tmp_path):
