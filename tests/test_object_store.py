@@ -159,12 +159,12 @@ def test_a_second_builder_is_refused_and_break_lock_takes_over(small_spec, s3_en
             holder.check()
         ledger = SegmentLedger(location)
         ledger.lock = holder
-        ledger.append({"event": "template", "spec_hash": "x"})  # flushed at once: refused
-    except BuilderLockedError as error:
-        assert "taken over" in str(error)
+        with pytest.raises(BuilderLockedError, match="taken over"):
+            ledger.append({"event": "template", "spec_hash": "x"})  # flushed at once: refused, nothing written
+        assert ledger._names() == []
         taker.release()
     finally:
-        holder.release()
+        holder.release()  # does not delete a lock it lost
     assert not location.filesystem()[0].exists(f"{bucket}/atlas.zarr/build.lock")
 
 
@@ -195,6 +195,12 @@ def test_object_store_problems_are_one_quick_line(s3_endpoint, bucket, tmp_path,
     assert result.output.strip().count("\n") == 0
     bad = runner.invoke(main, ["build", "reference", "--store", f"s3://{bucket}/a.zarr", "--storage-option=novalue"])
     assert bad.exit_code == 1 and "is not key=value" in bad.output
+    # A prefix holding objects that basin-atlas did not write is never written into.
+    filesystem, _ = StoreLocation(f"s3://{bucket}", options(s3_endpoint)).filesystem()
+    filesystem.pipe_file(f"{bucket}/foreign.zarr/zarr.json", b"{}")
+    foreign = runner.invoke(main, ["build", "reference", "--store", f"s3://{bucket}/foreign.zarr", "--no-progress"])
+    assert foreign.exit_code == 1 and "did not write" in foreign.output, foreign.output
+    assert filesystem.ls(f"{bucket}/foreign.zarr", refresh=True) == [f"{bucket}/foreign.zarr/zarr.json"]
 
 
 def test_a_local_store_path_is_made_absolute_and_a_blind_worker_names_path_and_host(tmp_path, monkeypatch):
