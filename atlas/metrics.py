@@ -521,7 +521,7 @@ def write_metrics(store, out, *, box=DEFAULT_BOX, radius=2, progress=False, figu
     """Compute :func:`atlas_metrics` and write ``metrics.zarr``, ``metrics.csv``, ``metrics.md`` and the figures.
 
     The figures (``continuation.png``; only for an atlas that sweeps a parameter or the phase) are
-    :func:`atlas.figures.continuation_figure` at ``radius``. ``out`` is created if needed; files there are
+    :func:`atlas.figures.basin_continuation_figure` at ``radius``. ``out`` is created if needed; files there are
     replaced.
     """
     out = Path(out)
@@ -537,10 +537,10 @@ def write_metrics(store, out, *, box=DEFAULT_BOX, radius=2, progress=False, figu
     report_path.write_text(metrics_markdown(metrics, radius), encoding="utf-8")
     written = []
     if figures and swept_dims(metrics):
-        from .figures import continuation_figure
+        from .figures import basin_continuation_figure
 
         path = out / "continuation.png"
-        continuation_figure(metrics, radius=radius).savefig(path, dpi=110)
+        basin_continuation_figure(metrics, radius=radius).savefig(path, dpi=110)
         written.append(path)
     elif figures:
         logger.info("the atlas sweeps no parameter and one phase: no continuation figure")

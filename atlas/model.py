@@ -39,7 +39,7 @@ MODEL_KEYS: dict[tuple[str, str], str] = {
     ("transition", "acceleration"): "transition_acceleration",
 }
 #: Keys of the spec's ``[simulation]`` section, each a field of :class:`kernels.SimulationSettings`.
-SIMULATION_KEYS: tuple[str, ...] = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance")
+SIMULATION_KEYS: tuple[str, ...] = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance", "classification")
 
 _SPEC_ATTRIBUTE = "spec_toml"
 _SELECTABLE = (*PARAMETER_DIMS, "phase")
@@ -84,7 +84,10 @@ def atlas_model(atlas, selection: Mapping[str, float] | None = None) -> tuple[Mo
         elif available is not None and len(available) > 1:
             raise BasinAtlasError(f"selection={selection!r} gives no {dim}; the atlas sweeps it over "
                                   f"{available}, so choose one of those values")
-    simulation = {key: _stored_value(tables, "simulation", key) for key in SIMULATION_KEYS}
+    simulation = {key: _stored_value(tables, "simulation", key) for key in SIMULATION_KEYS
+                  if not (key == "classification" and key not in tables.get("simulation", {}))}
+    # A spec stored before the key existed has none: every such atlas was built in mode "model",
+    # SimulationSettings' default (a fact about those builds, not a guess).
     try:
         return ModelParameters(**values), SimulationSettings(**simulation)
     except BasinAtlasError as error:

@@ -358,8 +358,6 @@ def _initialize_remote(spec: AtlasSpec, plan: TilePlan, location, ledger) -> Non
     says the template is complete; a store with the marker but without that record is the partial
     template of a killed initialization, removed and written again.
     """
-    from ..kernels import orbit_catalogue
-
     filesystem, root = location.filesystem()
     if atlas_store.read_store_file(location, INIT_MARKER) is not None:
         # A killed initialization: remove its partial template (never the ledger or the lock), then redo it.
@@ -370,10 +368,24 @@ def _initialize_remote(spec: AtlasSpec, plan: TilePlan, location, ledger) -> Non
             filesystem.rm(leftovers, recursive=True)
     else:
         atlas_store.write_store_file(location, INIT_MARKER, f'{{"spec_hash": "{spec.spec_hash}"}}\n')
-    catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
-    atlas_store.initialize_store(location, spec, plan, catalogues, beside_build_files=True)
+    atlas_store.initialize_store(location, spec, plan, *_template_catalogues(spec), beside_build_files=True)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.flush()
+
+
+def _template_catalogues(spec: AtlasSpec) -> tuple[dict, dict | None]:
+    """The orbit catalogue of every parameter combination, and (classification "certified") its certificates."""
+    from ..kernels import orbit_catalogue
+
+    catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
+    certificates = None
+    if spec.settings.classification == "certified":
+        from ..kernels import orbit_certificates
+
+        # The proofs the tiles decide by (each worker proves the same again, deterministically).
+        certificates = {index: orbit_certificates(spec.parameters_at(index), spec.settings)
+                        for index in spec.parameter_indices()}
+    return catalogues, certificates
 
 
 def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None:
@@ -382,12 +394,9 @@ def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None
     A store therefore either holds a complete template or does not exist. If another builder
     renamed its template in first, the rename fails and this one goes on as a resume.
     """
-    from ..kernels import orbit_catalogue
-
     store.parent.mkdir(parents=True, exist_ok=True)
     staging = store.with_name(f".{store.name}.{uuid.uuid4().hex[:8]}.init")
-    catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
-    atlas_store.initialize_store(staging, spec, plan, catalogues)
+    atlas_store.initialize_store(staging, spec, plan, *_template_catalogues(spec))
     ledger = open_ledger(staging)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.close()

@@ -116,19 +116,24 @@ def configure_process() -> None:
     zarr.config.set({"async.concurrency": ZARR_ASYNC_CONCURRENCY})
 
 
-def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *, beside_build_files: bool = False) -> None:
+def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, certificates: dict | None = None, *,
+                     beside_build_files: bool = False) -> None:
     """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
 
-    ``beside_build_files`` (``mode="a"``): an object store that already holds this build's lock
-    and ledger marker, and nothing else (checked by the driver under the lock).
+    ``certificates``: parameter index -> ``kernels.orbit_certificates(...)`` (classification
+    "certified"), stored in the ``orbit_certificate_*`` variables; None stores "not certified".
+    ``beside_build_files``: an object store that already holds this build's lock and ledger
+    marker, and nothing else (checked by the driver under the lock).
 
     Raises:
         zarr.errors.ContainsGroupError: if an atlas already exists there; it is never overwritten.
     """
     coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
-    attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash)
+    attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
+                              classification=spec.settings.classification)
     axis_lengths = plan.shape[:5]
-    dataset, encoding = atlas_template(coords, plan.chunks, catalogue_variables(catalogues, axis_lengths), attrs)
+    catalogue = catalogue_variables(catalogues, axis_lengths, certificates)
+    dataset, encoding = atlas_template(coords, plan.chunks, catalogue, attrs)
     where = location(store)
     if where.remote and beside_build_files:
         # One array at a time over the network is a dozen sequential requests each; write the
@@ -143,14 +148,13 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *
             filesystem, root = where.filesystem()
             files = sorted(str(path.relative_to(scratch)) for path in Path(scratch).rglob("*") if path.is_file())
             filesystem.put([os.path.join(scratch, name) for name in files], [f"{root}/{name}" for name in files])
-        logger.info("initialized atlas template %s (spec hash %s)", where.url, spec.spec_hash[:12])
-        return
-    with ignoring_build_files():
-        dataset.to_zarr(
-            _zarr(store), mode="a" if beside_build_files else "w-", compute=False, zarr_format=3, consolidated=False,
-            write_empty_chunks=True, encoding=encoding,
-        )
-    logger.info("initialized atlas template %s (spec hash %s)", store, spec.spec_hash[:12])
+    else:
+        with ignoring_build_files():
+            dataset.to_zarr(
+                _zarr(store), mode="a" if beside_build_files else "w-", compute=False, zarr_format=3,
+                consolidated=False, write_empty_chunks=True, encoding=encoding,
+            )
+    logger.info("initialized atlas template %s (spec hash %s)", where.url, spec.spec_hash[:12])
 
 
 def add_margin_array(store: str | Path, plan: TilePlan) -> None:
