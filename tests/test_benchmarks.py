@@ -84,3 +84,9 @@ def test_publish_benchmark():
     assert _numbers_in_rows(output, "| publish() without figures")[0] > 0
     assert _numbers_in_rows(output, "| ratio HTTP / directory")[0] > 0
     assert _numbers_in_rows(output, "| HTTP requests for one slice (label + margin), publication")[0] == 2
+
+
+def test_object_store_benchmark():
+    output = _run_benchmark("object_store", "--n", "64", "--tile", "32", "--runs", "1")
+    assert _numbers_in_rows(output, "| local directory")[0] > 0
+    assert _numbers_in_rows(output, "| s3:// (moto")[0] > 0
