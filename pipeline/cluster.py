@@ -9,10 +9,15 @@ from __future__ import annotations
 
 import contextlib
 import importlib.util
+import json
 import logging
 import os
+import socket
+import sys
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..kernels.errors import BasinAtlasError
@@ -20,12 +25,38 @@ from ..kernels.errors import BasinAtlasError
 if TYPE_CHECKING:
     from distributed import Client
 
-__all__ = ["CONNECT_TIMEOUT", "ClusterSpec", "SlurmSpec", "available_cores", "dask_client", "slurm_cluster"]
+__all__ = [
+    "CONNECT_TIMEOUT",
+    "SCHEDULER_LOST_TIMEOUT",
+    "TEST_FAULTS_VARIABLE",
+    "ClusterSpec",
+    "ClusterWatch",
+    "SchedulerLostError",
+    "SlurmSpec",
+    "available_cores",
+    "dask_client",
+    "inject_test_fault",
+    "slurm_cluster",
+]
 
 logger = logging.getLogger(__name__)
 
 #: Seconds to wait for an existing scheduler before giving up with one clear error.
 CONNECT_TIMEOUT = 10
+
+#: Seconds the driver waits for a lost scheduler to answer again before the build fails.
+SCHEDULER_LOST_TIMEOUT = 60
+
+#: Seconds between the driver's checks of the cluster while no task finishes.
+_CHECK_INTERVAL = 5.0
+
+#: Environment variable naming a JSON file of faults that tile tasks inject: tests only (see
+#: :func:`inject_test_fault`). Unset in every real build.
+TEST_FAULTS_VARIABLE = "BASIN_ATLAS_TEST_FAULTS"
+
+
+class SchedulerLostError(BasinAtlasError):
+    """The dask scheduler (or every worker) stayed unreachable past its bound; the build stops, resumable."""
 
 
 def available_cores() -> int:
@@ -70,6 +101,8 @@ class ClusterSpec:
         workers: tiles computing at once on the local cluster; ``None`` means one per core.
         scheduler: address of an existing dask scheduler ("tcp://host:8786"); overrides ``kind``.
         retries: how often a failed tile task is retried before the build fails.
+        worker_timeout: seconds a build with unfinished tasks waits while the scheduler has no
+            worker at all (SLURM jobs still queued, every worker dead) before it fails.
         slurm: options of the SLURM cluster.
     """
 
@@ -77,9 +110,8 @@ class ClusterSpec:
     workers: int | None = None
     scheduler: str | None = None
     retries: int = 2
+    worker_timeout: float = 600.0
     slurm: SlurmSpec = field(default_factory=SlurmSpec)
-
-
 
 
 @contextlib.contextmanager
@@ -135,6 +167,8 @@ def slurm_cluster(slurm: SlurmSpec):
     """A dask-jobqueue ``SLURMCluster`` from ``[cluster.slurm]``; workers get ``NUMBA_NUM_THREADS=1``.
 
     ``slurm_cluster(spec.cluster.slurm).job_script()`` shows the batch script without submitting it.
+    The jobs run the driver's own interpreter (``sys.executable``, e.g. a virtual environment on a
+    shared filesystem), so workers have the driver's basin-atlas and kernels.
     """
     try:
         from dask_jobqueue import SLURMCluster
@@ -151,5 +185,100 @@ def slurm_cluster(slurm: SlurmSpec):
         "job_script_prologue": ["export NUMBA_NUM_THREADS=1"],
         "local_directory": slurm.local_directory,
         "log_directory": slurm.log_directory,
+        "python": sys.executable,
     }
     return SLURMCluster(**{key: value for key, value in options.items() if value is not None})
+
+
+class ClusterWatch:
+    """The driver's bounds while it waits on tile futures: a lost scheduler, a cluster without workers.
+
+    :meth:`check` is called whenever no future has finished for a while; it raises
+    :class:`SchedulerLostError` once the client has been disconnected for ``scheduler_timeout``
+    seconds (or closed), or the scheduler has had no worker for ``worker_timeout`` seconds.
+    """
+
+    def __init__(self, client, *, worker_timeout: float, scheduler_timeout: float = SCHEDULER_LOST_TIMEOUT):
+        self.client = client
+        self.worker_timeout = worker_timeout
+        self.scheduler_timeout = scheduler_timeout
+        self._disconnected_since: float | None = None
+        self._no_workers_since: float | None = None
+        self._next_check = 0.0
+
+    def _address(self) -> str:
+        scheduler = getattr(self.client, "scheduler", None)
+        return str(getattr(scheduler, "address", None) or "?")
+
+    def check(self) -> None:
+        """Raise if the scheduler is gone or workerless past its bound; cheap when called often."""
+        now = time.monotonic()
+        status = self.client.status
+        if status in ("closing", "closed"):
+            raise SchedulerLostError(self._lost_message(f"the dask client closed (status {status!r})"))
+        if status != "running":
+            self._disconnected_since = self._disconnected_since or now
+            if now - self._disconnected_since > self.scheduler_timeout:
+                raise SchedulerLostError(self._lost_message(f"no answer for {self.scheduler_timeout:.0f} s"))
+            return
+        self._disconnected_since = None
+        if now < self._next_check:
+            return
+        self._next_check = now + _CHECK_INTERVAL
+        try:
+            identity = self.client.sync(self.client.scheduler.identity, n_workers=0, callback_timeout=CONNECT_TIMEOUT)
+            workers = int(identity.get("n_workers", len(identity.get("workers", ()))))
+        except Exception as error:  # the scheduler answered nothing within CONNECT_TIMEOUT
+            logger.warning("the dask scheduler at %s did not answer (%s)", self._address(), error)
+            self._disconnected_since = self._disconnected_since or now
+            return
+        if workers:
+            self._no_workers_since = None
+            return
+        self._no_workers_since = self._no_workers_since or now
+        waited = now - self._no_workers_since
+        logger.warning("the dask scheduler has no worker (for %.0f s of at most %.0f s)", waited, self.worker_timeout)
+        if waited > self.worker_timeout:
+            raise SchedulerLostError(
+                f"the dask scheduler at {self._address()} has had no worker for {waited:.0f} s "
+                f"([cluster] worker_timeout = {self.worker_timeout:g}); start workers (or check that the SLURM "
+                "jobs run) and run the same build again: finished tiles are kept and resumed"
+            )
+
+    def wait_for_scheduler(self) -> None:
+        """Block until the client is connected again (it reconnects on its own), at most ``scheduler_timeout``."""
+        deadline = time.monotonic() + self.scheduler_timeout
+        while self.client.status != "running":
+            if self.client.status in ("closing", "closed") or time.monotonic() > deadline:
+                raise SchedulerLostError(self._lost_message(
+                    f"no answer for {self.scheduler_timeout:.0f} s" if self.client.status not in ("closing", "closed")
+                    else f"the dask client closed (status {self.client.status!r})"))
+            time.sleep(0.1)
+
+    def _lost_message(self, what: str) -> str:
+        return (f"lost the dask scheduler at {self._address()}: {what}. The build stopped; its finished tiles "
+                "are in the store's ledger. Restart the scheduler (or the build's cluster) and run the same "
+                "build again to resume")
+
+
+def inject_test_fault(tile_id: str) -> None:
+    """Test-only fault injection for tile tasks; does nothing unless ``BASIN_ATLAS_TEST_FAULTS`` is set.
+
+    The variable names a JSON file ``{"log": path, "delay": seconds, "raise": {tile_id: attempts}}``
+    (every key optional). Each tile task appends ``tile_id pid host`` to ``log``, sleeps ``delay``
+    seconds, and raises ``RuntimeError`` on the first ``attempts`` attempts at a tile listed in
+    ``raise`` (attempts are counted in ``log``, so across worker processes). The tests of worker
+    faults use it; nothing in a build sets it.
+    """
+    path = os.environ.get(TEST_FAULTS_VARIABLE)
+    if not path:
+        return
+    faults = json.loads(Path(path).read_text())
+    attempt = 1
+    if "log" in faults:
+        with open(faults["log"], "a") as log:
+            log.write(f"{tile_id} {os.getpid()} {socket.gethostname()}\n")
+        attempt = sum(line.split()[0] == tile_id for line in Path(faults["log"]).read_text().splitlines())
+    time.sleep(float(faults.get("delay", 0.0)))
+    if attempt <= int(faults.get("raise", {}).get(tile_id, 0)):
+        raise RuntimeError(f"{TEST_FAULTS_VARIABLE}: injected fault in tile {tile_id} (attempt {attempt})")

@@ -38,7 +38,7 @@ from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
-from .cluster import dask_client
+from .cluster import ClusterWatch, dask_client, inject_test_fault
 from .ledger import BuildLock, Ledger
 from .plan import GridSlice, Tile, TilePlan
 from .spec import AtlasSpec
@@ -48,6 +48,7 @@ __all__ = [
     "IncompleteAtlasError",
     "SpecMismatchError",
     "StoreStateError",
+    "TaskFailedError",
     "build",
     "compute_tile_eagerly",
 ]
@@ -70,6 +71,14 @@ class StoreStateError(BasinAtlasError):
 
 class IncompleteAtlasError(BasinAtlasError):
     """Tiles are still missing or altered after finalize recomputed them."""
+
+
+class TaskFailedError(BasinAtlasError):
+    """A tile (or finalize) task failed on every attempt; the message names the tile."""
+
+
+#: How often one task is submitted again after the client lost its scheduler and cancelled it.
+MAX_RESUBMITS = 3
 
 
 @dataclass(frozen=True)
@@ -144,6 +153,7 @@ def _tile_task(store: str, tile: Tile, x, v, parameters: dict, phase: float, set
             f"worker kernels fingerprint {worker_kernels()!r} differs from the driver's {expected_kernels!r}; "
             "install the same basin-atlas version on every worker"
         )
+    inject_test_fault(tile.tile_id)
     label, steps = _simulate(x, v, parameters, phase, settings)
     atlas_store.write_tile(store, tile, label, steps)
     return {"tile": tile.tile_id, "hash": atlas_store.digest(label, steps),
@@ -319,6 +329,7 @@ def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledge
 def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[int, bool]:
     window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(client.nthreads().values()))
     retries = spec.cluster.retries
+    watch = ClusterWatch(client, worker_timeout=spec.cluster.worker_timeout)
     computed = 0
     # A tile finalize finds missing or altered is invalidated and computed once more.
     for _attempt in range(2):
@@ -333,11 +344,13 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
                 bar.update(1)
 
             arguments = ((str(store), tile, *tile_inputs(spec, tile), kernels_fingerprint()) for tile in pending)
-            _run_window(client, _tile_task, arguments, window=window, retries=retries, on_result=record)
+            _run_window(client, _tile_task, arguments, window=window, retries=retries, on_result=record,
+                        watch=watch)
         computed += len(pending)
         # The re-hash and the derived margin both only read the finished tiles, so they run side by
         # side; a margin computed over a tile found bad is computed again on the next pass.
-        bad, margin_hashes = _check_tiles_and_margin(client, spec, plan, store, ledger.tiles(), window, retries)
+        bad, margin_hashes = _check_tiles_and_margin(client, spec, plan, store, ledger.tiles(), window, retries,
+                                                     watch)
         if not bad:
             break
         for tile_id, reason in bad.items():
@@ -356,7 +369,7 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
     return computed, margin_hashes is not None
 
 
-def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries):
+def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries, watch):
     """Re-hash the stored tiles against the ledger and compute the derived ``margin``, in one window of tasks.
 
     Returns:
@@ -381,7 +394,7 @@ def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries
         # Margin tasks first: one per slice, they are the longest.
         calls = [(_margin_task, (str(store), grid_slice, shape), margin_hashes.update)
                  for grid_slice in plan.slices()] + calls
-    _run_tasks(client, calls, window=window, retries=retries)
+    _run_tasks(client, calls, window=window, retries=retries, watch=watch)
     for tile in present:
         if tile.tile_id not in ledgered:
             bad[tile.tile_id] = "missing from the ledger"
@@ -391,32 +404,62 @@ def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries
 
 
 def _run_window(client: Client, function: Callable, arguments: Iterable[tuple], *, window: int, retries: int,
-                on_result: Callable[[Any], None]) -> None:
+                on_result: Callable[[Any], None], watch: ClusterWatch | None = None) -> None:
     """Run ``function(*args)`` for every args tuple, at most ``window`` futures in flight (see :func:`_run_tasks`)."""
-    _run_tasks(client, ((function, args, on_result) for args in arguments), window=window, retries=retries)
+    _run_tasks(client, ((function, args, on_result) for args in arguments), window=window, retries=retries,
+               watch=watch)
 
 
 def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[Any], None]]], *, window: int,
-               retries: int) -> None:
+               retries: int, watch: ClusterWatch | None = None) -> None:
     """Run ``function(*args)`` for every ``(function, args, on_result)``, at most ``window`` futures in flight.
 
     Results reach their ``on_result`` in completion order. Never one giant graph: the next future
-    is submitted as each one finishes. A task that still fails after ``retries`` retries cancels
-    the rest and re-raises its error.
+    is submitted as each one finishes. Every wait is bounded:
+
+    - a task that still fails after ``retries`` retries (dask reruns it; a worker that dies under
+      it is replaced by another) cancels the rest and raises :class:`TaskFailedError` naming it;
+    - a task cancelled because the client lost its scheduler is submitted again once the client
+      has reconnected (at most :data:`MAX_RESUBMITS` times);
+    - ``watch`` (:class:`~.cluster.ClusterWatch`) raises while nothing finishes if the scheduler
+      stays unreachable or without workers past its bounds.
     """
     calls = iter(calls)
-    callbacks = {}
+    watch = watch or ClusterWatch(client, worker_timeout=600.0)
+    submitted: dict[Any, tuple[tuple, int]] = {}
 
-    def submit(call: tuple):
-        function, args, on_result = call
+    def submit(call: tuple, resubmits: int = 0):
+        function, args, _ = call
         future = client.submit(function, *args, pure=False, retries=retries)
-        callbacks[future.key] = on_result
+        submitted[future.key] = (call, resubmits)
         return future
 
     in_flight = as_completed([submit(call) for call in itertools.islice(calls, window)])
     try:
-        for future in in_flight:
-            callbacks.pop(future.key)(future.result())
+        while not in_flight.is_empty():
+            if not in_flight.has_ready():
+                watch.check()
+                with in_flight.thread_condition:
+                    in_flight.thread_condition.wait(timeout=0.1)
+                continue
+            future = next(in_flight)
+            call, resubmits = submitted.pop(future.key)
+            if future.cancelled():
+                if resubmits >= MAX_RESUBMITS:
+                    raise TaskFailedError(f"{_describe(call)} was cancelled {resubmits + 1} times (the dask "
+                                          "scheduler was lost each time); the build stopped, resumable")
+                logger.warning("%s was cancelled (the client lost its scheduler); submitting it again",
+                               _describe(call))
+                watch.wait_for_scheduler()
+                in_flight.add(submit(call, resubmits + 1))
+                continue
+            if future.status == "error":
+                error = future.exception()
+                raise TaskFailedError(
+                    f"{_describe(call)} failed on every one of its {retries + 1} attempt(s) ([cluster] retries = "
+                    f"{retries}): {type(error).__name__}: {error}"
+                ) from error
+            call[2](future.result())
             next_call = next(calls, None)
             if next_call is not None:
                 in_flight.add(submit(next_call))
@@ -424,3 +467,16 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
         for future in list(in_flight.futures):
             future.cancel()
         raise
+
+
+def _describe(call: tuple) -> str:
+    """What a task computes, for error messages: its tile, its row of tiles, or its slice."""
+    function, args, _ = call
+    for argument in args:
+        if isinstance(argument, Tile):
+            return f"tile {argument.tile_id!r}"
+        if isinstance(argument, GridSlice):
+            return f"the margin of slice {argument.slice_id!r}"
+        if isinstance(argument, list) and argument and isinstance(argument[0], Tile):
+            return f"the re-hash of tiles {argument[0].tile_id!r} to {argument[-1].tile_id!r}"
+    return f"task {getattr(function, '__name__', function)!r}"

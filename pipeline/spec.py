@@ -321,8 +321,17 @@ def _cluster(check: _Checker, table: Mapping[str, Any]) -> ClusterSpec:
         workers=None if workers is None else check.integer(workers, "[cluster] workers", low=1),
         scheduler=None if scheduler is None else check.string(scheduler, "[cluster] scheduler"),
         retries=check.integer(table.get("retries", 2), "[cluster] retries", low=0),
+        worker_timeout=_positive(check, table.get("worker_timeout", ClusterSpec.worker_timeout),
+                                 "[cluster] worker_timeout"),
         slurm=SlurmSpec(**slurm),
     )
+
+
+def _positive(check: _Checker, value: Any, label: str) -> float:
+    number = check.real(value, label)
+    if number <= 0:
+        raise check.fail(label, value, "expected a number of seconds > 0")
+    return number
 
 
 class _Checker:
@@ -414,7 +423,8 @@ def _toml_value(value: Any) -> str:
 
 
 def _cluster_toml(cluster: ClusterSpec) -> list[str]:
-    lines = ["[cluster]", f"kind = {_toml_value(cluster.kind)}", f"retries = {cluster.retries}"]
+    lines = ["[cluster]", f"kind = {_toml_value(cluster.kind)}", f"retries = {cluster.retries}",
+             f"worker_timeout = {cluster.worker_timeout!r}"]
     if cluster.workers is not None:
         lines.append(f"workers = {cluster.workers}")
     if cluster.scheduler is not None:
