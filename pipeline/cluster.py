@@ -205,10 +205,8 @@ class ClusterWatch:
         self._disconnected_since: float | None = None
         self._no_workers_since: float | None = None
         self._next_check = 0.0
-
-    def _address(self) -> str:
-        scheduler = getattr(self.client, "scheduler", None)
-        return str(getattr(scheduler, "address", None) or "?")
+        # Taken while connected: a lost client forgets its scheduler's address.
+        self.address = str(getattr(getattr(client, "scheduler", None), "address", None) or "?")
 
     def check(self) -> None:
         """Raise if the scheduler is gone or workerless past its bound; cheap when called often."""
@@ -229,7 +227,7 @@ class ClusterWatch:
             identity = self.client.sync(self.client.scheduler.identity, n_workers=0, callback_timeout=CONNECT_TIMEOUT)
             workers = int(identity.get("n_workers", len(identity.get("workers", ()))))
         except Exception as error:  # the scheduler answered nothing within CONNECT_TIMEOUT
-            logger.warning("the dask scheduler at %s did not answer (%s)", self._address(), error)
+            logger.warning("the dask scheduler at %s did not answer (%s)", self.address, error)
             self._disconnected_since = self._disconnected_since or now
             return
         if workers:
@@ -240,7 +238,7 @@ class ClusterWatch:
         logger.warning("the dask scheduler has no worker (for %.0f s of at most %.0f s)", waited, self.worker_timeout)
         if waited > self.worker_timeout:
             raise SchedulerLostError(
-                f"the dask scheduler at {self._address()} has had no worker for {waited:.0f} s "
+                f"the dask scheduler at {self.address} has had no worker for {waited:.0f} s "
                 f"([cluster] worker_timeout = {self.worker_timeout:g}); start workers (or check that the SLURM "
                 "jobs run) and run the same build again: finished tiles are kept and resumed"
             )
@@ -256,7 +254,7 @@ class ClusterWatch:
             time.sleep(0.1)
 
     def _lost_message(self, what: str) -> str:
-        return (f"lost the dask scheduler at {self._address()}: {what}. The build stopped; its finished tiles "
+        return (f"lost the dask scheduler at {self.address}: {what}. The build stopped; its finished tiles "
                 "are in the store's ledger. Restart the scheduler (or the build's cluster) and run the same "
                 "build again to resume")
 
@@ -265,7 +263,7 @@ def inject_test_fault(tile_id: str) -> None:
     """Test-only fault injection for tile tasks; does nothing unless ``BASIN_ATLAS_TEST_FAULTS`` is set.
 
     The variable names a JSON file ``{"log": path, "delay": seconds, "raise": {tile_id: attempts}}``
-    (every key optional). Each tile task appends ``tile_id pid host`` to ``log``, sleeps ``delay``
+    (every key optional). Each tile task appends ``tile_id pid host slurm_job_id`` to ``log``, sleeps ``delay``
     seconds, and raises ``RuntimeError`` on the first ``attempts`` attempts at a tile listed in
     ``raise`` (attempts are counted in ``log``, so across worker processes). The tests of worker
     faults use it; nothing in a build sets it.
@@ -277,7 +275,7 @@ def inject_test_fault(tile_id: str) -> None:
     attempt = 1
     if "log" in faults:
         with open(faults["log"], "a") as log:
-            log.write(f"{tile_id} {os.getpid()} {socket.gethostname()}\n")
+            log.write(f"{tile_id} {os.getpid()} {socket.gethostname()} {os.environ.get('SLURM_JOB_ID', '-')}\n")
         attempt = sum(line.split()[0] == tile_id for line in Path(faults["log"]).read_text().splitlines())
     time.sleep(float(faults.get("delay", 0.0)))
     if attempt <= int(faults.get("raise", {}).get(tile_id, 0)):

@@ -26,6 +26,7 @@ import shutil
 import time
 import uuid
 from collections.abc import Callable, Iterable
+from concurrent.futures import CancelledError
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -444,22 +445,26 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
                 continue
             future = next(in_flight)
             call, resubmits = submitted.pop(future.key)
-            if future.cancelled():
+            try:
+                if future.cancelled():
+                    raise CancelledError
+                if future.status == "error":
+                    error = future.exception()
+                    raise TaskFailedError(
+                        f"{_describe(call)} failed on every one of its {retries + 1} attempt(s) ([cluster] "
+                        f"retries = {retries}): {type(error).__name__}: {error}"
+                    ) from error
+                result = future.result()
+            except (CancelledError, OSError) as error:  # OSError: the scheduler went away while sending the result
                 if resubmits >= MAX_RESUBMITS:
-                    raise TaskFailedError(f"{_describe(call)} was cancelled {resubmits + 1} times (the dask "
-                                          "scheduler was lost each time); the build stopped, resumable")
-                logger.warning("%s was cancelled (the client lost its scheduler); submitting it again",
-                               _describe(call))
+                    raise TaskFailedError(f"{_describe(call)} was lost {resubmits + 1} times with the dask "
+                                          "scheduler; the build stopped, resumable") from None
+                logger.warning("%s was lost with the client's scheduler (%s); submitting it again once the "
+                               "scheduler answers", _describe(call), type(error).__name__)
                 watch.wait_for_scheduler()
                 in_flight.add(submit(call, resubmits + 1))
                 continue
-            if future.status == "error":
-                error = future.exception()
-                raise TaskFailedError(
-                    f"{_describe(call)} failed on every one of its {retries + 1} attempt(s) ([cluster] retries = "
-                    f"{retries}): {type(error).__name__}: {error}"
-                ) from error
-            call[2](future.result())
+            call[2](result)
             next_call = next(calls, None)
             if next_call is not None:
                 in_flight.add(submit(next_call))

@@ -47,7 +47,11 @@ class Faults:
 
     def attempts(self) -> list[tuple[str, int]]:
         """(tile id, pid) of every tile task started so far, in order."""
-        return [(tile, int(pid)) for tile, pid, _ in (line.split() for line in self.log.read_text().splitlines())]
+        return [(tile, int(pid)) for tile, pid, *_ in (line.split() for line in self.log.read_text().splitlines())]
+
+    def jobs(self) -> list[tuple[str, str]]:
+        """(tile id, SLURM job id or "-") of every tile task started so far, in order."""
+        return [(fields[0], fields[3]) for fields in (line.split() for line in self.log.read_text().splitlines())]
 
     def wait_for_attempts(self, count: int, timeout: float = 300) -> list[tuple[str, int]]:
         deadline = time.monotonic() + timeout

@@ -13,11 +13,11 @@ import time
 from collections import Counter
 
 import pytest
+from cluster_helpers import DaskProcesses, Faults, assert_same_atlas
 
 from basin_atlas.pipeline import SchedulerLostError, TaskFailedError, TilePlan, build, parse_spec, verify_store
 from basin_atlas.pipeline.cluster import TEST_FAULTS_VARIABLE, inject_test_fault
 
-from cluster_helpers import DaskProcesses, Faults, assert_same_atlas
 from conftest import SMALL_SPEC
 
 
@@ -120,7 +120,8 @@ def test_worker_processes_retry_a_raising_tile_then_fail_naming_it(small_spec, s
 
 
 @pytest.mark.slow
-def test_a_lost_scheduler_fails_the_build_with_a_clear_message(small_spec, tmp_path, faults, processes):
+def test_a_lost_scheduler_fails_the_build_with_a_clear_message(small_spec, small_store, tmp_path, faults,
+                                                               processes):
     faults.set(delay=0.4)
     cluster = processes(workers=2)
     threading.Thread(target=lambda: (faults.wait_for_attempts(3), cluster.kill_scheduler())).start()
@@ -129,10 +130,13 @@ def test_a_lost_scheduler_fails_the_build_with_a_clear_message(small_spec, tmp_p
         build(small_spec, tmp_path / "lost.zarr", scheduler=cluster.address, progress=False)
     assert time.monotonic() - started < 120  # CONNECT_TIMEOUT of reconnecting, then the error; never a hang
     # The finished tiles stay in the ledger: a later build resumes them.
+    report = build(small_spec, tmp_path / "lost.zarr", workers=2, progress=False)
+    assert report.tiles_resumed + report.tiles_computed == 8
+    assert_same_atlas(small_store, tmp_path / "lost.zarr")
 
 
 @pytest.mark.slow
-def test_the_driver_survives_a_scheduler_restart(small_spec, small_store, tmp_path, faults, processes):
+def test_the_driver_survives_a_scheduler_restart(small_spec, small_store, tmp_path, faults, processes, caplog):
     faults.set(delay=0.4)
     cluster = processes(workers=2)
 
@@ -147,5 +151,6 @@ def test_the_driver_survives_a_scheduler_restart(small_spec, small_store, tmp_pa
     report = build(small_spec, tmp_path / "restarted.zarr", scheduler=cluster.address, progress=False)
     restarter.join()
     assert report.tiles_computed == 8
+    assert "lost with the client's scheduler" in caplog.text  # the restart hit tasks in flight
     assert_same_atlas(small_store, tmp_path / "restarted.zarr")
     assert verify_store(tmp_path / "restarted.zarr").ok
