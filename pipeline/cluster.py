@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     from distributed import Client
 
 __all__ = [
+    "ANSWER_TIMEOUT",
     "CONNECT_TIMEOUT",
     "SCHEDULER_LOST_TIMEOUT",
     "TEST_FAULTS_VARIABLE",
@@ -34,6 +35,7 @@ __all__ = [
     "SchedulerLostError",
     "SlurmSpec",
     "available_cores",
+    "bounded_call",
     "dask_client",
     "inject_test_fault",
     "slurm_cluster",
@@ -46,6 +48,9 @@ CONNECT_TIMEOUT = 10
 
 #: Seconds the driver waits for a lost scheduler to answer again before the build fails.
 SCHEDULER_LOST_TIMEOUT = 60
+
+#: Seconds the driver waits for one answer of the scheduler (a task's result, the workers' threads).
+ANSWER_TIMEOUT = 60
 
 #: Seconds between the driver's checks of the cluster while no task finishes.
 _CHECK_INTERVAL = 5.0
@@ -188,6 +193,23 @@ def slurm_cluster(slurm: SlurmSpec):
         "python": sys.executable,
     }
     return SLURMCluster(**{key: value for key, value in options.items() if value is not None})
+
+
+def bounded_call(function, *args, timeout: float = ANSWER_TIMEOUT, what: str = "the dask scheduler"):
+    """``function(*args)`` (a blocking client call), or :class:`SchedulerLostError` after ``timeout`` seconds."""
+    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import TimeoutError as FutureTimeout
+
+    pool = ThreadPoolExecutor(1, thread_name_prefix="basin-atlas-bounded")
+    try:
+        return pool.submit(function, *args).result(timeout=timeout)
+    except FutureTimeout:
+        raise SchedulerLostError(
+            f"{what} did not answer within {timeout:g} s; check the scheduler and its workers, then run the same "
+            "build again (finished tiles are kept and resumed)"
+        ) from None
+    finally:
+        pool.shutdown(wait=False)
 
 
 class ClusterWatch:

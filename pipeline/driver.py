@@ -39,7 +39,7 @@ from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
-from .cluster import ClusterWatch, dask_client, inject_test_fault
+from .cluster import ANSWER_TIMEOUT, ClusterWatch, bounded_call, dask_client, inject_test_fault
 from .ledger import BuildLock, Ledger
 from .plan import GridSlice, Tile, TilePlan
 from .spec import AtlasSpec
@@ -240,7 +240,7 @@ def build(
             with contextlib.ExitStack() as stack:
                 if client is None:
                     client = stack.enter_context(dask_client(spec.cluster, workers=workers, scheduler=scheduler))
-                client.run(atlas_store.configure_process)
+                bounded_call(client.run, atlas_store.configure_process, what="the dask workers (configure_process)")
                 atlas_store.configure_process()
                 computed, margin = _compute_and_finalize(client, spec, plan, store, ledger, progress)
         finally:
@@ -328,7 +328,7 @@ def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledge
 
 
 def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[int, bool]:
-    window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(client.nthreads().values()))
+    window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(bounded_call(client.nthreads).values()))
     retries = spec.cluster.retries
     watch = ClusterWatch(client, worker_timeout=spec.cluster.worker_timeout)
     computed = 0
@@ -454,8 +454,10 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
                         f"{_describe(call)} failed on every one of its {retries + 1} attempt(s) ([cluster] "
                         f"retries = {retries}): {type(error).__name__}: {error}"
                     ) from error
-                result = future.result()
-            except (CancelledError, OSError) as error:  # OSError: the scheduler went away while sending the result
+                result = future.result(timeout=ANSWER_TIMEOUT)
+            # OSError: the scheduler went away while sending the result; TimeoutError (an OSError): its
+            # worker died after finishing and the result never came.
+            except (CancelledError, OSError) as error:
                 if resubmits >= MAX_RESUBMITS:
                     raise TaskFailedError(f"{_describe(call)} was lost {resubmits + 1} times with the dask "
                                           "scheduler; the build stopped, resumable") from None

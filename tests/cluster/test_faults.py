@@ -16,7 +16,7 @@ import pytest
 from cluster_helpers import DaskProcesses, Faults, assert_same_atlas
 
 from basin_atlas.pipeline import SchedulerLostError, TaskFailedError, TilePlan, build, parse_spec, verify_store
-from basin_atlas.pipeline.cluster import TEST_FAULTS_VARIABLE, inject_test_fault
+from basin_atlas.pipeline.cluster import TEST_FAULTS_VARIABLE, bounded_call, inject_test_fault
 
 from conftest import SMALL_SPEC
 
@@ -46,6 +46,14 @@ def tile_ids(spec) -> list[str]:
 def test_fault_injection_is_inert_without_its_variable(monkeypatch):
     monkeypatch.delenv(TEST_FAULTS_VARIABLE, raising=False)
     inject_test_fault("any tile")  # nothing set: no file read, no delay, no error
+
+
+def test_a_blocking_call_is_bounded():
+    started = time.monotonic()
+    with pytest.raises(SchedulerLostError, match=r"the test's call did not answer within 0.2 s"):
+        bounded_call(time.sleep, 5, timeout=0.2, what="the test's call")
+    assert time.monotonic() - started < 2
+    assert bounded_call(sum, [1, 2]) == 3
 
 
 def test_a_raising_tile_is_retried_then_fails_the_build_naming_it(small_spec, small_store, tmp_path, faults,

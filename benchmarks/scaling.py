@@ -1,0 +1,139 @@
+"""Benchmark: scaling efficiency of 2 workers against 1 on a 2048 x 2048 build (``python -m benchmarks.scaling``).
+
+Builds the reference spec (workflows/specs/reference.toml) on an ``--n`` x ``--n`` grid (default
+2048: 64 tiles of 256 x 256), end to end (template, tiles, finalize), with 1 and with 2 workers:
+
+- ``threads``: ``pipeline.build(workers=k)``, the embedded LocalCluster of k threads;
+- ``processes``: k real single-threaded ``dask worker`` processes on a ``dask scheduler``
+  (started before the timing), ``pipeline.build(scheduler=...)``.
+
+Scaling efficiency = T(1 worker) / (2 x T(2 workers)), from the medians of ``--runs`` rounds; the
+rounds are interleaved (1 and 2 workers alternate) so that the load of a shared machine hits both
+alike. A fresh store each time. Prints a Markdown table, with the CPU seconds of each build (the
+driver process and the worker processes, from psutil): on a shared machine the wall times carry
+the other users' load, while CPU(2 workers) ~ CPU(1 worker) shows that the parallel work itself
+is not inflated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import logging
+import os
+import platform
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+
+from basin_atlas.pipeline.cluster import available_cores
+from basin_atlas.pipeline.driver import build
+from basin_atlas.pipeline.spec import load_spec, parse_spec
+
+from ._timing import timed_runs
+
+REFERENCE_SPEC = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
+
+
+def _spec(n: int):
+    spec = load_spec(REFERENCE_SPEC)
+    text = spec.to_toml()
+    for axis in (spec.grid_x, spec.grid_v):
+        text = text.replace(f"n = {axis.n} }}", f"n = {n} }}")
+    return parse_spec(text)
+
+
+class _WorkerProcesses:
+    """A ``dask scheduler`` and ``count`` single-threaded ``dask worker`` processes on 127.0.0.1."""
+
+    def __init__(self, count: int, folder: Path):
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        self.address = f"tcp://127.0.0.1:{port}"
+        env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+        quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": env}
+        self.processes = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
+                                            "127.0.0.1", "--port", str(port), "--no-dashboard"], **quiet)]
+        self.processes += [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", self.address,
+                                             "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1",
+                                             "--local-directory", str(folder)], **quiet) for _ in range(count)]
+        from distributed import Client
+
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                with Client(self.address, timeout=10) as client:
+                    client.wait_for_workers(count, timeout=120)
+                    break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+
+    def pids(self) -> list[int]:
+        return [process.pid for process in self.processes[1:]]
+
+    def close(self) -> None:
+        for process in self.processes[::-1]:
+            process.terminate()
+            process.wait(timeout=30)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=2048, help="grid points per axis")
+    parser.add_argument("--runs", type=int, default=3, help="interleaved rounds (medians)")
+    parser.add_argument("--modes", default="threads,processes", help="comma-separated: threads, processes")
+    arguments = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    spec = _spec(arguments.n)
+    modes = arguments.modes.split(",")
+    counter = itertools.count()
+    times: dict[tuple[str, int], list[float]] = {(mode, k): [] for mode in modes for k in (1, 2)}
+    cpu: dict[tuple[str, int], list[float]] = {(mode, k): [] for mode in modes for k in (1, 2)}
+    with tempfile.TemporaryDirectory(prefix="basin-atlas-scaling-") as scratch:
+        build(_spec(64), Path(scratch) / "warm.zarr", workers=1, progress=False)  # numba cache, imports
+        clusters = {k: _WorkerProcesses(k, Path(scratch)) for k in (1, 2)} if "processes" in modes else {}
+        try:
+            for round_number in range(arguments.runs):
+                order = [(mode, k) for mode in modes for k in (1, 2)]
+                for mode, k in order if round_number % 2 == 0 else order[::-1]:
+                    store = Path(scratch) / f"atlas-{next(counter)}.zarr"
+                    options = {"workers": k} if mode == "threads" else {"scheduler": clusters[k].address}
+                    run = lambda store=store, options=options: build(spec, store, progress=False, **options)  # noqa: E731
+                    pids = [os.getpid(), *(clusters[k].pids() if mode == "processes" else ())]
+                    before = _cpu_seconds(pids)
+                    times[mode, k].append(timed_runs(run, 1)[0])
+                    cpu[mode, k].append(_cpu_seconds(pids) - before)
+        finally:
+            for cluster in clusters.values():
+                cluster.close()
+
+    tiles = (arguments.n // spec.tile_x) * (arguments.n // spec.tile_v)
+    print(f"Machine: {platform.machine()}, {available_cores()} cores available, Python {platform.python_version()}. "
+          f"Reference spec at {arguments.n} x {arguments.n} ({tiles} tiles of {spec.tile_x} x {spec.tile_v}), "
+          f"`pipeline.build()` end to end; medians of {arguments.runs} interleaved rounds.\n")
+    print("| workers | 1 worker: median [s] | 2 workers: median [s] | runs 1 / 2 [s] | speed-up | scaling efficiency "
+          "| CPU 1 / 2 workers: median [s] |")
+    print("|---|---|---|---|---|---|---|")
+    names = {"threads": "LocalCluster threads", "processes": "`dask worker` processes"}
+    for mode in modes:
+        one, two = statistics.median(times[mode, 1]), statistics.median(times[mode, 2])
+        runs = f"{', '.join(f'{t:.1f}' for t in times[mode, 1])} / {', '.join(f'{t:.1f}' for t in times[mode, 2])}"
+        cpus = f"{statistics.median(cpu[mode, 1]):.1f} / {statistics.median(cpu[mode, 2]):.1f}"
+        print(f"| {names[mode]} | {one:.2f} | {two:.2f} | {runs} | {one / two:.2f} | {one / (2 * two):.1%} | {cpus} |")
+
+
+def _cpu_seconds(pids: list[int]) -> float:
+    """User + system CPU seconds of these processes so far (their threads included)."""
+    return sum(sum(psutil.Process(pid).cpu_times()[:2]) for pid in pids)
+
+
+if __name__ == "__main__":
+    main()
