@@ -138,6 +138,10 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
                 f"scheduler={address!r}: could not connect to a dask scheduler within {CONNECT_TIMEOUT} s ({error}); "
                 "check the address (tcp://host:8786) and that the scheduler is running"
             ) from None
+        # After a lost connection the client reconnects for its ``timeout``, then closes: give a
+        # restarting scheduler the longer SCHEDULER_LOST_TIMEOUT (distributed has no public knob).
+        if hasattr(client, "_timeout"):
+            client._timeout = max(CONNECT_TIMEOUT, SCHEDULER_LOST_TIMEOUT)
         with client:
             logger.info("using the dask scheduler at %s", address)
             _log_dashboard(client)
@@ -220,10 +224,10 @@ class ClusterWatch:
     seconds (or closed), or the scheduler has had no worker for ``worker_timeout`` seconds.
     """
 
-    def __init__(self, client, *, worker_timeout: float, scheduler_timeout: float = SCHEDULER_LOST_TIMEOUT):
+    def __init__(self, client, *, worker_timeout: float, scheduler_timeout: float | None = None):
         self.client = client
         self.worker_timeout = worker_timeout
-        self.scheduler_timeout = scheduler_timeout
+        self.scheduler_timeout = SCHEDULER_LOST_TIMEOUT if scheduler_timeout is None else scheduler_timeout
         self._disconnected_since: float | None = None
         self._no_workers_since: float | None = None
         self._next_check = 0.0

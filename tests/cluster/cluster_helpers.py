@@ -107,7 +107,7 @@ class DaskProcesses:
         for process in (*self.workers, self.scheduler):
             if process is not None:
                 try:
-                    process.wait(timeout=20)
+                    process.wait(timeout=5)
                 except subprocess.TimeoutExpired:
                     process.kill()
                     process.wait()

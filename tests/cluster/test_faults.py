@@ -129,14 +129,17 @@ def test_worker_processes_retry_a_raising_tile_then_fail_naming_it(small_spec, s
 
 @pytest.mark.slow
 def test_a_lost_scheduler_fails_the_build_with_a_clear_message(small_spec, small_store, tmp_path, faults,
-                                                               processes):
+                                                               processes, monkeypatch):
+    from basin_atlas.pipeline import cluster as cluster_module
+
+    monkeypatch.setattr(cluster_module, "SCHEDULER_LOST_TIMEOUT", 12)
     faults.set(delay=0.4)
     cluster = processes(workers=2)
     threading.Thread(target=lambda: (faults.wait_for_attempts(3), cluster.kill_scheduler())).start()
     started = time.monotonic()
     with pytest.raises(SchedulerLostError, match=r"lost the dask scheduler at tcp://127\.0\.0\.1:\d+: .* resume"):
         build(small_spec, tmp_path / "lost.zarr", scheduler=cluster.address, progress=False)
-    assert time.monotonic() - started < 120  # CONNECT_TIMEOUT of reconnecting, then the error; never a hang
+    assert time.monotonic() - started < 120  # 12 s of reconnecting, then the error; never a hang
     # The finished tiles stay in the ledger: a later build resumes them.
     report = build(small_spec, tmp_path / "lost.zarr", workers=2, progress=False)
     assert report.tiles_resumed + report.tiles_computed == 8
