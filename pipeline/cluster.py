@@ -195,6 +195,8 @@ def slurm_cluster(slurm: SlurmSpec):
         "local_directory": slurm.local_directory,
         "log_directory": slurm.log_directory,
         "python": sys.executable,
+        # A free dashboard port: several builds (or other dask clusters) may share a login node.
+        "scheduler_options": {"dashboard_address": ":0"},
     }
     return SLURMCluster(**{key: value for key, value in options.items() if value is not None})
 

@@ -16,7 +16,7 @@ partition=debug
 
 cluster_answers() {
     command -v sinfo >/dev/null 2>&1 || return 1
-    timeout 10 scontrol ping 2>/dev/null | grep -q UP || return 1
+    [[ $(timeout 10 scontrol ping 2>/dev/null) == *UP* ]] || return 1
     local state
     state=$(timeout 10 sinfo -h -n "$node" -o %T 2>/dev/null | head -n1)
     [[ $state == idle* || $state == mixed* || $state == allocated* || $state == completing* ]]
@@ -107,7 +107,7 @@ if [[ ! -f /etc/slurm/slurm.conf ]] || [[ $(cat /etc/slurm/slurm.conf) != "$conf
     sleep 2
 fi
 
-timeout 10 scontrol ping 2>/dev/null | grep -q UP || { slurmctld || skip "slurmctld did not start: $(tail -n2 /var/log/slurm/slurmctld.log)"; }
+[[ $(timeout 10 scontrol ping 2>/dev/null) == *UP* ]] || { slurmctld || skip "slurmctld did not start: $(tail -n2 /var/log/slurm/slurmctld.log)"; }
 pgrep -x slurmd >/dev/null || { slurmd || skip "slurmd did not start: $(tail -n2 /var/log/slurm/slurmd.log)"; }
 
 for _ in $(seq 60); do

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
 import threading
 import uuid
 from pathlib import Path
@@ -17,10 +18,8 @@ import pytest
 from cluster_helpers import Faults, assert_same_atlas
 
 from basin_atlas.pipeline import build, parse_spec, verify_store
-from basin_atlas.pipeline.cluster import TEST_FAULTS_VARIABLE
+from basin_atlas.pipeline.cluster import TEST_FAULTS_VARIABLE, slurm_cluster
 from basin_atlas.workflows.spec_catalog import builtin_spec_text
-
-pytestmark = pytest.mark.slow
 
 SLURM_UP = Path(__file__).with_name("slurm-up.sh")
 
@@ -79,6 +78,14 @@ def our_jobs(tag: str) -> dict[str, str]:
             if comment.strip() == tag}
 
 
+def test_worker_jobs_run_the_drivers_interpreter(tmp_path):
+    with slurm_cluster(slurm_spec(tmp_path, "tag").cluster.slurm) as cluster:
+        script = cluster.job_script()
+    assert f"{sys.executable} -m distributed.cli.dask_worker" in script
+    assert "#SBATCH --comment=tag" in script and "export NUMBA_NUM_THREADS=1" in script
+
+
+@pytest.mark.slow
 def test_slurm_build_is_bit_identical_to_the_local_build(slurm, local_256, tmp_path, monkeypatch):
     faults = Faults(tmp_path)  # no faults: the log only records which job computed each tile
     monkeypatch.setenv(TEST_FAULTS_VARIABLE, str(faults.path))  # sbatch exports the environment to the jobs
@@ -92,6 +99,7 @@ def test_slurm_build_is_bit_identical_to_the_local_build(slurm, local_256, tmp_p
     assert not our_jobs(tag), "the build cancels its worker jobs when it ends"
 
 
+@pytest.mark.slow
 def test_scancel_of_a_worker_job_mid_build_completes_bit_identical(slurm, local_256, tmp_path, monkeypatch):
     faults = Faults(tmp_path)
     faults.set(delay=0.5)
