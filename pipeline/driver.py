@@ -39,7 +39,7 @@ from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
-from .cluster import ANSWER_TIMEOUT, ClusterWatch, bounded_call, dask_client, inject_test_fault
+from .cluster import ANSWER_TIMEOUT, ClusterSpec, ClusterWatch, bounded_call, dask_client, inject_test_fault
 from .ledger import BuildLock, Ledger
 from .plan import GridSlice, Tile, TilePlan
 from .spec import AtlasSpec
@@ -426,7 +426,7 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
       stays unreachable or without workers past its bounds.
     """
     calls = iter(calls)
-    watch = watch or ClusterWatch(client, worker_timeout=600.0)
+    watch = watch or ClusterWatch(client, worker_timeout=ClusterSpec.worker_timeout)
     submitted: dict[Any, tuple[tuple, int]] = {}
 
     def submit(call: tuple, resubmits: int = 0):
