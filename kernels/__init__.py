@@ -15,6 +15,9 @@ _LAZY = {
     "OrbitInfo": ("catalogue", "OrbitInfo"),
     "impact_map": ("catalogue", "impact_map"),
     "orbit_catalogue": ("catalogue", "orbit_catalogue"),
+    "Certificate": ("certify", "Certificate"),
+    "check_certificate": ("certify", "check_certificate"),
+    "orbit_certificates": ("certify", "orbit_certificates"),
     "CHAOS_BOTTOM_PHASE": ("designs", "CHAOS_BOTTOM_PHASE"),
     "StabilizingDesign": ("designs", "StabilizingDesign"),
     "SwitchedPaddle": ("designs", "SwitchedPaddle"),
@@ -51,6 +54,13 @@ _LAZY = {
     "stability_limit": ("chaos", "stability_limit"),
     "impact_step": ("chaos", "impact_step"),
     "lyapunov_exponents": ("chaos", "lyapunov_exponents"),
+    "Branch": ("continuation", "Branch"),
+    "FixedPoint": ("continuation", "FixedPoint"),
+    "OrbitNotFound": ("continuation", "OrbitNotFound"),
+    "continue_orbit": ("continuation", "continue_orbit"),
+    "orbit_fixed_point": ("continuation", "orbit_fixed_point"),
+    "solve_fixed_point": ("continuation", "solve_fixed_point"),
+    "drop_balls": ("feasibility", "drop_balls"),
 }
 
 __all__ = sorted(_LAZY)

@@ -301,10 +301,10 @@ def test_metrics_command_writes_the_cube_table_report_and_figure(small_store, tm
 
 
 def test_continuation_figure_has_one_column_per_swept_axis(small_store, tmp_path):
-    from basin_atlas.atlas.figures import continuation_figure
+    from basin_atlas.atlas.figures import basin_continuation_figure
 
     metrics = atlas_metrics(small_store)
-    figure = continuation_figure(metrics, radius=2)
+    figure = basin_continuation_figure(metrics, radius=2)
     assert len(figure.axes) == 3
     lines = figure.axes[0].get_lines()
     assert len(lines) == len(ORBITS)
