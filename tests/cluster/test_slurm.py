@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import sys
 import threading
+import time
 import uuid
 from pathlib import Path
 
@@ -96,7 +97,11 @@ def test_slurm_build_is_bit_identical_to_the_local_build(slurm, local_256, tmp_p
     assert "-" not in jobs and len(jobs) >= 1, f"every tile ran in a SLURM job: {faults.jobs()}"
     assert_same_atlas(local_256, tmp_path / "slurm.zarr")
     assert verify_store(tmp_path / "slurm.zarr").ok
-    assert not our_jobs(tag), "the build cancels its worker jobs when it ends"
+    # The build cancels its worker jobs when it ends (slurmctld may list them a moment longer).
+    deadline = time.monotonic() + 60
+    while (left := {job: state for job, state in our_jobs(tag).items() if state in ("PENDING", "RUNNING")}):
+        assert time.monotonic() < deadline, f"worker jobs still queued or running after the build: {left}"
+        time.sleep(1)
 
 
 @pytest.mark.slow
