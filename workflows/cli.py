@@ -37,11 +37,14 @@ COMMANDS = {
     "metrics": "Basin metrics of every slice (fractions, entropies, uncertainty exponent, robust cores) and plots.",
     "feasibility": "Orbits reached by dropped balls over the paddle frequency (thesis Fig. 2.6).",
     "stability": "Orbit continuation, local (Fig. 4.2) and impact-piece (Fig. 4.3) stability, Ch. 3 vs 4.",
+    "publish": "Publish a finished atlas as a citable dataset: read copy, data card, manifest, DataCite, STAC.",
+    "export": "Write one (x, v) slice for a controller: netCDF, npz or a C header.",
 }
 
 #: Optional dependency (top-level module) -> the extra that installs it, for a one-line hint.
 OPTIONAL_MODULES = {"matplotlib": "plots", "distributed": "build", "tqdm": "build", "filelock": "build",
-                    "dask_jobqueue": "slurm", "s3fs": "s3"}
+                    "dask_jobqueue": "slurm", "s3fs": "s3",
+                    "pystac": "publish", "jsonschema": "publish", "datacite": "publish", "netCDF4": "publish"}
 
 #: Our loggers all live under this name; distributed's own chatter stays at its defaults.
 _PROJECT_LOGGER = "basin_atlas"
