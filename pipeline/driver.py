@@ -26,6 +26,7 @@ import shutil
 import time
 import uuid
 from collections.abc import Callable, Iterable
+from concurrent.futures import CancelledError
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,7 @@ from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
-from .cluster import dask_client
+from .cluster import ANSWER_TIMEOUT, ClusterSpec, ClusterWatch, bounded_call, dask_client, inject_test_fault
 from .ledger import LedgerState, builder_lock, open_ledger
 from .plan import GridSlice, Tile, TilePlan
 from .spec import AtlasSpec
@@ -48,6 +49,7 @@ __all__ = [
     "IncompleteAtlasError",
     "SpecMismatchError",
     "StoreStateError",
+    "TaskFailedError",
     "build",
     "compute_tile_eagerly",
 ]
@@ -70,6 +72,14 @@ class StoreStateError(BasinAtlasError):
 
 class IncompleteAtlasError(BasinAtlasError):
     """Tiles are still missing or altered after finalize recomputed them."""
+
+
+class TaskFailedError(BasinAtlasError):
+    """A tile (or finalize) task failed on every attempt; the message names the tile."""
+
+
+#: How often one task is submitted again after the client lost its scheduler and cancelled it.
+MAX_RESUBMITS = 3
 
 
 @dataclass(frozen=True)
@@ -176,6 +186,7 @@ def _tile_task(store: atlas_store.StoreLocation, tile: Tile, x, v, parameters: d
             "install the same basin-atlas version on every worker"
         )
     atlas_store.check_worker_sees_store(store)
+    inject_test_fault(tile.tile_id)
     label, steps = (simulate or _simulate)(x, v, parameters, phase, settings)
     atlas_store.write_tile(store, tile, label, steps)
     return {"tile": tile.tile_id, "hash": atlas_store.digest(label, steps),
@@ -301,7 +312,7 @@ def build(
             with contextlib.ExitStack() as stack:
                 if client is None:
                     client = stack.enter_context(dask_client(spec.cluster, workers=workers, scheduler=scheduler))
-                client.run(atlas_store.configure_process)
+                bounded_call(client.run, atlas_store.configure_process, what="the dask workers (configure_process)")
                 atlas_store.configure_process()
                 computed, margin = _compute_and_finalize(client, spec, plan, location, ledger, state, progress,
                                                          simulate)
@@ -444,8 +455,9 @@ def _check_resumable(spec: AtlasSpec, plan: TilePlan, store, state: LedgerState)
 
 
 def _compute_and_finalize(client, spec, plan, store, ledger, state, progress, simulate=None) -> tuple[int, bool]:
-    window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(client.nthreads().values()))
+    window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(bounded_call(client.nthreads).values()))
     retries = spec.cluster.retries
+    watch = ClusterWatch(client, worker_timeout=spec.cluster.worker_timeout)
     computed = 0
     # A tile finalize finds missing or altered is invalidated and computed once more.
     for _attempt in range(2):
@@ -460,13 +472,14 @@ def _compute_and_finalize(client, spec, plan, store, ledger, state, progress, si
 
             fingerprint = kernels_fingerprint()
             arguments = ((store, tile, *tile_inputs(spec, tile), fingerprint, simulate) for tile in pending)
-            _run_window(client, _tile_task, arguments, window=window, retries=retries, on_result=record)
+            _run_window(client, _tile_task, arguments, window=window, retries=retries, on_result=record,
+                        watch=watch)
         computed += len(pending)
         # The re-hash and the derived margin both only read the finished tiles, so they run side by
         # side; a margin computed over a tile found bad is computed again on the next pass.
         if hasattr(ledger, "flush"):
             ledger.flush()  # an object-store ledger: every finished tile durable before finalize reads
-        bad, margin_hashes = _check_tiles_and_margin(client, spec, plan, store, state, window, retries)
+        bad, margin_hashes = _check_tiles_and_margin(client, spec, plan, store, state, window, retries, watch)
         if not bad:
             break
         for tile_id, reason in bad.items():
@@ -487,7 +500,7 @@ def _compute_and_finalize(client, spec, plan, store, ledger, state, progress, si
     return computed, margin_hashes is not None
 
 
-def _check_tiles_and_margin(client, spec, plan, store, state: LedgerState, window, retries):
+def _check_tiles_and_margin(client, spec, plan, store, state: LedgerState, window, retries, watch):
     """Re-hash the stored tiles against the ledger and compute the derived ``margin``, in one window of tasks.
 
     Returns:
@@ -512,7 +525,7 @@ def _check_tiles_and_margin(client, spec, plan, store, state: LedgerState, windo
         # Margin tasks first: one per slice, they are the longest.
         calls = [(_margin_task, (store, grid_slice, shape), margin_hashes.update)
                  for grid_slice in plan.slices()] + calls
-    _run_tasks(client, calls, window=window, retries=retries)
+    _run_tasks(client, calls, window=window, retries=retries, watch=watch)
     for tile in present:
         recorded = state.hash_of(tile.tile_id)
         if recorded is None:
@@ -523,32 +536,68 @@ def _check_tiles_and_margin(client, spec, plan, store, state: LedgerState, windo
 
 
 def _run_window(client: Client, function: Callable, arguments: Iterable[tuple], *, window: int, retries: int,
-                on_result: Callable[[Any], None]) -> None:
+                on_result: Callable[[Any], None], watch: ClusterWatch | None = None) -> None:
     """Run ``function(*args)`` for every args tuple, at most ``window`` futures in flight (see :func:`_run_tasks`)."""
-    _run_tasks(client, ((function, args, on_result) for args in arguments), window=window, retries=retries)
+    _run_tasks(client, ((function, args, on_result) for args in arguments), window=window, retries=retries,
+               watch=watch)
 
 
 def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[Any], None]]], *, window: int,
-               retries: int) -> None:
+               retries: int, watch: ClusterWatch | None = None) -> None:
     """Run ``function(*args)`` for every ``(function, args, on_result)``, at most ``window`` futures in flight.
 
     Results reach their ``on_result`` in completion order. Never one giant graph: the next future
-    is submitted as each one finishes. A task that still fails after ``retries`` retries cancels
-    the rest and re-raises its error.
+    is submitted as each one finishes. Every wait is bounded:
+
+    - a task that still fails after ``retries`` retries (dask reruns it; a worker that dies under
+      it is replaced by another) cancels the rest and raises :class:`TaskFailedError` naming it;
+    - a task cancelled because the client lost its scheduler is submitted again once the client
+      has reconnected (at most :data:`MAX_RESUBMITS` times);
+    - ``watch`` (:class:`~.cluster.ClusterWatch`) raises while nothing finishes if the scheduler
+      stays unreachable or without workers past its bounds.
     """
     calls = iter(calls)
-    callbacks = {}
+    watch = watch or ClusterWatch(client, worker_timeout=ClusterSpec.worker_timeout)
+    submitted: dict[Any, tuple[tuple, int]] = {}
 
-    def submit(call: tuple):
-        function, args, on_result = call
+    def submit(call: tuple, resubmits: int = 0):
+        function, args, _ = call
         future = client.submit(function, *args, pure=False, retries=retries)
-        callbacks[future.key] = on_result
+        submitted[future.key] = (call, resubmits)
         return future
 
     in_flight = as_completed([submit(call) for call in itertools.islice(calls, window)])
     try:
-        for future in in_flight:
-            callbacks.pop(future.key)(future.result())
+        while not in_flight.is_empty():
+            if not in_flight.has_ready():
+                watch.check()
+                with in_flight.thread_condition:
+                    in_flight.thread_condition.wait(timeout=0.1)
+                continue
+            future = next(in_flight)
+            call, resubmits = submitted.pop(future.key)
+            try:
+                if future.cancelled():
+                    raise CancelledError
+                if future.status == "error":
+                    error = future.exception()
+                    raise TaskFailedError(
+                        f"{_describe(call)} failed on every one of its {retries + 1} attempt(s) ([cluster] "
+                        f"retries = {retries}): {type(error).__name__}: {error}"
+                    ) from error
+                result = future.result(timeout=ANSWER_TIMEOUT)
+            # OSError: the scheduler went away while sending the result; TimeoutError (an OSError): its
+            # worker died after finishing and the result never came.
+            except (CancelledError, OSError) as error:
+                if resubmits >= MAX_RESUBMITS:
+                    raise TaskFailedError(f"{_describe(call)} was lost {resubmits + 1} times with the dask "
+                                          "scheduler; the build stopped, resumable") from None
+                logger.warning("%s was lost with the client's scheduler (%s); submitting it again once the "
+                               "scheduler answers", _describe(call), type(error).__name__)
+                watch.wait_for_scheduler()
+                in_flight.add(submit(call, resubmits + 1))
+                continue
+            call[2](result)
             next_call = next(calls, None)
             if next_call is not None:
                 in_flight.add(submit(next_call))
@@ -556,3 +605,16 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
         for future in list(in_flight.futures):
             future.cancel()
         raise
+
+
+def _describe(call: tuple) -> str:
+    """What a task computes, for error messages: its tile, its row of tiles, or its slice."""
+    function, args, _ = call
+    for argument in args:
+        if isinstance(argument, Tile):
+            return f"tile {argument.tile_id!r}"
+        if isinstance(argument, GridSlice):
+            return f"the margin of slice {argument.slice_id!r}"
+        if isinstance(argument, list) and argument and isinstance(argument[0], Tile):
+            return f"the re-hash of tiles {argument[0].tile_id!r} to {argument[-1].tile_id!r}"
+    return f"task {getattr(function, '__name__', function)!r}"
