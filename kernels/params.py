@@ -5,6 +5,9 @@ These are the boundary where names and units become numbers: everything below th
 """
 
 import math
+import numbers
+
+import numpy as np
 
 from .errors import BasinAtlasError
 
@@ -16,14 +19,31 @@ DEFAULT_REST_INTERVAL = 1e-3
 
 
 def check_finite(name, value):
-    """Return ``float(value)``; raise ``ValueError`` naming ``name`` if it is not a finite real."""
+    """Return ``float(value)``; raise ``BasinAtlasError`` naming ``name`` if it is not a finite real.
+
+    Strict: a real number (a Python or numpy int or float, or a 0-d real array), never a bool, a
+    string or a complex number, which ``float()`` would silently accept or crash on.  An integer
+    too large for a float (``10**400``) is refused as not finite.
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise BasinAtlasError(
+            f"{name}={short_repr(value)} is not a real number (got {type(value).__name__}); expected a finite float"
+        )
     try:
         number = float(value)
-    except (TypeError, ValueError):
-        raise BasinAtlasError(f"{name}={value!r} is not a real number; expected a finite float") from None
+    except (OverflowError, TypeError, ValueError):
+        raise BasinAtlasError(f"{name}={short_repr(value)} is too large for a float; expected a finite float") from None
     if not math.isfinite(number):
         raise BasinAtlasError(f"{name}={value!r} is not finite; expected a finite float")
     return number
+
+
+def short_repr(value, limit=80):
+    """``repr(value)``, shortened to ``limit`` characters (a 400-digit integer stays readable)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit // 2]}...{text[-limit // 4:]} ({len(text)} characters)"
 
 
 def check_range(name, value, low=None, high=None, *, low_open=True, high_open=True, hint=""):
@@ -44,14 +64,19 @@ def check_range(name, value, low=None, high=None, *, low_open=True, high_open=Tr
 
 
 def check_int(name, value, low, high=None):
-    """Check that ``value`` is an integer in ``[low, high]``; return it as an ``int``."""
-    if isinstance(value, bool) or not isinstance(value, (int,)) and not (
-        hasattr(value, "__index__") and not isinstance(value, float)
-    ):
-        raise BasinAtlasError(f"{name}={value!r} is not an integer")
+    """Check that ``value`` is an integer in ``[low, high]``; return it as an ``int``.
+
+    An ``int``, a numpy integer or a 0-d integer array; never a bool, a float or a longer array.
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise BasinAtlasError(f"{name}={short_repr(value)} is not an integer (got {type(value).__name__})")
     number = int(value)
     if number < low or (high is not None and number > high):
-        raise BasinAtlasError(f"{name}={value!r} is outside the valid range [{low}, {'inf' if high is None else high}]")
+        raise BasinAtlasError(
+            f"{name}={short_repr(value)} is outside the valid range [{low}, {'inf' if high is None else high}]"
+        )
     return number
 
 

@@ -34,6 +34,7 @@ from ..atlas.model import SIMULATION_KEYS
 from ..atlas.schema import PARAMETER_DIMS as SCHEMA_PARAMETER_DIMS
 from ..kernels import ModelParameters, SimulationSettings
 from ..kernels.errors import BasinAtlasError
+from ..kernels.params import short_repr
 from .cluster import ClusterSpec, SlurmSpec
 
 __all__ = [
@@ -67,6 +68,26 @@ SWEEPABLE_KEYS: dict[str, str] = {
 }
 
 GRID_AXIS_KEYS = ("min", "max", "n")
+
+# Parse-time bounds of an atlas: a spec outside them is refused before anything is planned, so no
+# spec can make planning run for minutes or ask for an unbounded allocation. They are far above
+# any real atlas: a 10^5-tile sweep of 1024^2 tiles (10^11 points) is valid.
+#: Most grid points along x or along v.
+MAX_AXIS_POINTS = 2**20
+#: Most points of the whole atlas (every parameter axis, phase, x and v): 2^40, about 1.1e12.
+MAX_GRID_POINTS = 2**40
+#: Most tiles (chunks, write tasks, ledger records) of one atlas.
+MAX_TILES = 10**6
+#: Largest |min| or |max| of a grid axis [m or m/s]: squares and energies stay finite floats.
+MAX_COORDINATE = 1e9
+#: Smallest grid spacing relative to the axis's largest |coordinate|: a linspace stays uniform to
+#: well within the query layer's tolerance (1e-6 of a spacing) despite round-off (~1e-16).
+MIN_RELATIVE_SPACING = 1e-8
+#: Smallest grid spacing [m or m/s]; far below any physical resolution, far above underflow.
+MIN_SPACING = 1e-12
+#: Bounds of the execution settings in [cluster] (a typo of 10**9 workers must not start them).
+MAX_WORKERS = 10_000
+MAX_RETRIES = 100
 CLUSTER_KINDS = ("local", "slurm")
 
 #: Section -> its keys, in canonical (spec file) order; the model sections come from MODEL_KEYS.
@@ -238,12 +259,15 @@ def spec_from_mapping(data: Mapping[str, Any], source: str = "<spec>") -> AtlasS
         valid="switching phases are fractions of the chaos period in [0, 1), e.g. phase = [0.75]",
     )
     sweep = _sweep(check, sections["sweep"], parameters)
+    _check_designs(check, parameters, sweep)
     grid_x, grid_v = _grid(check, sections["grid"], parameters, settings, sweep)
     tiles = sections["tiles"]
-    tile_x = check.integer(tiles.get("x", DEFAULT_TILE), "[tiles] x", low=1)
-    tile_v = check.integer(tiles.get("v", DEFAULT_TILE), "[tiles] v", low=1)
+    tile_x = check.integer(tiles.get("x", DEFAULT_TILE), "[tiles] x", low=1, high=MAX_AXIS_POINTS)
+    tile_v = check.integer(tiles.get("v", DEFAULT_TILE), "[tiles] v", low=1, high=MAX_AXIS_POINTS)
     cluster = _cluster(check, sections["cluster"])
-    return AtlasSpec(title, parameters, settings, phases, grid_x, grid_v, sweep, tile_x, tile_v, cluster)
+    spec = AtlasSpec(title, parameters, settings, phases, grid_x, grid_v, sweep, tile_x, tile_v, cluster)
+    _check_size(check, spec)
+    return spec
 
 
 def _parameters(check: _Checker, sections: Mapping[str, Mapping[str, Any]]) -> ModelParameters:
@@ -290,11 +314,68 @@ def _grid(check, table, parameters, settings, sweep) -> tuple[GridAxis, GridAxis
         check.known_keys(axis, GRID_AXIS_KEYS, where=f"[grid] {name}")
         low = check.real(axis.get("min", defaults[name][0]), f"[grid] {name}.min")
         high = check.real(axis.get("max", defaults[name][1]), f"[grid] {name}.max")
-        n = check.integer(axis.get("n", DEFAULT_GRID_POINTS), f"[grid] {name}.n", low=2)
+        n = check.integer(axis.get("n", DEFAULT_GRID_POINTS), f"[grid] {name}.n", low=2, high=MAX_AXIS_POINTS)
         if not low < high:
             raise SpecError(f"{check.source}: [grid] {name} has min = {low!r} >= max = {high!r}; min must be below max")
+        _check_spacing(check, name, low, high, n)
         axes.append(GridAxis(low, high, n))
     return axes[0], axes[1]
+
+
+def _check_spacing(check: _Checker, name: str, low: float, high: float, n: int) -> None:
+    """Refuse a grid axis whose coordinates are not finite, distinct, uniform floats (see MIN_SPACING)."""
+    for bound, value in (("min", low), ("max", high)):
+        if abs(value) > MAX_COORDINATE:
+            raise check.fail(f"[grid] {name}.{bound}", value, f"|{bound}| must be at most {MAX_COORDINATE:g}")
+    spacing = (high - low) / (n - 1)
+    needed = max(MIN_SPACING, MIN_RELATIVE_SPACING * max(abs(low), abs(high)))
+    if not spacing >= needed:
+        raise SpecError(
+            f"{check.source}: [grid] {name} = {{ min = {low!r}, max = {high!r}, n = {n} }} has spacing {spacing!r}, "
+            f"below {needed!r} (the larger of {MIN_SPACING:g} and {MIN_RELATIVE_SPACING:g} times the largest "
+            "|coordinate|): its points would not be distinct, uniform floats; widen the axis or lower n"
+        )
+
+
+def _check_designs(check: _Checker, parameters: ModelParameters, sweep) -> None:
+    """Build the stabilizing design at every sweep point now, not at build time; name the keys that fail it.
+
+    The design depends on gravity, restitution and the [stabilizing] keys only, so the product of
+    their swept values is checked (the chaos and transfer pieces close for any valid value).
+    """
+    from ..kernels.designs import StabilizingDesign
+
+    design_fields = ("gravity", "restitution", "apex_height", "impact_acceleration", "start_velocity_factor")
+    labels = {name: f"[{section}] {key}" for (section, key), name in PARAMETER_KEYS.items()}
+    axes = []
+    for name in design_fields:
+        swept = next(((key, values) for key, values in sweep if SWEEPABLE_KEYS[key] == name), None)
+        if swept is None:
+            axes.append([(labels[name], name, getattr(parameters, name))])
+        else:
+            key, values = swept
+            axes.append([(f'[sweep] "{key}"[{i}]', name, value) for i, value in enumerate(values)])
+    for point in itertools.product(*axes):
+        try:
+            StabilizingDesign(parameters.replace(**{name: value for _, name, value in point}))
+        except BasinAtlasError as error:
+            where = ", ".join(f"{label} = {value!r}" for label, _, value in point)
+            raise SpecError(f"{check.source}: no stabilizing design at {where}: {error}") from None
+
+
+def _check_size(check: _Checker, spec: AtlasSpec) -> None:
+    """Refuse an atlas with more than MAX_GRID_POINTS points or MAX_TILES tiles (before any plan is made)."""
+    lengths = [len(values) for values in spec.parameter_axes().values()] + [len(spec.phases)]
+    slices = math.prod(lengths)
+    points = slices * spec.grid_x.n * spec.grid_v.n
+    tiles = slices * -(-spec.grid_x.n // spec.tile_x) * -(-spec.grid_v.n // spec.tile_v)
+    shape = " x ".join(map(str, [*lengths, spec.grid_x.n, spec.grid_v.n]))
+    if points > MAX_GRID_POINTS:
+        raise SpecError(f"{check.source}: the atlas has {points:,} grid points ({shape}), more than the limit "
+                        f"{MAX_GRID_POINTS:,}; lower [grid] n, the [sweep] lists or [switch] phase")
+    if tiles > MAX_TILES:
+        raise SpecError(f"{check.source}: the atlas has {tiles:,} tiles, more than the limit {MAX_TILES:,}; "
+                        "raise [tiles] x and v (a tile of 256 x 256 points is typical)")
 
 
 def _cluster(check: _Checker, table: Mapping[str, Any]) -> ClusterSpec:
@@ -309,7 +390,7 @@ def _cluster(check: _Checker, table: Mapping[str, Any]) -> ClusterSpec:
     for key, value in slurm_table.items():
         label = f"[cluster.slurm] {key}"
         if key in ("cores", "processes", "jobs"):
-            slurm[key] = check.integer(value, label, low=1)
+            slurm[key] = check.integer(value, label, low=1, high=MAX_WORKERS)
         elif key == "job_extra_directives":
             if not isinstance(value, list):
                 raise SpecError(f"{check.source}: {label} = {value!r} is not a list of strings")
@@ -318,9 +399,9 @@ def _cluster(check: _Checker, table: Mapping[str, Any]) -> ClusterSpec:
             slurm[key] = check.string(value, label)
     return ClusterSpec(
         kind=kind,
-        workers=None if workers is None else check.integer(workers, "[cluster] workers", low=1),
+        workers=None if workers is None else check.integer(workers, "[cluster] workers", low=1, high=MAX_WORKERS),
         scheduler=None if scheduler is None else check.string(scheduler, "[cluster] scheduler"),
-        retries=check.integer(table.get("retries", 2), "[cluster] retries", low=0),
+        retries=check.integer(table.get("retries", 2), "[cluster] retries", low=0, high=MAX_RETRIES),
         slurm=SlurmSpec(**slurm),
     )
 
@@ -332,7 +413,7 @@ class _Checker:
         self.source = source
 
     def fail(self, label: str, value: Any, expected: str) -> SpecError:
-        return SpecError(f"{self.source}: {label} = {value!r} is invalid: {expected}")
+        return SpecError(f"{self.source}: {label} = {short_repr(value)} is invalid: {expected}")
 
     def known_keys(self, table: Mapping[str, Any], valid: tuple[str, ...], where: str) -> None:
         for key in table:
@@ -348,15 +429,20 @@ class _Checker:
     def real(self, value: Any, label: str) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(label, value, f"expected a number, got {type(value).__name__}")
-        if not math.isfinite(value):
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond the float range, e.g. 400 nines
+            raise self.fail(label, value, "expected a finite number; it is too large for a float") from None
+        if not math.isfinite(number):
             raise self.fail(label, value, "expected a finite number")
-        return float(value)
+        return number
 
-    def integer(self, value: Any, label: str, low: int) -> int:
+    def integer(self, value: Any, label: str, low: int, high: int | None = None) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(label, value, f"expected an integer, got {type(value).__name__}")
-        if value < low:
-            raise self.fail(label, value, f"expected an integer >= {low}")
+        if value < low or (high is not None and value > high):
+            bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
+            raise self.fail(label, value, f"expected an integer {bound}")
         return value
 
     def string(self, value: Any, label: str) -> str:

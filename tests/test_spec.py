@@ -81,7 +81,8 @@ def test_hash_is_stable_under_any_section_order(rng: random.Random):
 
 
 @settings(max_examples=50, deadline=None)
-@given(title=st.text(max_size=40), restitution=st.floats(0.01, 0.99), n=st.integers(2, 4096))
+# The default stabilizing design closes for e above about 0.56 (the impact piece must fit the period).
+@given(title=st.text(max_size=40), restitution=st.floats(0.6, 0.99), n=st.integers(2, 4096))
 def test_canonical_toml_round_trips(title, restitution, n):
     text = f"title = {_toml_value(title)}\n[model]\nrestitution = {restitution!r}\n[grid]\nx = {{ n = {n} }}"
     spec = parse_spec(text)
@@ -154,14 +155,14 @@ def test_wrong_types_are_explained(text, message):
         ("[switch]\nphase = [0.25, 1.0]", "[switch] phase[1] = 1.0 is invalid: outside [0.0, 1.0)"),
         ("[switch]\nphase = [0.75, 0.25]", "[switch] phase = [0.75, 0.25] is invalid: values must be strictly increasing"),
         ("[switch]\nphase = []", "[switch] phase = [] is invalid: expected a non-empty list"),
-        ("[grid]\nx = { n = 1 }", "[grid] x.n = 1 is invalid: expected an integer >= 2"),
+        ("[grid]\nx = { n = 1 }", "[grid] x.n = 1 is invalid: expected an integer in [2, 1048576]"),
         ("[grid]\nv = { min = 1.0, max = -1.0 }", "[grid] v has min = 1.0 >= max = -1.0; min must be below max"),
         ("[grid]\nx = { max = inf }", "[grid] x.max = inf is invalid: expected a finite number"),
-        ("[tiles]\nv = 0", "[tiles] v = 0 is invalid: expected an integer >= 1"),
+        ("[tiles]\nv = 0", "[tiles] v = 0 is invalid: expected an integer in [1, 1048576]"),
         ('[sweep]\n"model.restitution" = [0.8, 1.2]', '[sweep] "model.restitution"[1] is invalid: restitution=1.2 is outside'),
         ('[sweep]\n"chaos.stroke" = [0.03, 0.02]', '[sweep] "chaos.stroke" = [0.03, 0.02] is invalid: values must be strictly increasing'),
         ("[cluster]\nkind = 'kubernetes'", "[cluster] kind = 'kubernetes' is not valid; valid kinds are ['local', 'slurm']"),
-        ("[cluster]\nworkers = 0", "[cluster] workers = 0 is invalid: expected an integer >= 1"),
+        ("[cluster]\nworkers = 0", "[cluster] workers = 0 is invalid: expected an integer in [1, 10000]"),
     ],
 )
 def test_out_of_range_values_are_explained(text, message):
