@@ -8,10 +8,31 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import BasinAtlasError
-from .params import DEFAULT_REST_INTERVAL, DEFAULT_RESTITUTION, GRAVITY, check_finite, check_int, check_range
+from .params import (
+    DEFAULT_REST_INTERVAL,
+    DEFAULT_RESTITUTION,
+    GRAVITY,
+    check_finite,
+    check_int,
+    check_range,
+    real_array,
+    short_repr,
+)
 from .simulate import END_BUDGET, END_REST, END_TRAJECTORY, impact_sequence_kernel, sample_states_kernel
+from .trajectory import Trajectory
 
 __all__ = ["ImpactSequence", "BallStates", "impact_sequence", "END_BUDGET", "END_REST", "END_TRAJECTORY"]
+
+
+#: Most impacts one :func:`impact_sequence` call may record: four float64 arrays of this length
+#: (128 MiB). Longer runs are made of several calls, each starting where the last one stopped.
+MAX_SEQUENCE_IMPACTS = 2**22
+
+
+def _check_flag(name, value):
+    if not isinstance(value, (bool, np.bool_)):
+        raise BasinAtlasError(f"{name}={short_repr(value)} must be True or False")
+    return bool(value)
 
 
 class ImpactSequence(NamedTuple):
@@ -41,11 +62,15 @@ def impact_sequence(
     ``release_at_rest=False`` stops at rest (the stabilizing rule); True applies ride-and-release
     (the chaos rule, MODEL.md section 3).  ``t0`` defaults to the trajectory's start.
     """
+    if not isinstance(trajectory, Trajectory):
+        raise BasinAtlasError(f"trajectory={short_repr(trajectory)} is not a kernels.Trajectory")
     t0 = trajectory.start_time if t0 is None else check_finite("t0", t0)
     x0 = check_finite("x0", x0)
     v0 = check_finite("v0", v0)
     restitution = check_range("restitution", restitution, 0.0, 1.0)
-    max_impacts = check_int("max_impacts", max_impacts, 0)
+    gravity = check_range("gravity", gravity, 0.0)
+    max_impacts = check_int("max_impacts", max_impacts, 0, MAX_SEQUENCE_IMPACTS)
+    release_at_rest = _check_flag("release_at_rest", release_at_rest)
     rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
     if t0 < trajectory.start_time:
         raise BasinAtlasError(f"t0={t0!r} s is before the trajectory starts at {trajectory.start_time!r} s")
@@ -67,12 +92,15 @@ class BallStates:
     """
 
     def __init__(self, t, x, v, restitution):
-        x = np.atleast_1d(np.asarray(x, dtype=float))
-        v = np.atleast_1d(np.asarray(v, dtype=float))
+        x = np.atleast_1d(real_array("x", x))
+        v = np.atleast_1d(real_array("v", v))
         n = x.size
-        e = np.broadcast_to(np.asarray(restitution, dtype=float), (n,)).copy()
         if x.ndim != 1 or v.shape != x.shape:
             raise BasinAtlasError(f"x and v must be 1-D arrays of the same length; got shapes {x.shape} and {v.shape}")
+        e = real_array("restitution", restitution)
+        if e.ndim > 1 or e.size not in (1, n):
+            raise BasinAtlasError(f"restitution has shape {e.shape}; give one value or one per ball ({n})")
+        e = np.broadcast_to(e, (n,)).copy()
         for name, values in (("x", x), ("v", v), ("restitution", e)):
             if not np.all(np.isfinite(values)):
                 raise BasinAtlasError(f"{name} contains non-finite values {values!r}")
@@ -106,7 +134,11 @@ class BallStates:
         Returns:
             ``(x, v, resting)`` of shape (N, len(times)); the balls' state is left at the last time's flight.
         """
-        times = np.ascontiguousarray(np.atleast_1d(times), dtype=float)
+        if not isinstance(trajectory, Trajectory):
+            raise BasinAtlasError(f"trajectory={short_repr(trajectory)} is not a kernels.Trajectory")
+        gravity = check_range("gravity", gravity, 0.0)
+        rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
+        times = np.ascontiguousarray(np.atleast_1d(real_array("times", times)))
         if times.ndim != 1 or times.size == 0 or not np.all(np.isfinite(times)):
             raise BasinAtlasError(f"times must be a non-empty 1-D array of finite times; got {times!r}")
         if np.any(np.diff(times) < 0):

@@ -80,6 +80,20 @@ def check_int(name, value, low, high=None):
     return number
 
 
+def real_array(name, values):
+    """``values`` as a contiguous float64 array, refusing anything that is not an array of real numbers."""
+    try:
+        array = np.asarray(values)
+    except (TypeError, ValueError) as error:  # ragged nested lists
+        raise BasinAtlasError(f"{name}={short_repr(values)} is not an array of real numbers ({error})") from None
+    if array.dtype.kind not in "iuf":
+        raise BasinAtlasError(
+            f"{name}={short_repr(values)} is not an array of real numbers (dtype {array.dtype}); "
+            "give ints or floats"
+        )
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
 class _Bundle:
     """An immutable, validated, hashable bundle of named numbers (the subclasses' ``__slots__``)."""
 

@@ -11,19 +11,43 @@ import numpy as np
 
 from .designs import SwitchedPaddle
 from .errors import BasinAtlasError
-from .params import ModelParameters, SimulationSettings, check_int, check_range
+from .params import ModelParameters, SimulationSettings, check_int, check_range, real_array, short_repr
 from .simulate import classify_states_kernel, tile_kernel
+from .trajectory import Trajectory
 
 
 def check_coordinates(name, values):
-    """A finite 1-D float64 array of coordinates, or a ValueError naming ``name``."""
-    array = np.ascontiguousarray(values, dtype=np.float64)
+    """A finite 1-D float64 array of coordinates, or a BasinAtlasError naming ``name``.
+
+    Strict: real numbers only (ints or floats); bools, strings, complex numbers, ``None`` and
+    mappings are refused rather than converted.
+    """
+    array = real_array(name, values)
     if array.ndim != 1:
         raise BasinAtlasError(f"{name} must be a 1-D array of coordinates; got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         bad = float(array[~np.isfinite(array)][0])
         raise BasinAtlasError(f"{name} contains a non-finite value {bad!r}; states must be finite")
     return array
+
+
+def check_trajectory(name, trajectory):
+    """``trajectory`` if it is a :class:`Trajectory`, else a BasinAtlasError naming ``name``."""
+    if not isinstance(trajectory, Trajectory):
+        raise BasinAtlasError(f"{name}={short_repr(trajectory)} is not a kernels.Trajectory")
+    return trajectory
+
+
+def _per_ball(name, values, shape):
+    """``values`` (a scalar or an array broadcastable to ``shape``) as a flat float64 array, named in errors."""
+    array = real_array(name, values)
+    try:
+        return np.broadcast_to(array, shape).ravel()
+    except ValueError:
+        raise BasinAtlasError(
+            f"{name} has shape {array.shape}, which does not fit the states' shape {shape}; "
+            "give one value or one per state"
+        ) from None
 
 
 @functools.lru_cache(maxsize=256)
@@ -37,6 +61,8 @@ def _check_inputs(params, settings, phase):
         raise BasinAtlasError(f"params={params!r} must be a kernels.ModelParameters")
     if not isinstance(settings, SimulationSettings):
         raise BasinAtlasError(f"settings={settings!r} must be a kernels.SimulationSettings")
+    if phase is None:
+        return None
     phase = check_range("phase", phase, 0.0, 1.0, low_open=False)
     return _paddle(params, phase)
 
@@ -86,15 +112,17 @@ def classify_states(
     """
     params = params if params is not None else ModelParameters()
     settings = settings if settings is not None else SimulationSettings()
-    x = np.asarray(x, dtype=np.float64)
+    _check_inputs(params, settings, None)
+    check_trajectory("trajectory", trajectory)
+    x, v = real_array("x", x), real_array("v", v)
+    if v.shape != x.shape:
+        raise BasinAtlasError(f"x and v must have the same shape; got x.shape={x.shape} and v.shape={v.shape}")
     shape = x.shape
     x = check_coordinates("x", x.ravel())
-    v = check_coordinates("v", np.asarray(v, dtype=np.float64).ravel())
-    if v.shape != x.shape:
-        raise BasinAtlasError(f"x and v must have the same shape; got {shape} and {np.shape(v)}")
-    t0 = check_coordinates("t0", np.broadcast_to(0.0 if t0 is None else t0, shape).ravel())
+    v = check_coordinates("v", v.ravel())
+    t0 = check_coordinates("t0", _per_ball("t0", 0.0 if t0 is None else t0, shape))
     e = params.restitution if restitution is None else restitution
-    e = check_coordinates("restitution", np.broadcast_to(e, shape).ravel())
+    e = check_coordinates("restitution", _per_ball("restitution", e, shape))
     if np.any((e <= 0) | (e >= 1)):
         raise BasinAtlasError(f"restitution values must lie in (0, 1); got {e[(e <= 0) | (e >= 1)][0]!r}")
     label = np.empty(x.size, dtype=np.int8)
