@@ -42,6 +42,9 @@ _CHUNK = 256
 #: Standard deviation of the start-state perturbation [m] around the P11 fixed point.
 START_PERTURBATION = 1e-6
 DEFAULT_RESTITUTION_NOISE = 0.005
+#: Largest ``chaos_start`` and ``give_up`` [s]: an hour of simulated juggling (about 12,600
+#: stabilizing periods) keeps a plan's run time and its candidate arrays bounded (seconds, MBs).
+MAX_PLAN_TIME = 3600.0
 
 
 def orbit_name(code):
@@ -52,6 +55,9 @@ def orbit_name(code):
 
 def parse_pattern(pattern):
     """A tuple of orbit names from "P11,P12A" or a sequence; ValueError naming a bad entry."""
+    if not isinstance(pattern, (str, list, tuple)):
+        raise BasinAtlasError(f"pattern={pattern!r} must be orbit names, e.g. 'P11,P12A' or ['P11', 'P12A'], "
+                              f"from {list(PATTERN_ORBITS)}")
     names = [p.strip() for p in pattern.split(",")] if isinstance(pattern, str) else list(pattern)
     if not names or any(not isinstance(n, str) for n in names):
         raise BasinAtlasError(f"pattern={pattern!r} must be a non-empty list of orbit names from {list(PATTERN_ORBITS)}")
@@ -199,6 +205,14 @@ def initial_balls(design, n_balls, seed, *, restitution_noise, start_perturbatio
     return x + start_perturbation * rng.standard_normal(n_balls), np.full(n_balls, v), restitution
 
 
+def _phase_list(phases, available):
+    """The candidate phases given to :func:`plan` as a non-empty list (each is matched to the atlas later)."""
+    values = list(phases) if isinstance(phases, (list, tuple, np.ndarray)) else [phases]
+    if not values:
+        raise BasinAtlasError(f"phases={phases!r} is empty; give phases the atlas holds, from {available}, or None for all")
+    return values
+
+
 def plan(
     atlas,
     pattern,
@@ -246,17 +260,16 @@ def plan(
     noises = (("restitution_noise", restitution_noise), ("measurement_noise", measurement_noise),
               ("start_perturbation", start_perturbation))  # fmt: skip
     for name, value in noises:
-        if not (np.isfinite(value) and value >= 0):
-            raise BasinAtlasError(f"{name}={value!r} must be a finite standard deviation >= 0")
-    chaos_start = check_range("chaos_start", chaos_start, 0.0, low_open=False)
-    give_up = check_range("give_up", give_up, 0.0)
+        check_range(name, value, 0.0, low_open=False, hint="; it is a standard deviation")
+    chaos_start = check_range("chaos_start", chaos_start, 0.0, MAX_PLAN_TIME, low_open=False, high_open=False)
+    give_up = check_range("give_up", give_up, 0.0, MAX_PLAN_TIME, high_open=False)
     retries = check_int("retries", retries, 0)
     seed = check_int("seed", seed, 0)
     options = query_options(options)  # validated before any simulation
     available = atlas.selection_values("phase")
     # The one selection rule (atlas.schema.selection_index); the planner then uses the atlas's own values.
     phases = available if phases is None else [available[selection_index("phase", available, p)]
-                                               for p in np.atleast_1d(phases)]
+                                               for p in _phase_list(phases, available)]
     slices = [atlas.slice(phase=p, **parameters) for p in phases]
     params, settings = atlas_model(atlas, slices[0].selection)
     switches = [SwitchPoint(params, settings, p) for p in phases]

@@ -195,14 +195,20 @@ def query_options(options):
 
 
 def _states(x, v):
-    """x, v as flat contiguous float64 arrays of one shape, and that shape."""
+    """x, v as flat contiguous float64 arrays of one shape, and that shape.
+
+    Only real numbers (ints, floats; NaN is a state that classifies as unknown) are states:
+    ``None``, bools, strings and complex numbers are refused, not converted.
+    """
     arrays = []
     for name, value in (("x", x), ("v", v)):
         try:
-            array = np.asarray(value, dtype=np.float64)
+            array = np.asarray(value)
         except (TypeError, ValueError):
+            array = None
+        if array is None or array.dtype.kind not in "iuf":
             raise BasinAtlasError(f"{name}={value!r} is not an array of real numbers [m or m/s]") from None
-        arrays.append(array)
+        arrays.append(array.astype(np.float64, copy=False))
     x_array, v_array = arrays
     if x_array.shape != v_array.shape:
         raise BasinAtlasError(
@@ -215,7 +221,10 @@ def _states(x, v):
 def _scalar(name, value):
     """A real scalar state component as a float (NaN allowed: it classifies as unknown)."""
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an int beyond the float range: refused like any unusable state
+            pass
     raise BasinAtlasError(f"{name}={value!r} is not a real number; the single-state call takes one float")
 
 

@@ -139,7 +139,10 @@ def selection_index(dim: str, available: np.ndarray, value: float | None) -> int
         return 0
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise BasinAtlasError(f"{dim}={value!r} is not a number; the atlas holds {available.tolist()}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:
+        raise BasinAtlasError(f"{dim}={value!r} is too large for a float; the atlas holds {available.tolist()}") from None
     matches = np.flatnonzero(np.isclose(available, number, rtol=SELECTION_RTOL, atol=1e-12))
     if matches.size == 0:
         raise BasinAtlasError(f"{dim}={number!r} is not in the atlas; available values are {available.tolist()}")

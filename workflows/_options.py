@@ -11,6 +11,7 @@ from ..atlas.switching import DECISION_METHODS
 
 __all__ = [
     "DECISION_METHOD_CHOICES",
+    "check_output_file",
     "echo_json",
     "json_option",
     "open_store",
@@ -72,6 +73,30 @@ def open_store(store: str):
     from ..atlas import open_atlas
 
     return open_atlas(store)
+
+
+def check_output_file(path: str | None, option: str) -> None:
+    """Refuse an output file that cannot be written, before any work (not after a long run).
+
+    ``path`` may be None (the option was not given). Its folder must exist and be writable, and
+    the path itself must not be a folder.
+    """
+    import os
+    from pathlib import Path
+
+    from ..kernels.errors import BasinAtlasError
+
+    if path is None:
+        return
+    target = Path(path)
+    folder = target.parent
+    if target.is_dir():
+        raise BasinAtlasError(f"{option} {str(path)!r} is a folder; give a file path")
+    if not folder.is_dir():
+        raise BasinAtlasError(f"{option} {str(path)!r}: the folder {str(folder)!r} does not exist; create it "
+                              "or give another path")
+    if not os.access(folder, os.W_OK):
+        raise BasinAtlasError(f"{option} {str(path)!r}: the folder {str(folder)!r} is not writable; give another path")
 
 
 def echo_json(payload: Any) -> None:

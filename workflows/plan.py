@@ -6,7 +6,15 @@ import json
 
 import click
 
-from ._options import method_option, open_store, parameter_options, seed_option, selected, store_argument
+from ._options import (
+    check_output_file,
+    method_option,
+    open_store,
+    parameter_options,
+    seed_option,
+    selected,
+    store_argument,
+)
 
 __all__ = ["command"]
 
@@ -31,6 +39,8 @@ def command(store, pattern, method, seed, measurement_noise, restitution_noise, 
     """Excite the balls with chaos and switch back when every ball lies in the basin of its wanted orbit."""
     from ..atlas.planner import DEFAULT_RESTITUTION_NOISE, plan
 
+    check_output_file(json_path, "--json")
+    check_output_file(figure, "--out")
     result = plan(
         open_store(store), pattern, method=method, seed=seed, measurement_noise=measurement_noise,
         restitution_noise=DEFAULT_RESTITUTION_NOISE if restitution_noise is None else restitution_noise,

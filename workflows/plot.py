@@ -26,8 +26,9 @@ def command(store: str, out: str, layout: str, **selection: float | None) -> Non
     from ..atlas.plots import plot_basins
     from ..atlas.schema import LABEL_FILL, select_slice
     from ..kernels.errors import BasinAtlasError
-    from ._options import open_store
+    from ._options import check_output_file, open_store
 
+    check_output_file(out, "--out")
     dataset = open_store(store).dataset
     basin = select_slice(dataset.label, selection).load()
     unwritten = int((basin.values == LABEL_FILL).sum())
