@@ -48,7 +48,15 @@ from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, orbit_codes
 from ..kernels.params import check_int, check_range
 from .schema import DIMS as ATLAS_DIMS
 from .schema import LABEL_FILL, PARAMETER_DIMS, selection_index
-from .stores import ignoring_build_files, is_url, store_error
+from .stores import (
+    METADATA_ADVICE,
+    check_label_dtype,
+    decoded_or_named,
+    ignoring_build_files,
+    is_url,
+    reading_store,
+    store_error,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -105,12 +113,18 @@ def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
             return xr.open_zarr(location, consolidated=consolidated, storage_options=storage_options)
 
     logger.info("opened atlas %s", location)
-    return Atlas(reader, cache_size=cache_size, open_dataset=open_dataset)
+    return Atlas(reader, cache_size=cache_size, open_dataset=open_dataset, location=location)
 
 
-def _uniform_axis(dataset, name):
+def _uniform_axis(dataset, name, location="<dataset>"):
     """(coordinate values, origin, spacing) of a uniform, increasing grid axis of the atlas."""
-    values = np.asarray(dataset[name].values, dtype=np.float64)
+    with reading_store(location, f"the {name!r} coordinate"):
+        values = np.asarray(dataset[name].values, dtype=np.float64)
+    if values.ndim == 1 and not np.all(np.isfinite(values)):
+        raise BasinAtlasError(
+            f"store={location!r}: the {name!r} coordinate has {int(np.count_nonzero(~np.isfinite(values)))} "
+            f"non-finite value(s): its chunk ({name}/c/0) is missing or damaged: {METADATA_ADVICE.format(store=location)}"
+        )
     if values.ndim != 1 or values.size < 2:
         raise BasinAtlasError(f"the atlas axis {name!r} has {values.size} point(s); interpolation needs at least 2")
     origin = float(values[0])
@@ -399,18 +413,20 @@ class Atlas:
     1.  Slices are loaded on first use and kept in an LRU cache of ``cache_size`` slices.
     """
 
-    def __init__(self, dataset, *, cache_size=DEFAULT_CACHE_SIZE, open_dataset=None):
+    def __init__(self, dataset, *, cache_size=DEFAULT_CACHE_SIZE, open_dataset=None, location=None):
         # Slices are read from ``dataset`` (lazily indexed, no dask, when it comes from open_atlas);
         # ``open_dataset`` gives the dask-backed view that ``.dataset`` shows, made on first use.
         self._reader = dataset
         self._dataset = None if open_dataset is not None else dataset
         self._open_dataset = open_dataset
+        self._location = "<dataset>" if location is None else str(location)
         self.cache_size = check_int("cache_size", cache_size, 1)
         if "label" not in dataset.data_vars:
             raise BasinAtlasError(f"the store has no 'label' variable (it has {sorted(dataset.data_vars)}); is it an atlas?")
         dims = tuple(dataset["label"].dims)
         if sorted(dims) != sorted(ATLAS_DIMS):
             raise BasinAtlasError(f"'label' has dimensions {dims}; an atlas has {ATLAS_DIMS}")
+        check_label_dtype(dataset["label"].dtype, self._location)
         if "margin" in dataset.data_vars:
             margin_dims = tuple(dataset["margin"].dims)
             if sorted(margin_dims) != sorted(("orbit",) + ATLAS_DIMS) or dataset["margin"].dtype != np.int8:
@@ -418,9 +434,14 @@ class Atlas:
                     f"'margin' has dimensions {margin_dims} and dtype {dataset['margin'].dtype}; "
                     f"expected int8 over {('orbit',) + ATLAS_DIMS}"
                 )
-        self._selection_values = {name: np.asarray(dataset[name].values) for name in SELECTION_DIMS}
-        self._x = _uniform_axis(dataset, "x")
-        self._v = _uniform_axis(dataset, "v")
+        with reading_store(self._location, "the selection coordinates"):
+            self._selection_values = {name: np.asarray(dataset[name].values) for name in SELECTION_DIMS}
+        for name, values in self._selection_values.items():
+            if not np.all(np.isfinite(values)):
+                raise BasinAtlasError(f"store={self._location!r}: the {name!r} coordinate has non-finite values: its "
+                                      f"chunk is missing or damaged: {METADATA_ADVICE.format(store=self._location)}")
+        self._x = _uniform_axis(dataset, "x", self._location)
+        self._v = _uniform_axis(dataset, "v", self._location)
         self._slices = collections.OrderedDict()
         self._lock = threading.Lock()
 
@@ -473,7 +494,7 @@ class Atlas:
         positions = dict(zip(SELECTION_DIMS, index))
         selection = {name: self._selection_values[name][i].item() for name, i in positions.items()}
         logger.debug("loading the label slice at %s", selection)
-        raw = self._reader["label"].isel(positions).transpose("x", "v").values
+        raw = self._read("label", positions, f"the label slice at {selection}")
         unwritten = int(np.count_nonzero(np.isnan(raw) if raw.dtype.kind == "f" else raw == LABEL_FILL))
         if unwritten:
             raise BasinAtlasError(
@@ -492,7 +513,8 @@ class Atlas:
             margin_variable = self._reader["margin"]
 
             def stored_margin(orbit):
-                array = margin_variable.sel(orbit=orbit).isel(positions).transpose("x", "v").values
+                with reading_store(self._location, f"the stored {orbit} margin at {selection}"):
+                    array = margin_variable.sel(orbit=orbit).isel(positions).transpose("x", "v").values
                 if array.min() < 0:
                     raise BasinAtlasError(
                         f"the stored {orbit} margin at {selection} has negative values (never written); "
@@ -501,6 +523,12 @@ class Atlas:
                 return np.ascontiguousarray(array, dtype=np.int8)
 
         return AtlasSlice(labels, self._x, self._v, selection, stored_margin)
+
+    def _read(self, name, positions, what):
+        """The (x, v) slice of variable ``name`` at ``positions``; a damaged chunk is named in one clear line."""
+        variable = self._reader[name]
+        return decoded_or_named(self._location, name, variable.dims, positions, what,
+                                lambda: variable.isel(positions).transpose("x", "v").values)
 
     def classify(self, x, v, *, orbit, method, options=None, phase=None, **parameters):
         """Membership of states (x [m], v [m/s]) in ``orbit``'s basin: (member, unknown) bool arrays.

@@ -11,7 +11,20 @@ import warnings
 
 from ..kernels.errors import BasinAtlasError
 
-__all__ = ["PROTOCOL_EXTRAS", "ignoring_build_files", "is_url", "store_error"]
+__all__ = [
+    "DAMAGE_ADVICE",
+    "METADATA_ADVICE",
+    "PROTOCOL_EXTRAS",
+    "broken_metadata_file",
+    "check_label_dtype",
+    "chunk_error",
+    "decoded_or_named",
+    "damaged_store_error",
+    "ignoring_build_files",
+    "is_url",
+    "reading_store",
+    "store_error",
+]
 
 #: URL protocol -> how to install its fsspec backend.
 PROTOCOL_EXTRAS = {
@@ -59,6 +72,143 @@ def store_error(location: str, error: BaseException) -> BasinAtlasError | None:
         return BasinAtlasError(f"store={location!r}: {protocol!r} is not a known fsspec protocol ({error})")
     if isinstance(error, (FileNotFoundError, zarr.errors.NodeNotFoundError)):
         return BasinAtlasError(f"store={location!r} holds no zarr group; give the path or URL of an atlas")
+    damaged = damaged_store_error(location, error, "its metadata")
+    if damaged is not None:
+        return damaged
     if isinstance(error, (KeyError, ValueError)):
         return BasinAtlasError(f"store={location!r} is a zarr store but not an atlas built by basin-atlas ({error!r})")
     return None
+
+
+#: What to do about a damaged store, said once (every damaged-store error ends with it).
+DAMAGE_ADVICE = ("run `basin-atlas verify {store}` to list the damaged parts; delete the damaged chunk files and "
+                 "rerun `basin-atlas build` on the store to recompute those tiles, or re-publish (copy) the atlas "
+                 "from an intact source")
+#: What to do when a store's metadata or coordinates are damaged: a build does not rewrite them.
+METADATA_ADVICE = ("run `basin-atlas verify {store}` to list the damaged parts; a build does not rewrite metadata or "
+                   "coordinates, so re-publish (copy) the atlas from an intact source, or rebuild it into a new --store")
+
+
+@contextlib.contextmanager
+def reading_store(location, what: str):
+    """Turn an error from decoding a damaged store into one line naming the file and what to do.
+
+    ``what`` names what was being read (e.g. "the label slice at {...}"); a chunk that cannot be
+    decoded is then located and named by its key (``label/c/1/0/0/0/0/0/0/0``). Errors that are
+    not damage (and the project's own errors) pass through unchanged.
+    """
+    try:
+        yield
+    except BasinAtlasError:
+        raise
+    except Exception as error:  # noqa: BLE001 - translated only where it is damage
+        translated = damaged_store_error(str(location), error, what)
+        if translated is None:
+            raise
+        raise translated from None
+
+
+def damaged_store_error(location: str, error: BaseException, what: str = "the store") -> BasinAtlasError | None:
+    """The one-line error for a damaged store (unreadable metadata, an undecodable chunk), or None if it is not damage."""
+    import json
+
+    if isinstance(error, json.JSONDecodeError) or _is_metadata_error(error):
+        advice = METADATA_ADVICE.format(store=location)
+        broken = broken_metadata_file(location)
+        where = repr(broken) if broken else "a zarr.json metadata file"
+        return BasinAtlasError(f"store={location!r}: {where} is not valid zarr metadata ({type(error).__name__}: "
+                               f"{error}) while reading {what}; the store is damaged: {advice}")
+    if _is_decode_error(error):
+        advice = DAMAGE_ADVICE.format(store=location)
+        return BasinAtlasError(f"store={location!r}: {what} cannot be decoded ({type(error).__name__}: {error}); "
+                               f"a chunk file is damaged or its metadata was edited: {advice}")
+    return None
+
+
+def check_label_dtype(dtype, location):
+    """Refuse a ``label`` whose stored data type is not the schema's int8 (its metadata was edited)."""
+    import numpy
+
+    if numpy.dtype(dtype) != numpy.int8:
+        raise BasinAtlasError(
+            f"store={location!r}: 'label' has data type {numpy.dtype(dtype)} in its metadata (label/zarr.json); "
+            f"an atlas stores int8 labels, so the metadata was edited or damaged: {METADATA_ADVICE.format(store=location)}"
+        )
+
+
+def decoded_or_named(location: str, name: str, dims, positions, what: str, read):
+    """``read()`` of part of variable ``name``; on damage, one line naming the chunk (local stores) or the variable.
+
+    ``positions`` maps dims to the integer position read along them; other dims are read whole.
+    """
+    try:
+        return read()
+    except Exception as error:  # noqa: BLE001 - translated only where it is damage
+        general = damaged_store_error(location, error, what)
+        if general is None:
+            raise
+        named = None
+        if not is_url(location):
+            import zarr
+
+            with ignoring_build_files():
+                array = zarr.open_array(location, path=name, mode="r")
+                region = tuple(slice(positions[d], positions[d] + 1) if d in positions else slice(0, array.shape[i])
+                               for i, d in enumerate(dims))
+                named = chunk_error(location, array, name, region, what)
+        raise (named or general) from None
+
+
+def chunk_error(location: str, array, name: str, region, what: str) -> BasinAtlasError | None:
+    """Name the first chunk of ``region`` of zarr ``array`` (called ``name`` in the store) that fails to decode."""
+    import itertools
+
+    chunks = array.chunks
+    starts = [range(r.start // c, -(-r.stop // c)) for r, c in zip(region, chunks)]
+    for block in itertools.product(*starts):
+        block_region = tuple(slice(b * c, min((b + 1) * c, n)) for b, c, n in zip(block, chunks, array.shape))
+        try:
+            array[block_region]
+        except Exception as error:  # noqa: BLE001 - only damage is reported
+            if not _is_decode_error(error):
+                return None
+            key = f"{name}/c/" + "/".join(map(str, block))
+            return BasinAtlasError(
+                f"store={location!r}: the chunk {key!r} of {what} cannot be decoded ({type(error).__name__}: {error}); "
+                f"it is damaged: {DAMAGE_ADVICE.format(store=location)}"
+            )
+    return None
+
+
+def broken_metadata_file(location: str) -> str | None:
+    """The first ``zarr.json`` of a local store (the root's, then each array's) that is not valid JSON, or None."""
+    import json
+    from pathlib import Path
+
+    if is_url(location):
+        return None
+    root = Path(location)
+    for path in [root / "zarr.json", *sorted(root.glob("*/zarr.json"))]:
+        try:
+            json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            continue
+        except (ValueError, OSError):
+            return str(path)
+    return None
+
+
+def _is_decode_error(error: BaseException) -> bool:
+    """Whether ``error`` is what zarr raises for a chunk it cannot decode (a codec failure, a wrong size)."""
+    text = str(error).lower()
+    if isinstance(error, RuntimeError):
+        return any(word in text for word in ("decompress", "zstd", "blosc", "codec", "corrupt"))
+    if isinstance(error, ValueError):
+        return "reshape" in text or "buffer size" in text or "decompress" in text
+    return False
+
+
+def _is_metadata_error(error: BaseException) -> bool:
+    import zarr.errors
+
+    return isinstance(error, getattr(zarr.errors, "MetadataValidationError", ()))

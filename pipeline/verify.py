@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..atlas.stores import ignoring_build_files, reading_store
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
 from . import store as atlas_store
@@ -21,7 +22,7 @@ from .ledger import Ledger
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec, parse_spec
 
-__all__ = ["StoreStatus", "VerifyReport", "store_status", "verify_store"]
+__all__ = ["StoreStatus", "VerifyReport", "check_metadata", "store_status", "verify_store"]
 
 logger = logging.getLogger(__name__)
 
@@ -72,7 +73,8 @@ def store_status(store: str | Path) -> StoreStatus:
         ValueError: if the path is not an atlas written by basin-atlas (no ``spec_toml`` attribute).
     """
     atlas_store.check_store_exists(store)
-    attrs = atlas_store.read_root_attrs(store)
+    with reading_store(store, "its root metadata (zarr.json)"):
+        attrs = atlas_store.read_root_attrs(store)
     if "spec_toml" not in attrs:
         raise BasinAtlasError(f"store {str(store)!r} has no 'spec_toml' attribute; it is not an atlas built by basin-atlas")
     spec = parse_spec(attrs["spec_toml"], source=f"{store} spec_toml attribute")
@@ -120,6 +122,7 @@ def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
             altered[tile_id] = found_hash if found_hash.startswith("undecodable") else "hash differs"
     if margin_recorded is not None:
         problems += _check_margin(store, status, margin_recorded)
+    problems += check_metadata(store, status)
     report = VerifyReport(str(store), len(status.plan.tiles), reference, tuple(sorted(missing)), altered,
                           tuple(problems))
     logger.info("verified %s: %d tiles, %d missing, %d altered", store, report.tiles_total, len(report.missing),
@@ -148,3 +151,86 @@ def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, st
             if found != recorded.get(margin_id):
                 problems.append(f"margin {margin_id} does not match its recorded hash")
     return problems
+
+
+def check_metadata(store: str | Path, status: StoreStatus) -> list[str]:
+    """Problems with the store's metadata and coordinates, which the tile hashes do not cover.
+
+    Checks that every array's ``zarr.json`` parses; that ``label`` and ``steps`` have the schema's
+    data type, shape and chunks; that every coordinate decodes to exactly the values of the stored
+    spec (a deleted or damaged coordinate chunk reads as fill values); and that a finalized store
+    has consolidated metadata that agrees with the arrays' own.
+    """
+    import numpy as np
+    import zarr
+
+    from ..atlas.schema import DIMS
+    from ..atlas.stores import broken_metadata_file, damaged_store_error
+
+    problems = []
+    broken = broken_metadata_file(str(store))
+    if broken is not None:
+        return [f"{broken} is not valid JSON: re-publish the atlas from an intact source"]
+    with ignoring_build_files():
+        try:
+            group = zarr.open_group(str(store), mode="r", use_consolidated=False)
+        except Exception as error:  # noqa: BLE001 - reported, not raised: verify lists every problem
+            return [f"the store's metadata cannot be read: {error}"]
+        expected_types = {"label": np.int8, "steps": np.int16}
+        for name, dtype in expected_types.items():
+            if name not in group:
+                problems.append(f"the {name!r} array is missing ({name}/zarr.json)")
+                continue
+            array = group[name]
+            if array.dtype != dtype:
+                problems.append(f"{name}/zarr.json has data type {array.dtype}; an atlas stores {np.dtype(dtype)}")
+            if tuple(array.shape) != tuple(status.plan.shape) or tuple(array.chunks) != tuple(status.plan.chunks):
+                problems.append(f"{name}/zarr.json has shape {array.shape} and chunks {array.chunks}; the stored "
+                                f"spec plans {status.plan.shape} in chunks {status.plan.chunks}")
+        expected = {**status.spec.parameter_axes(), "phase": status.spec.phases, "x": status.spec.x(),
+                    "v": status.spec.v()}
+        for dim in DIMS:
+            if dim not in group:
+                problems.append(f"the {dim!r} coordinate is missing ({dim}/zarr.json)")
+                continue
+            try:
+                values = np.asarray(group[dim][...], dtype=np.float64)
+            except Exception as error:  # noqa: BLE001 - a damaged coordinate chunk fails in the codec
+                if damaged_store_error(str(store), error) is None:
+                    raise
+                problems.append(f"the {dim!r} coordinate chunk ({dim}/c/0) cannot be decoded: {error}")
+                continue
+            if values.shape != np.shape(expected[dim]) or not np.array_equal(values, np.asarray(expected[dim])):
+                problems.append(f"the {dim!r} coordinate does not hold the stored spec's values (its chunk {dim}/c/0 "
+                                f"is missing or altered): found {_preview(values)}, expected {_preview(expected[dim])}")
+        if status.finalized:
+            problems += _check_consolidated(store, group)
+    return problems
+
+
+def _check_consolidated(store: str | Path, group) -> list[str]:
+    """A finalized store's consolidated metadata must exist and agree with each array's own metadata."""
+    import zarr
+
+    try:
+        consolidated = zarr.open_group(str(store), mode="r", use_consolidated=True)
+    except Exception as error:  # noqa: BLE001 - reported, not raised
+        return [f"the store is finalized but has no readable consolidated metadata ({error}); re-publish it"]
+    problems = []
+    for name, array in group.arrays():
+        try:
+            copy = consolidated[name]
+        except KeyError:
+            problems.append(f"the consolidated metadata lacks the array {name!r}")
+            continue
+        if copy.metadata.to_dict() != array.metadata.to_dict():
+            problems.append(f"the consolidated metadata of {name!r} differs from {name}/zarr.json")
+    return problems
+
+
+def _preview(values) -> str:
+    import numpy as np
+
+    values = np.asarray(values)
+    shown = values.tolist() if values.size <= 4 else [*values[:2].tolist(), "...", values[-1].item()]
+    return f"{values.size} value(s) {shown}"

@@ -9,12 +9,13 @@ from ._options import echo_json, json_option, store_argument
 __all__ = ["command", "label_fractions"]
 
 
-def label_fractions(label) -> tuple[dict[str, float], int]:
+def label_fractions(label, store: str | None = None) -> tuple[dict[str, float], int]:
     """Fraction of each label among the written grid points, and how many points are unwritten.
 
     Unwritten points (tiles not built yet) hold the fill value and are left out of the fractions.
     ``label`` is read one (x, v) slice at a time, so memory stays at one slice; with a lazily
     indexed (non-dask) variable this also keeps dask, and with it distributed, unimported.
+    With ``store`` (its location), a slice that cannot be decoded is named in one clear line.
     """
     import itertools
 
@@ -26,7 +27,14 @@ def label_fractions(label) -> tuple[dict[str, float], int]:
     counts = np.zeros(256, dtype=np.int64)
     outer = [dim for dim in label.dims if dim not in ("x", "v")]
     for index in itertools.product(*(range(label.sizes[dim]) for dim in outer)):
-        block = np.asarray(label.isel(dict(zip(outer, index))).values)
+        positions = dict(zip(outer, index))
+        if store is None:
+            block = np.asarray(label.isel(positions).values)
+        else:
+            from ..atlas.stores import decoded_or_named
+
+            block = np.asarray(decoded_or_named(store, "label", label.dims, positions, f"the label slice at {positions}",
+                                                lambda positions=positions: label.isel(positions).values))
         counts += np.bincount(block.ravel().astype(np.int16) - LABEL_FILL, minlength=256)
     unwritten = int(counts[0])
     written = counts.sum() - unwritten
@@ -36,16 +44,12 @@ def label_fractions(label) -> tuple[dict[str, float], int]:
 
 def summary(store: str) -> dict:
     """Everything ``info`` reports, as plain data (the ``--json`` document)."""
-    import xarray as xr
-
     from ..atlas.schema import DIMS
-    from ..atlas.stores import ignoring_build_files
     from ..pipeline.verify import store_status
 
     status = store_status(store)
-    with ignoring_build_files():
-        dataset = xr.open_zarr(store, consolidated=status.finalized, chunks=None)
-    fractions, unwritten = label_fractions(dataset.label)
+    dataset = _open_checked(store, status.finalized)
+    fractions, unwritten = label_fractions(dataset.label, store)
     return {
         "store": str(store),
         "title": dataset.attrs.get("title"),
@@ -60,6 +64,43 @@ def summary(store: str) -> dict:
         "unwritten_points": unwritten,
         "label_fractions": fractions,
     }
+
+
+def _open_checked(store: str, finalized: bool):
+    """The store as a lazily indexed Dataset, with its metadata and coordinates checked (one clear line if damaged).
+
+    A finalized store should have consolidated metadata; without it (deleted, or a copy that
+    dropped it) the store is read directly, with a warning.
+    """
+    import logging
+
+    import numpy as np
+    import xarray as xr
+
+    from ..atlas.schema import DIMS
+    from ..atlas.stores import METADATA_ADVICE, check_label_dtype, ignoring_build_files, reading_store
+    from ..kernels.errors import BasinAtlasError
+
+    with ignoring_build_files(), reading_store(store, "its metadata"):
+        try:
+            dataset = xr.open_zarr(store, consolidated=finalized, chunks=None)
+        except (KeyError, ValueError) as error:
+            if not finalized or "consolidated" not in str(error).lower():
+                raise
+            logging.getLogger(__name__).warning("store %s is finalized but has no consolidated metadata; reading it "
+                                                "directly (basin-atlas verify reports it)", store)
+            dataset = xr.open_zarr(store, consolidated=False, chunks=None)
+    if "label" not in dataset.data_vars:
+        raise BasinAtlasError(f"store={store!r} has no 'label' variable; it is not a complete atlas: "
+                              + METADATA_ADVICE.format(store=store))
+    check_label_dtype(dataset["label"].dtype, store)
+    for dim in DIMS:
+        with reading_store(store, f"the {dim!r} coordinate"):
+            values = dataset[dim].values
+        if not np.all(np.isfinite(values)):
+            raise BasinAtlasError(f"store={store!r}: the {dim!r} coordinate has non-finite values: its chunk "
+                                  f"({dim}/c/0) is missing or damaged: " + METADATA_ADVICE.format(store=store))
+    return dataset
 
 
 @click.command("info")
