@@ -109,12 +109,16 @@ def reading_store(location, what: str):
 
 
 def damaged_store_error(location: str, error: BaseException, what: str = "the store") -> BasinAtlasError | None:
-    """The one-line error for a damaged store (unreadable metadata, an undecodable chunk), or None if it is not damage."""
+    """The one-line error for a damaged store (unreadable metadata, an undecodable chunk), or None if it is not damage.
+
+    Metadata is judged by parsing every ``zarr.json`` of a local store (only on this error path):
+    an edited field makes zarr fail with a TypeError or KeyError that does not say which file.
+    """
     import json
 
-    if isinstance(error, json.JSONDecodeError) or _is_metadata_error(error):
+    broken = broken_metadata_file(location) if not isinstance(error, (MemoryError, RecursionError)) else None
+    if broken is not None or isinstance(error, json.JSONDecodeError) or _is_metadata_error(error):
         advice = METADATA_ADVICE.format(store=location)
-        broken = broken_metadata_file(location)
         where = repr(broken) if broken else "a zarr.json metadata file"
         return BasinAtlasError(f"store={location!r}: {where} is not valid zarr metadata ({type(error).__name__}: "
                                f"{error}) while reading {what}; the store is damaged: {advice}")
@@ -181,19 +185,28 @@ def chunk_error(location: str, array, name: str, region, what: str) -> BasinAtla
 
 
 def broken_metadata_file(location: str) -> str | None:
-    """The first ``zarr.json`` of a local store (the root's, then each array's) that is not valid JSON, or None."""
+    """The first ``zarr.json`` of a local store (the root's, then each array's) that zarr cannot parse, or None."""
     import json
     from pathlib import Path
 
-    if is_url(location):
+    from zarr.core.group import GroupMetadata
+    from zarr.core.metadata.v3 import ArrayV3Metadata
+
+    if is_url(location) or not Path(location).is_dir():
         return None
     root = Path(location)
     for path in [root / "zarr.json", *sorted(root.glob("*/zarr.json"))]:
         try:
-            json.loads(path.read_text(encoding="utf-8"))
+            document = json.loads(path.read_text(encoding="utf-8"))
+            parser = GroupMetadata if path.parent == root else ArrayV3Metadata
+            if not isinstance(document, dict) or document.get("node_type") != ("group" if path.parent == root else "array"):
+                return str(path)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                parser.from_dict(dict(document))
         except FileNotFoundError:
             continue
-        except (ValueError, OSError):
+        except Exception:  # noqa: BLE001 - any failure to parse is damage of this file
             return str(path)
     return None
 
@@ -204,7 +217,7 @@ def _is_decode_error(error: BaseException) -> bool:
     if isinstance(error, RuntimeError):
         return any(word in text for word in ("decompress", "zstd", "blosc", "codec", "corrupt"))
     if isinstance(error, ValueError):
-        return "reshape" in text or "buffer size" in text or "decompress" in text
+        return any(word in text for word in ("reshape", "buffer size", "decompress", "corrupt", "truncated", "codec"))
     return False
 
 

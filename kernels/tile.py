@@ -56,13 +56,15 @@ def _paddle(params, phase):
     return SwitchedPaddle(params, phase)
 
 
-def _check_inputs(params, settings, phase):
+def _check_bundles(params, settings):
     if not isinstance(params, ModelParameters):
         raise BasinAtlasError(f"params={params!r} must be a kernels.ModelParameters")
     if not isinstance(settings, SimulationSettings):
         raise BasinAtlasError(f"settings={settings!r} must be a kernels.SimulationSettings")
-    if phase is None:
-        return None
+
+
+def _check_inputs(params, settings, phase):
+    _check_bundles(params, settings)
     phase = check_range("phase", phase, 0.0, 1.0, low_open=False)
     return _paddle(params, phase)
 
@@ -112,7 +114,7 @@ def classify_states(
     """
     params = params if params is not None else ModelParameters()
     settings = settings if settings is not None else SimulationSettings()
-    _check_inputs(params, settings, None)
+    _check_bundles(params, settings)
     check_trajectory("trajectory", trajectory)
     x, v = real_array("x", x), real_array("v", v)
     if v.shape != x.shape:

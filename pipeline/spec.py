@@ -317,23 +317,25 @@ def _grid(check, table, parameters, settings, sweep) -> tuple[GridAxis, GridAxis
         n = check.integer(axis.get("n", DEFAULT_GRID_POINTS), f"[grid] {name}.n", low=2, high=MAX_AXIS_POINTS)
         if not low < high:
             raise SpecError(f"{check.source}: [grid] {name} has min = {low!r} >= max = {high!r}; min must be below max")
-        _check_spacing(check, name, low, high, n)
+        _check_spacing(check, name, low, high, n, defaulted=not {"min", "max"} <= set(axis))
         axes.append(GridAxis(low, high, n))
     return axes[0], axes[1]
 
 
-def _check_spacing(check: _Checker, name: str, low: float, high: float, n: int) -> None:
+def _check_spacing(check: _Checker, name: str, low: float, high: float, n: int, defaulted: bool = False) -> None:
     """Refuse a grid axis whose coordinates are not finite, distinct, uniform floats (see MIN_SPACING)."""
+    origin = (" (a default bound, derived from [model] gravity, [chaos] stroke and [simulation] height_limit; "
+              "give min and max explicitly)") if defaulted else ""
     for bound, value in (("min", low), ("max", high)):
         if abs(value) > MAX_COORDINATE:
-            raise check.fail(f"[grid] {name}.{bound}", value, f"|{bound}| must be at most {MAX_COORDINATE:g}")
+            raise check.fail(f"[grid] {name}.{bound}", value, f"|{bound}| must be at most {MAX_COORDINATE:g}{origin}")
     spacing = (high - low) / (n - 1)
     needed = max(MIN_SPACING, MIN_RELATIVE_SPACING * max(abs(low), abs(high)))
     if not spacing >= needed:
         raise SpecError(
             f"{check.source}: [grid] {name} = {{ min = {low!r}, max = {high!r}, n = {n} }} has spacing {spacing!r}, "
             f"below {needed!r} (the larger of {MIN_SPACING:g} and {MIN_RELATIVE_SPACING:g} times the largest "
-            "|coordinate|): its points would not be distinct, uniform floats; widen the axis or lower n"
+            f"|coordinate|): its points would not be distinct, uniform floats; widen the axis or lower n{origin}"
         )
 
 

@@ -102,7 +102,7 @@ def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
         problems.append(f"the stored spec_hash {stored_hash!r} is not the hash of the stored spec_toml "
                         f"({status.spec.spec_hash!r}): the attributes were edited")
     if status.finalized:
-        manifest = json.loads(atlas_store.read_store_file(store, atlas_store.TILE_HASHES_NAME))
+        manifest = _read_manifest(store)
         if manifest.get("spec_hash") != status.spec.spec_hash:
             problems.append(f"the tile-hash manifest belongs to spec hash {manifest.get('spec_hash')!r}")
         recorded, reference = manifest["tiles"], atlas_store.TILE_HASHES_NAME
@@ -128,6 +128,26 @@ def verify_store(store: str | Path, threads: int | None = None) -> VerifyReport:
     logger.info("verified %s: %d tiles, %d missing, %d altered", store, report.tiles_total, len(report.missing),
                 len(report.altered))
     return report
+
+
+def _read_manifest(store: str | Path) -> dict:
+    """The tile-hash manifest finalize wrote, or one clear error naming it when it is damaged."""
+    text = atlas_store.read_store_file(store, atlas_store.TILE_HASHES_NAME)
+    try:
+        manifest = json.loads(text)
+    except ValueError as error:
+        manifest = error
+    tiles = manifest.get("tiles") if isinstance(manifest, dict) else None
+    if not isinstance(tiles, dict) or not all(isinstance(value, str) for value in tiles.values()):
+        raise BasinAtlasError(
+            f"store {str(store)!r}: its tile-hash manifest {atlas_store.TILE_HASHES_NAME!r} is damaged (not a JSON "
+            "object with a 'tiles' table of hashes), so the tiles cannot be checked: re-publish the atlas from an "
+            "intact source, or rebuild it into a new --store"
+        )
+    margin = manifest.get("margin")
+    if margin is not None and not isinstance(margin, dict):
+        manifest = {**manifest, "margin": {}}  # every margin slice is then reported as not matching
+    return manifest
 
 
 def _stored_digest(store: str | Path, tile: Tile) -> tuple[str, str]:
