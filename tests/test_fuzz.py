@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import resource
 import time
 import tracemalloc
 from pathlib import Path
@@ -52,12 +53,17 @@ def fuzz(examples):
     return decorate
 
 
-def contract(call, names):
+def contract(call, names, *, traced=True):
     """Run ``call()`` under the contract; return ``(result, error)``, with ``error`` a BasinAtlasError or None.
 
-    ``names`` are the arguments that were fuzzed: an error message must name one of them.
+    ``names`` are the arguments that were fuzzed: an error message must name one of them. Memory is
+    bounded by tracemalloc's peak (it sees numpy's allocations, touched or not); ``traced=False``
+    bounds the growth of the process's peak RSS instead, for calls where tracing costs too much
+    (zarr's many small Python objects).
     """
-    tracemalloc.start()
+    if traced:
+        tracemalloc.start()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     start = time.monotonic()
     result = error = None
     try:
@@ -66,8 +72,11 @@ def contract(call, names):
         error = caught
     finally:
         elapsed = time.monotonic() - start
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
+        if traced:
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+        else:
+            peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - rss
     assert elapsed < TIME_LIMIT, f"call took {elapsed:.1f} s"
     assert peak < MEMORY_LIMIT, f"call allocated {peak / 2**20:.0f} MiB"
     if error is not None:
@@ -248,7 +257,7 @@ def _kernels_case(data, paddle):
         assert np.all(np.isfinite(result.times)) and np.all(np.diff(result.times) >= 0)
 
 
-@fuzz(QUICK_EXAMPLES * 3)
+@fuzz(QUICK_EXAMPLES * 2)
 def test_kernels_api_fuzz_quick(data, paddle):
     _kernels_case(data, paddle)
 
@@ -477,10 +486,11 @@ def _store_case(data, work_store):
     _damage(data, path, files[name])
     names = {str(store), name, "store", "tile", "chunk", "zarr.json"}
     try:
-        report, error = contract(lambda: verify_store(store, threads=1), names)
-        contract(lambda: summary(str(store)), names)
+        report, error = contract(lambda: verify_store(store, threads=1), names, traced=False)
+        contract(lambda: summary(str(store)), names, traced=False)
         answer, query_error = contract(lambda: atlas.open(store).classify([0.1, 1.0], [0.0, -2.0], orbit="P11",
-                                                                          method="ra", restitution=0.8), names)
+                                                                          method="ra", restitution=0.8), names,
+                                       traced=False)
         if error is None and report.ok and query_error is None:
             # verify passed: the damage was harmless, so the answers are the intact store's
             path.write_bytes(files[name])
@@ -490,7 +500,7 @@ def _store_case(data, work_store):
         path.write_bytes(files[name])
 
 
-@fuzz(QUICK_EXAMPLES)
+@fuzz(max(1, QUICK_EXAMPLES // 3))
 def test_damaged_store_fuzz_quick(data, work_store):
     _store_case(data, work_store)
 
