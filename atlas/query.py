@@ -498,13 +498,13 @@ class Atlas:
         unwritten = int(np.count_nonzero(np.isnan(raw) if raw.dtype.kind == "f" else raw == LABEL_FILL))
         if unwritten:
             raise BasinAtlasError(
-                f"the label slice at {selection} has {unwritten} points never written (fill value "
+                f"store={self._location!r}: the label slice at {selection} has {unwritten} points never written (fill value "
                 f"{LABEL_FILL} or NaN): the atlas is incomplete; resume its build, then `basin-atlas verify` it"
             )
         low, high = min(LABEL_NAMES), max(LABEL_NAMES)
         if raw.min() < low or raw.max() > high:
             raise BasinAtlasError(
-                f"the label slice at {selection} holds codes in [{raw.min()}, {raw.max()}]; "
+                f"store={self._location!r}: the label slice at {selection} holds codes in [{raw.min()}, {raw.max()}]; "
                 f"valid label codes are {low}..{high} (MODEL.md section 4)"
             )
         labels = np.ascontiguousarray(raw, dtype=np.int8)
@@ -517,7 +517,7 @@ class Atlas:
                     array = margin_variable.sel(orbit=orbit).isel(positions).transpose("x", "v").values
                 if array.min() < 0:
                     raise BasinAtlasError(
-                        f"the stored {orbit} margin at {selection} has negative values (never written); "
+                        f"store={self._location!r}: the stored {orbit} margin at {selection} has negative values (never written); "
                         "finalize the atlas again"
                     )
                 return np.ascontiguousarray(array, dtype=np.int8)

@@ -91,7 +91,8 @@ def real_array(name, values):
             f"{name}={short_repr(values)} is not an array of real numbers (dtype {array.dtype}); "
             "give ints or floats"
         )
-    return np.ascontiguousarray(array, dtype=np.float64)
+    array = np.asarray(array, dtype=np.float64)  # keeps a 0-d array 0-d (ascontiguousarray would not)
+    return array if array.flags.c_contiguous else np.ascontiguousarray(array)
 
 
 class _Bundle:

@@ -22,7 +22,7 @@ def check_coordinates(name, values):
     Strict: real numbers only (ints or floats); bools, strings, complex numbers, ``None`` and
     mappings are refused rather than converted.
     """
-    array = real_array(name, values)
+    array = np.atleast_1d(real_array(name, values))  # a scalar is one coordinate
     if array.ndim != 1:
         raise BasinAtlasError(f"{name} must be a 1-D array of coordinates; got shape {array.shape}")
     if not np.all(np.isfinite(array)):

@@ -196,7 +196,7 @@ def test_valid_queries_still_answer_their_grid_labels(small_atlas):
     assert np.all(small_atlas.predict(x, v, method="nna", restitution=0.8) == 1)
     assert np.all(small_atlas.predict(x.tolist(), v.astype(np.float32).astype(float).tolist(), method="nna",
                                       restitution=0.8) == 1)
-    assert fast.classify_one(int(0), float(v[0]), orbit="P11", method="nna") == fast.classify_one(0.0, float(v[0]),
+    assert fast.classify_one(0, float(v[0]), orbit="P11", method="nna") == fast.classify_one(0.0, float(v[0]),
                                                                                                     orbit="P11", method="nna")
 
 
@@ -317,3 +317,11 @@ def test_a_truncated_root_metadata_file_is_named(small_store, tmp_path):
 def test_verify_passes_an_intact_store(small_store):
     report = verify_store(small_store)
     assert report.ok, report
+
+
+def test_classify_states_keeps_a_scalar_shape(paddle):
+    # Found by the long fuzz profile: 0-d states came back with shape (1,).
+    common = dict(trajectory=paddle.trajectory, join_time=paddle.join_time, stabilizing_period=paddle.design.period)
+    label, steps = kernels.classify_states(np.array(0.5), np.array(0.5), **common)
+    assert label.shape == steps.shape == ()
+    assert label == kernels.classify_states([0.5], [0.5], **common)[0][0]
