@@ -228,10 +228,191 @@ def lyapunov_figure(rows, restitution) -> Figure:
     return figure
 
 
+
+
+# ------------------------------------------------------------------------------ basin metrics over a sweep
+
+#: Colours of the metrics' orbits: the pattern colours, shades of red for the three P13 phases.
+METRIC_ORBIT_COLOURS = {**ORBIT_COLOURS, "P13A": "#ff9896", "P13B": "#e377c2", "P13C": "#8c564b", "P13": "#d62728"}
+
+
+def basin_continuation_figure(metrics, *, radius=2) -> Figure:
+    """Continuation of basins over a sweep: one column per swept axis (parameters and phase).
+
+    Rows: each orbit's basin fraction, its robust-core fraction at ``radius``, and the boundary basin entropy
+    S_bb (with Daza's ln 2 threshold) against the axis; lines per orbit (the P13 union dashed). Where the atlas
+    sweeps several axes, each column holds the others at their first value (named in the column's title).
+
+    Args:
+        metrics: the Dataset of :func:`atlas.metrics.atlas_metrics`.
+        radius: the robust-core radius r shown, one of :data:`atlas.metrics.RADII`.
+    """
+    from .metrics import ORBITS, SELECTION_DIMS, swept_dims
+
+    dims = swept_dims(metrics) or [SELECTION_DIMS[-1]]
+    figure = Figure(figsize=(4.5 * len(dims), 9.5), layout="constrained")
+    axes_grid = figure.subplots(3, len(dims), squeeze=False, sharey="row")
+    for column, dim in enumerate(dims):
+        held = {other: 0 for other in SELECTION_DIMS if other != dim}
+        line = metrics.isel(held)
+        values = line[dim].values
+        for orbit in ORBITS:
+            style = dict(color=METRIC_ORBIT_COLOURS.get(orbit, OTHER_COLOUR), marker="o", markersize=3,
+                         linestyle="--" if orbit == "P13" else "-", label=orbit)
+            axes_grid[0, column].plot(values, line.fraction.sel(outcome=orbit).values, **style)
+            axes_grid[1, column].plot(values, line.robust_core_fraction.sel(orbit=orbit, radius=radius).values, **style)
+        for partition, style in (("outcomes", "-"), ("p13_union", "--")):
+            axes_grid[2, column].plot(values, line.boundary_basin_entropy.sel(partition=partition).values, color="black",
+                                      linestyle=style, marker="o", markersize=3,
+                                      label="S_bb" + (" (P13 merged)" if partition == "p13_union" else ""))
+        axes_grid[2, column].axhline(math.log(2.0), color="tab:red", linestyle=":", label="ln 2 (fractal if above)")
+        others = [f"{other}={float(metrics[other].values[0]):g}" for other in swept_dims(metrics) if other != dim]
+        axes_grid[0, column].set_title(dim + (f" ({', '.join(others)})" if others else ""), fontsize=9)
+        units = metrics[dim].attrs.get("units", "")
+        axes_grid[2, column].set_xlabel(f"{metrics[dim].attrs.get('long_name', dim)} [{units}]", fontsize=8)
+    axes_grid[0, 0].set_ylabel("basin fraction")
+    axes_grid[1, 0].set_ylabel(f"robust-core fraction, margin ≥ {radius}")
+    axes_grid[2, 0].set_ylabel("boundary basin entropy S_bb")
+    axes_grid[0, -1].legend(loc="upper right", fontsize=7, ncol=2)
+    axes_grid[2, -1].legend(loc="best", fontsize=7)
+    figure.suptitle(f"Continuation of basins over the sweep (box b = {metrics.attrs.get('box_size')})")
+    return figure
+
+
+# ------------------------------------------------------------------ feasibility and stability (Ch. 2, 4)
+
+#: The branches of the feasibility diagram (thesis Fig. 2.6): name -> the dataset's orbits it merges, colour.
+FEASIBILITY_BRANCHES = {"P11": (("P11",), ORBIT_COLOURS["P11"]), "P12": (("P12A", "P12B"), ORBIT_COLOURS["P12A"]),
+                        "P13": (("P13A", "P13B", "P13C"), ORBIT_COLOURS["P13"]), "P21": (("P21",), ORBIT_COLOURS["P21"]),
+                        "OTHER": (("OTHER",), OTHER_COLOUR)}
+_OUTCOME_COLOURS = {"P11": ORBIT_COLOURS["P11"], "P12A": ORBIT_COLOURS["P12A"], "P12B": ORBIT_COLOURS["P12B"],
+                    "P13A": ORBIT_COLOURS["P13"], "P13B": "#ff9896", "P13C": "#e377c2", "P21": ORBIT_COLOURS["P21"],
+                    "OTHER": OTHER_COLOUR, "REST": "#8c564b", "UNRESOLVED": "#17becf", "TOO_HIGH": "#bcbd22"}
+
+
+def feasibility_figure(dataset) -> Figure:
+    """Apex heights of the orbits dropped balls reach against the paddle frequency (thesis Fig. 2.6).
+
+    Args:
+        dataset: the :func:`atlas.feasibility.feasibility_study` dataset.  Filled markers: orbits some
+            drop reached (P12 and P13 merge their phases, as the thesis does; both apexes of P21); open
+            markers: catalogue orbits that are stable but that no drop reached.  The lower panel shows
+            the share of drops per outcome, phases apart.
+    """
+    frequency = dataset["frequency"].values
+    figure = Figure(figsize=(10, 8), layout="constrained")
+    top, bottom = figure.subplots(2, 1, sharex=True, height_ratios=[3, 1.4])
+    drops = float(dataset.attrs["drops"])
+    for name, (members, colour) in FEASIBILITY_BRANCHES.items():
+        count = dataset["count"].sel(orbit=list(members)).values.sum(axis=1)
+        first = members[0]
+        for impact in (0, 1):
+            apex = np.nanmax(dataset["apex"].sel(orbit=list(members), impact=impact).values, axis=1, initial=-np.inf)
+            shown = (count > 0) & np.isfinite(apex)
+            if shown.any():
+                top.scatter(frequency[shown], apex[shown], s=6, color=colour, label=name if impact == 0 else None)
+            if name == "OTHER":
+                continue
+            stable = dataset["catalogue_stable"].sel(orbit=first).values
+            catalogue = dataset["catalogue_apex"].sel(orbit=first, impact=impact).values
+            never = stable & (count == 0) & np.isfinite(catalogue)
+            if never.any():
+                top.scatter(frequency[never], catalogue[never], s=12, facecolors="none", edgecolors=colour,
+                            linewidths=0.7, label=f"{name}: stable, never reached" if impact == 0 else None)
+    top.set_ylabel("apex height [m]")
+    top.set_title("Orbits reached by balls dropped from U(0, 2] m, over the paddle frequency (thesis Fig. 2.6)")
+    top.legend(loc="upper right", fontsize=8, ncol=2, markerscale=2)
+    shares = dataset["outcome_count"].values / drops
+    for j, name in enumerate(dataset["outcome"].values.tolist()):
+        if shares[:, j].any():
+            bottom.plot(frequency, shares[:, j], lw=1, label=name, color=_OUTCOME_COLOURS.get(name, OTHER_COLOUR))
+    bottom.set_xlabel("paddle frequency 1/xi [Hz]")
+    bottom.set_ylabel("share of drops")
+    bottom.legend(loc="upper right", fontsize=7, ncol=5)
+    return figure
+
+
+#: Symbols and units of the continuation parameters.
+_BRANCH_LABELS = {"impact_acceleration": "a_p [m/s²]", "restitution": "e [1]", "apex_height": "h1 [m]",
+                  "start_velocity_factor": "c [1]"}
+
+
+def branch_figure(branches) -> Figure:
+    """Largest |lambda| along every continuation branch, one panel per parameter, a line per orbit."""
+    parameters = list(dict.fromkeys(b.parameter for b in branches))
+    figure = Figure(figsize=(4.2 * len(parameters), 4), layout="constrained")
+    axes_row = figure.subplots(1, len(parameters), squeeze=False, sharey=True)[0]
+    colours = {"P11": ORBIT_COLOURS["P11"], "P12": ORBIT_COLOURS["P12A"], "P13": ORBIT_COLOURS["P13"],
+               "P21": ORBIT_COLOURS["P21"]}
+    for axes, parameter in zip(axes_row, parameters):
+        seen = set()
+        for b in (b for b in branches if b.parameter == parameter):
+            axes.plot(b.values, b.modulus, color=colours.get(b.name, OTHER_COLOUR), lw=1.2,
+                      label=b.name if b.name not in seen else None)
+            seen.add(b.name)
+            for event in b.events:
+                axes.plot(event.value, 1.0, "kx" if event.kind == "fold" else "k^", ms=6)
+            if b.end_reason:
+                axes.plot(b.end_value, b.modulus[-1], "o", mfc="none", color=colours.get(b.name, OTHER_COLOUR))
+        axes.axhline(1.0, color="grey", lw=0.8, ls=":")
+        axes.set_xlabel(_BRANCH_LABELS.get(parameter, parameter))
+        axes.legend(fontsize=8)
+    axes_row[0].set_ylabel("largest |λ|")
+    figure.suptitle("Continuation by Newton on the exact impact map (^: period doubling, x: fold, o: branch end)")
+    return figure
+
+
+def local_stability_figure(params, fd_accelerations, fd_moduli, branches, analytic) -> Figure:
+    """Largest |lambda| against a_p: (4.17), finite-difference eigenvalues and the P11 branch (thesis Fig. 4.2)."""
+    g, e = params.gravity, params.restitution
+    limit = stability_limit(e, g)
+    a = np.linspace(-1.5 * limit, -1e-3, 2000)
+    figure = Figure(figsize=(8, 4.5), layout="constrained")
+    axes = figure.subplots()
+    axes.axvspan(-limit, 0.0, color="tab:green", alpha=0.12, label=f"stable: {-limit:.3f} < a_p < 0")
+    axes.plot(a, analytic(a, e, g), color="black", lw=1.5, label="(4.17)")
+    for i, b in enumerate(branches):
+        axes.plot(b.values, b.modulus, color="tab:orange", lw=3, alpha=0.6,
+                  label="continuation (P11, exact map)" if i == 0 else None)
+    shown = np.isfinite(fd_moduli)
+    axes.plot(fd_accelerations[shown], fd_moduli[shown], "o", ms=4, mfc="none", color="tab:blue",
+              label="finite differences of the simulated map")
+    axes.axhline(1.0, color="grey", lw=0.8, ls=":")
+    axes.axvline(params.impact_acceleration, color="tab:red", lw=0.8, ls="--", label=f"a_p = {params.impact_acceleration:g}")
+    axes.set_xlabel("paddle acceleration at impact a_p [m/s²]")
+    axes.set_ylabel("max |λ1,2|")
+    axes.set_title(f"Local stability of the P11 orbit, e = {e:g} (thesis Fig. 4.2)")
+    axes.legend(fontsize=8, loc="upper left")
+    return figure
+
+
+def impact_basins_figure(basins, iterations) -> Figure:
+    """Each orbit's basin on its impact piece in (tau, w), converged within each iteration count (thesis Fig. 4.3)."""
+    figure = Figure(figsize=(3.2 * len(iterations), 2.9 * len(basins)), layout="constrained")
+    grid = figure.subplots(len(basins), len(iterations), squeeze=False)
+    for row, basin in zip(grid, basins):
+        for axes, n in zip(row, iterations):
+            shown = np.where(basin.iterations == -3, np.nan, basin.converged(n).astype(float))
+            axes.imshow(shown.T, origin="lower", aspect="auto", cmap="Greens", vmin=0, vmax=1.2,
+                        extent=(basin.taus[0], basin.taus[-1], basin.ws[0], basin.ws[-1]))
+            axes.plot(0, 0, "r+", ms=8)
+            axes.set_title(f"{basin.orbit}, ≤ {n} iterations: {basin.converged(n).mean():.3f}", fontsize=9)
+            axes.set_xlabel("τ [s]")
+            axes.set_ylabel("w [s]")
+    figure.suptitle(f"Non-local basins on the impact piece, |τ| + |w| < {basins[0].epsilon:g} s (thesis Fig. 4.3)")
+    return figure
+
+
 __all__ = [
+    "METRIC_ORBIT_COLOURS",
     "ORBIT_COLOURS",
     "PATTERN_ORBITS",
     "attractor_over_basins_figure",
+    "basin_continuation_figure",
+    "branch_figure",
+    "impact_basins_figure",
+    "local_stability_figure",
+    "feasibility_figure",
     "lyapunov_figure",
     "onset_figure",
     "patterns_figure",
