@@ -69,3 +69,10 @@ def test_thesis_benchmark():
     assert _numbers_in_rows(output, "| feasibility sweep")[0] > 0
     assert _numbers_in_rows(output, "| continuation branch")[0] > 0
     assert _numbers_in_rows(output, "| problems in the sweep")[0] == 0
+
+
+def test_query_ab_benchmark():
+    # Against HEAD itself (present in any clone): the two versions must answer alike, ratios > 0.
+    output = _run_benchmark("query_ab", "--baseline", "HEAD", "--states", "20000", "--calls", "200", "--repeats", "1")
+    batch, scalar = _numbers_in_rows(output, "| ratio current / baseline")[:2]
+    assert batch > 0 and scalar > 0
