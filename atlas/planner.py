@@ -207,7 +207,12 @@ def initial_balls(design, n_balls, seed, *, restitution_noise, start_perturbatio
 
 def _phase_list(phases, available):
     """The candidate phases given to :func:`plan` as a non-empty list (each is matched to the atlas later)."""
-    values = list(phases) if isinstance(phases, (list, tuple, np.ndarray)) else [phases]
+    if isinstance(phases, np.ndarray) and phases.ndim != 1:
+        values = [phases.item()] if phases.ndim == 0 else None
+        if values is None:
+            raise BasinAtlasError(f"phases={phases!r} must be a 1-D list of phases the atlas holds, from {available}")
+    else:
+        values = list(phases) if isinstance(phases, (list, tuple, np.ndarray)) else [phases]
     if not values:
         raise BasinAtlasError(f"phases={phases!r} is empty; give phases the atlas holds, from {available}, or None for all")
     return values

@@ -375,7 +375,8 @@ def _cli_case(data, small_store, tmp_path_factory):
     stores = st.sampled_from([str(small_store), str(folder / "missing.zarr"), str(folder), __file__, "s3:/x",
                               "nope://bucket/a.zarr"])
     command = data.draw(st.sampled_from(["info", "verify", "plan", "build"]))
-    names = {"store", "STORE", "Error: No such", "Missing", "Invalid value", "No such option", "Got unexpected"}
+    names = {"store", "STORE", "Error: No such", "Missing", "Invalid value", "No such option", "Got unexpected",
+             "NUL byte"}
     if command in ("info", "verify"):
         argv = [command, data.draw(stores)] + (["--json"] if data.draw(st.booleans()) else [])
     elif command == "plan":

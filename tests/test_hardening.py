@@ -325,3 +325,12 @@ def test_classify_states_keeps_a_scalar_shape(paddle):
     label, steps = kernels.classify_states(np.array(0.5), np.array(0.5), **common)
     assert label.shape == steps.shape == ()
     assert label == kernels.classify_states([0.5], [0.5], **common)[0][0]
+
+
+def test_long_fuzz_findings_plan_and_cli(small_atlas, small_store):
+    # A 0-d phases array is one phase; a NUL byte in --json is a clear error, not an internal one.
+    assert plan(small_atlas, "P11", restitution=0.8, give_up=1.0, phases=np.array(0.75)).pattern == ("P11",)
+    assert "phases=" in _error(lambda: plan(small_atlas, "P11", restitution=0.8, phases=np.array([[0.75]])))
+    result = CliRunner().invoke(main, ["plan", str(small_store), "--pattern", "P11", "--restitution", "0.8",
+                                       "--json", "\x00"])
+    assert "NUL byte" in _one_error_line(result)

@@ -90,6 +90,10 @@ def check_output_file(path: str | None, option: str) -> None:
         return
     target = Path(path)
     folder = target.parent
+    try:
+        target.is_dir()
+    except (OSError, ValueError) as error:  # a NUL byte, a name too long for the OS
+        raise BasinAtlasError(f"{option} {str(path)!r} is not a usable file path ({error})") from None
     if target.is_dir():
         raise BasinAtlasError(f"{option} {str(path)!r} is a folder; give a file path")
     if not folder.is_dir():

@@ -90,6 +90,9 @@ else:
                               NotADirectoryError)):
             click.echo(f"Error: {error}", err=True)
             ctx.exit(1)
+        if isinstance(error, ValueError) and "null byte" in str(error):  # click's Path type passes it on
+            click.echo("Error: a path argument contains a NUL byte ('\\x00'); no file name can hold one", err=True)
+            ctx.exit(1)
         module = (getattr(error, "name", None) or "").split(".")[0]
         if isinstance(error, ModuleNotFoundError) and module in OPTIONAL_MODULES:
             click.echo(f"Error: this command needs {module}: pip install 'basin-atlas[{OPTIONAL_MODULES[module]}]'",
