@@ -72,8 +72,8 @@ def store_status(store: str | Path) -> StoreStatus:
     Raises:
         ValueError: if the path is not an atlas written by basin-atlas (no ``spec_toml`` attribute).
     """
-    atlas_store.check_store_exists(store)
     with reading_store(store, "its root metadata (zarr.json)"):
+        atlas_store.check_store_exists(store)
         attrs = atlas_store.read_root_attrs(store)
     if "spec_toml" not in attrs:
         raise BasinAtlasError(f"store {str(store)!r} has no 'spec_toml' attribute; it is not an atlas built by basin-atlas")

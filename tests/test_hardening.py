@@ -334,3 +334,10 @@ def test_long_fuzz_findings_plan_and_cli(small_atlas, small_store):
     result = CliRunner().invoke(main, ["plan", str(small_store), "--pattern", "P11", "--restitution", "0.8",
                                        "--json", "\x00"])
     assert "NUL byte" in _one_error_line(result)
+
+
+def test_a_root_metadata_file_that_is_not_text(small_store, tmp_path):
+    # Found by the long fuzz profile: bytes that are not UTF-8 gave a UnicodeDecodeError.
+    store = _damaged(small_store, tmp_path, lambda s: (s / "zarr.json").write_bytes(b"\x80"))
+    for call in (lambda: verify_store(store), lambda: _classify(store)):
+        assert repr(str(store / "zarr.json")) in _error(call)
