@@ -32,7 +32,7 @@ import numpy as np
 from ..atlas.model import MODEL_KEYS as PARAMETER_KEYS  # the spec format's names, one home
 from ..atlas.model import SIMULATION_KEYS
 from ..atlas.schema import PARAMETER_DIMS as SCHEMA_PARAMETER_DIMS
-from ..kernels import ModelParameters, SimulationSettings
+from ..kernels import ModelParameters, SimulationSettings, StabilizingDesign
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import short_repr
 from .cluster import ClusterSpec, SlurmSpec
@@ -345,8 +345,6 @@ def _check_designs(check: _Checker, parameters: ModelParameters, sweep) -> None:
     The design depends on gravity, restitution and the [stabilizing] keys only, so the product of
     their swept values is checked (the chaos and transfer pieces close for any valid value).
     """
-    from ..kernels.designs import StabilizingDesign
-
     design_fields = ("gravity", "restitution", "apex_height", "impact_acceleration", "start_velocity_factor")
     labels = {name: f"[{section}] {key}" for (section, key), name in PARAMETER_KEYS.items()}
     axes = []
