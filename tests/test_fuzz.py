@@ -406,7 +406,12 @@ def _cli_case(data, small_store, tmp_path_factory):
         argv = ["build", str(spec_file), "--store", str(folder / "new.zarr"), "--no-progress"]
         names.update(spec_names)
     start = time.monotonic()
-    result = CliRunner().invoke(main, argv)
+    here = os.getcwd()
+    os.chdir(folder)  # a relative output path the fuzzer made up lands in the case's folder
+    try:
+        result = CliRunner().invoke(main, argv)
+    finally:
+        os.chdir(here)
     assert time.monotonic() - start < TIME_LIMIT
     output = result.output
     assert "Traceback" not in output and "Internal error" not in output, (argv, output)
