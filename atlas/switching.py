@@ -162,7 +162,7 @@ def method_for(method, orbit):
 
 def check_decision_method(method):
     """Lower-cased method name, or a ValueError listing the valid ones."""
-    name = str(method).lower() if isinstance(method, str) else method
+    name = method.lower() if isinstance(method, str) else None  # an array would make `in` ambiguous
     if name not in DECISION_METHODS:
         raise BasinAtlasError(f"method={method!r} is not a known method; valid methods are {list(DECISION_METHODS)}")
     return name

@@ -341,3 +341,8 @@ def test_a_root_metadata_file_that_is_not_text(small_store, tmp_path):
     store = _damaged(small_store, tmp_path, lambda s: (s / "zarr.json").write_bytes(b"\x80"))
     for call in (lambda: verify_store(store), lambda: _classify(store)):
         assert repr(str(store / "zarr.json")) in _error(call)
+
+
+def test_an_array_method_is_refused(small_atlas):
+    # Found by the long fuzz profile: `array in tuple` raised numpy's ambiguous-truth ValueError.
+    assert _error(lambda: plan(small_atlas, "P11", method=np.array([0.5, 0.75]), restitution=0.8)).startswith("method=")
