@@ -208,6 +208,16 @@ def broken_metadata_file(location: str) -> str | None:
             continue
         except Exception:  # noqa: BLE001 - any failure to parse is damage of this file
             return str(path)
+    try:  # the root's consolidated copy of every array's metadata is parsed only when a group opens
+        import zarr
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            zarr.open_group(str(root), mode="r")
+    except FileNotFoundError:
+        pass
+    except Exception:  # noqa: BLE001 - the root zarr.json is what failed to parse
+        return str(root / "zarr.json")
     return None
 
 

@@ -77,9 +77,13 @@ def store_status(store: str | Path) -> StoreStatus:
         attrs = atlas_store.read_root_attrs(store)
     if "spec_toml" not in attrs:
         raise BasinAtlasError(f"store {str(store)!r} has no 'spec_toml' attribute; it is not an atlas built by basin-atlas")
+    if not isinstance(attrs["spec_toml"], str):
+        raise BasinAtlasError(f"store {str(store)!r}: its 'spec_toml' attribute is {type(attrs['spec_toml']).__name__}, "
+                              "not TOML text; the root zarr.json was edited: re-publish the atlas from an intact source")
     spec = parse_spec(attrs["spec_toml"], source=f"{store} spec_toml attribute")
     plan = TilePlan.from_spec(spec)
-    missing = tuple(tile.tile_id for tile in atlas_store.missing_tiles(store, plan.tiles))
+    with reading_store(store, "its chunk listing"):
+        missing = tuple(tile.tile_id for tile in atlas_store.missing_tiles(store, plan.tiles))
     finalized = atlas_store.read_store_file(store, atlas_store.TILE_HASHES_NAME) is not None
     return StoreStatus(spec, plan, missing, finalized)
 

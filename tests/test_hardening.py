@@ -346,3 +346,15 @@ def test_a_root_metadata_file_that_is_not_text(small_store, tmp_path):
 def test_an_array_method_is_refused(small_atlas):
     # Found by the long fuzz profile: `array in tuple` raised numpy's ambiguous-truth ValueError.
     assert _error(lambda: plan(small_atlas, "P11", method=np.array([0.5, 0.75]), restitution=0.8)).startswith("method=")
+
+
+def test_an_edited_consolidated_metadata_field(small_store, tmp_path):
+    # Found by the long fuzz profile: consolidated_metadata = 1 gave a TypeError from zarr.
+    def edit(store):
+        root = json.loads((store / "zarr.json").read_text())
+        root["consolidated_metadata"] = 1
+        (store / "zarr.json").write_text(json.dumps(root))
+
+    store = _damaged(small_store, tmp_path, edit)
+    for call in (lambda: verify_store(store), lambda: _classify(store)):
+        assert repr(str(store / "zarr.json")) in _error(call)
