@@ -17,7 +17,7 @@ from ._numba import jit
 from .designs import StabilizingDesign
 from .errors import BasinAtlasError
 from .params import ModelParameters, SimulationSettings
-from .simulate import classify_ball, impact_sequence_kernel
+from .simulate import REGION_COLUMNS, classify_ball, impact_sequence_kernel
 
 __all__ = ["DropOutcome", "drop_balls"]
 
@@ -32,8 +32,10 @@ def drop_kernel(paddle, rules, gravity, restitution, join_time, period, t0, heig
     positions = np.empty(budget)
     v_pre = np.empty(budget)
     v_post = np.empty(budget)
+    no_regions = np.empty((0, REGION_COLUMNS))  # mode "model": MODEL.md section 4 exactly
     for b in range(heights.shape[0]):
-        label, steps = classify_ball(paddle, rules, gravity, restitution, join_time, period, t0, heights[b], 0.0)
+        label, steps = classify_ball(paddle, rules, gravity, restitution, join_time, period, no_regions, t0,
+                                     heights[b], 0.0)
         label_out[b] = label
         steps_out[b] = steps
         time_out[b] = np.nan

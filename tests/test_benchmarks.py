@@ -76,3 +76,10 @@ def test_query_ab_benchmark():
     output = _run_benchmark("query_ab", "--baseline", "HEAD", "--states", "20000", "--calls", "200", "--repeats", "1")
     batch, scalar = _numbers_in_rows(output, "| ratio current / baseline")[:2]
     assert batch > 0 and scalar > 0
+
+
+def test_certified_benchmark():
+    output = _run_benchmark("certified", "--n", "24", "--repeats", "1")
+    assert "speed-up certified / model" in output
+    model, certified = _numbers_in_rows(output, "| model |"), _numbers_in_rows(output, "| certified |")
+    assert model[0] > 0 and certified[2] < model[2]  # certified decides at earlier impacts
