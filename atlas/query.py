@@ -132,8 +132,10 @@ def _uniform_axis(dataset, name, location="<dataset>"):
     deviation = np.max(np.abs(values - (origin + spacing * np.arange(values.size))))
     if not spacing > 0 or not deviation <= _UNIFORM_TOLERANCE * spacing:
         raise BasinAtlasError(
-            f"the atlas axis {name!r} is not a uniform increasing grid (first {origin!r}, last {values[-1]!r}, "
-            f"largest deviation from a linspace {deviation!r}); the interpolation kernels need x0 + i*dx"
+            f"store={location!r}: the atlas axis {name!r} is not a uniform increasing grid (first {origin!r}, last "
+            f"{values[-1]!r}, largest deviation from a linspace {deviation!r}); the interpolation kernels need "
+            f"x0 + i*dx. A built atlas always has one, so its coordinate chunk ({name}/c/0) is damaged: "
+            + METADATA_ADVICE.format(store=location)
         )
     return values, origin, spacing
 

@@ -358,3 +358,16 @@ def test_an_edited_consolidated_metadata_field(small_store, tmp_path):
     store = _damaged(small_store, tmp_path, edit)
     for call in (lambda: verify_store(store), lambda: _classify(store)):
         assert repr(str(store / "zarr.json")) in _error(call)
+
+
+def test_a_byte_flipped_coordinate_chunk_is_named(small_store, tmp_path):
+    # Found by the long fuzz profile: a flipped byte made 'v' non-uniform, with no file or advice named.
+    def flip(store):
+        data = bytearray((store / "v/c/0").read_bytes())
+        data[16] ^= 1
+        (store / "v/c/0").write_bytes(bytes(data))
+
+    store = _damaged(small_store, tmp_path, flip)
+    assert any("'v' coordinate" in problem for problem in verify_store(store).problems)
+    message = _error(lambda: _classify(store))
+    assert "v/c/0" in message and "re-publish" in message
