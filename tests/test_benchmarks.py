@@ -83,3 +83,17 @@ def test_certified_benchmark():
     assert "speed-up certified / model" in output
     model, certified = _numbers_in_rows(output, "| model |"), _numbers_in_rows(output, "| certified |")
     assert model[0] > 0 and certified[2] < model[2]  # certified decides at earlier impacts
+
+
+@pytest.mark.slow
+def test_publish_benchmark():
+    output = _run_benchmark("publish", "--n", "48", "--runs", "1", "--states", "20000")
+    assert _numbers_in_rows(output, "| publish() without figures")[0] > 0
+    assert _numbers_in_rows(output, "| ratio HTTP / directory")[0] > 0
+    assert _numbers_in_rows(output, "| HTTP requests for one slice (label + margin), publication")[0] == 2
+
+
+def test_object_store_benchmark():
+    output = _run_benchmark("object_store", "--n", "64", "--tile", "32", "--runs", "1")
+    assert _numbers_in_rows(output, "| local directory")[0] > 0
+    assert _numbers_in_rows(output, "| s3:// (moto")[0] > 0
