@@ -71,6 +71,13 @@ def test_thesis_benchmark():
     assert _numbers_in_rows(output, "| problems in the sweep")[0] == 0
 
 
+def test_query_ab_benchmark():
+    # Against HEAD itself (present in any clone): the two versions must answer alike, ratios > 0.
+    output = _run_benchmark("query_ab", "--baseline", "HEAD", "--states", "20000", "--calls", "200", "--repeats", "1")
+    batch, scalar = _numbers_in_rows(output, "| ratio current / baseline")[:2]
+    assert batch > 0 and scalar > 0
+
+
 def test_certified_benchmark():
     output = _run_benchmark("certified", "--n", "24", "--repeats", "1")
     assert "speed-up certified / model" in output
@@ -84,3 +91,9 @@ def test_publish_benchmark():
     assert _numbers_in_rows(output, "| publish() without figures")[0] > 0
     assert _numbers_in_rows(output, "| ratio HTTP / directory")[0] > 0
     assert _numbers_in_rows(output, "| HTTP requests for one slice (label + margin), publication")[0] == 2
+
+
+def test_object_store_benchmark():
+    output = _run_benchmark("object_store", "--n", "64", "--tile", "32", "--runs", "1")
+    assert _numbers_in_rows(output, "| local directory")[0] > 0
+    assert _numbers_in_rows(output, "| s3:// (moto")[0] > 0

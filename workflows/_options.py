@@ -11,12 +11,14 @@ from ..atlas.switching import DECISION_METHODS
 
 __all__ = [
     "DECISION_METHOD_CHOICES",
+    "check_output_file",
     "echo_json",
     "json_option",
     "open_store",
     "parameter_options",
     "seed_option",
     "selected",
+    "storage_option",
     "store_argument",
 ]
 
@@ -25,6 +27,12 @@ DECISION_METHOD_CHOICES = DECISION_METHODS
 
 #: STORE: a local directory, a zip, or an fsspec URL (s3://..., https://...); checked when opened.
 store_argument = click.argument("store", metavar="STORE")
+
+#: --storage-option key=value (repeatable): fsspec options of a URL store, e.g. endpoint_url=..., anon=true.
+storage_option = click.option(
+    "--storage-option", "storage_options", multiple=True, metavar="KEY=VALUE",
+    help="fsspec option of an object store (repeatable), e.g. endpoint_url=http://host:9000 or anon=true; "
+         "credentials otherwise come from the standard AWS environment variables.")
 
 json_option = click.option("--json", "as_json", is_flag=True, default=False,
                            help="Print one JSON document on stdout instead of the text summary.")
@@ -72,6 +80,34 @@ def open_store(store: str):
     from ..atlas import open_atlas
 
     return open_atlas(store)
+
+
+def check_output_file(path: str | None, option: str) -> None:
+    """Refuse an output file that cannot be written, before any work (not after a long run).
+
+    ``path`` may be None (the option was not given). Its folder must exist and be writable, and
+    the path itself must not be a folder.
+    """
+    import os
+    from pathlib import Path
+
+    from ..kernels.errors import BasinAtlasError
+
+    if path is None:
+        return
+    target = Path(path)
+    folder = target.parent
+    try:
+        target.is_dir()
+    except (OSError, ValueError) as error:  # a NUL byte, a name too long for the OS
+        raise BasinAtlasError(f"{option} {str(path)!r} is not a usable file path ({error})") from None
+    if target.is_dir():
+        raise BasinAtlasError(f"{option} {str(path)!r} is a folder; give a file path")
+    if not folder.is_dir():
+        raise BasinAtlasError(f"{option} {str(path)!r}: the folder {str(folder)!r} does not exist; create it "
+                              "or give another path")
+    if not os.access(folder, os.W_OK):
+        raise BasinAtlasError(f"{option} {str(path)!r}: the folder {str(folder)!r} is not writable; give another path")
 
 
 def echo_json(payload: Any) -> None:
