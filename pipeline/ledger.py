@@ -72,7 +72,30 @@ class BuilderLockedError(BasinAtlasError):
     """Another builder holds the store's lock."""
 
 
-class Ledger:
+class _LedgerQueries:
+    """The queries both ledgers answer from their :meth:`records` (the local file and the object-store segments)."""
+
+    def records(self) -> list[dict[str, Any]]:
+        raise NotImplementedError
+
+    def tiles(self) -> dict[str, dict[str, Any]]:
+        """The currently valid tile records by tile id (a later ``invalid`` record cancels a tile)."""
+        return _valid_tiles(self.records())
+
+    def template_hash(self) -> str | None:
+        """The spec hash of the ``template`` record, or ``None`` if the template was never completed."""
+        return _template_hash(self.records())
+
+    def state(self, plan) -> LedgerState:
+        """Replay the ledger into a compact :class:`LedgerState` over ``plan``."""
+        return LedgerState.replay(plan, self.records())
+
+    def finalized(self) -> bool:
+        """Whether a ``finalized`` record was written."""
+        return any(record["event"] == "finalized" for record in self.records())
+
+
+class Ledger(_LedgerQueries):
     """An append-only JSON-lines file of build events.
 
     Records are dicts with an ``event`` key: ``"template"`` (the store was initialized, with its
@@ -101,21 +124,6 @@ class Ledger:
                     continue
                 raise BasinAtlasError(f"ledger {str(self.path)!r} line {number} is corrupt: {line[:80]!r}") from None
         return records
-
-    def tiles(self) -> dict[str, dict[str, Any]]:
-        """The currently valid tile records by tile id (a later ``invalid`` record cancels a tile)."""
-        return _valid_tiles(self.records())
-
-    def template_hash(self) -> str | None:
-        """The spec hash of the ``template`` record, or ``None`` if the template was never completed."""
-        return _template_hash(self.records())
-
-    def state(self, plan) -> LedgerState:
-        """Replay the ledger into a compact :class:`LedgerState` over ``plan``."""
-        return LedgerState.replay(plan, self.records())
-
-    def finalized(self) -> bool:
-        return any(record["event"] == "finalized" for record in self.records())
 
     def append(self, record: dict[str, Any]) -> None:
         """Append one record and make it durable (flush + fsync) before returning."""
@@ -288,7 +296,7 @@ class LedgerState:
         return dict(sorted((tiles[i].tile_id, self.hashes[i].tobytes().hex()) for i in np.flatnonzero(self.done)))
 
 
-class SegmentLedger:
+class SegmentLedger(_LedgerQueries):
     """The ledger of an object store: immutable segment objects under ``build-ledger/`` (see the module text)."""
 
     def __init__(self, location: StoreLocation, prefix: str = "build-ledger"):
@@ -343,18 +351,6 @@ class SegmentLedger:
                         raise BasinAtlasError(f"ledger object {path!r} line {number} is corrupt: {line[:80]!r}") from None
                 raise
         return records
-
-    def tiles(self) -> dict[str, dict[str, Any]]:
-        return _valid_tiles(self.records())
-
-    def template_hash(self) -> str | None:
-        return _template_hash(self.records())
-
-    def state(self, plan) -> LedgerState:
-        return LedgerState.replay(plan, self.records())
-
-    def finalized(self) -> bool:
-        return any(record["event"] == "finalized" for record in self.records())
 
     def append(self, record: dict[str, Any]) -> None:
         """Buffer one record; write a segment when enough are buffered, time has passed, or it is not a tile."""
