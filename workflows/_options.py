@@ -11,6 +11,7 @@ from ..atlas.switching import DECISION_METHODS
 
 __all__ = [
     "DECISION_METHOD_CHOICES",
+    "build_or_store",
     "check_output_file",
     "echo_json",
     "json_option",
@@ -80,6 +81,29 @@ def open_store(store: str):
     from ..atlas import open_atlas
 
     return open_atlas(store)
+
+
+def build_or_store(source: str, out: str, *, workers: int | None, progress: bool) -> str:
+    """The atlas store a study command reads: SOURCE's own atlas, built (or resumed) in OUT/atlas.zarr when
+    SOURCE is a TOML spec file or a built-in spec name, else SOURCE itself (a store path or an fsspec URL).
+
+    Prints one line on what the build computed and resumed. The pipeline (and distributed) is imported
+    only when there is something to build.
+    """
+    from pathlib import Path
+
+    from .spec_catalog import builtin_spec_names, load_spec
+
+    path = Path(source)
+    if path.is_file() or (not path.exists() and source in builtin_spec_names()):
+        from ..pipeline import build  # distributed only when there is something to build
+
+        store = Path(out) / "atlas.zarr"
+        Path(out).mkdir(parents=True, exist_ok=True)
+        report = build(load_spec(source), store, workers=workers, progress=progress)
+        click.echo(f"atlas {store}: {report.tiles_computed} tiles computed, {report.tiles_resumed} resumed")
+        return str(store)
+    return source  # a path or an fsspec URL (Path() would fold the URL's //)
 
 
 def check_output_file(path: str | None, option: str) -> None:

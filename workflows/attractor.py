@@ -7,11 +7,9 @@ every figure and table (listed in ``OUT/attractor.md``).  Given a spec, the comm
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
-from ._options import open_store
+from ._options import build_or_store, open_store
 
 __all__ = ["command"]
 
@@ -40,19 +38,10 @@ def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapun
     """
     from ..atlas.attractor import OVERLAP_METHODS, run_attractor_study
     from ..atlas.plots import THESIS_PANELS
-    from ..pipeline import build
-    from .spec_catalog import builtin_spec_names, load_spec
 
     # Bad input raises BasinAtlasError, which the basin-atlas group prints as one line (workflows.cli).
-    path = Path(source)
-    if path.is_file() or (not path.exists() and source in builtin_spec_names()):
-        store = Path(out) / "atlas.zarr"
-        Path(out).mkdir(parents=True, exist_ok=True)
-        report = build(load_spec(source), store, workers=workers, progress=progress)
-        click.echo(f"atlas {store}: {report.tiles_computed} tiles computed, {report.tiles_resumed} resumed")
-    else:
-        store = source  # a path or an fsspec URL (Path() would fold the URL's //)
-    study = run_attractor_study(open_store(str(store)), out, samples=samples, seed=seed, burn_in=burn_in,
+    store = build_or_store(source, out, workers=workers, progress=progress)
+    study = run_attractor_study(open_store(store), out, samples=samples, seed=seed, burn_in=burn_in,
                                 lyapunov_impacts=lyapunov_impacts, progress=progress)
     for method in OVERLAP_METHODS:
         click.echo(f"overlap with the basins ({method.upper()}):")

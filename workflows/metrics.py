@@ -9,9 +9,10 @@ A thin command around :func:`atlas.metrics.write_metrics`: it writes ``OUT/metri
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import click
+
+from ._options import build_or_store
 
 __all__ = ["command"]
 
@@ -38,19 +39,9 @@ def command(source: str, out: str, box: int, radius: str, workers: int | None, p
     TOML spec file (its atlas is built or resumed in OUT/atlas.zarr first).
     """
     from ..atlas.metrics import best_designs, swept_dims, write_metrics
-    from .spec_catalog import builtin_spec_names, load_spec
 
-    path = Path(source)
-    if path.is_file() or (not path.exists() and source in builtin_spec_names()):
-        from ..pipeline import build  # distributed only when there is something to build
-
-        store = Path(out) / "atlas.zarr"
-        Path(out).mkdir(parents=True, exist_ok=True)
-        report = build(load_spec(source), store, workers=workers, progress=progress)
-        click.echo(f"atlas {store}: {report.tiles_computed} tiles computed, {report.tiles_resumed} resumed")
-    else:
-        store = source  # a path or an fsspec URL (Path() would fold the URL's //)
-    written = write_metrics(str(store), out, box=box, radius=int(radius), progress=progress)
+    store = build_or_store(source, out, workers=workers, progress=progress)
+    written = write_metrics(store, out, box=box, radius=int(radius), progress=progress)
     metrics = written.metrics
     slices = int(metrics["points_in_region"].size)
     swept = swept_dims(metrics)
