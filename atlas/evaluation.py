@@ -30,11 +30,11 @@ from .query import query_options
 from .switching import (
     SwitchPoint,
     acceptance,
-    accepts,
     chaos_from_bottom,
     check_decision_method,
     progress_bar,
     switch_candidates,
+    verify_switches,
 )
 
 logger = logging.getLogger(__name__)
@@ -214,16 +214,10 @@ def reliability_study(
 
 
 def _verify(orbit, method, sigma, accepted, times, phase_index, true_x, true_v, switches, give_up):
-    """Switch at each trial's first accepted candidate and simulate the true state."""
-    switched = accepted.any(axis=1)
-    first = np.argmax(accepted, axis=1)
-    trial_ids = np.flatnonzero(switched)
-    verified = 0
-    for p, switch in enumerate(switches):
-        chosen = trial_ids[phase_index[first[trial_ids]] == p]
-        if chosen.size:
-            labels, _ = switch.outcome(true_x[chosen, first[chosen]], true_v[chosen, first[chosen]])
-            verified += int(accepts(labels, orbit).sum())
+    """Switch at each trial's first accepted candidate and simulate the true state (its labels count as
+    ``orbit`` as :func:`atlas.switching.accepts` counts them)."""
+    codes = kernels.orbit_codes(orbit)
+    trial_ids, first, verified = verify_switches(accepted, phase_index, true_x, true_v, switches, codes)
     switch_times = times[first[trial_ids]]
     trials = accepted.shape[0]
     return ReliabilityRow(

@@ -50,7 +50,7 @@ from ..kernels.impact_basin import first_impact_kernel, impact_basin_kernel
 from ..kernels.params import check_int, check_range
 from .feasibility import write_dataset
 from .study_spec import StudySpec
-from .switching import SwitchPoint, chaos_from_bottom, progress_bar, switch_candidates
+from .switching import SwitchPoint, chaos_from_bottom, progress_bar, switch_candidates, verify_switches
 
 __all__ = ["COMPARISON_ORBITS", "STABILITY_KEYS", "SWITCHING_KEYS", "StabilityResult", "analytic_modulus", "impact_piece_basins", "run_stability_study",
            "stability_branches", "switching_comparison"]  # fmt: skip
@@ -370,15 +370,7 @@ def switching_comparison(params, settings, basins, section, within, *, progress=
 
 
 def _verify(chapter, orbit, method, codes, accepted, times, phase_index, true_x, true_v, switches):
-    switched = accepted.any(axis=1)
-    first = np.argmax(accepted, axis=1)
-    trial_ids = np.flatnonzero(switched)
-    verified = 0
-    for p, switch in enumerate(switches):
-        chosen = trial_ids[phase_index[first[trial_ids]] == p]
-        if chosen.size:
-            labels, _ = switch.outcome(true_x[chosen, first[chosen]], true_v[chosen, first[chosen]])
-            verified += int(np.isin(labels, codes).sum())
+    trial_ids, first, verified = verify_switches(accepted, phase_index, true_x, true_v, switches, codes)
     trials = accepted.shape[0]
     mean = float(times[first[trial_ids]].mean()) if trial_ids.size else math.nan
     return SwitchingRow(chapter, orbit, method, trials, int(trial_ids.size), verified, verified / trials, mean)

@@ -33,6 +33,7 @@ __all__ = [
     "method_for",
     "progress_bar",
     "switch_candidates",
+    "verify_switches",
 ]
 
 logger = logging.getLogger(__name__)
@@ -151,6 +152,26 @@ def acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index, *,
 def accepts(labels, orbit):
     """Whether simulated labels count as ``orbit`` ("P13" is the union of its three phases)."""
     return np.isin(labels, kernels.orbit_codes(orbit))
+
+
+def verify_switches(accepted, phase_index, true_x, true_v, switches, codes):
+    """Switch every trial at its first accepted candidate and simulate its true state from there.
+
+    ``accepted`` is (trials, candidates) bool; candidate ``k`` is at the switch point
+    ``switches[phase_index[k]]`` and the ball's true state there is ``true_x[:, k], true_v[:, k]``.
+    Returns ``(trial_ids, first, verified)``: the trials that switched, each trial's first accepted
+    candidate, and how many switched trials end in one of the label ``codes``.
+    """
+    switched = accepted.any(axis=1)
+    first = np.argmax(accepted, axis=1)
+    trial_ids = np.flatnonzero(switched)
+    verified = 0
+    for p, switch in enumerate(switches):
+        chosen = trial_ids[phase_index[first[trial_ids]] == p]
+        if chosen.size:
+            labels, _ = switch.outcome(true_x[chosen, first[chosen]], true_v[chosen, first[chosen]])
+            verified += int(np.isin(labels, codes).sum())
+    return trial_ids, first, verified
 
 
 def method_for(method, orbit):
