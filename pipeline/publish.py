@@ -41,7 +41,7 @@ import numpy as np
 import zarr
 
 from ..atlas import schema
-from ..atlas.stores import ignoring_build_files, is_url
+from ..atlas.stores import StoreLocation, ignoring_build_files, is_url
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES
 from . import store as atlas_store
@@ -604,17 +604,11 @@ def _zip_directory(source: Path, target: Path) -> None:
 
 
 def _target(out: str | Path, storage_options: dict | None):
-    """(filesystem, root path) of the publication target; the local filesystem for a path."""
-    import fsspec
+    """(filesystem, root path) of the publication target; the local filesystem for a path.
 
-    if is_url(out):
-        try:
-            return fsspec.core.url_to_fs(str(out), **(storage_options or {}))
-        except (ImportError, ValueError) as error:
-            from ..atlas.stores import store_error
-
-            raise (store_error(str(out), error) or error) from None
-    return fsspec.filesystem("file"), str(Path(out).resolve())
+    A local path is resolved (symlinks too: :func:`_check_out` compares it with the store's resolved path).
+    """
+    return StoreLocation.of(out if is_url(out) else Path(out).resolve(), storage_options).filesystem()
 
 
 def _check_out(filesystem, root: str, out: str, overwrite: bool, store: str) -> None:
