@@ -12,6 +12,8 @@ from ..atlas.switching import DECISION_METHODS
 __all__ = [
     "DECISION_METHOD_CHOICES",
     "build_or_store",
+    "build_out_option",
+    "build_workers_option",
     "check_output_file",
     "echo_json",
     "json_option",
@@ -81,6 +83,17 @@ def open_store(store: str):
     from ..atlas import open_atlas
 
     return open_atlas(store)
+
+
+def build_out_option(default: str):
+    """``--out DIR`` of a command that reads SPEC_OR_STORE through :func:`build_or_store`."""
+    return click.option("--out", default=default, show_default=True, type=click.Path(file_okay=False),
+                        help="Output directory; a spec's atlas is built (or resumed) in OUT/atlas.zarr.")
+
+
+#: ``--workers N`` of a command that reads SPEC_OR_STORE through :func:`build_or_store`.
+build_workers_option = click.option("--workers", type=click.IntRange(min=1), default=None,
+                                    help="Tiles computed at once when building from a spec (default: one per core).")
 
 
 def build_or_store(source: str, out: str, *, workers: int | None, progress: bool) -> str:

@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import click
 
-from ._options import build_or_store, open_store
+from ._options import build_or_store, build_out_option, build_workers_option, open_store
 
 __all__ = ["command"]
 
 
 @click.command("attractor")
 @click.argument("source", metavar="SPEC_OR_STORE")
-@click.option("--out", default="attractor", show_default=True, type=click.Path(file_okay=False),
-              help="Output directory; a spec's atlas is built (or resumed) in OUT/atlas.zarr.")
+@build_out_option("attractor")
 @click.option("--samples", type=click.IntRange(min=1), default=100_000, show_default=True,
               help="Bottom points recorded per attractor.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the balls' starting heights.")
@@ -25,8 +24,7 @@ __all__ = ["command"]
               help="Bottom points skipped before recording.")
 @click.option("--lyapunov-impacts", type=click.IntRange(min=1), default=20_000, show_default=True,
               help="Impacts averaged per Lyapunov estimate.")
-@click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Tiles computed at once when building from a spec (default: one per core).")
+@build_workers_option
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Progress bars over the attractors, the onset accelerations and the Lyapunov sweep.")
 def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapunov_impacts: int,

@@ -12,7 +12,7 @@ import math
 
 import click
 
-from ._options import build_or_store
+from ._options import build_or_store, build_out_option, build_workers_option
 
 __all__ = ["command"]
 
@@ -23,14 +23,12 @@ def _value(value: float) -> str:
 
 @click.command("metrics")
 @click.argument("source", metavar="SPEC_OR_STORE")
-@click.option("--out", default="metrics", show_default=True, type=click.Path(file_okay=False),
-              help="Output directory; a spec's atlas is built (or resumed) in OUT/atlas.zarr.")
+@build_out_option("metrics")
 @click.option("--box", type=click.IntRange(min=1), default=5, show_default=True,
               help="Box edge b [grid points] of the basin entropy S_b and S_bb.")
 @click.option("--radius", type=click.Choice(["1", "2", "4", "8"]), default="2", show_default=True,
               help="Robust-core radius r [cells] of the figure and the best-design table.")
-@click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Tiles computed at once when building from a spec (default: one per core).")
+@build_workers_option
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the slices.")
 def command(source: str, out: str, box: int, radius: str, workers: int | None, progress: bool) -> None:
     """Basin fractions, entropies, uncertainty exponent, convergence and robust cores of every slice.
