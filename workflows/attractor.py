@@ -7,19 +7,16 @@ every figure and table (listed in ``OUT/attractor.md``).  Given a spec, the comm
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
-from ._options import open_store
+from ._options import build_or_store, build_out_option, build_workers_option, open_store
 
 __all__ = ["command"]
 
 
 @click.command("attractor")
 @click.argument("source", metavar="SPEC_OR_STORE")
-@click.option("--out", default="attractor", show_default=True, type=click.Path(file_okay=False),
-              help="Output directory; a spec's atlas is built (or resumed) in OUT/atlas.zarr.")
+@build_out_option("attractor")
 @click.option("--samples", type=click.IntRange(min=1), default=100_000, show_default=True,
               help="Bottom points recorded per attractor.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the balls' starting heights.")
@@ -27,8 +24,7 @@ __all__ = ["command"]
               help="Bottom points skipped before recording.")
 @click.option("--lyapunov-impacts", type=click.IntRange(min=1), default=20_000, show_default=True,
               help="Impacts averaged per Lyapunov estimate.")
-@click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Tiles computed at once when building from a spec (default: one per core).")
+@build_workers_option
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Progress bars over the attractors, the onset accelerations and the Lyapunov sweep.")
 def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapunov_impacts: int,
@@ -40,19 +36,10 @@ def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapun
     """
     from ..atlas.attractor import OVERLAP_METHODS, run_attractor_study
     from ..atlas.plots import THESIS_PANELS
-    from ..pipeline import build
-    from .spec_catalog import builtin_spec_names, load_spec
 
     # Bad input raises BasinAtlasError, which the basin-atlas group prints as one line (workflows.cli).
-    path = Path(source)
-    if path.is_file() or (not path.exists() and source in builtin_spec_names()):
-        store = Path(out) / "atlas.zarr"
-        Path(out).mkdir(parents=True, exist_ok=True)
-        report = build(load_spec(source), store, workers=workers, progress=progress)
-        click.echo(f"atlas {store}: {report.tiles_computed} tiles computed, {report.tiles_resumed} resumed")
-    else:
-        store = source  # a path or an fsspec URL (Path() would fold the URL's //)
-    study = run_attractor_study(open_store(str(store)), out, samples=samples, seed=seed, burn_in=burn_in,
+    store = build_or_store(source, out, workers=workers, progress=progress)
+    study = run_attractor_study(open_store(store), out, samples=samples, seed=seed, burn_in=burn_in,
                                 lyapunov_impacts=lyapunov_impacts, progress=progress)
     for method in OVERLAP_METHODS:
         click.echo(f"overlap with the basins ({method.upper()}):")
