@@ -37,9 +37,11 @@ from basin_atlas.pipeline import parse_spec, verify_store
 from basin_atlas.pipeline import spec as spec_module
 from basin_atlas.workflows.cli import main
 
-#: Cases per entry point: the quick profile (default suite) and the long one (``-m slow``).
+#: Cases per entry point: the quick profile (default suite) and the long one (``-m slow``). The long
+#: profile's default, 1000, keeps CI's slow suite to minutes (the damaged-store cases cost about
+#: 0.3-0.5 s each on 2 cores); the run before a stop sets BASIN_ATLAS_FUZZ_LONG=10000.
 QUICK_EXAMPLES = int(os.environ.get("BASIN_ATLAS_FUZZ_QUICK", "12"))
-LONG_EXAMPLES = int(os.environ.get("BASIN_ATLAS_FUZZ_LONG", "10000"))
+LONG_EXAMPLES = int(os.environ.get("BASIN_ATLAS_FUZZ_LONG", "1000"))
 #: Wall-clock bound of one call [s] (generous: the machine may be loaded) and its traced memory bound.
 TIME_LIMIT = 20.0
 MEMORY_LIMIT = 256 * 2**20
