@@ -20,15 +20,14 @@ variables into floats.
 
 from __future__ import annotations
 
+import base64
 import datetime
 import numbers
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-
-if TYPE_CHECKING:  # xarray, dask and zarr are imported where a template is built: queries and specs stay light
-    import xarray as xr
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.fingerprint import kernels_fingerprint as _kernels_fingerprint
@@ -42,13 +41,14 @@ __all__ = [
     "MARGIN_LIMIT",
     "PARAMETER_DIMS",
     "STEPS_FILL",
-    "atlas_template",
+    "TemplateArray",
     "catalogue_variables",
     "global_attributes",
     "margin_array",
     "package_version",
     "select_slice",
     "selection_index",
+    "template_arrays",
 ]
 
 #: The atlas dimensions, in storage order.
@@ -160,7 +160,7 @@ def select_slice(variable, selection: Mapping[str, float | None]):
 
 def catalogue_variables(
     catalogues: Mapping[tuple[int, ...], Sequence[Any]], axis_lengths: Sequence[int]
-) -> dict[str, xr.Variable]:
+) -> dict[str, tuple[tuple[str, ...], np.ndarray, dict]]:
     """Stack per-parameter orbit catalogues into the atlas's catalogue variables.
 
     Args:
@@ -169,9 +169,8 @@ def catalogue_variables(
         axis_lengths: lengths of the five parameter axes.
 
     Returns:
-        name -> ``xarray.Variable``; impact arrays shorter than the longest orbit are NaN-padded.
+        name -> ``(dims, values, attrs)``; impact arrays shorter than the longest orbit are NaN-padded.
     """
-    import xarray as xr
     axis_lengths = tuple(axis_lengths)
     first = next(iter(catalogues.values()))
     impacts = max(info.l for info in first)
@@ -203,7 +202,7 @@ def catalogue_variables(
         attrs = {"long_name": long_name, **({"units": units} if units else {})}
         if name == "orbit_stable":
             attrs.update(flag_values=[0, 1], flag_meanings="unstable stable")
-        variables[name] = xr.Variable(dims, arrays[name], attrs)
+        variables[name] = (dims, arrays[name], attrs)
     return variables
 
 
@@ -237,46 +236,82 @@ def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: da
     }
 
 
-def atlas_template(
+@dataclass(frozen=True)
+class TemplateArray:
+    """One array of the atlas template: the arguments of ``zarr``'s ``create_array`` and its data.
+
+    ``data`` is written with the template; ``None`` (``label``, ``steps``, ``margin``) leaves every
+    chunk to the tasks that own it.
+    """
+
+    name: str
+    dims: tuple[str, ...]
+    shape: tuple[int, ...]
+    dtype: Any
+    chunks: tuple[int, ...]
+    fill_value: Any
+    attributes: dict[str, Any]
+    compressors: Any = "auto"
+    data: np.ndarray | None = None
+
+    def create_arguments(self) -> dict[str, Any]:
+        """Keyword arguments of ``zarr`` ``Group.create_array`` (``AsyncGroup.create_array``)."""
+        return {"name": self.name, "shape": self.shape, "dtype": self.dtype, "chunks": self.chunks,
+                "fill_value": self.fill_value, "compressors": self.compressors, "dimension_names": self.dims,
+                "attributes": self.attributes}
+
+
+def _stored_array(name: str, dims: tuple[str, ...], values: np.ndarray, attrs: Mapping[str, Any]) -> TemplateArray:
+    """A coordinate or catalogue array stored the way ``xarray.Dataset.to_zarr`` stores it.
+
+    One chunk, zarr's default compressors; a float array gets the NaN fill value and the base64
+    ``_FillValue`` attribute xarray writes (so ``xarray.open_zarr`` decodes both stores alike),
+    an integer one the dtype's zero, the orbit names zarr's variable-length UTF-8 strings.
+    """
+    attributes = dict(attrs)
+    if values.dtype.kind == "f":
+        fill_value = np.nan
+        attributes["_FillValue"] = base64.standard_b64encode(np.array(np.nan, values.dtype.newbyteorder("<")).tobytes()).decode()
+    elif values.dtype.kind in "OUT":
+        fill_value, values = "", values.astype(object)
+    else:
+        fill_value = 0
+    dtype = str if values.dtype.kind == "O" else values.dtype
+    return TemplateArray(name, dims, values.shape, dtype, values.shape, fill_value, attributes, data=values)
+
+
+def template_arrays(
     coords: Mapping[str, np.ndarray],
     chunks: Sequence[int],
-    catalogue: Mapping[str, xr.Variable],
-    attrs: Mapping[str, Any],
-) -> tuple[xr.Dataset, dict[str, dict]]:
-    """The atlas as a lazy template (``label``/``steps`` are never-computed dask arrays) and its encoding.
+    catalogue: Mapping[str, tuple[tuple[str, ...], np.ndarray, dict]],
+) -> list[TemplateArray]:
+    """Every array of the atlas template: ``label``/``steps`` (no data), coordinates, catalogue.
 
-    Write it with ``ds.to_zarr(..., compute=False, encoding=encoding)``: coordinates, catalogue and
-    attributes are stored, and the data chunks are left for the tile tasks to fill.
+    The store it gives is byte-for-byte the one ``xarray.Dataset.to_zarr(..., compute=False)``
+    wrote for the same dataset (a test checks it), without importing xarray or dask.
 
     Args:
         coords: the eight dimension coordinates (:data:`DIMS`), 1-D float64 each.
         chunks: chunk shape over the eight dims (one chunk = one tile).
         catalogue: output of :func:`catalogue_variables`.
-        attrs: global attributes, e.g. from :func:`global_attributes`.
     """
-    import dask.array
-    import xarray as xr
     from zarr.codecs import ZstdCodec
+
     missing = [dim for dim in DIMS if dim not in coords]
     if missing:
         raise BasinAtlasError(f"coords lacks dimensions {missing}; an atlas has all of {DIMS}")
     shape = tuple(len(coords[dim]) for dim in DIMS)
     chunks = tuple(chunks)
-    data = {
-        "label": xr.Variable(DIMS, dask.array.zeros(shape, dtype=np.int8, chunks=chunks), LABEL_ATTRS),
-        "steps": xr.Variable(DIMS, dask.array.zeros(shape, dtype=np.int16, chunks=chunks), STEPS_ATTRS),
-        **catalogue,
-    }
-    coordinates = {dim: xr.Variable((dim,), np.asarray(coords[dim], dtype=np.float64), COORDINATE_ATTRS[dim])
-                   for dim in DIMS}
-    coordinates["orbit"] = xr.Variable(("orbit",), np.array(ORBIT_NAMES, dtype=object), COORDINATE_ATTRS["orbit"])
-    dataset = xr.Dataset(data, coords=coordinates, attrs=dict(attrs))
     compressors = (ZstdCodec(level=3),)
-    encoding = {
-        "label": {"chunks": chunks, "compressors": compressors, "fill_value": LABEL_FILL},
-        "steps": {"chunks": chunks, "compressors": compressors, "fill_value": STEPS_FILL},
-    }
-    return dataset, encoding
+    arrays = [
+        TemplateArray("label", DIMS, shape, np.dtype(np.int8), chunks, LABEL_FILL, dict(LABEL_ATTRS), compressors),
+        TemplateArray("steps", DIMS, shape, np.dtype(np.int16), chunks, STEPS_FILL, dict(STEPS_ATTRS), compressors),
+    ]
+    arrays += [_stored_array(dim, (dim,), np.asarray(coords[dim], dtype=np.float64), COORDINATE_ATTRS[dim])
+               for dim in DIMS]
+    arrays.append(_stored_array("orbit", ("orbit",), np.array(ORBIT_NAMES, dtype=object), COORDINATE_ATTRS["orbit"]))
+    arrays += [_stored_array(name, dims, values, attrs) for name, (dims, values, attrs) in catalogue.items()]
+    return arrays
 
 
 def margin_array(shape: Sequence[int], chunks: Sequence[int]) -> dict[str, Any]:

@@ -2,46 +2,56 @@
 
 ``build(spec, store)`` is the whole workflow (ARCHITECTURE.md "Data flow"):
 
-1. take the store's builder lock, then initialize the template (``mode="w-"``) or, on an
-   existing store, check that its spec hash is this spec's;
+1. start the executor (:func:`_start_executor`: an in-process thread pool for a small local
+   build, else the dask cluster, started on a thread of its own) and, meanwhile, initialize the
+   template (``mode="w-"``); then take the store's builder lock and, on an existing store, check
+   that its spec hash is this spec's;
 2. skip the tiles in the ledger, delete stray ``*.partial`` files, and submit one future per
    pending tile in a bounded window fed from ``as_completed``; each task computes its tile with
    ``kernels.simulate_tile``, writes its own chunks and returns only its id, digest and counts;
 3. the driver, the ledger's only writer, appends and fsyncs one line per finished tile;
-4. finalize: list the chunk keys against the plan, re-hash every decoded tile against the ledger
-   (recomputing any that is missing or altered, once), compute the derived ``margin``, write the
-   tile-hash manifest, and consolidate the metadata last.
+4. finalize, overlapped with the last tiles: each row of tiles is re-hashed from the store as
+   soon as it is complete, and each slice's derived ``margin`` computed as soon as its tiles are;
+   then the chunk keys are listed against the plan (a tile missing or altered is computed once
+   more), the tile-hash manifest is written, and the metadata consolidated last.
 
 The eager twin of a tile task is :func:`compute_tile_eagerly`.
 """
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import contextlib
 import difflib
+import heapq
 import itertools
 import logging
+import math
 import os
 import shutil
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from distributed import Client, as_completed
-from tqdm.auto import tqdm
 
 from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
-from .cluster import dask_client
+from .cluster import available_cores, dask_client
+from .inprocess import InProcessAsCompleted, InProcessClient
 from .ledger import BuildLock, Ledger
 from .plan import GridSlice, Tile, TilePlan
 from .spec import AtlasSpec
+
+if TYPE_CHECKING:  # distributed is imported only when a build runs on a dask cluster
+    from distributed import Client
 
 __all__ = [
     "BuildReport",
@@ -58,6 +68,12 @@ logger = logging.getLogger(__name__)
 #: busy across the driver's round trips, few enough that the scheduler never holds a giant graph.
 FUTURES_PER_THREAD = 4
 MIN_WINDOW = 16
+#: A local build of at most this many grid points per thread runs on an in-process thread pool
+#: (:class:`.inprocess.InProcessClient`) instead of a LocalCluster. 2**22 points (2048 x 2048 on
+#: one thread) is about 10 s of kernel per thread; importing and starting a LocalCluster costs
+#: about 0.5 s, over 5 % of a build below that size and under 5 % above it, where its dashboard
+#: also starts to be worth watching. The task functions, hence the atlas, are the same either way.
+IN_PROCESS_POINTS_PER_THREAD = 2**22
 
 
 class SpecMismatchError(BasinAtlasError):
@@ -210,6 +226,10 @@ def build(
         client: an existing dask client (overrides ``workers`` and ``scheduler``).
         progress: show a progress bar over finished tiles.
 
+    A local build of at most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread runs
+    its tasks on an in-process thread pool instead of a LocalCluster (same task functions, same
+    atlas; see :mod:`.inprocess`).
+
     Raises:
         SpecMismatchError: the store holds an atlas of a different spec.
         pipeline.ledger.BuilderLockedError: another builder is running on the store.
@@ -220,20 +240,23 @@ def build(
     store = Path(store)
     _check_store_path(store)
     plan = TilePlan.from_spec(spec)
-    if not (store / "zarr.json").exists():
-        _initialize_atomically(spec, plan, store)
-    with BuildLock(store / atlas_store.LOCK_NAME):
-        ledger = Ledger(store / atlas_store.LEDGER_NAME)
-        try:
-            resumed = _check_resumable(spec, plan, store, ledger)
-            with contextlib.ExitStack() as stack:
-                if client is None:
-                    client = stack.enter_context(dask_client(spec.cluster, workers=workers, scheduler=scheduler))
-                client.run(atlas_store.configure_process)
+    # The executor starts first (a cluster on a thread of its own) and comes up while the template is written.
+    executor = _start_executor(spec, plan, client=client, workers=workers, scheduler=scheduler)
+    try:
+        created = not (store / "zarr.json").exists() and _initialize_atomically(spec, plan, store)
+        with BuildLock(store / atlas_store.LOCK_NAME):
+            ledger = Ledger(store / atlas_store.LEDGER_NAME)
+            try:
+                resumed = _check_resumable(spec, plan, store, ledger, created=created)
+                tasks = executor.client()
+                tasks.run(atlas_store.configure_process)
                 atlas_store.configure_process()
-                computed, margin = _compute_and_finalize(client, spec, plan, store, ledger, progress)
-        finally:
-            ledger.close()
+                computed, margin = _compute_and_finalize(tasks, spec, plan, store, ledger, progress, created=created)
+            finally:
+                executor.close()  # inside the lock: no task of this build runs on after it is released
+                ledger.close()
+    finally:
+        executor.close()
     counts = np.sum([record["counts"] for record in Ledger(store / atlas_store.LEDGER_NAME).tiles().values()], axis=0)
     fractions = {LABEL_NAMES[code]: float(count) / float(counts.sum()) for code, count in zip(LABEL_NAMES, counts)}
     report = BuildReport(str(store), spec.spec_hash, len(plan.tiles), computed, resumed, fractions, margin,
@@ -241,6 +264,90 @@ def build(
     logger.info("atlas %s complete: %d tiles (%d computed, %d resumed) in %.1f s",
                 store, report.tiles_total, computed, resumed, report.seconds)
     return report
+
+
+def runs_in_process(spec: AtlasSpec, plan: TilePlan, *, workers: int | None = None, scheduler: str | None = None,
+                    client: Client | None = None) -> bool:
+    """Whether ``build`` runs this plan on the in-process thread pool rather than on dask.
+
+    The rule: a local build (no client, no scheduler address, ``[cluster] kind = "local"``) of at
+    most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread. It is decided on the
+    whole plan, so a resumed build runs where it started.
+    """
+    if client is not None or scheduler or spec.cluster.scheduler or spec.cluster.kind != "local":
+        return False
+    return math.prod(plan.shape) <= IN_PROCESS_POINTS_PER_THREAD * _local_threads(spec, workers)
+
+
+def _local_threads(spec: AtlasSpec, workers: int | None) -> int:
+    threads = workers or spec.cluster.workers or available_cores()
+    if threads < 1:
+        raise BasinAtlasError(f"workers={threads!r} is invalid; give at least 1 tile at once")
+    return threads
+
+
+class _Executor:
+    """Where a build's tasks run: a client given to ``build``, the in-process pool, or a dask cluster.
+
+    :meth:`in_background` enters a dask cluster's context (``dask_client``) on a thread of its
+    own, so the cluster starts while the driver writes the template, and leaves it on that same
+    thread (a dask ``Client`` sets a context variable of the context that entered it).
+    :meth:`client` waits for it; :meth:`close` (idempotent) leaves it, waiting for running
+    tasks; both re-raise what went wrong on that thread.
+    """
+
+    def __init__(self, client=None, *, close: Callable[[], None] | None = None):
+        self._ready: concurrent.futures.Future = concurrent.futures.Future()
+        self._closed: concurrent.futures.Future = concurrent.futures.Future()
+        self._release = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._close = close
+        if client is not None:
+            self._ready.set_result(client)
+
+    @classmethod
+    def in_background(cls, context: Callable[[], contextlib.AbstractContextManager]) -> _Executor:
+        executor = cls()
+        executor._thread = threading.Thread(target=executor._host, args=(context,), name="basin-atlas-cluster",
+                                            daemon=True)
+        executor._thread.start()
+        return executor
+
+    def _host(self, context) -> None:
+        try:
+            with context() as client:
+                self._ready.set_result(client)
+                self._release.wait()
+        except BaseException as error:  # handed over to the driver's thread
+            if not self._ready.done():
+                self._ready.set_exception(error)
+            self._closed.set_exception(error)
+        else:
+            self._closed.set_result(None)
+
+    def client(self):
+        return self._ready.result()
+
+    def close(self) -> None:
+        close, self._close = self._close, None
+        if close is not None:
+            close()
+        self._release.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+            self._closed.result()
+
+
+def _start_executor(spec: AtlasSpec, plan: TilePlan, *, client, workers, scheduler) -> _Executor:
+    if client is not None:
+        return _Executor(client)
+    if runs_in_process(spec, plan, workers=workers, scheduler=scheduler):
+        threads = _local_threads(spec, workers)
+        logger.info("in-process thread pool: %d thread(s) computing tiles", threads)
+        pool = InProcessClient(threads)
+        return _Executor(pool, close=pool.close)
+    return _Executor.in_background(lambda: dask_client(spec.cluster, workers=workers, scheduler=scheduler))
 
 
 def _check_store_path(store: Path) -> None:
@@ -259,18 +366,21 @@ def _check_store_path(store: Path) -> None:
         )
 
 
-def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None:
+def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> bool:
     """Write the template (``mode="w-"``) and its ledger record beside the store, then rename it into place.
 
     A store therefore either holds a complete template or does not exist. If another builder
     renamed its template in first, the rename fails and this one goes on as a resume.
+
+    Returns:
+        whether this call created the store (``False``: another builder did, and this one resumes it).
     """
     from ..kernels import orbit_catalogue
 
     store.parent.mkdir(parents=True, exist_ok=True)
     staging = store.with_name(f".{store.name}.{uuid.uuid4().hex[:8]}.init")
     catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
-    atlas_store.initialize_store(staging, spec, plan, catalogues)
+    atlas_store.initialize_store(staging, spec, plan, catalogues, margin=_margin_kernel() is not None)
     ledger = Ledger(staging / atlas_store.LEDGER_NAME)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.close()
@@ -281,10 +391,25 @@ def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None
         if not (store / "zarr.json").exists():
             raise
         logger.info("another builder initialized %s first; resuming it", store)
+        return False
+    return True
 
 
-def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledger) -> int:
-    """Check that the store holds this spec's atlas; remove partial files; return how many tiles are done."""
+def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledger, *, created: bool = False) -> int:
+    """Check that the store holds this spec's atlas; remove partial files; return how many tiles are done.
+
+    A store this build has just ``created`` holds its own template and no partial file: nothing to check.
+    """
+    if not created:
+        _check_store_is_ours(spec, store, ledger)
+        atlas_store.remove_partial_files(store)
+    done = len(set(ledger.tiles()) & set(plan.by_id()))
+    if done:
+        logger.info("resuming %s: %d of %d tiles already done", store, done, len(plan.tiles))
+    return done
+
+
+def _check_store_is_ours(spec: AtlasSpec, store: Path, ledger: Ledger) -> None:
     stored = atlas_store.read_root_attrs(store)
     stored_hash = stored.get("spec_hash")
     if stored_hash != spec.spec_hash:
@@ -309,44 +434,41 @@ def _check_resumable(spec: AtlasSpec, plan: TilePlan, store: Path, ledger: Ledge
             f"store {str(store)!r} has no template record in its ledger ({atlas_store.LEDGER_NAME}); it was not "
             "written by basin-atlas build. Build into a new --store."
         )
-    atlas_store.remove_partial_files(store)
-    done = len(set(ledger.tiles()) & set(plan.by_id()))
-    if done:
-        logger.info("resuming %s: %d of %d tiles already done", store, done, len(plan.tiles))
-    return done
 
 
-def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[int, bool]:
+def _compute_and_finalize(client, spec, plan, store, ledger, progress, *, created: bool = False) -> tuple[int, bool]:
     window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(client.nthreads().values()))
-    retries = spec.cluster.retries
+    margin_hashes: dict[str, str] | None = None
+    if _margin_kernel() is None:
+        logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
+    else:
+        margin_hashes = {}
+        if not created:  # a store started by an older version may lack the (empty) margin array
+            atlas_store.add_margin_array(store, plan)
+    hashes: dict[str, str] = {}
+    done = ledger.tiles()
+    pending = [tile for tile in plan.tiles if tile.tile_id not in done]
+    checked = list(plan.tiles)
     computed = 0
-    # A tile finalize finds missing or altered is invalidated and computed once more.
+    # A tile found missing or altered is invalidated and computed once more, with its row's
+    # re-hash and its slice's margin.
     for _attempt in range(2):
-        done = ledger.tiles()
-        # Longest first (LPT): with uneven tiles this keeps every worker busy until the end.
-        pending = sorted((tile for tile in plan.tiles if tile.tile_id not in done),
-                         key=lambda tile: -_estimated_cost(spec, tile))
-        with tqdm(total=len(plan.tiles), initial=len(plan.tiles) - len(pending), unit="tile",
-                  desc="tiles", disable=not progress, dynamic_ncols=True) as bar:
-            def record(result: dict[str, Any]) -> None:
-                ledger.append({"event": "tile", **result})
-                bar.update(1)
-
-            arguments = ((str(store), tile, *tile_inputs(spec, tile), kernels_fingerprint()) for tile in pending)
-            _run_window(client, _tile_task, arguments, window=window, retries=retries, on_result=record)
+        with _progress_bar(progress, total=len(plan.tiles), initial=len(plan.tiles) - len(pending)) as bar:
+            bad = _check_tiles_and_margin(client, spec, store, ledger, pending, checked, hashes, margin_hashes,
+                                          window=window, retries=spec.cluster.retries, bar=bar)
         computed += len(pending)
-        # The re-hash and the derived margin both only read the finished tiles, so they run side by
-        # side; a margin computed over a tile found bad is computed again on the next pass.
-        bad, margin_hashes = _check_tiles_and_margin(client, spec, plan, store, ledger.tiles(), window, retries)
         if not bad:
             break
         for tile_id, reason in bad.items():
             logger.warning("tile %s is %s; computing it again", tile_id, reason)
             ledger.append({"event": "invalid", "tile": tile_id, "reason": reason})
+        by_id = plan.by_id()
+        pending = checked = [by_id[tile_id] for tile_id in sorted(bad)]
     else:
         raise IncompleteAtlasError(f"tiles still missing or altered after recomputing them: {sorted(bad)}")
 
     tile_hashes = {tile_id: record["hash"] for tile_id, record in sorted(ledger.tiles().items())}
+    margin_hashes = dict(sorted(margin_hashes.items())) if margin_hashes is not None else None
     atlas_store.write_json_atomically(store / atlas_store.TILE_HASHES_NAME, {
         "spec_hash": spec.spec_hash, "algorithm": "pipeline.store.digest: sha256 over dtype, shape and little-endian bytes of label then steps",
         "tiles": tile_hashes, "margin": margin_hashes,
@@ -356,38 +478,122 @@ def _compute_and_finalize(client, spec, plan, store, ledger, progress) -> tuple[
     return computed, margin_hashes is not None
 
 
-def _check_tiles_and_margin(client, spec, plan, store, ledgered, window, retries):
-    """Re-hash the stored tiles against the ledger and compute the derived ``margin``, in one window of tasks.
+#: Task classes, in the order :class:`_TaskQueue` hands them out: tiles (longest first) before
+#: margins (one per slice, the longer checks) before row re-hashes.
+_TILE, _MARGIN, _REHASH = range(3)
+
+
+def _row_key(tile: Tile) -> tuple:
+    return tile.parameter_index, tile.phase_index, tile.x_block
+
+
+def _check_tiles_and_margin(client, spec, store, ledger, pending, checked, hashes, margin_hashes, *, window, retries,
+                            bar) -> dict[str, str]:
+    """Compute the ``pending`` tiles; re-hash the ``checked`` ones and compute their slices' ``margin``, all in one window.
+
+    A row of tiles (same slice and x block) is re-hashed from the store as soon as its last tile
+    is ledgered, and a slice's margin computed as soon as its last tile is, so the checks run
+    beside the last tiles instead of after them. The digests land in ``hashes`` and
+    ``margin_hashes`` (``None``: no margin). Then the chunk keys are listed against the tiles.
 
     Returns:
-        ``(bad, margin_hashes)``: tile id -> "missing" / "missing from the ledger" / "altered" for
-        the tiles that fail, and the margin digests (``None`` without ``kernels.basin_margin``).
+        tile id -> "missing" / "missing from the ledger" / "altered" for the checked tiles that fail.
     """
-    missing = {tile.tile_id for tile in atlas_store.missing_tiles(store, plan.tiles)}
-    bad = {tile_id: "missing" for tile_id in missing}
-    present = [tile for tile in plan.tiles if tile.tile_id not in missing]
-    hashes: dict[str, str] = {}
     rows: dict[tuple, list[Tile]] = {}
-    for tile in present:
-        rows.setdefault((tile.parameter_index, tile.phase_index, tile.x_block), []).append(tile)
-    calls = [(_rehash_task, (str(store), row), hashes.update) for row in rows.values()]
-    margin_hashes: dict[str, str] | None = None
-    if _margin_kernel() is None:
-        logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
-    else:
-        atlas_store.add_margin_array(store, plan)
-        margin_hashes = {}
-        shape = (spec.grid_x.n, spec.grid_v.n)
-        # Margin tasks first: one per slice, they are the longest.
-        calls = [(_margin_task, (str(store), grid_slice, shape), margin_hashes.update)
-                 for grid_slice in plan.slices()] + calls
+    for tile in checked:
+        rows.setdefault(_row_key(tile), []).append(tile)
+    slices = {GridSlice(tile.parameter_index, tile.phase_index) for tile in checked}
+    rows_waiting = collections.Counter(_row_key(tile) for tile in pending)
+    slices_waiting = collections.Counter(GridSlice(tile.parameter_index, tile.phase_index) for tile in pending)
+    by_id = {tile.tile_id: tile for tile in pending}
+    shape = (spec.grid_x.n, spec.grid_v.n)
+    calls = _TaskQueue()
+
+    def rehash(row: tuple) -> None:
+        calls.push(_REHASH, (_rehash_task, (str(store), rows[row]), hashes.update))
+
+    def margin(grid_slice: GridSlice) -> None:
+        if margin_hashes is not None:
+            calls.push(_MARGIN, (_margin_task, (str(store), grid_slice, shape), margin_hashes.update))
+
+    def record(result: dict[str, Any]) -> None:
+        ledger.append({"event": "tile", **result})
+        bar.update(1)
+        tile = by_id[result["tile"]]
+        rows_waiting[_row_key(tile)] -= 1
+        if not rows_waiting[_row_key(tile)]:
+            rehash(_row_key(tile))
+        grid_slice = GridSlice(tile.parameter_index, tile.phase_index)
+        slices_waiting[grid_slice] -= 1
+        if not slices_waiting[grid_slice]:
+            margin(grid_slice)
+
+    fingerprint = kernels_fingerprint()
+    # Longest first (LPT): with uneven tiles this keeps every worker busy until the end.
+    for tile in sorted(pending, key=lambda tile: -_estimated_cost(spec, tile)):
+        calls.push(_TILE, (_tile_task, (str(store), tile, *tile_inputs(spec, tile), fingerprint), record))
+    for row in rows:
+        if not rows_waiting[row]:
+            rehash(row)
+    for grid_slice in sorted(slices, key=lambda grid_slice: grid_slice.slice_id):
+        if not slices_waiting[grid_slice]:
+            margin(grid_slice)
     _run_tasks(client, calls, window=window, retries=retries)
-    for tile in present:
-        if tile.tile_id not in ledgered:
+
+    missing = {tile.tile_id for tile in atlas_store.missing_tiles(store, checked)}
+    ledgered = ledger.tiles()
+    bad = {}
+    for tile in checked:
+        if tile.tile_id in missing:
+            bad[tile.tile_id] = "missing"
+        elif tile.tile_id not in ledgered:
             bad[tile.tile_id] = "missing from the ledger"
         elif hashes[tile.tile_id] != ledgered[tile.tile_id]["hash"]:
             bad[tile.tile_id] = "altered"
-    return bad, (dict(sorted(margin_hashes.items())) if margin_hashes is not None else None)
+    return bad
+
+
+class _TaskQueue:
+    """The calls of :func:`_run_tasks` as a priority queue that results may add to.
+
+    Hands out the lowest class first (:data:`_TILE` ...), in push order within a class. Unlike a
+    generator it may run dry and be refilled: :func:`_run_tasks` asks it again after every result.
+    """
+
+    def __init__(self):
+        self._heap: list[tuple[int, int, tuple]] = []
+        self._order = itertools.count()
+
+    def push(self, task_class: int, call: tuple[Callable, tuple, Callable[[Any], None]]) -> None:
+        heapq.heappush(self._heap, (task_class, next(self._order), call))
+
+    def __iter__(self) -> _TaskQueue:
+        return self
+
+    def __next__(self) -> tuple[Callable, tuple, Callable[[Any], None]]:
+        if not self._heap:
+            raise StopIteration
+        return heapq.heappop(self._heap)[2]
+
+
+class _NoProgressBar:
+    def __enter__(self) -> _NoProgressBar:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        pass
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+
+def _progress_bar(progress: bool, *, total: int, initial: int):
+    """A tqdm bar over tiles, or a stand-in that draws nothing (tqdm is then never imported)."""
+    if not progress:
+        return _NoProgressBar()
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, unit="tile", desc="tiles", dynamic_ncols=True)
 
 
 def _run_window(client: Client, function: Callable, arguments: Iterable[tuple], *, window: int, retries: int,
@@ -400,8 +606,9 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
                retries: int) -> None:
     """Run ``function(*args)`` for every ``(function, args, on_result)``, at most ``window`` futures in flight.
 
-    Results reach their ``on_result`` in completion order. Never one giant graph: the next future
-    is submitted as each one finishes. A task that still fails after ``retries`` retries cancels
+    Results reach their ``on_result`` in completion order. Never one giant graph: the next futures
+    are submitted as each one finishes, up to ``window``; ``calls`` may be a :class:`_TaskQueue`
+    that an ``on_result`` adds to. A task that still fails after ``retries`` retries cancels
     the rest and re-raises its error.
     """
     calls = iter(calls)
@@ -413,14 +620,23 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
         callbacks[future.key] = on_result
         return future
 
-    in_flight = as_completed([submit(call) for call in itertools.islice(calls, window)])
+    in_flight = _as_completed(client, [submit(call) for call in itertools.islice(calls, window)])
     try:
         for future in in_flight:
             callbacks.pop(future.key)(future.result())
-            next_call = next(calls, None)
-            if next_call is not None:
+            # Top the window up: an on_result may have added calls (a _TaskQueue is asked again).
+            for next_call in itertools.islice(calls, window - in_flight.count()):
                 in_flight.add(submit(next_call))
     except BaseException:
         for future in list(in_flight.futures):
             future.cancel()
         raise
+
+
+def _as_completed(client, futures: list):
+    """``distributed.as_completed`` over ``futures``, or its twin for the in-process pool."""
+    if isinstance(client, InProcessClient):
+        return InProcessAsCompleted(futures)
+    from distributed import as_completed
+
+    return as_completed(futures)

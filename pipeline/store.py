@@ -20,7 +20,7 @@ import numpy as np
 import zarr
 from zarr.core.sync import sync as _zarr_sync
 
-from ..atlas.schema import atlas_template, catalogue_variables, global_attributes, margin_array
+from ..atlas.schema import catalogue_variables, global_attributes, margin_array, template_arrays
 from ..atlas.stores import ignoring_build_files, is_url, store_error
 from ..kernels.errors import BasinAtlasError
 from .plan import Tile, TilePlan
@@ -72,21 +72,40 @@ def configure_process() -> None:
     zarr.config.set({"async.concurrency": ZARR_ASYNC_CONCURRENCY})
 
 
-def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalogues: dict) -> None:
+def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *,
+                     margin: bool = True) -> None:
     """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
+
+    Every array's metadata and the coordinate and catalogue data go out in one pass over zarr's
+    I/O loop (all requests concurrent), not one synchronous zarr call per array. With ``margin``
+    the (empty) derived ``margin`` array is created too, so finalize need not add it.
 
     Raises:
         zarr.errors.ContainsGroupError: if an atlas already exists there; it is never overwritten.
     """
     coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
     attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash)
-    axis_lengths = plan.shape[:5]
-    dataset, encoding = atlas_template(coords, plan.chunks, catalogue_variables(catalogues, axis_lengths), attrs)
-    dataset.to_zarr(
-        str(store), mode="w-", compute=False, zarr_format=3, consolidated=False,
-        write_empty_chunks=True, encoding=encoding,
-    )
+    catalogue = catalogue_variables(catalogues, plan.shape[:5])
+    template = template_arrays(coords, plan.chunks, catalogue)
+    arrays = [array.create_arguments() for array in template]
+    data = {array.name: array.data for array in template if array.data is not None}
+    if margin:
+        arrays.append(margin_array(plan.shape, plan.chunks))
+    _zarr_sync(_write_template(str(store), attrs, arrays, data))
     logger.info("initialized atlas template %s (spec hash %s)", store, spec.spec_hash[:12])
+
+
+async def _write_template(store: str, attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]) -> None:
+    import asyncio
+
+    from zarr.api.asynchronous import create_group
+
+    group = await create_group(store=store, overwrite=False, attributes=attrs, zarr_format=3)
+    with warnings.catch_warnings():
+        # The orbit names: zarr's variable-length strings, as xarray stores them (no v3 spec yet).
+        warnings.filterwarnings("ignore", "The data type .* does not have a Zarr V3 specification")
+        created = await asyncio.gather(*(group.create_array(**arguments) for arguments in arrays))
+    await asyncio.gather(*(array.setitem(Ellipsis, data[array.basename]) for array in created if array.basename in data))
 
 
 def add_margin_array(store: str | Path, plan: TilePlan) -> None:

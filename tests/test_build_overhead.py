@@ -1,0 +1,224 @@
+"""The build's fixed costs: the template without xarray, the in-process pool, checks overlapped with the last tiles."""
+
+from __future__ import annotations
+
+import datetime
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from basin_atlas.kernels import orbit_catalogue
+from basin_atlas.pipeline import TilePlan, build, parse_spec
+from basin_atlas.pipeline import driver as build_driver
+from basin_atlas.pipeline import store as atlas_store
+from basin_atlas.pipeline.inprocess import InProcessAsCompleted, InProcessClient
+from basin_atlas.pipeline.ledger import Ledger
+from test_pipeline import assert_same_atlas
+
+from conftest import SMALL_SPEC
+
+CREATED = datetime.datetime(2026, 1, 2, 3, 4, 5, tzinfo=datetime.UTC)
+
+
+def _xarray_template(store: Path, spec, plan, catalogues) -> None:
+    """The template as the pipeline wrote it before: an xarray Dataset with dask placeholders, ``to_zarr``."""
+    import dask.array
+    import xarray as xr
+    from zarr.codecs import ZstdCodec
+
+    from basin_atlas.atlas import schema
+
+    coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
+    attrs = schema.global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
+                                     created=CREATED)
+    catalogue = schema.catalogue_variables(catalogues, plan.shape[:5])
+    shape = tuple(len(coords[dim]) for dim in schema.DIMS)
+    data = {
+        "label": xr.Variable(schema.DIMS, dask.array.zeros(shape, dtype=np.int8, chunks=plan.chunks), schema.LABEL_ATTRS),
+        "steps": xr.Variable(schema.DIMS, dask.array.zeros(shape, dtype=np.int16, chunks=plan.chunks), schema.STEPS_ATTRS),
+        **{name: xr.Variable(dims, values, attributes) for name, (dims, values, attributes) in catalogue.items()},
+    }
+    coordinates = {dim: xr.Variable((dim,), np.asarray(coords[dim], dtype=np.float64), schema.COORDINATE_ATTRS[dim])
+                   for dim in schema.DIMS}
+    coordinates["orbit"] = xr.Variable(("orbit",), np.array(schema.ORBIT_NAMES, dtype=object),
+                                       schema.COORDINATE_ATTRS["orbit"])
+    compressors = (ZstdCodec(level=3),)
+    encoding = {"label": {"chunks": plan.chunks, "compressors": compressors, "fill_value": schema.LABEL_FILL},
+                "steps": {"chunks": plan.chunks, "compressors": compressors, "fill_value": schema.STEPS_FILL}}
+    xr.Dataset(data, coords=coordinates, attrs=attrs).to_zarr(
+        str(store), mode="w-", compute=False, zarr_format=3, consolidated=False, write_empty_chunks=True,
+        encoding=encoding)
+
+
+def _files(store: Path) -> dict[str, bytes]:
+    return {str(path.relative_to(store)): path.read_bytes() for path in sorted(store.rglob("*")) if path.is_file()}
+
+
+def test_template_is_byte_for_byte_what_xarray_wrote(small_spec, tmp_path, monkeypatch):
+    """The one-pass zarr template equals xarray's ``to_zarr`` of the same dataset, file by file."""
+    from basin_atlas.atlas import schema
+
+    global_attributes = schema.global_attributes
+    monkeypatch.setattr(atlas_store, "global_attributes", lambda **kw: global_attributes(**kw, created=CREATED))
+    plan = TilePlan.from_spec(small_spec)
+    catalogues = {index: orbit_catalogue(small_spec.parameters_at(index), small_spec.settings)
+                  for index in small_spec.parameter_indices()}
+    ours, theirs = tmp_path / "ours.zarr", tmp_path / "xarray.zarr"
+    atlas_store.initialize_store(ours, small_spec, plan, catalogues, margin=False)
+    _xarray_template(theirs, small_spec, plan, catalogues)
+    ours_files, their_files = _files(ours), _files(theirs)
+    assert len(their_files) > 20 and "orbit_apex_height/zarr.json" in their_files
+    assert ours_files.keys() == their_files.keys()
+    for name in their_files:
+        assert ours_files[name] == their_files[name], name
+    with pytest.raises(Exception, match="exists|contains"):  # mode="w-": never overwritten
+        atlas_store.initialize_store(ours, small_spec, plan, catalogues)
+
+
+def test_the_rule_for_the_in_process_pool(monkeypatch):
+    small = parse_spec(SMALL_SPEC)
+    plan = TilePlan.from_spec(small)  # 2 x 32 x 32 points
+    assert build_driver.runs_in_process(small, plan, workers=1)
+    assert not build_driver.runs_in_process(small, plan, workers=1, scheduler="tcp://127.0.0.1:8786")
+    assert not build_driver.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nkind = 'slurm'\n"), plan)
+    assert not build_driver.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nscheduler = 'tcp://h:1'\n"), plan)
+    monkeypatch.setattr(build_driver, "IN_PROCESS_POINTS_PER_THREAD", 1024)  # per thread: 2048 points need 2
+    assert not build_driver.runs_in_process(small, plan, workers=1)
+    assert build_driver.runs_in_process(small, plan, workers=2)
+    large = parse_spec("[grid]\nx = { n = 4096 }\nv = { n = 4096 }\n")
+    monkeypatch.undo()
+    assert not build_driver.runs_in_process(large, TilePlan.from_spec(large), workers=2)
+    assert build_driver.runs_in_process(large, TilePlan.from_spec(large), workers=4)
+
+
+def test_local_cluster_and_in_process_pool_build_the_same_atlas(small_spec, small_store, tmp_path, monkeypatch):
+    """Above the size rule a build starts a LocalCluster (on its own thread, beside the template): same atlas."""
+    started = []
+    dask_client = build_driver.dask_client
+
+    def recording_dask_client(*args, **kwargs):
+        started.append(threading.current_thread().name)
+        return dask_client(*args, **kwargs)
+
+    monkeypatch.setattr(build_driver, "IN_PROCESS_POINTS_PER_THREAD", 0)
+    monkeypatch.setattr(build_driver, "dask_client", recording_dask_client)
+    store = tmp_path / "local-cluster.zarr"
+    report = build(small_spec, store, workers=2, progress=False)
+    assert started == ["basin-atlas-cluster"]
+    assert (report.tiles_computed, report.tiles_resumed) == (8, 0)
+    assert_same_atlas(small_store, store)
+
+
+def test_a_cluster_that_cannot_start_is_one_clear_error(small_spec, tmp_path):
+    with pytest.raises(build_driver.BasinAtlasError, match="scheduler='not a scheduler'"):
+        build(small_spec, tmp_path / "atlas.zarr", scheduler="not a scheduler", progress=False)
+
+
+def test_in_process_pool_retries_like_dask_then_gives_up():
+    attempts = []
+
+    def flaky(fail_times):
+        attempts.append(fail_times)
+        if len(attempts) <= fail_times:
+            raise OSError("transient")
+        return len(attempts)
+
+    with InProcessClient(2) as client:
+        assert client.submit(flaky, 2, retries=2).result() == 3
+        attempts.clear()
+        with pytest.raises(OSError, match="transient"):
+            client.submit(flaky, 5, retries=2).result()
+        assert len(attempts) == 3
+        first, second = client.submit(pow, 2, 3), client.submit(pow, 2, 4)
+        assert first.key != second.key
+        assert sorted(future.result() for future in InProcessAsCompleted([first, second])) == [8, 16]
+
+
+def test_a_failing_task_cancels_the_rest(small_spec, tmp_path):
+    ran = []
+
+    def task(number):
+        ran.append(number)
+        if number == 1:
+            raise RuntimeError("tile 1 failed")
+        return number
+
+    calls = ((task, (number,), lambda result: None) for number in range(50))
+    with InProcessClient(1) as client, pytest.raises(RuntimeError, match="tile 1 failed"):
+        build_driver._run_tasks(client, calls, window=4, retries=0)
+    assert len(ran) < 10  # the window, not all 50
+
+
+class _RecordingClient(InProcessClient):
+    """A one-thread pool that records when each task is submitted and when it finishes, in order."""
+
+    def __init__(self):
+        super().__init__(1)
+        self.events: list[tuple[str, str, str]] = []
+
+    def submit(self, function, *args, **kwargs):
+        name = self._describe(function, args)
+        self.events.append(("submit", *name))
+
+        def recorded(*call_args):
+            result = function(*call_args)
+            self.events.append(("done", *name))
+            return result
+
+        recorded.__name__ = function.__name__
+        return super().submit(recorded, *args, **kwargs)
+
+    @staticmethod
+    def _describe(function, args) -> tuple[str, str]:
+        if function is build_driver._tile_task:
+            return "tile", args[1].tile_id
+        if function is build_driver._margin_task:
+            return "margin", args[1].slice_id
+        return "rehash", ",".join(tile.tile_id for tile in args[1])
+
+
+def test_margin_and_rehash_start_beside_the_last_tiles(small_spec, tmp_path):
+    """A slice's margin is submitted as soon as its tiles are done, while tiles of the other slice still run."""
+    store = tmp_path / "atlas.zarr"
+    plan = TilePlan.from_spec(small_spec)
+    assert build_driver._initialize_atomically(small_spec, plan, store)
+    ledger = Ledger(store / atlas_store.LEDGER_NAME)
+    client = _RecordingClient()
+    hashes, margin_hashes = {}, {}
+    with client:
+        bad = build_driver._check_tiles_and_margin(
+            client, small_spec, store, ledger, list(plan.tiles), list(plan.tiles), hashes, margin_hashes,
+            window=2, retries=0, bar=build_driver._NoProgressBar())
+    ledger.close()
+    assert bad == {}
+    events = client.events
+    tiles_done = [index for index, event in enumerate(events) if event[:2] == ("done", "tile")]
+    margins = [index for index, event in enumerate(events) if event[:2] == ("submit", "margin")]
+    rehashes = [index for index, event in enumerate(events) if event[:2] == ("submit", "rehash")]
+    assert len(tiles_done) == 8 and len(margins) == 2 and len(rehashes) == 4
+    assert margins[0] < tiles_done[-1], events  # the first slice's margin overlaps the last tile
+    assert set(hashes) == {tile.tile_id for tile in plan.tiles}
+    ledgered = ledger.tiles()
+    assert all(hashes[tile_id] == record["hash"] for tile_id, record in ledgered.items())
+    assert sorted(margin_hashes) == sorted(f"{orbit}/{s.slice_id}" for s in plan.slices()
+                                           for orbit in ("P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21"))
+
+
+def test_a_fresh_build_imports_no_distributed_xarray_or_tqdm(tmp_path):
+    """A small local build: no LocalCluster, no xarray template, no progress bar module (a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    spec_path = tmp_path / "spec.toml"
+    spec_path.write_text(SMALL_SPEC)
+    code = (
+        "import sys\n"
+        "from basin_atlas.pipeline import build, load_spec\n"
+        f"build(load_spec({str(spec_path)!r}), {str(tmp_path / 'a.zarr')!r}, workers=2, progress=False)\n"
+        "print(sorted(m for m in ('distributed', 'xarray', 'dask', 'pandas', 'tqdm') if m in sys.modules))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
