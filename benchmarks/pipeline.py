@@ -4,10 +4,15 @@ Measures, on this machine, with the reference spec (workflows/specs/reference.to
 
 - the bare kernel over the 512 x 512 grid: one ``simulate_tile`` call (one thread), and the same
   tiles the pipeline uses run on a plain thread pool of ``--workers`` threads (ideal parallel);
-- ``build()`` of the same atlas on the embedded LocalCluster with ``--workers`` threads, end to
-  end in-process: cluster start, template, tiles, finalize (re-hash, margin, consolidation);
+- ``build()`` of the same atlas with ``--workers`` threads, end to end in-process: executor
+  start, template, tiles, finalize (re-hash, margin, consolidation), on the executor the build
+  chooses (``pipeline.driver.runs_in_process``: the in-process pool up to 2**22 points per
+  thread) and, for comparison, forced onto the embedded LocalCluster (``--local-cluster``);
 - the ``basin-atlas build`` command as a subprocess (adds interpreter start and imports);
 - a 2048 x 2048 build (64 tiles of 256 x 256).
+
+The issue-12 targets are the last column of the ``build()`` rows: within 10 % of the pool at
+512 x 512 and within 5 % at 2048 x 2048.
 
 Every measurement runs once per round, rounds interleaved, so that the load of a shared machine
 hits all of them alike; medians of ``--runs`` rounds (2048 x 2048: ``--large-runs``), a fresh
@@ -28,8 +33,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from basin_atlas.kernels import simulate_tile
+from basin_atlas.pipeline import driver
 from basin_atlas.pipeline.cluster import available_cores
-from basin_atlas.pipeline.driver import build, compute_tile_eagerly
+from basin_atlas.pipeline.driver import build, compute_tile_eagerly, runs_in_process
 from basin_atlas.pipeline.plan import TilePlan
 from basin_atlas.pipeline.spec import AtlasSpec, load_spec, parse_spec
 
@@ -65,6 +71,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=2, help="threads of the local cluster and of the thread pool")
     parser.add_argument("--runs", type=int, default=5, help="rounds of the 512 x 512 measurements")
     parser.add_argument("--large-runs", type=int, default=1, help="rounds of the 2048 x 2048 measurements (0 skips them)")
+    parser.add_argument("--local-cluster", action="store_true",
+                        help="also time build() forced onto the embedded LocalCluster")
     arguments = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     workers = arguments.workers
@@ -86,9 +94,21 @@ def main(argv: list[str] | None = None) -> None:
                 list(pool.map(lambda tile: compute_tile_eagerly(atlas_spec, tile), tiles))
         return run
 
-    def in_process(atlas_spec):
-        return lambda: build(atlas_spec, Path(scratch.name) / f"atlas-{next(counter)}.zarr", workers=workers,
-                             progress=False)
+    def in_process(atlas_spec, local_cluster=False):
+        def run():
+            threshold = driver.IN_PROCESS_POINTS_PER_THREAD
+            driver.IN_PROCESS_POINTS_PER_THREAD = 0 if local_cluster else threshold
+            try:
+                build(atlas_spec, Path(scratch.name) / f"atlas-{next(counter)}.zarr", workers=workers, progress=False)
+            finally:
+                driver.IN_PROCESS_POINTS_PER_THREAD = threshold
+        return run
+
+    def builds(atlas_spec):
+        measured = {"build": in_process(atlas_spec)}
+        if arguments.local_cluster:
+            measured["build-cluster"] = in_process(atlas_spec, local_cluster=True)
+        return measured
 
     def command_line():
         store = Path(scratch.name) / f"cli-{next(counter)}.zarr"
@@ -97,33 +117,40 @@ def main(argv: list[str] | None = None) -> None:
                         "--no-progress"], check=True, stdout=subprocess.DEVNULL)
 
     with scratch:
-        small = _interleaved({"bare": single_call(spec), "pooled": pooled(spec), "build": in_process(spec),
+        small = _interleaved({"bare": single_call(spec), "pooled": pooled(spec), **builds(spec),
                               "cli": command_line}, arguments.runs)
         large_spec = _with_grid(spec, 2048)
-        large = _interleaved({"bare": single_call(large_spec), "pooled": pooled(large_spec),
-                              "build": in_process(large_spec)}, arguments.large_runs)
+        large = _interleaved({"bare": single_call(large_spec), "pooled": pooled(large_spec), **builds(large_spec)},
+                             arguments.large_runs)
 
     cores = available_cores()
     print(f"Machine: {platform.machine()}, {cores} cores available, Python {platform.python_version()}. "
           f"Reference spec (tiles {spec.tile_x} x {spec.tile_v}), {workers} workers; medians of {arguments.runs} "
           f"interleaved rounds (2048 x 2048: {arguments.large_runs}).\n")
     print(f"| grid | measurement | median wall [s] | runs [s] | vs bare kernel, 1 thread | "
-          f"vs bare kernel, same tiles on {workers} threads |")
+          f"vs the same tiles on a bare {workers}-thread pool (median of same-round ratios) |")
     print("|---|---|---|---|---|---|")
-    names = {
-        "bare": "bare kernel, one `simulate_tile` call (1 thread)",
-        "pooled": f"bare kernel, the build's tiles on a {workers}-thread pool",
-        "build": f"`pipeline.build()` end to end, LocalCluster of {workers} threads",
-        "cli": "`basin-atlas build` subprocess (adds interpreter start and imports)",
-    }
-    for grid, times in (("512 x 512", small), ("2048 x 2048", large)):
+    def executor(atlas_spec):
+        chosen = runs_in_process(atlas_spec, TilePlan.from_spec(atlas_spec), workers=workers)
+        return f"in-process pool of {workers} threads" if chosen else f"LocalCluster of {workers} threads"
+
+    for grid, times, atlas_spec in (("512 x 512", small, spec), ("2048 x 2048", large, large_spec)):
         if not times["bare"]:
             continue
-        bare, pool = statistics.median(times["bare"]), statistics.median(times["pooled"])
+        names = {
+            "bare": "bare kernel, one `simulate_tile` call (1 thread)",
+            "pooled": f"bare kernel, the build's tiles on a {workers}-thread pool",
+            "build": f"`pipeline.build()` end to end, {executor(atlas_spec)} (the build's choice)",
+            "build-cluster": f"`pipeline.build()` end to end, forced onto a LocalCluster of {workers} threads",
+            "cli": "`basin-atlas build` subprocess (adds interpreter start and imports)",
+        }
+        bare = statistics.median(times["bare"])
         for name, values in times.items():
             median = statistics.median(values)
+            # Same-round ratios: each run against the pool run of its own round, then their median.
+            to_pool = statistics.median(value / pool for value, pool in zip(values, times["pooled"]))
             print(f"| {grid} | {names[name]} | {median:.3f} | {', '.join(f'{t:.2f}' for t in values)} | "
-                  f"{median / bare - 1:+.0%} | {median / pool - 1:+.0%} |")
+                  f"{median / bare - 1:+.0%} | {to_pool - 1:+.1%} |")
 
 
 if __name__ == "__main__":

@@ -292,8 +292,8 @@ class _Executor:
     :meth:`in_background` enters a dask cluster's context (``dask_client``) on a thread of its
     own, so the cluster starts while the driver writes the template, and leaves it on that same
     thread (a dask ``Client`` sets a context variable of the context that entered it).
-    :meth:`client` waits for it; :meth:`close` (idempotent) leaves it, waiting for running
-    tasks; both re-raise what went wrong on that thread.
+    :meth:`client` waits for it and raises what stopped it from starting; :meth:`close`
+    (idempotent) leaves it, waiting for running tasks, and raises what went wrong in leaving.
     """
 
     def __init__(self, client=None, *, close: Callable[[], None] | None = None):
@@ -319,11 +319,11 @@ class _Executor:
                 self._ready.set_result(client)
                 self._release.wait()
         except BaseException as error:  # handed over to the driver's thread
-            if not self._ready.done():
-                self._ready.set_exception(error)
-            self._closed.set_exception(error)
-        else:
-            self._closed.set_result(None)
+            if self._ready.done():
+                self._closed.set_exception(error)  # leaving the cluster failed
+                return
+            self._ready.set_exception(error)  # it never started: client() raises it
+        self._closed.set_result(None)
 
     def client(self):
         return self._ready.result()

@@ -76,13 +76,18 @@ def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalog
                      margin: bool = True) -> None:
     """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
 
-    Every array's metadata and the coordinate and catalogue data go out in one pass over zarr's
-    I/O loop (all requests concurrent), not one synchronous zarr call per array. With ``margin``
-    the (empty) derived ``margin`` array is created too, so finalize need not add it.
+    zarr encodes every array's metadata and the coordinate and catalogue chunks into memory in
+    one pass over its I/O loop; the files are then written with plain file writes (about 45
+    small files). One synchronous zarr call per array, each hopping to zarr's loop and its file
+    threads, cost ten times as much. With ``margin`` the (empty) derived ``margin`` array is
+    created too, so finalize need not add it.
 
     Raises:
         zarr.errors.ContainsGroupError: if an atlas already exists there; it is never overwritten.
     """
+    store = Path(store)
+    if (store / "zarr.json").exists():
+        raise zarr.errors.ContainsGroupError(f"a zarr group already exists at {str(store)!r}; it is never overwritten")
     coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
     attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash)
     catalogue = catalogue_variables(catalogues, plan.shape[:5])
@@ -91,16 +96,26 @@ def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalog
     data = {array.name: array.data for array in template if array.data is not None}
     if margin:
         arrays.append(margin_array(plan.shape, plan.chunks))
-    _zarr_sync(_write_template(str(store), attrs, arrays, data))
+    encoded: dict = {}
+    _zarr_sync(_encode_template(encoded, attrs, arrays, data))
+    directories = set()
+    for key, buffer in encoded.items():
+        path = store / key
+        if path.parent not in directories:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            directories.add(path.parent)
+        path.write_bytes(buffer.to_bytes())
     logger.info("initialized atlas template %s (spec hash %s)", store, spec.spec_hash[:12])
 
 
-async def _write_template(store: str, attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]) -> None:
+async def _encode_template(encoded: dict, attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]) -> None:
+    """Create the template's group and arrays in a ``MemoryStore`` over ``encoded`` (key -> zarr buffer)."""
     import asyncio
 
     from zarr.api.asynchronous import create_group
+    from zarr.storage import MemoryStore
 
-    group = await create_group(store=store, overwrite=False, attributes=attrs, zarr_format=3)
+    group = await create_group(store=MemoryStore(encoded), overwrite=False, attributes=attrs, zarr_format=3)
     with warnings.catch_warnings():
         # The orbit names: zarr's variable-length strings, as xarray stores them (no v3 spec yet).
         warnings.filterwarnings("ignore", "The data type .* does not have a Zarr V3 specification")
