@@ -48,7 +48,8 @@ def test_planning_benchmark(tmp_path):
 
 def test_startup_benchmark(small_store):
     output = _run_benchmark("startup", "--store", str(small_store), "--repeats", "1")
-    for row in ("| basin-atlas --help", "| basin-atlas info STORE", "| import + open + classify_one"):
+    for row in ("| basin-atlas --help", "| basin-atlas info STORE", "| import + open + classify_one",
+                "| basin-atlas build (64 x 64 atlas)"):
         assert 0 < _numbers_in_rows(output, row)[0] < 120
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime
+import os
 import threading
 from pathlib import Path
 
@@ -222,3 +223,24 @@ def test_a_fresh_build_imports_no_distributed_xarray_or_tqdm(tmp_path):
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "[]"
+
+
+@pytest.mark.slow
+def test_a_second_build_loads_every_kernel_from_numba_s_cache(tmp_path):
+    """numba's on-disk cache stays warm: a build in a fresh interpreter compiles nothing the first one compiled."""
+    import subprocess
+    import sys
+
+    spec_path = tmp_path / "spec.toml"
+    spec_path.write_text(SMALL_SPEC)
+    environment = {**os.environ, "NUMBA_DEBUG_CACHE": "1"}
+    outputs = []
+    for run in range(2):
+        command = [sys.executable, "-c", "from basin_atlas.workflows.cli import main; main()", "build", str(spec_path),
+                   "--store", str(tmp_path / f"run-{run}.zarr"), "--no-progress"]
+        result = subprocess.run(command, capture_output=True, text=True, timeout=600, env=environment, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr
+        outputs.append(result.stdout + result.stderr)
+    loaded = outputs[1].count("[cache] data loaded")
+    assert loaded >= 4, outputs[1]  # the tile kernel, the catalogue's map, the margin kernel, ...
+    assert "[cache] data saved" not in outputs[1], outputs[1]
