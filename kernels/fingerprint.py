@@ -17,6 +17,8 @@ interpreter it finds): a driver and workers on different Pythons agree when thei
 import ast
 import functools
 import hashlib
+import os
+import sys
 from pathlib import Path
 
 #: The modules whose code decides a stored value: ``label`` and ``steps`` (the simulation:
@@ -107,7 +109,41 @@ def code_fingerprint(folder, modules=FINGERPRINT_MODULES):
     return digest.hexdigest()[:FINGERPRINT_LENGTH]
 
 
+def memoized_fingerprint(folder, modules=FINGERPRINT_MODULES):
+    """:func:`code_fingerprint`, memoized in ``folder/__pycache__`` beside numba's cache.
+
+    Parsing and dumping the modules costs about 0.1 s, a tenth of a small build's start-up, in
+    every fresh interpreter. The memo is keyed by the SHA-256 of the raw bytes of the modules
+    and of this file (which holds the algorithm) and by the interpreter's cache tag, so any
+    edit, even a comment, makes a new memo; an unreadable or unwritable memo just means the
+    fingerprint is computed.
+    """
+    folder = Path(folder)
+    key = hashlib.sha256()
+    for path in (*(folder / name for name in modules), Path(__file__)):
+        key.update(path.read_bytes() + b"\0")
+    memo = folder / "__pycache__" / f"fingerprint.{sys.implementation.cache_tag}.{key.hexdigest()[:32]}.txt"
+    try:
+        cached = memo.read_text(encoding="ascii")
+        if len(cached) == FINGERPRINT_LENGTH and set(cached) <= set("0123456789abcdef"):
+            return cached
+    except OSError:
+        pass
+    fingerprint = code_fingerprint(folder, modules)
+    try:
+        memo.parent.mkdir(exist_ok=True)
+        temporary = memo.with_name(f"{memo.name}.{os.getpid()}.tmp")
+        temporary.write_text(fingerprint, encoding="ascii")
+        os.replace(temporary, memo)
+    except OSError:
+        pass
+    return fingerprint
+
+
 @functools.lru_cache(maxsize=1)
 def kernels_fingerprint():
-    """The fingerprint of this installation's kernels: :func:`code_fingerprint` of :data:`FINGERPRINT_MODULES`."""
-    return code_fingerprint(Path(__file__).resolve().parent, FINGERPRINT_MODULES)
+    """The fingerprint of this installation's kernels: :func:`code_fingerprint` of :data:`FINGERPRINT_MODULES`.
+
+    Memoized on disk (:func:`memoized_fingerprint`).
+    """
+    return memoized_fingerprint(Path(__file__).resolve().parent, FINGERPRINT_MODULES)

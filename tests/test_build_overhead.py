@@ -244,3 +244,28 @@ def test_a_second_build_loads_every_kernel_from_numba_s_cache(tmp_path):
     loaded = outputs[1].count("[cache] data loaded")
     assert loaded >= 4, outputs[1]  # the tile kernel, the catalogue's map, the margin kernel, ...
     assert "[cache] data saved" not in outputs[1], outputs[1]
+
+
+def test_the_kernels_fingerprint_is_memoized_by_the_exact_sources(tmp_path):
+    import shutil
+
+    from basin_atlas.kernels import fingerprint
+
+    source = Path(fingerprint.__file__).parent
+    for name in fingerprint.FINGERPRINT_MODULES:
+        shutil.copy(source / name, tmp_path / name)
+    expected = fingerprint.code_fingerprint(tmp_path)
+    assert fingerprint.memoized_fingerprint(tmp_path) == expected == fingerprint.kernels_fingerprint()
+    memos = list((tmp_path / "__pycache__").glob("fingerprint.*.txt"))
+    assert len(memos) == 1 and memos[0].read_text() == expected
+    assert fingerprint.memoized_fingerprint(tmp_path) == expected  # read back from the memo
+    with open(tmp_path / "params.py", "a") as handle:
+        handle.write("\n# a comment: a new memo, the same fingerprint\n")
+    assert fingerprint.memoized_fingerprint(tmp_path) == expected
+    assert len(list((tmp_path / "__pycache__").glob("fingerprint.*.txt"))) == 2
+    with open(tmp_path / "params.py", "a") as handle:
+        handle.write("CHANGED = 1\n")
+    assert fingerprint.memoized_fingerprint(tmp_path) != expected
+    memos[0].write_text("not a fingerprint")  # a damaged memo is recomputed, never trusted
+    (tmp_path / "params.py").write_bytes((source / "params.py").read_bytes())
+    assert fingerprint.memoized_fingerprint(tmp_path) == expected
