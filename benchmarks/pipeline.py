@@ -25,10 +25,12 @@ import argparse
 import itertools
 import logging
 import platform
+import resource
 import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -62,8 +64,24 @@ def _interleaved(measurements: dict, runs: int) -> dict[str, list[float]]:
     names = list(measurements)
     for round_number in range(runs):
         for name in names if round_number % 2 == 0 else names[::-1]:
+            started = _cpu_seconds()
             times[name].append(timed_runs(measurements[name], 1)[0])
+            CPU_TIMES.setdefault(id(times), {}).setdefault(name, []).append(_cpu_seconds() - started)
     return times
+
+
+#: id(times of _interleaved) -> name -> CPU seconds of each run (this process's threads and its children).
+CPU_TIMES: dict[int, dict[str, list[float]]] = {}
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process (every thread) plus its finished children: robust where wall time is not.
+
+    On a shared, overloaded machine wall time measures the load; the CPU a build adds on top of
+    its kernel is the pipeline's own cost.
+    """
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -75,6 +93,10 @@ def main(argv: list[str] | None = None) -> None:
                         help="also time build() forced onto the embedded LocalCluster")
     arguments = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
+    if arguments.local_cluster:  # imported here, distributed would log its cluster starts at INFO through the root
+        import distributed  # noqa: F401
+
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     workers = arguments.workers
 
     spec = load_spec(REFERENCE_SPEC)
@@ -117,6 +139,7 @@ def main(argv: list[str] | None = None) -> None:
                         "--no-progress"], check=True, stdout=subprocess.DEVNULL)
 
     with scratch:
+        in_process(spec)()  # warm-up, untimed: numba's cached catalogue and margin kernels, file caches
         small = _interleaved({"bare": single_call(spec), "pooled": pooled(spec), **builds(spec),
                               "cli": command_line}, arguments.runs)
         large_spec = _with_grid(spec, 2048)
@@ -128,8 +151,9 @@ def main(argv: list[str] | None = None) -> None:
           f"Reference spec (tiles {spec.tile_x} x {spec.tile_v}), {workers} workers; medians of {arguments.runs} "
           f"interleaved rounds (2048 x 2048: {arguments.large_runs}).\n")
     print(f"| grid | measurement | median wall [s] | runs [s] | vs bare kernel, 1 thread | "
-          f"vs the same tiles on a bare {workers}-thread pool (median of same-round ratios) |")
-    print("|---|---|---|---|---|---|")
+          f"vs the same tiles on a bare {workers}-thread pool (median of same-round ratios) | median CPU [s] | "
+          "CPU vs the pool (same-round ratios) |")
+    print("|---|---|---|---|---|---|---|---|")
     def executor(atlas_spec):
         chosen = runs_in_process(atlas_spec, TilePlan.from_spec(atlas_spec), workers=workers)
         return f"in-process pool of {workers} threads" if chosen else f"LocalCluster of {workers} threads"
@@ -145,12 +169,15 @@ def main(argv: list[str] | None = None) -> None:
             "cli": "`basin-atlas build` subprocess (adds interpreter start and imports)",
         }
         bare = statistics.median(times["bare"])
+        cpu = CPU_TIMES[id(times)]
         for name, values in times.items():
             median = statistics.median(values)
             # Same-round ratios: each run against the pool run of its own round, then their median.
             to_pool = statistics.median(value / pool for value, pool in zip(values, times["pooled"]))
+            cpu_to_pool = statistics.median(value / pool for value, pool in zip(cpu[name], cpu["pooled"]))
             print(f"| {grid} | {names[name]} | {median:.3f} | {', '.join(f'{t:.2f}' for t in values)} | "
-                  f"{median / bare - 1:+.0%} | {to_pool - 1:+.1%} |")
+                  f"{median / bare - 1:+.0%} | {to_pool - 1:+.1%} | {statistics.median(cpu[name]):.3f} | "
+                  f"{cpu_to_pool - 1:+.1%} |")
 
 
 if __name__ == "__main__":
