@@ -72,14 +72,17 @@ def configure_process() -> None:
     zarr.config.set({"async.concurrency": ZARR_ASYNC_CONCURRENCY})
 
 
-def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalogues: dict, *,
-                     margin: bool = True) -> None:
+def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalogues: dict,
+                     certificates: dict | None = None, *, margin: bool = True) -> None:
     """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
 
+    ``certificates``: parameter index -> ``kernels.orbit_certificates(...)`` (classification
+    "certified"), stored in the ``orbit_certificate_*`` variables; None stores "not certified".
+
     zarr encodes every array's metadata and the coordinate and catalogue chunks into memory in
-    one pass over its I/O loop; the files are then written with plain file writes (about 45
+    one pass over its I/O loop; the files are then written with plain file writes (about 50
     small files). One synchronous zarr call per array, each hopping to zarr's loop and its file
-    threads, cost ten times as much. With ``margin`` the (empty) derived ``margin`` array is
+    threads, cost several times as much. With ``margin`` the (empty) derived ``margin`` array is
     created too, so finalize need not add it.
 
     Raises:
@@ -89,8 +92,9 @@ def initialize_store(store: str | Path, spec: AtlasSpec, plan: TilePlan, catalog
     if (store / "zarr.json").exists():
         raise zarr.errors.ContainsGroupError(f"a zarr group already exists at {str(store)!r}; it is never overwritten")
     coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
-    attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash)
-    catalogue = catalogue_variables(catalogues, plan.shape[:5])
+    attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
+                              classification=spec.settings.classification)
+    catalogue = catalogue_variables(catalogues, plan.shape[:5], certificates)
     template = template_arrays(coords, plan.chunks, catalogue)
     arrays = [array.create_arguments() for array in template]
     data = {array.name: array.data for array in template if array.data is not None}
@@ -119,7 +123,9 @@ async def _encode_template(encoded: dict, attrs: dict, arrays: list[dict], data:
     with warnings.catch_warnings():
         # The orbit names: zarr's variable-length strings, as xarray stores them (no v3 spec yet).
         warnings.filterwarnings("ignore", "The data type .* does not have a Zarr V3 specification")
-        created = await asyncio.gather(*(group.create_array(**arguments) for arguments in arrays))
+        # Every chunk lands, even one equal to the fill value (an all-NaN certificate), as xarray wrote them.
+        created = await asyncio.gather(*(group.create_array(**arguments, config={"write_empty_chunks": True})
+                                         for arguments in arrays))
     await asyncio.gather(*(array.setitem(Ellipsis, data[array.basename]) for array in created if array.basename in data))
 
 

@@ -57,3 +57,23 @@ def test_startup_benchmark(small_store):
 def test_pipeline_benchmark():
     output = _run_benchmark("pipeline", "--runs", "1", "--large-runs", "0")
     assert _numbers_in_rows(output, "| 512 x 512 | `pipeline.build()` end to end")[0] > 0
+
+
+def test_metrics_benchmark():
+    output = _run_benchmark("metrics", "--slices", "2", "--n", "64", "--repeats", "1")
+    for row in ("| atlas_metrics", "| write_metrics", "| basin-atlas metrics"):
+        assert _numbers_in_rows(output, row)[0] > 0
+
+
+def test_thesis_benchmark():
+    output = _run_benchmark("thesis", "--frequencies", "3", "--drops", "40", "--steps", "50", "--repeats", "1")
+    assert _numbers_in_rows(output, "| feasibility sweep")[0] > 0
+    assert _numbers_in_rows(output, "| continuation branch")[0] > 0
+    assert _numbers_in_rows(output, "| problems in the sweep")[0] == 0
+
+
+def test_certified_benchmark():
+    output = _run_benchmark("certified", "--n", "24", "--repeats", "1")
+    assert "speed-up certified / model" in output
+    model, certified = _numbers_in_rows(output, "| model |"), _numbers_in_rows(output, "| certified |")
+    assert model[0] > 0 and certified[2] < model[2]  # certified decides at earlier impacts

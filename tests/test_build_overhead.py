@@ -187,6 +187,13 @@ def test_margin_and_rehash_start_beside_the_last_tiles(small_spec, tmp_path):
     assert build_driver._initialize_atomically(small_spec, plan, store)
     ledger = Ledger(store / atlas_store.LEDGER_NAME)
     client = _RecordingClient()
+    append = ledger.append
+
+    def recorded_append(record):  # the driver's own order: results are ledgered on its thread
+        client.events.append(("ledgered", record["event"], record.get("tile", "")))
+        append(record)
+
+    ledger.append = recorded_append
     hashes, margin_hashes = {}, {}
     with client:
         bad = build_driver._check_tiles_and_margin(
@@ -195,11 +202,11 @@ def test_margin_and_rehash_start_beside_the_last_tiles(small_spec, tmp_path):
     ledger.close()
     assert bad == {}
     events = client.events
-    tiles_done = [index for index, event in enumerate(events) if event[:2] == ("done", "tile")]
+    tiles_done = [index for index, event in enumerate(events) if event[:2] == ("ledgered", "tile")]
     margins = [index for index, event in enumerate(events) if event[:2] == ("submit", "margin")]
     rehashes = [index for index, event in enumerate(events) if event[:2] == ("submit", "rehash")]
     assert len(tiles_done) == 8 and len(margins) == 2 and len(rehashes) == 4
-    assert margins[0] < tiles_done[-1], events  # the first slice's margin overlaps the last tile
+    assert margins[0] < tiles_done[-1], events  # the first slice's margin is under way before the last tile is in
     assert set(hashes) == {tile.tile_id for tile in plan.tiles}
     ledgered = ledger.tiles()
     assert all(hashes[tile_id] == record["hash"] for tile_id, record in ledgered.items())
