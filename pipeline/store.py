@@ -25,7 +25,7 @@ import numpy as np
 import zarr
 from zarr.core.sync import sync as _zarr_sync
 
-from ..atlas.schema import atlas_template, catalogue_variables, global_attributes, margin_array
+from ..atlas.schema import catalogue_variables, global_attributes, margin_array, template_arrays
 from ..atlas.stores import StoreLocation, ignoring_build_files, is_url, store_error
 from ..kernels.errors import BasinAtlasError
 from .plan import Tile, TilePlan
@@ -118,7 +118,7 @@ def configure_process() -> None:
 
 
 def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, certificates: dict | None = None, *,
-                     beside_build_files: bool = False) -> None:
+                     beside_build_files: bool = False, margin: bool = True) -> None:
     """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
 
     ``certificates``: parameter index -> ``kernels.orbit_certificates(...)`` (classification
@@ -126,36 +126,60 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, c
     ``beside_build_files``: an object store that already holds this build's lock and ledger
     marker, and nothing else (checked by the driver under the lock).
 
+    zarr encodes every array's metadata and the coordinate and catalogue chunks into memory in
+    one pass over its I/O loop; the files are then written with plain file writes (about 50
+    small files). One synchronous zarr call per array, each hopping to zarr's loop and its file
+    threads, cost several times as much. With ``margin`` the (empty) derived ``margin`` array is
+    created too, so finalize need not add it.
+
     Raises:
         zarr.errors.ContainsGroupError: if an atlas already exists there; it is never overwritten.
     """
+    where = location(store)
+    if read_store_file(where, "zarr.json") is not None:
+        raise zarr.errors.ContainsGroupError(f"a zarr group already exists at {where.url!r}; it is never overwritten")
     coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
     attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
                               classification=spec.settings.classification)
-    axis_lengths = plan.shape[:5]
-    catalogue = catalogue_variables(catalogues, axis_lengths, certificates)
-    dataset, encoding = atlas_template(coords, plan.chunks, catalogue, attrs)
-    where = location(store)
-    if where.remote and beside_build_files:
-        # One array at a time over the network is a dozen sequential requests each; write the
-        # small template (metadata and coordinates) to a local scratch directory and upload its
-        # files in one concurrent batch. The driver's template ledger record, written after this
-        # returns, is what says it is complete.
-        import tempfile
-
-        with tempfile.TemporaryDirectory(prefix="basin-atlas-template-") as scratch:
-            dataset.to_zarr(scratch, mode="w-", compute=False, zarr_format=3, consolidated=False,
-                            write_empty_chunks=True, encoding=encoding)
-            filesystem, root = where.filesystem()
-            files = sorted(str(path.relative_to(scratch)) for path in Path(scratch).rglob("*") if path.is_file())
-            filesystem.put([os.path.join(scratch, name) for name in files], [f"{root}/{name}" for name in files])
+    catalogue = catalogue_variables(catalogues, plan.shape[:5], certificates)
+    template = template_arrays(coords, plan.chunks, catalogue)
+    arrays = [array.create_arguments() for array in template]
+    data = {array.name: array.data for array in template if array.data is not None}
+    if margin:
+        arrays.append(margin_array(plan.shape, plan.chunks))
+    encoded: dict = {}
+    _zarr_sync(_encode_template(encoded, attrs, arrays, data))
+    if where.remote:
+        # One concurrent batch of small objects; the driver's template ledger record, written after
+        # this returns, is what says the template is complete.
+        filesystem, root = where.filesystem()
+        filesystem.pipe({f"{root}/{key}": buffer.to_bytes() for key, buffer in encoded.items()})
     else:
-        with ignoring_build_files():
-            dataset.to_zarr(
-                _zarr(store), mode="a" if beside_build_files else "w-", compute=False, zarr_format=3,
-                consolidated=False, write_empty_chunks=True, encoding=encoding,
-            )
+        directories = set()
+        for key, buffer in encoded.items():
+            path = Path(where.url) / key
+            if path.parent not in directories:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                directories.add(path.parent)
+            path.write_bytes(buffer.to_bytes())
     logger.info("initialized atlas template %s (spec hash %s)", where.url, spec.spec_hash[:12])
+
+
+async def _encode_template(encoded: dict, attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]) -> None:
+    """Create the template's group and arrays in a ``MemoryStore`` over ``encoded`` (key -> zarr buffer)."""
+    import asyncio
+
+    from zarr.api.asynchronous import create_group
+    from zarr.storage import MemoryStore
+
+    group = await create_group(store=MemoryStore(encoded), overwrite=False, attributes=attrs, zarr_format=3)
+    with warnings.catch_warnings():
+        # The orbit names: zarr's variable-length strings, as xarray stores them (no v3 spec yet).
+        warnings.filterwarnings("ignore", "The data type .* does not have a Zarr V3 specification")
+        # Every chunk lands, even one equal to the fill value (an all-NaN certificate), as xarray wrote them.
+        created = await asyncio.gather(*(group.create_array(**arguments, config={"write_empty_chunks": True})
+                                         for arguments in arrays))
+    await asyncio.gather(*(array.setitem(Ellipsis, data[array.basename]) for array in created if array.basename in data))
 
 
 def add_margin_array(store: str | Path, plan: TilePlan) -> None:
