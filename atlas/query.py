@@ -48,7 +48,16 @@ from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, orbit_codes
 from ..kernels.params import check_int, check_range
 from .schema import DIMS as ATLAS_DIMS
 from .schema import LABEL_FILL, PARAMETER_DIMS, selection_index
-from .stores import ignoring_build_files, is_url, reader_store, store_error
+from .stores import (
+    METADATA_ADVICE,
+    check_label_dtype,
+    decoded_or_named,
+    ignoring_build_files,
+    is_url,
+    reader_store,
+    reading_store,
+    store_error,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -109,12 +118,18 @@ def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
             return xr.open_zarr(target, consolidated=consolidated, storage_options=storage_options)
 
     logger.info("opened atlas %s", location)
-    return Atlas(reader, cache_size=cache_size, open_dataset=open_dataset)
+    return Atlas(reader, cache_size=cache_size, open_dataset=open_dataset, location=location)
 
 
-def _uniform_axis(dataset, name):
+def _uniform_axis(dataset, name, location="<dataset>"):
     """(coordinate values, origin, spacing) of a uniform, increasing grid axis of the atlas."""
-    values = np.asarray(dataset[name].values, dtype=np.float64)
+    with reading_store(location, f"the {name!r} coordinate"):
+        values = np.asarray(dataset[name].values, dtype=np.float64)
+    if values.ndim == 1 and not np.all(np.isfinite(values)):
+        raise BasinAtlasError(
+            f"store={location!r}: the {name!r} coordinate has {int(np.count_nonzero(~np.isfinite(values)))} "
+            f"non-finite value(s): its chunk ({name}/c/0) is missing or damaged: {METADATA_ADVICE.format(store=location)}"
+        )
     if values.ndim != 1 or values.size < 2:
         raise BasinAtlasError(f"the atlas axis {name!r} has {values.size} point(s); interpolation needs at least 2")
     origin = float(values[0])
@@ -122,8 +137,10 @@ def _uniform_axis(dataset, name):
     deviation = np.max(np.abs(values - (origin + spacing * np.arange(values.size))))
     if not spacing > 0 or not deviation <= _UNIFORM_TOLERANCE * spacing:
         raise BasinAtlasError(
-            f"the atlas axis {name!r} is not a uniform increasing grid (first {origin!r}, last {values[-1]!r}, "
-            f"largest deviation from a linspace {deviation!r}); the interpolation kernels need x0 + i*dx"
+            f"store={location!r}: the atlas axis {name!r} is not a uniform increasing grid (first {origin!r}, last "
+            f"{values[-1]!r}, largest deviation from a linspace {deviation!r}); the interpolation kernels need "
+            f"x0 + i*dx. A built atlas always has one, so its coordinate chunk ({name}/c/0) is damaged: "
+            + METADATA_ADVICE.format(store=location)
         )
     return values, origin, spacing
 
@@ -199,14 +216,20 @@ def query_options(options):
 
 
 def _states(x, v):
-    """x, v as flat contiguous float64 arrays of one shape, and that shape."""
+    """x, v as flat contiguous float64 arrays of one shape, and that shape.
+
+    Only real numbers (ints, floats; NaN is a state that classifies as unknown) are states:
+    ``None``, bools, strings and complex numbers are refused, not converted.
+    """
     arrays = []
     for name, value in (("x", x), ("v", v)):
         try:
-            array = np.asarray(value, dtype=np.float64)
+            array = np.asarray(value)
         except (TypeError, ValueError):
+            array = None
+        if array is None or array.dtype.kind not in "iuf":
             raise BasinAtlasError(f"{name}={value!r} is not an array of real numbers [m or m/s]") from None
-        arrays.append(array)
+        arrays.append(array.astype(np.float64, copy=False))
     x_array, v_array = arrays
     if x_array.shape != v_array.shape:
         raise BasinAtlasError(
@@ -219,7 +242,10 @@ def _states(x, v):
 def _scalar(name, value):
     """A real scalar state component as a float (NaN allowed: it classifies as unknown)."""
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an int beyond the float range: refused like any unusable state
+            pass
     raise BasinAtlasError(f"{name}={value!r} is not a real number; the single-state call takes one float")
 
 
@@ -394,18 +420,20 @@ class Atlas:
     1.  Slices are loaded on first use and kept in an LRU cache of ``cache_size`` slices.
     """
 
-    def __init__(self, dataset, *, cache_size=DEFAULT_CACHE_SIZE, open_dataset=None):
+    def __init__(self, dataset, *, cache_size=DEFAULT_CACHE_SIZE, open_dataset=None, location=None):
         # Slices are read from ``dataset`` (lazily indexed, no dask, when it comes from open_atlas);
         # ``open_dataset`` gives the dask-backed view that ``.dataset`` shows, made on first use.
         self._reader = dataset
         self._dataset = None if open_dataset is not None else dataset
         self._open_dataset = open_dataset
+        self._location = "<dataset>" if location is None else str(location)
         self.cache_size = check_int("cache_size", cache_size, 1)
         if "label" not in dataset.data_vars:
             raise BasinAtlasError(f"the store has no 'label' variable (it has {sorted(dataset.data_vars)}); is it an atlas?")
         dims = tuple(dataset["label"].dims)
         if sorted(dims) != sorted(ATLAS_DIMS):
             raise BasinAtlasError(f"'label' has dimensions {dims}; an atlas has {ATLAS_DIMS}")
+        check_label_dtype(dataset["label"].dtype, self._location)
         if "margin" in dataset.data_vars:
             margin_dims = tuple(dataset["margin"].dims)
             if sorted(margin_dims) != sorted(("orbit",) + ATLAS_DIMS) or dataset["margin"].dtype != np.int8:
@@ -413,9 +441,14 @@ class Atlas:
                     f"'margin' has dimensions {margin_dims} and dtype {dataset['margin'].dtype}; "
                     f"expected int8 over {('orbit',) + ATLAS_DIMS}"
                 )
-        self._selection_values = {name: np.asarray(dataset[name].values) for name in SELECTION_DIMS}
-        self._x = _uniform_axis(dataset, "x")
-        self._v = _uniform_axis(dataset, "v")
+        with reading_store(self._location, "the selection coordinates"):
+            self._selection_values = {name: np.asarray(dataset[name].values) for name in SELECTION_DIMS}
+        for name, values in self._selection_values.items():
+            if not np.all(np.isfinite(values)):
+                raise BasinAtlasError(f"store={self._location!r}: the {name!r} coordinate has non-finite values: its "
+                                      f"chunk is missing or damaged: {METADATA_ADVICE.format(store=self._location)}")
+        self._x = _uniform_axis(dataset, "x", self._location)
+        self._v = _uniform_axis(dataset, "v", self._location)
         self._slices = collections.OrderedDict()
         self._lock = threading.Lock()
 
@@ -477,17 +510,17 @@ class Atlas:
         positions = dict(zip(SELECTION_DIMS, index))
         selection = {name: self._selection_values[name][i].item() for name, i in positions.items()}
         logger.debug("loading the label slice at %s", selection)
-        raw = self._reader["label"].isel(positions).transpose("x", "v").values
+        raw = self._read("label", positions, f"the label slice at {selection}")
         unwritten = int(np.count_nonzero(np.isnan(raw) if raw.dtype.kind == "f" else raw == LABEL_FILL))
         if unwritten:
             raise BasinAtlasError(
-                f"the label slice at {selection} has {unwritten} points never written (fill value "
+                f"store={self._location!r}: the label slice at {selection} has {unwritten} points never written (fill value "
                 f"{LABEL_FILL} or NaN): the atlas is incomplete; resume its build, then `basin-atlas verify` it"
             )
         low, high = min(LABEL_NAMES), max(LABEL_NAMES)
         if raw.min() < low or raw.max() > high:
             raise BasinAtlasError(
-                f"the label slice at {selection} holds codes in [{raw.min()}, {raw.max()}]; "
+                f"store={self._location!r}: the label slice at {selection} holds codes in [{raw.min()}, {raw.max()}]; "
                 f"valid label codes are {low}..{high} (MODEL.md section 4)"
             )
         labels = np.ascontiguousarray(raw, dtype=np.int8)
@@ -496,15 +529,22 @@ class Atlas:
             margin_variable = self._reader["margin"]
 
             def stored_margin(orbit):
-                array = margin_variable.isel(orbit=ORBIT_NAMES.index(orbit), **positions).transpose("x", "v").values
+                with reading_store(self._location, f"the stored {orbit} margin at {selection}"):
+                    array = margin_variable.isel(orbit=ORBIT_NAMES.index(orbit), **positions).transpose("x", "v").values
                 if array.min() < 0:
                     raise BasinAtlasError(
-                        f"the stored {orbit} margin at {selection} has negative values (never written); "
+                        f"store={self._location!r}: the stored {orbit} margin at {selection} has negative values (never written); "
                         "finalize the atlas again"
                     )
                 return np.ascontiguousarray(array, dtype=np.int8)
 
         return AtlasSlice(labels, self._x, self._v, selection, stored_margin)
+
+    def _read(self, name, positions, what):
+        """The (x, v) slice of variable ``name`` at ``positions``; a damaged chunk is named in one clear line."""
+        variable = self._reader[name]
+        return decoded_or_named(self._location, name, variable.dims, positions, what,
+                                lambda: variable.isel(positions).transpose("x", "v").values)
 
     def classify(self, x, v, *, orbit, method, options=None, phase=None, **parameters):
         """Membership of states (x [m], v [m/s]) in ``orbit``'s basin: (member, unknown) bool arrays.

@@ -34,6 +34,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable, Iterable
+from concurrent.futures import CancelledError
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -44,7 +45,15 @@ from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
-from .cluster import available_cores, dask_client
+from .cluster import (
+    ANSWER_TIMEOUT,
+    ClusterSpec,
+    ClusterWatch,
+    available_cores,
+    bounded_call,
+    dask_client,
+    inject_test_fault,
+)
 from .inprocess import InProcessAsCompleted, InProcessClient
 from .ledger import LedgerState, builder_lock, open_ledger
 from .plan import GridSlice, Tile, TilePlan
@@ -58,6 +67,7 @@ __all__ = [
     "IncompleteAtlasError",
     "SpecMismatchError",
     "StoreStateError",
+    "TaskFailedError",
     "build",
     "compute_tile_eagerly",
 ]
@@ -86,6 +96,14 @@ class StoreStateError(BasinAtlasError):
 
 class IncompleteAtlasError(BasinAtlasError):
     """Tiles are still missing or altered after finalize recomputed them."""
+
+
+class TaskFailedError(BasinAtlasError):
+    """A tile (or finalize) task failed on every attempt; the message names the tile."""
+
+
+#: How often one task is submitted again after the client lost its scheduler and cancelled it.
+MAX_RESUBMITS = 3
 
 
 @dataclass(frozen=True)
@@ -192,6 +210,7 @@ def _tile_task(store: atlas_store.StoreLocation, tile: Tile, x, v, parameters: d
             "install the same basin-atlas version on every worker"
         )
     atlas_store.check_worker_sees_store(store)
+    inject_test_fault(tile.tile_id)
     label, steps = (simulate or _simulate)(x, v, parameters, phase, settings)
     atlas_store.write_tile(store, tile, label, steps)
     return {"tile": tile.tile_id, "hash": atlas_store.digest(label, steps),
@@ -327,7 +346,7 @@ def build(
                 # The template is fixed from here on: every process may cache its opened arrays for this run.
                 location = location.with_token(uuid.uuid4().hex)
                 tasks = executor.client()
-                tasks.run(atlas_store.configure_process)
+                bounded_call(tasks.run, atlas_store.configure_process, what="the dask workers (configure_process)")
                 atlas_store.configure_process()
                 computed, margin = _compute_and_finalize(tasks, spec, plan, location, ledger, state, progress,
                                                          simulate, created=created)
@@ -578,7 +597,9 @@ def _check_store_is_ours(spec: AtlasSpec, store, state: LedgerState) -> None:
 
 def _compute_and_finalize(client, spec, plan, store, ledger, state: LedgerState, progress, simulate=None, *,
                           created: bool = False) -> tuple[int, bool]:
-    window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(client.nthreads().values()))
+    window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(bounded_call(client.nthreads).values()))
+    # The bounds on a dask cluster's faults (the in-process pool has no scheduler to lose).
+    watch = None if isinstance(client, InProcessClient) else ClusterWatch(client, worker_timeout=spec.cluster.worker_timeout)
     margin_hashes: dict[str, str] | None = None
     if _margin_kernel() is None:
         logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
@@ -595,7 +616,8 @@ def _compute_and_finalize(client, spec, plan, store, ledger, state: LedgerState,
     for _attempt in range(2):
         with _progress_bar(progress, total=len(plan.tiles), initial=len(plan.tiles) - len(pending)) as bar:
             bad = _check_tiles_and_margin(client, spec, store, ledger, state, pending, checked, hashes, margin_hashes,
-                                          window=window, retries=spec.cluster.retries, bar=bar, simulate=simulate)
+                                          window=window, retries=spec.cluster.retries, bar=bar, simulate=simulate,
+                                          watch=watch)
         computed += len(pending)
         if not bad:
             break
@@ -630,7 +652,7 @@ def _row_key(tile: Tile) -> tuple:
 
 
 def _check_tiles_and_margin(client, spec, store, ledger, state: LedgerState, pending, checked, hashes, margin_hashes,
-                            *, window, retries, bar, simulate=None) -> dict[str, str]:
+                            *, window, retries, bar, simulate=None, watch: ClusterWatch | None = None) -> dict[str, str]:
     """Compute the ``pending`` tiles; re-hash the ``checked`` ones and compute their slices' ``margin``, all in one window.
 
     A row of tiles (same slice and x block) is re-hashed from the store as soon as its last tile
@@ -683,7 +705,7 @@ def _check_tiles_and_margin(client, spec, store, ledger, state: LedgerState, pen
     for grid_slice in sorted(slices, key=lambda grid_slice: grid_slice.slice_id):
         if not slices_waiting[grid_slice]:
             margin(grid_slice)
-    _run_tasks(client, calls, window=window, retries=retries)
+    _run_tasks(client, calls, window=window, retries=retries, watch=watch)
     if hasattr(ledger, "flush"):
         ledger.flush()  # an object-store ledger: every finished tile durable before the manifest is written
 
@@ -744,33 +766,76 @@ def _progress_bar(progress: bool, *, total: int, initial: int):
 
 
 def _run_window(client: Client, function: Callable, arguments: Iterable[tuple], *, window: int, retries: int,
-                on_result: Callable[[Any], None]) -> None:
+                on_result: Callable[[Any], None], watch: ClusterWatch | None = None) -> None:
     """Run ``function(*args)`` for every args tuple, at most ``window`` futures in flight (see :func:`_run_tasks`)."""
-    _run_tasks(client, ((function, args, on_result) for args in arguments), window=window, retries=retries)
+    _run_tasks(client, ((function, args, on_result) for args in arguments), window=window, retries=retries,
+               watch=watch)
 
 
 def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[Any], None]]], *, window: int,
-               retries: int) -> None:
+               retries: int, watch: ClusterWatch | None = None) -> None:
     """Run ``function(*args)`` for every ``(function, args, on_result)``, at most ``window`` futures in flight.
 
     Results reach their ``on_result`` in completion order. Never one giant graph: the next futures
     are submitted as each one finishes, up to ``window``; ``calls`` may be a :class:`_TaskQueue`
-    that an ``on_result`` adds to. A task that still fails after ``retries`` retries cancels
-    the rest and re-raises its error.
+    that an ``on_result`` adds to. Every wait is bounded:
+
+    - a task that still fails after ``retries`` retries (dask reruns it; a worker that dies under
+      it is replaced by another; the in-process pool reruns it in place) cancels the rest and
+      raises :class:`TaskFailedError` naming it;
+    - a task cancelled because the client lost its scheduler is submitted again once the client
+      has reconnected (at most :data:`MAX_RESUBMITS` times);
+    - ``watch`` (:class:`~.cluster.ClusterWatch`) raises while nothing finishes if the scheduler
+      stays unreachable or without workers past its bounds. The in-process pool
+      (:class:`.inprocess.InProcessClient`) has no scheduler: it is not watched.
     """
     calls = iter(calls)
-    callbacks = {}
+    in_process = isinstance(client, InProcessClient)
+    if watch is None and not in_process:
+        watch = ClusterWatch(client, worker_timeout=ClusterSpec.worker_timeout)
+    submitted: dict[Any, tuple[tuple, int]] = {}
 
-    def submit(call: tuple):
-        function, args, on_result = call
+    def submit(call: tuple, resubmits: int = 0):
+        function, args, _ = call
         future = client.submit(function, *args, pure=False, retries=retries)
-        callbacks[future.key] = on_result
+        submitted[future.key] = (call, resubmits)
         return future
 
     in_flight = _as_completed(client, [submit(call) for call in itertools.islice(calls, window)])
     try:
-        for future in in_flight:
-            callbacks.pop(future.key)(future.result())
+        while not in_flight.is_empty():
+            if not in_flight.has_ready():
+                if watch is not None:
+                    watch.check()
+                with in_flight.thread_condition:
+                    in_flight.thread_condition.wait(timeout=0.1)
+                continue
+            future = next(in_flight)
+            call, resubmits = submitted.pop(future.key)
+            try:
+                if future.cancelled():
+                    raise CancelledError
+                error = _task_error(future, in_process)
+                if error is not None:
+                    raise TaskFailedError(
+                        f"{_describe(call)} failed on every one of its {retries + 1} attempt(s) ([cluster] "
+                        f"retries = {retries}): {type(error).__name__}: {error}"
+                    ) from error
+                result = future.result(timeout=ANSWER_TIMEOUT)
+            # OSError: the scheduler went away while sending the result; TimeoutError (an OSError): its
+            # worker died after finishing and the result never came.
+            except (CancelledError, OSError) as error:
+                if watch is None:  # in-process: nothing is lost with a scheduler
+                    raise
+                if resubmits >= MAX_RESUBMITS:
+                    raise TaskFailedError(f"{_describe(call)} was lost {resubmits + 1} times with the dask "
+                                          "scheduler; the build stopped, resumable") from None
+                logger.warning("%s was lost with the client's scheduler (%s); submitting it again once the "
+                               "scheduler answers", _describe(call), type(error).__name__)
+                watch.wait_for_scheduler()
+                in_flight.add(submit(call, resubmits + 1))
+                continue
+            call[2](result)
             # Top the window up: an on_result may have added calls (a _TaskQueue is asked again).
             for next_call in itertools.islice(calls, window - in_flight.count()):
                 in_flight.add(submit(next_call))
@@ -778,6 +843,26 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
         for future in list(in_flight.futures):
             future.cancel()
         raise
+
+
+def _task_error(future, in_process: bool) -> BaseException | None:
+    """The error a finished, not cancelled future ended with, or ``None``; never waits."""
+    if in_process:
+        return future.exception()
+    return future.exception() if future.status == "error" else None
+
+
+def _describe(call: tuple) -> str:
+    """What a task computes, for error messages: its tile, its row of tiles, or its slice."""
+    function, args, _ = call
+    for argument in args:
+        if isinstance(argument, Tile):
+            return f"tile {argument.tile_id!r}"
+        if isinstance(argument, GridSlice):
+            return f"the margin of slice {argument.slice_id!r}"
+        if isinstance(argument, list) and argument and isinstance(argument[0], Tile):
+            return f"the re-hash of tiles {argument[0].tile_id!r} to {argument[-1].tile_id!r}"
+    return f"task {getattr(function, '__name__', function)!r}"
 
 
 def _as_completed(client, futures: list):

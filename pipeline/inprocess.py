@@ -19,9 +19,10 @@ has no dashboard: nobody watches one for a build that short.
 
 from __future__ import annotations
 
+import collections
 import itertools
 import logging
-import queue
+import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
@@ -89,28 +90,49 @@ class InProcessAsCompleted:
     """``distributed.as_completed`` for :class:`InProcessClient` futures: yields each once it is done.
 
     Futures may be added while iterating; iteration ends when every added future was yielded.
+    Like distributed's, it has ``count``, ``is_empty``, ``has_ready`` and a ``thread_condition``
+    notified whenever a future finishes, so the driver can wait on it with a timeout.
     """
 
     def __init__(self, futures: Iterable[Future] = ()):
-        self._done: queue.SimpleQueue[Future] = queue.SimpleQueue()
+        self.thread_condition = threading.Condition()
+        self._ready: collections.deque[Future] = collections.deque()
         self.futures: set[Future] = set()
         for future in futures:
             self.add(future)
 
     def add(self, future: Future) -> None:
-        self.futures.add(future)
-        future.add_done_callback(self._done.put)
+        with self.thread_condition:
+            self.futures.add(future)
+        future.add_done_callback(self._finished)  # runs at once (here) if it is done already
+
+    def _finished(self, future: Future) -> None:
+        with self.thread_condition:
+            self._ready.append(future)
+            self.thread_condition.notify_all()
 
     def count(self) -> int:
         """Futures added and not yet yielded."""
-        return len(self.futures)
+        with self.thread_condition:
+            return len(self.futures)
+
+    def is_empty(self) -> bool:
+        return not self.count()
+
+    def has_ready(self) -> bool:
+        """Whether a finished future waits to be yielded."""
+        with self.thread_condition:
+            return bool(self._ready)
 
     def __iter__(self) -> InProcessAsCompleted:
         return self
 
     def __next__(self) -> Future:
-        if not self.futures:
-            raise StopIteration
-        future = self._done.get()
-        self.futures.discard(future)
-        return future
+        with self.thread_condition:
+            if not self.futures:
+                raise StopIteration
+            while not self._ready:
+                self.thread_condition.wait()
+            future = self._ready.popleft()
+            self.futures.discard(future)
+            return future

@@ -150,7 +150,7 @@ def test_a_failing_task_cancels_the_rest(small_spec, tmp_path):
         return number
 
     calls = ((task, (number,), lambda result: None) for number in range(50))
-    with InProcessClient(1) as client, pytest.raises(RuntimeError, match="tile 1 failed"):
+    with InProcessClient(1) as client, pytest.raises(build_driver.TaskFailedError, match="tile 1 failed"):
         build_driver._run_tasks(client, calls, window=4, retries=0)
     assert len(ran) < 10  # the window, not all 50
 
