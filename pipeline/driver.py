@@ -2,47 +2,65 @@
 
 ``build(spec, store)`` is the whole workflow (ARCHITECTURE.md "Data flow"):
 
-1. take the store's builder lock, then initialize the template (``mode="w-"``) or, on an
-   existing store, check that its spec hash is this spec's;
+1. start the executor (:func:`_start_executor`: an in-process thread pool for a small local
+   build, else the dask cluster, started on a thread of its own) and, meanwhile, initialize the
+   template (``mode="w-"``; an object store's under its lock); take the store's builder lock and,
+   on an existing store, check that its spec hash is this spec's;
 2. skip the tiles in the ledger, delete stray ``*.partial`` files, and submit one future per
    pending tile in a bounded window fed from ``as_completed``; each task computes its tile with
    ``kernels.simulate_tile``, writes its own chunks and returns only its id, digest and counts;
 3. the driver, the ledger's only writer, appends and fsyncs one line per finished tile;
-4. finalize: list the chunk keys against the plan, re-hash every decoded tile against the ledger
-   (recomputing any that is missing or altered, once), compute the derived ``margin``, write the
-   tile-hash manifest, and consolidate the metadata last.
+4. finalize, overlapped with the last tiles: each row of tiles is re-hashed from the store as
+   soon as it is complete, and each slice's derived ``margin`` computed as soon as its tiles are;
+   then the chunk keys are listed against the plan (a tile missing or altered is computed once
+   more), the tile-hash manifest is written, and the metadata consolidated last.
 
 The eager twin of a tile task is :func:`compute_tile_eagerly`.
 """
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import contextlib
 import difflib
+import heapq
 import itertools
 import logging
+import math
 import os
 import shutil
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterable
 from concurrent.futures import CancelledError
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from distributed import Client, as_completed
-from tqdm.auto import tqdm
 
 from ..atlas.schema import MARGIN_LIMIT
 from ..kernels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, kernels_fingerprint
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
-from .cluster import ANSWER_TIMEOUT, ClusterSpec, ClusterWatch, bounded_call, dask_client, inject_test_fault
+from .cluster import (
+    ANSWER_TIMEOUT,
+    ClusterSpec,
+    ClusterWatch,
+    available_cores,
+    bounded_call,
+    dask_client,
+    inject_test_fault,
+)
+from .inprocess import InProcessAsCompleted, InProcessClient
 from .ledger import LedgerState, builder_lock, open_ledger
 from .plan import GridSlice, Tile, TilePlan
 from .spec import AtlasSpec
+
+if TYPE_CHECKING:  # distributed is imported only when a build runs on a dask cluster
+    from distributed import Client
 
 __all__ = [
     "BuildReport",
@@ -60,6 +78,12 @@ logger = logging.getLogger(__name__)
 #: busy across the driver's round trips, few enough that the scheduler never holds a giant graph.
 FUTURES_PER_THREAD = 4
 MIN_WINDOW = 16
+#: A local build of at most this many grid points per thread runs on an in-process thread pool
+#: (:class:`.inprocess.InProcessClient`) instead of a LocalCluster. 2**22 points (2048 x 2048 on
+#: one thread) is about 10 s of kernel per thread; importing and starting a LocalCluster costs
+#: about 0.5 s, over 5 % of a build below that size and under 5 % above it, where its dashboard
+#: also starts to be worth watching. The task functions, hence the atlas, are the same either way.
+IN_PROCESS_POINTS_PER_THREAD = 2**22
 
 
 class SpecMismatchError(BasinAtlasError):
@@ -270,6 +294,11 @@ def build(
             "200GB"; defaults in :mod:`pipeline.estimate`); a plan over either is refused unless
             ``confirmed``.
 
+    A local build of at most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread runs
+    its tasks on an in-process thread pool instead of a LocalCluster (same task functions, same
+    atlas; see :mod:`.inprocess`); an object store, a scheduler, SLURM or a given ``client``
+    always use dask.
+
     Raises:
         SpecMismatchError: the store holds an atlas of a different spec.
         pipeline.ledger.BuilderLockedError: another builder is running on the store.
@@ -290,34 +319,44 @@ def build(
     if location.remote:
         atlas_store.check_reachable(location)
         _check_remote_store(location)
-        lock = builder_lock(location, break_lock=break_lock)
     else:
         _check_store_path(Path(location.url))
-        if not (Path(location.url) / "zarr.json").exists():
-            _initialize_atomically(spec, plan, Path(location.url))
-        lock = builder_lock(location)
-    with lock:
-        ledger = open_ledger(location)
-        ledger.lock = lock if location.remote else None
-        try:
-            state = ledger.state(plan)
-            if location.remote and state.template_hash is None:
-                _initialize_remote(spec, plan, location, ledger)
+    # The executor starts first (a cluster on a thread of its own) and comes up while the template is written.
+    executor = _start_executor(spec, plan, location, client=client, workers=workers, scheduler=scheduler)
+    try:
+        created = False
+        if location.remote:
+            lock = builder_lock(location, break_lock=break_lock)
+        else:
+            created = (not (Path(location.url) / "zarr.json").exists()
+                       and _initialize_atomically(spec, plan, Path(location.url)))
+            lock = builder_lock(location)
+        with lock:
+            ledger = open_ledger(location)
+            ledger.lock = lock if location.remote else None
+            try:
                 state = ledger.state(plan)
-            resumed = _check_resumable(spec, plan, location, state)
-            if location.remote and resumed:
-                ledger.compact()
-            # The template is fixed from here on: every process may cache its opened arrays for this run.
-            location = location.with_token(uuid.uuid4().hex)
-            with contextlib.ExitStack() as stack:
-                if client is None:
-                    client = stack.enter_context(dask_client(spec.cluster, workers=workers, scheduler=scheduler))
-                bounded_call(client.run, atlas_store.configure_process, what="the dask workers (configure_process)")
+                if location.remote and state.template_hash is None:
+                    _initialize_remote(spec, plan, location, ledger)
+                    state = ledger.state(plan)
+                    created = True
+                resumed = _check_resumable(spec, plan, location, state, created=created)
+                if location.remote and resumed:
+                    ledger.compact()
+                # The template is fixed from here on: every process may cache its opened arrays for this run.
+                location = location.with_token(uuid.uuid4().hex)
+                tasks = executor.client()
+                bounded_call(tasks.run, atlas_store.configure_process, what="the dask workers (configure_process)")
                 atlas_store.configure_process()
-                computed, margin = _compute_and_finalize(client, spec, plan, location, ledger, state, progress,
-                                                         simulate)
-        finally:
-            ledger.close()
+                computed, margin = _compute_and_finalize(tasks, spec, plan, location, ledger, state, progress,
+                                                         simulate, created=created)
+            finally:
+                try:
+                    executor.close()  # inside the lock: no task of this build runs on after it is released
+                finally:
+                    ledger.close()
+    finally:
+        executor.close()
     counts = state.total_counts()
     fractions = {LABEL_NAMES[code]: float(count) / float(counts.sum()) for code, count in zip(LABEL_NAMES, counts)}
     report = BuildReport(location.url, spec.spec_hash, len(plan.tiles), computed, resumed, fractions, margin,
@@ -325,6 +364,93 @@ def build(
     logger.info("atlas %s complete: %d tiles (%d computed, %d resumed) in %.1f s",
                 location.url, report.tiles_total, computed, resumed, report.seconds)
     return report
+
+
+def runs_in_process(spec: AtlasSpec, plan: TilePlan, store=None, *, workers: int | None = None,
+                    scheduler: str | None = None, client: Client | None = None) -> bool:
+    """Whether ``build`` runs this plan on the in-process thread pool rather than on dask.
+
+    The rule: a local build (a directory ``store``, no client, no scheduler address, ``[cluster]
+    kind = "local"``) of at most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread. It
+    is decided on the whole plan, so a resumed build runs where it started. An object store
+    always runs on dask: its tiles wait on the network, and its builds are the large ones.
+    """
+    if client is not None or scheduler or spec.cluster.scheduler or spec.cluster.kind != "local":
+        return False
+    if store is not None and atlas_store.location(store).remote:
+        return False
+    return math.prod(plan.shape) <= IN_PROCESS_POINTS_PER_THREAD * _local_threads(spec, workers)
+
+
+def _local_threads(spec: AtlasSpec, workers: int | None) -> int:
+    threads = workers or spec.cluster.workers or available_cores()
+    if threads < 1:
+        raise BasinAtlasError(f"workers={threads!r} is invalid; give at least 1 tile at once")
+    return threads
+
+
+class _Executor:
+    """Where a build's tasks run: a client given to ``build``, the in-process pool, or a dask cluster.
+
+    :meth:`in_background` enters a dask cluster's context (``dask_client``) on a thread of its
+    own, so the cluster starts while the driver writes the template, and leaves it on that same
+    thread (a dask ``Client`` sets a context variable of the context that entered it).
+    :meth:`client` waits for it and raises what stopped it from starting; :meth:`close`
+    (idempotent) leaves it, waiting for running tasks, and raises what went wrong in leaving.
+    """
+
+    def __init__(self, client=None, *, close: Callable[[], None] | None = None):
+        self._ready: concurrent.futures.Future = concurrent.futures.Future()
+        self._closed: concurrent.futures.Future = concurrent.futures.Future()
+        self._release = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._close = close
+        if client is not None:
+            self._ready.set_result(client)
+
+    @classmethod
+    def in_background(cls, context: Callable[[], contextlib.AbstractContextManager]) -> _Executor:
+        executor = cls()
+        executor._thread = threading.Thread(target=executor._host, args=(context,), name="basin-atlas-cluster",
+                                            daemon=True)
+        executor._thread.start()
+        return executor
+
+    def _host(self, context) -> None:
+        try:
+            with context() as client:
+                self._ready.set_result(client)
+                self._release.wait()
+        except BaseException as error:  # handed over to the driver's thread
+            if self._ready.done():
+                self._closed.set_exception(error)  # leaving the cluster failed
+                return
+            self._ready.set_exception(error)  # it never started: client() raises it
+        self._closed.set_result(None)
+
+    def client(self):
+        return self._ready.result()
+
+    def close(self) -> None:
+        close, self._close = self._close, None
+        if close is not None:
+            close()
+        self._release.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+            self._closed.result()
+
+
+def _start_executor(spec: AtlasSpec, plan: TilePlan, store, *, client, workers, scheduler) -> _Executor:
+    if client is not None:
+        return _Executor(client)
+    if runs_in_process(spec, plan, store, workers=workers, scheduler=scheduler):
+        threads = _local_threads(spec, workers)
+        logger.info("in-process thread pool: %d thread(s) computing tiles", threads)
+        pool = InProcessClient(threads)
+        return _Executor(pool, close=pool.close)
+    return _Executor.in_background(lambda: dask_client(spec.cluster, workers=workers, scheduler=scheduler))
 
 
 def _check_store_path(store: Path) -> None:
@@ -379,7 +505,8 @@ def _initialize_remote(spec: AtlasSpec, plan: TilePlan, location, ledger) -> Non
             filesystem.rm(leftovers, recursive=True)
     else:
         atlas_store.write_store_file(location, INIT_MARKER, f'{{"spec_hash": "{spec.spec_hash}"}}\n')
-    atlas_store.initialize_store(location, spec, plan, *_template_catalogues(spec), beside_build_files=True)
+    atlas_store.initialize_store(location, spec, plan, *_template_catalogues(spec), beside_build_files=True,
+                                 margin=_margin_kernel() is not None)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.flush()
 
@@ -399,15 +526,18 @@ def _template_catalogues(spec: AtlasSpec) -> tuple[dict, dict | None]:
     return catalogues, certificates
 
 
-def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None:
+def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> bool:
     """Write the template (``mode="w-"``) and its ledger record beside the store, then rename it into place.
 
     A store therefore either holds a complete template or does not exist. If another builder
     renamed its template in first, the rename fails and this one goes on as a resume.
+
+    Returns:
+        whether this call created the store (``False``: another builder did, and this one resumes it).
     """
     store.parent.mkdir(parents=True, exist_ok=True)
     staging = store.with_name(f".{store.name}.{uuid.uuid4().hex[:8]}.init")
-    atlas_store.initialize_store(staging, spec, plan, *_template_catalogues(spec))
+    atlas_store.initialize_store(staging, spec, plan, *_template_catalogues(spec), margin=_margin_kernel() is not None)
     ledger = open_ledger(staging)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.close()
@@ -418,10 +548,27 @@ def _initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> None
         if not (store / "zarr.json").exists():
             raise
         logger.info("another builder initialized %s first; resuming it", store)
+        return False
+    return True
 
 
-def _check_resumable(spec: AtlasSpec, plan: TilePlan, store, state: LedgerState) -> int:
-    """Check that the store holds this spec's atlas; remove partial files; return how many tiles are done."""
+def _check_resumable(spec: AtlasSpec, plan: TilePlan, store, state: LedgerState, *, created: bool = False) -> int:
+    """Check that the store holds this spec's atlas; remove partial files; return how many tiles are done.
+
+    A store this build has just ``created`` holds its own template and no partial file: nothing to
+    check or remove (its ledger ``state`` holds the template record and no tile).
+    """
+    if not created:
+        _check_store_is_ours(spec, store, state)
+        atlas_store.remove_partial_files(store)
+    done = state.done_count
+    if done:
+        logger.info("resuming %s: %d of %d tiles already done", store, done, len(plan.tiles))
+        atlas_store.append_history(store, f"resumed with {done} of {len(plan.tiles)} tiles done (basin-atlas build)")
+    return done
+
+
+def _check_store_is_ours(spec: AtlasSpec, store, state: LedgerState) -> None:
     stored = atlas_store.read_root_attrs(store)
     stored_hash = stored.get("spec_hash")
     if stored_hash != spec.spec_hash:
@@ -446,50 +593,45 @@ def _check_resumable(spec: AtlasSpec, plan: TilePlan, store, state: LedgerState)
             f"store {str(store)!r} has no template record in its ledger ({atlas_store.LEDGER_NAME}); it was not "
             "written by basin-atlas build. Build into a new --store."
         )
-    atlas_store.remove_partial_files(store)
-    done = state.done_count
-    if done:
-        logger.info("resuming %s: %d of %d tiles already done", store, done, len(plan.tiles))
-        atlas_store.append_history(store, f"resumed with {done} of {len(plan.tiles)} tiles done (basin-atlas build)")
-    return done
 
 
-def _compute_and_finalize(client, spec, plan, store, ledger, state, progress, simulate=None) -> tuple[int, bool]:
+def _compute_and_finalize(client, spec, plan, store, ledger, state: LedgerState, progress, simulate=None, *,
+                          created: bool = False) -> tuple[int, bool]:
     window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(bounded_call(client.nthreads).values()))
-    retries = spec.cluster.retries
-    watch = ClusterWatch(client, worker_timeout=spec.cluster.worker_timeout)
+    # The bounds on a dask cluster's faults (the in-process pool has no scheduler to lose).
+    watch = None if isinstance(client, InProcessClient) else ClusterWatch(client, worker_timeout=spec.cluster.worker_timeout)
+    margin_hashes: dict[str, str] | None = None
+    if _margin_kernel() is None:
+        logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
+    else:
+        margin_hashes = {}
+        if not created:  # a store started by an older version may lack the (empty) margin array
+            atlas_store.add_margin_array(store, plan)
+    hashes: dict[str, str] = {}
+    pending = state.pending()
+    checked = list(plan.tiles)
     computed = 0
-    # A tile finalize finds missing or altered is invalidated and computed once more.
+    # A tile found missing or altered is invalidated and computed once more, with its row's
+    # re-hash and its slice's margin.
     for _attempt in range(2):
-        # Longest first (LPT): with uneven tiles this keeps every worker busy until the end.
-        pending = _longest_first(spec, state.pending())
-        with tqdm(total=len(plan.tiles), initial=len(plan.tiles) - len(pending), unit="tile",
-                  desc="tiles", disable=not progress, dynamic_ncols=True) as bar:
-            def record(result: dict[str, Any]) -> None:
-                ledger.append({"event": "tile", **result})
-                state.add({"event": "tile", **result})
-                bar.update(1)
-
-            fingerprint = kernels_fingerprint()
-            arguments = ((store, tile, *tile_inputs(spec, tile), fingerprint, simulate) for tile in pending)
-            _run_window(client, _tile_task, arguments, window=window, retries=retries, on_result=record,
-                        watch=watch)
+        with _progress_bar(progress, total=len(plan.tiles), initial=len(plan.tiles) - len(pending)) as bar:
+            bad = _check_tiles_and_margin(client, spec, store, ledger, state, pending, checked, hashes, margin_hashes,
+                                          window=window, retries=spec.cluster.retries, bar=bar, simulate=simulate,
+                                          watch=watch)
         computed += len(pending)
-        # The re-hash and the derived margin both only read the finished tiles, so they run side by
-        # side; a margin computed over a tile found bad is computed again on the next pass.
-        if hasattr(ledger, "flush"):
-            ledger.flush()  # an object-store ledger: every finished tile durable before finalize reads
-        bad, margin_hashes = _check_tiles_and_margin(client, spec, plan, store, state, window, retries, watch)
         if not bad:
             break
         for tile_id, reason in bad.items():
             logger.warning("tile %s is %s; computing it again", tile_id, reason)
             ledger.append({"event": "invalid", "tile": tile_id, "reason": reason})
             state.add({"event": "invalid", "tile": tile_id})
+        by_id = plan.by_id()
+        pending = checked = [by_id[tile_id] for tile_id in sorted(bad)]
     else:
         raise IncompleteAtlasError(f"tiles still missing or altered after recomputing them: {sorted(bad)}")
 
     tile_hashes = state.tile_hashes()
+    margin_hashes = dict(sorted(margin_hashes.items())) if margin_hashes is not None else None
     atlas_store.write_manifest(store, {
         "spec_hash": spec.spec_hash, "algorithm": "pipeline.store.digest: sha256 over dtype, shape and little-endian bytes of label then steps",
         "tiles": tile_hashes, "margin": margin_hashes,
@@ -500,39 +642,127 @@ def _compute_and_finalize(client, spec, plan, store, ledger, state, progress, si
     return computed, margin_hashes is not None
 
 
-def _check_tiles_and_margin(client, spec, plan, store, state: LedgerState, window, retries, watch):
-    """Re-hash the stored tiles against the ledger and compute the derived ``margin``, in one window of tasks.
+#: Task classes, in the order :class:`_TaskQueue` hands them out: tiles (longest first) before
+#: margins (one per slice, the longer checks) before row re-hashes.
+_TILE, _MARGIN, _REHASH = range(3)
+
+
+def _row_key(tile: Tile) -> tuple:
+    return tile.parameter_index, tile.phase_index, tile.x_block
+
+
+def _check_tiles_and_margin(client, spec, store, ledger, state: LedgerState, pending, checked, hashes, margin_hashes,
+                            *, window, retries, bar, simulate=None, watch: ClusterWatch | None = None) -> dict[str, str]:
+    """Compute the ``pending`` tiles; re-hash the ``checked`` ones and compute their slices' ``margin``, all in one window.
+
+    A row of tiles (same slice and x block) is re-hashed from the store as soon as its last tile
+    is ledgered, and a slice's margin computed as soon as its last tile is, so the checks run
+    beside the last tiles instead of after them. Each finished tile is appended to ``ledger`` and
+    to its replayed ``state``. The digests land in ``hashes`` and ``margin_hashes`` (``None``: no
+    margin). Then the ledger is flushed (an object store's buffered segment) and the chunk keys
+    are listed against the tiles.
 
     Returns:
-        ``(bad, margin_hashes)``: tile id -> "missing" / "missing from the ledger" / "altered" for
-        the tiles that fail, and the margin digests (``None`` without ``kernels.basin_margin``).
+        tile id -> "missing" / "missing from the ledger" / "altered" for the checked tiles that fail.
     """
-    missing = {tile.tile_id for tile in atlas_store.missing_tiles(store, plan.tiles)}
-    bad = {tile_id: "missing" for tile_id in missing}
-    present = [tile for tile in plan.tiles if tile.tile_id not in missing]
-    hashes: dict[str, str] = {}
     rows: dict[tuple, list[Tile]] = {}
-    for tile in present:
-        rows.setdefault((tile.parameter_index, tile.phase_index, tile.x_block), []).append(tile)
-    calls = [(_rehash_task, (store, row), hashes.update) for row in rows.values()]
-    margin_hashes: dict[str, str] | None = None
-    if _margin_kernel() is None:
-        logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
-    else:
-        atlas_store.add_margin_array(store, plan)
-        margin_hashes = {}
-        shape = (spec.grid_x.n, spec.grid_v.n)
-        # Margin tasks first: one per slice, they are the longest.
-        calls = [(_margin_task, (store, grid_slice, shape), margin_hashes.update)
-                 for grid_slice in plan.slices()] + calls
+    for tile in checked:
+        rows.setdefault(_row_key(tile), []).append(tile)
+    slices = {GridSlice(tile.parameter_index, tile.phase_index) for tile in checked}
+    rows_waiting = collections.Counter(_row_key(tile) for tile in pending)
+    slices_waiting = collections.Counter(GridSlice(tile.parameter_index, tile.phase_index) for tile in pending)
+    by_id = {tile.tile_id: tile for tile in pending}
+    shape = (spec.grid_x.n, spec.grid_v.n)
+    calls = _TaskQueue()
+
+    def rehash(row: tuple) -> None:
+        calls.push(_REHASH, (_rehash_task, (store, rows[row]), hashes.update))
+
+    def margin(grid_slice: GridSlice) -> None:
+        if margin_hashes is not None:
+            calls.push(_MARGIN, (_margin_task, (store, grid_slice, shape), margin_hashes.update))
+
+    def record(result: dict[str, Any]) -> None:
+        ledger.append({"event": "tile", **result})
+        state.add({"event": "tile", **result})
+        bar.update(1)
+        tile = by_id[result["tile"]]
+        rows_waiting[_row_key(tile)] -= 1
+        if not rows_waiting[_row_key(tile)]:
+            rehash(_row_key(tile))
+        grid_slice = GridSlice(tile.parameter_index, tile.phase_index)
+        slices_waiting[grid_slice] -= 1
+        if not slices_waiting[grid_slice]:
+            margin(grid_slice)
+
+    fingerprint = kernels_fingerprint()
+    # Longest first (LPT): with uneven tiles this keeps every worker busy until the end.
+    for tile in _longest_first(spec, pending):
+        calls.push(_TILE, (_tile_task, (store, tile, *tile_inputs(spec, tile), fingerprint, simulate), record))
+    for row in rows:
+        if not rows_waiting[row]:
+            rehash(row)
+    for grid_slice in sorted(slices, key=lambda grid_slice: grid_slice.slice_id):
+        if not slices_waiting[grid_slice]:
+            margin(grid_slice)
     _run_tasks(client, calls, window=window, retries=retries, watch=watch)
-    for tile in present:
+    if hasattr(ledger, "flush"):
+        ledger.flush()  # an object-store ledger: every finished tile durable before the manifest is written
+
+    missing = {tile.tile_id for tile in atlas_store.missing_tiles(store, checked)}
+    bad = {}
+    for tile in checked:
         recorded = state.hash_of(tile.tile_id)
-        if recorded is None:
+        if tile.tile_id in missing:
+            bad[tile.tile_id] = "missing"
+        elif recorded is None:
             bad[tile.tile_id] = "missing from the ledger"
         elif hashes[tile.tile_id] != recorded:
             bad[tile.tile_id] = "altered"
-    return bad, (dict(sorted(margin_hashes.items())) if margin_hashes is not None else None)
+    return bad
+
+
+class _TaskQueue:
+    """The calls of :func:`_run_tasks` as a priority queue that results may add to.
+
+    Hands out the lowest class first (:data:`_TILE` ...), in push order within a class. Unlike a
+    generator it may run dry and be refilled: :func:`_run_tasks` asks it again after every result.
+    """
+
+    def __init__(self):
+        self._heap: list[tuple[int, int, tuple]] = []
+        self._order = itertools.count()
+
+    def push(self, task_class: int, call: tuple[Callable, tuple, Callable[[Any], None]]) -> None:
+        heapq.heappush(self._heap, (task_class, next(self._order), call))
+
+    def __iter__(self) -> _TaskQueue:
+        return self
+
+    def __next__(self) -> tuple[Callable, tuple, Callable[[Any], None]]:
+        if not self._heap:
+            raise StopIteration
+        return heapq.heappop(self._heap)[2]
+
+
+class _NoProgressBar:
+    def __enter__(self) -> _NoProgressBar:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        pass
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+
+def _progress_bar(progress: bool, *, total: int, initial: int):
+    """A tqdm bar over tiles, or a stand-in that draws nothing (tqdm is then never imported)."""
+    if not progress:
+        return _NoProgressBar()
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, unit="tile", desc="tiles", dynamic_ncols=True)
 
 
 def _run_window(client: Client, function: Callable, arguments: Iterable[tuple], *, window: int, retries: int,
@@ -546,18 +776,23 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
                retries: int, watch: ClusterWatch | None = None) -> None:
     """Run ``function(*args)`` for every ``(function, args, on_result)``, at most ``window`` futures in flight.
 
-    Results reach their ``on_result`` in completion order. Never one giant graph: the next future
-    is submitted as each one finishes. Every wait is bounded:
+    Results reach their ``on_result`` in completion order. Never one giant graph: the next futures
+    are submitted as each one finishes, up to ``window``; ``calls`` may be a :class:`_TaskQueue`
+    that an ``on_result`` adds to. Every wait is bounded:
 
     - a task that still fails after ``retries`` retries (dask reruns it; a worker that dies under
-      it is replaced by another) cancels the rest and raises :class:`TaskFailedError` naming it;
+      it is replaced by another; the in-process pool reruns it in place) cancels the rest and
+      raises :class:`TaskFailedError` naming it;
     - a task cancelled because the client lost its scheduler is submitted again once the client
       has reconnected (at most :data:`MAX_RESUBMITS` times);
     - ``watch`` (:class:`~.cluster.ClusterWatch`) raises while nothing finishes if the scheduler
-      stays unreachable or without workers past its bounds.
+      stays unreachable or without workers past its bounds. The in-process pool
+      (:class:`.inprocess.InProcessClient`) has no scheduler: it is not watched.
     """
     calls = iter(calls)
-    watch = watch or ClusterWatch(client, worker_timeout=ClusterSpec.worker_timeout)
+    in_process = isinstance(client, InProcessClient)
+    if watch is None and not in_process:
+        watch = ClusterWatch(client, worker_timeout=ClusterSpec.worker_timeout)
     submitted: dict[Any, tuple[tuple, int]] = {}
 
     def submit(call: tuple, resubmits: int = 0):
@@ -566,11 +801,12 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
         submitted[future.key] = (call, resubmits)
         return future
 
-    in_flight = as_completed([submit(call) for call in itertools.islice(calls, window)])
+    in_flight = _as_completed(client, [submit(call) for call in itertools.islice(calls, window)])
     try:
         while not in_flight.is_empty():
             if not in_flight.has_ready():
-                watch.check()
+                if watch is not None:
+                    watch.check()
                 with in_flight.thread_condition:
                     in_flight.thread_condition.wait(timeout=0.1)
                 continue
@@ -579,8 +815,8 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
             try:
                 if future.cancelled():
                     raise CancelledError
-                if future.status == "error":
-                    error = future.exception()
+                error = _task_error(future, in_process)
+                if error is not None:
                     raise TaskFailedError(
                         f"{_describe(call)} failed on every one of its {retries + 1} attempt(s) ([cluster] "
                         f"retries = {retries}): {type(error).__name__}: {error}"
@@ -589,6 +825,8 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
             # OSError: the scheduler went away while sending the result; TimeoutError (an OSError): its
             # worker died after finishing and the result never came.
             except (CancelledError, OSError) as error:
+                if watch is None:  # in-process: nothing is lost with a scheduler
+                    raise
                 if resubmits >= MAX_RESUBMITS:
                     raise TaskFailedError(f"{_describe(call)} was lost {resubmits + 1} times with the dask "
                                           "scheduler; the build stopped, resumable") from None
@@ -598,13 +836,20 @@ def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[
                 in_flight.add(submit(call, resubmits + 1))
                 continue
             call[2](result)
-            next_call = next(calls, None)
-            if next_call is not None:
+            # Top the window up: an on_result may have added calls (a _TaskQueue is asked again).
+            for next_call in itertools.islice(calls, window - in_flight.count()):
                 in_flight.add(submit(next_call))
     except BaseException:
         for future in list(in_flight.futures):
             future.cancel()
         raise
+
+
+def _task_error(future, in_process: bool) -> BaseException | None:
+    """The error a finished, not cancelled future ended with, or ``None``; never waits."""
+    if in_process:
+        return future.exception()
+    return future.exception() if future.status == "error" else None
 
 
 def _describe(call: tuple) -> str:
@@ -618,3 +863,12 @@ def _describe(call: tuple) -> str:
         if isinstance(argument, list) and argument and isinstance(argument[0], Tile):
             return f"the re-hash of tiles {argument[0].tile_id!r} to {argument[-1].tile_id!r}"
     return f"task {getattr(function, '__name__', function)!r}"
+
+
+def _as_completed(client, futures: list):
+    """``distributed.as_completed`` over ``futures``, or its twin for the in-process pool."""
+    if isinstance(client, InProcessClient):
+        return InProcessAsCompleted(futures)
+    from distributed import as_completed
+
+    return as_completed(futures)
