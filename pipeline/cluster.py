@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ANSWER_TIMEOUT",
+    "EXECUTORS",
     "CONNECT_TIMEOUT",
     "SCHEDULER_LOST_TIMEOUT",
     "TEST_FAULTS_VARIABLE",
@@ -63,6 +64,11 @@ TEST_FAULTS_VARIABLE = "BASIN_ATLAS_TEST_FAULTS"
 class SchedulerLostError(BasinAtlasError):
     """The dask scheduler (or every worker) stayed unreachable past its bound; the build stops, resumable."""
 
+
+#: ``build(executor=...)``: "auto" lets ``pipeline.driver.runs_in_process`` choose (a small local
+#: build on an in-process thread pool); "dask" always runs on a dask cluster (the embedded
+#: LocalCluster when no scheduler is given), e.g. to watch a small build on the dashboard.
+EXECUTORS = ("auto", "dask")
 
 def available_cores() -> int:
     """CPU cores this process may use: its affinity mask where the OS has one, else all cores.

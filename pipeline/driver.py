@@ -47,6 +47,7 @@ from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
 from .cluster import (
     ANSWER_TIMEOUT,
+    EXECUTORS,
     ClusterSpec,
     ClusterWatch,
     available_cores,
@@ -271,6 +272,7 @@ def build(
     max_store_size: int | str | None = None,
     max_memory: int | str | None = None,
     confirmed: bool = False,
+    executor: str = "auto",
 ) -> BuildReport:
     """Build (or resume) the atlas of ``spec`` in ``store``: a local directory or an object-store URL.
 
@@ -293,6 +295,8 @@ def build(
         max_store_size, max_memory: limits on the plan's store size and driver memory (bytes or
             "200GB"; defaults in :mod:`pipeline.estimate`); a plan over either is refused unless
             ``confirmed``.
+        executor: "auto" (default: the rule below) or "dask" (always a dask cluster: the embedded
+            LocalCluster of ``workers`` threads when no scheduler is given).
 
     A local build of at most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread runs
     its tasks on an in-process thread pool instead of a LocalCluster (same task functions, same
@@ -322,7 +326,8 @@ def build(
     else:
         _check_store_path(Path(location.url))
     # The executor starts first (a cluster on a thread of its own) and comes up while the template is written.
-    executor = _start_executor(spec, plan, location, client=client, workers=workers, scheduler=scheduler)
+    executor = _start_executor(spec, plan, location, client=client, workers=workers, scheduler=scheduler,
+                               executor=executor)
     try:
         created = False
         if location.remote:
@@ -367,7 +372,7 @@ def build(
 
 
 def runs_in_process(spec: AtlasSpec, plan: TilePlan, store=None, *, workers: int | None = None,
-                    scheduler: str | None = None, client: Client | None = None) -> bool:
+                    scheduler: str | None = None, client: Client | None = None, executor: str = "auto") -> bool:
     """Whether ``build`` runs this plan on the in-process thread pool rather than on dask.
 
     The rule: a local build (a directory ``store``, no client, no scheduler address, ``[cluster]
@@ -375,7 +380,9 @@ def runs_in_process(spec: AtlasSpec, plan: TilePlan, store=None, *, workers: int
     is decided on the whole plan, so a resumed build runs where it started. An object store
     always runs on dask: its tiles wait on the network, and its builds are the large ones.
     """
-    if client is not None or scheduler or spec.cluster.scheduler or spec.cluster.kind != "local":
+    if executor not in EXECUTORS:
+        raise BasinAtlasError(f"executor={executor!r} is not one of {EXECUTORS}")
+    if executor == "dask" or client is not None or scheduler or spec.cluster.scheduler or spec.cluster.kind != "local":
         return False
     if store is not None and atlas_store.location(store).remote:
         return False
@@ -442,10 +449,10 @@ class _Executor:
             self._closed.result()
 
 
-def _start_executor(spec: AtlasSpec, plan: TilePlan, store, *, client, workers, scheduler) -> _Executor:
+def _start_executor(spec: AtlasSpec, plan: TilePlan, store, *, client, workers, scheduler, executor) -> _Executor:
     if client is not None:
         return _Executor(client)
-    if runs_in_process(spec, plan, store, workers=workers, scheduler=scheduler):
+    if runs_in_process(spec, plan, store, workers=workers, scheduler=scheduler, executor=executor):
         threads = _local_threads(spec, workers)
         logger.info("in-process thread pool: %d thread(s) computing tiles", threads)
         pool = InProcessClient(threads)

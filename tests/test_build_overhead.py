@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from basin_atlas import BasinAtlasError
 from basin_atlas.kernels import orbit_catalogue
 from basin_atlas.pipeline import TilePlan, build, parse_spec
 from basin_atlas.pipeline import driver as build_driver
@@ -88,6 +89,9 @@ def test_the_rule_for_the_in_process_pool(monkeypatch):
     assert not build_driver.runs_in_process(small, plan, workers=1, scheduler="tcp://127.0.0.1:8786")
     assert not build_driver.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nkind = 'slurm'\n"), plan)
     assert not build_driver.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nscheduler = 'tcp://h:1'\n"), plan)
+    assert not build_driver.runs_in_process(small, plan, workers=1, executor="dask")  # asked for: always dask
+    with pytest.raises(BasinAtlasError, match=r"executor='threads' is not one of \('auto', 'dask'\)"):
+        build_driver.runs_in_process(small, plan, workers=1, executor="threads")
     monkeypatch.setattr(build_driver, "IN_PROCESS_POINTS_PER_THREAD", 1024)  # per thread: 2048 points need 2
     assert not build_driver.runs_in_process(small, plan, workers=1)
     assert build_driver.runs_in_process(small, plan, workers=2)

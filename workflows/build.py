@@ -6,6 +6,7 @@ import dataclasses
 
 import click
 
+from ..pipeline.cluster import EXECUTORS
 from ._options import echo_json, json_option, storage_option
 
 __all__ = ["command"]
@@ -32,11 +33,14 @@ __all__ = ["command"]
 @click.option("--max-memory", default=None, metavar="SIZE",
               help="Refuse a plan whose driver memory is larger (default 16GB) unless --yes.")
 @click.option("--yes", "confirmed", is_flag=True, default=False, help="Confirm a plan over --max-store-size or --max-memory.")
+@click.option("--executor", type=click.Choice(EXECUTORS), default="auto", show_default=True,
+              help="auto: a small local build runs on an in-process thread pool, a larger one on a dask "
+                   "LocalCluster; dask: always a dask cluster (with its dashboard).")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over finished tiles.")
 @json_option
 def command(spec_name: str, store: str, storage_options: tuple[str, ...], workers: int | None, scheduler: str | None,
             break_lock: bool, dry_run: bool, max_store_size: str | None, max_memory: str | None, confirmed: bool,
-            progress: bool, as_json: bool) -> None:
+            executor: str, progress: bool, as_json: bool) -> None:
     """Build the atlas of SPEC into --store, or resume it.
 
     SPEC is a built-in spec name (reference, attractor) or the path of a TOML spec file
@@ -56,7 +60,7 @@ def command(spec_name: str, store: str, storage_options: tuple[str, ...], worker
 
     report = build(spec, store, workers=workers, scheduler=scheduler, progress=progress and not as_json,
                    storage_options=options or None, break_lock=break_lock, max_store_size=max_store_size,
-                   max_memory=max_memory, confirmed=confirmed)
+                   max_memory=max_memory, confirmed=confirmed, executor=executor)
     if as_json:
         echo_json(dataclasses.asdict(report))
         return
