@@ -772,13 +772,6 @@ def _progress_bar(progress: bool, *, total: int, initial: int):
     return tqdm(total=total, initial=initial, unit="tile", desc="tiles", dynamic_ncols=True)
 
 
-def _run_window(client: Client, function: Callable, arguments: Iterable[tuple], *, window: int, retries: int,
-                on_result: Callable[[Any], None], watch: ClusterWatch | None = None) -> None:
-    """Run ``function(*args)`` for every args tuple, at most ``window`` futures in flight (see :func:`_run_tasks`)."""
-    _run_tasks(client, ((function, args, on_result) for args in arguments), window=window, retries=retries,
-               watch=watch)
-
-
 def _run_tasks(client: Client, calls: Iterable[tuple[Callable, tuple, Callable[[Any], None]]], *, window: int,
                retries: int, watch: ClusterWatch | None = None) -> None:
     """Run ``function(*args)`` for every ``(function, args, on_result)``, at most ``window`` futures in flight.

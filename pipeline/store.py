@@ -173,12 +173,9 @@ async def _encode_template(encoded: dict, attrs: dict, arrays: list[dict], data:
     from zarr.storage import MemoryStore
 
     group = await create_group(store=MemoryStore(encoded), overwrite=False, attributes=attrs, zarr_format=3)
-    with warnings.catch_warnings():
-        # The orbit names: zarr's variable-length strings, as xarray stores them (no v3 spec yet).
-        warnings.filterwarnings("ignore", "The data type .* does not have a Zarr V3 specification")
-        # Every chunk lands, even one equal to the fill value (an all-NaN certificate), as xarray wrote them.
-        created = await asyncio.gather(*(group.create_array(**arguments, config={"write_empty_chunks": True})
-                                         for arguments in arrays))
+    # Every chunk lands, even one equal to the fill value (an all-NaN certificate), as xarray wrote them.
+    created = await asyncio.gather(*(group.create_array(**arguments, config={"write_empty_chunks": True})
+                                     for arguments in arrays))
     await asyncio.gather(*(array.setitem(Ellipsis, data[array.basename]) for array in created if array.basename in data))
 
 
