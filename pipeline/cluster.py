@@ -138,7 +138,7 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
     address = scheduler or cluster.scheduler
     if address:
         try:
-            client = Client(address, timeout=CONNECT_TIMEOUT)
+            client = Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as error:  # ValueError: a malformed address
             raise BasinAtlasError(
                 f"scheduler={address!r}: could not connect to a dask scheduler within {CONNECT_TIMEOUT} s ({error}); "
@@ -154,7 +154,7 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
             yield client
         return
     if cluster.kind == "slurm":
-        with slurm_cluster(cluster.slurm) as slurm, Client(slurm) as client:
+        with slurm_cluster(cluster.slurm) as slurm, Client(slurm, set_as_default=False) as client:
             jobs = workers or cluster.slurm.jobs
             slurm.scale(jobs=jobs)
             logger.info("submitted %d SLURM job(s)", jobs)
@@ -165,8 +165,10 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
     if threads < 1:
         raise BasinAtlasError(f"workers={threads!r} is invalid; give at least 1 tile at once")
     # A free port: several builds (or other dask clusters) may run on one machine.
+    # set_as_default=False everywhere: a build's client must never become the process's default dask
+    # scheduler (a later .compute() elsewhere would go to it, and hang once the build closed it).
     with LocalCluster(n_workers=1, threads_per_worker=threads, processes=False, dashboard_address=":0") as local, \
-            Client(local) as client:
+            Client(local, set_as_default=False) as client:
         logger.info("local dask cluster: %d thread(s) computing tiles", threads)
         _log_dashboard(client)
         yield client

@@ -871,4 +871,4 @@ def _as_completed(client, futures: list):
         return InProcessAsCompleted(futures)
     from distributed import as_completed
 
-    return as_completed(futures)
+    return as_completed(futures, loop=client.loop)  # the build's client is not dask's default (cluster.py)

@@ -285,3 +285,12 @@ def test_the_kernels_fingerprint_is_memoized_by_the_exact_sources(tmp_path):
     memos[0].write_text("not a fingerprint")  # a damaged memo is recomputed, never trusted
     (tmp_path / "params.py").write_bytes((source / "params.py").read_bytes())
     assert fingerprint.memoized_fingerprint(tmp_path) == expected
+
+
+def test_a_build_never_becomes_the_default_dask_scheduler(small_spec, tmp_path):
+    """A library build must not hijack dask's default scheduler: a later ``.compute()`` would go to its closed client."""
+    from distributed import default_client
+
+    build(small_spec, tmp_path / "dask.zarr", workers=1, progress=False, executor="dask")
+    with pytest.raises(ValueError, match="No clients found"):
+        default_client()
