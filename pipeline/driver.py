@@ -457,6 +457,10 @@ def _start_executor(spec: AtlasSpec, plan: TilePlan, store, *, client, workers, 
         logger.info("in-process thread pool: %d thread(s) computing tiles", threads)
         pool = InProcessClient(threads)
         return _Executor(pool, close=pool.close)
+    if spec.cluster.kind == "slurm" and not (scheduler or spec.cluster.scheduler):
+        # dask-jobqueue installs signal handlers when imported, which only the main thread may do.
+        with contextlib.suppress(ImportError):  # a missing [slurm] extra is reported by slurm_cluster
+            import dask_jobqueue  # noqa: F401
     return _Executor.in_background(lambda: dask_client(spec.cluster, workers=workers, scheduler=scheduler))
 
 
