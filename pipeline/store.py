@@ -280,14 +280,21 @@ def stored_chunk_keys(store: str | Path, name: str) -> set[str]:
 def read_store_file(store, name: str) -> str | None:
     """The text of the build file ``name`` (manifest, ledger) inside a local or fsspec store; None if absent."""
     where = location(store)
-    if not where.remote:
-        path = Path(where.url) / name
-        return path.read_text(encoding="utf-8") if path.is_file() else None
-    filesystem, _ = where.filesystem()
     try:
-        return filesystem.cat_file(where.key(name)).decode("utf-8")
-    except FileNotFoundError:
-        return None
+        if not where.remote:
+            path = Path(where.url) / name
+            return path.read_text(encoding="utf-8") if path.is_file() else None
+        filesystem, _ = where.filesystem()
+        try:
+            return filesystem.cat_file(where.key(name)).decode("utf-8")
+        except FileNotFoundError:
+            return None
+    except UnicodeDecodeError as error:  # a damaged build file: name it, never a codec traceback
+        path = str(Path(where.url) / name) if not where.remote else f"{where.url.rstrip('/')}/{name}"
+        raise BasinAtlasError(
+            f"{path!r} is damaged (not UTF-8 text: {error.reason} at byte {error.start}); "
+            "run basin-atlas verify, and rebuild (or re-publish) the store if it stays damaged"
+        ) from None
 
 
 def write_store_file(store, name: str, text: str) -> None:

@@ -79,7 +79,7 @@ def dask_processes(tmp_path_factory):
         )
         from distributed import Client
 
-        with Client(scheduler_file=str(scheduler_file), timeout=60) as client:
+        with Client(scheduler_file=str(scheduler_file), timeout=60, set_as_default=False) as client:
             client.wait_for_workers(2, timeout=60)
             yield client.scheduler.address
     finally:

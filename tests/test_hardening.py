@@ -371,3 +371,14 @@ def test_a_byte_flipped_coordinate_chunk_is_named(small_store, tmp_path):
     assert any("'v' coordinate" in problem for problem in verify_store(store).problems)
     message = _error(lambda: _classify(store))
     assert "v/c/0" in message and "re-publish" in message
+
+
+def test_a_tile_hash_manifest_that_is_not_text(small_store, tmp_path):
+    # Found by CI's long fuzz profile: a flipped first byte of tile_hashes.json gave a UnicodeDecodeError.
+    def flip(store):
+        data = bytearray((store / "tile_hashes.json").read_bytes())
+        data[0] ^= 0x80 | data[0]
+        (store / "tile_hashes.json").write_bytes(bytes(data))
+
+    store = _damaged(small_store, tmp_path, flip)
+    assert repr(str(store / "tile_hashes.json")) in _error(lambda: verify_store(store))

@@ -108,7 +108,7 @@ def url_only_workers(tmp_path_factory):
                 [sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(scheduler_file),
                  "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard", "--local-directory", str(home)],
                 env=env, cwd=home, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        with Client(scheduler_file=str(scheduler_file), timeout=60) as client:
+        with Client(scheduler_file=str(scheduler_file), timeout=60, set_as_default=False) as client:
             client.wait_for_workers(2, timeout=60)
             yield client.scheduler.address
     finally:
@@ -224,7 +224,9 @@ def test_s3_build_on_url_only_workers_then_sigkill_and_resume(small_spec, small_
     assert_same_as_local(url, s3_endpoint, small_store)
 
     # A driver killed with SIGKILL mid-build leaves its lock; the resume breaks it explicitly.
-    spec_text = SMALL_SPEC.replace("n = 32", "n = 48").replace("x = 16\nv = 16", "x = 8\nv = 8")
+    # Big enough tiles that the build outlasts the ledger's first segment (written every 2 s) by far:
+    # the kill must land mid-build however fast the kernels and the driver become.
+    spec_text = SMALL_SPEC.replace("n = 32", "n = 1536").replace("x = 16\nv = 16", "x = 192\nv = 192")
     spec_path = tmp_path / "spec.toml"
     spec_path.write_text(spec_text)
     spec = parse_spec(spec_text)

@@ -93,7 +93,7 @@ class DaskProcesses:
                                      "--host", "127.0.0.1") for _ in range(count)]
         from distributed import Client
 
-        with Client(self.address, timeout=60) as client:
+        with Client(self.address, timeout=60, set_as_default=False) as client:
             client.wait_for_workers(len([w for w in self.workers if w.poll() is None]), timeout=120)
 
     def kill_scheduler(self) -> None:

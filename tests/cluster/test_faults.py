@@ -79,7 +79,7 @@ def test_a_scheduler_without_workers_fails_in_bounded_time(small_spec, tmp_path)
     from distributed import Client, LocalCluster
 
     spec = parse_spec(SMALL_SPEC + "\n[cluster]\nworker_timeout = 1\n")
-    with LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as cluster, Client(cluster) as client:
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as cluster, Client(cluster, set_as_default=False) as client:
         started = time.monotonic()
         with pytest.raises(SchedulerLostError, match=r"has had no worker for \d+ s \(\[cluster\] worker_timeout = 1\)"):
             build(spec, tmp_path / "none.zarr", client=client, progress=False)
