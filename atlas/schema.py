@@ -189,7 +189,9 @@ def selection_index(dim: str, available: np.ndarray, value: float | None) -> int
         raise BasinAtlasError(f"{dim}={value!r} is too large for a float; the atlas holds {available.tolist()}") from None
     matches = np.flatnonzero(np.isclose(available, number, rtol=SELECTION_RTOL, atol=1e-12))
     if matches.size == 0:
-        raise BasinAtlasError(f"{dim}={number!r} is not in the atlas; available values are {available.tolist()}")
+        # The hint: a damaged coordinate chunk can decode to a nearby value (found by the fuzz suite).
+        raise BasinAtlasError(f"{dim}={number!r} is not in the atlas; available values are {available.tolist()} "
+                              "(if the store should hold it, run basin-atlas verify on the store)")
     return int(matches[np.argmin(np.abs(available[matches] - number))])
 
 
