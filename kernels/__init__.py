@@ -42,6 +42,7 @@ _LAZY = {
     "Trajectory": ("trajectory", "Trajectory"),
     "METHOD_IDS": ("interpolate", "METHOD_IDS"),
     "basin_margin": ("interpolate", "basin_margin"),
+    "orbit_margins": ("interpolate", "orbit_margins"),
     "classify_batch": ("interpolate", "classify_batch"),
     "classify_one": ("interpolate", "classify_one"),
     "membership_table": ("interpolate", "membership_table"),

@@ -194,6 +194,30 @@ def _simulate(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.
     return simulate_tile(x, v, ModelParameters(**parameters), phase, SimulationSettings(**settings))
 
 
+def _prefetch_first_tiles(spec: AtlasSpec, plan: TilePlan, pool: InProcessClient,
+                          simulate: Callable | None) -> dict[str, concurrent.futures.Future]:
+    """Start the kernels of the tiles a fresh in-process build runs first, before its template exists.
+
+    A kernel touches no store, so the pool's threads need not idle while the driver writes the
+    template, takes the lock and opens the ledger (about 30 ms, a tenth of a 512 x 512 build).
+    The tile tasks take these results (:func:`_prefetched`) and write them under the lock as
+    usual: the store sees exactly what it would have seen. Results the build never asks for
+    (it fails first, or another builder got there) are dropped with the pool.
+    """
+    first = _longest_first(spec, list(plan.tiles))[:sum(pool.nthreads().values())]
+    return {tile.tile_id: pool.submit(simulate or _simulate, *tile_inputs(spec, tile)) for tile in first}
+
+
+def _prefetched(future: concurrent.futures.Future, simulate: Callable | None) -> Callable:
+    """A ``simulate`` for one tile task: the prefetched result, or a fresh computation if that failed."""
+    def result(*inputs):
+        try:
+            return future.result()
+        except Exception:  # noqa: BLE001 - computed again here, so a real kernel error fails this task as usual
+            return (simulate or _simulate)(*inputs)
+    return result
+
+
 def _tile_task(store: atlas_store.StoreLocation, tile: Tile, x, v, parameters: dict, phase: float, settings: dict,
                expected_kernels: str, simulate: Callable | None = None) -> dict[str, Any]:
     """Dask task: compute one tile, write its chunks, return its id, digest and label counts.
@@ -221,15 +245,24 @@ def _tile_task(store: atlas_store.StoreLocation, tile: Tile, x, v, parameters: d
 def _rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
     """Dask task: the digests of a row of tiles (same slice and x block) as decoded from the store.
 
-    The row is read with one zarr call per variable (zarr fetches its chunks concurrently), then
-    each tile's block is hashed: one call per tile and variable cost more than the hashing.
+    The row's chunks are read as one batch per variable (one concurrent request batch on an
+    object store), then each tile's block is hashed. A chunk that does not decode gives its tile
+    the digest "undecodable", so finalize computes that tile again instead of failing the build.
     """
     first = tiles[0]
-    v_start, v_stop = min(t.v_start for t in tiles), max(t.v_stop for t in tiles)
-    region = (*first.region[:-1], slice(v_start, v_stop))
-    rows = [atlas_store.read_slice(store, name, region).reshape(first.x_stop - first.x_start, v_stop - v_start)
-            for name in atlas_store.TILE_VARIABLES]
-    return [(tile.tile_id, atlas_store.digest(*(row[:, tile.v_start - v_start:tile.v_stop - v_start] for row in rows)))
+    v_blocks = [tile.v_block for tile in tiles]
+    if v_blocks != list(range(v_blocks[0], v_blocks[0] + len(tiles))):  # not one contiguous row: tile by tile
+        return [digest for tile in tiles for digest in _rehash_task(store, [tile])]
+    shape = (first.x_stop - first.x_start, max(t.v_stop for t in tiles) - first.v_start)
+    try:
+        rows = [atlas_store.read_plane(store, name, first.chunk_coords[:-2], shape, origin=first.chunk_coords[-2:])
+                for name in atlas_store.TILE_VARIABLES]
+    except BasinAtlasError:
+        if len(tiles) > 1:
+            return [digest for tile in tiles for digest in _rehash_task(store, [tile])]
+        return [(first.tile_id, "undecodable")]
+    return [(tile.tile_id, atlas_store.digest(*(row[:, tile.v_start - first.v_start:tile.v_stop - first.v_start]
+                                               for row in rows)))
             for tile in tiles]
 
 
@@ -237,25 +270,31 @@ def _margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int]) -> l
     """Dask task: the ``margin`` of every orbit over one (parameters, phase) slice; returns (id, digest) per orbit.
 
     One task per slice reads the labels once; it is the only writer of that slice's margin chunks.
+    A label chunk that does not decode gives every orbit the digest "undecodable": the re-hash
+    finds the same tile damaged, and finalize computes it and this slice's margin again.
     """
-    from ..kernels import membership_table
-
-    basin_margin = _margin_kernel()
-    labels = atlas_store.read_slice(store, "label", grid_slice.region).reshape(shape)
-    margins = np.stack([basin_margin(labels, membership_table((LABEL_CODES[orbit],)), MARGIN_LIMIT)
-                        for orbit in ORBIT_NAMES])
-    stored_shape = (len(ORBIT_NAMES),) + (1,) * 6 + shape
-    atlas_store.write_slice(store, "margin", (slice(None), *grid_slice.region), margins.reshape(stored_shape))
-    return [(f"{orbit}/{grid_slice.slice_id}", atlas_store.digest(margin)) for orbit, margin in zip(ORBIT_NAMES, margins)]
+    orbit_margins = _margin_kernel()
+    leading = (*grid_slice.parameter_index, grid_slice.phase_index)
+    try:
+        labels = atlas_store.read_plane(store, "label", leading, shape)
+    except BasinAtlasError as error:
+        logger.warning("margin of slice %s not computed: %s", grid_slice.slice_id, error)
+        return [(f"{orbit}/{grid_slice.slice_id}", "undecodable") for orbit in ORBIT_NAMES]
+    digests = []
+    margins = orbit_margins(labels, [LABEL_CODES[orbit] for orbit in ORBIT_NAMES], MARGIN_LIMIT)
+    for position, (orbit, margin) in enumerate(zip(ORBIT_NAMES, margins)):
+        atlas_store.write_plane(store, "margin", (position, *leading), margin)
+        digests.append((f"{orbit}/{grid_slice.slice_id}", atlas_store.digest(margin)))
+    return digests
 
 
 def _margin_kernel() -> Callable | None:
-    """The derived-variable hook: ``kernels.basin_margin`` if the kernels provide it, else ``None``."""
+    """The derived-variable hook: ``kernels.orbit_margins`` if the kernels provide it, else ``None``."""
     try:
-        from ..kernels import basin_margin
+        from ..kernels import orbit_margins
     except ImportError:
         return None
-    return basin_margin
+    return orbit_margins
 
 
 def build(
@@ -328,6 +367,9 @@ def build(
     # The executor starts first (a cluster on a thread of its own) and comes up while the template is written.
     executor = _start_executor(spec, plan, location, client=client, workers=workers, scheduler=scheduler,
                                executor=executor)
+    prefetched = {}
+    if isinstance(executor.ready_client(), InProcessClient) and not (Path(location.url) / "zarr.json").exists():
+        prefetched = _prefetch_first_tiles(spec, plan, executor.ready_client(), simulate)
     try:
         created = False
         if location.remote:
@@ -354,7 +396,7 @@ def build(
                 bounded_call(tasks.run, atlas_store.configure_process, what="the dask workers (configure_process)")
                 atlas_store.configure_process()
                 computed, margin = _compute_and_finalize(tasks, spec, plan, location, ledger, state, progress,
-                                                         simulate, created=created)
+                                                         simulate, created=created, prefetched=prefetched)
             finally:
                 try:
                     executor.close()  # inside the lock: no task of this build runs on after it is released
@@ -437,6 +479,10 @@ class _Executor:
 
     def client(self):
         return self._ready.result()
+
+    def ready_client(self):
+        """The client if it is up already (a given client, the in-process pool), else None; never waits."""
+        return self._ready.result() if self._ready.done() and self._ready.exception() is None else None
 
     def close(self) -> None:
         close, self._close = self._close, None
@@ -607,13 +653,13 @@ def _check_store_is_ours(spec: AtlasSpec, store, state: LedgerState) -> None:
 
 
 def _compute_and_finalize(client, spec, plan, store, ledger, state: LedgerState, progress, simulate=None, *,
-                          created: bool = False) -> tuple[int, bool]:
+                          created: bool = False, prefetched: dict | None = None) -> tuple[int, bool]:
     window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(bounded_call(client.nthreads).values()))
     # The bounds on a dask cluster's faults (the in-process pool has no scheduler to lose).
     watch = None if isinstance(client, InProcessClient) else ClusterWatch(client, worker_timeout=spec.cluster.worker_timeout)
     margin_hashes: dict[str, str] | None = None
     if _margin_kernel() is None:
-        logger.warning("kernels.basin_margin is not available; the atlas is built without 'margin'")
+        logger.warning("kernels.orbit_margins is not available; the atlas is built without 'margin'")
     else:
         margin_hashes = {}
         if not created:  # a store started by an older version may lack the (empty) margin array
@@ -628,7 +674,7 @@ def _compute_and_finalize(client, spec, plan, store, ledger, state: LedgerState,
         with _progress_bar(progress, total=len(plan.tiles), initial=len(plan.tiles) - len(pending)) as bar:
             bad = _check_tiles_and_margin(client, spec, store, ledger, state, pending, checked, hashes, margin_hashes,
                                           window=window, retries=spec.cluster.retries, bar=bar, simulate=simulate,
-                                          watch=watch)
+                                          watch=watch, prefetched=prefetched)
         computed += len(pending)
         if not bad:
             break
@@ -648,8 +694,8 @@ def _compute_and_finalize(client, spec, plan, store, ledger, state: LedgerState,
         "tiles": tile_hashes, "margin": margin_hashes,
     })
     ledger.append({"event": "finalized", "tiles": len(tile_hashes), "margin": margin_hashes is not None})
-    atlas_store.append_history(store, f"finalized: {len(tile_hashes)} tiles verified, margin derived")
-    atlas_store.consolidate(store)  # last: readers see a complete atlas or no consolidated metadata
+    # Last: readers see a complete atlas or no consolidated metadata.
+    atlas_store.consolidate(store, history=f"finalized: {len(tile_hashes)} tiles verified, margin derived")
     return computed, margin_hashes is not None
 
 
@@ -663,7 +709,8 @@ def _row_key(tile: Tile) -> tuple:
 
 
 def _check_tiles_and_margin(client, spec, store, ledger, state: LedgerState, pending, checked, hashes, margin_hashes,
-                            *, window, retries, bar, simulate=None, watch: ClusterWatch | None = None) -> dict[str, str]:
+                            *, window, retries, bar, simulate=None, watch: ClusterWatch | None = None,
+                            prefetched: dict | None = None) -> dict[str, str]:
     """Compute the ``pending`` tiles; re-hash the ``checked`` ones and compute their slices' ``margin``, all in one window.
 
     A row of tiles (same slice and x block) is re-hashed from the store as soon as its last tile
@@ -709,7 +756,9 @@ def _check_tiles_and_margin(client, spec, store, ledger, state: LedgerState, pen
     fingerprint = kernels_fingerprint()
     # Longest first (LPT): with uneven tiles this keeps every worker busy until the end.
     for tile in _longest_first(spec, pending):
-        calls.push(_TILE, (_tile_task, (store, tile, *tile_inputs(spec, tile), fingerprint, simulate), record))
+        future = (prefetched or {}).pop(tile.tile_id, None)
+        tile_simulate = simulate if future is None else _prefetched(future, simulate)
+        calls.push(_TILE, (_tile_task, (store, tile, *tile_inputs(spec, tile), fingerprint, tile_simulate), record))
     for row in rows:
         if not rows_waiting[row]:
             rehash(row)

@@ -11,11 +11,13 @@ manifest live inside the store next to the zarr metadata (zarr ignores them); se
 from __future__ import annotations
 
 import collections
+import contextlib
 import hashlib
 import json
 import logging
 import os
 import threading
+import uuid
 import warnings
 from collections.abc import Iterable
 from pathlib import Path
@@ -44,6 +46,10 @@ __all__ = [
     "missing_tiles",
     "read_slice",
     "write_slice",
+    "ChunkCodec",
+    "chunk_codec",
+    "read_plane",
+    "write_plane",
     "LOCK_NAME",
     "TILE_HASHES_NAME",
     "TILE_VARIABLES",
@@ -55,6 +61,7 @@ __all__ = [
     "consolidate",
     "initialize_store",
     "read_root_attrs",
+    "open_group",
     "read_tile",
     "remove_partial_files",
     "stored_chunk_keys",
@@ -147,13 +154,15 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, c
     data = {array.name: array.data for array in template if array.data is not None}
     if margin:
         arrays.append(margin_array(plan.shape, plan.chunks))
-    encoded: dict = {}
-    _zarr_sync(_encode_template(encoded, attrs, arrays, data))
+    encoded = _encode_template_directly(attrs, arrays, data)
+    if encoded is None:
+        encoded = {}
+        _zarr_sync(_encode_template(encoded, attrs, arrays, data))
     if where.remote:
         # One concurrent batch of small objects; the driver's template ledger record, written after
         # this returns, is what says the template is complete.
         filesystem, root = where.filesystem()
-        filesystem.pipe({f"{root}/{key}": buffer.to_bytes() for key, buffer in encoded.items()})
+        filesystem.pipe({f"{root}/{key}": _as_bytes(buffer) for key, buffer in encoded.items()})
     else:
         directories = set()
         for key, buffer in encoded.items():
@@ -161,8 +170,56 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, c
             if path.parent not in directories:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 directories.add(path.parent)
-            path.write_bytes(buffer.to_bytes())
+            path.write_bytes(_as_bytes(buffer))
     logger.info("initialized atlas template %s (spec hash %s)", where.url, spec.spec_hash[:12])
+
+
+def _as_bytes(buffer) -> bytes:
+    return buffer if isinstance(buffer, bytes) else buffer.to_bytes()
+
+
+def _encode_template_directly(attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]) -> dict[str, bytes] | None:
+    """The template's files (key -> bytes) from zarr's metadata classes, in this thread; None: not possible here.
+
+    zarr's ``create_array`` round trip through its I/O loop cost 0.6 ms per array (27 arrays,
+    17 ms, plus 12 ms writing their data), a tenth of a 512 x 512 build. The metadata here is
+    zarr's own (``ArrayV3Metadata`` as ``init_array`` builds it, serialized by zarr), and each
+    array's one data chunk is encoded by :class:`ChunkCodec` from that metadata. These are
+    zarr internals, so any failure (another zarr version) returns None and the caller takes
+    the public path; tests/test_build_overhead.py checks the bytes against xarray's store.
+    """
+    try:
+        from zarr.core.array import AsyncArray, _parse_chunk_encoding_v3
+        from zarr.core.buffer import default_buffer_prototype
+        from zarr.core.dtype import parse_dtype
+        from zarr.core.group import GroupMetadata
+
+        prototype = default_buffer_prototype()
+        encoded = {"zarr.json": GroupMetadata(attributes=attrs).to_buffer_dict(prototype)["zarr.json"].to_bytes()}
+        dtypes: dict = {}  # zarr's dtype registry lookup costs 0.3 ms; the template has three dtypes
+        for arguments in arrays:
+            native = np.dtype(arguments["dtype"])
+            dtype = dtypes.get(native) or dtypes.setdefault(native, parse_dtype(native, zarr_format=3))
+            filters, serializer, compressors = _parse_chunk_encoding_v3(
+                compressors=arguments.get("compressors", "auto"), filters="auto", serializer="auto", dtype=dtype)
+            metadata = AsyncArray._create_metadata_v3(
+                shape=tuple(arguments["shape"]), dtype=dtype, fill_value=arguments["fill_value"],
+                chunk_shape=tuple(arguments["chunks"]), chunk_key_encoding={"name": "default", "separator": "/"},
+                codecs=(*filters, serializer, *compressors), dimension_names=arguments.get("dimension_names"),
+                attributes=arguments.get("attributes"))
+            name = arguments["name"]
+            document = metadata.to_buffer_dict(prototype)["zarr.json"].to_bytes()
+            encoded[f"{name}/zarr.json"] = document
+            if name in data:
+                values = np.asarray(data[name])
+                codec = ChunkCodec.from_metadata(name, json.loads(document), single_chunk=True)
+                if codec is None or tuple(arguments["chunks"]) != values.shape:
+                    return None
+                encoded[f"{name}/{codec.key((0,) * values.ndim)}"] = codec.encode_whole(values)
+        return encoded
+    except Exception as error:  # noqa: BLE001 - zarr internals changed: the public path gives the same store
+        logger.debug("template through zarr's public API (%s: %s)", type(error).__name__, error)
+        return None
 
 
 async def _encode_template(encoded: dict, attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]) -> None:
@@ -219,15 +276,15 @@ def _open_array(store: StoreLocation, name: str, mode: str) -> zarr.Array:
 
 
 def write_tile(store: str | Path, tile: Tile, label: np.ndarray, steps: np.ndarray) -> None:
-    """Write one tile's 2-D ``label`` (int8) and ``steps`` (int16) blocks into its region."""
+    """Write one tile's 2-D ``label`` (int8) and ``steps`` (int16) blocks into its chunks."""
     for name, block in zip(TILE_VARIABLES, (label, steps)):
-        array = _array(store, name, mode="r+")
-        array[tile.region] = block.reshape((1,) * 6 + block.shape)
+        write_plane(store, name, tile.chunk_coords[:-2], block, origin=tile.chunk_coords[-2:])
 
 
 def read_tile(store: str | Path, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
     """The decoded 2-D ``label`` and ``steps`` blocks of one tile."""
-    label, steps = (_array(store, name)[tile.region].reshape(tile.x_stop - tile.x_start, tile.v_stop - tile.v_start)
+    shape = (tile.x_stop - tile.x_start, tile.v_stop - tile.v_start)
+    label, steps = (read_plane(store, name, tile.chunk_coords[:-2], shape, origin=tile.chunk_coords[-2:])
                     for name in TILE_VARIABLES)
     return label, steps
 
@@ -260,12 +317,254 @@ def label_counts(label: np.ndarray) -> list[int]:
     return np.bincount(label.ravel().astype(np.int64) + 1, minlength=12).tolist()
 
 
+class ChunkCodec:
+    """Whole-chunk encoding of one build array, done in the calling thread: the bytes zarr writes.
+
+    The build's tile, re-hash and margin tasks move whole chunks only, and the template gives
+    every such array one codec chain: ``bytes`` (little-endian) then ``zstd``, whose zarr codec is
+    numcodecs' ``Zstd``. Encoding the chunk here and writing it as one file (or one PUT) skips
+    zarr's per-call hop to its I/O loop and back, which cost about three times the compression
+    itself per 256 x 256 tile. :meth:`from_metadata` returns ``None`` for any other layout (an
+    older store, a hand-made one), and the caller then goes through zarr. The byte-for-byte
+    equality with zarr's own writes is tested (tests/test_build_overhead.py).
+    """
+
+    __slots__ = ("name", "dtype", "chunk_shape", "fill_value", "compressor", "separator")
+
+    def __init__(self, name: str, dtype: np.dtype, chunk_shape: tuple[int, ...], fill_value, compressor,
+                 separator: str):
+        self.name, self.dtype, self.chunk_shape = name, dtype, chunk_shape
+        self.fill_value, self.compressor, self.separator = fill_value, compressor, separator
+
+    @classmethod
+    def from_metadata(cls, name: str, metadata: dict, *, single_chunk: bool = False) -> ChunkCodec | None:
+        """The codec of array ``name`` from its parsed ``zarr.json``; None where zarr must do the I/O.
+
+        ``single_chunk``: any shape and numeric dtype (a template array of one chunk, written by
+        :meth:`encode_whole`) instead of the tile and margin layout.
+        """
+        from numcodecs import Zstd
+
+        try:
+            dtype = np.dtype(metadata["data_type"]).newbyteorder("<")
+            chunk_shape = tuple(int(n) for n in metadata["chunk_grid"]["configuration"]["chunk_shape"])
+            key_encoding = metadata["chunk_key_encoding"]
+            codecs = metadata["codecs"]
+            supported = (
+                metadata.get("zarr_format") == 3 and metadata.get("node_type") == "array"
+                and metadata["chunk_grid"].get("name") == "regular"
+                and not metadata.get("storage_transformers")
+                and key_encoding.get("name") == "default"
+                and (dtype.kind in "iubf" if single_chunk else dtype.kind == "i")
+                and (single_chunk or (len(chunk_shape) >= 2 and all(n == 1 for n in chunk_shape[:-2])))
+                and len(codecs) == 2 and codecs[0].get("name") == "bytes"
+                and (codecs[0].get("configuration") or {}).get("endian", "little") == "little"
+                and codecs[1].get("name") == "zstd"
+            )
+            if not supported:
+                return None
+            separator = (key_encoding.get("configuration") or {}).get("separator", "/")
+            zstd = codecs[1].get("configuration") or {}
+            compressor = Zstd(level=int(zstd.get("level", 0)), checksum=bool(zstd.get("checksum", False)))
+            fill_value = None if single_chunk else dtype.type(metadata["fill_value"])
+            return cls(name, dtype, chunk_shape, fill_value, compressor, separator)
+        except (KeyError, TypeError, ValueError, AttributeError):
+            return None
+
+    def key(self, coords: Iterable[int]) -> str:
+        """The chunk's key inside the array ("c/0/.../1")."""
+        return "c" + self.separator + self.separator.join(map(str, coords))
+
+    def encode(self, block: np.ndarray) -> bytes:
+        """One chunk's bytes from its 2-D ``block``; an edge block is padded with the fill value, as zarr does."""
+        rows, columns = self.chunk_shape[-2:]
+        if block.shape != (rows, columns):
+            padded = np.full((rows, columns), self.fill_value, dtype=self.dtype)
+            padded[:block.shape[0], :block.shape[1]] = block
+            block = padded
+        return self.compressor.encode(np.ascontiguousarray(block, dtype=self.dtype))
+
+    def encode_whole(self, values: np.ndarray) -> bytes:
+        """The bytes of the one chunk of an array whose chunk is the whole array (``values``)."""
+        return self.compressor.encode(np.ascontiguousarray(values, dtype=self.dtype))
+
+    def decode(self, data: bytes, shape: tuple[int, int]) -> np.ndarray:
+        """The 2-D block of ``shape`` (an edge chunk's part on the grid) from one chunk's bytes.
+
+        Raises:
+            BasinAtlasError: the bytes do not decode to a chunk of this array (damaged).
+        """
+        rows, columns = self.chunk_shape[-2:]
+        try:
+            decoded = np.frombuffer(self.compressor.decode(data), dtype=self.dtype)
+        except Exception as error:  # noqa: BLE001 - numcodecs raises RuntimeError, ValueError... for damaged input
+            raise BasinAtlasError(f"chunk of {self.name!r} does not decode ({error})") from None
+        if decoded.size != rows * columns:
+            raise BasinAtlasError(f"chunk of {self.name!r} decodes to {decoded.size} values, not {rows * columns}")
+        return decoded.reshape(rows, columns)[:shape[0], :shape[1]]
+
+    def fill(self, shape: tuple[int, int]) -> np.ndarray:
+        """What zarr reads for a missing chunk: the fill value."""
+        return np.full(shape, self.fill_value, dtype=self.dtype)
+
+
+#: Per build run (location token) and array name: its :class:`ChunkCodec`, or None (zarr does the I/O).
+_CODECS: dict[tuple, ChunkCodec | None] = {}
+
+
+def chunk_codec(store, name: str) -> ChunkCodec | None:
+    """The :class:`ChunkCodec` of array ``name``, cached for the build run; None where zarr does the I/O."""
+    where = location(store)
+    key = (where.token, where.url, name)
+    if where.token is not None and key in _CODECS:
+        return _CODECS[key]
+    text = read_store_file(where, f"{name}/zarr.json")
+    codec = None
+    if text is not None:
+        try:
+            codec = ChunkCodec.from_metadata(name, json.loads(text))
+        except ValueError:
+            codec = None
+    if where.token is not None:
+        with _ARRAYS_LOCK:
+            _CODECS[key] = codec
+            while len(_CODECS) > _ARRAYS_SIZE:
+                _CODECS.pop(next(iter(_CODECS)))
+    return codec
+
+
+def _put_chunks(where: StoreLocation, items: dict[str, bytes]) -> None:
+    """Write whole chunk objects (store-relative key -> bytes), each atomically.
+
+    A local chunk goes to ``<key>.<uuid>.partial`` and is renamed over the key (zarr's own
+    ``LocalStore`` protocol, so :func:`remove_partial_files` and the listings know the leftovers
+    of a killed writer); an object-store PUT is atomic, and a batch goes out concurrently.
+    """
+    if where.remote:
+        filesystem, root = where.filesystem()
+        filesystem.pipe({f"{root}/{key}": data for key, data in items.items()})
+        return
+    for key, data in items.items():
+        path = os.path.join(where.url, key)
+        temporary = f"{path}.{uuid.uuid4().hex}.partial"
+        try:
+            handle = open(temporary, "wb")
+        except FileNotFoundError:
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            handle = open(temporary, "wb")
+        try:
+            with handle:
+                handle.write(data)
+            os.replace(temporary, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(temporary)
+            raise
+
+
+def _get_chunks(where: StoreLocation, keys: list[str]) -> list[bytes | None]:
+    """The bytes of whole chunk objects (store-relative keys); None for an absent one."""
+    if where.remote:
+        filesystem, root = where.filesystem()
+        paths = [f"{root}/{key}" for key in keys]
+        found = filesystem.cat(paths, on_error="return")
+        chunks = []
+        for path in paths:
+            value = found.get(path, None)
+            if isinstance(value, BaseException) and not isinstance(value, FileNotFoundError):
+                raise value
+            chunks.append(value if isinstance(value, bytes) else None)
+        return chunks
+    chunks = []
+    for key in keys:
+        try:
+            with open(os.path.join(where.url, key), "rb") as handle:
+                chunks.append(handle.read())
+        except FileNotFoundError:
+            chunks.append(None)
+    return chunks
+
+
+def _spatial_chunks(where: StoreLocation, name: str, codec: ChunkCodec | None) -> tuple[int, int]:
+    return codec.chunk_shape[-2:] if codec is not None else tuple(_array(where, name).chunks[-2:])
+
+
+def _plane_chunks(chunk: tuple[int, int], shape: tuple[int, int]):
+    """(block coords, slices) of the chunks covering a 2-D plane of ``shape`` with chunks of ``chunk``."""
+    for i in range(0, shape[0], chunk[0]):
+        for j in range(0, shape[1], chunk[1]):
+            yield (i // chunk[0], j // chunk[1]), (slice(i, min(i + chunk[0], shape[0])), slice(j, min(j + chunk[1], shape[1])))
+
+
+def write_plane(store, name: str, leading: tuple[int, ...], plane: np.ndarray, origin: tuple[int, int] = (0, 0)) -> None:
+    """Write the 2-D ``plane`` into array ``name`` at chunk coords ``leading`` over the non-grid dims.
+
+    ``origin``: the chunk coords of the plane's first block over (x, v); the plane's shape must
+    cover whole chunks (or end at the grid's edge). One tile is a plane of one chunk.
+    """
+    where = location(store)
+    codec = chunk_codec(where, name)
+    chunk = _spatial_chunks(where, name, codec)
+    blocks = [((*leading, origin[0] + i, origin[1] + j), plane[rows, columns])
+              for (i, j), (rows, columns) in _plane_chunks(chunk, plane.shape)]
+    if codec is None:
+        array = _array(where, name, mode="r+")
+        for coords, block in blocks:
+            region = (*(slice(c, c + 1) for c in coords[:-2]),
+                      *(slice(c * n, c * n + m) for c, n, m in zip(coords[-2:], chunk, block.shape)))
+            array[region] = block.reshape((1,) * len(leading) + block.shape)
+        return
+    _put_chunks(where, {f"{name}/{codec.key(coords)}": codec.encode(block) for coords, block in blocks})
+
+
+def read_plane(store, name: str, leading: tuple[int, ...], shape: tuple[int, int], origin: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """The 2-D plane of ``shape`` of array ``name`` at chunk coords ``leading``, from chunk ``origin`` (x, v).
+
+    A missing chunk reads as the fill value, as zarr reads it (completeness is decided by listing
+    keys: :func:`missing_tiles`).
+
+    Raises:
+        BasinAtlasError: a chunk is damaged (does not decode), naming its key.
+    """
+    where = location(store)
+    codec = chunk_codec(where, name)
+    chunk = _spatial_chunks(where, name, codec)
+    pieces = list(_plane_chunks(chunk, shape))
+    if codec is None:
+        start = [o * n for o, n in zip(origin, chunk)]
+        region = (*(slice(c, c + 1) for c in leading), *(slice(s, s + m) for s, m in zip(start, shape)))
+        return _array(where, name)[region].reshape(shape)
+    keys = [f"{name}/{codec.key((*leading, origin[0] + i, origin[1] + j))}" for (i, j), _ in pieces]
+    plane = None
+    for key, data, (_, (rows, columns)) in zip(keys, _get_chunks(where, keys), pieces):
+        block_shape = (rows.stop - rows.start, columns.stop - columns.start)
+        try:
+            block = codec.fill(block_shape) if data is None else codec.decode(data, block_shape)
+        except BasinAtlasError as error:
+            raise BasinAtlasError(f"{where.url}/{key}: {error}; run basin-atlas verify") from None
+        if len(pieces) == 1:
+            return block
+        if plane is None:
+            plane = np.empty(shape, dtype=codec.dtype)
+        plane[rows, columns] = block
+    return plane
+
+
 def stored_chunk_keys(store: str | Path, name: str) -> set[str]:
     """The chunk keys (``"c/0/.../1"``) of array ``name`` that exist in the store, by listing it.
 
     zarr 3.1 reads a missing chunk as the fill value without complaint (``read_missing_chunks`` is
     accepted and ignored), so completeness is decided by listing keys, never by reading.
     """
+    where = location(store)
+    if not where.remote:
+        # A directory walk: zarr's listing goes through its I/O loop and opens the group first.
+        base = os.path.join(where.url, name)
+        keys = set()
+        for directory, _, files in os.walk(os.path.join(base, "c")):
+            prefix = os.path.relpath(directory, base).replace(os.sep, "/")
+            keys.update(f"{prefix}/{file}" for file in files if not file.endswith(".partial"))
+        return keys
     group = zarr.open_group(_zarr(store), mode="r")
 
     async def listing() -> set[str]:
@@ -328,6 +627,12 @@ def remove_partial_files(store: str | Path) -> list[Path]:
     return removed
 
 
+def open_group(store):
+    """The store's root group as readers open it (consolidated metadata when present)."""
+    with ignoring_build_files():
+        return zarr.open_group(_zarr(store), mode="r")
+
+
 def read_root_attrs(store: str | Path) -> dict[str, Any]:
     """The store's global attributes, read from the root group's own metadata (not the consolidated copy)."""
     return dict(zarr.open_group(_zarr(store), mode="r", use_consolidated=False).attrs)
@@ -341,14 +646,46 @@ def append_history(store: str | Path, what: str) -> None:
     group.attrs.update({"history": history_line(group.attrs.get("history"), what)})
 
 
-def consolidate(store: str | Path) -> None:
-    """Consolidate the metadata; the last write of a build."""
+def consolidate(store: str | Path, history: str | None = None) -> None:
+    """Consolidate the metadata, first appending ``history`` (one line) if given; the last write of a build.
+
+    A local store gets its consolidated root ``zarr.json`` assembled from the arrays' own
+    ``zarr.json`` files and written once, through a fsynced temporary and a rename: the same
+    bytes as ``zarr.consolidate_metadata`` (tested), without opening ~60 arrays through zarr's
+    I/O loop (15 ms of a 0.35 s build). An object store goes through zarr.
+    """
+    where = location(store)
+    if not where.remote:
+        _consolidate_directory(Path(where.url), history)
+        return
+    if history is not None:
+        append_history(where, history)
     with ignoring_build_files(), warnings.catch_warnings():
         # Deliberate: consolidated v3 metadata is a zarr-python extension that xarray reads.
         warnings.filterwarnings("ignore", "Consolidated metadata is currently not part", UserWarning)
-        with zarr.config.set({"async.concurrency": REMOTE_ASYNC_CONCURRENCY if location(store).remote
-                              else ZARR_ASYNC_CONCURRENCY}):
+        with zarr.config.set({"async.concurrency": REMOTE_ASYNC_CONCURRENCY}):
             zarr.consolidate_metadata(_zarr(store), zarr_format=3)
+
+
+def _consolidate_directory(root: Path, history: str | None) -> None:
+    from ..atlas.schema import append_history as history_line
+
+    metadata = json.loads((root / "zarr.json").read_text(encoding="utf-8"))
+    if history is not None:
+        attributes = metadata.setdefault("attributes", {})
+        attributes["history"] = history_line(attributes.get("history"), history)
+    members = {}
+    for child in sorted(os.scandir(root), key=lambda entry: entry.name):
+        member = os.path.join(child.path, "zarr.json")
+        if child.is_dir() and os.path.isfile(member):
+            with open(member, encoding="utf-8") as handle:
+                members[child.name] = json.load(handle)
+    # zarr's own layout of a consolidated group (zarr.core.group.GroupMetadata.to_dict), indent 2.
+    consolidated = {"attributes": metadata.get("attributes", {}), "zarr_format": 3,
+                    "consolidated_metadata": {"kind": "inline", "must_understand": False, "metadata": members},
+                    "node_type": "group"}
+    indent = zarr.config.get("json_indent")
+    write_text_atomically(root / "zarr.json", json.dumps(consolidated, indent=indent, allow_nan=True))
 
 
 def write_json_atomically(path: Path, payload: Any) -> None:

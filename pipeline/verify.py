@@ -75,6 +75,7 @@ def store_status(store: str | Path) -> StoreStatus:
     with reading_store(store, "its root metadata (zarr.json)"):
         atlas_store.check_store_exists(store)
         attrs = atlas_store.read_root_attrs(store)
+        atlas_store.open_group(store)  # with its consolidated metadata, which the local chunk listing never reads
     if "spec_toml" not in attrs:
         raise BasinAtlasError(f"store {str(store)!r} has no 'spec_toml' attribute; it is not an atlas built by basin-atlas")
     if not isinstance(attrs["spec_toml"], str):

@@ -59,9 +59,17 @@ def _files(store: Path) -> dict[str, bytes]:
     return {str(path.relative_to(store)): path.read_bytes() for path in sorted(store.rglob("*")) if path.is_file()}
 
 
-def test_template_is_byte_for_byte_what_xarray_wrote(small_spec, tmp_path, monkeypatch):
-    """The one-pass zarr template equals xarray's ``to_zarr`` of the same dataset, file by file."""
+@pytest.mark.parametrize("path", ["direct", "zarr-api"])
+def test_template_is_byte_for_byte_what_xarray_wrote(path, small_spec, tmp_path, monkeypatch):
+    """The template equals xarray's ``to_zarr`` of the same dataset, file by file: written from
+    zarr's metadata classes in the driver's thread ("direct"), and through zarr's public API
+    (the fallback, "zarr-api")."""
     from basin_atlas.atlas import schema
+
+    direct = atlas_store._encode_template_directly
+    calls = []
+    monkeypatch.setattr(atlas_store, "_encode_template_directly",
+                        lambda *a: calls.append(a) or (direct(*a) if path == "direct" else None))
 
     global_attributes = schema.global_attributes
     monkeypatch.setattr(atlas_store, "global_attributes", lambda **kw: global_attributes(**kw, created=CREATED))
@@ -76,6 +84,7 @@ def test_template_is_byte_for_byte_what_xarray_wrote(small_spec, tmp_path, monke
     assert ours_files.keys() == their_files.keys()
     for name in their_files:
         assert ours_files[name] == their_files[name], name
+    assert calls and (path == "zarr-api" or direct(*calls[0]) is not None)  # the direct path really ran
     with pytest.raises(Exception, match="exists|contains"):  # mode="w-": never overwritten
         atlas_store.initialize_store(ours, small_spec, plan, catalogues)
 
@@ -294,3 +303,100 @@ def test_a_build_never_becomes_the_default_dask_scheduler(small_spec, tmp_path):
     build(small_spec, tmp_path / "dask.zarr", workers=1, progress=False, executor="dask")
     with pytest.raises(ValueError, match="No clients found"):
         default_client()
+
+
+EDGE_SPEC = """
+title = "edge tiles"
+[grid]
+x = { n = 37 }
+v = { n = 21 }
+[tiles]
+x = 16
+v = 16
+"""
+
+
+def _chunk_files(store: Path) -> dict[str, bytes]:
+    return {key: data for key, data in _files(store).items() if key.split("/")[0] in ("label", "steps", "margin")
+            and "/c/" in f"/{key}"}
+
+
+@pytest.mark.parametrize("text", [SMALL_SPEC, EDGE_SPEC], ids=["whole-tiles", "edge-tiles"])
+def test_direct_chunk_io_writes_exactly_the_bytes_zarr_writes(text, tmp_path, monkeypatch):
+    """Tiles and margins are encoded in the task's thread (pipeline.store.ChunkCodec), not through
+    zarr's I/O loop: every chunk file must be byte for byte what zarr writes, edge chunks (padded
+    with the fill value) included, and read back to the same values."""
+    spec = parse_spec(text)
+    build(spec, tmp_path / "direct.zarr", workers=1, progress=False)
+    with monkeypatch.context() as patched:
+        patched.setattr(atlas_store, "chunk_codec", lambda store, name: None)  # every chunk through zarr
+        build(spec, tmp_path / "zarr.zarr", workers=1, progress=False)
+    direct, through_zarr = _chunk_files(tmp_path / "direct.zarr"), _chunk_files(tmp_path / "zarr.zarr")
+    assert sorted(direct) == sorted(through_zarr) and any(key.startswith("margin/") for key in direct)
+    assert [key for key in direct if direct[key] != through_zarr[key]] == []
+    assert_same_atlas(tmp_path / "direct.zarr", tmp_path / "zarr.zarr")
+    plan = TilePlan.from_spec(spec)
+    tile = plan.tiles[-1]  # an edge tile
+    label, steps = atlas_store.read_tile(tmp_path / "direct.zarr", tile)
+    with monkeypatch.context() as patched:
+        patched.setattr(atlas_store, "chunk_codec", lambda store, name: None)
+        expected = atlas_store.read_tile(tmp_path / "direct.zarr", tile)
+    np.testing.assert_array_equal(label, expected[0])
+    np.testing.assert_array_equal(steps, expected[1])
+
+
+def test_chunk_codec_declines_what_it_does_not_encode_exactly(small_store):
+    """Any codec chain but the template's own (bytes + zstd), or chunks over more than the grid axes, goes through zarr."""
+    import json
+
+    metadata = json.loads((small_store / "label" / "zarr.json").read_text())
+    assert atlas_store.ChunkCodec.from_metadata("label", metadata) is not None
+    sharded = {**metadata, "codecs": [{"name": "sharding_indexed", "configuration": {}}]}
+    checksummed = {**metadata, "codecs": [*metadata["codecs"], {"name": "crc32c"}]}
+    big_endian = {**metadata, "codecs": [{"name": "bytes", "configuration": {"endian": "big"}}, metadata["codecs"][1]]}
+    wide = {**metadata, "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": [2, 1, 1, 1, 1, 1, 16, 16]}}}
+    floats = {**metadata, "data_type": "float64"}
+    for declined in (sharded, checksummed, big_endian, wide, floats, {}):
+        assert atlas_store.ChunkCodec.from_metadata("label", declined) is None
+
+
+def test_a_damaged_chunk_found_at_finalize_is_computed_again(small_spec, tmp_path, monkeypatch):
+    """A tile chunk that no longer decodes when finalize re-hashes it is recomputed, not a failed build."""
+    plan = TilePlan.from_spec(small_spec)
+    damaged = plan.tiles[1]
+    original = build_driver._tile_task
+
+    def damage_after_write(store, tile, *arguments, **options):
+        result = original(store, tile, *arguments, **options)
+        if tile == damaged and not getattr(damage_after_write, "done", False):
+            damage_after_write.done = True
+            path = Path(store.url) / "label" / damaged.chunk_key
+            path.write_bytes(path.read_bytes()[:7])  # truncated: zstd cannot decode it
+        return result
+
+    monkeypatch.setattr(build_driver, "_tile_task", damage_after_write)
+    report = build(small_spec, tmp_path / "a.zarr", workers=1, progress=False)
+    assert report.tiles_computed == len(plan.tiles) + 1
+    from basin_atlas.pipeline import verify_store
+
+    assert verify_store(tmp_path / "a.zarr").ok
+
+
+def test_consolidated_metadata_is_byte_for_byte_what_zarr_writes(small_store, tmp_path):
+    """The directory store's consolidation (assembled from the arrays' own zarr.json) equals zarr's."""
+    import shutil
+    import warnings
+
+    import zarr
+
+    ours, theirs = tmp_path / "ours.zarr", tmp_path / "theirs.zarr"
+    for copy in (ours, theirs):
+        shutil.copytree(small_store, copy)
+    atlas_store.consolidate(ours)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        zarr.consolidate_metadata(str(theirs), zarr_format=3)
+    assert (ours / "zarr.json").read_bytes() == (theirs / "zarr.json").read_bytes()
+    atlas_store.consolidate(ours, history="a test line")
+    assert "a test line" in atlas_store.read_root_attrs(ours)["history"].splitlines()[-1]
+    assert zarr.open_group(str(ours), mode="r").attrs["history"] == atlas_store.read_root_attrs(ours)["history"]

@@ -5,6 +5,8 @@ import inspect
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import xarray as xr
 
 from basin_atlas import atlas
@@ -381,3 +383,16 @@ def test_the_default_ca_thickness_is_a_quarter_of_the_cell_diagonal(reference_st
     np.testing.assert_array_equal(default, explicit)
     wider, _ = fast.classify(xs, vs, orbit="P11", method="ca", options={"d": 0.5 * diagonal})
     assert wider.sum() > default.sum()
+
+
+@settings(max_examples=150, deadline=None)
+@given(shape=st.tuples(st.integers(1, 12), st.integers(1, 12)), codes=st.lists(st.sampled_from([-1, 0, 1, 2, 4, 7, 9]), min_size=1, max_size=4),
+       seed=st.integers(0, 2**32 - 1), limit=st.integers(1, 127))
+def test_one_pass_orbit_margins_equal_one_basin_margin_per_orbit(shape, codes, seed, limit):
+    """The build's one-pass margins (kernels.orbit_margins) are exactly basin_margin of each one-code basin."""
+    from basin_atlas.kernels import orbit_margins
+
+    labels = np.random.default_rng(seed).choice(np.array(codes, dtype=np.int8), size=shape)
+    labels[: shape[0] // 2, : shape[1] // 2] = codes[0]  # a block, so margins above 1 occur
+    expected = np.stack([basin_margin(labels, membership_table((code,)), limit) for code in range(1, 8)])
+    np.testing.assert_array_equal(orbit_margins(labels, range(1, 8), limit), expected)
