@@ -43,6 +43,7 @@ _LAZY = {
     "METHOD_IDS": ("interpolate", "METHOD_IDS"),
     "basin_margin": ("interpolate", "basin_margin"),
     "orbit_margins": ("interpolate", "orbit_margins"),
+    "own_basin_margin": ("interpolate", "own_basin_margin"),
     "classify_batch": ("interpolate", "classify_batch"),
     "classify_one": ("interpolate", "classify_one"),
     "membership_table": ("interpolate", "membership_table"),

@@ -476,63 +476,66 @@ def basin_margin_into(labels, member, limit, out):
 
 
 @jit
-def own_basin_margin_into(labels, codes, limit, out):
-    """Fill int8 ``out`` (len(codes), nx, nv) with each code's one-code basin margin, saturating at ``limit``.
+def own_basin_margin_into(labels, limit, out):
+    """Fill int8 ``out`` (nx, nv) with each point's margin in the basin of its own label, saturating at ``limit``.
 
-    Each point's margin in the basin of its own label: 
-the Chebyshev distance, in cells, to the
-    nearest grid point with a *different* label (the virtual ring counts as different); for a
-    point labelled c it equals ``basin_margin`` of the
-    one-code basin {c} there, and that basin's margin is 0 at every other point. So one pass of
+    The Chebyshev distance, in cells, to the nearest grid point with a *different* label (the
+    virtual ring counts as different). For a point labelled c it equals ``basin_margin`` of the
+    one-code basin {c} there, and that basin's margin is 0 at every other point, so one pass of
     the two-pass raster transform gives the margins of every orbit at once (:func:`orbit_margins`):
-    a neighbour with another label plays the part of a non-member (distance 0).
+    a neighbour with another label plays the part of a non-member (distance 0). Distances are
+    capped at ``limit`` while they propagate (a capped value only ever feeds ``min(.., limit)``),
+    so they fit ``out`` itself.
     """
     nx, nv = labels.shape
-    distance = np.empty((nx, nv), dtype=np.int32)
     for i in range(nx):
         for j in range(nv):
             if i == 0 or j == 0 or j == nv - 1:
-                distance[i, j] = 1
+                out[i, j] = 1
                 continue
             code = labels[i, j]
             nearest = min(
-                min(distance[i - 1, j - 1] if labels[i - 1, j - 1] == code else 0,
-                    distance[i - 1, j] if labels[i - 1, j] == code else 0),
-                min(distance[i - 1, j + 1] if labels[i - 1, j + 1] == code else 0,
-                    distance[i, j - 1] if labels[i, j - 1] == code else 0),
+                min(out[i - 1, j - 1] if labels[i - 1, j - 1] == code else 0,
+                    out[i - 1, j] if labels[i - 1, j] == code else 0),
+                min(out[i - 1, j + 1] if labels[i - 1, j + 1] == code else 0,
+                    out[i, j - 1] if labels[i, j - 1] == code else 0),
             )
-            distance[i, j] = nearest + 1
+            out[i, j] = min(nearest + 1, limit)
     for i in range(nx - 1, -1, -1):
         for j in range(nv - 1, -1, -1):
-            if distance[i, j] <= 1:
+            if out[i, j] <= 1:
                 continue
             if i == nx - 1 or j == nv - 1:
-                distance[i, j] = 1
+                out[i, j] = 1
                 continue
             code = labels[i, j]
             nearest = min(
-                min(distance[i + 1, j + 1] if labels[i + 1, j + 1] == code else 0,
-                    distance[i + 1, j] if labels[i + 1, j] == code else 0),
-                min(distance[i + 1, j - 1] if labels[i + 1, j - 1] == code else 0,
-                    distance[i, j + 1] if labels[i, j + 1] == code else 0),
+                min(out[i + 1, j + 1] if labels[i + 1, j + 1] == code else 0,
+                    out[i + 1, j] if labels[i + 1, j] == code else 0),
+                min(out[i + 1, j - 1] if labels[i + 1, j - 1] == code else 0,
+                    out[i, j + 1] if labels[i, j + 1] == code else 0),
             )
-            if nearest + 1 < distance[i, j]:
-                distance[i, j] = nearest + 1
-    for k in range(codes.shape[0]):
-        for i in range(nx):
-            for j in range(nv):
-                out[k, i, j] = min(distance[i, j], limit) if labels[i, j] == codes[k] else 0
+            if nearest + 1 < out[i, j]:
+                out[i, j] = nearest + 1
 
 
-def orbit_margins(labels, codes, limit=MAX_MARGIN):
-    """``basin_margin`` of each one-code basin {c} for c in ``codes``, stacked: int8 (len(codes), nx, nv).
+@jit
+def orbit_margin_into(labels, own, code, out):
+    """Fill int8 ``out`` with ``own`` where ``labels == code``, else 0: the margin of the basin {code}."""
+    nx, nv = labels.shape
+    for i in range(nx):
+        for j in range(nv):
+            out[i, j] = own[i, j] if labels[i, j] == code else 0
 
-    Equal to ``np.stack([basin_margin(labels, membership_table((c,)), limit) for c in codes])``
-    (tested), in one raster pass instead of one per code (:func:`own_basin_margin_into`).
+
+def own_basin_margin(labels, limit=MAX_MARGIN):
+    """Each point's margin in the basin of its own label: int8 (nx, nv); see :func:`own_basin_margin_into`.
+
+    ``np.where(labels == c, own_basin_margin(labels), 0)`` (:func:`orbit_margin_into`) is
+    ``basin_margin`` of the basin {c}.
 
     Args:
         labels: int8 (nx, nv) label slice.
-        codes: label codes (the orbits' codes, 1..7).
         limit: saturation, an integer in [1, 127].
     """
     labels = np.ascontiguousarray(labels)
@@ -540,9 +543,28 @@ def orbit_margins(labels, codes, limit=MAX_MARGIN):
         raise BasinAtlasError(f"labels must be a 2-D int8 array; got dtype {labels.dtype} and shape {labels.shape}")
     if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or not 1 <= limit <= MAX_MARGIN:
         raise BasinAtlasError(f"limit={limit!r} is not valid; expected an integer in [1, {MAX_MARGIN}] (int8 saturation)")
-    codes = np.asarray(list(codes), dtype=np.int8)
-    out = np.empty((codes.size, *labels.shape), dtype=np.int8)
-    own_basin_margin_into(labels, codes, int(limit), out)
+    out = np.empty(labels.shape, dtype=np.int8)
+    own_basin_margin_into(labels, int(limit), out)
+    return out
+
+
+def orbit_margins(labels, codes, limit=MAX_MARGIN):
+    """``basin_margin`` of each one-code basin {c} for c in ``codes``, stacked: int8 (len(codes), nx, nv).
+
+    Equal to ``np.stack([basin_margin(labels, membership_table((c,)), limit) for c in codes])``
+    (tested), from one raster pass (:func:`own_basin_margin`) instead of one per code.
+
+    Args:
+        labels: int8 (nx, nv) label slice.
+        codes: label codes (the orbits' codes, 1..7).
+        limit: saturation, an integer in [1, 127].
+    """
+    own = own_basin_margin(labels, limit)
+    labels = np.ascontiguousarray(labels)
+    codes = list(codes)
+    out = np.empty((len(codes), *labels.shape), dtype=np.int8)
+    for position, code in enumerate(codes):
+        orbit_margin_into(labels, own, np.int8(code), out[position])
     return out
 
 

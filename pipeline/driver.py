@@ -266,6 +266,10 @@ def _rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
             for tile in tiles]
 
 
+#: Threads of one margin task's chunk encoding and hashing (see :func:`_margin_task`).
+MARGIN_THREADS = 2
+
+
 def _margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int]) -> list[tuple[str, str]]:
     """Dask task: the ``margin`` of every orbit over one (parameters, phase) slice; returns (id, digest) per orbit.
 
@@ -273,28 +277,37 @@ def _margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int]) -> l
     A label chunk that does not decode gives every orbit the digest "undecodable": the re-hash
     finds the same tile damaged, and finalize computes it and this slice's margin again.
     """
-    orbit_margins = _margin_kernel()
+    own_basin_margin = _margin_kernel()
     leading = (*grid_slice.parameter_index, grid_slice.phase_index)
     try:
         labels = atlas_store.read_plane(store, "label", leading, shape)
     except BasinAtlasError as error:
         logger.warning("margin of slice %s not computed: %s", grid_slice.slice_id, error)
         return [(f"{orbit}/{grid_slice.slice_id}", "undecodable") for orbit in ORBIT_NAMES]
-    digests = []
-    margins = orbit_margins(labels, [LABEL_CODES[orbit] for orbit in ORBIT_NAMES], MARGIN_LIMIT)
-    for position, (orbit, margin) in enumerate(zip(ORBIT_NAMES, margins)):
+    own = own_basin_margin(labels, MARGIN_LIMIT)
+    from ..kernels.interpolate import orbit_margin_into
+
+    def write(position: int) -> tuple[str, str]:
+        # Orbit codes are single label codes: its margin is the own-label margin where the label is its code.
+        margin = np.empty_like(own)
+        orbit_margin_into(labels, own, np.int8(LABEL_CODES[ORBIT_NAMES[position]]), margin)
         atlas_store.write_plane(store, "margin", (position, *leading), margin)
-        digests.append((f"{orbit}/{grid_slice.slice_id}", atlas_store.digest(margin)))
-    return digests
+        return f"{ORBIT_NAMES[position]}/{grid_slice.slice_id}", atlas_store.digest(margin)
+
+    # The kernels, zstd and sha256 release the GIL: the seven orbits' margins are expanded, encoded
+    # and hashed on MARGIN_THREADS threads. A slice's margin waits for its last tile, so at the
+    # end of a build it is the one task left running (2048^2: 0.11 s on one thread).
+    with concurrent.futures.ThreadPoolExecutor(MARGIN_THREADS, thread_name_prefix="basin-atlas-margin") as pool:
+        return list(pool.map(write, range(len(ORBIT_NAMES))))
 
 
 def _margin_kernel() -> Callable | None:
-    """The derived-variable hook: ``kernels.orbit_margins`` if the kernels provide it, else ``None``."""
+    """The derived-variable hook: ``kernels.own_basin_margin`` if the kernels provide it, else ``None``."""
     try:
-        from ..kernels import orbit_margins
+        from ..kernels import own_basin_margin
     except ImportError:
         return None
-    return orbit_margins
+    return own_basin_margin
 
 
 def build(
@@ -659,7 +672,7 @@ def _compute_and_finalize(client, spec, plan, store, ledger, state: LedgerState,
     watch = None if isinstance(client, InProcessClient) else ClusterWatch(client, worker_timeout=spec.cluster.worker_timeout)
     margin_hashes: dict[str, str] | None = None
     if _margin_kernel() is None:
-        logger.warning("kernels.orbit_margins is not available; the atlas is built without 'margin'")
+        logger.warning("kernels.own_basin_margin is not available; the atlas is built without 'margin'")
     else:
         margin_hashes = {}
         if not created:  # a store started by an older version may lack the (empty) margin array

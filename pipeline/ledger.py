@@ -95,6 +95,10 @@ class _LedgerQueries:
         return any(record["event"] == "finalized" for record in self.records())
 
 
+#: Longest time [s] between fsyncs of a local ledger's tile records (see :meth:`Ledger.append`).
+TILE_FSYNC_INTERVAL = 1.0
+
+
 class Ledger(_LedgerQueries):
     """An append-only JSON-lines file of build events.
 
@@ -126,13 +130,24 @@ class Ledger(_LedgerQueries):
         return records
 
     def append(self, record: dict[str, Any]) -> None:
-        """Append one record and make it durable (flush + fsync) before returning."""
+        """Append one record: flushed to the OS before returning, fsynced as :data:`TILE_FSYNC_INTERVAL` says.
+
+        A flushed record survives a SIGKILL of the builder (it is in the kernel's page cache). For
+        power loss, every record but a tile's is fsynced at once, and tile records at most
+        :data:`TILE_FSYNC_INTERVAL` seconds apart (and on close): a lost tile record only means the
+        tile is computed again on resume, and its chunks were never fsynced either (finalize
+        re-hashes every tile). One fsync per tile cost about 1 ms of the driver's thread per tile.
+        """
         if self._handle is None:
             self._handle = open(self.path, "a", encoding="utf-8")
             self._repair_torn_tail()
+            self._synced = float("-inf")
         self._handle.write(json.dumps(record, sort_keys=True) + "\n")
         self._handle.flush()
-        os.fsync(self._handle.fileno())
+        now = time.monotonic()
+        if record.get("event") != "tile" or now - self._synced >= TILE_FSYNC_INTERVAL:
+            os.fsync(self._handle.fileno())
+            self._synced = now
 
     def _repair_torn_tail(self) -> None:
         # A killed writer may have left a line without its newline; end it so the next record
@@ -146,8 +161,11 @@ class Ledger(_LedgerQueries):
 
     def close(self) -> None:
         if self._handle is not None:
-            self._handle.close()
-            self._handle = None
+            try:
+                os.fsync(self._handle.fileno())
+            finally:
+                self._handle.close()
+                self._handle = None
 
 
 class BuildLock:

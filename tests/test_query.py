@@ -396,3 +396,15 @@ def test_one_pass_orbit_margins_equal_one_basin_margin_per_orbit(shape, codes, s
     labels[: shape[0] // 2, : shape[1] // 2] = codes[0]  # a block, so margins above 1 occur
     expected = np.stack([basin_margin(labels, membership_table((code,)), limit) for code in range(1, 8)])
     np.testing.assert_array_equal(orbit_margins(labels, range(1, 8), limit), expected)
+
+
+def test_one_pass_margins_saturate_like_basin_margin_on_a_large_basin():
+    """Distances beyond the int8 saturation (a 400 x 410 basin) are capped exactly as basin_margin caps them."""
+    from basin_atlas.kernels import orbit_margins
+
+    labels = np.full((400, 410), 2, dtype=np.int8)
+    labels[10:20, 10:14] = 1
+    labels[0, 0] = -1
+    expected = np.stack([basin_margin(labels, membership_table((code,))) for code in range(1, 8)])
+    assert expected.max() == 127
+    np.testing.assert_array_equal(orbit_margins(labels, range(1, 8)), expected)
