@@ -194,17 +194,23 @@ def _simulate(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.
     return simulate_tile(x, v, ModelParameters(**parameters), phase, SimulationSettings(**settings))
 
 
+#: Tiles per pool thread whose kernels start before the template exists: an object store's template
+#: (about 60 PUTs) takes as long as a few tiles; a directory's, a few milliseconds.
+PREFETCH_PER_THREAD = 2
+
+
 def _prefetch_first_tiles(spec: AtlasSpec, plan: TilePlan, pool: InProcessClient,
                           simulate: Callable | None) -> dict[str, concurrent.futures.Future]:
     """Start the kernels of the tiles a fresh in-process build runs first, before its template exists.
 
     A kernel touches no store, so the pool's threads need not idle while the driver writes the
-    template, takes the lock and opens the ledger (about 30 ms, a tenth of a 512 x 512 build).
+    template, takes the lock and opens the ledger (a directory: about 10 ms; an object store:
+    about 60 PUTs, a third of a 1024 x 1024 build on moto).
     The tile tasks take these results (:func:`_prefetched`) and write them under the lock as
     usual: the store sees exactly what it would have seen. Results the build never asks for
     (it fails first, or another builder got there) are dropped with the pool.
     """
-    first = _longest_first(spec, list(plan.tiles))[:sum(pool.nthreads().values())]
+    first = _longest_first(spec, list(plan.tiles))[:PREFETCH_PER_THREAD * sum(pool.nthreads().values())]
     return {tile.tile_id: pool.submit(simulate or _simulate, *tile_inputs(spec, tile)) for tile in first}
 
 
@@ -237,9 +243,14 @@ def _tile_task(store: atlas_store.StoreLocation, tile: Tile, x, v, parameters: d
     atlas_store.check_worker_sees_store(store)
     inject_test_fault(tile.tile_id)
     label, steps = (simulate or _simulate)(x, v, parameters, phase, settings)
-    atlas_store.write_tile(store, tile, label, steps)
-    return {"tile": tile.tile_id, "hash": atlas_store.digest(label, steps),
-            "counts": atlas_store.label_counts(label)}
+    written = atlas_store.write_tile(store, tile, label, steps)
+    kept = _KEPT_LABELS.get(store.token) if store.token is not None else None
+    if kept is not None:  # an in-process build: its slice's margin takes the labels from here
+        kept.setdefault(GridSlice(tile.parameter_index, tile.phase_index).slice_id, {})[(tile.x_start, tile.v_start)] = label
+    result = {"tile": tile.tile_id, "hash": atlas_store.digest(label, steps), "counts": atlas_store.label_counts(label)}
+    if written is not None and store.remote:  # checked against the objects' ETags at finalize, not read back
+        result["chunk_md5"] = written
+    return result
 
 
 def _rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
@@ -266,6 +277,25 @@ def _rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
             for tile in tiles]
 
 
+#: In-process builds only: run token -> slice id -> (x_start, v_start) -> the label block its tile
+#: task wrote. A slice's margin task takes them (one plane in memory per unfinished slice, bounded
+#: by :data:`IN_PROCESS_POINTS_PER_THREAD`) instead of reading back what was just written: on an
+#: object store that is a GET per tile. Tiles from an earlier run are not here; their slices are read.
+_KEPT_LABELS: dict[str, dict[str, dict[tuple[int, int], np.ndarray]]] = {}
+
+
+def _kept_labels(store, grid_slice: GridSlice, shape: tuple[int, int]) -> np.ndarray | None:
+    """The slice's labels as its tile tasks wrote them in this process, or None if any is not kept."""
+    kept = _KEPT_LABELS.get(store.token) if getattr(store, "token", None) is not None else None
+    blocks = kept.pop(grid_slice.slice_id, None) if kept is not None else None
+    if not blocks or sum(block.size for block in blocks.values()) != shape[0] * shape[1]:
+        return None
+    labels = np.empty(shape, dtype=np.int8)
+    for (x_start, v_start), block in blocks.items():
+        labels[x_start:x_start + block.shape[0], v_start:v_start + block.shape[1]] = block
+    return labels
+
+
 #: Threads of one margin task's chunk encoding and hashing (see :func:`_margin_task`).
 MARGIN_THREADS = 2
 
@@ -280,7 +310,9 @@ def _margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int]) -> l
     own_basin_margin = _margin_kernel()
     leading = (*grid_slice.parameter_index, grid_slice.phase_index)
     try:
-        labels = atlas_store.read_plane(store, "label", leading, shape)
+        labels = _kept_labels(store, grid_slice, shape)
+        if labels is None:
+            labels = atlas_store.read_plane(store, "label", leading, shape)
     except BasinAtlasError as error:
         logger.warning("margin of slice %s not computed: %s", grid_slice.slice_id, error)
         return [(f"{orbit}/{grid_slice.slice_id}", "undecodable") for orbit in ORBIT_NAMES]
@@ -350,10 +382,10 @@ def build(
         executor: "auto" (default: the rule below) or "dask" (always a dask cluster: the embedded
             LocalCluster of ``workers`` threads when no scheduler is given).
 
-    A local build of at most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread runs
+    A build on this machine of at most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread runs
     its tasks on an in-process thread pool instead of a LocalCluster (same task functions, same
-    atlas; see :mod:`.inprocess`); an object store, a scheduler, SLURM or a given ``client``
-    always use dask.
+    atlas; see :mod:`.inprocess`), into a directory or an object store; a scheduler, SLURM or a
+    given ``client`` always use dask.
 
     Raises:
         SpecMismatchError: the store holds an atlas of a different spec.
@@ -381,7 +413,9 @@ def build(
     executor = _start_executor(spec, plan, location, client=client, workers=workers, scheduler=scheduler,
                                executor=executor)
     prefetched = {}
-    if isinstance(executor.ready_client(), InProcessClient) and not (Path(location.url) / "zarr.json").exists():
+    fresh = (atlas_store.read_store_file(location, "zarr.json") is None if location.remote
+             else not (Path(location.url) / "zarr.json").exists())
+    if isinstance(executor.ready_client(), InProcessClient) and fresh:
         prefetched = _prefetch_first_tiles(spec, plan, executor.ready_client(), simulate)
     try:
         created = False
@@ -396,8 +430,9 @@ def build(
             ledger.lock = lock if location.remote else None
             try:
                 state = ledger.state(plan)
+                members = None  # the template's array metadata, when this run wrote it (consolidation)
                 if location.remote and state.template_hash is None:
-                    _initialize_remote(spec, plan, location, ledger)
+                    members = _initialize_remote(spec, plan, location, ledger)
                     state = ledger.state(plan)
                     created = True
                 resumed = _check_resumable(spec, plan, location, state, created=created)
@@ -406,14 +441,18 @@ def build(
                 # The template is fixed from here on: every process may cache its opened arrays for this run.
                 location = location.with_token(uuid.uuid4().hex)
                 tasks = executor.client()
+                if isinstance(tasks, InProcessClient):
+                    _KEPT_LABELS[location.token] = {}
                 bounded_call(tasks.run, atlas_store.configure_process, what="the dask workers (configure_process)")
                 atlas_store.configure_process()
                 computed, margin = _compute_and_finalize(tasks, spec, plan, location, ledger, state, progress,
-                                                         simulate, created=created, prefetched=prefetched)
+                                                         simulate, created=created, prefetched=prefetched,
+                                                         members=members)
             finally:
                 try:
                     executor.close()  # inside the lock: no task of this build runs on after it is released
                 finally:
+                    _KEPT_LABELS.pop(location.token, None)
                     ledger.close()
     finally:
         executor.close()
@@ -430,16 +469,16 @@ def runs_in_process(spec: AtlasSpec, plan: TilePlan, store=None, *, workers: int
                     scheduler: str | None = None, client: Client | None = None, executor: str = "auto") -> bool:
     """Whether ``build`` runs this plan on the in-process thread pool rather than on dask.
 
-    The rule: a local build (a directory ``store``, no client, no scheduler address, ``[cluster]
-    kind = "local"``) of at most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread. It
-    is decided on the whole plan, so a resumed build runs where it started. An object store
-    always runs on dask: its tiles wait on the network, and its builds are the large ones.
+    The rule: a build on this machine (no client, no scheduler address, ``[cluster] kind =
+    "local"``) of at most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread, into a
+    directory or an object store alike. It is decided on the whole plan, so a resumed build runs
+    where it started. (The pool's threads write their chunks to an object store through the
+    same fsspec calls a dask worker makes; a LocalCluster's start-up was a third of a 1024^2 S3
+    build.)
     """
     if executor not in EXECUTORS:
         raise BasinAtlasError(f"executor={executor!r} is not one of {EXECUTORS}")
     if executor == "dask" or client is not None or scheduler or spec.cluster.scheduler or spec.cluster.kind != "local":
-        return False
-    if store is not None and atlas_store.location(store).remote:
         return False
     return math.prod(plan.shape) <= IN_PROCESS_POINTS_PER_THREAD * _local_threads(spec, workers)
 
@@ -558,7 +597,7 @@ def _check_remote_store(location) -> None:
         )
 
 
-def _initialize_remote(spec: AtlasSpec, plan: TilePlan, location, ledger) -> None:
+def _initialize_remote(spec: AtlasSpec, plan: TilePlan, location, ledger) -> dict[str, dict]:
     """Write the template of an object store under the lock: marker, template (overwriting a killed attempt's), record.
 
     There is no rename on object stores, so the ``template`` ledger record, written last, is what
@@ -575,10 +614,11 @@ def _initialize_remote(spec: AtlasSpec, plan: TilePlan, location, ledger) -> Non
             filesystem.rm(leftovers, recursive=True)
     else:
         atlas_store.write_store_file(location, INIT_MARKER, f'{{"spec_hash": "{spec.spec_hash}"}}\n')
-    atlas_store.initialize_store(location, spec, plan, *_template_catalogues(spec), beside_build_files=True,
-                                 margin=_margin_kernel() is not None)
+    members = atlas_store.initialize_store(location, spec, plan, *_template_catalogues(spec), beside_build_files=True,
+                                           margin=_margin_kernel() is not None)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.flush()
+    return members
 
 
 def _template_catalogues(spec: AtlasSpec) -> tuple[dict, dict | None]:
@@ -666,7 +706,8 @@ def _check_store_is_ours(spec: AtlasSpec, store, state: LedgerState) -> None:
 
 
 def _compute_and_finalize(client, spec, plan, store, ledger, state: LedgerState, progress, simulate=None, *,
-                          created: bool = False, prefetched: dict | None = None) -> tuple[int, bool]:
+                          created: bool = False, prefetched: dict | None = None,
+                          members: dict | None = None) -> tuple[int, bool]:
     window = max(MIN_WINDOW, FUTURES_PER_THREAD * sum(bounded_call(client.nthreads).values()))
     # The bounds on a dask cluster's faults (the in-process pool has no scheduler to lose).
     watch = None if isinstance(client, InProcessClient) else ClusterWatch(client, worker_timeout=spec.cluster.worker_timeout)
@@ -708,7 +749,8 @@ def _compute_and_finalize(client, spec, plan, store, ledger, state: LedgerState,
     })
     ledger.append({"event": "finalized", "tiles": len(tile_hashes), "margin": margin_hashes is not None})
     # Last: readers see a complete atlas or no consolidated metadata.
-    atlas_store.consolidate(store, history=f"finalized: {len(tile_hashes)} tiles verified, margin derived")
+    atlas_store.consolidate(store, history=f"finalized: {len(tile_hashes)} tiles verified, margin derived",
+                            members=members)
     return computed, margin_hashes is not None
 
 
@@ -746,8 +788,13 @@ def _check_tiles_and_margin(client, spec, store, ledger, state: LedgerState, pen
     shape = (spec.grid_x.n, spec.grid_v.n)
     calls = _TaskQueue()
 
+    # An object store's tiles are checked by their ETags after the tasks (one listing instead of a
+    # GET per chunk); a directory's are re-read row by row beside the last tiles.
+    by_etag = atlas_store.location(store).remote
+
     def rehash(row: tuple) -> None:
-        calls.push(_REHASH, (_rehash_task, (store, rows[row]), hashes.update))
+        if not by_etag:
+            calls.push(_REHASH, (_rehash_task, (store, rows[row]), hashes.update))
 
     def margin(grid_slice: GridSlice) -> None:
         if margin_hashes is not None:
@@ -782,7 +829,10 @@ def _check_tiles_and_margin(client, spec, store, ledger, state: LedgerState, pen
     if hasattr(ledger, "flush"):
         ledger.flush()  # an object-store ledger: every finished tile durable before the manifest is written
 
-    missing = {tile.tile_id for tile in atlas_store.missing_tiles(store, checked)}
+    if by_etag:
+        missing = _check_by_etag(client, store, state, checked, rows, hashes, window=window, retries=retries, watch=watch)
+    else:
+        missing = {tile.tile_id for tile in atlas_store.missing_tiles(store, checked)}
     bad = {}
     for tile in checked:
         recorded = state.hash_of(tile.tile_id)
@@ -793,6 +843,36 @@ def _check_tiles_and_margin(client, spec, store, ledger, state: LedgerState, pen
         elif hashes[tile.tile_id] != recorded:
             bad[tile.tile_id] = "altered"
     return bad
+
+
+def _check_by_etag(client, store, state: LedgerState, checked, rows, hashes, *, window, retries, watch) -> set[str]:
+    """An object store's tiles checked by listing: each chunk's ETag against the MD5 its writer recorded.
+
+    A tile whose two chunk objects carry exactly the MD5s of the bytes its task encoded, from the
+    label and steps it hashed, holds those values: ``hashes`` gets its recorded digest. A tile
+    without recorded MD5s (an older build), or whose listing gives no plain MD5, is read back
+    and re-hashed row by row as on a directory store. Returns the ids of tiles with a chunk missing.
+    """
+    etags = {name: atlas_store.chunk_etags(store, name) for name in atlas_store.TILE_VARIABLES}
+    missing, unverified = set(), set()
+    for tile in checked:
+        stored = [etags[name].get(tile.chunk_key, "absent") for name in atlas_store.TILE_VARIABLES]
+        if "absent" in stored:
+            missing.add(tile.tile_id)
+            continue
+        recorded = state.chunk_md5_of(tile.tile_id)
+        if recorded is not None and tuple(stored) == recorded:
+            hashes[tile.tile_id] = state.hash_of(tile.tile_id)
+        else:  # no record, no ETag to compare, or an object that differs: decode it and see
+            unverified.add(tile.tile_id)
+    if unverified:
+        calls = _TaskQueue()
+        for row in rows.values():
+            row_tiles = [tile for tile in row if tile.tile_id in unverified]
+            if row_tiles:
+                calls.push(_REHASH, (_rehash_task, (store, row_tiles), hashes.update))
+        _run_tasks(client, calls, window=window, retries=retries, watch=watch)
+    return missing
 
 
 class _TaskQueue:

@@ -233,7 +233,7 @@ class LedgerState:
     """The ledger replayed into fixed-size arrays over the plan: memory flat in the number of finished tiles.
 
     Per planned tile (in plan order): whether it is done, its 32-byte digest and its 12 label
-    counts; 137 bytes a tile, allocated once for the plan (about 14 MB at 10^5 tiles), however many
+    counts, and on object stores its chunks' MD5s; 169 bytes a tile, allocated once for the plan (about 17 MB at 10^5 tiles), however many
     tiles are finished or how often they were recorded.
     """
 
@@ -249,6 +249,9 @@ class LedgerState:
         self.done = np.zeros(n, dtype=bool)
         self.hashes = np.zeros((n, 32), dtype=np.uint8)
         self.counts = np.zeros((n, 12), dtype=np.int64)
+        #: An object-store tile's chunk MD5s (label, steps) as its writer recorded them, for the
+        #: ETag check at finalize (pipeline.driver); zero where none was recorded.
+        self.chunk_md5 = np.zeros((n, 2, 16), dtype=np.uint8)
         self.template_hash: str | None = None
         self.finalized = False
 
@@ -280,6 +283,14 @@ class LedgerState:
                 self.done[index] = True
                 self.hashes[index] = np.frombuffer(bytes.fromhex(record["hash"]), dtype=np.uint8)
                 self.counts[index] = record["counts"]
+                md5 = record.get("chunk_md5")
+                self.chunk_md5[index] = 0
+                if isinstance(md5, dict) and all(isinstance(md5.get(name), str) for name in ("label", "steps")):
+                    try:
+                        self.chunk_md5[index] = [np.frombuffer(bytes.fromhex(md5[name]), dtype=np.uint8)
+                                                 for name in ("label", "steps")]
+                    except ValueError:  # not 16 hex bytes: no check by ETag, the chunk is read instead
+                        self.chunk_md5[index] = 0
         elif event == "invalid":
             index = self.index(record["tile"])
             if index is not None:
@@ -295,6 +306,13 @@ class LedgerState:
     def hash_of(self, tile_id: str) -> str | None:
         index = self.index(tile_id)
         return self.hashes[index].tobytes().hex() if index is not None and self.done[index] else None
+
+    def chunk_md5_of(self, tile_id: str) -> tuple[str, str] | None:
+        """The recorded (label, steps) chunk MD5s of a done tile, or None."""
+        index = self.index(tile_id)
+        if index is None or not self.done[index] or not self.chunk_md5[index].any():
+            return None
+        return tuple(self.chunk_md5[index, k].tobytes().hex() for k in range(2))
 
     @property
     def done_count(self) -> int:

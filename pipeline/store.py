@@ -50,6 +50,7 @@ __all__ = [
     "chunk_codec",
     "read_plane",
     "write_plane",
+    "chunk_etags",
     "LOCK_NAME",
     "TILE_HASHES_NAME",
     "TILE_VARIABLES",
@@ -125,7 +126,7 @@ def configure_process() -> None:
 
 
 def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, certificates: dict | None = None, *,
-                     beside_build_files: bool = False, margin: bool = True) -> None:
+                     beside_build_files: bool = False, margin: bool = True) -> dict[str, dict]:
     """Write the atlas template once (``mode="w-"``): coordinates, catalogue, attributes, encodings.
 
     ``certificates``: parameter index -> ``kernels.orbit_certificates(...)`` (classification
@@ -138,6 +139,9 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, c
     small files). One synchronous zarr call per array, each hopping to zarr's loop and its file
     threads, cost several times as much. With ``margin`` the (empty) derived ``margin`` array is
     created too, so finalize need not add it.
+
+    Returns:
+        array name -> its metadata (the parsed ``zarr.json``), for :func:`consolidate`.
 
     Raises:
         zarr.errors.ContainsGroupError: if an atlas already exists there; it is never overwritten.
@@ -172,6 +176,8 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, c
                 directories.add(path.parent)
             path.write_bytes(_as_bytes(buffer))
     logger.info("initialized atlas template %s (spec hash %s)", where.url, spec.spec_hash[:12])
+    return {key[:-len("/zarr.json")]: json.loads(_as_bytes(buffer)) for key, buffer in encoded.items()
+            if key.endswith("/zarr.json") and key.count("/") == 1}
 
 
 def _as_bytes(buffer) -> bytes:
@@ -275,10 +281,39 @@ def _open_array(store: StoreLocation, name: str, mode: str) -> zarr.Array:
     return array.with_config({"write_empty_chunks": True})
 
 
-def write_tile(store: str | Path, tile: Tile, label: np.ndarray, steps: np.ndarray) -> None:
-    """Write one tile's 2-D ``label`` (int8) and ``steps`` (int16) blocks into its chunks."""
+def write_tile(store: str | Path, tile: Tile, label: np.ndarray, steps: np.ndarray) -> dict[str, str] | None:
+    """Write one tile's 2-D ``label`` (int8) and ``steps`` (int16) blocks into its chunks.
+
+    Returns:
+        variable -> hex MD5 of its chunk's bytes, or None where zarr wrote them.
+    """
+    written = {}
     for name, block in zip(TILE_VARIABLES, (label, steps)):
-        write_plane(store, name, tile.chunk_coords[:-2], block, origin=tile.chunk_coords[-2:])
+        md5 = write_plane(store, name, tile.chunk_coords[:-2], block, origin=tile.chunk_coords[-2:])
+        written[name] = None if md5 is None else next(iter(md5.values()))
+    return None if None in written.values() else written
+
+
+def chunk_etags(store, name: str) -> dict[str, str | None]:
+    """Chunk key ("c/0/.../1") -> its object's MD5 per the store's listing (an S3 ETag), for array ``name``.
+
+    One listing (a page per 1000 keys) instead of one GET per chunk. The value is None where the
+    listing gives no plain MD5 (a multipart or encrypted upload, a store without ETags), and the
+    chunk must then be read to be checked. Object stores only.
+    """
+    where = location(store)
+    filesystem, root = where.filesystem()
+    prefix = f"{root}/{name}/"
+    try:
+        found = filesystem.find(f"{prefix}c", detail=True)
+    except FileNotFoundError:
+        return {}
+    etags = {}
+    for path, info in found.items():
+        key = path[len(prefix):] if path.startswith(prefix) else path.split(f"/{name}/", 1)[-1]
+        tag = str(info.get("ETag") or info.get("etag") or "").strip('"').lower()
+        etags[key] = tag if len(tag) == 32 and all(c in "0123456789abcdef" for c in tag) else None
+    return etags
 
 
 def read_tile(store: str | Path, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
@@ -496,11 +531,16 @@ def _plane_chunks(chunk: tuple[int, int], shape: tuple[int, int]):
             yield (i // chunk[0], j // chunk[1]), (slice(i, min(i + chunk[0], shape[0])), slice(j, min(j + chunk[1], shape[1])))
 
 
-def write_plane(store, name: str, leading: tuple[int, ...], plane: np.ndarray, origin: tuple[int, int] = (0, 0)) -> None:
+def write_plane(store, name: str, leading: tuple[int, ...], plane: np.ndarray, origin: tuple[int, int] = (0, 0)
+                ) -> dict[str, str] | None:
     """Write the 2-D ``plane`` into array ``name`` at chunk coords ``leading`` over the non-grid dims.
 
     ``origin``: the chunk coords of the plane's first block over (x, v); the plane's shape must
     cover whole chunks (or end at the grid's edge). One tile is a plane of one chunk.
+
+    Returns:
+        store-relative chunk key -> hex MD5 of the bytes written (an object store's ETag of a
+        single PUT, see :func:`chunk_etags`); None where zarr wrote the chunks.
     """
     where = location(store)
     codec = chunk_codec(where, name)
@@ -513,8 +553,10 @@ def write_plane(store, name: str, leading: tuple[int, ...], plane: np.ndarray, o
             region = (*(slice(c, c + 1) for c in coords[:-2]),
                       *(slice(c * n, c * n + m) for c, n, m in zip(coords[-2:], chunk, block.shape)))
             array[region] = block.reshape((1,) * len(leading) + block.shape)
-        return
-    _put_chunks(where, {f"{name}/{codec.key(coords)}": codec.encode(block) for coords, block in blocks})
+        return None
+    items = {f"{name}/{codec.key(coords)}": codec.encode(block) for coords, block in blocks}
+    _put_chunks(where, items)
+    return {key: hashlib.md5(data, usedforsecurity=False).hexdigest() for key, data in items.items()}
 
 
 def read_plane(store, name: str, leading: tuple[int, ...], shape: tuple[int, int], origin: tuple[int, int] = (0, 0)) -> np.ndarray:
@@ -646,17 +688,31 @@ def append_history(store: str | Path, what: str) -> None:
     group.attrs.update({"history": history_line(group.attrs.get("history"), what)})
 
 
-def consolidate(store: str | Path, history: str | None = None) -> None:
+def consolidate(store: str | Path, history: str | None = None, *, members: dict[str, dict] | None = None) -> None:
     """Consolidate the metadata, first appending ``history`` (one line) if given; the last write of a build.
 
-    A local store gets its consolidated root ``zarr.json`` assembled from the arrays' own
-    ``zarr.json`` files and written once, through a fsynced temporary and a rename: the same
-    bytes as ``zarr.consolidate_metadata`` (tested), without opening ~60 arrays through zarr's
-    I/O loop (15 ms of a 0.35 s build). An object store goes through zarr.
+    The consolidated root ``zarr.json`` is assembled from the arrays' own metadata and written
+    once: the same bytes as ``zarr.consolidate_metadata`` (tested), without opening ~60 arrays
+    through zarr's I/O loop. A directory store reads its arrays' ``zarr.json`` files (through a
+    fsynced temporary and a rename); an object store uses ``members`` (array name -> metadata,
+    what :func:`initialize_store` returned when this run wrote the template) and so costs one
+    GET and one PUT instead of a GET per array, else it goes through zarr.
     """
     where = location(store)
     if not where.remote:
-        _consolidate_directory(Path(where.url), history)
+        root = Path(where.url)
+        found = {}
+        for child in sorted(os.scandir(root), key=lambda entry: entry.name):
+            member = os.path.join(child.path, "zarr.json")
+            if child.is_dir() and os.path.isfile(member):
+                with open(member, encoding="utf-8") as handle:
+                    found[child.name] = json.load(handle)
+        metadata = json.loads((root / "zarr.json").read_text(encoding="utf-8"))
+        write_text_atomically(root / "zarr.json", _consolidated_document(metadata, history, found))
+        return
+    if members is not None:
+        metadata = json.loads(read_store_file(where, "zarr.json"))
+        write_store_file(where, "zarr.json", _consolidated_document(metadata, history, dict(sorted(members.items()))))
         return
     if history is not None:
         append_history(where, history)
@@ -667,25 +723,17 @@ def consolidate(store: str | Path, history: str | None = None) -> None:
             zarr.consolidate_metadata(_zarr(store), zarr_format=3)
 
 
-def _consolidate_directory(root: Path, history: str | None) -> None:
+def _consolidated_document(metadata: dict, history: str | None, members: dict[str, dict]) -> str:
+    """The consolidated root ``zarr.json`` text: zarr's own layout (GroupMetadata.to_dict), its JSON indent."""
     from ..atlas.schema import append_history as history_line
 
-    metadata = json.loads((root / "zarr.json").read_text(encoding="utf-8"))
+    attributes = dict(metadata.get("attributes") or {})
     if history is not None:
-        attributes = metadata.setdefault("attributes", {})
         attributes["history"] = history_line(attributes.get("history"), history)
-    members = {}
-    for child in sorted(os.scandir(root), key=lambda entry: entry.name):
-        member = os.path.join(child.path, "zarr.json")
-        if child.is_dir() and os.path.isfile(member):
-            with open(member, encoding="utf-8") as handle:
-                members[child.name] = json.load(handle)
-    # zarr's own layout of a consolidated group (zarr.core.group.GroupMetadata.to_dict), indent 2.
-    consolidated = {"attributes": metadata.get("attributes", {}), "zarr_format": 3,
+    consolidated = {"attributes": attributes, "zarr_format": 3,
                     "consolidated_metadata": {"kind": "inline", "must_understand": False, "metadata": members},
                     "node_type": "group"}
-    indent = zarr.config.get("json_indent")
-    write_text_atomically(root / "zarr.json", json.dumps(consolidated, indent=indent, allow_nan=True))
+    return json.dumps(consolidated, indent=zarr.config.get("json_indent"), allow_nan=True)
 
 
 def write_json_atomically(path: Path, payload: Any) -> None:

@@ -94,7 +94,7 @@ def test_the_rule_for_the_in_process_pool(monkeypatch):
     plan = TilePlan.from_spec(small)  # 2 x 32 x 32 points
     assert build_driver.runs_in_process(small, plan, workers=1)
     assert build_driver.runs_in_process(small, plan, "/tmp/local.zarr", workers=1)
-    assert not build_driver.runs_in_process(small, plan, "s3://bucket/atlas.zarr", workers=1)  # object stores: dask
+    assert build_driver.runs_in_process(small, plan, "s3://bucket/atlas.zarr", workers=1)  # object stores too
     assert not build_driver.runs_in_process(small, plan, workers=1, scheduler="tcp://127.0.0.1:8786")
     assert not build_driver.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nkind = 'slurm'\n"), plan)
     assert not build_driver.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nscheduler = 'tcp://h:1'\n"), plan)

@@ -261,3 +261,54 @@ def test_s3_build_on_url_only_workers_then_sigkill_and_resume(small_spec, small_
     assert resumed.tiles_resumed == done_before and resumed.tiles_computed == total - done_before
     assert_same_as_local(killed, s3_endpoint, reference)
     assert verify_store(killed, storage_options=options(s3_endpoint)).ok
+
+
+def test_s3_finalize_checks_tiles_by_etag_and_recomputes_an_object_changed_under_it(small_spec, small_store, s3_endpoint,
+                                                                                   bucket, monkeypatch):
+    """Finalize lists the chunk objects' ETags against the MD5s the tile tasks recorded, instead of
+    a GET per chunk; an object replaced after its task (another valid chunk) is read, found altered
+    and computed again."""
+    from basin_atlas.pipeline import driver as build_driver
+
+    url = f"s3://{bucket}/etag.zarr"
+    plan = TilePlan.from_spec(small_spec)
+    changed = plan.tiles[2]
+    rehashed = []
+    original_task, original_rehash = build_driver._tile_task, build_driver._rehash_task
+
+    def replace_after_write(store, tile, *arguments, **keywords):
+        result = original_task(store, tile, *arguments, **keywords)
+        if tile == changed and not rehashed and not getattr(replace_after_write, "done", False):
+            replace_after_write.done = True
+            filesystem, root = store.filesystem()
+            other = plan.tiles[5]  # a valid chunk of another tile: decodes fine, other values
+            filesystem.pipe_file(f"{root}/label/{tile.chunk_key}", filesystem.cat_file(f"{root}/label/{other.chunk_key}"))
+        return result
+
+    def counting_rehash(store, tiles):
+        rehashed.extend(tile.tile_id for tile in tiles)
+        return original_rehash(store, tiles)
+
+    monkeypatch.setattr(build_driver, "_tile_task", replace_after_write)
+    monkeypatch.setattr(build_driver, "_rehash_task", counting_rehash)
+    report = build(small_spec, url, workers=2, progress=False, storage_options=options(s3_endpoint))
+    assert rehashed == [changed.tile_id]  # only the changed tile was read back
+    assert report.tiles_computed == len(plan.tiles) + 1
+    assert_same_as_local(url, s3_endpoint, small_store)
+    assert verify_store(url, storage_options=options(s3_endpoint)).ok
+
+
+def test_s3_consolidated_metadata_is_what_zarr_writes(small_spec, s3_endpoint, bucket):
+    """Finalize writes an object store's consolidated root from the template it wrote (one GET, one
+    PUT); zarr's own consolidation of the same store writes the same bytes."""
+    import warnings
+
+    url = f"s3://{bucket}/consolidated.zarr"
+    build(small_spec, url, workers=1, progress=False, storage_options=options(s3_endpoint))
+    filesystem, root = StoreLocation(url, options(s3_endpoint)).filesystem()
+    ours = filesystem.cat_file(f"{root}/zarr.json")
+    with ignoring_build_files(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        zarr.consolidate_metadata(StoreLocation(url, options(s3_endpoint)).zarr_store(), zarr_format=3)
+    assert filesystem.cat_file(f"{root}/zarr.json") == ours
+    assert "finalized" in json.loads(ours)["attributes"]["history"].splitlines()[-1]
