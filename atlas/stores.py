@@ -263,6 +263,8 @@ def reader_store(location: str):
 S3_CONNECT_TIMEOUT = 5
 S3_READ_TIMEOUT = 60
 S3_MAX_ATTEMPTS = 3
+#: (url, storage options) -> :meth:`StoreLocation.object_store` (None: s3fs), one client per process.
+_OBJECT_STORES: dict = {}
 
 
 def parse_storage_options(pairs) -> dict:
@@ -385,6 +387,67 @@ class StoreLocation:
                                                      read_only=read_only)
         except (ImportError, ValueError) as error:
             raise store_error(self.url, error) from None
+
+    def object_store(self):
+        """An ``obstore`` store of this ``s3://`` location for whole-object chunk I/O, or None (use :meth:`filesystem`).
+
+        The build's tile, margin and template objects go through obstore's Rust client where it
+        is installed: a third of s3fs's CPU per request (0.6 against 2 ms on this machine),
+        which the build's threads otherwise spend beside the kernels. Only storage options whose
+        meaning is certain here are translated (key, secret, token, anon, endpoint_url, region,
+        this project's timeouts and retries); any other option, or an ``AWS_PROFILE`` (which
+        obstore does not read), keeps s3fs for everything. obstore reads the standard AWS
+        environment variables itself, ``AWS_ENDPOINT_URL`` included.
+        """
+        import os
+        from datetime import timedelta
+
+        if self.protocol not in ("s3", "s3a"):
+            return None
+        cache_key = (self.url, repr(sorted(self.storage_options.items())))
+        if cache_key in _OBJECT_STORES:
+            return _OBJECT_STORES[cache_key]
+        store = None
+        try:
+            import obstore.store
+        except ImportError:
+            obstore = None
+        options = self.fsspec_options()
+        client_kwargs = dict(options.get("client_kwargs") or {})
+        config = dict(options.get("config_kwargs") or {})
+        understood = (not set(options) - {"key", "secret", "token", "anon", "endpoint_url", "client_kwargs", "config_kwargs"}
+                      and not set(client_kwargs) - {"endpoint_url", "region_name"}
+                      and not set(config) - {"connect_timeout", "read_timeout", "retries"}
+                      and not (os.environ.get("AWS_PROFILE") and not options.get("key")))
+        if obstore is not None and understood:
+            bucket, _, prefix = self.url.split("://", 1)[1].partition("/")
+            endpoint = (options.get("endpoint_url") or client_kwargs.get("endpoint_url")
+                        or os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL"))
+            credentials = {name: options[key] for key, name in
+                           (("key", "access_key_id"), ("secret", "secret_access_key"), ("token", "session_token"))
+                           if options.get(key)}
+            if options.get("anon"):
+                credentials["skip_signature"] = True
+            if endpoint:
+                credentials["endpoint"] = endpoint
+            attempts = int((config.get("retries") or {}).get("max_attempts", S3_MAX_ATTEMPTS))
+            region = (client_kwargs.get("region_name") or os.environ.get("AWS_REGION")
+                      or os.environ.get("AWS_DEFAULT_REGION") or "us-east-1")
+            try:
+                store = obstore.store.S3Store(
+                    bucket, prefix=prefix or None, region=region,
+                    client_options={"connect_timeout": f"{int(config.get('connect_timeout', S3_CONNECT_TIMEOUT))}s",
+                                    "timeout": f"{int(config.get('read_timeout', S3_READ_TIMEOUT))}s",
+                                    "allow_http": bool(endpoint and endpoint.startswith("http://"))},
+                    retry_config={"max_retries": max(attempts - 1, 0),
+                                  "backoff": {"init_backoff": timedelta(seconds=0.1), "max_backoff": timedelta(seconds=2),
+                                              "base": 2.0},
+                                  "retry_timeout": timedelta(seconds=3 * S3_READ_TIMEOUT)},
+                    **credentials)
+            except Exception:  # noqa: BLE001 - anything obstore cannot take keeps s3fs, which reports it clearly
+                store = None
+        _OBJECT_STORES[cache_key] = store
+        return store
 
     def key(self, name: str) -> str:
         """The filesystem path of ``name`` inside the store (for :meth:`filesystem`)."""

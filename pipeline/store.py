@@ -11,6 +11,7 @@ manifest live inside the store next to the zarr metadata (zarr ignores them); se
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import contextlib
 import hashlib
 import json
@@ -84,6 +85,8 @@ LOCK_NAME = "build.lock"
 TILE_HASHES_NAME = "tile_hashes.json"
 #: zarr's own I/O concurrency per process; dask already runs several tiles at once.
 ZARR_ASYNC_CONCURRENCY = 4
+#: Concurrent whole-object PUTs and GETs of one batch (a template, a margin slice, a row re-read) through obstore.
+REMOTE_PUT_THREADS = 8
 #: The driver's concurrency for its own metadata passes over an object store (latency-bound, not CPU-bound).
 REMOTE_ASYNC_CONCURRENCY = 32
 
@@ -165,8 +168,7 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, c
     if where.remote:
         # One concurrent batch of small objects; the driver's template ledger record, written after
         # this returns, is what says the template is complete.
-        filesystem, root = where.filesystem()
-        filesystem.pipe({f"{root}/{key}": _as_bytes(buffer) for key, buffer in encoded.items()})
+        _put_chunks(where, {key: _as_bytes(buffer) for key, buffer in encoded.items()})
     else:
         directories = set()
         for key, buffer in encoded.items():
@@ -302,6 +304,16 @@ def chunk_etags(store, name: str) -> dict[str, str | None]:
     chunk must then be read to be checked. Object stores only.
     """
     where = location(store)
+    objects = where.object_store()
+    if objects is not None:
+        import obstore
+
+        etags = {}
+        for batch in obstore.list(objects, prefix=f"{name}/c/"):
+            for entry in batch:
+                tag = str(entry.get("e_tag") or "").strip('"').lower()
+                etags[entry["path"][len(name) + 1:]] = tag if _is_md5(tag) else None
+        return etags
     filesystem, root = where.filesystem()
     prefix = f"{root}/{name}/"
     try:
@@ -312,8 +324,12 @@ def chunk_etags(store, name: str) -> dict[str, str | None]:
     for path, info in found.items():
         key = path[len(prefix):] if path.startswith(prefix) else path.split(f"/{name}/", 1)[-1]
         tag = str(info.get("ETag") or info.get("etag") or "").strip('"').lower()
-        etags[key] = tag if len(tag) == 32 and all(c in "0123456789abcdef" for c in tag) else None
+        etags[key] = tag if _is_md5(tag) else None
     return etags
+
+
+def _is_md5(tag: str) -> bool:
+    return len(tag) == 32 and all(c in "0123456789abcdef" for c in tag)
 
 
 def read_tile(store: str | Path, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
@@ -476,8 +492,24 @@ def _put_chunks(where: StoreLocation, items: dict[str, bytes]) -> None:
     of a killed writer); an object-store PUT is atomic, and a batch goes out concurrently.
     """
     if where.remote:
-        filesystem, root = where.filesystem()
-        filesystem.pipe({f"{root}/{key}": data for key, data in items.items()})
+        objects = where.object_store()
+        if objects is None:
+            filesystem, root = where.filesystem()
+            filesystem.pipe({f"{root}/{key}": data for key, data in items.items()})
+            return
+        import obstore
+
+        def put(item: tuple[str, bytes]) -> None:
+            with _obstore_errors(where, item[0]):
+                obstore.put(objects, *item)
+
+        if len(items) <= 2:
+            for item in items.items():
+                put(item)
+            return
+        # obstore releases the GIL: a batch (a template, a margin slice) goes out concurrently.
+        with concurrent.futures.ThreadPoolExecutor(REMOTE_PUT_THREADS) as pool:
+            list(pool.map(put, items.items()))
         return
     for key, data in items.items():
         path = os.path.join(where.url, key)
@@ -497,8 +529,37 @@ def _put_chunks(where: StoreLocation, items: dict[str, bytes]) -> None:
             raise
 
 
+@contextlib.contextmanager
+def _obstore_errors(where: StoreLocation, key: str):
+    """obstore's errors as the OSError subclasses s3fs raises (FileNotFoundError, PermissionError, OSError), naming the object."""
+    from obstore import exceptions
+
+    try:
+        yield
+    except exceptions.NotFoundError:
+        raise FileNotFoundError(f"{where.url}/{key}") from None
+    except (exceptions.PermissionDeniedError, exceptions.UnauthenticatedError) as error:
+        raise PermissionError(f"{where.url}/{key}: {error}".splitlines()[0]) from None
+    except exceptions.BaseError as error:
+        raise OSError(f"{where.url}/{key}: {type(error).__name__}: {error}".splitlines()[0]) from None
+
+
 def _get_chunks(where: StoreLocation, keys: list[str]) -> list[bytes | None]:
     """The bytes of whole chunk objects (store-relative keys); None for an absent one."""
+    if where.remote and where.object_store() is not None:
+        import obstore
+
+        def fetch(key: str) -> bytes | None:
+            try:
+                with _obstore_errors(where, key):
+                    return obstore.get(where.object_store(), key).bytes().to_bytes()
+            except FileNotFoundError:
+                return None
+
+        if len(keys) <= 2:
+            return [fetch(key) for key in keys]
+        with concurrent.futures.ThreadPoolExecutor(REMOTE_PUT_THREADS) as pool:
+            return list(pool.map(fetch, keys))
     if where.remote:
         filesystem, root = where.filesystem()
         paths = [f"{root}/{key}" for key in keys]
@@ -625,11 +686,8 @@ def read_store_file(store, name: str) -> str | None:
         if not where.remote:
             path = Path(where.url) / name
             return path.read_text(encoding="utf-8") if path.is_file() else None
-        filesystem, _ = where.filesystem()
-        try:
-            return filesystem.cat_file(where.key(name)).decode("utf-8")
-        except FileNotFoundError:
-            return None
+        data = _get_chunks(where, [name])[0] if where.object_store() is not None else _cat_or_none(where, name)
+        return None if data is None else data.decode("utf-8")
     except UnicodeDecodeError as error:  # a damaged build file: name it, never a codec traceback
         path = str(Path(where.url) / name) if not where.remote else f"{where.url.rstrip('/')}/{name}"
         raise BasinAtlasError(
@@ -638,14 +696,21 @@ def read_store_file(store, name: str) -> str | None:
         ) from None
 
 
+def _cat_or_none(where: StoreLocation, name: str) -> bytes | None:
+    filesystem, _ = where.filesystem()
+    try:
+        return filesystem.cat_file(where.key(name))
+    except FileNotFoundError:
+        return None
+
+
 def write_store_file(store, name: str, text: str) -> None:
     """Write the build file ``name`` whole: a fsynced temporary and a rename locally, one PUT on object stores."""
     where = location(store)
     if not where.remote:
         write_text_atomically(Path(where.url) / name, text)
         return
-    filesystem, _ = where.filesystem()
-    filesystem.pipe_file(where.key(name), text.encode("utf-8"))
+    _put_chunks(where, {name: text.encode("utf-8")})
 
 
 def check_store_exists(store) -> None:
