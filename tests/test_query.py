@@ -5,9 +5,9 @@ import inspect
 
 import numpy as np
 import pytest
+import xarray as xr
 from hypothesis import given, settings
 from hypothesis import strategies as st
-import xarray as xr
 
 from basin_atlas import atlas
 from basin_atlas.atlas.query import (
