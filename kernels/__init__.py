@@ -44,6 +44,7 @@ _LAZY = {
     "basin_margin": ("interpolate", "basin_margin"),
     "orbit_margins": ("interpolate", "orbit_margins"),
     "own_basin_margin": ("interpolate", "own_basin_margin"),
+    "own_basin_margin_in_bands": ("interpolate", "own_basin_margin_in_bands"),
     "classify_batch": ("interpolate", "classify_batch"),
     "classify_one": ("interpolate", "classify_one"),
     "membership_table": ("interpolate", "membership_table"),

@@ -548,6 +548,30 @@ def own_basin_margin(labels, limit=MAX_MARGIN):
     return out
 
 
+def own_basin_margin_in_bands(labels, limit=MAX_MARGIN, bands=2, mapper=map):
+    """:func:`own_basin_margin` computed as ``bands`` row bands, each on its own window: equal to it (tested).
+
+    A margin saturates at ``limit``, so a point's value depends only on labels within ``limit``
+    rows of it: each band is computed on a window reaching ``limit`` rows past it on either side,
+    where the window's cut edge (taken as the grid's edge) is more than ``limit`` rows from every
+    kept point. ``mapper`` (``map``, or a thread pool's ``map``: the kernel releases the GIL) runs
+    the bands, so a large slice's margin uses several cores.
+    """
+    labels = np.ascontiguousarray(labels)
+    nx = labels.shape[0]
+    bands = max(1, min(int(bands), nx // max(1, 2 * int(limit))))
+    if bands == 1:
+        return own_basin_margin(labels, limit)
+    edges = [nx * k // bands for k in range(bands + 1)]
+
+    def band(k):
+        start, stop = edges[k], edges[k + 1]
+        low, high = max(0, start - limit), min(nx, stop + limit)
+        return own_basin_margin(labels[low:high], limit)[start - low:stop - low]
+
+    return np.concatenate(list(mapper(band, range(bands))))
+
+
 def orbit_margins(labels, codes, limit=MAX_MARGIN):
     """``basin_margin`` of each one-code basin {c} for c in ``codes``, stacked: int8 (len(codes), nx, nv).
 

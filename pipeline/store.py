@@ -359,13 +359,17 @@ def digest(*blocks: np.ndarray) -> str:
     for block in blocks:
         little = np.ascontiguousarray(block, dtype=block.dtype.newbyteorder("<"))
         hasher.update(f"{little.dtype.str}{little.shape}".encode())
-        hasher.update(little.tobytes())
+        hasher.update(little.reshape(-1).view(np.uint8).data)  # the bytes themselves, not a copy
     return hasher.hexdigest()
 
 
 def label_counts(label: np.ndarray) -> list[int]:
     """How many points carry each label code -1..10 (12 counts, code order)."""
-    return np.bincount(label.ravel().astype(np.int64) + 1, minlength=12).tolist()
+    # Codes -1..10 viewed as uint8 (-1 is 255): no int64 copy of the tile.
+    counts = np.bincount(np.ascontiguousarray(label, dtype=np.int8).reshape(-1).view(np.uint8), minlength=256)
+    if counts[11:255].any():
+        raise BasinAtlasError(f"labels outside the codes -1..10: {sorted(set(np.unique(label).tolist()) - set(range(-1, 11)))}")
+    return [int(counts[255]), *map(int, counts[:11])]
 
 
 class ChunkCodec:

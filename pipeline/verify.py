@@ -176,8 +176,8 @@ def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, st
         for position, orbit in enumerate(ORBIT_NAMES):
             margin_id = f"{orbit}/{grid_slice.slice_id}"
             try:
-                margin = atlas_store.read_slice(store, "margin", (slice(position, position + 1), *grid_slice.region))
-                found = atlas_store.digest(margin.reshape(shape))
+                leading = (position, *grid_slice.parameter_index, grid_slice.phase_index)
+                found = atlas_store.digest(atlas_store.read_plane(store, "margin", leading, shape))
             except Exception as error:  # a corrupted chunk fails in the codec
                 found = f"undecodable: {error}"
             if found != recorded.get(margin_id):

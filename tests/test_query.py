@@ -408,3 +408,15 @@ def test_one_pass_margins_saturate_like_basin_margin_on_a_large_basin():
     expected = np.stack([basin_margin(labels, membership_table((code,))) for code in range(1, 8)])
     assert expected.max() == 127
     np.testing.assert_array_equal(orbit_margins(labels, range(1, 8)), expected)
+
+
+@settings(max_examples=100, deadline=None)
+@given(rows=st.integers(1, 60), columns=st.integers(1, 9), limit=st.integers(1, 6), bands=st.integers(1, 5),
+       seed=st.integers(0, 2**32 - 1))
+def test_own_margin_in_row_bands_equals_one_pass(rows, columns, limit, bands, seed):
+    """The build's margin in row bands (a window reaching `limit` rows past each band) is the one-pass margin."""
+    from basin_atlas.kernels import own_basin_margin, own_basin_margin_in_bands
+
+    rng = np.random.default_rng(seed)
+    labels = np.where(rng.random((rows, columns)) < 0.9, 1, rng.integers(-1, 8, size=(rows, columns))).astype(np.int8)
+    np.testing.assert_array_equal(own_basin_margin_in_bands(labels, limit, bands), own_basin_margin(labels, limit))
