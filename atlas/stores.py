@@ -187,41 +187,83 @@ def chunk_error(location: str, array, name: str, region, what: str) -> BasinAtla
     return None
 
 
-def broken_metadata_file(location: str) -> str | None:
-    """The first ``zarr.json`` of a local store (the root's, then each array's) that zarr cannot parse, or None."""
+def broken_metadata_file(location) -> str | None:
+    """The first ``zarr.json`` of a store (the root's, then each array's) that zarr cannot parse, or None.
+
+    ``location``: a local path, or a :class:`StoreLocation` (an object store's is read through
+    its filesystem: one listing and one GET per array). A bare URL string is not read.
+    """
     import json
     from pathlib import Path
 
     from zarr.core.group import GroupMetadata
     from zarr.core.metadata.v3 import ArrayV3Metadata
 
-    if is_url(location) or not Path(location).is_dir():
-        return None
-    root = Path(location)
-    for path in [root / "zarr.json", *sorted(root.glob("*/zarr.json"))]:
+    if isinstance(location, StoreLocation) and location.remote:
+        documents = _remote_metadata_texts(location)
+        target = location.zarr_store(read_only=True)
+    else:
+        url = location.url if isinstance(location, StoreLocation) else location
+        if is_url(url) or not Path(url).is_dir():
+            return None
+        root = Path(url)
+        documents = [(str(path), path.parent == root, _read_or_none(path))
+                     for path in [root / "zarr.json", *sorted(root.glob("*/zarr.json"))]]
+        target = str(root)
+    for name, is_root, text in documents:
+        if text is None:
+            continue
         try:
-            document = json.loads(path.read_text(encoding="utf-8"))
-            parser = GroupMetadata if path.parent == root else ArrayV3Metadata
-            if not isinstance(document, dict) or document.get("node_type") != ("group" if path.parent == root else "array"):
-                return str(path)
+            document = json.loads(text)
+            parser = GroupMetadata if is_root else ArrayV3Metadata
+            if not isinstance(document, dict) or document.get("node_type") != ("group" if is_root else "array"):
+                return name
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 parser.from_dict(dict(document))
-        except FileNotFoundError:
-            continue
         except Exception:  # noqa: BLE001 - any failure to parse is damage of this file
-            return str(path)
+            return name
     try:  # the root's consolidated copy of every array's metadata is parsed only when a group opens
         import zarr
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            zarr.open_group(str(root), mode="r")
+            zarr.open_group(target, mode="r")
     except FileNotFoundError:
         pass
     except Exception:  # noqa: BLE001 - the root zarr.json is what failed to parse
-        return str(root / "zarr.json")
+        return documents[0][0]
     return None
+
+
+def _read_or_none(path) -> str | None:
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    except UnicodeDecodeError:
+        return "\x00"  # not text: fails to parse, and is named
+
+
+def _remote_metadata_texts(location: StoreLocation) -> list[tuple[str, bool, str | None]]:
+    """(URL of each ``zarr.json``, is it the root's, its text or None) of an object store, root first."""
+    filesystem, root = location.filesystem()
+    root = root.rstrip("/")
+    children = sorted(path.rsplit("/", 1)[-1] for path in filesystem.ls(root, detail=False, refresh=True)
+                      if path.rstrip("/") != root)
+    keys = [f"{root}/zarr.json", *(f"{root}/{child}/zarr.json" for child in children if "." not in child)]
+    found = filesystem.cat(keys, on_error="omit")
+    texts = []
+    for key in keys:
+        data = found.get(key)
+        if data is None and key != keys[0]:
+            continue  # not an array (a build file's prefix such as build-ledger/)
+        try:
+            text = None if data is None else data.decode("utf-8")
+        except UnicodeDecodeError:
+            text = "\x00"
+        texts.append((f"{location.url}/{key[len(root) + 1:]}", key == keys[0], text))
+    return texts
 
 
 def _is_decode_error(error: BaseException) -> bool:

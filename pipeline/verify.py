@@ -199,16 +199,16 @@ def check_metadata(store: str | Path, status: StoreStatus) -> list[str]:
     from ..atlas.schema import DIMS
     from ..atlas.stores import broken_metadata_file, damaged_store_error
 
-    store = getattr(store, "url", store)  # a StoreLocation: its path or URL
-    if atlas_store.is_url(store):
-        return []  # the metadata checks read local files; a URL store is checked by its tiles
+    where = atlas_store.location(store)
+    store = where.url  # for messages
+    target = where.zarr_store(read_only=True) if where.remote else where.url
     problems = []
-    broken = broken_metadata_file(str(store))
+    broken = broken_metadata_file(where)
     if broken is not None:
         return [f"{broken} is not valid JSON: re-publish the atlas from an intact source"]
     with ignoring_build_files():
         try:
-            group = zarr.open_group(str(store), mode="r", use_consolidated=False)
+            group = zarr.open_group(target, mode="r", use_consolidated=False)
         except Exception as error:  # noqa: BLE001 - reported, not raised: verify lists every problem
             return [f"the store's metadata cannot be read: {error}"]
         expected_types = {"label": np.int8, "steps": np.int16}
@@ -239,16 +239,19 @@ def check_metadata(store: str | Path, status: StoreStatus) -> list[str]:
                 problems.append(f"the {dim!r} coordinate does not hold the stored spec's values (its chunk {dim}/c/0 "
                                 f"is missing or altered): found {_preview(values)}, expected {_preview(expected[dim])}")
         if status.finalized:
-            problems += _check_consolidated(store, group)
+            problems += _check_consolidated(target, group)
     return problems
 
 
-def _check_consolidated(store: str | Path, group) -> list[str]:
-    """A finalized store's consolidated metadata must exist and agree with each array's own metadata."""
+def _check_consolidated(target, group) -> list[str]:
+    """A finalized store's consolidated metadata must exist and agree with each array's own metadata.
+
+    ``target``: a local path or a zarr store object (an object store's).
+    """
     import zarr
 
     try:
-        consolidated = zarr.open_group(str(store), mode="r", use_consolidated=True)
+        consolidated = zarr.open_group(target, mode="r", use_consolidated=True)
     except Exception as error:  # noqa: BLE001 - reported, not raised
         return [f"the store is finalized but has no readable consolidated metadata ({error}); re-publish it"]
     problems = []

@@ -312,3 +312,23 @@ def test_s3_consolidated_metadata_is_what_zarr_writes(small_spec, s3_endpoint, b
         zarr.consolidate_metadata(StoreLocation(url, options(s3_endpoint)).zarr_store(), zarr_format=3)
     assert filesystem.cat_file(f"{root}/zarr.json") == ours
     assert "finalized" in json.loads(ours)["attributes"]["history"].splitlines()[-1]
+
+
+def test_verify_checks_an_object_store_s_metadata_and_coordinates(small_spec, s3_endpoint, bucket):
+    """verify's metadata checks cover object stores too: a deleted coordinate chunk, an edited data type."""
+    url = f"s3://{bucket}/metadata.zarr"
+    build(small_spec, url, workers=1, progress=False, storage_options=options(s3_endpoint))
+    filesystem, root = StoreLocation(url, options(s3_endpoint)).filesystem()
+    assert verify_store(url, storage_options=options(s3_endpoint)).ok
+    chunk = filesystem.cat_file(f"{root}/x/c/0")
+    filesystem.rm_file(f"{root}/x/c/0")
+    problems = verify_store(url, storage_options=options(s3_endpoint)).problems
+    assert any("'x' coordinate" in problem for problem in problems), problems
+    filesystem.pipe_file(f"{root}/x/c/0", chunk)
+    metadata = json.loads(filesystem.cat_file(f"{root}/steps/zarr.json"))
+    filesystem.pipe_file(f"{root}/steps/zarr.json", json.dumps({**metadata, "data_type": "int32"}).encode())
+    problems = verify_store(url, storage_options=options(s3_endpoint)).problems
+    assert any("steps/zarr.json has data type int32" in problem for problem in problems), problems
+    filesystem.pipe_file(f"{root}/steps/zarr.json", b'{"node_type": "array", "zarr_format": 3')  # truncated
+    problems = verify_store(url, storage_options=options(s3_endpoint)).problems
+    assert list(problems) == [f"{url}/steps/zarr.json is not valid JSON: re-publish the atlas from an intact source"]
