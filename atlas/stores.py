@@ -437,8 +437,9 @@ class StoreLocation:
         is installed: a third of s3fs's CPU per request (0.6 against 2 ms on this machine),
         which the build's threads otherwise spend beside the kernels. Only storage options whose
         meaning is certain here are translated (key, secret, token, anon, endpoint_url, region,
-        this project's timeouts and retries); any other option, or an ``AWS_PROFILE`` (which
-        obstore does not read), keeps s3fs for everything. obstore reads the standard AWS
+        this project's timeouts and retries); any other option, an ``AWS_PROFILE`` (which
+        obstore does not read), or AWS itself with no region given (s3fs finds a bucket's region,
+        obstore does not) keeps s3fs for everything. obstore reads the standard AWS
         environment variables itself, ``AWS_ENDPOINT_URL`` included.
         """
         import os
@@ -474,10 +475,14 @@ class StoreLocation:
                 credentials["endpoint"] = endpoint
             attempts = int((config.get("retries") or {}).get("max_attempts", S3_MAX_ATTEMPTS))
             region = (client_kwargs.get("region_name") or os.environ.get("AWS_REGION")
-                      or os.environ.get("AWS_DEFAULT_REGION") or "us-east-1")
+                      or os.environ.get("AWS_DEFAULT_REGION"))
+            if region is None and not endpoint:
+                # AWS itself, region unknown: s3fs finds the bucket's region, obstore would not.
+                _OBJECT_STORES[cache_key] = None
+                return None
             try:
                 store = obstore.store.S3Store(
-                    bucket, prefix=prefix or None, region=region,
+                    bucket, prefix=prefix or None, region=region or "us-east-1",
                     client_options={"connect_timeout": f"{int(config.get('connect_timeout', S3_CONNECT_TIMEOUT))}s",
                                     "timeout": f"{int(config.get('read_timeout', S3_READ_TIMEOUT))}s",
                                     "allow_http": bool(endpoint and endpoint.startswith("http://"))},

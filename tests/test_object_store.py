@@ -332,3 +332,18 @@ def test_verify_checks_an_object_store_s_metadata_and_coordinates(small_spec, s3
     filesystem.pipe_file(f"{root}/steps/zarr.json", b'{"node_type": "array", "zarr_format": 3')  # truncated
     problems = verify_store(url, storage_options=options(s3_endpoint)).problems
     assert list(problems) == [f"{url}/steps/zarr.json is not valid JSON: re-publish the atlas from an intact source"]
+
+
+def test_obstore_is_used_only_where_the_options_translate(monkeypatch):
+    """The obstore fast path takes only options whose meaning is certain; anything else keeps s3fs."""
+    pytest.importorskip("obstore")
+    for name in ("AWS_REGION", "AWS_DEFAULT_REGION", "AWS_PROFILE", "AWS_ENDPOINT_URL", "AWS_ENDPOINT_URL_S3"):
+        monkeypatch.delenv(name, raising=False)
+    base = {"key": "k", "secret": "s"}
+    assert StoreLocation("s3://b/a.zarr", {**base, "endpoint_url": "http://127.0.0.1:9"}).object_store() is not None
+    assert StoreLocation("s3://b/a.zarr", {**base, "client_kwargs": {"region_name": "eu-west-1"}}).object_store() is not None
+    assert StoreLocation("s3://b/a.zarr", base).object_store() is None  # AWS, region unknown: s3fs finds it
+    assert StoreLocation("s3://b/a.zarr", {**base, "endpoint_url": "http://h:9", "requester_pays": True}).object_store() is None
+    assert StoreLocation("gs://b/a.zarr", base).object_store() is None
+    monkeypatch.setenv("AWS_PROFILE", "research")
+    assert StoreLocation("s3://b/b.zarr", {"endpoint_url": "http://127.0.0.1:9"}).object_store() is None
