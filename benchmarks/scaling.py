@@ -3,7 +3,9 @@
 Builds the reference spec (workflows/specs/reference.toml) on an ``--n`` x ``--n`` grid (default
 2048: 64 tiles of 256 x 256), end to end (template, tiles, finalize), with 1 and with 2 workers:
 
-- ``threads``: ``pipeline.build(workers=k)``, the embedded LocalCluster of k threads;
+- ``threads``: ``pipeline.build(workers=k)``, on the executor the build chooses: the in-process
+  pool of k threads (up to 2**22 points per thread, so 2048 x 2048 on 1 thread included), else the
+  embedded LocalCluster of k threads;
 - ``processes``: k real single-threaded ``dask worker`` processes on a ``dask scheduler``
   (started before the timing), ``pipeline.build(scheduler=...)``.
 
@@ -122,7 +124,7 @@ def main(argv: list[str] | None = None) -> None:
     print("| workers | 1 worker: median [s] | 2 workers: median [s] | runs 1 / 2 [s] | speed-up | scaling efficiency "
           "| CPU 1 / 2 workers: median [s] |")
     print("|---|---|---|---|---|---|---|")
-    names = {"threads": "LocalCluster threads", "processes": "`dask worker` processes"}
+    names = {"threads": "threads (`workers=k`, the build's executor)", "processes": "`dask worker` processes"}
     for mode in modes:
         one, two = statistics.median(times[mode, 1]), statistics.median(times[mode, 2])
         runs = f"{', '.join(f'{t:.1f}' for t in times[mode, 1])} / {', '.join(f'{t:.1f}' for t in times[mode, 2])}"
