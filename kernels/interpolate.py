@@ -528,6 +528,21 @@ def orbit_margin_into(labels, own, code, out):
             out[i, j] = own[i, j] if labels[i, j] == code else 0
 
 
+def _margin_labels(labels) -> np.ndarray:
+    """``labels`` as a contiguous 2-D int8 array, or one clear error."""
+    labels = np.ascontiguousarray(labels)
+    if labels.ndim != 2 or labels.dtype != np.int8:
+        raise BasinAtlasError(f"labels must be a 2-D int8 array; got dtype {labels.dtype} and shape {labels.shape}")
+    return labels
+
+
+def _margin_limit(limit) -> int:
+    """``limit`` as an int in [1, 127] (int8 saturation), or one clear error."""
+    if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or not 1 <= limit <= MAX_MARGIN:
+        raise BasinAtlasError(f"limit={limit!r} is not valid; expected an integer in [1, {MAX_MARGIN}] (int8 saturation)")
+    return int(limit)
+
+
 def own_basin_margin(labels, limit=MAX_MARGIN):
     """Each point's margin in the basin of its own label: int8 (nx, nv); see :func:`own_basin_margin_into`.
 
@@ -538,13 +553,9 @@ def own_basin_margin(labels, limit=MAX_MARGIN):
         labels: int8 (nx, nv) label slice.
         limit: saturation, an integer in [1, 127].
     """
-    labels = np.ascontiguousarray(labels)
-    if labels.ndim != 2 or labels.dtype != np.int8:
-        raise BasinAtlasError(f"labels must be a 2-D int8 array; got dtype {labels.dtype} and shape {labels.shape}")
-    if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or not 1 <= limit <= MAX_MARGIN:
-        raise BasinAtlasError(f"limit={limit!r} is not valid; expected an integer in [1, {MAX_MARGIN}] (int8 saturation)")
+    labels, limit = _margin_labels(labels), _margin_limit(limit)
     out = np.empty(labels.shape, dtype=np.int8)
-    own_basin_margin_into(labels, int(limit), out)
+    own_basin_margin_into(labels, limit, out)
     return out
 
 
@@ -557,9 +568,9 @@ def own_basin_margin_in_bands(labels, limit=MAX_MARGIN, bands=2, mapper=map):
     kept point. ``mapper`` (``map``, or a thread pool's ``map``: the kernel releases the GIL) runs
     the bands, so a large slice's margin uses several cores.
     """
-    labels = np.ascontiguousarray(labels)
+    labels, limit = _margin_labels(labels), _margin_limit(limit)
     nx = labels.shape[0]
-    bands = max(1, min(int(bands), nx // max(1, 2 * int(limit))))
+    bands = max(1, min(int(bands), nx // (2 * limit)))
     if bands == 1:
         return own_basin_margin(labels, limit)
     edges = [nx * k // bands for k in range(bands + 1)]
@@ -583,8 +594,8 @@ def orbit_margins(labels, codes, limit=MAX_MARGIN):
         codes: label codes (the orbits' codes, 1..7).
         limit: saturation, an integer in [1, 127].
     """
+    labels, limit = _margin_labels(labels), _margin_limit(limit)
     own = own_basin_margin(labels, limit)
-    labels = np.ascontiguousarray(labels)
     codes = list(codes)
     out = np.empty((len(codes), *labels.shape), dtype=np.int8)
     for position, code in enumerate(codes):
@@ -611,17 +622,14 @@ def basin_margin(labels, member, limit=MAX_MARGIN):
     >>> basin_margin(labels, membership_table((1,)))[:, 2]
     array([1, 2, 3, 2, 1], dtype=int8)
     """
-    labels = np.ascontiguousarray(labels)
+    labels = _margin_labels(labels)
     member = np.asarray(member)
-    if labels.ndim != 2 or labels.dtype != np.int8:
-        raise BasinAtlasError(f"labels must be a 2-D int8 array; got dtype {labels.dtype} and shape {labels.shape}")
     if member.shape != (MEMBER_TABLE_SIZE,) or member.dtype != np.bool_:
         raise BasinAtlasError(
             f"member must be a bool table of length {MEMBER_TABLE_SIZE} (codes -1..10); "
             f"got dtype {member.dtype} and shape {member.shape}; build one with membership_table(codes)"
         )
-    if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or not 1 <= limit <= MAX_MARGIN:
-        raise BasinAtlasError(f"limit={limit!r} is not valid; expected an integer in [1, {MAX_MARGIN}] (int8 saturation)")
+    limit = _margin_limit(limit)
     out = np.empty(labels.shape, dtype=np.int8)
-    basin_margin_into(labels, member, int(limit), out)
+    basin_margin_into(labels, member, limit, out)
     return out

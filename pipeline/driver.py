@@ -416,10 +416,10 @@ def build(
     executor = _start_executor(spec, plan, location, client=client, workers=workers, scheduler=scheduler,
                                executor=executor)
     prefetched = {}
-    fresh = (atlas_store.read_store_file(location, "zarr.json") is None if location.remote
-             else not (Path(location.url) / "zarr.json").exists())
-    if isinstance(executor.ready_client(), InProcessClient) and fresh:
-        prefetched = _prefetch_first_tiles(spec, plan, executor.ready_client(), simulate)
+    pool = executor.ready_client()
+    if isinstance(pool, InProcessClient) and (atlas_store.read_store_file(location, "zarr.json") is None
+                                              if location.remote else not (Path(location.url) / "zarr.json").exists()):
+        prefetched = _prefetch_first_tiles(spec, plan, pool, simulate)
     try:
         created = False
         if location.remote:
@@ -476,7 +476,7 @@ def runs_in_process(spec: AtlasSpec, plan: TilePlan, store=None, *, workers: int
     "local"``) of at most :data:`IN_PROCESS_POINTS_PER_THREAD` grid points per thread, into a
     directory or an object store alike. It is decided on the whole plan, so a resumed build runs
     where it started. (The pool's threads write their chunks to an object store through the
-    same fsspec calls a dask worker makes; a LocalCluster's start-up was a third of a 1024^2 S3
+    same store calls a dask worker makes; a LocalCluster's start-up was a third of a 1024^2 S3
     build.)
     """
     if executor not in EXECUTORS:

@@ -550,13 +550,14 @@ def _obstore_errors(where: StoreLocation, key: str):
 
 def _get_chunks(where: StoreLocation, keys: list[str]) -> list[bytes | None]:
     """The bytes of whole chunk objects (store-relative keys); None for an absent one."""
-    if where.remote and where.object_store() is not None:
+    objects = where.object_store() if where.remote else None
+    if objects is not None:
         import obstore
 
         def fetch(key: str) -> bytes | None:
             try:
                 with _obstore_errors(where, key):
-                    return obstore.get(where.object_store(), key).bytes().to_bytes()
+                    return obstore.get(objects, key).bytes().to_bytes()
             except FileNotFoundError:
                 return None
 

@@ -347,3 +347,19 @@ def test_obstore_is_used_only_where_the_options_translate(monkeypatch):
     assert StoreLocation("gs://b/a.zarr", base).object_store() is None
     monkeypatch.setenv("AWS_PROFILE", "research")
     assert StoreLocation("s3://b/b.zarr", {"endpoint_url": "http://127.0.0.1:9"}).object_store() is None
+
+
+def test_s3_build_without_obstore_goes_through_s3fs_alike(small_spec, small_store, s3_endpoint, bucket, monkeypatch):
+    """Where obstore is absent or the options do not translate, every object goes through s3fs: the same
+    atlas, tiles still checked by ETag, and verify (which decodes every tile through s3fs) passes."""
+    from basin_atlas.pipeline import driver as build_driver
+
+    monkeypatch.setattr(StoreLocation, "object_store", lambda self: None)
+    rehashed = []
+    original_rehash = build_driver._rehash_task
+    monkeypatch.setattr(build_driver, "_rehash_task", lambda store, tiles: rehashed.extend(tiles) or original_rehash(store, tiles))
+    url = f"s3://{bucket}/s3fs.zarr"
+    report = build(small_spec, url, workers=2, progress=False, storage_options=options(s3_endpoint))
+    assert report.tiles_computed == len(TilePlan.from_spec(small_spec).tiles) and rehashed == []
+    assert_same_as_local(url, s3_endpoint, small_store)
+    assert verify_store(url, storage_options=options(s3_endpoint)).ok
