@@ -27,6 +27,9 @@ __all__ = ["ImpactSequence", "BallStates", "impact_sequence", "END_BUDGET", "END
 #: Most impacts one :func:`impact_sequence` call may record: four float64 arrays of this length
 #: (128 MiB). Longer runs are made of several calls, each starting where the last one stopped.
 MAX_SEQUENCE_IMPACTS = 2**22
+#: Longest stretch of simulated time [s] one ``BallStates.sample`` call may cover (27 hours): the
+#: work grows with it, so a huge time (found by the long fuzz profile: 1e9 s) is refused, not run.
+MAX_SAMPLE_SPAN = 1e5
 
 
 def _check_flag(name, value):
@@ -145,6 +148,10 @@ class BallStates:
             raise BasinAtlasError("times must be ascending")
         if times[0] < trajectory.start_time:
             raise BasinAtlasError(f"times start at {times[0]!r} s, before the trajectory starts at {trajectory.start_time!r} s")
+        span = float(times[-1] - self.flight[:, 0].min()) if len(self) else 0.0
+        if span > MAX_SAMPLE_SPAN:
+            raise BasinAtlasError(f"times reach {times[-1]!r} s, {span:.3g} s after the balls' time; one call "
+                                  f"simulates at most MAX_SAMPLE_SPAN = {MAX_SAMPLE_SPAN:g} s")
         n, m = len(self), times.size
         x_out, v_out = np.empty((n, m)), np.empty((n, m))
         rest_out = np.empty((n, m), dtype=np.bool_)

@@ -382,3 +382,12 @@ def test_a_tile_hash_manifest_that_is_not_text(small_store, tmp_path):
 
     store = _damaged(small_store, tmp_path, flip)
     assert repr(str(store / "tile_hashes.json")) in _error(lambda: verify_store(store))
+
+
+def test_ball_sampling_refuses_a_time_span_it_cannot_finish():
+    # Found by CI's long fuzz profile: BallStates.sample to a time of 1e9 s ran for minutes.
+    from basin_atlas import kernels
+
+    balls = kernels.BallStates(0.0, [0.1], [0.0], 0.8)
+    message = _error(lambda: balls.sample(kernels.switched_paddle().trajectory, [1e9]))
+    assert "times" in message and "MAX_SAMPLE_SPAN" in message
