@@ -6,13 +6,21 @@ Builds the reference spec (workflows/specs/reference.toml) on an ``--n`` x ``--n
 - ``threads``: ``pipeline.build(workers=k)``, on the executor the build chooses: the in-process
   pool of k threads (up to 2**22 points per thread, so 2048 x 2048 on 1 thread included), else the
   embedded LocalCluster of k threads;
-- ``processes``: k real single-threaded ``dask worker`` processes on a ``dask scheduler``
-  (started before the timing), ``pipeline.build(scheduler=...)``.
+- ``processes``: k real single-threaded ``dask worker`` processes on a ``dask scheduler``,
+  ``pipeline.build(scheduler=...)``, started with the settings the README recommends for your own
+  workers (``pipeline.cluster.compute_dask_environment``: distributed's profiler off, its health
+  and system checks at 1-2 s; the build gives its own LocalCluster and SLURM jobs the same);
+- ``stock``: the same processes with distributed's default settings.
 
-Scaling efficiency = T(1 worker) / (2 x T(2 workers)), from the medians of ``--runs`` rounds; the
-rounds are interleaved (1 and 2 workers alternate) so that the load of a shared machine hits both
-alike. A fresh store each time. Prints a Markdown table, with the CPU seconds of each build (the
-driver process and the worker processes, from psutil): on a shared machine the wall times carry
+Each dask cluster is started for its own measurement and closed after it (its start-up and the
+workers' first kernel call are not timed), so no idle cluster shares the cores with the build.
+
+Scaling efficiency = T(1 worker) / (2 x T(2 workers)). The rounds are interleaved (each mode's 1-
+and 2-worker builds run back to back, the order reversed every other round), and the headline
+figure is the median over the ``--runs`` rounds of each round's own ratio: this host's speed drifts
+by 10-25 % over minutes, which moves both builds of a round alike but a median of each alone
+apart. The efficiency of the two medians is printed beside it. A fresh store each time. Prints a Markdown table, with the CPU seconds of each build (the
+driver, scheduler and worker processes, from psutil): on a shared machine the wall times carry
 the other users' load, while CPU(2 workers) ~ CPU(1 worker) shows that the parallel work itself
 is not inflated.
 """
@@ -34,7 +42,7 @@ from pathlib import Path
 
 import psutil
 
-from basin_atlas.pipeline.cluster import available_cores
+from basin_atlas.pipeline.cluster import available_cores, compute_dask_environment
 from basin_atlas.pipeline.driver import build
 from basin_atlas.pipeline.spec import load_spec, parse_spec
 
@@ -54,12 +62,12 @@ def _spec(n: int):
 class _WorkerProcesses:
     """A ``dask scheduler`` and ``count`` single-threaded ``dask worker`` processes on 127.0.0.1."""
 
-    def __init__(self, count: int, folder: Path):
+    def __init__(self, count: int, folder: Path, environment: dict[str, str] | None = None):
         with socket.socket() as probe:
             probe.bind(("127.0.0.1", 0))
             port = probe.getsockname()[1]
         self.address = f"tcp://127.0.0.1:{port}"
-        env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+        env = {**os.environ, "NUMBA_NUM_THREADS": "1", **(environment or {})}
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": env}
         self.processes = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
                                             "127.0.0.1", "--port", str(port), "--no-dashboard"], **quiet)]
@@ -73,13 +81,15 @@ class _WorkerProcesses:
             try:
                 with Client(self.address, timeout=10) as client:
                     client.wait_for_workers(count, timeout=120)
+                    client.run(_warm_worker)
                     break
             except OSError:
                 if time.monotonic() > deadline:
                     raise
 
     def pids(self) -> list[int]:
-        return [process.pid for process in self.processes[1:]]
+        """The scheduler's and the workers' process ids."""
+        return [process.pid for process in self.processes]
 
     def close(self) -> None:
         for process in self.processes[::-1]:
@@ -87,49 +97,72 @@ class _WorkerProcesses:
             process.wait(timeout=30)
 
 
+def _warm_worker() -> None:
+    """Run on each worker before the timing: a 64 x 64 build there loads every numba kernel from its
+    cache and imports the store's modules, once per process, as a long-lived cluster would have."""
+    import tempfile
+
+    from basin_atlas.pipeline.driver import build
+    from basin_atlas.pipeline.spec import parse_spec
+
+    with tempfile.TemporaryDirectory(prefix="basin-atlas-warm-") as folder:
+        build(parse_spec("[grid]\nx = { n = 64 }\nv = { n = 64 }\n"), Path(folder) / "warm.zarr", workers=1,
+              progress=False)
+
+
+#: Mode -> the environment of its dask processes (``None``: no dask processes, the build's executor).
+MODES = {"threads": None, "processes": compute_dask_environment, "stock": dict}
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=2048, help="grid points per axis")
     parser.add_argument("--runs", type=int, default=3, help="interleaved rounds (medians)")
-    parser.add_argument("--modes", default="threads,processes", help="comma-separated: threads, processes")
+    parser.add_argument("--modes", default="threads,processes,stock", help=f"comma-separated: {', '.join(MODES)}")
     arguments = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     spec = _spec(arguments.n)
     modes = arguments.modes.split(",")
+    if unknown := set(modes) - set(MODES):
+        parser.error(f"--modes: unknown {', '.join(sorted(unknown))}; choose from {', '.join(MODES)}")
     counter = itertools.count()
     times: dict[tuple[str, int], list[float]] = {(mode, k): [] for mode in modes for k in (1, 2)}
     cpu: dict[tuple[str, int], list[float]] = {(mode, k): [] for mode in modes for k in (1, 2)}
     with tempfile.TemporaryDirectory(prefix="basin-atlas-scaling-") as scratch:
         build(_spec(64), Path(scratch) / "warm.zarr", workers=1, progress=False)  # numba cache, imports
-        clusters = {k: _WorkerProcesses(k, Path(scratch)) for k in (1, 2)} if "processes" in modes else {}
-        try:
-            for round_number in range(arguments.runs):
-                order = [(mode, k) for mode in modes for k in (1, 2)]
-                for mode, k in order if round_number % 2 == 0 else order[::-1]:
-                    store = Path(scratch) / f"atlas-{next(counter)}.zarr"
-                    options = {"workers": k} if mode == "threads" else {"scheduler": clusters[k].address}
+        for round_number in range(arguments.runs):
+            order = [(mode, k) for mode in modes for k in (1, 2)]
+            for mode, k in order if round_number % 2 == 0 else order[::-1]:
+                store = Path(scratch) / f"atlas-{next(counter)}.zarr"
+                cluster = _WorkerProcesses(k, Path(scratch), MODES[mode]()) if MODES[mode] else None
+                try:
+                    options = {"scheduler": cluster.address} if cluster else {"workers": k}
                     run = lambda store=store, options=options: build(spec, store, progress=False, **options)  # noqa: E731
-                    pids = [os.getpid(), *(clusters[k].pids() if mode == "processes" else ())]
+                    pids = [os.getpid(), *(cluster.pids() if cluster else ())]
                     before = _cpu_seconds(pids)
                     times[mode, k].append(timed_runs(run, 1)[0])
                     cpu[mode, k].append(_cpu_seconds(pids) - before)
-        finally:
-            for cluster in clusters.values():
-                cluster.close()
+                finally:
+                    if cluster:
+                        cluster.close()
 
     tiles = (arguments.n // spec.tile_x) * (arguments.n // spec.tile_v)
     print(f"Machine: {platform.machine()}, {available_cores()} cores available, Python {platform.python_version()}. "
           f"Reference spec at {arguments.n} x {arguments.n} ({tiles} tiles of {spec.tile_x} x {spec.tile_v}), "
           f"`pipeline.build()` end to end; medians of {arguments.runs} interleaved rounds.\n")
-    print("| workers | 1 worker: median [s] | 2 workers: median [s] | runs 1 / 2 [s] | speed-up | scaling efficiency "
-          "| CPU 1 / 2 workers: median [s] |")
+    print("| workers | 1 worker: median [s] | 2 workers: median [s] | runs 1 / 2 [s] | scaling efficiency: median of "
+          "same-round ratios | of the two medians | CPU 1 / 2 workers: median [s] |")
     print("|---|---|---|---|---|---|---|")
-    names = {"threads": "threads (`workers=k`, the build's executor)", "processes": "`dask worker` processes"}
+    names = {"threads": "threads (`workers=k`, the build's executor)",
+             "processes": "`dask worker` processes, the README's settings",
+             "stock": "`dask worker` processes, distributed's default settings"}
     for mode in modes:
         one, two = statistics.median(times[mode, 1]), statistics.median(times[mode, 2])
         runs = f"{', '.join(f'{t:.1f}' for t in times[mode, 1])} / {', '.join(f'{t:.1f}' for t in times[mode, 2])}"
         cpus = f"{statistics.median(cpu[mode, 1]):.1f} / {statistics.median(cpu[mode, 2]):.1f}"
-        print(f"| {names[mode]} | {one:.2f} | {two:.2f} | {runs} | {one / two:.2f} | {one / (2 * two):.1%} | {cpus} |")
+        same_round = statistics.median(t1 / (2 * t2) for t1, t2 in zip(times[mode, 1], times[mode, 2]))
+        print(f"| {names[mode]} | {one:.2f} | {two:.2f} | {runs} | **{same_round:.1%}** | {one / (2 * two):.1%} "
+              f"| {cpus} |")
 
 
 def _cpu_seconds(pids: list[int]) -> float:

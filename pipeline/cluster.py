@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 __all__ = [
     "ANSWER_TIMEOUT",
     "EXECUTORS",
+    "COMPUTE_DASK_CONFIG",
     "CONNECT_TIMEOUT",
     "SCHEDULER_LOST_TIMEOUT",
     "TEST_FAULTS_VARIABLE",
@@ -37,6 +38,8 @@ __all__ = [
     "SlurmSpec",
     "available_cores",
     "bounded_call",
+    "compute_dask_config",
+    "compute_dask_environment",
     "dask_client",
     "inject_test_fault",
     "slurm_cluster",
@@ -63,6 +66,51 @@ TEST_FAULTS_VARIABLE = "BASIN_ATLAS_TEST_FAULTS"
 
 class SchedulerLostError(BasinAtlasError):
     """The dask scheduler (or every worker) stayed unreachable past its bound; the build stops, resumable."""
+
+
+#: dask settings for the scheduler and workers a build starts itself (the embedded LocalCluster, a
+#: SLURM cluster), and for ``dask worker`` processes started by hand (README, "Your own dask
+#: cluster"). A tile task is one long, GIL-free kernel call, so distributed's background sampling
+#: tells nothing and costs a share of a core: idle on this project's 2-core machine, a stock
+#: ``dask worker`` used 4.2 % of a core and its scheduler 2.7 %; with these, 0.4 % and 0.8 %. With
+#: two workers on two cores that share comes out of the other worker's kernel. What they cost:
+#: the dashboard's Profile page stays empty, its system plots refresh every 2 s, and the event-loop
+#: health check and the worker's memory limit act at 1 s resolution (a tile task holds well
+#: under a megabyte). A setting the user's own dask config already gives is left as given
+#: (:func:`compute_dask_config`).
+COMPUTE_DASK_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
+def compute_dask_config() -> dict:
+    """:data:`COMPUTE_DASK_CONFIG` less every key the user's own dask config gives.
+
+    A key is the user's when their YAML files or ``DASK_*`` variables name it (any value, distributed's
+    default included), or when its value differs from distributed's default (``dask.config.set``).
+    """
+    import dask.config
+    import distributed  # noqa: F401  (registers distributed's defaults)
+
+    defaults = dask.config.merge(*dask.config.defaults)
+    users = dask.config.collect()  # the YAML files and DASK_* variables, without the defaults
+    missing = object()
+    return {key: value for key, value in COMPUTE_DASK_CONFIG.items()
+            if dask.config.get(key, missing, config=users) is missing
+            and dask.config.get(key, None) == dask.config.get(key, None, config=defaults)}
+
+
+def compute_dask_environment() -> dict[str, str]:
+    """:func:`compute_dask_config` as ``DASK_*`` environment variables, for worker processes.
+
+    >>> compute_dask_environment()["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"]
+    'False'
+    """
+    return {"DASK_" + key.upper().replace(".", "__").replace("-", "_"): str(value)
+            for key, value in compute_dask_config().items()}
 
 
 #: ``build(executor=...)``: "auto" lets ``pipeline.driver.runs_in_process`` choose (a small local
@@ -133,6 +181,7 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
     local cluster is one in-process worker with ``workers`` threads (default: one per core); the
     kernels release the GIL, so threads run tiles in parallel.
     """
+    import dask.config
     from distributed import Client, LocalCluster
 
     address = scheduler or cluster.scheduler
@@ -154,7 +203,9 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
             yield client
         return
     if cluster.kind == "slurm":
-        with slurm_cluster(cluster.slurm) as slurm, Client(slurm, set_as_default=False) as client:
+        with dask.config.set(compute_dask_config()):  # the scheduler, in this process
+            slurm = slurm_cluster(cluster.slurm)
+        with slurm, Client(slurm, set_as_default=False) as client:
             jobs = workers or cluster.slurm.jobs
             slurm.scale(jobs=jobs)
             logger.info("submitted %d SLURM job(s)", jobs)
@@ -167,8 +218,10 @@ def dask_client(cluster: ClusterSpec, *, workers: int | None = None, scheduler: 
     # A free port: several builds (or other dask clusters) may run on one machine.
     # set_as_default=False everywhere: a build's client must never become the process's default dask
     # scheduler (a later .compute() elsewhere would go to it, and hang once the build closed it).
-    with LocalCluster(n_workers=1, threads_per_worker=threads, processes=False, dashboard_address=":0") as local, \
-            Client(local, set_as_default=False) as client:
+    # The config is read as the scheduler and worker start; the context need only cover that.
+    with dask.config.set(compute_dask_config()):
+        local = LocalCluster(n_workers=1, threads_per_worker=threads, processes=False, dashboard_address=":0")
+    with local, Client(local, set_as_default=False) as client:
         logger.info("local dask cluster: %d thread(s) computing tiles", threads)
         _log_dashboard(client)
         yield client
@@ -181,7 +234,8 @@ def _log_dashboard(client) -> None:
 
 
 def slurm_cluster(slurm: SlurmSpec):
-    """A dask-jobqueue ``SLURMCluster`` from ``[cluster.slurm]``; workers get ``NUMBA_NUM_THREADS=1``.
+    """A dask-jobqueue ``SLURMCluster`` from ``[cluster.slurm]``; workers get ``NUMBA_NUM_THREADS=1``
+    and :func:`compute_dask_environment`.
 
     ``slurm_cluster(spec.cluster.slurm).job_script()`` shows the batch script without submitting it.
     The jobs run the driver's own interpreter (``sys.executable``, e.g. a virtual environment on a
@@ -199,7 +253,8 @@ def slurm_cluster(slurm: SlurmSpec):
         "memory": slurm.memory,
         "walltime": slurm.walltime,
         "job_extra_directives": list(slurm.job_extra_directives),
-        "job_script_prologue": ["export NUMBA_NUM_THREADS=1"],
+        "job_script_prologue": ["export NUMBA_NUM_THREADS=1",
+                                *(f"export {name}={value}" for name, value in compute_dask_environment().items())],
         "local_directory": slurm.local_directory,
         "log_directory": slurm.log_directory,
         "python": sys.executable,

@@ -31,6 +31,7 @@ from basin_atlas.pipeline import (
     slurm_cluster,
     verify_store,
 )
+from basin_atlas.pipeline.cluster import compute_dask_environment
 from basin_atlas.pipeline.ledger import BuildLock, Ledger
 from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME, read_tile, write_tile
 from basin_atlas.workflows.cli import main
@@ -306,6 +307,7 @@ job_extra_directives = ["--exclusive"]
         script = cluster.job_script()
     assert script.startswith("#!/usr/bin/env bash")
     for line in ("#SBATCH -p short", "#SBATCH -A juggling", "#SBATCH -n 1", "#SBATCH --cpus-per-task=4",
-                 "#SBATCH -t 00:30:00", "#SBATCH --exclusive", "export NUMBA_NUM_THREADS=1"):
+                 "#SBATCH -t 00:30:00", "#SBATCH --exclusive", "export NUMBA_NUM_THREADS=1",
+                 *(f"export {name}={value}" for name, value in compute_dask_environment().items())):
         assert line in script, line
     assert "--memory-limit 7.45GiB" in script and "--nthreads 4" in script
