@@ -12,8 +12,11 @@ Builds the reference spec (workflows/specs/reference.toml) on an ``--n`` x ``--n
   and system checks at 1-2 s; the build gives its own LocalCluster and SLURM jobs the same);
 - ``stock``: the same processes with distributed's default settings.
 
-Each dask cluster is started for its own measurement and closed after it (its start-up and the
-workers' first kernel call are not timed), so no idle cluster shares the cores with the build.
+Each dask cluster is started for its own measurement and closed after it, so no idle cluster shares
+the cores with the build. Its start-up and first-use costs are paid before the timing, as on a
+long-lived cluster: every worker runs a 64 x 64 build (numba loads its kernels from the cache, the
+store modules are imported), then a 512 x 512 build goes through the scheduler (it imports
+basin-atlas to unpickle the tasks and opens its connections).
 
 Scaling efficiency = T(1 worker) / (2 x T(2 workers)). The rounds are interleaved (each mode's 1-
 and 2-worker builds run back to back, the order reversed every other round), and the headline
@@ -38,6 +41,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import uuid
 from pathlib import Path
 
 import psutil
@@ -86,6 +90,11 @@ class _WorkerProcesses:
             except OSError:
                 if time.monotonic() > deadline:
                     raise
+
+    def warm(self, folder: Path) -> None:
+        """A 512 x 512 build through the scheduler: its first tasks make it import basin-atlas (to
+        unpickle them) and open its connections, as a long-lived cluster would have done."""
+        build(_spec(512), folder / f"warm-{uuid.uuid4().hex}.zarr", scheduler=self.address, progress=False)
 
     def pids(self) -> list[int]:
         """The scheduler's and the workers' process ids."""
@@ -136,6 +145,8 @@ def main(argv: list[str] | None = None) -> None:
                 store = Path(scratch) / f"atlas-{next(counter)}.zarr"
                 cluster = _WorkerProcesses(k, Path(scratch), MODES[mode]()) if MODES[mode] else None
                 try:
+                    if cluster:
+                        cluster.warm(Path(scratch))
                     options = {"scheduler": cluster.address} if cluster else {"workers": k}
                     run = lambda store=store, options=options: build(spec, store, progress=False, **options)  # noqa: E731
                     pids = [os.getpid(), *(cluster.pids() if cluster else ())]
