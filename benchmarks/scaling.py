@@ -3,6 +3,9 @@
 Builds the reference spec (workflows/specs/reference.toml) on an ``--n`` x ``--n`` grid (default
 2048: 64 tiles of 256 x 256), end to end (template, tiles, finalize), with 1 and with 2 workers:
 
+- ``bare``: the baseline, no pipeline: k processes take the same tiles (longest first, as the
+  build orders them) from a shared counter and only run the kernel (``compute_tile_eagerly``);
+  this is what the machine's cores give;
 - ``threads``: ``pipeline.build(workers=k)``, on the executor the build chooses: the in-process
   pool of k threads (up to 2**22 points per thread, so 2048 x 2048 on 1 thread included), else the
   embedded LocalCluster of k threads;
@@ -33,6 +36,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import logging
+import multiprocessing
 import os
 import platform
 import socket
@@ -119,15 +123,59 @@ def _warm_worker() -> None:
               progress=False)
 
 
-#: Mode -> the environment of its dask processes (``None``: no dask processes, the build's executor).
-MODES = {"threads": None, "processes": compute_dask_environment, "stock": dict}
+class _BareProcesses:
+    """``count`` processes that, once :meth:`run` starts them together, compute every tile's kernel."""
+
+    def __init__(self, count: int, spec):
+        context = multiprocessing.get_context("spawn")  # the driver may hold threads: no fork
+        self.counter, self.start, self.answers = context.Value("l", 0), context.Event(), context.Queue()
+        self.processes = [context.Process(target=_bare_kernels, args=(spec, self.counter, self.start, self.answers))
+                          for _ in range(count)]
+        for process in self.processes:
+            process.start()
+        for _ in self.processes:
+            self.answers.get(timeout=300)  # each has loaded the kernels
+
+    def run(self) -> None:
+        self.start.set()
+        for _ in self.processes:
+            self.answers.get(timeout=3600)
+
+    def pids(self) -> list[int]:
+        return [process.pid for process in self.processes]
+
+    def close(self) -> None:
+        for process in self.processes:
+            process.join(timeout=30)
+
+
+def _bare_kernels(spec, counter, start, answers) -> None:
+    from basin_atlas.kernels import simulate_tile
+    from basin_atlas.pipeline.driver import _longest_first, compute_tile_eagerly
+    from basin_atlas.pipeline.plan import TilePlan
+
+    tiles = _longest_first(spec, list(TilePlan.from_spec(spec).tiles))
+    simulate_tile([0.5], [0.0])
+    answers.put("ready")
+    start.wait()
+    while True:
+        with counter.get_lock():
+            index, counter.value = counter.value, counter.value + 1
+        if index >= len(tiles):
+            break
+        compute_tile_eagerly(spec, tiles[index])
+    answers.put("done")
+
+
+#: Mode -> the environment of its dask processes (``None``: no dask processes).
+MODES = {"bare": None, "threads": None, "processes": compute_dask_environment, "stock": dict}
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=2048, help="grid points per axis")
     parser.add_argument("--runs", type=int, default=3, help="interleaved rounds (medians)")
-    parser.add_argument("--modes", default="threads,processes,stock", help=f"comma-separated: {', '.join(MODES)}")
+    parser.add_argument("--modes", default="bare,threads,processes,stock", help=f"comma-separated: {', '.join(MODES)}")
     arguments = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     spec = _spec(arguments.n)
@@ -144,18 +192,21 @@ def main(argv: list[str] | None = None) -> None:
             for mode, k in order if round_number % 2 == 0 else order[::-1]:
                 store = Path(scratch) / f"atlas-{next(counter)}.zarr"
                 cluster = _WorkerProcesses(k, Path(scratch), MODES[mode]()) if MODES[mode] else None
+                bare = _BareProcesses(k, spec) if mode == "bare" else None
                 try:
                     if cluster:
                         cluster.warm(Path(scratch))
                     options = {"scheduler": cluster.address} if cluster else {"workers": k}
-                    run = lambda store=store, options=options: build(spec, store, progress=False, **options)  # noqa: E731
-                    pids = [os.getpid(), *(cluster.pids() if cluster else ())]
+                    run = bare.run if bare else (
+                        lambda store=store, options=options: build(spec, store, progress=False, **options))
+                    pids = [os.getpid(), *((cluster or bare).pids() if cluster or bare else ())]
                     before = _cpu_seconds(pids)
                     times[mode, k].append(timed_runs(run, 1)[0])
                     cpu[mode, k].append(_cpu_seconds(pids) - before)
                 finally:
-                    if cluster:
-                        cluster.close()
+                    for processes in (cluster, bare):
+                        if processes:
+                            processes.close()
 
     tiles = (arguments.n // spec.tile_x) * (arguments.n // spec.tile_v)
     print(f"Machine: {platform.machine()}, {available_cores()} cores available, Python {platform.python_version()}. "
@@ -164,7 +215,8 @@ def main(argv: list[str] | None = None) -> None:
     print("| workers | 1 worker: median [s] | 2 workers: median [s] | runs 1 / 2 [s] | scaling efficiency: median of "
           "same-round ratios | of the two medians | CPU 1 / 2 workers: median [s] |")
     print("|---|---|---|---|---|---|---|")
-    names = {"threads": "threads (`workers=k`, the build's executor)",
+    names = {"bare": "bare kernels on k processes (the baseline)",
+             "threads": "threads (`workers=k`, the build's executor)",
              "processes": "`dask worker` processes, the README's settings",
              "stock": "`dask worker` processes, distributed's default settings"}
     for mode in modes:
