@@ -93,8 +93,10 @@ class DaskProcesses:
                                      "--host", "127.0.0.1") for _ in range(count)]
         from distributed import Client
 
+        # Wait for the new ones only: after a scheduler restart an old worker may still be exiting
+        # (counted as alive here, yet never to join), or may rejoin; either way ``count`` suffice.
         with Client(self.address, timeout=60, set_as_default=False) as client:
-            client.wait_for_workers(len([w for w in self.workers if w.poll() is None]), timeout=120)
+            client.wait_for_workers(count, timeout=120)
 
     def kill_scheduler(self) -> None:
         self.scheduler.send_signal(signal.SIGKILL)
