@@ -113,14 +113,8 @@ class _WorkerProcesses:
 def _warm_worker() -> None:
     """Run on each worker before the timing: a 64 x 64 build there loads every numba kernel from its
     cache and imports the store's modules, once per process, as a long-lived cluster would have."""
-    import tempfile
-
-    from basin_atlas.pipeline.driver import build
-    from basin_atlas.pipeline.spec import parse_spec
-
     with tempfile.TemporaryDirectory(prefix="basin-atlas-warm-") as folder:
-        build(parse_spec("[grid]\nx = { n = 64 }\nv = { n = 64 }\n"), Path(folder) / "warm.zarr", workers=1,
-              progress=False)
+        build(_spec(64), Path(folder) / "warm.zarr", workers=1, progress=False)
 
 
 class _BareProcesses:
@@ -171,6 +165,21 @@ def _bare_kernels(spec, counter, start, answers) -> None:
 MODES = {"bare": None, "threads": None, "processes": compute_dask_environment, "stock": dict}
 
 
+def _start(mode: str, k: int, spec, scratch: Path) -> _BareProcesses | _WorkerProcesses | None:
+    """The processes one measurement runs on, ready and warm (``None``: the build's own executor)."""
+    if mode == "bare":
+        return _BareProcesses(k, spec)
+    if MODES[mode] is None:
+        return None
+    cluster = _WorkerProcesses(k, scratch, MODES[mode]())
+    try:
+        cluster.warm(scratch)
+    except BaseException:
+        cluster.close()
+        raise
+    return cluster
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=2048, help="grid points per axis")
@@ -191,22 +200,20 @@ def main(argv: list[str] | None = None) -> None:
             order = [(mode, k) for mode in modes for k in (1, 2)]
             for mode, k in order if round_number % 2 == 0 else order[::-1]:
                 store = Path(scratch) / f"atlas-{next(counter)}.zarr"
-                cluster = _WorkerProcesses(k, Path(scratch), MODES[mode]()) if MODES[mode] else None
-                bare = _BareProcesses(k, spec) if mode == "bare" else None
+                processes = _start(mode, k, spec, Path(scratch))
                 try:
-                    if cluster:
-                        cluster.warm(Path(scratch))
-                    options = {"scheduler": cluster.address} if cluster else {"workers": k}
-                    run = bare.run if bare else (
-                        lambda store=store, options=options: build(spec, store, progress=False, **options))
-                    pids = [os.getpid(), *((cluster or bare).pids() if cluster or bare else ())]
+                    if isinstance(processes, _BareProcesses):
+                        run = processes.run
+                    else:
+                        options = {"scheduler": processes.address} if processes else {"workers": k}
+                        run = lambda store=store, options=options: build(spec, store, progress=False, **options)  # noqa: E731
+                    pids = [os.getpid(), *(processes.pids() if processes else ())]
                     before = _cpu_seconds(pids)
                     times[mode, k].append(timed_runs(run, 1)[0])
                     cpu[mode, k].append(_cpu_seconds(pids) - before)
                 finally:
-                    for processes in (cluster, bare):
-                        if processes:
-                            processes.close()
+                    if processes:
+                        processes.close()
 
     tiles = (arguments.n // spec.tile_x) * (arguments.n // spec.tile_v)
     print(f"Machine: {platform.machine()}, {available_cores()} cores available, Python {platform.python_version()}. "

@@ -417,16 +417,14 @@ def build(
                                executor=executor)
     prefetched = {}
     pool = executor.ready_client()
-    if isinstance(pool, InProcessClient) and (atlas_store.read_store_file(location, "zarr.json") is None
-                                              if location.remote else not (Path(location.url) / "zarr.json").exists()):
+    if isinstance(pool, InProcessClient) and not _has_template(location):
         prefetched = _prefetch_first_tiles(spec, plan, pool, simulate)
     try:
         created = False
         if location.remote:
             lock = builder_lock(location, break_lock=break_lock)
         else:
-            created = (not (Path(location.url) / "zarr.json").exists()
-                       and _initialize_atomically(spec, plan, Path(location.url)))
+            created = not _has_template(location) and _initialize_atomically(spec, plan, Path(location.url))
             lock = builder_lock(location)
         with lock:
             ledger = open_ledger(location)
@@ -563,6 +561,13 @@ def _start_executor(spec: AtlasSpec, plan: TilePlan, store, *, client, workers, 
         with contextlib.suppress(ImportError):  # a missing [slurm] extra is reported by slurm_cluster
             import dask_jobqueue  # noqa: F401
     return _Executor.in_background(lambda: dask_client(spec.cluster, workers=workers, scheduler=scheduler))
+
+
+def _has_template(location: atlas_store.StoreLocation) -> bool:
+    """Whether the store holds its root ``zarr.json`` (an object store: one GET; only then is it asked)."""
+    if location.remote:
+        return atlas_store.read_store_file(location, "zarr.json") is not None
+    return (Path(location.url) / "zarr.json").exists()
 
 
 def _check_store_path(store: Path) -> None:
