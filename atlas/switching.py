@@ -20,9 +20,11 @@ import numpy as np
 from .. import kernels
 from ..kernels import CHAOS_BOTTOM_PHASE
 from ..kernels.errors import BasinAtlasError
+from ..kernels.interpolate import METHOD_IDS
 from .model import atlas_model
 
 __all__ = [
+    "CLASSIFIER_METHODS",
     "DECISION_METHODS",
     "SwitchPoint",
     "acceptance",
@@ -38,9 +40,12 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: Methods a switching decision can use: the atlas classifiers, "thesis" (RA, but WAA for P21, as
-#: thesis 3.2.5 does: no 4x4 neighbourhood fits in the P21 basin) and "direct" simulation.
-DECISION_METHODS = ("nna", "waa", "ca", "ra", "margin", "thesis", "direct")
+#: The interpolation classifiers of MODEL.md section 6 (the kernel methods but the margin look-up).
+CLASSIFIER_METHODS = tuple(name for name in METHOD_IDS if name != "margin")
+#: Methods a switching decision can use: the atlas classifiers, "margin" (the basin-margin look-up),
+#: "thesis" (RA, but WAA for P21, as thesis 3.2.5 does: no 4x4 neighbourhood fits in the P21 basin)
+#: and "direct" simulation.
+DECISION_METHODS = (*CLASSIFIER_METHODS, "margin", "thesis", "direct")
 
 
 def chaos_from_bottom(params, start_time):

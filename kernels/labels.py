@@ -36,6 +36,17 @@ LABEL_CODES = {name: code for code, name in LABEL_NAMES.items()}
 #: The periodic orbits of the atlas's ``orbit`` dimension, in order.
 ORBIT_NAMES = ("P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21")
 
+#: The codes of the three phases of P13, which queries, metrics and figures may merge into one "P13".
+P13_UNION = (P13A, P13B, P13C)
+
+#: Orbit families, the phases of an orbit merged: P12A/B are one P12, P13A/B/C one P13.
+ORBIT_FAMILIES = {"P11": (P11,), "P12": (P12A, P12B), "P13": P13_UNION, "P21": (P21,)}
+
+#: The label codes that are outcomes of a simulated ball (every code but OUTSIDE), in code order.
+OUTCOME_CODES = tuple(code for code in LABEL_NAMES if code != OUTSIDE)
+#: The names of :data:`OUTCOME_CODES`, in the same order.
+OUTCOME_NAMES = tuple(LABEL_NAMES[code] for code in OUTCOME_CODES)
+
 #: Orbit names a query may ask for: the catalogue orbits plus "P13", the union of the three P13 phases.
 QUERY_ORBITS = {
     "P11": (P11,),
@@ -44,7 +55,7 @@ QUERY_ORBITS = {
     "P13A": (P13A,),
     "P13B": (P13B,),
     "P13C": (P13C,),
-    "P13": (P13A, P13B, P13C),
+    "P13": P13_UNION,
     "P21": (P21,),
 }
 
