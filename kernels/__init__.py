@@ -36,7 +36,7 @@ _LAZY = {
     "orbit_codes": ("labels", "orbit_codes"),
     "ModelParameters": ("params", "ModelParameters"),
     "SimulationSettings": ("params", "SimulationSettings"),
-    "classify_states": ("tile", "classify_states"),
+    "classify_states": ("states", "classify_states"),
     "default_grid": ("tile", "default_grid"),
     "simulate_tile": ("tile", "simulate_tile"),
     "Trajectory": ("trajectory", "Trajectory"),

@@ -16,7 +16,7 @@ from .balls import impact_sequence
 from .designs import StabilizingDesign
 from .params import ModelParameters, SimulationSettings
 from .simulate import bounce
-from .tile import classify_states
+from .states import classify_states
 
 #: (name, code, impacts per cycle l, paddle periods k, phase index).
 ORBITS = (

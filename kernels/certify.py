@@ -55,7 +55,7 @@ from .catalogue import orbit_catalogue
 from .designs import StabilizingDesign
 from .errors import BasinAtlasError
 from .params import ModelParameters, SimulationSettings
-from .simulate import bounce, locate_piece, next_impact, next_piece, paddle_state
+from .simulate import REGION_COLUMNS, bounce, locate_piece, next_impact, next_piece, paddle_state
 
 #: Certificate status codes (stored in the atlas's ``orbit_certificate_status``).
 NOT_CERTIFIED, PROVEN, FAILED = 0, 1, 2
@@ -599,3 +599,21 @@ def kernel_regions(certificates, design):
         rows.append([theta, cert.center_velocity, c00, c01, c10, c11,
                      cert.radius * cert.radius * (1.0 - KERNEL_SHRINK), float(cert.l), float(cert.k)])
     return np.array(rows, dtype=np.float64).reshape(len(rows), 9)
+
+
+_NO_REGIONS = np.empty((0, REGION_COLUMNS))
+_NO_REGIONS.setflags(write=False)
+
+
+@functools.lru_cache(maxsize=64)
+def certified_regions(params, settings):
+    """The read-only kernel rows (:func:`kernel_regions`) of the proven regions for ``settings.classification``.
+
+    Zero rows for "model"; for "certified" the certificates of :func:`orbit_certificates`, proven
+    once per (parameters, settings) and shared by every tile of a build.
+    """
+    if settings.classification != "certified":
+        return _NO_REGIONS
+    regions = kernel_regions(orbit_certificates(params, settings), StabilizingDesign(params))
+    regions.setflags(write=False)
+    return regions

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._numba import jit
+from .catalogue import orbit_catalogue
 from .chaos import impact_step_kernel
 from .designs import StabilizingDesign
 from .errors import BasinAtlasError
@@ -456,8 +457,6 @@ def orbit_fixed_point(params=None, orbit="P11"):
     Raises:
         OrbitNotFound: Newton failed, or the catalogue has no P21 for these parameters.
     """
-    from .catalogue import orbit_catalogue  # the catalogue simulates balls; only P21 needs it
-
     params = params if params is not None else ModelParameters()
     if orbit not in FIXED_POINT_ORBITS:
         raise BasinAtlasError(f"orbit={orbit!r} is not a fixed point of the catalogue; choose one of "

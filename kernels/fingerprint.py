@@ -22,15 +22,17 @@ import sys
 from pathlib import Path
 
 #: The modules whose code decides a stored value: ``label`` and ``steps`` (the simulation:
-#: ``tile`` -> ``simulate``, on the paddles of ``designs``/``trajectory``, with the codes of
-#: ``labels``, the defaults of ``params`` and the numba settings of ``_numba``), the derived
-#: ``margin`` (``interpolate.basin_margin``), and the orbit catalogue variables (``catalogue``,
-#: which also runs ``balls.impact_sequence``), and the certified regions of classification
-#: "certified" (``certify`` with ``interval``: labels, steps and the certificate variables).  Not listed, because no stored value depends on
-#: them: ``errors`` (the exception class), ``chaos`` (attractor studies, not stored in an atlas),
-#: ``continuation``, ``feasibility`` and ``impact_basin`` (the Chapter 2 and 4 studies, not stored either),
-#: ``fingerprint``, ``__init__`` and ``_lazy`` (lazy re-exports).  A test checks that the list is closed under
-#: the modules' relative imports, apart from those.
+#: ``tile`` -> ``simulate``, on the paddles of ``designs``/``trajectory``, with the input checks of
+#: ``states``, the codes of ``labels``, the defaults of ``params`` and the numba settings of
+#: ``_numba``), the derived ``margin`` (``interpolate.basin_margin``), the orbit catalogue
+#: variables (``catalogue``, which also runs ``balls.impact_sequence`` and
+#: ``states.classify_states``), and the certified regions of classification "certified"
+#: (``certify`` with ``interval``: labels, steps and the certificate variables).  Not listed,
+#: because no stored value depends on them: ``errors`` (the exception class), ``chaos``
+#: (attractor studies, not stored in an atlas), ``continuation``, ``feasibility`` and
+#: ``impact_basin`` (the Chapter 2 and 4 studies, not stored either), ``fingerprint``,
+#: ``__init__`` and ``_lazy`` (lazy re-exports).  A test checks that the list is closed under the
+#: modules' relative imports, apart from those.
 FINGERPRINT_MODULES = (
     "_numba.py",
     "labels.py",
@@ -38,6 +40,7 @@ FINGERPRINT_MODULES = (
     "trajectory.py",
     "designs.py",
     "simulate.py",
+    "states.py",
     "tile.py",
     "interpolate.py",
     "balls.py",

@@ -1,7 +1,8 @@
-"""Eager entry points over the numba kernels: a grid tile, and arbitrary ball states.
+"""Eager entry points over the numba kernels for a grid tile: :func:`simulate_tile` and :func:`default_grid`.
 
 These are the boundary where names, units and validation turn into arrays; the pipeline only
-schedules :func:`simulate_tile`, and computes exactly what an eager call computes.
+schedules :func:`simulate_tile`, and computes exactly what an eager call computes.  Balls from
+arbitrary states are classified by :func:`kernels.states.classify_states`.
 """
 
 import functools
@@ -9,60 +10,11 @@ import math
 
 import numpy as np
 
-from .designs import StabilizingDesign, SwitchedPaddle
-from .errors import BasinAtlasError
-from .params import ModelParameters, SimulationSettings, check_int, check_range, real_array, short_repr
-from .simulate import REGION_COLUMNS, classify_states_kernel, tile_kernel
-from .trajectory import Trajectory
-
-_NO_REGIONS = np.empty((0, REGION_COLUMNS))
-_NO_REGIONS.setflags(write=False)
-
-
-def check_coordinates(name, values):
-    """A finite 1-D float64 array of coordinates, or a BasinAtlasError naming ``name``.
-
-    Strict: real numbers only (ints or floats); bools, strings, complex numbers, ``None`` and
-    mappings are refused rather than converted.
-    """
-    array = np.atleast_1d(real_array(name, values))  # a scalar is one coordinate
-    if array.ndim != 1:
-        raise BasinAtlasError(f"{name} must be a 1-D array of coordinates; got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
-        bad = float(array[~np.isfinite(array)][0])
-        raise BasinAtlasError(f"{name} contains a non-finite value {bad!r}; states must be finite")
-    return array
-
-
-def check_trajectory(name, trajectory):
-    """``trajectory`` if it is a :class:`Trajectory`, else a BasinAtlasError naming ``name``."""
-    if not isinstance(trajectory, Trajectory):
-        raise BasinAtlasError(f"{name}={short_repr(trajectory)} is not a kernels.Trajectory")
-    return trajectory
-
-
-def _per_ball(name, values, shape):
-    """``values`` (a scalar or an array broadcastable to ``shape``) as a flat float64 array, named in errors."""
-    array = real_array(name, values)
-    try:
-        return np.broadcast_to(array, shape).ravel()
-    except ValueError:
-        raise BasinAtlasError(
-            f"{name} has shape {array.shape}, which does not fit the states' shape {shape}; "
-            "give one value or one per state"
-        ) from None
-
-
-@functools.lru_cache(maxsize=64)
-def certified_regions(params, settings):
-    """The kernel rows of the proven regions for ``settings.classification`` (zero rows for "model")."""
-    if settings.classification != "certified":
-        return _NO_REGIONS
-    from .certify import kernel_regions, orbit_certificates
-
-    regions = kernel_regions(orbit_certificates(params, settings), StabilizingDesign(params))
-    regions.setflags(write=False)
-    return regions
+from .certify import certified_regions
+from .designs import SwitchedPaddle
+from .params import ModelParameters, SimulationSettings, check_int, check_range
+from .simulate import tile_kernel
+from .states import check_bundles, check_coordinates
 
 
 @functools.lru_cache(maxsize=256)
@@ -71,15 +23,8 @@ def _paddle(params, phase):
     return SwitchedPaddle(params, phase)
 
 
-def _check_bundles(params, settings):
-    if not isinstance(params, ModelParameters):
-        raise BasinAtlasError(f"params={params!r} must be a kernels.ModelParameters")
-    if not isinstance(settings, SimulationSettings):
-        raise BasinAtlasError(f"settings={settings!r} must be a kernels.SimulationSettings")
-
-
 def _check_inputs(params, settings, phase):
-    _check_bundles(params, settings)
+    check_bundles(params, settings)
     phase = check_range("phase", phase, 0.0, 1.0, low_open=False)
     return _paddle(params, phase)
 
@@ -118,43 +63,6 @@ def simulate_tile(x, v, params=None, phase=0.75, settings=None):
         paddle.join_time, paddle.design.period, paddle.switch_position, certified_regions(params, settings), label, steps,
     )  # fmt: skip
     return label, steps
-
-
-def classify_states(
-    x, v, *, trajectory, join_time, stabilizing_period, params=None, settings=None, t0=None, restitution=None
-):
-    """Labels of balls in flight from states (x [m], v [m/s]) at times ``t0`` [s] under ``trajectory``.
-
-    Unlike :func:`simulate_tile` there is no R test: any finite state is simulated.  ``join_time``
-    is where the P12/P13 phase count starts; ``restitution`` may give each ball its own e.
-
-    Returns:
-        ``(label int8, steps int16)`` with the shape of ``x``.
-    """
-    params = params if params is not None else ModelParameters()
-    settings = settings if settings is not None else SimulationSettings()
-    _check_bundles(params, settings)
-    check_trajectory("trajectory", trajectory)
-    x, v = real_array("x", x), real_array("v", v)
-    if v.shape != x.shape:
-        raise BasinAtlasError(f"x and v must have the same shape; got x.shape={x.shape} and v.shape={v.shape}")
-    shape = x.shape
-    x = check_coordinates("x", x.ravel())
-    v = check_coordinates("v", v.ravel())
-    t0 = check_coordinates("t0", _per_ball("t0", 0.0 if t0 is None else t0, shape))
-    e = params.restitution if restitution is None else restitution
-    e = check_coordinates("restitution", _per_ball("restitution", e, shape))
-    if np.any((e <= 0) | (e >= 1)):
-        raise BasinAtlasError(f"restitution values must lie in (0, 1); got {e[(e <= 0) | (e >= 1)][0]!r}")
-    label = np.empty(x.size, dtype=np.int8)
-    steps = np.empty(x.size, dtype=np.int16)
-    join_time = check_range("join_time", join_time, None, None)
-    stabilizing_period = check_range("stabilizing_period", stabilizing_period, 0.0)
-    classify_states_kernel(
-        t0, x, v, e, trajectory.kernel_args(), settings.kernel_args(), params.gravity, join_time, stabilizing_period,
-        label, steps,
-    )  # fmt: skip
-    return label.reshape(shape), steps.reshape(shape)
 
 
 def default_grid(params=None, settings=None, nx=512, nv=512):
