@@ -24,16 +24,23 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def lay_out_package(destination: Path) -> Path:
-    """Copy the ``basin_atlas`` package into ``destination`` in its installed layout; return the package folder."""
-    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
+def lay_out_package(destination: Path, root: Path = ROOT) -> Path:
+    """Copy the ``basin_atlas`` package of the checkout ``root`` into ``destination`` in its installed layout.
+
+    Returns the package folder ``destination/basin_atlas``. Package data (the spec files) comes along.
+    """
+    config = tomllib.loads((root / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
     package_dirs = config["package-dir"]
     for package in config["packages"]:
-        source = ROOT / package_dirs[package]
+        source = root / package_dirs[package]
         target = destination.joinpath(*package.split("."))
         target.mkdir(parents=True, exist_ok=True)
         for module in source.glob("*.py"):
             shutil.copy2(module, target / module.name)
+        for data in config.get("package-data", {}).get(package, []):
+            for path in source.glob(data):
+                (target / path.relative_to(source)).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(path, target / path.relative_to(source))
     return destination / "basin_atlas"
 
 
