@@ -4,7 +4,7 @@ A tile is one (parameter combination, phase) slice restricted to a rectangle of 
 grid. It is exactly one zarr chunk of ``label`` and of ``steps`` and exactly one write task, so
 no two tasks ever write the same chunk (zarr-python#3682). Pure index math: no I/O, no dask.
 
->>> from pipeline.spec import parse_spec
+>>> from basin_atlas.pipeline.spec import parse_spec
 >>> plan = TilePlan.from_spec(parse_spec("[grid]\\nx = { n = 32 }\\nv = { n = 32 }\\n[tiles]\\nx = 16\\nv = 16"))
 >>> plan.shape, plan.chunks, len(plan.tiles), plan.tiles[1].tile_id
 ((1, 1, 1, 1, 1, 1, 32, 32), (1, 1, 1, 1, 1, 1, 16, 16), 4, '0.0.0.0.0.0.0.1')
