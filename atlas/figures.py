@@ -12,16 +12,22 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..kernels.chaos import stability_limit
+from ..kernels.labels import LABEL_NAMES, ORBIT_FAMILIES
+from .metrics import CORE_ORBITS, P13_UNION_NAME, SELECTION_DIMS, swept_dims
 from .planner import PATTERN_ORBITS, replay
 from .plots import plot_basins
 
 #: One colour per pattern orbit, and grey for anything else (REST, OTHER, ...).
 ORBIT_COLOURS = {"P11": "#1f77b4", "P12A": "#2ca02c", "P12B": "#98df8a", "P13": "#d62728", "P21": "#9467bd"}
 OTHER_COLOUR = "#7f7f7f"
+#: One colour per orbit family (kernels.labels.ORBIT_FAMILIES): its first orbit's, P13's for the P13 union.
+FAMILY_COLOURS = {family: ORBIT_COLOURS.get(family, ORBIT_COLOURS.get(LABEL_NAMES[codes[0]], OTHER_COLOUR))
+                  for family, codes in ORBIT_FAMILIES.items()}
 
 
-def reliability_figure(study, path, noise=0.0):
-    """Reliability and mean switching time per orbit and method (like thesis Fig. 3.9)."""
+def reliability_figure(study, noise=0.0) -> Figure:
+    """Reliability and mean switching time per orbit and method at measurement noise ``noise`` [m, m/s]
+    (like thesis Fig. 3.9); ``study`` is a :class:`atlas.evaluation.ReliabilityStudy`."""
     orbits, methods = study.orbits, study.methods
     fig = Figure(figsize=(3.0 * len(orbits), 5.5))
     axes = fig.subplots(2, len(orbits), sharey="row", squeeze=False)
@@ -38,11 +44,10 @@ def reliability_figure(study, path, noise=0.0):
     axes[1, 0].set_ylabel("mean switching time [s]")
     fig.suptitle(f"Single-ball reliability, {study.trials} trials, noise sigma = {noise:g} (m, m/s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return path
+    return fig
 
 
-def timeline_figure(result, path, *, after=4.0, window=6.0, samples_per_second=400):
+def timeline_figure(result, *, after=4.0, window=6.0, samples_per_second=400) -> Figure:
     """Ball heights and the paddle over time, each ball coloured by the orbit it reached (like Fig. 3.14).
 
     Three panels: the whole run, the separation after chaos starts, and the final switch.
@@ -75,12 +80,12 @@ def timeline_figure(result, path, *, after=4.0, window=6.0, samples_per_second=4
     fig.suptitle(f"Pattern {','.join(result.pattern)} with {result.method.upper()}: {outcome} "
                  f"(chaos from {result.chaos_start:.2f} s; {len(result.attempts)} switch(es), dashed: green ok, red failed)")  # fmt: skip
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+    return fig
 
 
-def patterns_figure(study, path):
-    """Heatmaps of success rate and median time to pattern for every multiset (rows grouped by ball count)."""
+def patterns_figure(study) -> Figure:
+    """Heatmaps of success rate and median time to pattern for every multiset (rows grouped by ball count);
+    ``study`` is a :class:`atlas.patterns.PatternStudy`."""
     rows = study.rows
     labels = [",".join(r.pattern) for r in rows]
     success = np.array([[r.success_rate] for r in rows])
@@ -96,8 +101,7 @@ def patterns_figure(study, path):
     fig.colorbar(im1, ax=axes[1], location="top", shrink=0.8)
     fig.suptitle(f"All {len(rows)} patterns of 1-4 balls, method {study.method.upper()}, {study.seeds} seeds, "
                  f"within {study.give_up:g} s (blank: never reached)")  # fmt: skip
-    fig.savefig(path, dpi=120)
-    return path
+    return fig
 
 
 # ------------------------------------------------------------------------------ the chaos attractor
@@ -247,8 +251,6 @@ def basin_continuation_figure(metrics, *, radius=2) -> Figure:
         metrics: the Dataset of :func:`atlas.metrics.atlas_metrics`.
         radius: the robust-core radius r shown, one of :data:`atlas.metrics.RADII`.
     """
-    from .metrics import ORBITS, SELECTION_DIMS, swept_dims
-
     dims = swept_dims(metrics) or [SELECTION_DIMS[-1]]
     figure = Figure(figsize=(4.5 * len(dims), 9.5), layout="constrained")
     axes_grid = figure.subplots(3, len(dims), squeeze=False, sharey="row")
@@ -256,9 +258,9 @@ def basin_continuation_figure(metrics, *, radius=2) -> Figure:
         held = {other: 0 for other in SELECTION_DIMS if other != dim}
         line = metrics.isel(held)
         values = line[dim].values
-        for orbit in ORBITS:
+        for orbit in CORE_ORBITS:
             style = dict(color=METRIC_ORBIT_COLOURS.get(orbit, OTHER_COLOUR), marker="o", markersize=3,
-                         linestyle="--" if orbit == "P13" else "-", label=orbit)
+                         linestyle="--" if orbit == P13_UNION_NAME else "-", label=orbit)
             axes_grid[0, column].plot(values, line.fraction.sel(outcome=orbit).values, **style)
             axes_grid[1, column].plot(values, line.robust_core_fraction.sel(orbit=orbit, radius=radius).values, **style)
         for partition, style in (("outcomes", "-"), ("p13_union", "--")):
@@ -282,8 +284,9 @@ def basin_continuation_figure(metrics, *, radius=2) -> Figure:
 # ------------------------------------------------------------------ feasibility and stability (Ch. 2, 4)
 
 #: The branches of the feasibility diagram (thesis Fig. 2.6): name -> the dataset's orbits it merges, colour.
-FEASIBILITY_BRANCHES = {"P11": (("P11",), ORBIT_COLOURS["P11"]), "P12": (("P12A", "P12B"), ORBIT_COLOURS["P12A"]),
-                        "P13": (("P13A", "P13B", "P13C"), ORBIT_COLOURS["P13"]), "P21": (("P21",), ORBIT_COLOURS["P21"]),
+#: The orbit families (kernels.labels.ORBIT_FAMILIES), then anything else (OTHER).
+FEASIBILITY_BRANCHES = {**{family: (tuple(LABEL_NAMES[code] for code in codes), FAMILY_COLOURS[family])
+                           for family, codes in ORBIT_FAMILIES.items()},
                         "OTHER": (("OTHER",), OTHER_COLOUR)}
 _OUTCOME_COLOURS = {"P11": ORBIT_COLOURS["P11"], "P12A": ORBIT_COLOURS["P12A"], "P12B": ORBIT_COLOURS["P12B"],
                     "P13A": ORBIT_COLOURS["P13"], "P13B": "#ff9896", "P13C": "#e377c2", "P21": ORBIT_COLOURS["P21"],
@@ -342,8 +345,7 @@ def branch_figure(branches) -> Figure:
     parameters = list(dict.fromkeys(b.parameter for b in branches))
     figure = Figure(figsize=(4.2 * len(parameters), 4), layout="constrained")
     axes_row = figure.subplots(1, len(parameters), squeeze=False, sharey=True)[0]
-    colours = {"P11": ORBIT_COLOURS["P11"], "P12": ORBIT_COLOURS["P12A"], "P13": ORBIT_COLOURS["P13"],
-               "P21": ORBIT_COLOURS["P21"]}
+    colours = FAMILY_COLOURS
     for axes, parameter in zip(axes_row, parameters):
         seen = set()
         for b in (b for b in branches if b.parameter == parameter):
@@ -404,6 +406,8 @@ def impact_basins_figure(basins, iterations) -> Figure:
 
 
 __all__ = [
+    "FAMILY_COLOURS",
+    "FEASIBILITY_BRANCHES",
     "METRIC_ORBIT_COLOURS",
     "ORBIT_COLOURS",
     "PATTERN_ORBITS",

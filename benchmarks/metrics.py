@@ -13,7 +13,7 @@ exactly the atlas schema, and the labels of each slice are :func:`benchmarks.que
 codecs as in a built atlas.
 
 It prints a Markdown table: the median over ``--repeats`` runs of ``atlas.metrics.atlas_metrics`` (reading
-and computing every slice), of ``atlas.metrics.write_metrics`` (that plus metrics.zarr, .csv, .md and the
+and computing every slice), of ``atlas.studies.write_metrics`` (that plus metrics.zarr, .csv, .md and the
 continuation figure), and one run of the ``basin-atlas metrics`` command in a fresh process (that plus
 interpreter start-up and imports), wall-clock and CPU seconds (CPU time is less sensitive to a loaded machine).
 """
@@ -29,8 +29,9 @@ import time
 
 import numpy as np
 
-from basin_atlas.atlas.metrics import atlas_metrics, write_metrics
+from basin_atlas.atlas.metrics import atlas_metrics
 from basin_atlas.atlas.schema import MARGIN_LIMIT
+from basin_atlas.atlas.studies import write_metrics
 from basin_atlas.kernels import basin_margin, membership_table, orbit_catalogue
 from basin_atlas.kernels.labels import LABEL_CODES, ORBIT_NAMES
 from basin_atlas.pipeline import TilePlan, parse_spec

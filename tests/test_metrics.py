@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 
 from basin_atlas import BasinAtlasError
 from basin_atlas.atlas.metrics import (
+    CORE_ORBITS,
+    METRIC_OUTCOMES,
     OFFSETS,
-    ORBITS,
-    OUTCOMES,
     RADII,
     atlas_metrics,
     best_designs,
@@ -40,7 +40,7 @@ def binary_entropy(p):
 
 
 def union_index(name):
-    return OUTCOMES.index(name)
+    return METRIC_OUTCOMES.index(name)
 
 
 # ---------------------------------------------------------------------------------------- basin entropy
@@ -194,12 +194,12 @@ def test_fractions_sum_to_one_and_every_per_outcome_metric_equals_brute_force(fi
     assert metrics.points_in_region == in_region
     if in_region:
         assert metrics.fraction[:-1].sum() == pytest.approx(1.0, rel=1e-12)
-    for position, name in enumerate(OUTCOMES):
+    for position, name in enumerate(METRIC_OUTCOMES):
         codes = (P13A, P13B, P13C) if name == "P13" else (LABEL_CODES[name],)
         members = np.isin(labels, codes)
         assert metrics.points[position] == members.sum()
         np.testing.assert_allclose(metrics.mean_steps[position], steps[members].mean() if members.any() else np.nan)
-    for position, orbit in enumerate(ORBITS):
+    for position, orbit in enumerate(CORE_ORBITS):
         codes = (P13A, P13B, P13C) if orbit == "P13" else (LABEL_CODES[orbit],)
         for r_position, r in enumerate(RADII):
             np.testing.assert_allclose(metrics.robust_core_fraction[position, r_position], brute_core(labels, codes, r))
@@ -216,7 +216,7 @@ def test_p13_union_partition_merges_the_three_phases():
     assert metrics.boundary_boxes.tolist() == [2 * 6, 0]
     assert metrics.basin_entropy[1] == 0.0 and math.isnan(metrics.uncertainty_exponent[1])
     assert metrics.fraction[union_index("P13")] == 1.0
-    assert metrics.robust_core_fraction[ORBITS.index("P13"), 0] == 1.0  # r = 1: the whole union
+    assert metrics.robust_core_fraction[CORE_ORBITS.index("P13"), 0] == 1.0  # r = 1: the whole union
 
 
 def test_bad_input_is_refused_with_a_clear_message():
@@ -246,8 +246,8 @@ def assert_same_slice_metrics(dataset_point, eager):
 def test_metrics_on_an_atlas_equal_the_eager_metrics_of_its_slices(small_store):
     metrics = atlas_metrics(small_store, box=4)
     assert dict(metrics.sizes) == {"restitution": 2, "apex_height": 1, "impact_acceleration": 1, "stroke": 1,
-                                   "chaos_acceleration": 1, "phase": 1, "outcome": len(OUTCOMES),
-                                   "orbit": len(ORBITS), "radius": 4, "offset": 5, "partition": 2}
+                                   "chaos_acceleration": 1, "phase": 1, "outcome": len(METRIC_OUTCOMES),
+                                   "orbit": len(CORE_ORBITS), "radius": 4, "offset": 5, "partition": 2}
     np.testing.assert_array_equal(metrics.restitution.values, [0.75, 0.8])
     arrays = read_arrays(small_store)
     for r in range(2):
@@ -256,7 +256,7 @@ def test_metrics_on_an_atlas_equal_the_eager_metrics_of_its_slices(small_store):
         assert_same_slice_metrics(metrics.isel(restitution=r, apex_height=0, impact_acceleration=0, stroke=0,
                                                chaos_acceleration=0, phase=0), eager)
         assert eager.points_in_region > 0 and eager.fraction[union_index("P11")] > 0.1
-    fractions = metrics.fraction.sel(outcome=[name for name in OUTCOMES if name != "P13"]).sum("outcome")
+    fractions = metrics.fraction.sel(outcome=[name for name in METRIC_OUTCOMES if name != "P13"]).sum("outcome")
     np.testing.assert_allclose(fractions.values, 1.0, rtol=1e-12)
     best = {row["orbit"]: row for row in best_designs(metrics, 2)}
     core = metrics.robust_core_fraction.sel(orbit="P11", radius=2).values.ravel()
@@ -265,7 +265,7 @@ def test_metrics_on_an_atlas_equal_the_eager_metrics_of_its_slices(small_store):
     with pytest.raises(BasinAtlasError, match="radius=3"):
         best_designs(metrics, 3)
     table = metrics_table(metrics)
-    assert len(table) == 2 * len(OUTCOMES)
+    assert len(table) == 2 * len(METRIC_OUTCOMES)
     assert table.query("outcome == 'P11'")["fraction"].tolist() == metrics.fraction.sel(outcome="P11").values.ravel().tolist()
 
 
@@ -292,7 +292,7 @@ def test_metrics_command_writes_the_cube_table_report_and_figure(small_store, tm
     expected = atlas_metrics(small_store, box=4)
     xr.testing.assert_identical(written.load(), expected)
     table = pd.read_csv(out / "metrics.csv")
-    assert len(table) == 2 * len(OUTCOMES) and set(table.outcome) == set(OUTCOMES)
+    assert len(table) == 2 * len(METRIC_OUTCOMES) and set(table.outcome) == set(METRIC_OUTCOMES)
     report = (out / "metrics.md").read_text()
     assert "## Best design" in report and "| P13 |" in report
     assert (out / "continuation.png").stat().st_size > 10_000
@@ -307,7 +307,7 @@ def test_continuation_figure_has_one_column_per_swept_axis(small_store, tmp_path
     figure = basin_continuation_figure(metrics, radius=2)
     assert len(figure.axes) == 3
     lines = figure.axes[0].get_lines()
-    assert len(lines) == len(ORBITS)
+    assert len(lines) == len(CORE_ORBITS)
     np.testing.assert_array_equal(lines[0].get_ydata(), metrics.fraction.sel(outcome="P11").values.ravel())
 
 

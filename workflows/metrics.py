@@ -1,6 +1,6 @@
 """``basin-atlas metrics SPEC_OR_STORE --out DIR [--box 5]``: basin metrics of every slice (MODEL.md section 8).
 
-A thin command around :func:`atlas.metrics.write_metrics`: it writes ``OUT/metrics.zarr`` (the metrics cube),
+A thin command around :func:`atlas.studies.write_metrics`: it writes ``OUT/metrics.zarr`` (the metrics cube),
 ``OUT/metrics.csv`` (one row per slice and outcome), ``OUT/metrics.md`` (tables and the best design) and
 ``OUT/continuation.png``, and prints a short summary. Given a spec, its atlas is first built (or resumed) in
 ``OUT/atlas.zarr``.
@@ -36,7 +36,8 @@ def command(source: str, out: str, box: int, radius: str, workers: int | None, p
     SPEC_OR_STORE is an atlas store (a directory or an fsspec URL), a built-in spec name (metrics) or a
     TOML spec file (its atlas is built or resumed in OUT/atlas.zarr first).
     """
-    from ..atlas.metrics import best_designs, swept_dims, write_metrics
+    from ..atlas.metrics import best_designs, swept_dims
+    from ..atlas.studies import write_metrics
 
     store = build_or_store(source, out, workers=workers, progress=progress)
     written = write_metrics(store, out, box=box, radius=int(radius), progress=progress)
