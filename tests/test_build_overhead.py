@@ -12,11 +12,16 @@ import pytest
 
 from basin_atlas import BasinAtlasError
 from basin_atlas.kernels import orbit_catalogue
-from basin_atlas.pipeline import TilePlan, build, parse_spec
-from basin_atlas.pipeline import driver as build_driver
+from basin_atlas.pipeline import TilePlan, build, parse_spec, schedule, tasks
+from basin_atlas.pipeline import chunks as store_chunks
+from basin_atlas.pipeline import metadata as store_metadata
 from basin_atlas.pipeline import store as atlas_store
+from basin_atlas.pipeline.errors import TaskFailedError
+from basin_atlas.pipeline.finalize import Digests, NoProgressBar, check_tiles_and_margin
+from basin_atlas.pipeline.initialize import initialize_atomically
 from basin_atlas.pipeline.inprocess import InProcessAsCompleted, InProcessClient
 from basin_atlas.pipeline.ledger import Ledger
+from basin_atlas.pipeline.run import BuildRun
 from test_pipeline import assert_same_atlas
 
 from conftest import SMALL_SPEC
@@ -66,13 +71,13 @@ def test_template_is_byte_for_byte_what_xarray_wrote(path, small_spec, tmp_path,
     (the fallback, "zarr-api")."""
     from basin_atlas.atlas import schema
 
-    direct = atlas_store._encode_template_directly
+    direct = store_metadata.encode_template
     calls = []
-    monkeypatch.setattr(atlas_store, "_encode_template_directly",
+    monkeypatch.setattr(store_metadata, "encode_template",
                         lambda *a: calls.append(a) or (direct(*a) if path == "direct" else None))
 
     global_attributes = schema.global_attributes
-    monkeypatch.setattr(atlas_store, "global_attributes", lambda **kw: global_attributes(**kw, created=CREATED))
+    monkeypatch.setattr(store_metadata, "global_attributes", lambda **kw: global_attributes(**kw, created=CREATED))
     plan = TilePlan.from_spec(small_spec)
     catalogues = {index: orbit_catalogue(small_spec.parameters_at(index), small_spec.settings)
                   for index in small_spec.parameter_indices()}
@@ -92,35 +97,33 @@ def test_template_is_byte_for_byte_what_xarray_wrote(path, small_spec, tmp_path,
 def test_the_rule_for_the_in_process_pool(monkeypatch):
     small = parse_spec(SMALL_SPEC)
     plan = TilePlan.from_spec(small)  # 2 x 32 x 32 points
-    assert build_driver.runs_in_process(small, plan, workers=1)
-    assert build_driver.runs_in_process(small, plan, "/tmp/local.zarr", workers=1)
-    assert build_driver.runs_in_process(small, plan, "s3://bucket/atlas.zarr", workers=1)  # object stores too
-    assert not build_driver.runs_in_process(small, plan, workers=1, scheduler="tcp://127.0.0.1:8786")
-    assert not build_driver.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nkind = 'slurm'\n"), plan)
-    assert not build_driver.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nscheduler = 'tcp://h:1'\n"), plan)
-    assert not build_driver.runs_in_process(small, plan, workers=1, executor="dask")  # asked for: always dask
+    assert schedule.runs_in_process(small, plan, workers=1)  # the rule takes no store: directories and object stores alike
+    assert not schedule.runs_in_process(small, plan, workers=1, scheduler="tcp://127.0.0.1:8786")
+    assert not schedule.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nkind = 'slurm'\n"), plan)
+    assert not schedule.runs_in_process(parse_spec(SMALL_SPEC + "[cluster]\nscheduler = 'tcp://h:1'\n"), plan)
+    assert not schedule.runs_in_process(small, plan, workers=1, executor="dask")  # asked for: always dask
     with pytest.raises(BasinAtlasError, match=r"executor='threads' is not one of \('auto', 'dask'\)"):
-        build_driver.runs_in_process(small, plan, workers=1, executor="threads")
-    monkeypatch.setattr(build_driver, "IN_PROCESS_POINTS_PER_THREAD", 1024)  # per thread: 2048 points need 2
-    assert not build_driver.runs_in_process(small, plan, workers=1)
-    assert build_driver.runs_in_process(small, plan, workers=2)
+        schedule.runs_in_process(small, plan, workers=1, executor="threads")
+    monkeypatch.setattr(schedule, "IN_PROCESS_POINTS_PER_THREAD", 1024)  # per thread: 2048 points need 2
+    assert not schedule.runs_in_process(small, plan, workers=1)
+    assert schedule.runs_in_process(small, plan, workers=2)
     large = parse_spec("[grid]\nx = { n = 4096 }\nv = { n = 4096 }\n")
     monkeypatch.undo()
-    assert not build_driver.runs_in_process(large, TilePlan.from_spec(large), workers=2)
-    assert build_driver.runs_in_process(large, TilePlan.from_spec(large), workers=4)
+    assert not schedule.runs_in_process(large, TilePlan.from_spec(large), workers=2)
+    assert schedule.runs_in_process(large, TilePlan.from_spec(large), workers=4)
 
 
 def test_local_cluster_and_in_process_pool_build_the_same_atlas(small_spec, small_store, tmp_path, monkeypatch):
     """Above the size rule a build starts a LocalCluster (on its own thread, beside the template): same atlas."""
     started = []
-    dask_client = build_driver.dask_client
+    dask_client = schedule.dask_client
 
     def recording_dask_client(*args, **kwargs):
         started.append(threading.current_thread().name)
         return dask_client(*args, **kwargs)
 
-    monkeypatch.setattr(build_driver, "IN_PROCESS_POINTS_PER_THREAD", 0)
-    monkeypatch.setattr(build_driver, "dask_client", recording_dask_client)
+    monkeypatch.setattr(schedule, "IN_PROCESS_POINTS_PER_THREAD", 0)
+    monkeypatch.setattr(schedule, "dask_client", recording_dask_client)
     store = tmp_path / "local-cluster.zarr"
     report = build(small_spec, store, workers=2, progress=False)
     assert started == ["basin-atlas-cluster"]
@@ -129,7 +132,7 @@ def test_local_cluster_and_in_process_pool_build_the_same_atlas(small_spec, smal
 
 
 def test_a_cluster_that_cannot_start_is_one_clear_error(small_spec, tmp_path):
-    with pytest.raises(build_driver.BasinAtlasError, match="scheduler='not a scheduler'"):
+    with pytest.raises(BasinAtlasError, match="scheduler='not a scheduler'"):
         build(small_spec, tmp_path / "atlas.zarr", scheduler="not a scheduler", progress=False)
 
 
@@ -163,8 +166,8 @@ def test_a_failing_task_cancels_the_rest(small_spec, tmp_path):
         return number
 
     calls = ((task, (number,), lambda result: None) for number in range(50))
-    with InProcessClient(1) as client, pytest.raises(build_driver.TaskFailedError, match="tile 1 failed"):
-        build_driver._run_tasks(client, calls, window=4, retries=0)
+    with InProcessClient(1) as client, pytest.raises(TaskFailedError, match="tile 1 failed"):
+        schedule.run_tasks(client, calls, window=4, retries=0)
     assert len(ran) < 10  # the window, not all 50
 
 
@@ -189,9 +192,9 @@ class _RecordingClient(InProcessClient):
 
     @staticmethod
     def _describe(function, args) -> tuple[str, str]:
-        if function is build_driver._tile_task:
+        if function is tasks.tile_task:
             return "tile", args[1].tile_id
-        if function is build_driver._margin_task:
+        if function is tasks.margin_task:
             return "margin", args[1].slice_id
         return "rehash", ",".join(tile.tile_id for tile in args[1])
 
@@ -200,7 +203,7 @@ def test_margin_and_rehash_start_beside_the_last_tiles(small_spec, tmp_path):
     """A slice's margin is submitted as soon as its tiles are done, while tiles of the other slice still run."""
     store = tmp_path / "atlas.zarr"
     plan = TilePlan.from_spec(small_spec)
-    assert build_driver._initialize_atomically(small_spec, plan, store)
+    assert initialize_atomically(small_spec, plan, store)
     ledger = Ledger(store / atlas_store.LEDGER_NAME)
     state = ledger.state(plan)
     client = _RecordingClient()
@@ -211,12 +214,12 @@ def test_margin_and_rehash_start_beside_the_last_tiles(small_spec, tmp_path):
         append(record)
 
     ledger.append = recorded_append
-    hashes, margin_hashes = {}, {}
+    digests = Digests()
+    hashes, margin_hashes = digests.tiles, digests.margin
+    run = BuildRun(spec=small_spec, plan=plan, location=atlas_store.location(store), ledger=ledger, state=state,
+                   client=client, window=2, retries=0)
     with client:
-        bad = build_driver._check_tiles_and_margin(
-            client, small_spec, atlas_store.location(store), ledger, state, list(plan.tiles), list(plan.tiles), hashes,
-            margin_hashes,
-            window=2, retries=0, bar=build_driver._NoProgressBar())
+        bad = check_tiles_and_margin(run, list(plan.tiles), list(plan.tiles), digests, NoProgressBar())
     ledger.close()
     assert bad == {}
     events = client.events
@@ -323,13 +326,13 @@ def _chunk_files(store: Path) -> dict[str, bytes]:
 
 @pytest.mark.parametrize("text", [SMALL_SPEC, EDGE_SPEC], ids=["whole-tiles", "edge-tiles"])
 def test_direct_chunk_io_writes_exactly_the_bytes_zarr_writes(text, tmp_path, monkeypatch):
-    """Tiles and margins are encoded in the task's thread (pipeline.store.ChunkCodec), not through
+    """Tiles and margins are encoded in the task's thread (pipeline.chunks.ChunkCodec), not through
     zarr's I/O loop: every chunk file must be byte for byte what zarr writes, edge chunks (padded
     with the fill value) included, and read back to the same values."""
     spec = parse_spec(text)
     build(spec, tmp_path / "direct.zarr", workers=1, progress=False)
     with monkeypatch.context() as patched:
-        patched.setattr(atlas_store, "chunk_codec", lambda store, name: None)  # every chunk through zarr
+        patched.setattr(store_chunks, "chunk_codec", lambda store, name: None)  # every chunk through zarr
         build(spec, tmp_path / "zarr.zarr", workers=1, progress=False)
     direct, through_zarr = _chunk_files(tmp_path / "direct.zarr"), _chunk_files(tmp_path / "zarr.zarr")
     assert sorted(direct) == sorted(through_zarr) and any(key.startswith("margin/") for key in direct)
@@ -339,7 +342,7 @@ def test_direct_chunk_io_writes_exactly_the_bytes_zarr_writes(text, tmp_path, mo
     tile = plan.tiles[-1]  # an edge tile
     label, steps = atlas_store.read_tile(tmp_path / "direct.zarr", tile)
     with monkeypatch.context() as patched:
-        patched.setattr(atlas_store, "chunk_codec", lambda store, name: None)
+        patched.setattr(store_chunks, "chunk_codec", lambda store, name: None)
         expected = atlas_store.read_tile(tmp_path / "direct.zarr", tile)
     np.testing.assert_array_equal(label, expected[0])
     np.testing.assert_array_equal(steps, expected[1])
@@ -364,7 +367,7 @@ def test_a_damaged_chunk_found_at_finalize_is_computed_again(small_spec, tmp_pat
     """A tile chunk that no longer decodes when finalize re-hashes it is recomputed, not a failed build."""
     plan = TilePlan.from_spec(small_spec)
     damaged = plan.tiles[1]
-    original = build_driver._tile_task
+    original = tasks.tile_task
 
     def damage_after_write(store, tile, *arguments, **options):
         result = original(store, tile, *arguments, **options)
@@ -374,7 +377,7 @@ def test_a_damaged_chunk_found_at_finalize_is_computed_again(small_spec, tmp_pat
             path.write_bytes(path.read_bytes()[:7])  # truncated: zstd cannot decode it
         return result
 
-    monkeypatch.setattr(build_driver, "_tile_task", damage_after_write)
+    monkeypatch.setattr(tasks, "tile_task", damage_after_write)
     report = build(small_spec, tmp_path / "a.zarr", workers=1, progress=False)
     assert report.tiles_computed == len(plan.tiles) + 1
     from basin_atlas.pipeline import verify_store
