@@ -19,6 +19,7 @@ from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import SNAP_TOLERANCE
 from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, QUERY_ORBITS
 from . import schema
+from .query import open_atlas
 
 __all__ = ["EXPORT_FORMATS", "export_slice"]
 
@@ -28,8 +29,6 @@ EXPORT_FORMATS = ("netcdf", "npz", "c-header")
 
 
 def _slice_data(store, phase, parameters):
-    from .query import open_atlas
-
     atlas = open_atlas(store)
     atlas_slice = atlas.slice(phase=phase, **parameters)
     dataset = atlas.dataset

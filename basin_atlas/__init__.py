@@ -36,7 +36,7 @@ _LAZY = {
     "load_spec": (".workflows.spec_catalog", "load_spec"),
     "parse_spec": (".pipeline.spec", "parse_spec"),
     "verify_store": (".pipeline.verify", "verify_store"),
-    "publish": (".pipeline.publish", "publish"),
+    "publish": (".publication.publisher", "publish"),
     "plan": (".atlas.planner", "plan"),
     "BasinAtlasError": (".kernels.errors", "BasinAtlasError"),
 }

@@ -1,8 +1,11 @@
-"""Verify a store: every planned tile present, and every decoded tile matching its recorded hash.
+"""Verify a build store: every planned tile present, and every decoded tile matching its recorded hash.
 
 The reference hashes are the manifest finalize wrote (``tile_hashes.json``), or the build ledger
 when the build has not finalized yet. Completeness is decided by listing chunk keys, never by
 reading (zarr 3.1 reads a missing chunk as the fill value).
+
+A publication directory (``basin-atlas publish``) is checked by
+``basin_atlas.publication.verify_publication``; both reports share :class:`IntegrityReport`.
 """
 
 from __future__ import annotations
@@ -12,8 +15,13 @@ import logging
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
-from ..atlas.stores import ignoring_build_files, reading_store
+import numpy as np
+import zarr
+
+from ..atlas.schema import DIMS
+from ..atlas.stores import broken_metadata_file, damaged_store_error, ignoring_build_files, reader_store, reading_store
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
 from . import store as atlas_store
@@ -22,7 +30,7 @@ from .ledger import open_ledger
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec, parse_spec
 
-__all__ = ["StoreStatus", "VerifyReport", "check_metadata", "store_status", "verify_store"]
+__all__ = ["IntegrityReport", "StoreStatus", "VerifyReport", "check_metadata", "store_status", "verify_store"]
 
 logger = logging.getLogger(__name__)
 
@@ -49,9 +57,41 @@ class StoreStatus:
         return 1.0 - len(self.missing) / len(self.plan.tiles)
 
 
+class IntegrityReport:
+    """What a verify returns, of a build store (:class:`VerifyReport`) or of a publication
+    (``basin_atlas.publication.PublicationVerifyReport``): whether it is intact, its findings, one summary line.
+
+    Subclasses are frozen dataclasses with the fields ``store``, ``tiles_total``, ``reference``
+    (what the hashes were compared with), ``missing``, ``altered`` (item -> why) and ``problems``.
+    """
+
+    #: Put before each missing or altered item in :meth:`findings`: a store's items are bare tile
+    #: ids, a publication's name themselves ("file README.md", "tile 0.0.0.0.0.0.1.0").
+    item_prefix: ClassVar[str] = "tile "
+    #: Files present but not listed in a manifest; a build store has no manifest of files, so none.
+    extra: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        """True when nothing is missing, altered, extra or inconsistent."""
+        return not (self.missing or self.altered or self.extra or self.problems)
+
+    def findings(self) -> list[str]:
+        """One line per finding, as ``basin-atlas verify`` prints them: MISSING, ALTERED, EXTRA, then PROBLEM."""
+        return [*(f"MISSING {self.item_prefix}{item}" for item in self.missing),
+                *(f"ALTERED {self.item_prefix}{item}: {why}" for item, why in self.altered.items()),
+                *(f"EXTRA {name}: not in the manifest" for name in self.extra),
+                *(f"PROBLEM {problem}" for problem in self.problems)]
+
+    def summary(self) -> str:
+        """The verdict line: OK or FAILED, what was checked against what, and the counts."""
+        return (f"{'OK' if self.ok else 'FAILED'}: {self.tiles_total} tiles checked against {self.reference}, "
+                f"{len(self.missing)} missing, {len(self.altered)} altered, {len(self.problems)} other problems")
+
+
 @dataclass(frozen=True)
-class VerifyReport:
-    """Result of :func:`verify_store`: the tiles (and margin slices) that are missing or altered."""
+class VerifyReport(IntegrityReport):
+    """Result of :func:`verify_store`: the tiles (and margin slices) of a build store that are missing or altered."""
 
     store: str
     tiles_total: int
@@ -59,11 +99,6 @@ class VerifyReport:
     missing: tuple[str, ...] = ()
     altered: dict[str, str] = field(default_factory=dict)
     problems: tuple[str, ...] = ()
-
-    @property
-    def ok(self) -> bool:
-        """True when nothing is missing, altered or inconsistent."""
-        return not (self.missing or self.altered or self.problems)
 
 
 def store_status(store: str | Path) -> StoreStatus:
@@ -90,21 +125,22 @@ def store_status(store: str | Path) -> StoreStatus:
 
 
 def verify_store(store: str | Path, threads: int | None = None, *, storage_options: dict | None = None) -> VerifyReport:
-    """Recompute every tile's hash from the decoded store and compare it with the recorded one.
+    """Recompute every tile's hash from the decoded build store and compare it with the recorded one.
 
     Args:
         store: the store directory or URL.
         threads: tiles decoded at once (default: one per core).
+        storage_options: fsspec options for a URL (endpoint, credentials; or the environment).
 
     Returns:
         A report naming every missing tile, every altered tile (with why) and any inconsistency
         between the stored spec, its hash and the manifest.
-    """
-    from .publish import is_publication, verify_publication
 
-    if is_publication(store, storage_options):  # a publication (basin-atlas publish): its manifest and tile hashes
-        return verify_publication(store, storage_options)
+    Raises:
+        BasinAtlasError: ``store`` is a publication directory, or no atlas at all.
+    """
     store = atlas_store.StoreLocation.of(store, storage_options)
+    _refuse_publication(store)
     atlas_store.check_reachable(store)
     status = store_status(store)
     problems = []
@@ -140,6 +176,20 @@ def verify_store(store: str | Path, threads: int | None = None, *, storage_optio
     logger.info("verified %s: %d tiles, %d missing, %d altered", store, report.tiles_total, len(report.missing),
                 len(report.altered))
     return report
+
+
+def _refuse_publication(store: atlas_store.StoreLocation) -> None:
+    """Raise a clear error when the local ``store`` is a publication directory rather than a build store.
+
+    ``atlas.stores.reader_store`` knows the layout: it opens a publication's read copy one level down.
+    """
+    if store.remote:
+        return
+    inner = reader_store(store.url)
+    if isinstance(inner, str) and inner != store.url:
+        raise BasinAtlasError(f"{store.url!r} is a publication directory (basin-atlas publish), not a build store; "
+                              "check it with basin_atlas.publication.verify_publication or `basin-atlas verify "
+                              f"{store.url}`")
 
 
 def _read_manifest(store: str | Path) -> dict:
@@ -193,12 +243,6 @@ def check_metadata(store: str | Path, status: StoreStatus) -> list[str]:
     spec (a deleted or damaged coordinate chunk reads as fill values); and that a finalized store
     has consolidated metadata that agrees with the arrays' own.
     """
-    import numpy as np
-    import zarr
-
-    from ..atlas.schema import DIMS
-    from ..atlas.stores import broken_metadata_file, damaged_store_error
-
     where = atlas_store.location(store)
     store = where.url  # for messages
     target = where.zarr_store(read_only=True) if where.remote else where.url
@@ -248,8 +292,6 @@ def _check_consolidated(target, group) -> list[str]:
 
     ``target``: a local path or a zarr store object (an object store's).
     """
-    import zarr
-
     try:
         consolidated = zarr.open_group(target, mode="r", use_consolidated=True)
     except Exception as error:  # noqa: BLE001 - reported, not raised
@@ -267,8 +309,6 @@ def _check_consolidated(target, group) -> list[str]:
 
 
 def _preview(values) -> str:
-    import numpy as np
-
     values = np.asarray(values)
     shown = values.tolist() if values.size <= 4 else [*values[:2].tolist(), "...", values[-1].item()]
     return f"{values.size} value(s) {shown}"

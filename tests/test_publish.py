@@ -14,9 +14,10 @@ import xarray as xr
 import zarr
 from click.testing import CliRunner
 
-from basin_atlas.atlas.schema import DIMS
-from basin_atlas.pipeline import publish as publication
+from basin_atlas import BasinAtlasError, publication
+from basin_atlas.atlas.schema import DATA_LICENSE, DIMS
 from basin_atlas.pipeline.verify import verify_store
+from basin_atlas.publication import publisher
 from basin_atlas.workflows.cli import main
 
 from conftest import read_arrays
@@ -147,7 +148,9 @@ def test_card_has_its_sections_figures_and_runnable_lines(published):
 
 
 def test_verify_accepts_a_publication_and_names_tampered_deleted_extra_and_edited_files(published, tmp_path):
-    assert verify_store(published).ok
+    assert publication.verify_publication(published).ok
+    with pytest.raises(BasinAtlasError, match="is a publication directory.*verify_publication"):
+        verify_store(published)  # the pipeline's verify checks build stores only
     result = CliRunner().invoke(main, ["verify", str(published)])
     assert result.exit_code == 0 and result.output.startswith("OK")
     pub = _copy(published, tmp_path)
@@ -178,7 +181,7 @@ def test_a_consistently_rewritten_manifest_does_not_hide_changed_values(publishe
     block = label[1, 0, 0, 0, 0, 0]
     block[3, 4] = 2 if block[3, 4] != 2 else 3
     label[1, 0, 0, 0, 0, 0] = block
-    publication.write_manifest(pub)
+    publication.write_checksum_manifest(pub)
     report = publication.verify_publication(pub)
     assert list(report.altered) == ["tile 1.0.0.0.0.0.0.0"], report.altered
 
@@ -221,7 +224,7 @@ def test_bad_input_and_faults_are_refused(small_store, tmp_path, monkeypatch):
         (root / "MANIFEST.sha256.tmp").write_text("partial")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(publication, "write_manifest", interrupted)
+    monkeypatch.setattr(publisher, "write_checksum_manifest", interrupted)
     with pytest.raises(KeyboardInterrupt):
         publication.publish(small_store, tmp_path / "cut", creators=[CREATOR], figures=False)
     assert not (tmp_path / "cut").exists()
@@ -257,7 +260,8 @@ def test_a_staged_publication_without_its_manifest_does_not_verify(published, tm
     (pub / "MANIFEST.sha256").unlink()
     report = publication.verify_publication(pub)
     assert not report.ok and "MANIFEST.sha256 is missing" in report.problems[0]
-    assert not verify_store(pub).ok
+    result = CliRunner().invoke(main, ["verify", str(pub)])
+    assert result.exit_code == 1 and "PROBLEM MANIFEST.sha256 is missing" in result.output
 
 
 def _slice_answer(atlas):
@@ -302,7 +306,7 @@ def test_open_over_http_with_range_requests_one_object_per_slice(published, smal
             assert handle.read(5) == (published / "MANIFEST.sha256").read_bytes()[10:15]
         assert requests.ranged >= 1
         # verify over HTTP: no listing there, so the manifest's files and every tile are checked
-        report = verify_store(f"{url}/{published.name}")
+        report = publication.verify_publication(f"{url}/{published.name}")
         assert report.ok and report.files_total > 60 and report.tiles_total == 8
     # the build store over HTTP costs one object per tile
     with static_http_server(small_store.parent) as (url, requests):
@@ -353,6 +357,7 @@ def test_publish_library_errors_name_the_argument():
     assert publication.parse_creator("Josiah Carberry <https://orcid.org/0000-0002-1825-0097>").orcid == \
         "0000-0002-1825-0097"
     assert publication.parse_creator("  A. B.  <a.b@example.org> ").email == "a.b@example.org"
+    assert DATA_LICENSE in publication.DATA_LICENSES  # the default licence of every built atlas is a known one
 
 
 if sys.platform == "win32":  # pragma: no cover

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from ..atlas.export import export_slice
 from ._options import parameter_options, selected, store_argument
 
 __all__ = ["command"]
@@ -21,7 +22,5 @@ def command(store: str, format_: str, out: str, phase: float | None, **parameter
 
     An axis with one value needs no option; a swept axis needs its value.
     """
-    from ..atlas.export import export_slice
-
     path = export_slice(store, out, format=format_, phase=phase, **selected(parameters))
     click.echo(f"wrote {path}")

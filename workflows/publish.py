@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from ..atlas.schema import DATA_LICENSE
+from ..publication.publisher import publish
 from ._options import store_argument
 
 __all__ = ["command"]
@@ -14,7 +16,7 @@ __all__ = ["command"]
 @click.option("--out", required=True, help="Publication directory (new or empty) or an s3:// URL.")
 @click.option("--zip", "zip_copy", is_flag=True, default=False, help="Also write atlas.zarr.zip, the copy as one zip.")
 @click.option("--version", "version", default="1.0.0", show_default=True, help="Version label of the dataset.")
-@click.option("--license", "license_id", default="CC-BY-4.0", show_default=True,
+@click.option("--license", "license_id", default=DATA_LICENSE, show_default=True,
               help="SPDX id of the data licence (CC-BY-4.0, CC0-1.0, ODbL-1.0, ...).")
 @click.option("--creator", "creators", multiple=True, required=True,
               help='A creator, "Name <ORCID or e-mail>"; repeat for several.')
@@ -28,8 +30,6 @@ def command(store: str, out: str, zip_copy: bool, version: str, license_id: str,
     metadata), atlas.zarr.zip with --zip, README.md (the data card, with figures/), MANIFEST.sha256,
     datacite.json and stac/collection.json. Check it with basin-atlas verify DIR.
     """
-    from ..pipeline.publish import publish
-
     report = publish(store, out, zip_copy=zip_copy, version=version, license=license_id, creators=creators,
                      overwrite=overwrite, figures=not no_figures)
     click.echo(f"published {store} into {report.out}: {len(report.files)} files, {report.tiles} tiles identical "

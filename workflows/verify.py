@@ -1,4 +1,8 @@
-"""``basin-atlas verify STORE``: recompute every tile's hash; name each missing or altered tile."""
+"""``basin-atlas verify STORE``: recompute every tile's hash; name each missing or altered tile.
+
+STORE may be a build store (``pipeline.verify_store``) or a publication directory
+(``publication.verify_publication``); this command decides which, and prints either report the same way.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,10 @@ import dataclasses
 
 import click
 
+from ..atlas.stores import parse_storage_options
+from ..pipeline.verify import verify_store
+from ..publication.layout import is_publication
+from ..publication.verify import verify_publication
 from ._options import echo_json, json_option, storage_option, store_argument
 
 __all__ = ["command"]
@@ -22,24 +30,16 @@ def command(store: str, storage_options: tuple[str, ...], as_json: bool) -> None
     (basin-atlas publish), whose MANIFEST.sha256 and per-tile hashes are checked, naming every
     altered, missing or extra file.
     """
-    from ..atlas.stores import parse_storage_options
-    from ..pipeline import verify_store
-
-    report = verify_store(store, storage_options=parse_storage_options(storage_options) or None)
+    options = parse_storage_options(storage_options) or None
+    if is_publication(store, options):
+        report = verify_publication(store, options)
+    else:
+        report = verify_store(store, storage_options=options)
     if as_json:
         echo_json({**dataclasses.asdict(report), "ok": report.ok})
     else:
-        kind = getattr(report, "item_prefix", "tile ")  # a publication's report names files and tiles itself
-        for tile_id in report.missing:
-            click.echo(f"MISSING {kind}{tile_id}")
-        for tile_id, why in report.altered.items():
-            click.echo(f"ALTERED {kind}{tile_id}: {why}")
-        for name in getattr(report, "extra", ()):
-            click.echo(f"EXTRA {name}: not in the manifest")
-        for problem in report.problems:
-            click.echo(f"PROBLEM {problem}")
-        verdict = "OK" if report.ok else "FAILED"
-        click.echo(f"{verdict}: {report.tiles_total} tiles checked against {report.reference}, "
-                   f"{len(report.missing)} missing, {len(report.altered)} altered, {len(report.problems)} other problems")
+        for line in report.findings():
+            click.echo(line)
+        click.echo(report.summary())
     if not report.ok:
         raise SystemExit(1)
