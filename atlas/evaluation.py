@@ -13,9 +13,7 @@ All methods and orbits see the same trials and the same noise draws (common rand
 so their differences are not sampling noise between them.
 """
 
-import csv
 import dataclasses
-import io
 import itertools
 import logging
 import time
@@ -27,7 +25,9 @@ from ..kernels.errors import BasinAtlasError
 from ..kernels.params import check_int, check_range
 from .model import atlas_model
 from .query import query_options
+from .results import FigureFile, Table, markdown_table, table_csv
 from .switching import (
+    CLASSIFIER_METHODS,
     SwitchPoint,
     acceptance,
     chaos_from_bottom,
@@ -37,12 +37,14 @@ from .switching import (
     verify_switches,
 )
 
+__all__ = ["EVALUATION_METHODS", "EVALUATION_ORBITS", "ReliabilityRow", "ReliabilityStudy", "reliability_study"]
+
 logger = logging.getLogger(__name__)
 
 #: Orbits of thesis Table 3.1, in its order.
 EVALUATION_ORBITS = ("P13", "P12A", "P12B", "P11", "P21")
 #: The thesis's four interpolation methods, then the direct (shifting-window) upper bound.
-EVALUATION_METHODS = ("nna", "waa", "ca", "ra", "direct")
+EVALUATION_METHODS = (*CLASSIFIER_METHODS, "direct")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,9 +68,14 @@ class ReliabilityRow:
     give_up_time: float
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class ReliabilityStudy:
-    """All rows of a study, with its settings and timing."""
+    """All rows of a study, with its settings and timing [s].
+
+    Renders (:func:`atlas.report.write_result`) as ``table.md`` (a Table 3.1 layout per noise level, titled
+    with ``source``, the atlas's name), ``table.csv`` (every row) and ``reliability_noise_<sigma>.png`` per
+    noise level (:func:`atlas.figures.reliability_figure`).
+    """
 
     rows: list
     trials: int
@@ -77,6 +84,8 @@ class ReliabilityStudy:
     selection: dict
     candidates_per_trial: int
     wall_time: float
+    source: str = ""
+    report_name: str = "table.md"
 
     def row(self, orbit, method, noise=0.0):
         for row in self.rows:
@@ -98,28 +107,42 @@ class ReliabilityStudy:
 
     def to_markdown(self, noise=0.0):
         """A table in the layout of thesis Table 3.1: reliability / mean switching time [s]."""
-        lines = [
-            f"| orbit | {' | '.join(m.upper() for m in self.methods)} |",
-            "|---|" + "---|" * len(self.methods),
-        ]
+        rows = []
         for orbit in self.orbits:
             cells = []
             for method in self.methods:
                 r = self.row(orbit, method, noise)
                 time_text = "–" if np.isnan(r.mean_switch_time) else f"{r.mean_switch_time:.1f}"
                 cells.append(f"{r.reliability:.2f} / {time_text}")
-            lines.append(f"| {orbit} | {' | '.join(cells)} |")
-        return "\n".join(lines)
+            rows.append([orbit, *cells])
+        return "\n".join(markdown_table(["orbit", *(m.upper() for m in self.methods)], rows))
+
+    def table(self) -> Table:
+        """Every row (one per orbit, method and noise level): ``table.csv``."""
+        return Table("table", "table", [dataclasses.asdict(row) for row in self.rows],
+                     columns=[f.name for f in dataclasses.fields(ReliabilityRow)], line_terminator="\n")
 
     def to_csv(self):
-        """Every row as CSV text (one line per orbit, method and noise level)."""
-        out = io.StringIO()
-        fields = [f.name for f in dataclasses.fields(ReliabilityRow)]
-        writer = csv.DictWriter(out, fieldnames=fields, lineterminator="\n")
-        writer.writeheader()
-        for row in self.rows:
-            writer.writerow(dataclasses.asdict(row))
-        return out.getvalue()
+        """:meth:`table` as CSV text."""
+        return table_csv(self.table())
+
+    def outputs(self) -> list:
+        figures = [FigureFile(f"reliability_noise_{sigma:g}", f"reliability_noise_{sigma:g}.png", "reliability_figure",
+                              (self,), {"noise": sigma}, dpi=120) for sigma in self.noise_levels]
+        return [*figures, self.table()]
+
+    def markdown(self) -> str:
+        """The report: the settings, then one Table 3.1 layout per noise level."""
+        sections = [f"# Reliability study of {self.source}\n",
+                    f"{self.trials} trials per cell, seed {self.seed}, give up after {self.give_up:g} s, "
+                    f"{self.candidates_per_trial} candidate switching instants per trial; cells are reliability / "
+                    "mean switching time [s].\n"]
+        sections += [f"## Measurement noise sigma = {sigma:g} (m, m/s)\n\n{self.to_markdown(sigma)}\n"
+                     for sigma in self.noise_levels]
+        return "\n".join(sections)
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
 
 
 def _check_noise(noise_levels):

@@ -5,9 +5,7 @@ Each is planned with ``seeds`` seeds; a seed succeeds when the pattern is verifi
 ``give_up`` seconds of chaos ("reasonable time", thesis 3.4.1).
 """
 
-import csv
 import dataclasses
-import io
 import itertools
 import logging
 import math
@@ -18,7 +16,10 @@ import numpy as np
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import check_int
 from .planner import MAX_BALLS, PATTERN_ORBITS, plan
+from .results import FigureFile, Table, markdown_table, table_csv
 from .switching import progress_bar
+
+__all__ = ["PatternRow", "PatternStudy", "all_patterns", "pattern_study"]
 
 logger = logging.getLogger(__name__)
 
@@ -43,29 +44,53 @@ class PatternRow:
     mean_retries: float
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class PatternStudy:
+    """One :class:`PatternRow` per pattern, the planner's method, seeds per pattern, give-up time [s], run time [s].
+
+    Renders (:func:`atlas.report.write_result`) as ``patterns.md``, ``patterns.csv`` and the heatmap
+    ``patterns.png`` (:func:`atlas.figures.patterns_figure`).
+    """
+
     rows: list
     method: str
     seeds: int
     give_up: float
     wall_time: float
+    report_name: str = "patterns.md"
 
     def to_markdown(self):
-        lines = ["| pattern | success rate | median t [s] | 90% t [s] | mean retries |", "|---|---|---|---|---|"]
+        """The table: success rate, median and 90% time to pattern [s], mean retries per pattern."""
+        cells = []
         for r in self.rows:
             med = "–" if math.isnan(r.median_time) else f"{r.median_time:.1f}"
             p90 = "–" if math.isnan(r.p90_time) else f"{r.p90_time:.1f}"
-            lines.append(f"| {','.join(r.pattern)} | {r.success_rate:.2f} | {med} | {p90} | {r.mean_retries:.1f} |")
-        return "\n".join(lines)
+            cells.append([",".join(r.pattern), f"{r.success_rate:.2f}", med, p90, f"{r.mean_retries:.1f}"])
+        return "\n".join(markdown_table(["pattern", "success rate", "median t [s]", "90% t [s]", "mean retries"],
+                                         cells))
+
+    def table(self) -> Table:
+        """Every row: ``patterns.csv`` (times in seconds)."""
+        rows = [{"pattern": ",".join(r.pattern), "seeds": r.seeds, "successes": r.successes,
+                 "success_rate": r.success_rate, "median_time_s": r.median_time, "p90_time_s": r.p90_time,
+                 "mean_time_s": r.mean_time, "mean_retries": r.mean_retries} for r in self.rows]
+        return Table("table", "patterns", rows, columns=["pattern", "seeds", "successes", "success_rate", "median_time_s",
+                                                       "p90_time_s", "mean_time_s", "mean_retries"],
+                     line_terminator="\n")
 
     def to_csv(self):
-        out = io.StringIO()
-        writer = csv.writer(out, lineterminator="\n")
-        writer.writerow(["pattern", "seeds", "successes", "success_rate", "median_time_s", "p90_time_s", "mean_time_s", "mean_retries"])
-        for r in self.rows:
-            writer.writerow([",".join(r.pattern), r.seeds, r.successes, r.success_rate, r.median_time, r.p90_time, r.mean_time, r.mean_retries])
-        return out.getvalue()
+        """:meth:`table` as CSV text."""
+        return table_csv(self.table())
+
+    def outputs(self) -> list:
+        return [self.table(), FigureFile("figure", "patterns.png", "patterns_figure", (self,), dpi=120)]
+
+    def markdown(self) -> str:
+        return (f"# All patterns, method {self.method.upper()}, {self.seeds} seeds, give up {self.give_up:g} s\n\n"
+                f"{self.to_markdown()}\n")
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
 
 
 def pattern_study(atlas, *, seeds=20, method="ra", give_up=300.0, patterns=None, progress=False, **plan_options):

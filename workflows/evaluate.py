@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import click
@@ -36,21 +37,14 @@ def _floats(text: str) -> list[float]:
 def command(store, trials, seed, noise, methods, give_up, out_dir, progress, **parameters):
     """Reliability and switching time of each interpolation method, per orbit (Table 3.1), written to --out."""
     from ..atlas.evaluation import reliability_study
-    from ..atlas.figures import reliability_figure
+    from ..atlas.report import write_result
 
     study = reliability_study(
         open_store(store), trials=trials, seed=seed, noise_levels=_floats(noise),
         methods=[m.strip() for m in methods.split(",")], give_up=give_up, progress=progress, **selected(parameters),
     )  # fmt: skip
+    study = dataclasses.replace(study, source=store)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    sections = [f"# Reliability study of {store}\n",
-                f"{study.trials} trials per cell, seed {study.seed}, give up after {study.give_up:g} s, "
-                f"{study.candidates_per_trial} candidate switching instants per trial; cells are reliability / mean switching time [s].\n"]  # fmt: skip
-    for sigma in study.noise_levels:
-        sections.append(f"## Measurement noise sigma = {sigma:g} (m, m/s)\n\n{study.to_markdown(sigma)}\n")
-        reliability_figure(study, out / f"reliability_noise_{sigma:g}.png", noise=sigma)
-    (out / "table.md").write_text("\n".join(sections))
-    (out / "table.csv").write_text(study.to_csv())
-    click.echo("\n".join(sections))
+    write_result(study, out)
+    click.echo(study.markdown())
     click.echo(f"wrote {out / 'table.md'}, {out / 'table.csv'} and reliability_noise_*.png in {study.wall_time:.1f} s")

@@ -23,16 +23,12 @@ __all__ = ["command"]
 @parameter_options
 def command(store, seeds, method, give_up, out_dir, progress, **parameters):
     """Plan every multiset of 1-4 orbits with SEEDS seeds; write a table and a heatmap to --out."""
-    from ..atlas.figures import patterns_figure
     from ..atlas.patterns import pattern_study
+    from ..atlas.report import write_result
 
     study = pattern_study(open_store(store), seeds=seeds, method=method, give_up=give_up, progress=progress,
                           **selected(parameters))
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    table = study.to_markdown()
-    (out / "patterns.md").write_text(f"# All patterns, method {method.upper()}, {seeds} seeds, give up {give_up:g} s\n\n{table}\n")
-    (out / "patterns.csv").write_text(study.to_csv())
-    patterns_figure(study, out / "patterns.png")
-    click.echo(table)
+    write_result(study, out)
+    click.echo(study.to_markdown())
     click.echo(f"wrote {out}/patterns.md, patterns.csv and patterns.png in {study.wall_time:.1f} s")

@@ -60,5 +60,5 @@ def command(store, pattern, method, seed, measurement_noise, restitution_noise, 
     if figure:
         from ..atlas.figures import timeline_figure
 
-        timeline_figure(result, figure)
+        timeline_figure(result).savefig(figure, dpi=110)
         click.echo(f"wrote {figure}")
