@@ -6,7 +6,7 @@ Measures, on this machine, with the reference spec (workflows/specs/reference.to
   tiles the pipeline uses run on a plain thread pool of ``--workers`` threads (ideal parallel);
 - ``build()`` of the same atlas with ``--workers`` threads, end to end in-process: executor
   start, template, tiles, finalize (re-hash, margin, consolidation), on the executor the build
-  chooses (``pipeline.driver.runs_in_process``: the in-process pool up to 2**22 points per
+  chooses (``pipeline.schedule.runs_in_process``: the in-process pool up to 2**22 points per
   thread) and, for comparison, forced onto the embedded LocalCluster (``--local-cluster``);
 - the ``basin-atlas build`` command as a subprocess (adds interpreter start and imports);
 - a 2048 x 2048 build (64 tiles of 256 x 256).
@@ -35,13 +35,24 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from basin_atlas.kernels import simulate_tile
-from basin_atlas.pipeline import driver
+from basin_atlas.pipeline import schedule
 from basin_atlas.pipeline.cluster import available_cores
-from basin_atlas.pipeline.driver import build, compute_tile_eagerly, runs_in_process
+from basin_atlas.pipeline.driver import build
 from basin_atlas.pipeline.plan import TilePlan
+from basin_atlas.pipeline.schedule import runs_in_process
 from basin_atlas.pipeline.spec import AtlasSpec, load_spec, parse_spec
+from basin_atlas.pipeline.tasks import compute_tile_eagerly
 
 from ._timing import timed_runs
+
+# Measurements behind the pipeline's constants (this machine class, December 2026):
+# - schedule.IN_PROCESS_POINTS_PER_THREAD = 2**22: 2048 x 2048 points on one thread are about 10 s of
+#   kernel; importing and starting a LocalCluster costs about 0.5 s, over 5 % of a build below that
+#   size and under 5 % above it.
+# - tasks.MARGIN_THREADS = 2: the margin of one 2048^2 slice takes 0.11 s on one thread, 0.05 s on two.
+# - schedule.prefetch_first_tiles: an object store's template is about 60 PUTs, a third of a
+#   1024 x 1024 build on moto; a directory's takes about 10 ms.
+# - ledger.Ledger.append: one fsync per tile cost about 1 ms of the driver's thread per tile.
 
 REFERENCE_SPEC = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
 
@@ -118,12 +129,12 @@ def main(argv: list[str] | None = None) -> None:
 
     def in_process(atlas_spec, local_cluster=False):
         def run():
-            threshold = driver.IN_PROCESS_POINTS_PER_THREAD
-            driver.IN_PROCESS_POINTS_PER_THREAD = 0 if local_cluster else threshold
+            threshold = schedule.IN_PROCESS_POINTS_PER_THREAD
+            schedule.IN_PROCESS_POINTS_PER_THREAD = 0 if local_cluster else threshold
             try:
                 build(atlas_spec, Path(scratch.name) / f"atlas-{next(counter)}.zarr", workers=workers, progress=False)
             finally:
-                driver.IN_PROCESS_POINTS_PER_THREAD = threshold
+                schedule.IN_PROCESS_POINTS_PER_THREAD = threshold
         return run
 
     def builds(atlas_spec):

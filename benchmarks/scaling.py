@@ -145,10 +145,11 @@ class _BareProcesses:
 
 def _bare_kernels(spec, counter, start, answers) -> None:
     from basin_atlas.kernels import simulate_tile
-    from basin_atlas.pipeline.driver import _longest_first, compute_tile_eagerly
+    from basin_atlas.pipeline.costs import longest_first
     from basin_atlas.pipeline.plan import TilePlan
+    from basin_atlas.pipeline.tasks import compute_tile_eagerly
 
-    tiles = _longest_first(spec, list(TilePlan.from_spec(spec).tiles))
+    tiles = longest_first(spec, list(TilePlan.from_spec(spec).tiles))
     simulate_tile([0.5], [0.0])
     answers.put("ready")
     start.wait()

@@ -1,7 +1,7 @@
 """The build pipeline: spec, tile plan, dask scheduling, store writes, ledger, resume, finalize, verify.
 
 Names are imported on first use, so reading a spec or verifying a store never loads
-dask.distributed (which only :mod:`.driver` and :mod:`.cluster` clients need).
+dask.distributed (which only :mod:`.schedule` and :mod:`.cluster` clients need).
 """
 
 from ..kernels._lazy import attach
@@ -9,12 +9,12 @@ from ..kernels._lazy import attach
 #: Public name -> (submodule, attribute).
 _LAZY = {
     "BuildReport": ("driver", "BuildReport"),
-    "IncompleteAtlasError": ("driver", "IncompleteAtlasError"),
-    "SpecMismatchError": ("driver", "SpecMismatchError"),
-    "StoreStateError": ("driver", "StoreStateError"),
-    "TaskFailedError": ("driver", "TaskFailedError"),
+    "IncompleteAtlasError": ("errors", "IncompleteAtlasError"),
+    "SpecMismatchError": ("errors", "SpecMismatchError"),
+    "StoreStateError": ("errors", "StoreStateError"),
+    "TaskFailedError": ("errors", "TaskFailedError"),
     "build": ("driver", "build"),
-    "compute_tile_eagerly": ("driver", "compute_tile_eagerly"),
+    "compute_tile_eagerly": ("tasks", "compute_tile_eagerly"),
     "ClusterSpec": ("cluster", "ClusterSpec"),
     "SchedulerLostError": ("cluster", "SchedulerLostError"),
     "SlurmSpec": ("cluster", "SlurmSpec"),

@@ -13,8 +13,10 @@ from dataclasses import dataclass
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
+from .costs import longest_first, tile_cost_function
 from .plan import TilePlan
 from .spec import AtlasSpec
+from .tasks import compute_tile_eagerly
 
 __all__ = ["BuildEstimate", "PlanTooLargeError", "check_limits", "estimate_build", "parse_size"]
 
@@ -104,8 +106,6 @@ def estimate_build(spec: AtlasSpec, *, calibrate: bool = True, plan: TilePlan | 
     The calibration tile is the one of median estimated cost (grid points inside the region R;
     the rest are OUTSIDE and free); the total scales its time by the summed cost of all tiles.
     """
-    from .driver import _longest_first, _tile_cost_function, compute_tile_eagerly
-
     plan = plan or TilePlan.from_spec(spec)
     points = 1
     for size in plan.shape:
@@ -116,8 +116,8 @@ def estimate_build(spec: AtlasSpec, *, calibrate: bool = True, plan: TilePlan | 
                     worker_memory_bytes=tile_points * WORKER_BYTES_PER_POINT)
     if not calibrate:
         return BuildEstimate(**estimate)
-    cost = _tile_cost_function(spec)
-    ordered = _longest_first(spec, list(plan.tiles))
+    cost = tile_cost_function(spec)
+    ordered = longest_first(spec, list(plan.tiles))
     tile = ordered[len(ordered) // 2]
     if cost(tile) == 0:
         tile = ordered[0]

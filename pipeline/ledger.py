@@ -8,14 +8,14 @@ overwrite). The lock is an OS file lock (released by the kernel when its holder 
 
 Object store (S3 and any fsspec URL): objects cannot be appended to, and there is no OS lock.
 
-- The ledger is a prefix ``build-ledger/`` of immutable *segment* objects ``<seq>.jsonl``, each a
+- The ledger is a prefix :data:`.store.LEDGER_PREFIX` (``build-ledger/``) of immutable *segment* objects ``<seq>.jsonl``, each a
   batch of complete records, created with a conditional PUT (``If-None-Match: *``). A PUT is
   atomic, so a reader never sees half a segment; a killed driver loses at most the records it
   had not flushed yet (at most :data:`SEGMENT_SECONDS` of finished tiles), which are simply
   computed again. Replay lists the prefix and reads the segments in sequence order. A builder
   that resumes writes one ``checkpoint-<seq>.jsonl`` holding every record up to ``seq`` and then
   deletes those segments, so replay stays a handful of GETs however often a build was resumed.
-- The lock is one object ``build.lock`` created with a conditional PUT, holding its owner (pid,
+- The lock is one object :data:`.store.LOCK_NAME` (``build.lock``) created with a conditional PUT, holding its owner (pid,
   host, a token) and a lease that a background thread renews with ``If-Match`` on the object's
   ETag. A second builder is refused, naming the holder and whether its lease has run out; a dead
   builder's lock is taken over only explicitly (``break_lock`` / ``--break-lock``), itself with
@@ -40,14 +40,16 @@ import threading
 import time
 import uuid
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..atlas.stores import StoreLocation
 from ..kernels.errors import BasinAtlasError
+from .store import LEDGER_NAME, LEDGER_PREFIX, LOCK_NAME
 
 __all__ = [
+    "BuildLedger",
     "BuildLock",
     "BuilderLockedError",
     "Ledger",
@@ -72,11 +74,41 @@ class BuilderLockedError(BasinAtlasError):
     """Another builder holds the store's lock."""
 
 
-class _LedgerQueries:
-    """The queries both ledgers answer from their :meth:`records` (the local file and the object-store segments)."""
+class BuildLedger(Protocol):
+    """The interface of a build ledger: :class:`Ledger` (a local file) and :class:`SegmentLedger` (object-store segments).
+
+    Records are dicts with an ``event`` key: ``"template"`` (the store was initialized, with its
+    ``spec_hash``), ``"tile"`` (``tile``, ``hash``, ``counts``, on object stores ``chunk_md5``),
+    ``"invalid"`` (a ledgered tile that finalize found missing or altered; it is computed again)
+    and ``"finalized"``. The queries below are answered from :meth:`records`; both ledgers
+    inherit them.
+
+    Attributes:
+        lock: the builder lock whose loss stops this ledger's writes (an object store's
+            :class:`ObjectLock`), or None where the OS lock cannot be lost (a local store).
+    """
+
+    lock: ObjectLock | None
 
     def records(self) -> list[dict[str, Any]]:
-        raise NotImplementedError
+        """Every complete record, in order."""
+        ...
+
+    def append(self, record: dict[str, Any]) -> None:
+        """Append one record (durable as each ledger's :meth:`append` says)."""
+        ...
+
+    def flush(self) -> None:
+        """Make every appended record survive a kill of the builder."""
+        ...
+
+    def compact(self) -> None:
+        """Fold the records so far into as few stored objects as the ledger allows."""
+        ...
+
+    def close(self) -> None:
+        """Flush and release the ledger's handles."""
+        ...
 
     def tiles(self) -> dict[str, dict[str, Any]]:
         """The currently valid tile records by tile id (a later ``invalid`` record cancels a tile)."""
@@ -99,16 +131,12 @@ class _LedgerQueries:
 TILE_FSYNC_INTERVAL = 1.0
 
 
-class Ledger(_LedgerQueries):
-    """An append-only JSON-lines file of build events.
-
-    Records are dicts with an ``event`` key: ``"template"`` (the store was initialized, with its
-    ``spec_hash``), ``"tile"`` (``tile``, ``hash``, ``counts``), ``"invalid"`` (a ledgered tile that
-    finalize found missing or altered; it is computed again) and ``"finalized"``.
-    """
+class Ledger(BuildLedger):
+    """The ledger of a local store: an append-only JSON-lines file of build events (see :class:`BuildLedger`)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
+        self.lock = None  # a local store's OS lock dies only with its holder: nothing to check
         self._handle = None
 
     def records(self) -> list[dict[str, Any]]:
@@ -136,7 +164,8 @@ class Ledger(_LedgerQueries):
         power loss, every record but a tile's is fsynced at once, and tile records at most
         :data:`TILE_FSYNC_INTERVAL` seconds apart (and on close): a lost tile record only means the
         tile is computed again on resume, and its chunks were never fsynced either (finalize
-        re-hashes every tile). One fsync per tile cost about 1 ms of the driver's thread per tile.
+        re-hashes every tile). An fsync per tile would put a disk round trip on the driver's thread
+        for every tile.
         """
         if self._handle is None:
             self._handle = open(self.path, "a", encoding="utf-8")
@@ -159,7 +188,14 @@ class Ledger(_LedgerQueries):
                 if handle.read(1) != b"\n":
                     self._handle.write("\n")
 
+    def flush(self) -> None:
+        """Nothing to do: :meth:`append` hands every record to the OS at once (it survives a kill of the builder)."""
+
+    def compact(self) -> None:
+        """Nothing to do: a local ledger is one file however often the build was resumed."""
+
     def close(self) -> None:
+        """Fsync and close the file."""
         if self._handle is not None:
             try:
                 os.fsync(self._handle.fileno())
@@ -250,7 +286,7 @@ class LedgerState:
         self.hashes = np.zeros((n, 32), dtype=np.uint8)
         self.counts = np.zeros((n, 12), dtype=np.int64)
         #: An object-store tile's chunk MD5s (label, steps) as its writer recorded them, for the
-        #: ETag check at finalize (pipeline.driver); zero where none was recorded.
+        #: ETag check at finalize (pipeline.finalize); zero where none was recorded.
         self.chunk_md5 = np.zeros((n, 2, 16), dtype=np.uint8)
         self.template_hash: str | None = None
         self.finalized = False
@@ -332,10 +368,10 @@ class LedgerState:
         return dict(sorted((tiles[i].tile_id, self.hashes[i].tobytes().hex()) for i in np.flatnonzero(self.done)))
 
 
-class SegmentLedger(_LedgerQueries):
-    """The ledger of an object store: immutable segment objects under ``build-ledger/`` (see the module text)."""
+class SegmentLedger(BuildLedger):
+    """The ledger of an object store: immutable segment objects under :data:`.store.LEDGER_PREFIX` (see the module text)."""
 
-    def __init__(self, location: StoreLocation, prefix: str = "build-ledger"):
+    def __init__(self, location: StoreLocation, prefix: str = LEDGER_PREFIX):
         self.location = StoreLocation.of(location)
         self.filesystem, root = self.location.filesystem()
         self.prefix = f"{root.rstrip('/')}/{prefix}"
@@ -423,6 +459,7 @@ class SegmentLedger(_LedgerQueries):
         logger.info("compacted %d ledger objects into checkpoint %d", len(names), last)
 
     def close(self) -> None:
+        """Write the buffered records."""
         self.flush()
 
 
@@ -437,12 +474,12 @@ def _create_object(filesystem, path: str, body: bytes, *, what: str) -> None:
         ) from None
 
 
-def open_ledger(store) -> Ledger | SegmentLedger:
+def open_ledger(store) -> BuildLedger:
     """The ledger of ``store``: the JSON-lines file of a local store, the segment prefix of an object store."""
     location = StoreLocation.of(store)
     if location.remote:
         return SegmentLedger(location)
-    return Ledger(Path(location.url) / "build-ledger.jsonl")
+    return Ledger(Path(location.url) / LEDGER_NAME)
 
 
 def _now() -> float:
@@ -454,7 +491,7 @@ def _iso(seconds: float) -> str:
 
 
 class ObjectLock:
-    """The builder lock of an object store: one ``build.lock`` object with an owner and a renewed lease.
+    """The builder lock of an object store: one :data:`.store.LOCK_NAME` object with an owner and a renewed lease.
 
     Args:
         location: the store.
@@ -466,7 +503,7 @@ class ObjectLock:
     def __init__(self, location: StoreLocation, *, break_lock: bool = False, lease_seconds: float | None = None):
         self.location = StoreLocation.of(location)
         self.filesystem, root = self.location.filesystem()
-        self.path = f"{root.rstrip('/')}/build.lock"
+        self.path = f"{root.rstrip('/')}/{LOCK_NAME}"
         self.break_lock = break_lock
         self.lease = float(lease_seconds or os.environ.get("BASIN_ATLAS_LOCK_LEASE_S") or LOCK_LEASE_SECONDS)
         self.token = uuid.uuid4().hex
@@ -578,4 +615,4 @@ def builder_lock(store, *, break_lock: bool = False, lease_seconds: float | None
     location = StoreLocation.of(store)
     if location.remote:
         return ObjectLock(location, break_lock=break_lock, lease_seconds=lease_seconds)
-    return BuildLock(Path(location.url) / "build.lock")
+    return BuildLock(Path(location.url) / LOCK_NAME)

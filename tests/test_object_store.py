@@ -268,13 +268,13 @@ def test_s3_finalize_checks_tiles_by_etag_and_recomputes_an_object_changed_under
     """Finalize lists the chunk objects' ETags against the MD5s the tile tasks recorded, instead of
     a GET per chunk; an object replaced after its task (another valid chunk) is read, found altered
     and computed again."""
-    from basin_atlas.pipeline import driver as build_driver
+    from basin_atlas.pipeline import tasks as build_tasks
 
     url = f"s3://{bucket}/etag.zarr"
     plan = TilePlan.from_spec(small_spec)
     changed = plan.tiles[2]
     rehashed = []
-    original_task, original_rehash = build_driver._tile_task, build_driver._rehash_task
+    original_task, original_rehash = build_tasks.tile_task, build_tasks.rehash_task
 
     def replace_after_write(store, tile, *arguments, **keywords):
         result = original_task(store, tile, *arguments, **keywords)
@@ -289,8 +289,8 @@ def test_s3_finalize_checks_tiles_by_etag_and_recomputes_an_object_changed_under
         rehashed.extend(tile.tile_id for tile in tiles)
         return original_rehash(store, tiles)
 
-    monkeypatch.setattr(build_driver, "_tile_task", replace_after_write)
-    monkeypatch.setattr(build_driver, "_rehash_task", counting_rehash)
+    monkeypatch.setattr(build_tasks, "tile_task", replace_after_write)
+    monkeypatch.setattr(build_tasks, "rehash_task", counting_rehash)
     report = build(small_spec, url, workers=2, progress=False, storage_options=options(s3_endpoint))
     assert rehashed == [changed.tile_id]  # only the changed tile was read back
     assert report.tiles_computed == len(plan.tiles) + 1
@@ -352,12 +352,12 @@ def test_obstore_is_used_only_where_the_options_translate(monkeypatch):
 def test_s3_build_without_obstore_goes_through_s3fs_alike(small_spec, small_store, s3_endpoint, bucket, monkeypatch):
     """Where obstore is absent or the options do not translate, every object goes through s3fs: the same
     atlas, tiles still checked by ETag, and verify (which decodes every tile through s3fs) passes."""
-    from basin_atlas.pipeline import driver as build_driver
+    from basin_atlas.pipeline import tasks as build_tasks
 
     monkeypatch.setattr(StoreLocation, "object_store", lambda self: None)
     rehashed = []
-    original_rehash = build_driver._rehash_task
-    monkeypatch.setattr(build_driver, "_rehash_task", lambda store, tiles: rehashed.extend(tiles) or original_rehash(store, tiles))
+    original_rehash = build_tasks.rehash_task
+    monkeypatch.setattr(build_tasks, "rehash_task", lambda store, tiles: rehashed.extend(tiles) or original_rehash(store, tiles))
     url = f"s3://{bucket}/s3fs.zarr"
     report = build(small_spec, url, workers=2, progress=False, storage_options=options(s3_endpoint))
     assert report.tiles_computed == len(TilePlan.from_spec(small_spec).tiles) and rehashed == []

@@ -189,11 +189,12 @@ def test_resume_by_other_kernels_is_refused(small_spec, small_store, tmp_path):
 
 
 def test_a_worker_with_other_kernels_writes_nothing(small_spec, tmp_path):
-    from basin_atlas.pipeline.driver import _tile_task, tile_inputs
+    from basin_atlas.pipeline.costs import tile_inputs
+    from basin_atlas.pipeline.tasks import tile_task
 
     tile = TilePlan.from_spec(small_spec).tiles[0]
     with pytest.raises(StoreStateError, match="worker kernels fingerprint"):
-        _tile_task(str(tmp_path / "absent.zarr"), tile, *tile_inputs(small_spec, tile), "0123456789abcdef")
+        tile_task(str(tmp_path / "absent.zarr"), tile, tile_inputs(small_spec, tile), "0123456789abcdef")
     assert not (tmp_path / "absent.zarr").exists()
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from basin_atlas.pipeline import TilePlan, build, parse_spec, verify_store
-from basin_atlas.pipeline.driver import _longest_first
+from basin_atlas.pipeline.costs import longest_first
 from basin_atlas.pipeline.estimate import PlanTooLargeError, estimate_build
 from basin_atlas.pipeline.ledger import Ledger, LedgerState
 
@@ -58,7 +58,7 @@ def test_planning_replay_and_resume_of_1e5_tiles_each_take_under_5_s(tmp_path):
     replay_s, state = seconds(lambda: Ledger(ledger_path).state(plan))
     assert state.done_count == len(finished) and state.template_hash == spec.spec_hash
     assert state.hash_of(plan.tiles[3].tile_id) == f"{1:064x}"
-    resume_s, pending = seconds(lambda: _longest_first(spec, state.pending()))
+    resume_s, pending = seconds(lambda: longest_first(spec, state.pending()))
     assert {tile.tile_id for tile in pending} == {tile.tile_id for tile in plan.tiles[2::3]}
     assert max(plan_s, replay_s, resume_s) < LIMIT_S, \
         f"planning {plan_s:.2f} s, replay {replay_s:.2f} s, resume {resume_s:.2f} s"
