@@ -9,43 +9,46 @@ heights and |lambda| computed from the exact fixed point, and cross-checked agai
 catalogue (:func:`kernels.orbit_catalogue`: existence, fixed point and |lambda|).  Catalogue orbits
 that are stable but that no ball reached are reported.
 
-The result is an :class:`xarray.Dataset` (dimensions ``apex_height`` with the ``frequency``
-coordinate, ``orbit``, ``impact`` and ``outcome``), written next to the figure by
-:func:`run_feasibility_study`.
+The result (:class:`FeasibilityResult`) holds an :class:`xarray.Dataset` (dimensions ``apex_height`` with the
+``frequency`` coordinate, ``orbit``, ``impact`` and ``outcome``); :func:`atlas.report.write_result` renders it as
+``feasibility.zarr``, the figure ``feasibility.png`` and ``feasibility.md``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..kernels import labels as L
 from ..kernels.catalogue import orbit_catalogue
-from ..kernels.chaos import impact_step
 from ..kernels.continuation import OrbitNotFound, solve_fixed_point
 from ..kernels.feasibility import drop_balls
+from ..kernels.labels import OUTCOME_NAMES
 from ..kernels.params import check_int, check_range
+from .cycles import cycle_apexes, cycle_states, post_impact_velocities
+from .results import DataFile, FigureFile
 from .study_spec import StudySpec
+from .switching import progress_bar
 
 __all__ = [
     "FEASIBILITY_KEYS",
     "FEASIBILITY_ORBITS",
     "FeasibilityResult",
+    "feasibility_markdown",
     "feasibility_study",
-    "run_feasibility_study",
 ]
 
 logger = logging.getLogger(__name__)
 
 #: The orbit axis of the dataset: the catalogue's orbits, then anything else (OTHER).
 FEASIBILITY_ORBITS = ("P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21", "OTHER")
-#: Outcome axis: every label a drop can get.
-OUTCOMES = tuple(name for code, name in sorted(L.LABEL_NAMES.items()) if code != L.OUTSIDE)
 #: The ``[feasibility]`` section of a study spec, with its defaults.
 FEASIBILITY_KEYS = {
     "apex_height_min": 0.02,       # h1 [m] of the highest frequency
@@ -63,15 +66,32 @@ CATALOGUE_STATE_TOLERANCE = 1e-8
 CATALOGUE_MODULUS_TOLERANCE = 1e-5
 
 
-@dataclass
+@dataclasses.dataclass(frozen=True)
 class FeasibilityResult:
-    """The dataset, the stable-but-unreached catalogue orbits (orbit -> list of h1), and problems found."""
+    """The dataset, the stable-but-unreached catalogue orbits (orbit -> list of h1 [m]), the problems found and
+    the run time [s]; ``files`` names what :func:`atlas.studies.run_feasibility_study` wrote (empty until then).
 
-    dataset: object
+    Renders (:func:`atlas.report.write_result`) as ``feasibility.zarr``, ``feasibility.png``
+    (:func:`atlas.figures.feasibility_figure`) and ``feasibility.md`` (:func:`feasibility_markdown`).
+    """
+
+    dataset: Any
     unreached: dict[str, list[float]]
     problems: list[str]
     seconds: float
-    files: dict[str, Path] = field(default_factory=dict)
+    files: Mapping[str, Path] = dataclasses.field(default_factory=dict)
+    report_name: str = "feasibility.md"
+
+    def outputs(self) -> list:
+        return [DataFile("dataset", "feasibility.zarr", self.dataset),
+                FigureFile("figure", "feasibility.png", "feasibility_figure", (self.dataset,), dpi=120)]
+
+    def markdown(self) -> str:
+        return feasibility_markdown(self)
+
+    def to_json(self) -> dict:
+        return {"attrs": dict(self.dataset.attrs), "unreached": self.unreached, "problems": self.problems,
+                "seconds": self.seconds, "dataset": self.dataset.to_dict()}
 
 
 def _frequencies(spec_section, settings, gravity):
@@ -87,37 +107,6 @@ def _period(apex_height, gravity):
     return 2.0 * math.sqrt(2.0 * apex_height / gravity)
 
 
-def _apexes(design, point):
-    """Absolute apex [m] and apex above the impact [m] of each impact of the cycle of ``point``, first impact first."""
-    g, e = design.params.gravity, design.params.restitution
-    t, v = point.time, point.velocity
-    absolute, above = [], []
-    for j in range(point.l):
-        x = design.trajectory.state(t)[0]
-        rise = v * v / (2 * g) if v > 0 else 0.0
-        absolute.append(x + rise)
-        above.append(rise)
-        if j + 1 < point.l:
-            t, v, _ = impact_step(design.trajectory, t, v, restitution=e, gravity=g)
-            t = design.trajectory.start_time + (t - design.trajectory.start_time) % design.period
-    return absolute, above
-
-
-def _cycle_states(design, point):
-    """(times folded into one period, pre-impact velocities) of the cycle's impacts."""
-    g, e = design.params.gravity, design.params.restitution
-    start, xi = design.trajectory.start_time, design.period
-    times, befores = [point.time], [point.velocity_before]
-    t, v = point.time, point.velocity
-    for _ in range(point.l - 1):
-        t_next, v_next, _ = impact_step(design.trajectory, t, v, restitution=e, gravity=g)
-        before = v - g * (t_next - t)
-        t, v = t_next, v_next
-        times.append(start + (t - start) % xi)
-        befores.append(before)
-    return np.array(times), np.array(befores)
-
-
 def _orbit_slot(code):
     return FEASIBILITY_ORBITS.index(L.LABEL_NAMES[code])
 
@@ -125,8 +114,6 @@ def _orbit_slot(code):
 def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
     """Run the feasibility sweep of ``spec`` (its model and ``[feasibility]`` section); see the module docstring."""
     import xarray as xr
-
-    from .switching import progress_bar
 
     started = time.perf_counter()
     section = spec.section("feasibility")
@@ -147,7 +134,7 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
     catalogue_modulus = np.full((n_h, n_o), np.nan)
     catalogue_stable = np.zeros((n_h, n_o), bool)
     catalogue_apex = np.full((n_h, n_o, 2), np.nan)
-    outcome = np.zeros((n_h, len(OUTCOMES)), np.int64)
+    outcome = np.zeros((n_h, len(OUTCOME_NAMES)), np.int64)
     problems: list[str] = []
     for i, h1 in enumerate(progress_bar(apex_heights, progress=progress, description="feasibility", unit="freq")):
         p = params.replace(apex_height=float(h1))
@@ -155,7 +142,7 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
         design = drop.design
         codes, counts = np.unique(drop.labels, return_counts=True)
         for code, n in zip(codes.tolist(), counts.tolist()):
-            outcome[i, OUTCOMES.index(L.LABEL_NAMES[code])] = n
+            outcome[i, OUTCOME_NAMES.index(L.LABEL_NAMES[code])] = n
         catalogue = {o.name: o for o in orbit_catalogue(p, settings)}
         for name, entry in catalogue.items():
             slot = FEASIBILITY_ORBITS.index(name)
@@ -175,11 +162,11 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
                                 f"but {error}")  # fmt: skip
                 remaining = remaining[remaining != b]
                 continue
-            times, befores = _cycle_states(design, point)
+            times, befores = cycle_states(design, point)
             # Which balls of this label sit on this refined orbit (near any impact of its cycle)?
             folded = (drop.times[same][:, None] - times[None, :]) % design.period
             dt = np.minimum(folded, design.period - folded)
-            posts = _posts(design, times, befores)
+            posts = post_impact_velocities(design, times, befores)
             dv = np.abs(drop.velocities[same][:, None] - posts[None, :])
             on = np.min(dt / design.period + dv / (g * design.period), axis=1) < SAME_ORBIT
             members = same[on]
@@ -193,7 +180,7 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
                 count[i, slot] += members.size
                 continue
             count[i, slot] = members.size
-            absolute, rise = _apexes(design, point)
+            absolute, rise = cycle_apexes(design, point)
             order_desc = np.argsort(absolute)[::-1]
             apex[i, slot, : point.l] = np.array(absolute)[order_desc]
             above[i, slot, : point.l] = np.array(rise)[order_desc]
@@ -233,7 +220,7 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
             "apex_height": ("apex_height", apex_heights, {"units": "m", "long_name": "P11 apex height h1"}),
             "frequency": ("apex_height", 1.0 / xi, {"units": "Hz", "long_name": "paddle frequency 1/xi"}),
             "orbit": list(FEASIBILITY_ORBITS),
-            "outcome": list(OUTCOMES),
+            "outcome": list(OUTCOME_NAMES),
             "impact": [0, 1],
             "lk_index": ["l", "k"],
         },
@@ -248,11 +235,6 @@ def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
     seconds = time.perf_counter() - started
     logger.info("feasibility: %d frequencies x %d drops in %.1f s", n_h, drops, seconds)
     return FeasibilityResult(dataset, unreached, problems, seconds)
-
-
-def _posts(design, times, befores):
-    e = design.params.restitution
-    return np.array([-e * vb + (1.0 + e) * design.trajectory.state(t)[1] for t, vb in zip(times, befores)])
 
 
 def _matches(entry, times, befores, modulus, period):
@@ -279,32 +261,8 @@ def _runs_text(h, mask):
     return ", ".join(f"{a:.4f}" if a == b else f"{a:.4f}-{b:.4f}" for a, b in _intervals(h, mask)) or "never"
 
 
-def run_feasibility_study(spec: StudySpec, out, *, progress=False) -> FeasibilityResult:
-    """Run the study and write ``feasibility.zarr``, ``feasibility.png`` and ``feasibility.md`` into ``out``."""
-    from .figures import feasibility_figure
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    result = feasibility_study(spec, progress=progress)
-    store = out / "feasibility.zarr"
-    write_dataset(result.dataset, store)
-    figure = feasibility_figure(result.dataset)
-    figure.savefig(out / "feasibility.png", dpi=120)
-    result.files = {"dataset": store, "figure": out / "feasibility.png", "summary": out / "feasibility.md"}
-    (out / "feasibility.md").write_text(feasibility_markdown(result), encoding="utf-8")
-    return result
-
-
-def write_dataset(dataset, store):
-    """Write ``dataset`` as a zarr store (string coordinates have no zarr v3 spec yet; that warning is expected)."""
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
-        dataset.to_zarr(store, mode="w", consolidated=False)
-
-
 def feasibility_markdown(result: FeasibilityResult) -> str:
+    """The ``feasibility.md`` report: where each orbit is reached, unreached stable orbits, problems."""
     ds = result.dataset
     h = ds["apex_height"].values
     lines = [f"# {ds.attrs['title']}", "",

@@ -1,6 +1,6 @@
 """Local and non-local stability of the stabilizing trajectory's orbits (thesis Chapter 4), and orbit continuation.
 
-:func:`run_stability_study` computes and writes into its output directory:
+The study computes, and its result renders as:
 
 - **continuation branches** (``branches.zarr``, ``continuation.png``): each fixed point of the
   catalogue (P11, P12, P13, P21) continued by Newton on the exact impact map over each parameter
@@ -20,16 +20,21 @@
   impact-piece basin (converged within the largest iteration count).  Each switch is verified by simulating the true
   state (MODEL.md section 4); reliability and mean switching time are those of Table 3.1.
 - ``stability.md`` lists every figure and number.
+
+:func:`stability_study` computes a :class:`StabilityResult` and writes nothing; :func:`atlas.report.write_result`
+renders it (:func:`atlas.studies.run_stability_study` does both).
 """
 
 from __future__ import annotations
 
-import csv
+import dataclasses
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -47,13 +52,25 @@ from ..kernels.continuation import (
 from ..kernels.designs import CHAOS_BOTTOM_PHASE, StabilizingDesign
 from ..kernels.errors import BasinAtlasError
 from ..kernels.impact_basin import first_impact_kernel, impact_basin_kernel
+from ..kernels.interpolate import METHOD_IDS, classify_batch, membership_table
+from ..kernels.labels import ORBIT_FAMILIES
 from ..kernels.params import check_int, check_range
-from .feasibility import write_dataset
+from .cycles import cycle_states
+from .query import CA_THICKNESS_FRACTION, QueryOptions
+from .results import DataFile, FigureFile, Table, file_names
 from .study_spec import StudySpec
-from .switching import SwitchPoint, chaos_from_bottom, progress_bar, switch_candidates, verify_switches
+from .switching import (
+    CLASSIFIER_METHODS,
+    SwitchPoint,
+    chaos_from_bottom,
+    progress_bar,
+    switch_candidates,
+    verify_switches,
+)
 
-__all__ = ["COMPARISON_ORBITS", "STABILITY_KEYS", "SWITCHING_KEYS", "StabilityResult", "analytic_modulus", "impact_piece_basins", "run_stability_study",
-           "stability_branches", "switching_comparison"]  # fmt: skip
+__all__ = ["STABILITY_KEYS", "SWITCHING_KEYS", "SWITCHING_METHODS", "StabilityResult", "analytic_modulus",
+           "branches_dataset", "basins_dataset", "finite_difference_moduli", "impact_piece_basins",
+           "stability_branches", "stability_markdown", "stability_study", "switching_comparison"]  # fmt: skip
 
 logger = logging.getLogger(__name__)
 
@@ -79,12 +96,12 @@ SWITCHING_KEYS = {
     "give_up": 60.0,        # [s] after the chaos start
     "phases": 20,           # Chapter 4 candidate instants per chaos period
     "grid": 256,            # Chapter 3 bottom-phase basin grid, grid x grid points (MODEL.md section 5)
-    "methods": ["nna", "waa", "ca", "ra"],  # the atlas's interpolation methods (MODEL.md section 6), Table 3.1
+    "methods": list(CLASSIFIER_METHODS),  # the atlas's interpolation methods (MODEL.md section 6), Table 3.1
 }
-#: Methods the comparison can use on both grids.
-SWITCHING_METHODS = ("nna", "waa", "ca", "ra")
-#: The orbits of the comparison and the label codes that verify each.
-COMPARISON_ORBITS = {"P11": (L.P11,), "P12": (L.P12A, L.P12B), "P13": (L.P13A, L.P13B, L.P13C), "P21": (L.P21,)}
+#: Methods the comparison can use on both grids: the atlas's classifiers.
+SWITCHING_METHODS = CLASSIFIER_METHODS
+# The orbits of the comparison, and the label codes that verify each, are the orbit families
+# (kernels.labels.ORBIT_FAMILIES).
 
 
 def analytic_modulus(acceleration, restitution, gravity):
@@ -219,8 +236,6 @@ def _windows(design, times):
 
 def impact_piece_basins(params, settings, section):
     """Every orbit's :class:`ImpactBasin` (thesis Fig. 4.3, for every orbit), and failures."""
-    from .feasibility import _cycle_states
-
     design = StabilizingDesign(params)
     epsilon = check_range("epsilon", section["epsilon"], 0.0)
     iterations = [check_int("iterations", n, 1) for n in section["iterations"]]
@@ -234,7 +249,7 @@ def impact_piece_basins(params, settings, section):
         except OrbitNotFound as error:
             failures.append(f"{orbit}: {error}")
             continue
-        times, befores = _cycle_states(design, point)
+        times, befores = cycle_states(design, point)
         windows = _windows(design, times)
         first = _windows(design, times[:1])[0]
         taus = np.linspace(first[0] - times[0], first[1] - times[0], n_tau)
@@ -294,9 +309,6 @@ def _grid_members(labels, axis0, axis1, codes, query0, query1, method):
     The grid is ``labels[i, j]`` at (axis0[i], axis1[j]), uniform; unknown answers (off the grid,
     next to OUTSIDE, NaN) count as "no", as a switching decision must.
     """
-    from ..kernels.interpolate import METHOD_IDS, classify_batch, membership_table
-    from .query import CA_THICKNESS_FRACTION, QueryOptions
-
     member = membership_table(codes)
     d0, d1 = axis0[1] - axis0[0], axis1[1] - axis1[0]
     grid = (float(axis0[0]), float(d0), float(axis1[0]), float(d1))
@@ -333,7 +345,7 @@ def switching_comparison(params, settings, basins, section, within, *, progress=
     times3, _ = switch_candidates(0.0, chaos.period, [CHAOS_BOTTOM_PHASE], give_up)
     x3, v3, _ = kernels.BallStates(0.0, x0, v0, params.restitution).sample(chaos, times3)
     bottom = SwitchPoint(params, settings, CHAOS_BOTTOM_PHASE)
-    for orbit, codes in COMPARISON_ORBITS.items():
+    for orbit, codes in ORBIT_FAMILIES.items():
         for method in methods:
             accepted = _grid_members(labels, x_grid, v_grid, codes, x3, v3, method)
             rows.append(_verify(3, orbit, method, codes, accepted, times3, np.zeros(times3.size, int), x3, v3,
@@ -356,7 +368,7 @@ def switching_comparison(params, settings, basins, section, within, *, progress=
         frame = np.where(after_join, _frame(design, switch.paddle.join_time, np.where(after_join, t_hit, 0.0)), np.nan)
         first_time[:, columns] = frame.reshape(trials, columns.size)
         first_velocity[:, columns] = v_hit.reshape(trials, columns.size)
-    for orbit, codes in COMPARISON_ORBITS.items():
+    for orbit, codes in ORBIT_FAMILIES.items():
         basin = by_name.get(orbit)
         if basin is None:
             continue
@@ -379,8 +391,20 @@ def _verify(chapter, orbit, method, codes, accepted, times, phase_index, true_x,
 # ---------------------------------------------------------------------------------------- the study
 
 
-@dataclass
+#: The columns of ``switching.csv``: the fields of :class:`SwitchingRow`.
+SWITCHING_COLUMNS = ("chapter", "orbit", "method", "trials", "switched", "verified", "reliability", "mean_switch_time")
+
+
+@dataclass(frozen=True)
 class StabilityResult:
+    """Everything :func:`stability_study` computed (SI units; ``seconds`` its run time), for the spec's ``params``.
+
+    Renders (:func:`atlas.report.write_result`) as ``branches.zarr`` and ``continuation.png`` (when a branch was
+    continued), ``local_stability.png``, ``impact_basins.zarr`` and ``impact_basins.png`` (when a basin was
+    computed), ``switching.csv`` (when the comparison ran) and ``stability.md``; ``files`` names what
+    :func:`atlas.studies.run_stability_study` wrote (empty until then).
+    """
+
     branches: list
     failures: list
     fd_accelerations: np.ndarray
@@ -388,16 +412,45 @@ class StabilityResult:
     basins: list
     switching: list
     seconds: float
-    files: dict = field(default_factory=dict)
+    params: Any = None
+    iterations: tuple = ()
+    files: Mapping[str, Path] = dataclasses.field(default_factory=dict)
+    report_name: str = "stability.md"
+
+    def outputs(self) -> list:
+        outputs = []
+        if self.branches:
+            outputs += [DataFile("branches", "branches.zarr", branches_dataset(self.branches)),
+                        FigureFile("continuation figure", "continuation.png", "branch_figure", (self.branches,))]
+        p11 = [b for b in self.branches if b.name == "P11" and b.parameter == "impact_acceleration"]
+        outputs.append(FigureFile("local stability figure (Fig. 4.2)", "local_stability.png", "local_stability_figure",
+                                  (self.params, self.fd_accelerations, self.fd_moduli, p11, analytic_modulus)))
+        if self.basins:
+            outputs += [DataFile("impact-piece basins", "impact_basins.zarr", basins_dataset(self.basins, self.iterations)),
+                        FigureFile("impact-piece basins figure (Fig. 4.3)", "impact_basins.png", "impact_basins_figure",
+                                   (self.basins, list(self.iterations)))]
+        if self.switching:
+            outputs.append(Table("switching comparison", "switching", [dataclasses.asdict(r) for r in self.switching],
+                                 columns=SWITCHING_COLUMNS))
+        return outputs
+
+    def markdown(self) -> str:
+        return stability_markdown(self, self.params, list(self.iterations))
+
+    def to_json(self) -> dict:
+        return {"failures": self.failures, "seconds": self.seconds, "iterations": list(self.iterations),
+                "branches": [{"orbit": b.name, "parameter": b.parameter, "end_value": b.end_value,
+                              "end_reason": b.end_reason,
+                              "events": [{"kind": e.kind, "value": e.value, "stable_side": e.stable_side}
+                                         for e in b.events]} for b in self.branches],
+                "impact_basins": {basin.orbit: {str(n): float(basin.converged(n).mean()) for n in self.iterations}
+                                  for basin in self.basins},
+                "switching": [dataclasses.asdict(r) for r in self.switching]}
 
 
-def run_stability_study(spec: StudySpec, out, *, progress=False, switching=True) -> StabilityResult:
-    """Run the whole study of the module docstring for ``spec`` and write its files into ``out``."""
-    from .figures import branch_figure, impact_basins_figure, local_stability_figure
-
+def stability_study(spec: StudySpec, *, progress=False, switching=True) -> StabilityResult:
+    """The whole study of the module docstring for ``spec`` (its model, ``[stability]`` and ``[switching]``)."""
     started = time.perf_counter()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     params, settings = spec.params, spec.settings
     section = spec.section("stability")
     branches, failures = stability_branches(params, section, progress=progress)
@@ -406,46 +459,17 @@ def run_stability_study(spec: StudySpec, out, *, progress=False, switching=True)
     fd_m = finite_difference_moduli(params, fd_a)
     basins, basin_failures = impact_piece_basins(params, settings, section)
     failures += basin_failures
-    iterations = [int(n) for n in section["iterations"]]
+    iterations = tuple(int(n) for n in section["iterations"])
     rows = []
     if switching:
         rows = switching_comparison(params, settings, basins, spec.section("switching"), max(iterations),
                                     progress=progress)  # fmt: skip
-    result = StabilityResult(branches, failures, fd_a, fd_m, basins, rows, 0.0)
-    files = {}
-    if branches:
-        write_dataset(branches_dataset(branches), out / "branches.zarr")
-        files["branches"] = out / "branches.zarr"
-        figure = branch_figure(branches)
-        figure.savefig(out / "continuation.png", dpi=110)
-        files["continuation figure"] = out / "continuation.png"
-    p11 = [b for b in branches if b.name == "P11" and b.parameter == "impact_acceleration"]
-    figure = local_stability_figure(params, fd_a, fd_m, p11, analytic_modulus)
-    figure.savefig(out / "local_stability.png", dpi=110)
-    files["local stability figure (Fig. 4.2)"] = out / "local_stability.png"
-    if basins:
-        write_dataset(basins_dataset(basins, iterations), out / "impact_basins.zarr")
-        files["impact-piece basins"] = out / "impact_basins.zarr"
-        figure = impact_basins_figure(basins, iterations)
-        figure.savefig(out / "impact_basins.png", dpi=110)
-        files["impact-piece basins figure (Fig. 4.3)"] = out / "impact_basins.png"
-    if rows:
-        with open(out / "switching.csv", "w", newline="", encoding="utf-8") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(["chapter", "orbit", "method", "trials", "switched", "verified", "reliability",
-                             "mean_switch_time"])  # fmt: skip
-            for r in rows:
-                writer.writerow([r.chapter, r.orbit, r.method, r.trials, r.switched, r.verified, r.reliability,
-                                 r.mean_switch_time])  # fmt: skip
-        files["switching comparison"] = out / "switching.csv"
-    result.seconds = time.perf_counter() - started
-    files["summary"] = out / "stability.md"
-    result.files = files
-    (out / "stability.md").write_text(stability_markdown(result, params, iterations), encoding="utf-8")
-    return result
+    return StabilityResult(branches, failures, fd_a, fd_m, basins, rows, time.perf_counter() - started, params,
+                           iterations)
 
 
 def stability_markdown(result, params, iterations):
+    """The ``stability.md`` report: the stable interval, branches, basin fractions, switching, failures, files."""
     g, e = params.gravity, params.restitution
     limit = stability_limit(e, g)
     lines = ["# Local and non-local stability (thesis Chapter 4)", "",
@@ -466,7 +490,7 @@ def stability_markdown(result, params, iterations):
                   "impact-piece basin)", "", "reliability / mean switching time [s], as in Table 3.1", "",
                   "| orbit | " + " | ".join(f"Ch. {c} {m.upper()}" for c, m in columns) + " |",
                   "|---|" + "---|" * len(columns)]  # fmt: skip
-        for orbit in COMPARISON_ORBITS:
+        for orbit in ORBIT_FAMILIES:
             cells = []
             for chapter, method in columns:
                 row = next((r for r in result.switching if (r.chapter, r.orbit, r.method) == (chapter, orbit, method)),
@@ -475,7 +499,8 @@ def stability_markdown(result, params, iterations):
                 cells.append("–" if row is None else f"{row.reliability:.2f} / {mean}")
             lines.append(f"| {orbit} | " + " | ".join(cells) + " |")
     lines += ["", "## Failures", ""] + ([f"- {f}" for f in result.failures] or ["- none"])
-    lines += ["", "## Files", ""] + [f"- {name}: {path.name}" for name, path in result.files.items()]
+    files = {**file_names(result.outputs()), "summary": result.report_name}
+    lines += ["", "## Files", ""] + [f"- {name}: {file}" for name, file in files.items()]
     lines += ["", f"Computed in {result.seconds:.1f} s."]
     return "\n".join(lines) + "\n"
 

@@ -12,10 +12,13 @@ import logging
 from pathlib import Path
 
 from .basin_metrics import DEFAULT_BOX
+from .feasibility import FeasibilityResult, feasibility_study
 from .metrics import metrics_study, swept_dims
 from .report import DEFAULT_FORMATS, write_result
+from .stability import StabilityResult, stability_study
+from .study_spec import StudySpec
 
-__all__ = ["MetricsOutputs", "write_metrics"]
+__all__ = ["MetricsOutputs", "run_feasibility_study", "run_stability_study", "write_metrics"]
 
 logger = logging.getLogger(__name__)
 
@@ -45,3 +48,17 @@ def write_metrics(store, out, *, box=DEFAULT_BOX, radius=2, progress=False, figu
         logger.info("the atlas sweeps no parameter and one phase: no continuation figure")
     return MetricsOutputs(result.metrics, written["dataset"], written["table"], written["summary"],
                           tuple(path for key, path in written.items() if key == "continuation"))
+
+
+def run_feasibility_study(spec: StudySpec, out, *, progress=False) -> FeasibilityResult:
+    """Run :func:`atlas.feasibility.feasibility_study` and write ``feasibility.zarr``, ``feasibility.png`` and
+    ``feasibility.md`` into ``out``; the result's ``files`` names them."""
+    result = feasibility_study(spec, progress=progress)
+    return dataclasses.replace(result, files=write_result(result, out))
+
+
+def run_stability_study(spec: StudySpec, out, *, progress=False, switching=True) -> StabilityResult:
+    """Run :func:`atlas.stability.stability_study` and write its files (listed in ``stability.md``) into ``out``;
+    the result's ``files`` names them."""
+    result = stability_study(spec, progress=progress, switching=switching)
+    return dataclasses.replace(result, files=write_result(result, out))

@@ -1,6 +1,6 @@
 """``basin-atlas feasibility [SPEC] --out DIR``: the feasibility diagram of thesis Sec. 2.3 (Fig. 2.6).
 
-A thin command around :func:`atlas.feasibility.run_feasibility_study`, which writes
+A thin command around :func:`atlas.studies.run_feasibility_study`, which writes
 ``feasibility.zarr`` (the xarray dataset), ``feasibility.png`` and ``feasibility.md``.
 """
 
@@ -21,7 +21,8 @@ def command(spec: str, out: str, progress: bool) -> None:
 
     SPEC is a built-in study spec name (feasibility, the default) or a TOML file.
     """
-    from ..atlas.feasibility import FEASIBILITY_KEYS, FEASIBILITY_ORBITS, run_feasibility_study
+    from ..atlas.feasibility import FEASIBILITY_KEYS, FEASIBILITY_ORBITS
+    from ..atlas.studies import run_feasibility_study
     from ..atlas.study_spec import load_study_spec
     from .spec_catalog import builtin_study_spec_text
 

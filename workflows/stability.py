@@ -1,6 +1,6 @@
-"""``basin-atlas stability [SPEC] --out DIR``: thesis Chapter 4 and orbit continuation (issue 11 items 2-4).
+"""``basin-atlas stability [SPEC] --out DIR``: thesis Chapter 4 and orbit continuation.
 
-A thin command around :func:`atlas.stability.run_stability_study`, which writes the branches and the
+A thin command around :func:`atlas.studies.run_stability_study`, which writes the branches and the
 impact-piece basins as zarr datasets, the continuation, local-stability (Fig. 4.2) and basin
 (Fig. 4.3) figures, ``switching.csv`` and ``stability.md``.
 """
@@ -26,7 +26,8 @@ def command(spec: str, out: str, switching: bool, progress: bool) -> None:
 
     SPEC is a built-in study spec name (stability, the default) or a TOML file.
     """
-    from ..atlas.stability import STABILITY_KEYS, SWITCHING_KEYS, run_stability_study
+    from ..atlas.stability import STABILITY_KEYS, SWITCHING_KEYS
+    from ..atlas.studies import run_stability_study
     from ..atlas.study_spec import load_study_spec
     from ..kernels.chaos import stability_limit
     from .spec_catalog import builtin_study_spec_text
