@@ -25,7 +25,7 @@ import numpy as np
 from .. import kernels
 from ..kernels import StabilizingDesign
 from ..kernels.errors import BasinAtlasError
-from ..kernels.labels import LABEL_NAMES
+from ..kernels.labels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, P13_UNION
 from ..kernels.params import check_int, check_range
 from .model import atlas_model
 from .query import query_options
@@ -34,8 +34,9 @@ from .switching import SwitchPoint, acceptance, check_decision_method, switch_ca
 
 logger = logging.getLogger(__name__)
 
-#: Orbit names a pattern may hold (P13 is the union of its three phases, as in the thesis).
-PATTERN_ORBITS = ("P11", "P12A", "P12B", "P13", "P21")
+#: Orbit names a pattern may hold: the catalogue orbits with the three P13 phases merged into "P13"
+#: (their union, as in the thesis), in catalogue order.
+PATTERN_ORBITS = tuple(dict.fromkeys("P13" if LABEL_CODES[name] in P13_UNION else name for name in ORBIT_NAMES))
 MAX_BALLS = 4
 #: Candidates sampled and classified per batch.
 _CHUNK = 256
@@ -49,8 +50,7 @@ MAX_PLAN_TIME = 3600.0
 
 def orbit_name(code):
     """Pattern name of a label code: P13A/B/C -> "P13"; other codes keep their MODEL.md name."""
-    name = LABEL_NAMES[int(code)]
-    return "P13" if name.startswith("P13") else name
+    return "P13" if int(code) in P13_UNION else LABEL_NAMES[int(code)]
 
 
 def parse_pattern(pattern):

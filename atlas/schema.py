@@ -29,9 +29,11 @@ from typing import Any
 
 import numpy as np
 
+from .. import __version__
+from ..kernels.certificate import PROVEN, Certificate
 from ..kernels.errors import BasinAtlasError
 from ..kernels.fingerprint import kernels_fingerprint as _kernels_fingerprint
-from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, LABEL_CODES, ORBIT_NAMES
+from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, LABEL_CODES, ORBIT_NAMES, orbit_family
 
 __all__ = [
     "CATALOGUE_VARIABLES",
@@ -48,9 +50,11 @@ __all__ = [
     "creator_attributes",
     "global_attributes",
     "margin_array",
+    "margin_id",
     "package_version",
     "select_slice",
     "selection_index",
+    "slice_id",
     "stored_certificates",
     "template_arrays",
 ]
@@ -156,9 +160,27 @@ CATALOGUE_VARIABLES: dict[str, tuple[tuple[str, ...], str, str | None]] = {
 
 def package_version() -> str:
     """The basin-atlas version (``basin_atlas.__version__``), recorded in every atlas."""
-    from .. import __version__
-
     return __version__
+
+
+def slice_id(index: Sequence[int]) -> str:
+    """The name of one (x, v) slice: its six selection indices (five parameters, then phase) joined by dots.
+
+    The one spelling of a slice in build digests, verification reports and publications.
+
+    >>> slice_id((1, 0, 0, 0, 0, 2))
+    '1.0.0.0.0.2'
+    """
+    return ".".join(map(str, index))
+
+
+def margin_id(orbit: str, slice_name: str) -> str:
+    """The name of one orbit's margin on a slice (the key of its digest): ``"<orbit>/<slice id>"``.
+
+    >>> margin_id("P11", slice_id((1, 0, 0, 0, 0, 2)))
+    'P11/1.0.0.0.0.2'
+    """
+    return f"{orbit}/{slice_name}"
 
 
 #: Relative tolerance of :func:`selection_index`: far below any real grid spacing of a parameter
@@ -270,8 +292,8 @@ def _certificate_arrays(certificates, impacts, axis_lengths):
     arrays["orbit_certificate_status"] = np.zeros(shape, dtype=np.int8)
     for index, certs in certificates.items():
         for cert in certs:
-            for position, name in enumerate(ORBIT_NAMES):
-                if name[:3] != cert.orbit:
+            for position, code in enumerate(ORBIT_CODES):
+                if orbit_family(code) != cert.orbit:
                     continue
                 at = (position, cert.impact, *index)
                 arrays["orbit_certificate_status"][at] = cert.status
@@ -288,19 +310,18 @@ def stored_certificates(dataset, index: Sequence[int]) -> list:
 
     Re-check each with ``kernels.check_certificate(cert, params, settings)`` (``atlas.model.atlas_model``).
     """
-    from ..kernels.certify import PROVEN, Certificate
-
     certificates, seen = [], set()
     status = dataset["orbit_certificate_status"].values
-    for position, name in enumerate(ORBIT_NAMES):
+    for position, code in enumerate(ORBIT_CODES):
+        family = orbit_family(code)  # P12A/B and P13A/B/C store their family's certificate
         for impact in range(status.shape[1]):
             at = (position, impact, *index)
-            if status[at] != PROVEN or (name[:3], impact) in seen:
+            if status[at] != PROVEN or (family, impact) in seen:
                 continue
-            seen.add((name[:3], impact))
+            seen.add((family, impact))
             entries = dataset["orbit_certificate_shape"].values[(position, impact, slice(None), *index)]
             certificates.append(Certificate(
-                name[:3], int(dataset["orbit_l"].values[position]), int(dataset["orbit_k"].values[position]), impact,
+                family, int(dataset["orbit_l"].values[position]), int(dataset["orbit_k"].values[position]), impact,
                 float(dataset["orbit_certificate_time"].values[at]),
                 float(dataset["orbit_certificate_velocity"].values[at]),
                 ((float(entries[0]), float(entries[1])), (float(entries[2]), float(entries[3]))),

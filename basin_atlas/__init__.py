@@ -33,7 +33,7 @@ _LAZY = {
     "AtlasSlice": (".atlas.query", "AtlasSlice"),
     "QueryOptions": (".atlas.query", "QueryOptions"),
     "build": (".pipeline.driver", "build"),
-    "load_spec": (".workflows.spec_catalog", "load_spec"),
+    "load_spec": (".pipeline.spec", "load_spec"),
     "parse_spec": (".pipeline.spec", "parse_spec"),
     "verify_store": (".pipeline.verify", "verify_store"),
     "publish": (".publication.publisher", "publish"),

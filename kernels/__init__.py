@@ -15,7 +15,7 @@ _LAZY = {
     "OrbitInfo": ("catalogue", "OrbitInfo"),
     "impact_map": ("catalogue", "impact_map"),
     "orbit_catalogue": ("catalogue", "orbit_catalogue"),
-    "Certificate": ("certify", "Certificate"),
+    "Certificate": ("certificate", "Certificate"),
     "check_certificate": ("certify", "check_certificate"),
     "orbit_certificates": ("certify", "orbit_certificates"),
     "CHAOS_BOTTOM_PHASE": ("designs", "CHAOS_BOTTOM_PHASE"),

@@ -18,15 +18,16 @@ from .params import ModelParameters, SimulationSettings
 from .simulate import bounce
 from .states import classify_states
 
-#: (name, code, impacts per cycle l, paddle periods k, phase index).
-ORBITS = (
-    ("P11", L.P11, 1, 1, 0),
-    ("P12A", L.P12A, 1, 2, 0),
-    ("P12B", L.P12B, 1, 2, 1),
-    ("P13A", L.P13A, 1, 3, 0),
-    ("P13B", L.P13B, 1, 3, 1),
-    ("P13C", L.P13C, 1, 3, 2),
-    ("P21", L.P21, 2, 1, 0),
+#: The catalogue's table, one row per orbit in the order of :data:`kernels.labels.ORBIT_NAMES`:
+#: (label code, impacts per cycle l, paddle periods k, phase index); names are the codes' names.
+CATALOGUE_ROWS = (
+    (L.P11, 1, 1, 0),
+    (L.P12A, 1, 2, 0),
+    (L.P12B, 1, 2, 1),
+    (L.P13A, 1, 3, 0),
+    (L.P13B, 1, 3, 1),
+    (L.P13C, 1, 3, 2),
+    (L.P21, 2, 1, 0),
 )
 
 
@@ -183,7 +184,7 @@ def orbit_catalogue(params=None, settings=None):
     guess = _p21_guess(design, settings)
     p21 = find_fixed_point(design, *guess, 2, 1) if guess is not None else None
     catalogue = []
-    for name, code, l, k, phase_index in ORBITS:
+    for code, l, k, phase_index in CATALOGUE_ROWS:
         fixed = p21 if l == 2 else fixed_points[k]
-        catalogue.append(_describe(design, name, code, l, k, phase_index, fixed))
+        catalogue.append(_describe(design, L.LABEL_NAMES[code], code, l, k, phase_index, fixed))
     return catalogue

@@ -15,7 +15,7 @@ with a proof, in interval arithmetic with outward rounding (:mod:`kernels.interv
    stays below ``height_limit``, so the rules of MODEL.md section 3 never fire inside E;
 2. the flights are proven one at a time, through a chain of ellipses E_0 = E, E_1, ..., E_{l-1}
    (E_i = |C_i (z - z_i)| <= r_i, z_{i+1} the float image of z_i, C_{i+1} = C_i J_i^-1 with J_i the
-   flight's Jacobian at z_i; see :func:`_chain`): on E_i, flight i is the closed-form map F_i of its
+   flight's Jacobian at z_i; see :func:`chain`): on E_i, flight i is the closed-form map F_i of its
    itinerary, and its interval Jacobian over a cover of E_i by boxes has induced norm
    ``|C_{i+1} DF_i C_i^-1|_2 <= rho_i`` (C_l = C_0, z_l = z_0);
 3. ``r_{i+1} = rho_i r_i + delta_i`` (rounded up), with delta_i a bound of ``|C_{i+1} (F_i(z_i) - z_{i+1})|``
@@ -31,12 +31,7 @@ inside one stabilizing period counted from the join (every E_i does), so the pha
 MODEL.md section 4 grows by exactly k per cycle inside E: a label decided at the first impact in E
 is the label of the limit.
 
-The map between impacts, with G(t) the ball-minus-paddle gap on the landing piece j:
-``dt/ds = (u0 - v-)/q``, ``dt/dw = (t - s)/q`` (implicit function theorem; u0 the paddle velocity
-at departure, v- the ball's velocity at landing, q = -G'(t) > 0), ``dv-/ds = g (1 - dt/ds)``,
-``dv-/dw = 1 - g dt/dw``, and ``w' = -e v- + (1 + e) u(t)`` with ``du/dt = a_j``.
-
-The covers are axis-aligned boxes in z (:func:`_unit_cover`) sized so that each spans at most
+The covers are axis-aligned boxes in z (:func:`unit_cover`) sized so that each spans at most
 2 r / COVER_SQUARES in both coordinates of y = C (z - z*): a thin, tilted ellipse (cond C in the
 hundreds for P21) is covered by many small boxes rather than by the z-hulls of y-squares, which are
 cond C times too large.  Pure Python with numpy (no numba): the proof evaluates whole covers, for
@@ -52,14 +47,14 @@ import numpy as np
 
 from . import interval as iv
 from .catalogue import orbit_catalogue
+from .certificate import FAILED, PROVEN, Certificate
 from .designs import StabilizingDesign
 from .errors import BasinAtlasError
+from .interval_map import ProofFailure, ProofModel, flight_enclosure, itinerary, require, return_map
+from .labels import orbit_family
 from .params import ModelParameters, SimulationSettings
-from .simulate import REGION_COLUMNS, bounce, locate_piece, next_impact, next_piece, paddle_state
+from .simulate import REGION_COLUMNS, bounce
 
-#: Certificate status codes (stored in the atlas's ``orbit_certificate_status``).
-NOT_CERTIFIED, PROVEN, FAILED = 0, 1, 2
-STATUS_NAMES = {NOT_CERTIFIED: "not_certified", PROVEN: "proven", FAILED: "failed"}
 #: A box of a cover spans at most 2 r / COVER_SQUARES in each coordinate of y = C (z - z*); subdivision
 #: depth of a failing box; a radius whose proof of one flight needs more boxes at one level fails.
 COVER_SQUARES = 8
@@ -77,189 +72,11 @@ _BATCH = 2
 _REFINE = 3
 
 
-class Certificate(NamedTuple):
-    """A trapping region of one fixed point of an orbit's l-impact return map.
-
-    Attributes:
-        orbit: ``"P11"``, ``"P12"`` (P12A/B share it), ``"P13"`` or ``"P21"``.
-        l, k: impacts and paddle periods per cycle.  impact: which impact of the cycle (0..l-1).
-        center_time: s* [s], impact time in the phase-0 frame of the stabilizing trajectory.
-        center_velocity: w* [m/s], post-impact ball velocity.
-        shape: C, 2x2 row-major tuple of floats [[1/s, s/m], ...]: the region is |C (z - z*)| <= radius.
-        radius: r (dimensionless); 0 when nothing was proven.
-        rho: proven Lipschitz bound of the return map on the region in the C-norm (for l > 1 the
-            product of the flights' bounds along the chain of ellipses, see the module docstring).
-        defect: proven bound of |C (F(z*) - z*)|.
-        status: PROVEN or FAILED.
-    """
-
-    orbit: str
-    l: int
-    k: int
-    impact: int
-    center_time: float
-    center_velocity: float
-    shape: tuple
-    radius: float
-    rho: float
-    defect: float
-    status: int
-
-
-class _Fail(Exception):
-    """A box on which a step of the proof does not hold."""
-
-
-def _require(condition):
-    if not condition:
-        raise _Fail
-
-
-class _Model:
-    """The stabilizing paddle (phase-0 frame) as the proof sees it: exact floats of the kernel's table."""
-
-    def __init__(self, params: ModelParameters, settings: SimulationSettings):
-        design = StabilizingDesign(params)
-        self.design = design
-        self.trajectory = design.trajectory
-        self.paddle = design.trajectory.kernel_args()
-        self.table = [tuple(float(value) for value in row) for row in self.paddle[0]]
-        self.paddle_period = float(self.paddle[2])
-        self.period = design.period
-        self.bottom = design.bottom_time
-        self.g = params.gravity
-        self.e = params.restitution
-        self.one_plus_e = iv.add(iv.point(1.0), iv.point(params.restitution))
-        self.rest_interval = settings.rest_interval
-        self.height_limit = settings.height_limit
-
-
-def _itinerary(model, s, w, impacts):
-    """The flights of ``impacts`` impacts from the float state (s, w): [(departure, landing, periods, between)]."""
-    flights = []
-    g = model.g
-    for _ in range(impacts):
-        i, offset = locate_piece(model.paddle, s)
-        _require(offset == 0.0)
-        x, _ = paddle_state(model.paddle, i, 0.0, s)
-        t_hit, j, offset, found = next_impact(model.paddle, g, s, x, w, True, i, 0.0)
-        _require(found)
-        n = round(offset / model.paddle_period)
-        between = []
-        if not (j == i and n == 0):
-            index, off = next_piece(model.paddle, i, 0.0)
-            while not (index == j and round(off / model.paddle_period) == n):
-                between.append((index, round(off / model.paddle_period)))
-                index, off = next_piece(model.paddle, index, off)
-                _require(len(between) < 1000)
-        flights.append((i, j, n, tuple(between)))
-        _, paddle_v = paddle_state(model.paddle, j, offset, t_hit)
-        w = bounce(model.e, w - g * (t_hit - s), paddle_v)
-        s = t_hit - offset
-    return tuple(flights)
-
-
-def _flight(model, box, flight):
-    """One impact-to-impact flight over a batch of boxes: ``((S', W'), J, ok)``.
-
-    ``ok`` (bool array) marks the boxes on which every condition of the proof holds; entries of the
-    other boxes are meaningless.  Raises _Fail where the itinerary itself breaks a condition.
-    """
-    S, W = box
-    i, j, n, between = flight
-    g, table = model.g, model.table
-    T, d, X, V, a = table[i]
-    tau0 = iv.sub(S, iv.point(T))
-    remaining = iv.sub(iv.point(d), tau0)
-    ok = (tau0[0] > 0.0) & (remaining[0] > 0.0)  # departs strictly inside piece i
-    # The region must sit inside one stabilizing period counted from the join (phase index, section 4).
-    ok &= (S[0] > model.bottom - model.period) & (S[1] < model.bottom)
-    x_dep = iv.add(iv.point(X), iv.add(iv.scale(V, tau0), iv.scale(0.5 * a, iv.sqr(tau0))))
-    u0 = iv.add(iv.point(V), iv.scale(a, tau0))
-    leaving = iv.sub(W, u0)
-    ok &= leaving[0] > 0.0
-    curvature = iv.add(iv.point(g), iv.point(a))
-    rising = (np.maximum(W[0], 0.0), np.maximum(W[1], 0.0))
-    apex = iv.add(x_dep, iv.div(iv.sqr(rising), iv.point(2.0 * g)))
-    ok &= apex[1] < model.height_limit
-    if between == () and j == i and n == 0:
-        # Lands on the departure piece: the factored root tau = 2 dv / (g + a).
-        _require(curvature[0] > 0.0)
-        tau = iv.div(iv.scale(2.0, leaving), curvature)
-        ok &= tau[1] < remaining[0]
-        land_tau = iv.add(tau0, tau)
-        flight_time = tau
-        closing = leaving
-    else:
-        if curvature[1] > 0.0:  # the ball must not come back down on the departure piece
-            ok &= iv.sub(leaving, iv.mul(curvature, iv.scale(0.5, remaining)))[0] > 0.0
-        for index, periods in (*between, (j, n)):
-            Tp, dp, Xp, Vp, ap = table[index]
-            start = iv.point(Tp)
-            if periods:
-                start = iv.add(start, iv.scale(float(periods), iv.point(model.paddle_period)))
-            flown = iv.sub(start, S)
-            ball_x = iv.add(x_dep, iv.sub(iv.mul(W, flown), iv.scale(0.5 * g, iv.sqr(flown))))
-            ball_v = iv.sub(W, iv.scale(g, flown))
-            gap = iv.sub(ball_x, iv.point(Xp))
-            rel = iv.sub(ball_v, iv.point(Vp))
-            c = iv.add(iv.point(g), iv.point(ap))
-            _require(c[0] > 0.0 or c[1] < 0.0)
-            ok &= gap[0] > 0.0
-            if index == j and periods == n:
-                break
-            # Above the paddle on all of [0, dp]: the gap gap + rel tau - c tau^2 / 2 stays positive.
-            end = iv.add(gap, iv.sub(iv.scale(dp, rel), iv.scale(0.5 * dp * dp, c)))
-            ok &= end[0] > 0.0
-            if c[1] < 0.0:
-                vertex = iv.div(rel, c)
-                inside = (vertex[1] > 0.0) & (vertex[0] < dp)
-                ok &= ~inside | (iv.add(gap, iv.div(iv.sqr(rel), iv.scale(2.0, c)))[0] > 0.0)
-        # Landing piece: the smallest positive root 2 gap / (sqrt(rel^2 + 2 c gap) - rel), transversal.
-        if c[1] < 0.0:
-            ok &= rel[1] < 0.0
-        disc = iv.add(iv.sqr(rel), iv.mul(iv.scale(2.0, c), gap))
-        ok &= disc[0] > 0.0
-        closing = iv.sqrt((np.maximum(disc[0], 0.0), disc[1]))
-        denominator = iv.sub(closing, rel)
-        ok &= denominator[0] > 0.0
-        tau = iv.div(iv.scale(2.0, gap), denominator)
-        ok &= (tau[0] > 0.0) & (tau[1] < dp)
-        land_tau = tau
-        flight_time = iv.add(flown, tau)
-        T, X, V, a = Tp, Xp, Vp, ap
-    ok &= flight_time[0] > model.rest_interval
-    ok &= closing[0] > 0.0
-    s_new = iv.add(iv.point(T), land_tau)
-    u = iv.add(iv.point(V), iv.scale(a, land_tau))
-    v_minus = iv.sub(u, closing)
-    w_new = iv.add(iv.scale(-model.e, v_minus), iv.mul(model.one_plus_e, u))
-    ts = iv.div(iv.sub(u0, v_minus), closing)
-    tw = iv.div(flight_time, closing)
-    vs = iv.scale(g, iv.sub(iv.point(1.0), ts))
-    vw = iv.sub(iv.point(1.0), iv.scale(g, tw))
-    ws = iv.add(iv.scale(-model.e, vs), iv.mul(model.one_plus_e, iv.scale(a, ts)))
-    ww = iv.add(iv.scale(-model.e, vw), iv.mul(model.one_plus_e, iv.scale(a, tw)))
-    ok &= np.isfinite(s_new[0]) & np.isfinite(s_new[1]) & np.isfinite(w_new[0]) & np.isfinite(w_new[1])
-    return (s_new, w_new), ((ts, tw), (ws, ww)), ok
-
-
-def _return_map(model, box, flights):
-    """The l-impact map over a batch of boxes: ``(image boxes, interval Jacobians, ok)``."""
-    jac = iv.points(((1.0, 0.0), (0.0, 1.0)))
-    ok = np.ones(np.shape(box[0][0]), dtype=bool)
-    for flight in flights:
-        box, step, good = _flight(model, box, flight)
-        ok &= good
-        jac = iv.matmul(step, jac)
-    return box, jac, ok
-
-
 def _inverse(shape):
     """Interval enclosure of the inverse of a float 2x2 matrix."""
     (a, b), (c, d) = shape
     det = iv.sub(iv.mul(iv.point(a), iv.point(d)), iv.mul(iv.point(b), iv.point(c)))
-    _require(det[0] > 0.0 or det[1] < 0.0)
+    require(det[0] > 0.0 or det[1] < 0.0)
     return ((iv.div(iv.point(d), det), iv.div(iv.point(-b), det)),
             (iv.div(iv.point(-c), det), iv.div(iv.point(a), det)))
 
@@ -268,7 +85,7 @@ def _float_inverse(matrix):
     """The inverse of a float 2x2 matrix in closed form (plain floats: the same bits on every machine)."""
     (a, b), (c, d) = matrix
     det = a * d - b * c
-    _require(det != 0.0 and math.isfinite(det))
+    require(det != 0.0 and math.isfinite(det))
     return ((d / det, -b / det), (-c / det, a / det))
 
 
@@ -295,7 +112,7 @@ class _Link(NamedTuple):
     cover: tuple  # z-boxes (offsets from z*) covering the ellipse of radius 1: (lo0, hi0, lo1, hi1)
 
 
-def _unit_cover(shape):
+def unit_cover(shape):
     """Axis-aligned z-boxes (offsets from z*) that cover the ellipse |C dz| <= 1, with a margin of one box.
 
     A box is 1 / (COVER_SQUARES max(|C00|, |C10|)) wide in s and 1 / (COVER_SQUARES max(|C01|, |C11|)) in
@@ -309,7 +126,7 @@ def _unit_cover(shape):
     width_s = 1.0 / (COVER_SQUARES * max(abs(c00), abs(c10)))
     width_w = 1.0 / (COVER_SQUARES * max(abs(c01), abs(c11)))
     columns = math.ceil(math.hypot(*inverse[0]) / width_s) + 1
-    _require(columns * (2.0 * math.hypot(*inverse[1]) / width_w + 4.0) <= _UNIT_COVER_MAX)  # e.g. a forged shape
+    require(columns * (2.0 * math.hypot(*inverse[1]) / width_w + 4.0) <= _UNIT_COVER_MAX)  # e.g. a forged shape
     a01, a11 = c00 * c01 + c10 * c11, c01 * c01 + c11 * c11
     det = (c00 * c11 - c01 * c10) ** 2
     lo0, hi0, lo1, hi1 = [], [], [], []
@@ -328,7 +145,7 @@ def _unit_cover(shape):
     return tuple(np.concatenate(part) for part in (lo0, hi0, lo1, hi1))
 
 
-def _chain(model, flights, center, shape):
+def chain(model, flights, center, shape):
     """The links of the proof of the region |C (z - z*)| <= r of the l-impact return map.
 
     Flight i maps the ellipse E_i = |C_i (z - z_i)| <= r_i towards E_{i+1}, where E_0 is the region,
@@ -341,8 +158,8 @@ def _chain(model, flights, center, shape):
     for index, flight in enumerate(flights):
         z = centers[index]
         with np.errstate(all="ignore"):
-            image, jac, ok = _flight(model, (iv.point(np.array([z[0]])), iv.point(np.array([z[1]]))), flight)
-        _require(bool(ok[0]))
+            image, jac, ok = flight_enclosure(model, (iv.point(np.array([z[0]])), iv.point(np.array([z[1]]))), flight)
+        require(bool(ok[0]))
         images.append(image)
         jacobians.append(tuple(tuple(float(iv.midpoint(jac[r][c])[0]) for c in range(2)) for r in range(2)))
         if index + 1 < len(flights):
@@ -352,7 +169,7 @@ def _chain(model, flights, center, shape):
     norms = [_float_norm(_float_product(_float_product(shapes[(i + 1) % count], jacobians[i]),
                                         _float_inverse(shapes[i]))) for i in range(count)]
     product = math.prod(norms)
-    _require(math.isfinite(product) and 0.0 < product < 1.0)
+    require(math.isfinite(product) and 0.0 < product < 1.0)
     links = []
     for i, flight in enumerate(flights):
         target, target_shape = centers[(i + 1) % count], iv.points(shapes[(i + 1) % count])
@@ -362,7 +179,7 @@ def _chain(model, flights, center, shape):
         # The product of the thresholds is 1: the centre's norms, each scaled by the same factor.
         threshold = 1.0 if count == 1 else norms[i] / product ** (1.0 / count)
         links.append(_Link(flight, centers[i], shapes[i], _inverse(shapes[i]), target_shape, threshold, defect,
-                           _unit_cover(shapes[i])))
+                           unit_cover(shapes[i])))
     return tuple(links)
 
 
@@ -370,7 +187,7 @@ def _box_norm(model, link, d0, d1):
     """Bound of |C' DF C^-1| over the z-boxes z* + (d0, d1); inf where a condition of the proof fails."""
     box = (iv.add(iv.point(link.center[0]), d0), iv.add(iv.point(link.center[1]), d1))
     with np.errstate(all="ignore"):
-        _, jac, ok = _flight(model, box, link.flight)
+        _, jac, ok = flight_enclosure(model, box, link.flight)
         norm = iv.spectral_norm_bound(iv.matmul(iv.matmul(link.target_shape, jac), link.inverse))
     return np.where(ok & np.isfinite(norm), norm, math.inf)
 
@@ -378,7 +195,7 @@ def _box_norm(model, link, d0, d1):
 def _cover_norms(model, link, radii):
     """Bound of |C' DF C^-1| over the ellipse |C (z - z*)| <= r for each radius r; inf where the proof fails.
 
-    The ellipse is covered by the link's z-boxes scaled by r (:func:`_unit_cover`); a box whose image
+    The ellipse is covered by the link's z-boxes scaled by r (:func:`unit_cover`); a box whose image
     under C (an interval hull) misses the disk |y| <= r is dropped, one whose bound is not below the
     link's threshold (or on which a condition fails) is cut in four, down to COVER_DEPTH levels.  A
     radius fails when a box still fails at the last level, when a failing box's midpoint fails by
@@ -426,7 +243,7 @@ def _cover_norms(model, link, radii):
     return np.where(failed, math.inf, rho)
 
 
-def _prove(model, links, radii):
+def prove(model, links, radii):
     """Prove the regions of the given radii (one array); return ``(proven, rho, defect)`` arrays.
 
     Flight i is proven on E_i with r_0 = r and r_{i+1} = rho_i r_i + defect_i (rounded up), so that it
@@ -450,9 +267,9 @@ def _prove(model, links, radii):
     return proven, rho, defect
 
 
-def _shape(model, flights, center):
+def proof_shape(model, flights, center):
     """C: the real eigenbasis of the Jacobian at the center (in units of xi and g xi), inverted."""
-    _, jac, _ = _return_map(model, (iv.point(np.array([center[0]])), iv.point(np.array([center[1]]))), flights)
+    _, jac, _ = return_map(model, (iv.point(np.array([center[0]])), iv.point(np.array([center[1]]))), flights)
     jac = np.array([[float(iv.midpoint(jac[r][c])[0]) for c in range(2)] for r in range(2)])
     scale = np.diag([1.0 / model.period, 1.0 / (model.g * model.period)])
     scaled = scale @ jac @ np.linalg.inv(scale)
@@ -496,10 +313,10 @@ def _plausible(model, links, radii):
 
 def _certify_point(model, name, l, k, impact, s, w):
     try:
-        flights = _itinerary(model, s, w, l)
-        shape = _shape(model, flights, (s, w))
-        links = _chain(model, flights, (s, w), shape)
-    except (_Fail, ZeroDivisionError, ValueError):
+        flights = itinerary(model, s, w, l)
+        shape = proof_shape(model, flights, (s, w))
+        links = chain(model, flights, (s, w), shape)
+    except (ProofFailure, ZeroDivisionError, ValueError):
         return Certificate(name, l, k, impact, s, w, ((0.0, 0.0), (0.0, 0.0)), 0.0, math.nan, math.nan, FAILED)
     # Proofs, _BATCH rungs of the ladder at a time, from the largest plausible rung down; then _REFINE
     # radii between the largest proven rung and the next one up, in one batch.
@@ -509,7 +326,7 @@ def _certify_point(model, name, l, k, impact, s, w):
     radius, proof, best = 0.0, None, -1
     while top >= 0 and proof is None:
         rungs = ladder[max(top - _BATCH + 1, 0):top + 1]
-        proven, rho, defect = _prove(model, links, rungs)
+        proven, rho, defect = prove(model, links, rungs)
         if np.any(proven):
             index = int(np.flatnonzero(proven)[-1])
             radius, proof, best = float(rungs[index]), (float(rho[index]), float(defect[index])), top - rungs.size + 1 + index
@@ -518,18 +335,18 @@ def _certify_point(model, name, l, k, impact, s, w):
         return Certificate(name, l, k, impact, s, w, shape, 0.0, math.nan, math.nan, FAILED)
     if best + 1 < ladder.size:
         fine = radius * (ladder[best + 1] / radius) ** (np.arange(1, _REFINE + 1) / (_REFINE + 1))
-        proven, rho, defect = _prove(model, links, fine)
+        proven, rho, defect = prove(model, links, fine)
         if np.any(proven):
             index = int(np.flatnonzero(proven)[-1])
             radius, proof = float(fine[index]), (float(rho[index]), float(defect[index]))
     return Certificate(name, l, k, impact, s, w, shape, radius, proof[0], proof[1], PROVEN)
 
 
-def _fixed_points(catalogue, model):
+def fixed_points(catalogue, model):
     """(name, l, k, impact, s*, w*) of every stable fixed point of the catalogue, one per shared fixed point."""
     points, seen = [], set()
     for info in catalogue:
-        family = info.name[:3]  # P12A/P12B and P13A/B/C share their fixed point
+        family = orbit_family(info.code)  # P12A/P12B and P13A/B/C share their fixed point
         if not info.stable or family in seen:
             continue
         seen.add(family)
@@ -553,9 +370,9 @@ def orbit_certificates(params=None, settings=None):
     """
     params = params if params is not None else ModelParameters()
     settings = settings if settings is not None else SimulationSettings()
-    model = _Model(params, settings)
+    model = ProofModel(params, settings)
     catalogue = orbit_catalogue(params, settings)
-    return tuple(_certify_point(model, *point) for point in _fixed_points(catalogue, model))
+    return tuple(_certify_point(model, *point) for point in fixed_points(catalogue, model))
 
 
 def check_certificate(certificate, params=None, settings=None):
@@ -571,14 +388,14 @@ def check_certificate(certificate, params=None, settings=None):
         return False
     params = params if params is not None else ModelParameters()
     settings = settings if settings is not None else SimulationSettings()
-    model = _Model(params, settings)
+    model = ProofModel(params, settings)
     center = (float(certificate.center_time), float(certificate.center_velocity))
     shape = tuple(tuple(float(value) for value in row) for row in certificate.shape)
     try:
-        flights = _itinerary(model, *center, int(certificate.l))
-        links = _chain(model, flights, center, shape)
-        proven, rho, _ = _prove(model, links, np.array([float(certificate.radius)]))
-    except (_Fail, ZeroDivisionError, ValueError):
+        flights = itinerary(model, *center, int(certificate.l))
+        links = chain(model, flights, center, shape)
+        proven, rho, _ = prove(model, links, np.array([float(certificate.radius)]))
+    except (ProofFailure, ZeroDivisionError, ValueError):
         return False
     return bool(proven[0]) and float(rho[0]) < 1.0
 

@@ -23,10 +23,11 @@ from typing import NamedTuple
 import numpy as np
 
 from ._numba import jit
-from .catalogue import orbit_catalogue
+from .catalogue import CATALOGUE_ROWS, orbit_catalogue
 from .chaos import impact_step_kernel
 from .designs import StabilizingDesign
 from .errors import BasinAtlasError
+from .labels import ORBIT_FAMILIES, P21
 from .params import ModelParameters, check_int, check_range
 from .simulate import bounce
 
@@ -444,8 +445,10 @@ def _locate_events(params, parameter, l, k, values, points, tolerance):
     return sorted(events, key=lambda event: event.value)
 
 
-#: The distinct fixed points of the catalogue (P12A/B and P13A/B/C share theirs): name -> (l, k).
-FIXED_POINT_ORBITS = {"P11": (1, 1), "P12": (1, 2), "P13": (1, 3), "P21": (2, 1)}
+#: The distinct fixed points of the catalogue, one per orbit family (P12A/B and P13A/B/C share
+#: theirs): family name -> (l, k), from the catalogue's table.
+FIXED_POINT_ORBITS = {family: next((l, k) for code, l, k, _ in CATALOGUE_ROWS if code in codes)
+                      for family, codes in ORBIT_FAMILIES.items()}
 
 
 def orbit_fixed_point(params=None, orbit="P11"):
@@ -467,7 +470,7 @@ def orbit_fixed_point(params=None, orbit="P11"):
         half = design.period / 2
         guess = ((k - 1) * design.nominal_impact_velocity / params.impact_acceleration, -k * params.gravity * half)
     else:
-        entry = next(o for o in orbit_catalogue(params) if o.name == "P21")
+        entry = next(o for o in orbit_catalogue(params) if o.code == P21)
         if not np.isfinite(entry.impact_times[0]):
             raise OrbitNotFound(f"the orbit catalogue found no P21 orbit for {params!r}")
         guess = (entry.impact_times[0], entry.impact_velocities[0])

@@ -27,7 +27,8 @@ from pathlib import Path
 #: ``_numba``), the derived ``margin`` (``interpolate.basin_margin``), the orbit catalogue
 #: variables (``catalogue``, which also runs ``balls.impact_sequence`` and
 #: ``states.classify_states``), and the certified regions of classification "certified"
-#: (``certify`` with ``interval``: labels, steps and the certificate variables).  Not listed,
+#: (``certify`` with ``interval``, ``interval_map`` and ``certificate``: labels, steps and the
+#: certificate variables).  Not listed,
 #: because no stored value depends on them: ``errors`` (the exception class), ``chaos``
 #: (attractor studies, not stored in an atlas), ``continuation``, ``feasibility`` and
 #: ``impact_basin`` (the Chapter 2 and 4 studies, not stored either), ``fingerprint``,
@@ -46,6 +47,8 @@ FINGERPRINT_MODULES = (
     "balls.py",
     "catalogue.py",
     "interval.py",
+    "interval_map.py",
+    "certificate.py",
     "certify.py",
 )
 

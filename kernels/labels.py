@@ -76,3 +76,15 @@ def orbit_codes(orbit):
         raise BasinAtlasError(
             f"orbit={orbit!r} is not a known orbit; valid orbits are {sorted(QUERY_ORBITS)}"
         ) from None
+
+
+def orbit_family(code):
+    """The :data:`ORBIT_FAMILIES` name of an orbit's label code (P12A -> "P12", P21 -> "P21").
+
+    Raises:
+        BasinAtlasError: ``code`` is not the code of an orbit (1..7).
+    """
+    for family, codes in ORBIT_FAMILIES.items():
+        if code in codes:
+            return family
+    raise BasinAtlasError(f"code={code!r} is not an orbit code; orbit codes are {[LABEL_CODES[n] for n in ORBIT_NAMES]}")

@@ -1,5 +1,7 @@
 """The TOML workflow spec: parsed into frozen, validated dataclasses, hashed, written back canonically.
 
+One module for the one format: each key's default, bound and check, and its canonical TOML, sit together.
+
 The format is ``workflows/specs/reference.toml``. Every key is optional; its default is the
 value shown there. A spec names one atlas: its *content* (model, grid, phases, sweep, tiles,
 simulation settings and title) is written as canonical TOML and hashed, so the hash does not
@@ -45,6 +47,8 @@ __all__ = [
     "SWEEPABLE_KEYS",
     "SlurmSpec",
     "SpecError",
+    "builtin_spec_names",
+    "builtin_spec_text",
     "load_spec",
     "parse_spec",
     "spec_from_mapping",
@@ -220,18 +224,54 @@ class AtlasSpec:
         raise AssertionError(f"no content value for [{section}] {key}")
 
 
-def load_spec(path: str | Path) -> AtlasSpec:
-    """Read and validate a TOML spec file.
+#: The packaged spec folder (``workflows/specs``, package data of ``basin_atlas.workflows``), found
+#: beside this package both in a checkout and in an installed wheel, without importing workflows code.
+BUILTIN_SPEC_FOLDER = Path(__file__).parent.parent / "workflows" / "specs"
+#: Built-in specs of the atlas-free studies (``basin-atlas feasibility``, ``stability``; format
+#: :mod:`atlas.study_spec`): they live in the same folder but are not atlas specs.
+STUDY_SPEC_NAMES = ("feasibility", "stability")
+
+
+def builtin_spec_names() -> list[str]:
+    """Names of the built-in atlas specs, e.g. ``["attractor", "reference"]`` (not the study specs).
+
+    >>> "reference" in builtin_spec_names()
+    True
+    """
+    names = (path.stem for path in BUILTIN_SPEC_FOLDER.glob("*.toml"))
+    return sorted(name for name in names if name not in STUDY_SPEC_NAMES)
+
+
+def builtin_spec_text(name: str) -> str:
+    """The TOML text of built-in atlas spec ``name`` (one of :func:`builtin_spec_names`)."""
+    if name not in builtin_spec_names():
+        raise SpecError(f"spec={name!r} is not a built-in spec; built-in specs are {builtin_spec_names()}")
+    return (BUILTIN_SPEC_FOLDER / f"{name}.toml").read_text(encoding="utf-8")
+
+
+def load_spec(name_or_path: str | Path) -> AtlasSpec:
+    """A validated spec from a TOML file path, or from a built-in spec name (``"reference"``).
+
+    A name that is both a built-in and an existing file in the working directory is read as the
+    file: an explicit local file always wins over the packaged default.  Anything that looks like
+    a path (a ``.toml`` suffix or a ``/``) is read as a file.
 
     Raises:
-        SpecError: if the file is not valid TOML or any key or value is invalid.
+        SpecError: the file is missing, not TOML, or has an invalid key or value; or ``name_or_path``
+            is neither a file nor a built-in name (the message lists the built-in names).
     """
-    path = Path(path)
+    text = str(name_or_path)
+    path = Path(text)
+    if not path.exists() and text in builtin_spec_names():
+        return parse_spec(builtin_spec_text(text), source=f"built-in spec {text!r}")
+    if not path.exists() and not text.endswith(".toml") and "/" not in text:
+        raise SpecError(f"spec={text!r} is neither a spec file nor a built-in spec; built-in specs are "
+                        f"{builtin_spec_names()}")  # fmt: skip
     try:
-        text = path.read_text(encoding="utf-8")
+        toml = path.read_text(encoding="utf-8")
     except OSError as error:
         raise SpecError(f"cannot read spec file {str(path)!r}: {error.strerror}") from None
-    return parse_spec(text, source=str(path))
+    return parse_spec(toml, source=str(path))
 
 
 def parse_spec(text: str, source: str = "<spec>") -> AtlasSpec:

@@ -10,9 +10,10 @@ import xarray as xr
 
 from basin_atlas import kernels
 from basin_atlas.atlas.schema import stored_certificates
-from basin_atlas.kernels import ModelParameters, SimulationSettings, simulate_tile
+from basin_atlas.kernels import ModelParameters, SimulationSettings, certify, interval_map, simulate_tile
 from basin_atlas.kernels import interval as iv
-from basin_atlas.kernels.certify import FAILED, KERNEL_SHRINK, PROVEN, check_certificate, orbit_certificates
+from basin_atlas.kernels.certificate import FAILED, PROVEN
+from basin_atlas.kernels.certify import KERNEL_SHRINK, check_certificate, orbit_certificates
 from basin_atlas.pipeline import build, parse_spec
 from basin_atlas.pipeline.spec import SpecError
 
@@ -74,19 +75,17 @@ def test_p21_is_certified_at_both_impacts(restitution):
 
 
 def test_the_chain_of_ellipses_maps_each_flight_into_the_next():
-    from basin_atlas.kernels import certify
-
     params, settings = ModelParameters(), SimulationSettings()
-    model = certify._Model(params, settings)
-    name, l, _, _, s, w = [p for p in certify._fixed_points(kernels.orbit_catalogue(params, settings), model)
+    model = interval_map.ProofModel(params, settings)
+    name, l, _, _, s, w = [p for p in certify.fixed_points(kernels.orbit_catalogue(params, settings), model)
                            if p[0] == "P21"][0]
-    flights = certify._itinerary(model, s, w, l)
-    shape = certify._shape(model, flights, (s, w))
-    links = certify._chain(model, flights, (s, w), shape)
+    flights = interval_map.itinerary(model, s, w, l)
+    shape = certify.proof_shape(model, flights, (s, w))
+    links = certify.chain(model, flights, (s, w), shape)
     assert len(links) == 2 and links[0].shape == shape and np.array_equal(
         np.array(links[1].target_shape)[:, :, 0], np.array(shape))
     # In the pair of norms the first flight's linear part is the identity; the second carries the contraction.
-    _, jac, _ = certify._flight(model, (iv.point(np.array([s])), iv.point(np.array([w]))), flights[0])
+    _, jac, _ = interval_map.flight_enclosure(model, (iv.point(np.array([s])), iv.point(np.array([w]))), flights[0])
     j1 = np.array([[iv.midpoint(jac[r][c])[0] for c in range(2)] for r in range(2)])
     c1 = np.array(links[1].shape)
     np.testing.assert_allclose(c1 @ j1 @ np.linalg.inv(np.array(shape)), np.eye(2), atol=1e-9)
@@ -94,16 +93,14 @@ def test_the_chain_of_ellipses_maps_each_flight_into_the_next():
     assert np.linalg.cond(np.array(shape)) > 100  # the thin, tilted ellipse the z-box covers are for
     # The proof of one radius: each flight's bound, the chained radii close, the product below 1.
     cert = [c for c in orbit_certificates(params, settings) if c.orbit == "P21" and c.impact == 0][0]
-    proven, rho, _ = certify._prove(model, links, np.array([cert.radius, 10 * cert.radius]))
+    proven, rho, _ = certify.prove(model, links, np.array([cert.radius, 10 * cert.radius]))
     assert proven.tolist() == [True, False] and rho[0] == cert.rho < 1.0
 
 
 @pytest.mark.parametrize("shape", [((1.0, 0.0), (0.0, 1.0)), ((3.0, -40.0), (0.5, 7.0)),
                                    ((-2.68448176, 0.22921182), (-152.84766934, -18.60134135))])
 def test_the_z_box_cover_covers_the_ellipse_with_small_boxes(shape):
-    from basin_atlas.kernels import certify
-
-    lo0, hi0, lo1, hi1 = certify._unit_cover(shape)
+    lo0, hi0, lo1, hi1 = certify.unit_cover(shape)
     matrix = np.array(shape)
     rng = np.random.default_rng(7)
     angle = rng.uniform(0.0, 2.0 * math.pi, 1500)
@@ -233,14 +230,12 @@ def test_atlas_model_reads_the_mode_and_takes_model_for_specs_stored_before_it()
 def test_the_proofs_jacobian_is_the_impact_maps():
     # The interval Jacobian (implicit-function formulas) at each fixed point has the eigenvalues of
     # the catalogue's finite-difference Jacobian of the simulated map, and of (4.17) for P1k.
-    from basin_atlas.kernels import certify
-
     params, settings = ModelParameters(), SimulationSettings()
-    model = certify._Model(params, settings)
+    model = interval_map.ProofModel(params, settings)
     catalogue = {info.name[:3]: info for info in kernels.orbit_catalogue(params, settings)}
-    for name, l, _, _, s, w in certify._fixed_points(kernels.orbit_catalogue(params, settings), model):
-        flights = certify._itinerary(model, s, w, l)
-        _, jac, ok = certify._return_map(model, (iv.point(np.array([s])), iv.point(np.array([w]))), flights)
+    for name, l, _, _, s, w in certify.fixed_points(kernels.orbit_catalogue(params, settings), model):
+        flights = interval_map.itinerary(model, s, w, l)
+        _, jac, ok = interval_map.return_map(model, (iv.point(np.array([s])), iv.point(np.array([w]))), flights)
         assert ok[0]
         matrix = np.array([[iv.midpoint(jac[r][c])[0] for c in range(2)] for r in range(2)])
         width = max(float(jac[r][c][1][0] - jac[r][c][0][0]) for r in range(2) for c in range(2))
