@@ -1,6 +1,7 @@
 """The chaos attractor study of thesis Section 3.3, on an opened atlas.
 
-:func:`run_attractor_study` writes into its output directory:
+:func:`attractor_study` computes, and its result (:class:`AttractorStudy`) renders as
+(:func:`atlas.report.write_result`; :func:`atlas.studies.run_attractor_study` does both):
 
 - one ball's states at ``samples`` chaos bottom points per parameter set of the atlas (each
   stroke A has its own attractor, simulated under that stroke), the strange attractor (Fig. 3.12)
@@ -12,9 +13,9 @@
   of the impact map against a_c, which the thesis only argues by eye;
 - ``attractor.md``, which lists every figure and table.
 
-The numerics live in :mod:`kernels.chaos` and the figures in :mod:`atlas.figures` (so this module
-needs matplotlib, the ``[plots]`` extra); this module chooses the runs, classifies with the atlas
-and writes files.  The model of every case comes from the atlas's stored spec
+The numerics live in :mod:`kernels.chaos`, the seeded runs in :mod:`atlas.chaos_runs` and the
+figures in :mod:`atlas.figures`; this module chooses the cases, classifies with the atlas and
+tabulates.  The model of every case comes from the atlas's stored spec
 (:func:`atlas.model.atlas_model`).  Every random choice (the balls' starting heights) comes from
 one seeded generator, so a seed reproduces every number.  ``basin-atlas attractor`` is the command
 line around it.
@@ -22,12 +23,11 @@ line around it.
 
 from __future__ import annotations
 
-import csv
 import itertools
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,27 +36,26 @@ import numpy as np
 
 from ..kernels import (
     CHAOS_BOTTOM_PHASE,
-    BallStates,
     ModelParameters,
     SimulationSettings,
-    chaos_trajectory,
-    impact_sequence,
 )
-from ..kernels.chaos import bottom_point_states, height_bound, lyapunov_exponents, stability_limit
+from ..kernels.chaos import bottom_point_states, height_bound, stability_limit
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import check_int
-from .figures import (
-    attractor_over_basins_figure,
-    lyapunov_figure,
-    onset_figure,
-    sensitivity_figure,
-    strange_attractor_figure,
+from .chaos_runs import (
+    LYAPUNOV_RUNS,
+    LYAPUNOV_TRANSIENT,
+    SEPARATION_DISTANCE,
+    lyapunov_sweep,
+    sensitivity_runs,
+    start_height,
 )
 from .model import atlas_model
 from .plots import THESIS_PANELS
 from .query import Atlas
+from .results import DataFile, FigureFile, Table, file_names
 from .schema import PARAMETER_DIMS, select_slice, selection_index
-from .switching import progress_bar
+from .switching import CLASSIFIER_METHODS, progress_bar
 
 __all__ = [
     "AttractorCase",
@@ -64,39 +63,26 @@ __all__ = [
     "DEFAULT_LYAPUNOV_ACCELERATIONS",
     "DEFAULT_ONSET_ACCELERATIONS",
     "OVERLAP_METHODS",
+    "attractor_study",
     "lyapunov_sweep",
     "overlap_fractions",
     "reference_case",
-    "run_attractor_study",
     "sensitivity_runs",
     "study_cases",
-    "write_table",
 ]
 
 logger = logging.getLogger(__name__)
 
 #: Interpolation methods of the overlap tables: WAA (Table 3.2) and CA (Table 3.3), MODEL.md section 6.
-OVERLAP_METHODS = ("waa", "ca")
+OVERLAP_METHODS = tuple(method for method in CLASSIFIER_METHODS if method in ("waa", "ca"))
+#: Resolution [dots per inch] of the study's figures.
+FIGURE_DPI = 150
 #: Chaos accelerations a_c of the onset figure, in units of g (thesis Fig. 3.11 spans g to 2g).
 DEFAULT_ONSET_ACCELERATIONS = (0.9, 1.0, 1.025, 1.05, 1.1, 1.25, 1.5, 2.0)
 #: Chaos accelerations a_c of the Lyapunov sweep, in units of g.
 DEFAULT_LYAPUNOV_ACCELERATIONS = tuple(np.round(np.arange(0.9, 2.0 + 1e-9, 0.025), 3).tolist())
-#: Starting heights of the balls [m] are drawn uniformly from this interval (free fall from rest at t = 0).
-START_HEIGHTS = (0.2, 1.0)
-#: Thesis Fig. 3.10: the two runs differ by this much in position at impact 0 [m]...
-SENSITIVITY_PERTURBATION = 1e-5
-#: ... and are called apart once their heights differ by more than this [m].
-SEPARATION_DISTANCE = 0.01
-#: Time step [s] on which the sensitivity runs' heights are compared and drawn.
-SENSITIVITY_TIME_STEP = 1e-3
-#: Impacts drawn in the sensitivity figure.
-SENSITIVITY_IMPACTS = 20
 #: Bottom points per a_c in the onset figure (the thesis plots 10,000 impacts).
 ONSET_SAMPLES = 10_000
-#: Independent balls (starting heights) per a_c in the Lyapunov sweep ...
-LYAPUNOV_RUNS = 3
-#: ... each discarding this many impacts before averaging.
-LYAPUNOV_TRANSIENT = 1_000
 
 
 @dataclass(frozen=True)
@@ -116,16 +102,20 @@ class AttractorCase:
         return ", ".join(f"{_SYMBOLS[dim]} = {self.selection[dim]:g}{_UNITS[dim]}" for dim in (swept or ["stroke"]))
 
 
-@dataclass
+@dataclass(frozen=True)
 class AttractorStudy:
-    """What :func:`run_attractor_study` computed and wrote (all SI units).
+    """What :func:`attractor_study` computed (all SI units; ``seconds`` its run time).
 
     ``overlap[method]`` holds one row per case: the case's swept values, then the fraction of
     attractor samples in each basin, ``unknown`` (off the grid or next to OUTSIDE), ``none`` (known
-    but in none of the five basins) and ``several`` (accepted by more than one basin).
+    but in none of the five basins) and ``several`` (accepted by more than one basin). ``attractors``
+    and ``basins`` hold each case's bottom-point states and its label slice at the chaos bottom phase,
+    ``onset`` the states per onset acceleration at the ``reference`` case. ``out`` and ``files`` name
+    where :func:`atlas.studies.run_attractor_study` wrote it (None and empty until then).
+
+    Renders (:func:`atlas.report.write_result`) as the files listed in its ``attractor.md``.
     """
 
-    out: Path
     cases: list[AttractorCase]
     swept: list[str]
     overlap: dict[str, list[dict[str, Any]]]
@@ -133,12 +123,77 @@ class AttractorStudy:
     sensitivity: dict[str, Any]
     lyapunov: list[dict[str, Any]]
     onset_accelerations: list[float]
-    files: dict[str, Path] = field(default_factory=dict)
+    reference: AttractorCase
+    attractors: list[Any]
+    basins: list[Any]
+    onset: list[Any]
+    samples: int
+    seed: int
+    burn_in: int
+    lyapunov_impacts: int
     seconds: float = 0.0
+    out: Path | None = None
+    files: Mapping[str, Path] = field(default_factory=dict)
+    report_name: str = "attractor.md"
 
     def lyapunov_near(self, factor: float) -> dict[str, Any]:
         """The Lyapunov row whose a_c / g is nearest ``factor`` (e.g. 2.0 for the thesis's a_c = 2 g)."""
         return min(self.lyapunov, key=lambda row: abs(row["a_c / g"] - factor))
+
+    def outputs(self) -> list:
+        cases, swept, p = self.cases, self.swept, self.reference.parameters
+        samples = DataFile("samples", "attractor_samples", arrays={
+            **{dim: np.array([case.selection[dim] for case in cases]) for dim in PARAMETER_DIMS},
+            "time": np.stack([s.time for s in self.attractors]), "position": np.stack([s.position for s in self.attractors]),
+            "velocity": np.stack([s.velocity for s in self.attractors]),
+            "resting": np.stack([s.resting for s in self.attractors])})  # fmt: skip
+        figures = [FigureFile("attractor_figure", "strange_attractor.png", "strange_attractor_figure",
+                              ([case.tag(swept) for case in cases], self.attractors), dpi=FIGURE_DPI)]
+        figures += [FigureFile(f"over_basins_{case.tag(swept)}", f"attractor_over_basins_{case.tag(swept)}.png",
+                               "attractor_over_basins_figure", (basin, states),
+                               {"stroke": case.parameters.stroke,
+                                "chaos_acceleration": case.parameters.chaos_acceleration}, dpi=FIGURE_DPI)
+                    for case, basin, states in zip(cases, self.basins, self.attractors)]
+        overlap_note = ("Fraction of the attractor's bottom-point samples classified into each basin "
+                        f"({self.samples:,} samples per row; each row's attractor is simulated under its own "
+                        "parameters). unknown: off the grid or next to OUTSIDE; none: known but in no listed basin; "
+                        "several: accepted by more than one basin (the orbit columns, unknown and none sum to "
+                        "1 + several).")
+        tables = [Table(f"overlap_{method}", f"overlap_{method}", self.overlap[method],
+                        title=f"Overlap of the strange attractor with the basins, {method.upper()} "
+                              f"(thesis Table {table})", note=overlap_note)
+                  for method, table in zip(OVERLAP_METHODS, ("3.2", "3.3"))]
+        tables.append(Table(
+            "heights", "height_bound", self.heights,
+            title="Proposition 1 height bound against the simulated maximum apex",
+            note="Bound ((1+e)/(1-e))^2 a_c A / g; apex x + v^2/(2g) of every flight in the air at a sampled bottom "
+                 "point (flights between two bottom points peak below A + g T_c^2 / 2, far lower)."))
+        reference = [
+            FigureFile("sensitivity", "sensitivity.png", "sensitivity_figure", (self.sensitivity,),
+                       {"separation_distance": SEPARATION_DISTANCE}, dpi=FIGURE_DPI),
+            FigureFile("onset", "onset_of_chaos.png", "onset_figure", (list(self.onset_accelerations), self.onset,
+                                                                      p.stroke), dpi=FIGURE_DPI),
+            FigureFile("lyapunov_figure", "lyapunov.png", "lyapunov_figure", (self.lyapunov, p.restitution),
+                       dpi=FIGURE_DPI),
+            Table("lyapunov", "lyapunov", self.lyapunov,
+                  title=f"Lyapunov exponents of the chaos impact map, A = {p.stroke:g} m, e = {p.restitution:g}",
+                  note=f"State (impact time mod T_c, post-impact velocity); QR on the exact Jacobians, "
+                       f"{self.lyapunov_impacts:,} impacts after {LYAPUNOV_TRANSIENT:,} discarded, {LYAPUNOV_RUNS} "
+                       "balls per row. A rest resets the tangent basis (its tangent map is zero), so the exponents "
+                       "are those between resets; −inf: every ball was absorbed, at rest for good (never released) "
+                       "or in a sticking cycle (a periodic motion that ends in a rest each time, superstable). "
+                       "Exponents are means over the balls not absorbed.")]
+        return [samples, *figures, *tables, *reference]
+
+    def markdown(self) -> str:
+        return _summary(self)
+
+    def to_json(self) -> dict:
+        return {"swept": self.swept, "cases": [case.selection for case in self.cases], "overlap": self.overlap,
+                "heights": self.heights, "lyapunov": self.lyapunov, "samples": self.samples, "seed": self.seed,
+                "burn_in": self.burn_in, "seconds": self.seconds,
+                "sensitivity": {key: value for key, value in self.sensitivity.items()
+                                if key in ("separation_time", "separation_impact", "stroke", "chaos_acceleration")}}
 
 
 # ------------------------------------------------------------------------------------------ cases
@@ -175,10 +230,6 @@ def reference_case(cases: Sequence[AttractorCase]) -> AttractorCase:
     return max(cases, key=lambda case: case.parameters.stroke)
 
 
-def _start_height(rng: np.random.Generator) -> float:
-    return float(rng.uniform(*START_HEIGHTS))
-
-
 # ------------------------------------------------------------------------------------- computations
 
 
@@ -204,140 +255,18 @@ def overlap_fractions(atlas_slice, position: np.ndarray, velocity: np.ndarray, m
     return fractions
 
 
-def sensitivity_runs(parameters: ModelParameters, rng: np.random.Generator, *, rest_interval: float = 1e-3,
-                     burn_in: int = 1000, impacts: int = SENSITIVITY_IMPACTS) -> dict[str, Any]:
-    """Two chaos runs whose positions differ by :data:`SENSITIVITY_PERTURBATION` at impact 0 (Fig. 3.10).
-
-    Impact 0 is an impact of a ball on the attractor (after ``burn_in`` impacts from a seeded height).
-    Run A leaves the paddle from there; run B leaves from 1e-5 m higher with the same velocity.
-    Their heights are compared every :data:`SENSITIVITY_TIME_STEP`; ``separation_impact`` n means
-    that the heights first differ by more than :data:`SEPARATION_DISTANCE` between run A's impacts
-    n and n + 1 (None if they never do within ``impacts`` impacts).
-
-    Returns:
-        dict with ``time`` [s] (from impact 0), ``height_a``, ``height_b`` [m], ``impact_times_a``,
-        ``impact_times_b`` [s], ``separation_time`` [s] and ``separation_impact``.
-    """
-    g, e = parameters.gravity, parameters.restitution
-    trajectory = chaos_trajectory(parameters.stroke, parameters.chaos_acceleration)
-    warm = impact_sequence(trajectory, _start_height(rng), 0.0, restitution=e, gravity=g, max_impacts=burn_in,
-                           rest_interval=rest_interval, release_at_rest=True)
-    t0, x0, v0 = warm.times[-1], warm.positions[-1], warm.v_post[-1]
-    runs = {}
-    for name, start in (("a", x0), ("b", x0 + SENSITIVITY_PERTURBATION)):
-        sequence = impact_sequence(trajectory, start, v0, t0=t0, restitution=e, gravity=g, max_impacts=impacts,
-                                   rest_interval=rest_interval, release_at_rest=True)
-        runs[name] = sequence.times - t0
-    horizon = min(runs["a"][-1], runs["b"][-1])
-    times = np.arange(0.0, horizon, SENSITIVITY_TIME_STEP)
-    heights = {}
-    for name, start in (("a", x0), ("b", x0 + SENSITIVITY_PERTURBATION)):
-        heights[name] = BallStates(t0, [start], [v0], e).sample(trajectory, t0 + times, gravity=g,
-                                                                 rest_interval=rest_interval)[0][0]
-    apart = np.flatnonzero(np.abs(heights["a"] - heights["b"]) > SEPARATION_DISTANCE)
-    separation_time = float(times[apart[0]]) if apart.size else None
-    separation_impact = (int(np.searchsorted(runs["a"], separation_time, side="right"))
-                         if separation_time is not None else None)
-    logger.info("sensitivity: runs 1e-5 m apart at impact 0 differ by > %g m after impact %s (t = %s s)",
-                SEPARATION_DISTANCE, separation_impact, separation_time)
-    return {"time": times, "height_a": heights["a"], "height_b": heights["b"], "impact_times_a": runs["a"],
-            "impact_times_b": runs["b"], "separation_time": separation_time, "separation_impact": separation_impact,
-            "stroke": parameters.stroke, "chaos_acceleration": parameters.chaos_acceleration}
-
-
-def lyapunov_sweep(parameters: ModelParameters, accelerations_in_g: Sequence[float], rng: np.random.Generator, *,
-                   impacts: int = 20_000, transient: int = LYAPUNOV_TRANSIENT, runs: int = LYAPUNOV_RUNS,
-                   rest_interval: float = 1e-3, progress: bool = False) -> list[dict[str, Any]]:
-    """Lyapunov exponents of the chaos impact map for each a_c (in units of g), ``runs`` balls each.
-
-    Each row gives a_c [m/s^2], a_c / g, the largest exponent per impact (mean, min and max over the
-    balls that were not absorbed), the other exponent (mean), the largest per second [1/s], the
-    mean number of impacts between rests, and how many balls were absorbed: at rest for good (a_c < g:
-    no paddle piece falls faster than the ball, so it is never released) or in a sticking cycle
-    (a periodic motion that ends in a rest each time).  :mod:`kernels.chaos` explains both.
-
-    ``progress`` draws a ``tqdm.auto`` bar over the accelerations (if tqdm is installed).
-    """
-    g = parameters.gravity
-    rows = []
-    for factor in progress_bar(accelerations_in_g, progress=progress, total=len(accelerations_in_g),
-                               description="Lyapunov sweep", unit="a_c"):
-        trajectory = chaos_trajectory(parameters.stroke, factor * g)
-        estimates = [lyapunov_exponents(trajectory, _start_height(rng), 0.0, restitution=parameters.restitution,
-                                        gravity=g, impacts=impacts, transient=transient, rest_interval=rest_interval)
-                     for _ in range(runs)]
-        free = [estimate for estimate in estimates if math.isfinite(estimate.largest)]
-        largest = [estimate.largest for estimate in free]
-        rests = sum(estimate.rests for estimate in free)
-
-        rows.append({
-            "a_c [m/s^2]": factor * g,
-            "a_c / g": factor,
-            "largest [1/impact]": _mean(largest),
-            "largest min": float(np.min(largest)) if free else -math.inf,
-            "largest max": float(np.max(largest)) if free else -math.inf,
-            "smallest [1/impact]": _mean([estimate.smallest for estimate in free]),
-            "largest [1/s]": _mean([estimate.largest_per_second for estimate in free]),
-            "impacts between rests": round(sum(estimate.impacts for estimate in free) / rests, 1) if rests else None,
-            "absorbed: at rest / sticking cycle": (f"{sum(e.came_to_rest for e in estimates)} / "
-                                                   f"{sum(bool(e.sticking_cycle) for e in estimates)} "
-                                                   f"of {len(estimates)}"),
-        })  # fmt: skip
-        logger.debug("a_c = %.3f g: largest Lyapunov exponent %s", factor, rows[-1]["largest [1/impact]"])
-    return rows
-
-
-def _mean(values: Sequence[float]) -> float:
-    """The mean of the estimates of balls not absorbed; -inf when every ball was absorbed (none left)."""
-    return float(np.mean(values)) if len(values) else -math.inf
-
-
-# -------------------------------------------------------------------------------------------- output
-
-
-def write_table(rows: Sequence[dict[str, Any]], path_stem: Path, *, title: str, note: str = "",
-                digits: int = 4) -> tuple[Path, Path]:
-    """Write ``rows`` (dicts with the same keys) as ``<stem>.md`` (a titled Markdown table) and ``<stem>.csv``.
-
-    Floats appear with ``digits`` decimals in Markdown and in full precision in CSV.
-    """
-    columns = list(rows[0])
-    markdown, comma = path_stem.with_suffix(".md"), path_stem.with_suffix(".csv")
-
-    def shown(value: Any) -> str:
-        if isinstance(value, float):
-            return "−inf" if value == -math.inf else f"{value:.{digits}f}"
-        return "–" if value is None else str(value)
-
-    lines = [f"# {title}", "", *( [note, ""] if note else []),
-             "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(shown(row[column]) for column in columns) + " |" for row in rows]
-    markdown.write_text("\n".join(lines) + "\n")
-    with comma.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows({column: ("" if row[column] is None else row[column]) for column in columns} for row in rows)
-    return markdown, comma
-
-
-def _save(figure, path: Path) -> Path:
-    figure.savefig(path, dpi=150)
-    logger.info("wrote %s", path)
-    return path
-
-
 # ------------------------------------------------------------------------------------------- the study
 
 
-def _attractor_part(atlas, cases, swept, out, rng, files, *, samples, burn_in, progress):
-    """Attractors (one per case: each stroke has its own), their figures, overlap and height tables."""
+def _attractor_part(atlas, cases, swept, rng, *, samples, burn_in, progress):
+    """Attractors (one per case: each stroke has its own), their basins, and the overlap and height tables."""
     rest_interval = cases[0].settings.rest_interval
-    attractors = []
+    attractors, basins = [], []
     overlap = {method: [] for method in OVERLAP_METHODS}
     heights = []
     for case in progress_bar(cases, progress=progress, total=len(cases), description="attractors", unit="case"):
         p = case.parameters
-        start = _start_height(rng)
+        start = start_height(rng)
         states = bottom_point_states(p.stroke, p.chaos_acceleration, start, samples=samples, burn_in=burn_in,
                                      restitution=p.restitution, gravity=p.gravity, rest_interval=rest_interval)
         attractors.append(states)
@@ -353,78 +282,37 @@ def _attractor_part(atlas, cases, swept, out, rng, files, *, samples, burn_in, p
                         "a_c [m/s^2]": p.chaos_acceleration, "Proposition 1 bound [m]": bound,
                         "max simulated apex [m]": states.max_apex, "bound / apex": bound / states.max_apex,
                         "bound holds": bool(states.max_apex <= bound)})
-
-    files["samples"] = out / "attractor_samples.npz"
-    np.savez_compressed(
-        files["samples"],
-        **{dim: np.array([case.selection[dim] for case in cases]) for dim in PARAMETER_DIMS},
-        time=np.stack([s.time for s in attractors]), position=np.stack([s.position for s in attractors]),
-        velocity=np.stack([s.velocity for s in attractors]), resting=np.stack([s.resting for s in attractors]),
-    )  # fmt: skip
-    files["attractor_figure"] = _save(strange_attractor_figure([case.tag(swept) for case in cases], attractors),
-                                      out / "strange_attractor.png")
-    for case, states in zip(cases, attractors):
-        basin = select_slice(atlas.dataset["label"], {"phase": CHAOS_BOTTOM_PHASE, **case.selection}).load()
-        figure = attractor_over_basins_figure(basin, states, stroke=case.parameters.stroke,
-                                              chaos_acceleration=case.parameters.chaos_acceleration)
-        files[f"over_basins_{case.tag(swept)}"] = _save(figure, out / f"attractor_over_basins_{case.tag(swept)}.png")
-    overlap_note = ("Fraction of the attractor's bottom-point samples classified into each basin "
-                    f"({samples:,} samples per row; each row's attractor is simulated under its own parameters). "
-                    "unknown: off the grid or next to OUTSIDE; none: known but in no listed basin; several: "
-                    "accepted by more than one basin (the orbit columns, unknown and none sum to 1 + several).")
-    for method, table in zip(OVERLAP_METHODS, ("3.2", "3.3")):
-        files[f"overlap_{method}"], _ = write_table(
-            overlap[method], out / f"overlap_{method}",
-            title=f"Overlap of the strange attractor with the basins, {method.upper()} (thesis Table {table})",
-            note=overlap_note)
-    files["heights"], _ = write_table(
-        heights, out / "height_bound",
-        title="Proposition 1 height bound against the simulated maximum apex",
-        note="Bound ((1+e)/(1-e))^2 a_c A / g; apex x + v^2/(2g) of every flight in the air at a sampled bottom "
-             "point (flights between two bottom points peak below A + g T_c^2 / 2, far lower).")
-    return overlap, heights
+        basins.append(select_slice(atlas.dataset["label"], {"phase": CHAOS_BOTTOM_PHASE, **case.selection}).load())
+    return attractors, basins, overlap, heights
 
 
-def _reference_part(reference, out, rng, files, *, samples, burn_in, lyapunov_impacts, onset_accelerations,
+def _reference_part(reference, rng, *, samples, burn_in, lyapunov_impacts, onset_accelerations,
                     lyapunov_accelerations, progress):
-    """Sensitivity, onset and Lyapunov studies at the reference case, with their figures and table."""
+    """Sensitivity, onset and Lyapunov studies at the reference case."""
     p = reference.parameters
     rest_interval = reference.settings.rest_interval
     sensitivity = sensitivity_runs(p, rng, rest_interval=rest_interval, burn_in=max(1, burn_in))
-    files["sensitivity"] = _save(sensitivity_figure(sensitivity, separation_distance=SEPARATION_DISTANCE),
-                                 out / "sensitivity.png")
     onset_samples = min(samples, ONSET_SAMPLES)
-    onset = [bottom_point_states(p.stroke, factor * p.gravity, _start_height(rng), samples=onset_samples,
+    onset = [bottom_point_states(p.stroke, factor * p.gravity, start_height(rng), samples=onset_samples,
                                  burn_in=burn_in, restitution=p.restitution, gravity=p.gravity,
                                  rest_interval=rest_interval)
              for factor in progress_bar(onset_accelerations, progress=progress, total=len(onset_accelerations),
                                         description="onset of chaos", unit="a_c")]
-    files["onset"] = _save(onset_figure(list(onset_accelerations), onset, p.stroke), out / "onset_of_chaos.png")
     lyapunov = lyapunov_sweep(p, lyapunov_accelerations, rng, impacts=lyapunov_impacts, rest_interval=rest_interval,
                               progress=progress)
-    files["lyapunov_figure"] = _save(lyapunov_figure(lyapunov, p.restitution), out / "lyapunov.png")
-    files["lyapunov"], _ = write_table(
-        lyapunov, out / "lyapunov",
-        title=f"Lyapunov exponents of the chaos impact map, A = {p.stroke:g} m, e = {p.restitution:g}",
-        note=f"State (impact time mod T_c, post-impact velocity); QR on the exact Jacobians, {lyapunov_impacts:,} "
-             f"impacts after {LYAPUNOV_TRANSIENT:,} discarded, {LYAPUNOV_RUNS} balls per row. A rest resets the tangent basis "
-             "(its tangent map is zero), so the exponents are those between resets; −inf: every ball was "
-             "absorbed, at rest for good (never released) or in a sticking cycle (a periodic motion that ends "
-             "in a rest each time, superstable). Exponents are means over the balls not absorbed.")
-    return sensitivity, lyapunov, onset_samples
+    return sensitivity, onset, lyapunov
 
 
-def run_attractor_study(atlas: Atlas, out: str | Path, *, samples: int = 100_000, seed: int = 0,
-                        burn_in: int = 1_000, lyapunov_impacts: int = 20_000,
-                        onset_accelerations: Sequence[float] = DEFAULT_ONSET_ACCELERATIONS,
-                        lyapunov_accelerations: Sequence[float] = DEFAULT_LYAPUNOV_ACCELERATIONS,
-                        progress: bool = False) -> AttractorStudy:
-    """Run the whole study on ``atlas`` and write its figures and tables into ``out`` (created if needed).
+def attractor_study(atlas: Atlas, *, samples: int = 100_000, seed: int = 0, burn_in: int = 1_000,
+                    lyapunov_impacts: int = 20_000,
+                    onset_accelerations: Sequence[float] = DEFAULT_ONSET_ACCELERATIONS,
+                    lyapunov_accelerations: Sequence[float] = DEFAULT_LYAPUNOV_ACCELERATIONS,
+                    progress: bool = False) -> AttractorStudy:
+    """Run the whole study on ``atlas``; writes nothing (:func:`atlas.report.write_result` renders the result).
 
     Args:
         atlas: an opened :class:`atlas.Atlas` built by basin-atlas (its stored spec gives the model)
             holding the chaos bottom phase 0.75.
-        out: output directory; the files are listed in its ``attractor.md``.
         samples: bottom points recorded per attractor, >= 1 (the thesis plots 100,000).
         seed: seeds the balls' starting heights; the same seed reproduces every number.
         burn_in: bottom points (or impacts, for the sensitivity runs) skipped before recording, >= 0.
@@ -434,7 +322,7 @@ def run_attractor_study(atlas: Atlas, out: str | Path, *, samples: int = 100_000
             accelerations, the Lyapunov sweep); needs the optional tqdm (without it, no bars).
 
     Returns:
-        :class:`AttractorStudy`, with every file written in ``files``.
+        :class:`AttractorStudy`.
 
     Raises:
         BasinAtlasError: an argument is out of range, or the atlas cannot serve the study.
@@ -449,24 +337,18 @@ def run_attractor_study(atlas: Atlas, out: str | Path, *, samples: int = 100_000
         if not _positive_numbers(factors):
             shown = list(factors) if isinstance(factors, Sequence) else factors
             raise BasinAtlasError(f"{name}={shown!r} must be a non-empty list of accelerations > 0 in units of g")
-    cases, swept = study_cases(atlas)  # before anything is written: a bad atlas leaves no output behind
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    cases, swept = study_cases(atlas)
     rng = np.random.default_rng(seed)
-    files: dict[str, Path] = {}
-    overlap, heights = _attractor_part(atlas, cases, swept, out, rng, files, samples=samples, burn_in=burn_in,
-                                       progress=progress)
+    attractors, basins, overlap, heights = _attractor_part(atlas, cases, swept, rng, samples=samples, burn_in=burn_in,
+                                                           progress=progress)
     reference = reference_case(cases)
-    sensitivity, lyapunov, onset_samples = _reference_part(
-        reference, out, rng, files, samples=samples, burn_in=burn_in, lyapunov_impacts=lyapunov_impacts,
+    sensitivity, onset, lyapunov = _reference_part(
+        reference, rng, samples=samples, burn_in=burn_in, lyapunov_impacts=lyapunov_impacts,
         onset_accelerations=onset_accelerations, lyapunov_accelerations=lyapunov_accelerations, progress=progress)
-    study = AttractorStudy(out, cases, swept, overlap, heights, sensitivity, lyapunov, list(onset_accelerations), files)
-    files["summary"] = out / "attractor.md"
-    study.seconds = time.perf_counter() - started
-    files["summary"].write_text(_summary(study, reference, samples=samples, seed=seed, burn_in=burn_in,
-                                         onset_samples=onset_samples))
-    logger.info("attractor study written to %s in %.1f s", out, study.seconds)
-    return study
+    seconds = time.perf_counter() - started
+    logger.info("attractor study computed in %.1f s", seconds)
+    return AttractorStudy(cases, swept, overlap, heights, sensitivity, lyapunov, list(onset_accelerations),
+                          reference, attractors, basins, onset, samples, seed, burn_in, lyapunov_impacts, seconds)
 
 
 def _positive_numbers(values) -> bool:
@@ -494,16 +376,18 @@ def _column(dim: str) -> str:
     return _SYMBOLS[dim] + (f" [{_UNITS[dim].strip()}]" if _UNITS[dim] else "")
 
 
-def _summary(study: AttractorStudy, reference: AttractorCase, *, samples, seed, burn_in, onset_samples) -> str:
-    p = reference.parameters
+def _summary(study: AttractorStudy) -> str:
+    """The ``attractor.md`` report: the settings, every figure, table and data file, and the headline numbers."""
+    p = study.reference.parameters
+    samples, onset_samples = study.samples, min(study.samples, ONSET_SAMPLES)
     two_g = study.lyapunov_near(2.0)
-    relative = {name: path.relative_to(study.out) for name, path in study.files.items()}
+    relative = file_names(study.outputs())
     sensitivity = study.sensitivity
     absorbing = ", ".join(f"{row['a_c / g']:g} g" for row in study.lyapunov if row["largest [1/impact]"] == -math.inf)
     lines = [
         "# Chaos attractor study (thesis Section 3.3)",
         "",
-        f"Seed {seed}; {samples:,} bottom points per attractor after {burn_in:,} skipped; run time "
+        f"Seed {study.seed}; {samples:,} bottom points per attractor after {study.burn_in:,} skipped; run time "
         f"{study.seconds:.1f} s. Sensitivity, onset and Lyapunov runs use A = {p.stroke:g} m, e = {p.restitution:g}.",
         "",
         "## Figures",

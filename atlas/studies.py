@@ -11,6 +11,7 @@ import dataclasses
 import logging
 from pathlib import Path
 
+from .attractor import DEFAULT_LYAPUNOV_ACCELERATIONS, DEFAULT_ONSET_ACCELERATIONS, AttractorStudy, attractor_study
 from .basin_metrics import DEFAULT_BOX
 from .feasibility import FeasibilityResult, feasibility_study
 from .metrics import metrics_study, swept_dims
@@ -18,7 +19,7 @@ from .report import DEFAULT_FORMATS, write_result
 from .stability import StabilityResult, stability_study
 from .study_spec import StudySpec
 
-__all__ = ["MetricsOutputs", "run_feasibility_study", "run_stability_study", "write_metrics"]
+__all__ = ["MetricsOutputs", "run_attractor_study", "run_feasibility_study", "run_stability_study", "write_metrics"]
 
 logger = logging.getLogger(__name__)
 
@@ -62,3 +63,19 @@ def run_stability_study(spec: StudySpec, out, *, progress=False, switching=True)
     the result's ``files`` names them."""
     result = stability_study(spec, progress=progress, switching=switching)
     return dataclasses.replace(result, files=write_result(result, out))
+
+
+def run_attractor_study(atlas, out, *, samples=100_000, seed=0, burn_in=1_000, lyapunov_impacts=20_000,
+                        onset_accelerations=DEFAULT_ONSET_ACCELERATIONS,
+                        lyapunov_accelerations=DEFAULT_LYAPUNOV_ACCELERATIONS, progress=False) -> AttractorStudy:
+    """Run :func:`atlas.attractor.attractor_study` (same arguments) and write its figures, tables and data into
+    ``out`` (listed in its ``attractor.md``); the result's ``out`` and ``files`` name them.
+
+    Nothing is written when the study fails (a bad argument or an atlas that cannot serve it).
+    """
+    result = attractor_study(atlas, samples=samples, seed=seed, burn_in=burn_in, lyapunov_impacts=lyapunov_impacts,
+                             onset_accelerations=onset_accelerations, lyapunov_accelerations=lyapunov_accelerations,
+                             progress=progress)
+    files = write_result(result, out)
+    logger.info("attractor study written to %s", out)
+    return dataclasses.replace(result, out=Path(out), files=files)

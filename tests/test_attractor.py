@@ -13,10 +13,10 @@ from basin_atlas.atlas.attractor import (
     OVERLAP_METHODS,
     lyapunov_sweep,
     overlap_fractions,
-    run_attractor_study,
     sensitivity_runs,
     study_cases,
 )
+from basin_atlas.atlas.studies import run_attractor_study
 from basin_atlas.kernels import ModelParameters, chaos_trajectory, impact_sequence
 from basin_atlas.kernels.chaos import bottom_point_states, height_bound, impact_step, lyapunov_exponents
 from basin_atlas.pipeline import build, parse_spec

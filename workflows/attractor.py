@@ -1,6 +1,6 @@
 """``basin-atlas attractor SPEC_OR_STORE``: the chaos attractor study of thesis Section 3.3.
 
-A thin command around :func:`atlas.attractor.run_attractor_study`, which computes and writes
+A thin command around :func:`atlas.studies.run_attractor_study`, which computes and writes
 every figure and table (listed in ``OUT/attractor.md``).  Given a spec, the command first builds
 (or resumes) its atlas in ``OUT/atlas.zarr``; given a store, it studies that atlas.
 """
@@ -34,8 +34,9 @@ def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapun
     SPEC_OR_STORE is a built-in spec name (attractor), a TOML spec file (its atlas is built or
     resumed in OUT/atlas.zarr first), or an atlas store (a directory or an fsspec URL).
     """
-    from ..atlas.attractor import OVERLAP_METHODS, run_attractor_study
+    from ..atlas.attractor import OVERLAP_METHODS
     from ..atlas.plots import THESIS_PANELS
+    from ..atlas.studies import run_attractor_study
 
     # Bad input raises BasinAtlasError, which the basin-atlas group prints as one line (workflows.cli).
     store = build_or_store(source, out, workers=workers, progress=progress)
