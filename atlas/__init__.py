@@ -9,8 +9,8 @@ from ..kernels._lazy import attach
 #: Public name -> (submodule, attribute).
 _LAZY = {
     "Atlas": ("query", "Atlas"),
-    "AtlasSlice": ("query", "AtlasSlice"),
-    "QueryOptions": ("query", "QueryOptions"),
+    "AtlasSlice": ("atlas_slice", "AtlasSlice"),
+    "QueryOptions": ("options", "QueryOptions"),
     "open_atlas": ("query", "open_atlas"),
     # ``atlas.open(path_or_url)``; not in __all__, so ``from basin_atlas.atlas import *`` keeps the builtin.
     "open": ("query", "open_atlas"),

@@ -28,7 +28,7 @@ from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, P13_UNION
 from ..kernels.params import check_int, check_range
 from .model import atlas_model
-from .query import query_options
+from .options import query_options
 from .schema import selection_index
 from .switching import SwitchPoint, acceptance, check_decision_method, switch_candidates
 

@@ -499,9 +499,8 @@ def margin_array(shape: Sequence[int], chunks: Sequence[int]) -> dict[str, Any]:
         shape: the atlas shape over :data:`DIMS`.
         chunks: the tile chunk shape over :data:`DIMS`.  A margin chunk is one orbit of one
             (parameters, phase) slice, up to :data:`MARGIN_CHUNK_EDGE` points per grid axis: a query
-            reads one orbit's slice, and the one task per slice is the only writer of its chunks.
-            (Tile-sized margin chunks made finalize write 7 x 64 small chunks for a 2048^2 atlas:
-            0.4 s of zarr calls against 0.1 s for 28 large ones.)
+            reads one orbit's slice, and the one task per slice is the only writer of its chunks;
+            a few large chunks cost finalize far fewer zarr calls than tile-sized ones.
     """
     from zarr.codecs import ZstdCodec
     spatial = tuple(min(int(n), MARGIN_CHUNK_EDGE) for n in shape[-2:])

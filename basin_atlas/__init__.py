@@ -1,9 +1,9 @@
 """basin-atlas: basin-of-attraction atlases of the ball-on-paddle juggling robot.
 
 This file is the top of the one import package ``basin_atlas``. ``[tool.setuptools.package-dir]``
-in pyproject.toml maps the four folders of the design card, which stay at the repository root, to
-``basin_atlas.kernels``, ``basin_atlas.pipeline``, ``basin_atlas.atlas`` and
-``basin_atlas.workflows``, so they never install as generic top-level modules.
+in pyproject.toml maps the package folders, which stay at the repository root, to
+``basin_atlas.kernels``, ``basin_atlas.atlas``, ``basin_atlas.pipeline``, ``basin_atlas.publication``
+and ``basin_atlas.workflows``, so they never install as generic top-level modules.
 
 The user-facing surface, imported lazily so that ``import basin_atlas`` costs milliseconds and a
 query-only user never loads dask.distributed, click or matplotlib:
@@ -30,8 +30,8 @@ _LAZY = {
     "open": (".atlas.query", "open_atlas"),
     "open_atlas": (".atlas.query", "open_atlas"),
     "Atlas": (".atlas.query", "Atlas"),
-    "AtlasSlice": (".atlas.query", "AtlasSlice"),
-    "QueryOptions": (".atlas.query", "QueryOptions"),
+    "AtlasSlice": (".atlas.atlas_slice", "AtlasSlice"),
+    "QueryOptions": (".atlas.options", "QueryOptions"),
     "build": (".pipeline.driver", "build"),
     "load_spec": (".pipeline.spec", "load_spec"),
     "parse_spec": (".pipeline.spec", "parse_spec"),

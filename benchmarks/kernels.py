@@ -27,6 +27,9 @@ from basin_atlas.kernels.tile import default_grid, simulate_tile
 
 from ._timing import timed_runs
 
+# kernels.fingerprint.memoized_fingerprint: parsing and dumping the fingerprinted modules took about
+# 0.1 s in every fresh interpreter, a tenth of a small build's start-up; the on-disk memo removes it.
+
 
 @jit
 def _baseline_tile(xs, vs, paddle, gravity, restitution, switch_position, height_limit, impacts, out):

@@ -28,7 +28,7 @@ __all__ = ["ImpactSequence", "BallStates", "impact_sequence", "END_BUDGET", "END
 #: (128 MiB). Longer runs are made of several calls, each starting where the last one stopped.
 MAX_SEQUENCE_IMPACTS = 2**22
 #: Longest stretch of simulated time [s] one ``BallStates.sample`` call may cover (27 hours): the
-#: work grows with it, so a huge time (found by the long fuzz profile: 1e9 s) is refused, not run.
+#: work grows with it, so a huge time (1e9 s, say) is refused, not run.
 MAX_SAMPLE_SPAN = 1e5
 
 

@@ -4,7 +4,7 @@ The state is the one right after an impact, ``(t [s], v [m/s])`` (impact time, p
 velocity), and the map and its *exact* Jacobian are :func:`kernels.chaos.impact_step_kernel`
 (implicit differentiation of the closed-form next impact).  A P_l^k fixed point solves
 ``F^l(t, v) = (t + k xi, v)``; Newton's step uses ``DF^l - I`` with the exact ``DF^l``, so it
-converges quadratically and costs a few microseconds.  ``det DF^l = e^(2l) < 1`` (the relative
+converges quadratically.  ``det DF^l = e^(2l) < 1`` (the relative
 velocities telescope), so a branch can only lose stability through a real eigenvalue crossing
 +1 (fold) or -1 (period doubling): the test functions ``p(+1) = 1 - tr + det`` and
 ``p(-1) = 1 + tr + det`` change sign there, and :func:`continue_orbit` locates each sign change

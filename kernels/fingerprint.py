@@ -122,8 +122,8 @@ def code_fingerprint(folder, modules=FINGERPRINT_MODULES):
 def memoized_fingerprint(folder, modules=FINGERPRINT_MODULES):
     """:func:`code_fingerprint`, memoized in ``folder/__pycache__`` beside numba's cache.
 
-    Parsing and dumping the modules costs about 0.1 s, a tenth of a small build's start-up, in
-    every fresh interpreter. The memo is keyed by the SHA-256 of the raw bytes of the modules
+    Parsing and dumping the modules would otherwise add to the start-up of every fresh
+    interpreter (the driver and each worker). The memo is keyed by the SHA-256 of the raw bytes of the modules
     and of this file (which holds the algorithm) and by the interpreter's cache tag, so any
     edit, even a comment, makes a new memo; an unreadable or unwritable memo just means the
     fingerprint is computed.
