@@ -21,7 +21,7 @@ _LAZY = {
     "available_cores": ("cluster", "available_cores"),
     "dask_client": ("cluster", "dask_client"),
     "slurm_cluster": ("cluster", "slurm_cluster"),
-    "BuilderLockedError": ("ledger", "BuilderLockedError"),
+    "BuilderLockedError": ("locks", "BuilderLockedError"),
     "BuildEstimate": ("estimate", "BuildEstimate"),
     "PlanTooLargeError": ("estimate", "PlanTooLargeError"),
     "estimate_build": ("estimate", "estimate_build"),

@@ -16,6 +16,8 @@ import socket
 import sys
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -113,7 +115,7 @@ def compute_dask_environment() -> dict[str, str]:
             for key, value in compute_dask_config().items()}
 
 
-#: ``build(executor=...)``: "auto" lets ``pipeline.driver.runs_in_process`` choose (a small local
+#: ``build(executor=...)``: "auto" lets ``pipeline.schedule.runs_in_process`` choose (a small local
 #: build on an in-process thread pool); "dask" always runs on a dask cluster (the embedded
 #: LocalCluster when no scheduler is given), e.g. to watch a small build on the dashboard.
 EXECUTORS = ("auto", "dask")
@@ -266,9 +268,6 @@ def slurm_cluster(slurm: SlurmSpec):
 
 def bounded_call(function, *args, timeout: float = ANSWER_TIMEOUT, what: str = "the dask scheduler"):
     """``function(*args)`` (a blocking client call), or :class:`SchedulerLostError` after ``timeout`` seconds."""
-    from concurrent.futures import ThreadPoolExecutor
-    from concurrent.futures import TimeoutError as FutureTimeout
-
     pool = ThreadPoolExecutor(1, thread_name_prefix="basin-atlas-bounded")
     try:
         return pool.submit(function, *args).result(timeout=timeout)

@@ -36,7 +36,8 @@ from .initialize import (
     initialize_remote,
 )
 from .inprocess import InProcessClient
-from .ledger import BuildLedger, LedgerState, builder_lock, open_ledger
+from .ledger import BuildLedger, LedgerState, open_ledger
+from .locks import builder_lock
 from .plan import TilePlan
 from .run import BuildOptions, BuildRun
 from .schedule import BuildExecutor, cluster_watch, prefetch_first_tiles, start_executor, window_size
@@ -95,7 +96,7 @@ def build(spec: AtlasSpec, store: str | Path, *, workers: int | None = None, sch
             travel to the workers with the store's location, never into the spec or its hash.
             Without them s3fs reads the standard AWS environment variables (``AWS_ENDPOINT_URL``...).
         break_lock: take over the lock of an object store whose builder died (see
-            :mod:`pipeline.ledger`); a local store's OS lock never outlives its holder.
+            :mod:`pipeline.locks`); a local store's OS lock never outlives its holder.
         simulate: replaces the kernels in the tile tasks (``(x, v, parameters, phase, settings)
             -> (label, steps)``), to measure the driver without computing tiles.
         max_store_size, max_memory: limits on the plan's store size and driver memory (bytes or
@@ -108,7 +109,7 @@ def build(spec: AtlasSpec, store: str | Path, *, workers: int | None = None, sch
 
     Raises:
         SpecMismatchError: the store holds an atlas of a different spec.
-        pipeline.ledger.BuilderLockedError: another builder is running on the store.
+        pipeline.locks.BuilderLockedError: another builder is running on the store.
         StoreStateError: the path holds something that is not a resumable atlas.
         IncompleteAtlasError: tiles stayed missing or altered after being recomputed.
         BasinAtlasError: an object store cannot be reached (missing bucket, refused credentials, no endpoint).

@@ -1,20 +1,20 @@
 """An in-process thread pool that runs build tasks through the slice of the dask ``Client`` API the driver uses.
 
-A small local build (:data:`.driver.IN_PROCESS_POINTS_PER_THREAD`) runs on this instead of an
+A small local build (:data:`.schedule.IN_PROCESS_POINTS_PER_THREAD`) runs on this instead of an
 embedded ``LocalCluster``. The LocalCluster of a local build is one in-process worker whose
 threads call the very same task functions, so the pool changes nothing a build guarantees:
 
-- the same task functions (``driver._tile_task``, ``_rehash_task``, ``_margin_task``) run in
+- the same task functions (:mod:`.tasks`: ``tile_task``, ``rehash_task``, ``margin_task``) run in
   threads of the driver's process, as they do on the LocalCluster's worker, so the atlas is
   bit-identical (a test compares both with dask worker processes);
 - the driver stays the ledger's only writer and still sees results in completion order, so a
-  build killed at any instant resumes exactly as before;
+  build killed at any instant resumes exactly as on a dask cluster;
 - a failed task is run again up to ``retries`` times, like ``client.submit(..., retries=N)``;
 - the driver's window still bounds the futures in flight.
 
 What it saves is importing ``distributed`` and starting a scheduler, a worker and their event
-loop (about half a second), which for a build of a few seconds is most of its fixed cost. It
-has no dashboard: nobody watches one for a build that short.
+loop, which for a build of a few seconds is most of its fixed cost (measured by
+``benchmarks/pipeline.py``). It has no dashboard: nobody watches one for a build that short.
 """
 
 from __future__ import annotations

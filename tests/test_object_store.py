@@ -24,7 +24,8 @@ from click.testing import CliRunner
 
 from basin_atlas.atlas.stores import StoreLocation, ignoring_build_files
 from basin_atlas.pipeline import BuilderLockedError, TilePlan, build, parse_spec, verify_store
-from basin_atlas.pipeline.ledger import ObjectLock, SegmentLedger
+from basin_atlas.pipeline.ledger import SegmentLedger
+from basin_atlas.pipeline.locks import ObjectLock
 from basin_atlas.pipeline.store import TILE_HASHES_NAME, check_worker_sees_store
 from basin_atlas.workflows.cli import main
 

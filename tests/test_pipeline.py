@@ -32,7 +32,8 @@ from basin_atlas.pipeline import (
     verify_store,
 )
 from basin_atlas.pipeline.cluster import compute_dask_environment
-from basin_atlas.pipeline.ledger import BuildLock, Ledger
+from basin_atlas.pipeline.ledger import Ledger
+from basin_atlas.pipeline.locks import BuildLock
 from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME, read_tile, write_tile
 from basin_atlas.workflows.cli import main
 
