@@ -1,7 +1,7 @@
 """A/B of the tile kernel against another checkout, in one process (``python -m benchmarks.kernels_ab --baseline DIR``).
 
-DIR is a checkout of the previous layout (top-level ``kernels``, before the ``basin_atlas``
-package), e.g. ``git worktree add /tmp/baseline <commit>``. Both kernels compute the reference
+DIR is another checkout, e.g. ``git worktree add /tmp/baseline <commit>``; its ``kernels`` folder
+is imported as the top-level package ``kernels`` (the kernels use relative imports only). Both kernels compute the reference
 512 x 512 grid at phase 0.75 on one thread, alternating in the same process, so machine drift hits
 both alike; the script checks that labels and steps are bit-identical and prints the medians and
 their ratio.
@@ -20,7 +20,7 @@ import numpy as np
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--baseline", required=True, help="checkout of the previous layout (top-level kernels/)")
+    parser.add_argument("--baseline", required=True, help="checkout of the baseline (its kernels/ folder is imported)")
     parser.add_argument("--repeats", type=int, default=12, help="timed calls of each kernel (default 12)")
     arguments = parser.parse_args()
     sys.path.insert(0, arguments.baseline)

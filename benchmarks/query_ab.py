@@ -1,8 +1,9 @@
 """A/B of the query layer against a previous commit, in one process (``python -m benchmarks.query_ab --baseline REV``).
 
-The baseline's ``atlas/query.py`` is read with ``git show REV:atlas/query.py`` and loaded as a
-sibling module of the current one (its relative imports resolve to the current package), so only
-the query layer differs. Both build an :class:`AtlasSlice` over the same synthetic 512 x 512
+The baseline's module of :class:`AtlasSlice` (``atlas/atlas_slice.py``, or ``atlas/query.py`` at
+a revision that kept the class there) is read with ``git show`` and loaded as a sibling module of
+the current one (its relative imports resolve to the current package), so only the slice's query
+code differs. Both build an :class:`AtlasSlice` over the same synthetic 512 x 512
 label slice; the batch ``classify`` (states per second) and the scalar ``classify_one`` (us per
 call) run alternately, so machine drift hits both alike. Prints medians and the ratio new / old.
 """
@@ -20,14 +21,24 @@ from pathlib import Path
 
 import numpy as np
 
-from basin_atlas.atlas import query as current
+from basin_atlas.atlas import atlas_slice as current
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 
 
+#: Where the baseline's AtlasSlice may live, newest layout first.
+SLICE_MODULES = ("atlas/atlas_slice.py", "atlas/query.py")
+
+
 def _baseline_module(revision: str):
-    source = subprocess.run(["git", "-C", str(REPOSITORY), "show", f"{revision}:atlas/query.py"], check=True,
-                            capture_output=True, text=True).stdout
+    for name in SLICE_MODULES:
+        shown = subprocess.run(["git", "-C", str(REPOSITORY), "show", f"{revision}:{name}"], capture_output=True,
+                               text=True)
+        if shown.returncode == 0:
+            source = shown.stdout
+            break
+    else:
+        raise SystemExit(f"revision {revision!r} has none of {list(SLICE_MODULES)}")
     path = Path(tempfile.mkdtemp()) / "query_baseline.py"
     path.write_text(source)
     spec = importlib.util.spec_from_file_location("basin_atlas.atlas._query_baseline", path)
