@@ -13,6 +13,8 @@ import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from ..kernels.errors import BasinAtlasError
 from . import figures as figure_functions
 from .results import DataFile, FigureFile, StudyResult, Table, json_ready, table_csv, table_markdown
@@ -32,8 +34,6 @@ DEFAULT_FORMATS = ("md", "csv", "data", "figures")
 
 def _write_data(data: DataFile, path: Path) -> None:
     if data.arrays is not None:
-        import numpy as np
-
         np.savez_compressed(path, **data.arrays)
         return
     options = {} if data.zarr_format is None else {"zarr_format": data.zarr_format}

@@ -8,7 +8,7 @@ timed end to end with ``time.perf_counter`` around ``subprocess.run``; medians o
 * ``basin-atlas info STORE`` (target <= 1.5 s);
 * ``import basin_atlas`` + ``basin_atlas.open(STORE)`` + one ``classify_one`` (target <= 1.5 s);
 * ``basin-atlas build`` of a 64 x 64 atlas (the reference spec on a 64 x 64 grid) into a fresh
-  store, interpreter start included (issue 12 target <= 2.5 s);
+  store, interpreter start included (target <= 2.5 s);
 * ``python -c pass``: the interpreter alone, the floor under all of them.
 
 With ``--baseline DIR`` (a checkout of an earlier version: this layout, with ``basin_atlas/``

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+# The commands import the atlas and the pipeline inside their functions, so that `basin-atlas --help`
+# loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import json
+import os
+from pathlib import Path
 from typing import Any
 
 import click
 
 from ..atlas.switching import DECISION_METHODS
+from ..kernels.errors import BasinAtlasError
 
 __all__ = [
     "DECISION_METHOD_CHOICES",
@@ -103,8 +108,6 @@ def build_or_store(source: str, out: str, *, workers: int | None, progress: bool
     Prints one line on what the build computed and resumed. The pipeline (and distributed) is imported
     only when there is something to build.
     """
-    from pathlib import Path
-
     from .spec_catalog import builtin_spec_names, load_spec
 
     path = Path(source)
@@ -125,11 +128,6 @@ def check_output_file(path: str | None, option: str) -> None:
     ``path`` may be None (the option was not given). Its folder must exist and be writable, and
     the path itself must not be a folder.
     """
-    import os
-    from pathlib import Path
-
-    from ..kernels.errors import BasinAtlasError
-
     if path is None:
         return
     target = Path(path)

@@ -7,6 +7,8 @@ every figure and table (listed in ``OUT/attractor.md``).  Given a spec, the comm
 
 from __future__ import annotations
 
+# The commands import the atlas and the pipeline inside their functions, so that `basin-atlas --help`
+# loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import click
 
 from ._options import build_or_store, build_out_option, build_workers_option, open_store

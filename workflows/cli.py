@@ -13,9 +13,13 @@ code 1. Anything else is a bug: it is reported in one line too, exit code 2, and
 
 from __future__ import annotations
 
+# Command modules are imported by name when their command runs (COMMANDS), so that `basin-atlas --help`
+# loads none of them; they sit above this module, and none of these imports dodges a cycle.
 import importlib
 import logging
 import sys
+
+from ..kernels.errors import BasinAtlasError
 
 try:
     import click
@@ -85,8 +89,6 @@ else:
 
     def _report(ctx: click.Context, error: BaseException) -> None:
         """One line for ``error`` (exit 1 for bad input, 2 for a bug); the traceback only at debug level."""
-        from ..kernels.errors import BasinAtlasError
-
         if logging.getLogger(_PROJECT_LOGGER).isEnabledFor(logging.DEBUG):
             raise error
         if isinstance(error, (BasinAtlasError, FileNotFoundError, PermissionError, IsADirectoryError,

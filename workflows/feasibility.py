@@ -6,6 +6,8 @@ A thin command around :func:`atlas.studies.run_feasibility_study`, which writes
 
 from __future__ import annotations
 
+# The commands import the atlas and the pipeline inside their functions, so that `basin-atlas --help`
+# loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import click
 
 __all__ = ["command"]

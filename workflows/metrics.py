@@ -8,6 +8,8 @@ A thin command around :func:`atlas.studies.write_metrics`: it writes ``OUT/metri
 
 from __future__ import annotations
 
+# The commands import the atlas and the pipeline inside their functions, so that `basin-atlas --help`
+# loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import math
 
 import click

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+# The commands import the atlas and the pipeline inside their functions, so that `basin-atlas --help`
+# loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
 from pathlib import Path
 
 import click
 
-from ._options import parameter_options, store_argument
+from ..kernels.errors import BasinAtlasError
+from ._options import check_output_file, open_store, parameter_options, store_argument
 
 __all__ = ["command"]
 
@@ -25,8 +28,6 @@ def command(store: str, out: str, layout: str, **selection: float | None) -> Non
     """
     from ..atlas.plots import plot_basins
     from ..atlas.schema import LABEL_FILL, select_slice
-    from ..kernels.errors import BasinAtlasError
-    from ._options import check_output_file, open_store
 
     check_output_file(out, "--out")
     dataset = open_store(store).dataset

@@ -7,6 +7,8 @@ impact-piece basins as zarr datasets, the continuation, local-stability (Fig. 4.
 
 from __future__ import annotations
 
+# The commands import the atlas and the pipeline inside their functions, so that `basin-atlas --help`
+# loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import math
 
 import click
