@@ -8,9 +8,11 @@ design (stabilizing h1, a_p, c; chaos stroke A and a_c; transfer a_t) and the si
 are exactly those the labels were computed with.  A store without its spec, or a spec that lacks a
 key, is an error: a default would be a silent guess at how the atlas was built.
 
-``atlas`` does not import ``pipeline`` (dependencies flow workflows -> atlas, pipeline -> kernels),
-so the stored TOML is read with :mod:`tomllib` and the key names below. They are the spec format's
+``atlas`` lies below ``pipeline`` in the layer order (workflows -> publication -> pipeline -> atlas ->
+kernels) and never imports it, so the stored TOML is read with :mod:`tomllib` and the key names below. They are the spec format's
 names (``workflows/specs/reference.toml``), kept here once: ``pipeline.spec`` imports them.
+
+The example needs a built atlas store, so it is not run as a doctest:
 
 >>> params, settings = atlas_model(atlas.open("reference.zarr"), {"restitution": 0.8})  # doctest: +SKIP
 """

@@ -2,7 +2,8 @@
 
 ``atlas.open(store)`` returns an :class:`Atlas`.  It selects a 2-D (x, v) label slice by parameter
 and phase values (:func:`atlas.schema.selection_index`), loads it lazily through a bounded LRU
-cache, and runs the interpolation classifiers of MODEL.md section 6 (``kernels.interpolate``) over it:
+cache, and runs the interpolation classifiers of MODEL.md section 6 (``kernels.interpolate``) over it
+(the example needs a built atlas store, so it is not run as a doctest):
 
 >>> atlas = open_atlas("reference.zarr")                          # doctest: +SKIP
 >>> member, unknown = atlas.classify(x, v, orbit="P11", method="waa")   # doctest: +SKIP

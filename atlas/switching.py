@@ -1,7 +1,6 @@
 """Switching from chaos to the stabilizing trajectory, and helpers the studies and the planner share.
 
-* :func:`atlas_model` (from :mod:`atlas.model`, re-exported here) recovers the model (parameters and
-  simulation settings) an atlas slice was built with, from the store's spec attribute.
+* :data:`CLASSIFIER_METHODS` and :data:`DECISION_METHODS`: the method names a decision may use.
 * :func:`switch_candidates` lists the candidate switching instants under chaos: every instant at
   which the chaos phase equals a phase the atlas holds (thesis 3.4: the bottom points).
 * :class:`SwitchPoint` simulates a switch at one phase: the true outcome of balls' states
@@ -21,7 +20,6 @@ from .. import kernels
 from ..kernels import CHAOS_BOTTOM_PHASE
 from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import METHOD_IDS
-from .model import atlas_model
 
 __all__ = [
     "CLASSIFIER_METHODS",
@@ -29,7 +27,6 @@ __all__ = [
     "SwitchPoint",
     "acceptance",
     "accepts",
-    "atlas_model",
     "chaos_from_bottom",
     "check_decision_method",
     "method_for",

@@ -6,7 +6,8 @@ in pyproject.toml maps the package folders, which stay at the repository root, t
 and ``basin_atlas.workflows``, so they never install as generic top-level modules.
 
 The user-facing surface, imported lazily so that ``import basin_atlas`` costs milliseconds and a
-query-only user never loads dask.distributed, click or matplotlib:
+query-only user never loads dask.distributed, click or matplotlib (not run as doctests: building
+the reference atlas takes minutes):
 
 >>> import basin_atlas                                        # doctest: +SKIP
 >>> spec = basin_atlas.load_spec("reference")                 # doctest: +SKIP

@@ -19,9 +19,10 @@ import numpy as np
 
 from basin_atlas import atlas, kernels
 from basin_atlas.atlas.evaluation import reliability_study
+from basin_atlas.atlas.model import atlas_model
 from basin_atlas.atlas.patterns import pattern_study
 from basin_atlas.atlas.planner import plan
-from basin_atlas.atlas.switching import SwitchPoint, atlas_model
+from basin_atlas.atlas.switching import SwitchPoint
 
 from ._timing import timed_runs
 

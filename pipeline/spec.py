@@ -188,7 +188,7 @@ class AtlasSpec:
 
         ``parse_spec(spec.to_toml()) == spec``. Without ``include_cluster`` it is the hashed content.
         """
-        lines = [f"title = {_toml_value(self.title)}"]
+        lines = [f"title = {toml_value(self.title)}"]
         for section, keys in _SECTIONS.items():
             if section == "cluster":
                 continue
@@ -196,7 +196,7 @@ class AtlasSpec:
             for key in keys:
                 value = self._content_value(section, key)
                 if value is not None:
-                    lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+                    lines.append(f"{toml_key(key)} = {toml_value(value)}")
         if include_cluster:
             lines += ["", *_cluster_toml(self.cluster)]
         return "\n".join(lines) + "\n"
@@ -532,11 +532,17 @@ class _Checker:
             raise SpecError(f"{self.source}: {label} is invalid: {error}") from None
 
 
-def _toml_key(key: str) -> str:
-    return key if key.replace("_", "").isalnum() else _toml_value(key)
+def toml_key(key: str) -> str:
+    """``key`` as a TOML key: bare when it is letters, digits and underscores, else quoted."""
+    return key if key.replace("_", "").isalnum() else toml_value(key)
 
 
-def _toml_value(value: Any) -> str:
+def toml_value(value: Any) -> str:
+    """``value`` (bool, int, finite float, str, list or mapping of those) as TOML text that reads back equal.
+
+    >>> print(toml_value({"phase": [0.75, 0.5], "workers": 4, "local": True, "kind": "slurm"}))
+    { phase = [0.75, 0.5], workers = 4, local = true, kind = "slurm" }
+    """
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int):
@@ -554,22 +560,22 @@ def _toml_value(value: Any) -> str:
                 escaped.append(char)
         return '"' + "".join(escaped) + '"'
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(item) for item in value) + "]"
+        return "[" + ", ".join(toml_value(item) for item in value) + "]"
     if isinstance(value, Mapping):
-        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + " }"
+        return "{ " + ", ".join(f"{toml_key(k)} = {toml_value(v)}" for k, v in value.items()) + " }"
     raise TypeError(f"cannot write {value!r} as TOML")
 
 
 def _cluster_toml(cluster: ClusterSpec) -> list[str]:
-    lines = ["[cluster]", f"kind = {_toml_value(cluster.kind)}", f"retries = {cluster.retries}",
+    lines = ["[cluster]", f"kind = {toml_value(cluster.kind)}", f"retries = {cluster.retries}",
              f"worker_timeout = {cluster.worker_timeout!r}"]
     if cluster.workers is not None:
         lines.append(f"workers = {cluster.workers}")
     if cluster.scheduler is not None:
-        lines.append(f"scheduler = {_toml_value(cluster.scheduler)}")
+        lines.append(f"scheduler = {toml_value(cluster.scheduler)}")
     lines += ["", "[cluster.slurm]"]
     for key in _SLURM_KEYS:
         value = getattr(cluster.slurm, key)
         if value is not None:
-            lines.append(f"{key} = {_toml_value(value)}")
+            lines.append(f"{key} = {toml_value(value)}")
     return lines

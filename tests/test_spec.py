@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from basin_atlas.kernels import ModelParameters, SimulationSettings
 from basin_atlas.pipeline import SpecError, load_spec, parse_spec
-from basin_atlas.pipeline.spec import PARAMETER_DIMS, SWEEPABLE_KEYS, _toml_value
+from basin_atlas.pipeline.spec import PARAMETER_DIMS, SWEEPABLE_KEYS, toml_value
 
 REFERENCE = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
 
@@ -84,7 +84,7 @@ def test_hash_is_stable_under_any_section_order(rng: random.Random):
 # The default stabilizing design closes for e above about 0.56 (the impact piece must fit the period).
 @given(title=st.text(max_size=40), restitution=st.floats(0.6, 0.99), n=st.integers(2, 4096))
 def test_canonical_toml_round_trips(title, restitution, n):
-    text = f"title = {_toml_value(title)}\n[model]\nrestitution = {restitution!r}\n[grid]\nx = {{ n = {n} }}"
+    text = f"title = {toml_value(title)}\n[model]\nrestitution = {restitution!r}\n[grid]\nx = {{ n = {n} }}"
     spec = parse_spec(text)
     again = parse_spec(spec.to_toml())
     assert again == spec and again.spec_hash == spec.spec_hash
