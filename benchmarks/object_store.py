@@ -19,11 +19,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from basin_atlas import pipeline
 from basin_atlas.atlas.stores import StoreLocation
-from basin_atlas.pipeline.driver import build
 from basin_atlas.pipeline.spec import load_spec, parse_spec
 
-from .pipeline import _interleaved
+from ._timing import interleaved
 
 REFERENCE_SPEC = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
 #: Target of the ratio of medians (issue 10).
@@ -69,14 +69,14 @@ def main(argv: list[str] | None = None) -> None:
     counter = itertools.count()
     try:
         with tempfile.TemporaryDirectory(prefix="basin-atlas-s3-bench-") as scratch:
-            build(spec, Path(scratch) / "warm.zarr", workers=arguments.workers, progress=False)  # numba cache, imports
+            pipeline.build(spec, Path(scratch) / "warm.zarr", workers=arguments.workers, progress=False)  # numba cache, imports
             measurements = {
-                "local": lambda: build(spec, Path(scratch) / f"local-{next(counter)}.zarr", workers=arguments.workers,
+                "local": lambda: pipeline.build(spec, Path(scratch) / f"local-{next(counter)}.zarr", workers=arguments.workers,
                                        progress=False),
-                "s3": lambda: build(spec, f"s3://{bucket}/atlas-{next(counter)}.zarr", workers=arguments.workers,
+                "s3": lambda: pipeline.build(spec, f"s3://{bucket}/atlas-{next(counter)}.zarr", workers=arguments.workers,
                                     progress=False, storage_options=options),
             }
-            times = _interleaved(measurements, arguments.runs)
+            times = interleaved(measurements, arguments.runs)
     finally:
         server.stdin.close()
         server.wait(timeout=30)

@@ -4,14 +4,16 @@ Public zarr (``zarr.create_group``, ``Group.create_array``, ``zarr.consolidate_m
 reference path for each job here. Two jobs have one faster path each, measured by
 benchmarks/chunk_io.py and proven byte-identical to public zarr by tests/test_chunk_io.py:
 
-- :func:`encode_template`: every document and data chunk of the template encoded in this thread
-  from zarr's own metadata classes, then written as whole objects (:mod:`pipeline.objects`);
+- :func:`write_template` through :func:`encode_template`: every document and data chunk of the
+  template encoded in this thread from zarr's own metadata classes, then written as whole files
+  (public path: :func:`create_template`);
 - :func:`consolidate`: the consolidated root ``zarr.json`` assembled from the arrays' own
-  metadata documents and written once.
+  metadata documents and written once (public path: :func:`consolidate_through_zarr`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -41,6 +43,7 @@ except ImportError:  # pragma: no cover - depends on the installed zarr
 
 __all__ = [
     "REMOTE_ASYNC_CONCURRENCY",
+    "TemplateContents",
     "add_margin_array",
     "append_history",
     "consolidate",
@@ -50,6 +53,8 @@ __all__ = [
     "initialize_store",
     "open_group",
     "read_root_attrs",
+    "template_contents",
+    "write_template",
 ]
 
 logger = logging.getLogger(__name__)
@@ -68,9 +73,6 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, c
     marker, and nothing else (checked by the driver under the lock). With ``margin`` the (empty)
     derived ``margin`` array is created too, so finalize need not add it.
 
-    The files come from :func:`encode_template` (about 50 small files, written whole), or where
-    that is not possible from :func:`create_template` through public zarr: the same bytes.
-
     Returns:
         array name -> its metadata (the parsed ``zarr.json``), for :func:`consolidate`.
 
@@ -80,43 +82,64 @@ def initialize_store(store, spec: AtlasSpec, plan: TilePlan, catalogues: dict, c
     where = StoreLocation.of(store)
     if read_store_file(where, "zarr.json") is not None:
         raise zarr.errors.ContainsGroupError(f"a zarr group already exists at {where.url!r}; it is never overwritten")
+    members = write_template(where, template_contents(spec, plan, catalogues, certificates, margin=margin))
+    logger.info("initialized atlas template %s (spec hash %s)", where.url, spec.spec_hash[:12])
+    return members
+
+
+@dataclasses.dataclass(frozen=True)
+class TemplateContents:
+    """What the template holds: the root attributes, each array's ``create_array`` arguments, the arrays' data."""
+
+    attrs: dict[str, Any]
+    arrays: list[dict[str, Any]]
+    #: array name -> its values (the coordinates and the catalogue); the tile arrays have none.
+    data: dict[str, np.ndarray]
+
+
+def template_contents(spec: AtlasSpec, plan: TilePlan, catalogues: dict, certificates: dict | None = None, *,
+                      margin: bool = True) -> TemplateContents:
+    """The template of ``spec`` cut by ``plan`` (see :func:`initialize_store` for the arguments)."""
     coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
     attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
                               classification=spec.settings.classification)
     catalogue = catalogue_variables(catalogues, plan.shape[:5], certificates)
     template = template_arrays(coords, plan.chunks, catalogue)
     arrays = [array.create_arguments() for array in template]
-    data = {array.name: array.data for array in template if array.data is not None}
     if margin:
         arrays.append(margin_array(plan.shape, plan.chunks))
-    encoded = encode_template(attrs, arrays, data)
+    return TemplateContents(attrs, arrays, {array.name: array.data for array in template if array.data is not None})
+
+
+def write_template(store, contents: TemplateContents) -> dict[str, dict]:
+    """Write the template's files from :func:`encode_template`, else through :func:`create_template`: the same bytes.
+
+    Locally the files are plain file writes (the driver writes a local template into a staging
+    directory and renames it); on an object store they go out as one concurrent batch of whole
+    objects (the driver's template ledger record, written after this returns, says it is complete).
+
+    Returns:
+        array name -> its metadata (the parsed ``zarr.json``).
+    """
+    where = StoreLocation.of(store)
+    encoded = encode_template(contents)
     if encoded is None:
-        members = create_template(where, attrs, arrays, data)
-    else:
-        _write_template(where, encoded)
-        members = {key[:-len("/zarr.json")]: json.loads(document) for key, document in encoded.items()
-                   if key.endswith("/zarr.json") and key.count("/") == 1}
-    logger.info("initialized atlas template %s (spec hash %s)", where.url, spec.spec_hash[:12])
-    return members
-
-
-def _write_template(where: StoreLocation, encoded: dict[str, bytes]) -> None:
-    """Write the encoded template's files: plain file writes locally (the driver writes a local template
-    into a staging directory and renames it), one concurrent batch of whole objects on an object
-    store (the driver's template ledger record, written after this returns, says it is complete)."""
+        return create_template(where, contents)
     if where.remote:
         put_objects(where, encoded)
-        return
-    directories = set()
-    for key, document in encoded.items():
-        path = Path(where.url) / key
-        if path.parent not in directories:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            directories.add(path.parent)
-        path.write_bytes(document)
+    else:
+        directories = set()
+        for key, document in encoded.items():
+            path = Path(where.url) / key
+            if path.parent not in directories:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                directories.add(path.parent)
+            path.write_bytes(document)
+    return {key[:-len("/zarr.json")]: json.loads(document) for key, document in encoded.items()
+            if key.endswith("/zarr.json") and key.count("/") == 1}
 
 
-def create_template(store, attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]) -> dict[str, dict]:
+def create_template(store, contents: TemplateContents) -> dict[str, dict]:
     """Create the template through public zarr: the root group, each array, each array's data.
 
     Every chunk is written, even one equal to the fill value (an all-NaN certificate).
@@ -125,17 +148,17 @@ def create_template(store, attrs: dict, arrays: list[dict], data: dict[str, np.n
         array name -> its metadata (the parsed ``zarr.json``, read back).
     """
     where = StoreLocation.of(store)
-    group = zarr.create_group(store=where.zarr_store(), attributes=attrs, zarr_format=3, overwrite=False)
-    for arguments in arrays:
+    group = zarr.create_group(store=where.zarr_store(), attributes=contents.attrs, zarr_format=3, overwrite=False)
+    for arguments in contents.arrays:
         array = group.create_array(**arguments, config={"write_empty_chunks": True})
-        if arguments["name"] in data:
-            array[...] = data[arguments["name"]]
-    names = [arguments["name"] for arguments in arrays]
+        if arguments["name"] in contents.data:
+            array[...] = contents.data[arguments["name"]]
+    names = [arguments["name"] for arguments in contents.arrays]
     documents = get_objects(where, [f"{name}/zarr.json" for name in names])
     return {name: json.loads(document) for name, document in sorted(zip(names, documents))}
 
 
-def encode_template(attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]) -> dict[str, bytes] | None:
+def encode_template(contents: TemplateContents) -> dict[str, bytes] | None:
     """The template's files (store-relative key -> bytes) encoded in this thread; None where not possible.
 
     The metadata documents are zarr's own (``ArrayV3Metadata`` as ``init_array`` builds it,
@@ -148,9 +171,9 @@ def encode_template(attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]
         return None
     try:
         prototype = default_buffer_prototype()
-        encoded = {"zarr.json": GroupMetadata(attributes=attrs).to_buffer_dict(prototype)["zarr.json"].to_bytes()}
+        encoded = {"zarr.json": GroupMetadata(attributes=contents.attrs).to_buffer_dict(prototype)["zarr.json"].to_bytes()}
         dtypes: dict = {}  # zarr's dtype registry lookup is slow; the template has three dtypes
-        for arguments in arrays:
+        for arguments in contents.arrays:
             native = np.dtype(arguments["dtype"])
             dtype = dtypes.get(native) or dtypes.setdefault(native, parse_dtype(native, zarr_format=3))
             filters, serializer, compressors = _parse_chunk_encoding_v3(
@@ -163,8 +186,8 @@ def encode_template(attrs: dict, arrays: list[dict], data: dict[str, np.ndarray]
             name = arguments["name"]
             document = metadata.to_buffer_dict(prototype)["zarr.json"].to_bytes()
             encoded[f"{name}/zarr.json"] = document
-            if name in data:
-                values = np.asarray(data[name])
+            if name in contents.data:
+                values = np.asarray(contents.data[name])
                 codec = ChunkCodec.from_metadata(name, json.loads(document), single_chunk=True)
                 if codec is None or tuple(arguments["chunks"]) != values.shape:
                     return None

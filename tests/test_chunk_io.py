@@ -1,0 +1,202 @@
+"""Every fast path of the store I/O writes the bytes public zarr writes, locally and on S3 (moto).
+
+Each test writes the same thing into two stores, once through the fast path (pipeline.chunks,
+pipeline.metadata) and once through public zarr only, then compares every stored object byte for
+byte and the decoded arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import uuid
+import warnings
+
+import numpy as np
+import pytest
+import zarr
+from zarr.codecs import Crc32cCodec, ZstdCodec
+
+from basin_atlas.atlas.stores import StoreLocation
+from basin_atlas.kernels import orbit_catalogue
+from basin_atlas.pipeline import TilePlan
+from basin_atlas.pipeline.chunks import chunk_codec, read_plane, read_tile, write_plane, write_tile
+from basin_atlas.pipeline.metadata import (
+    consolidate,
+    consolidate_through_zarr,
+    create_template,
+    initialize_store,
+    read_root_attrs,
+    template_contents,
+    write_template,
+)
+from basin_atlas.pipeline.store import stored_chunk_keys
+
+#: Arrays as the build store lays them out (x 37 and v 21 points: edge chunks on both axes), and
+#: two layouts the fast path declines (sharded, an extra checksum codec), which go through zarr.
+ARRAYS = {
+    "label": {"shape": (2, 1, 37, 21), "chunks": (1, 1, 16, 16), "dtype": "int8", "fill_value": -2},
+    "steps": {"shape": (2, 1, 37, 21), "chunks": (1, 1, 16, 16), "dtype": "int16", "fill_value": -1},
+    "margin": {"shape": (7, 2, 1, 37, 21), "chunks": (1, 1, 1, 37, 21), "dtype": "int8", "fill_value": -1},
+    "sharded": {"shape": (2, 1, 37, 21), "chunks": (1, 1, 16, 16), "shards": (1, 1, 64, 32), "dtype": "int8",
+                "fill_value": -2},
+    "checksummed": {"shape": (2, 1, 37, 21), "chunks": (1, 1, 16, 16), "dtype": "int16", "fill_value": -1,
+                    "compressors": (ZstdCodec(level=3), Crc32cCodec())},
+}
+FAST = {"label", "steps", "margin"}
+
+
+@pytest.fixture(scope="module")
+def s3_endpoint():
+    """``http://127.0.0.1:<free port>`` of a moto S3 server running for this module."""
+    pytest.importorskip("s3fs")
+    moto_server = pytest.importorskip("moto.server")
+    logging.getLogger("werkzeug").setLevel(logging.ERROR)
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    host, port = server.get_host_and_port()
+    yield f"http://{host}:{port}"
+    server.stop()
+
+
+@pytest.fixture(params=["local", "s3"])
+def two_stores(request, tmp_path):
+    """Two empty store locations of one kind: (fast, public)."""
+    if request.param == "local":
+        return StoreLocation.of(tmp_path / "fast.zarr"), StoreLocation.of(tmp_path / "public.zarr")
+    endpoint = request.getfixturevalue("s3_endpoint")
+    options = {"key": "testing", "secret": "testing", "endpoint_url": endpoint}
+    bucket = f"chunk-io-{uuid.uuid4().hex[:10]}"
+    StoreLocation(f"s3://{bucket}", options).filesystem()[0].mkdir(bucket)
+    return StoreLocation(f"s3://{bucket}/fast.zarr", options), StoreLocation(f"s3://{bucket}/public.zarr", options)
+
+
+def stored_objects(where: StoreLocation) -> dict[str, bytes]:
+    """Every object of the store (store-relative key -> bytes)."""
+    filesystem, root = where.filesystem()
+    root = root.rstrip("/")
+    paths = filesystem.find(root)
+    return {path[len(root) + 1:]: filesystem.cat_file(path) for path in sorted(paths)}
+
+
+def create_arrays(where: StoreLocation) -> None:
+    group = zarr.create_group(store=where.zarr_store(), zarr_format=3)
+    for name, arguments in ARRAYS.items():
+        group.create_array(name, **{"compressors": (ZstdCodec(level=3),), **arguments})
+
+
+def public_array(where: StoreLocation, name: str) -> zarr.Array:
+    return zarr.open_array(where.zarr_store(), path=name, mode="r+").with_config({"write_empty_chunks": True})
+
+
+def test_chunk_writes_and_reads_are_what_public_zarr_writes_and_reads(two_stores):
+    """Whole tiles, edge tiles, a plane of several chunks, a block equal to the fill value, on
+    unsharded arrays (the fast path) and on arrays it declines (sharded, an extra codec)."""
+    fast, public = two_stores
+    for where in two_stores:
+        create_arrays(where)
+    assert {name for name in ARRAYS if chunk_codec(fast, name) is not None} == FAST
+    rng = np.random.default_rng(1)
+    writes = []  # (name, leading chunk coords, origin chunk coords (x, v), block)
+    for name in ("label", "steps", "sharded", "checksummed"):
+        dtype = np.dtype(ARRAYS[name]["dtype"])
+        writes += [
+            (name, (0, 0), (0, 0), rng.integers(-1, 11, (16, 16)).astype(dtype)),  # a whole chunk
+            (name, (1, 0), (2, 1), rng.integers(-1, 11, (5, 5)).astype(dtype)),  # the corner edge chunk
+            (name, (1, 0), (0, 0), rng.integers(-1, 11, (32, 21)).astype(dtype)),  # a plane of 2 x 2 chunks
+            (name, (0, 0), (1, 0), np.full((16, 16), ARRAYS[name]["fill_value"], dtype=dtype)),  # all fill value
+        ]
+    writes += [("margin", (position, 1, 0), (0, 0), rng.integers(0, 40, (37, 21)).astype(np.int8))
+               for position in (0, 6)]
+    digests = {}  # each chunk is written once
+    for name, leading, origin, block in writes:
+        written = write_plane(fast, name, leading, block, origin=origin)
+        chunk = ARRAYS[name]["chunks"][-2:]
+        start = [o * n for o, n in zip(origin, chunk)]
+        region = (*(slice(c, c + 1) for c in leading), *(slice(s, s + m) for s, m in zip(start, block.shape)))
+        public_array(public, name)[region] = block.reshape((1,) * len(leading) + block.shape)
+        assert (written is not None) == (name in FAST)
+        digests.update(written or {})
+    fast_objects, public_objects = stored_objects(fast), stored_objects(public)
+    # The MD5 of each object written, as an object store's ETag gives it.
+    assert {key: hashlib.md5(fast_objects[key]).hexdigest() for key in digests} == digests
+    assert fast_objects.keys() == public_objects.keys()
+    assert [key for key in fast_objects if fast_objects[key] != public_objects[key]] == []
+    for name, leading, origin, block in writes:
+        np.testing.assert_array_equal(read_plane(fast, name, leading, block.shape, origin=origin), block)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(public_array(fast, name)[...], public_array(public, name)[...])
+    # A plane that spans present and missing chunks reads the fill value where zarr does.
+    full = public_array(public, "label")[0, 0]
+    np.testing.assert_array_equal(read_plane(fast, "label", (0, 0), (37, 21)), full)
+    assert stored_chunk_keys(fast, "label") == stored_chunk_keys(public, "label") == {
+        "c/0/0/0/0", "c/0/0/1/0", "c/1/0/2/1", "c/1/0/0/0", "c/1/0/0/1", "c/1/0/1/0", "c/1/0/1/1"}
+
+
+def test_tile_write_and_read_of_a_build_store(small_spec, two_stores):
+    """write_tile / read_tile on the template a build writes: the bytes of zarr's slicing writes."""
+    fast, public = two_stores
+    plan = TilePlan.from_spec(small_spec)
+    catalogues = {index: orbit_catalogue(small_spec.parameters_at(index), small_spec.settings)
+                  for index in small_spec.parameter_indices()}
+    contents = template_contents(small_spec, plan, catalogues)
+    for where in two_stores:
+        write_template(where, contents)
+    rng = np.random.default_rng(2)
+    for tile in plan.tiles[:3]:
+        shape = (tile.x_stop - tile.x_start, tile.v_stop - tile.v_start)
+        label, steps = rng.integers(-1, 11, shape).astype(np.int8), rng.integers(0, 99, shape).astype(np.int16)
+        assert write_tile(fast, tile, label, steps) is not None
+        for name, block in (("label", label), ("steps", steps)):
+            public_array(public, name)[tile.region] = block.reshape((1,) * (len(tile.region) - 2) + shape)
+        for got, expected in zip(read_tile(fast, tile), (label, steps)):
+            np.testing.assert_array_equal(got, expected)
+    fast_objects, public_objects = stored_objects(fast), stored_objects(public)
+    assert fast_objects.keys() == public_objects.keys()
+    assert [key for key in fast_objects if fast_objects[key] != public_objects[key]] == []
+
+
+def test_template_is_what_public_zarr_creates(small_spec, two_stores):
+    """write_template (zarr's metadata classes, whole files) against create_template (zarr.create_group,
+    create_array, slicing writes): the same objects, the same returned metadata."""
+    fast, public = two_stores
+    plan = TilePlan.from_spec(small_spec)
+    catalogues = {index: orbit_catalogue(small_spec.parameters_at(index), small_spec.settings)
+                  for index in small_spec.parameter_indices()}
+    contents = template_contents(small_spec, plan, catalogues)
+    fast_members, public_members = write_template(fast, contents), create_template(public, contents)
+    fast_objects, public_objects = stored_objects(fast), stored_objects(public)
+    assert len(fast_objects) > 20 and "margin/zarr.json" in fast_objects
+    assert fast_objects.keys() == public_objects.keys()
+    assert [key for key in fast_objects if fast_objects[key] != public_objects[key]] == []
+    assert fast_members == public_members and "label" in fast_members and "zarr.json" not in fast_members
+
+
+def test_consolidation_is_what_zarr_consolidate_metadata_writes(small_spec, two_stores):
+    """consolidate (from the arrays' documents, or the template's returned metadata on an object
+    store) against consolidate_through_zarr: the same root document; the history line is appended."""
+    fast, public = two_stores
+    plan = TilePlan.from_spec(small_spec)
+    catalogues = {index: orbit_catalogue(small_spec.parameters_at(index), small_spec.settings)
+                  for index in small_spec.parameter_indices()}
+    contents = template_contents(small_spec, plan, catalogues)
+    members = {}
+    for where in two_stores:
+        members = write_template(where, contents)
+    consolidate(fast, members=members if fast.remote else None)
+    consolidate_through_zarr(public)
+    assert stored_objects(fast)["zarr.json"] == stored_objects(public)["zarr.json"]
+    consolidate(fast, history="a test line", members=members if fast.remote else None)
+    assert read_root_attrs(fast)["history"].splitlines()[-1].endswith("a test line")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        assert zarr.open_group(fast.zarr_store(read_only=True), mode="r").attrs["history"] == read_root_attrs(fast)["history"]
+
+
+def test_initialize_store_refuses_an_existing_group(small_spec, tmp_path):
+    plan = TilePlan.from_spec(small_spec)
+    catalogues = {index: orbit_catalogue(small_spec.parameters_at(index), small_spec.settings)
+                  for index in small_spec.parameter_indices()}
+    initialize_store(tmp_path / "a.zarr", small_spec, plan, catalogues)
+    with pytest.raises(zarr.errors.ContainsGroupError):
+        initialize_store(tmp_path / "a.zarr", small_spec, plan, catalogues)
