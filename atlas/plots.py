@@ -21,28 +21,29 @@ from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
+from ..kernels import labels as L
 from ..kernels.errors import BasinAtlasError
-from ..kernels.labels import LABEL_NAMES, orbit_codes
+from ..kernels.labels import LABEL_NAMES, THESIS_ORBITS, orbit_codes
 
 __all__ = ["LABEL_COLOURS", "THESIS_PANELS", "plot_basins"]
 
 #: A colour per label code (MODEL.md section 4).
 LABEL_COLOURS = {
-    -1: "#ffffff",  # OUTSIDE
-    0: "#7f7f7f",  # UNRESOLVED
-    1: "#1f77b4",  # P11
-    2: "#ff7f0e",  # P12A
-    3: "#ffbb78",  # P12B
-    4: "#2ca02c",  # P13A
-    5: "#98df8a",  # P13B
-    6: "#006400",  # P13C
-    7: "#d62728",  # P21
-    8: "#9467bd",  # OTHER
-    9: "#8c564b",  # REST
-    10: "#e377c2",  # TOO_HIGH
+    L.OUTSIDE: "#ffffff",
+    L.UNRESOLVED: "#7f7f7f",
+    L.P11: "#1f77b4",
+    L.P12A: "#ff7f0e",
+    L.P12B: "#ffbb78",
+    L.P13A: "#2ca02c",
+    L.P13B: "#98df8a",
+    L.P13C: "#006400",
+    L.P21: "#d62728",
+    L.OTHER: "#9467bd",
+    L.REST: "#8c564b",
+    L.TOO_HIGH: "#e377c2",
 }
-#: The orbits of the thesis's Fig. 3.3 panels (a)-(e).
-THESIS_PANELS = ("P13", "P12A", "P12B", "P11", "P21")
+#: The orbits of the thesis's Fig. 3.3 panels (a)-(e): :data:`kernels.labels.THESIS_ORBITS`.
+THESIS_PANELS = THESIS_ORBITS
 _BASIN, _REST, _OUTSIDE = "#d62728", "#98df8a", "#ffffff"
 
 

@@ -1,6 +1,6 @@
 """The atlas schema (ARCHITECTURE.md): dimensions, variables, attributes and encodings of the store.
 
-One place says what an atlas looks like; the pipeline writes it, the query layer reads it.
+One place (hence one module) says what an atlas looks like; the pipeline writes it, the query layer reads it.
 
 - Eight dimensions, always present and in this order: :data:`DIMS`. An unswept parameter is an
   axis of length 1, so a planner can always select by every parameter.

@@ -1,5 +1,8 @@
 """Interpolation classifiers over one 2-D label slice of the atlas (MODEL.md section 6, thesis 3.2).
 
+One module for one set of rules: the five classifiers and the basin margin share the cell and
+membership conventions below (RA membership is a margin radius of 1; MARGIN reads the margin).
+
 Every kernel works on one int8 slice ``labels[ix, iv]`` (codes of MODEL.md section 4) on the
 uniform grid ``x = x0 + ix*dx`` [m], ``v = v0 + iv*dv`` [m/s], passed as one tuple
 ``grid = (x0, dx, v0, dv)`` (floats, spacings > 0), and a boolean lookup table

@@ -39,6 +39,9 @@ ORBIT_NAMES = ("P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21")
 #: The codes of the three phases of P13, which queries, metrics and figures may merge into one "P13".
 P13_UNION = (P13A, P13B, P13C)
 
+#: The query orbits in the order of the thesis's figures and tables (Fig. 3.3 panels (a)-(e), Table 3.1).
+THESIS_ORBITS = ("P13", "P12A", "P12B", "P11", "P21")
+
 #: Orbit families, the phases of an orbit merged: P12A/B are one P12, P13A/B/C one P13.
 ORBIT_FAMILIES = {"P11": (P11,), "P12": (P12A, P12B), "P13": P13_UNION, "P21": (P21,)}
 
