@@ -1,5 +1,7 @@
 """Where an atlas lives: local paths and fsspec URLs, and one clear error when a store cannot be read.
 
+One module over 500 lines: :class:`StoreLocation` and :func:`store_error` call each other.
+
 Shared by the query layer (:func:`atlas.query.open_atlas`) and the pipeline's store checks, so a
 missing store, an unknown protocol or a missing fsspec backend reads the same everywhere.
 """
@@ -7,6 +9,7 @@ missing store, an unknown protocol or a missing fsspec backend reads the same ev
 from __future__ import annotations
 
 import contextlib
+import logging
 import warnings
 
 from ..kernels.errors import BasinAtlasError
@@ -23,11 +26,14 @@ __all__ = [
     "decoded_or_named",
     "ignoring_build_files",
     "is_url",
+    "open_store_dataset",
     "parse_storage_options",
     "reader_store",
     "reading_store",
     "store_error",
 ]
+
+logger = logging.getLogger(__name__)
 
 #: URL protocol -> how to install its fsspec backend.
 PROTOCOL_EXTRAS = {
@@ -56,6 +62,37 @@ def ignoring_build_files():
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", "Object at .* is not recognized as a component", UserWarning)
         yield
+
+
+def open_store_dataset(target, *, consolidated: bool = True, missing_only: bool = False, chunks=None,
+                       storage_options: dict | None = None):
+    """The zarr store ``target`` as an xarray Dataset, from its consolidated metadata where it has it, else read directly.
+
+    The build's own files beside the metadata are ignored (:func:`ignoring_build_files`).
+
+    Args:
+        target: what ``xarray.open_zarr`` reads (a path, a URL, a zarr store; see :func:`reader_store`).
+        consolidated: try the consolidated metadata first; False reads the store directly.
+        missing_only: fall back to the direct read only where the consolidated metadata is missing;
+            by default any KeyError or ValueError of the consolidated open (damaged consolidated
+            metadata over intact arrays) falls back too.
+        chunks: ``xarray.open_zarr``'s ``chunks`` (None: lazily indexed, without dask).
+        storage_options: fsspec options of a URL (credentials, endpoint).
+
+    Returns:
+        ``(dataset, whether it was opened from the consolidated metadata)``.
+    """
+    import xarray as xr
+
+    with ignoring_build_files():
+        if consolidated:
+            try:
+                return xr.open_zarr(target, consolidated=True, chunks=chunks, storage_options=storage_options), True
+            except (KeyError, ValueError) as error:
+                if missing_only and "consolidated" not in str(error).lower():
+                    raise
+                logger.debug("no consolidated metadata in %s (%s); reading it directly", target, error)
+        return xr.open_zarr(target, consolidated=False, chunks=chunks, storage_options=storage_options), False
 
 
 def store_error(location: str, error: BaseException) -> BasinAtlasError | None:

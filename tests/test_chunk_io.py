@@ -2,13 +2,15 @@
 
 Each test writes the same thing into two stores, once through the fast path (pipeline.chunks,
 pipeline.metadata) and once through public zarr only, then compares every stored object byte for
-byte and the decoded arrays.
+byte and the decoded arrays. Last, the one open of a store's dataset (atlas.stores.open_store_dataset).
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
+import shutil
 import uuid
 import warnings
 
@@ -17,7 +19,7 @@ import pytest
 import zarr
 from zarr.codecs import Crc32cCodec, ZstdCodec
 
-from basin_atlas.atlas.stores import StoreLocation
+from basin_atlas.atlas.stores import StoreLocation, open_store_dataset
 from basin_atlas.kernels import orbit_catalogue
 from basin_atlas.pipeline import TilePlan
 from basin_atlas.pipeline.chunks import chunk_codec, read_plane, read_tile, write_plane, write_tile
@@ -200,3 +202,28 @@ def test_initialize_store_refuses_an_existing_group(small_spec, tmp_path):
     initialize_store(tmp_path / "a.zarr", small_spec, plan, catalogues)
     with pytest.raises(zarr.errors.ContainsGroupError):
         initialize_store(tmp_path / "a.zarr", small_spec, plan, catalogues)
+
+
+def test_open_store_dataset_reads_consolidated_metadata_else_the_store_directly(small_store, tmp_path):
+    """One open for every reader: consolidated metadata where present; without it (deleted), or
+    with damaged consolidated metadata over intact arrays, the store is read directly; with
+    ``missing_only`` the damage is raised instead."""
+    dataset, consolidated = open_store_dataset(str(small_store))
+    assert consolidated and "label" in dataset.data_vars
+    assert open_store_dataset(str(small_store), consolidated=False)[1] is False
+    stores = {}
+    for name, edit in (("deleted", lambda root: root.pop("consolidated_metadata")),
+                       ("damaged", lambda root: root["consolidated_metadata"]["metadata"]["label"].update(
+                           data_type="not a type"))):
+        stores[name] = tmp_path / f"{name}.zarr"
+        shutil.copytree(small_store, stores[name])
+        root = json.loads((stores[name] / "zarr.json").read_text())
+        edit(root)
+        (stores[name] / "zarr.json").write_text(json.dumps(root))
+    for name in ("deleted", "damaged"):
+        dataset, consolidated = open_store_dataset(str(stores[name]))
+        assert not consolidated
+        np.testing.assert_array_equal(dataset["label"].values, open_store_dataset(str(small_store))[0]["label"].values)
+    assert open_store_dataset(str(stores["deleted"]), missing_only=True)[1] is False
+    with pytest.raises(ValueError, match="not a type"):
+        open_store_dataset(str(stores["damaged"]), missing_only=True)
