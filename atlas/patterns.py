@@ -102,9 +102,9 @@ def pattern_study(atlas, *, seeds=20, method="ra", give_up=300.0, patterns=None,
         method, give_up, **plan_options: passed to :func:`atlas.planner.plan`.
         patterns: multisets of orbit names; default :func:`all_patterns` (the 125 of 1-4 balls).
         progress: draw a ``tqdm.auto`` progress bar over the patterns (one tick per finished
-            pattern); needs the optional tqdm (without it the study runs without a bar).  For
-            backward compatibility a callable is also accepted: it is called with each finished
-            :class:`PatternRow` instead of drawing a bar.
+            pattern); needs the optional tqdm (without it the study runs without a bar).  A callable
+            is also accepted: it is called with each finished :class:`PatternRow` instead of drawing
+            a bar.
 
     Returns:
         :class:`PatternStudy`, one row per pattern in the order given.

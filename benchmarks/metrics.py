@@ -2,7 +2,7 @@
 
 Run ``python -m benchmarks.metrics`` (a synthesised store), ``python -m benchmarks.metrics --build`` (the
 real sweep, built first: about a minute on 2 cores) or ``python -m benchmarks.metrics --store PATH``.
-The issue's target is <= 5 s on 2 cores for ``metrics`` on a 16-slice 512^2 sweep.
+The target is <= 5 s on 2 cores for ``metrics`` on a 16-slice 512^2 sweep.
 
 Building the real 16-slice 512^2 atlas takes about a minute on two cores, so by default the store is synthesised: the
 pipeline's own store functions (``pipeline.store.initialize_store`` with a restitution-sweep spec and its

@@ -2,7 +2,7 @@
 
 Run ``python -m benchmarks.thesis``.  It prints a Markdown table of medians over ``--repeats`` runs
 (after a warm-up that compiles the kernels): the feasibility sweep of ``--frequencies`` x ``--drops``
-balls (drops, Newton refinement of every reached orbit and the catalogue cross-check; the issue's
+balls (drops, Newton refinement of every reached orbit and the catalogue cross-check; the
 target is <= 30 s for 200 x 1000), and one P11 continuation branch of ``--steps`` steps over a_p
 with its period doubling located (target <= 2 s for 1000 steps).
 """

@@ -43,8 +43,8 @@ def command(spec: str, out: str, switching: bool, progress: bool) -> None:
             click.echo(f"  {b.name} over {b.parameter}: {event.kind} at {event.value:.9g} (stable {event.stable_side})")
     ends = sum(1 for b in result.branches if b.end_reason)
     click.echo(f"{len(result.branches)} branches ({ends} ended early, see stability.md); failures: {len(result.failures)}")
+    n = max(result.iterations)
     for basin in result.basins:
-        n = max(int(i) for i in study.section("stability")["iterations"])
         click.echo(f"  {basin.orbit} impact-piece basin: {basin.converged(n).mean():.4f} of the (tau, w) grid within {n}")
     for chapter in (3, 4):
         for orbit in dict.fromkeys(r.orbit for r in result.switching):
