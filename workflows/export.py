@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+# The command imports the atlas inside its function, so that `basin-atlas export --help` loads no
+# xarray, zarr, numba or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import click
 
-from ..atlas.export import export_slice
 from ._options import parameter_options, selected, store_argument
 
 __all__ = ["command"]
@@ -22,5 +23,7 @@ def command(store: str, format_: str, out: str, phase: float | None, **parameter
 
     An axis with one value needs no option; a swept axis needs its value.
     """
+    from ..atlas.export import export_slice
+
     path = export_slice(store, out, format=format_, phase=phase, **selected(parameters))
     click.echo(f"wrote {path}")

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+# The command imports the publication inside its function, so that `basin-atlas publish --help` loads no
+# xarray, zarr, numba or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import click
 
-from ..atlas.schema import DATA_LICENSE
-from ..publication.publisher import publish
+from ..atlas.schema import DATA_LICENSE  # numpy only: the --license default has one home
 from ._options import store_argument
 
 __all__ = ["command"]
@@ -30,6 +31,8 @@ def command(store: str, out: str, zip_copy: bool, version: str, license_id: str,
     metadata), atlas.zarr.zip with --zip, README.md (the data card, with figures/), MANIFEST.sha256,
     datacite.json and stac/collection.json. Check it with basin-atlas verify DIR.
     """
+    from ..publication import publish
+
     report = publish(store, out, zip_copy=zip_copy, version=version, license=license_id, creators=creators,
                      overwrite=overwrite, figures=not no_figures)
     click.echo(f"published {store} into {report.out}: {len(report.files)} files, {report.tiles} tiles identical "

@@ -6,14 +6,13 @@ STORE may be a build store (``pipeline.verify_store``) or a publication director
 
 from __future__ import annotations
 
+# The command imports the pipeline and the publication inside its function, so that `basin-atlas verify --help` loads no
+# xarray, zarr, numba or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import dataclasses
 
 import click
 
 from ..atlas.stores import parse_storage_options
-from ..pipeline.verify import verify_store
-from ..publication.layout import is_publication
-from ..publication.verify import verify_publication
 from ._options import echo_json, json_option, storage_option, store_argument
 
 __all__ = ["command"]
@@ -30,6 +29,9 @@ def command(store: str, storage_options: tuple[str, ...], as_json: bool) -> None
     (basin-atlas publish), whose MANIFEST.sha256 and per-tile hashes are checked, naming every
     altered, missing or extra file.
     """
+    from ..pipeline import verify_store
+    from ..publication import is_publication, verify_publication
+
     options = parse_storage_options(storage_options) or None
     if is_publication(store, options):
         report = verify_publication(store, options)
