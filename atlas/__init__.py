@@ -17,7 +17,7 @@ _LAZY = {
     "atlas_model": ("model", "atlas_model"),
     "export_slice": ("export", "export_slice"),
     "atlas_metrics": ("metrics", "atlas_metrics"),
-    "slice_metrics": ("metrics", "slice_metrics"),
+    "slice_metrics": ("basin_metrics", "slice_metrics"),
 }
 
 __all__ = ["Atlas", "AtlasSlice", "QueryOptions", "atlas_metrics", "atlas_model", "export_slice", "open_atlas", "schema",
