@@ -12,7 +12,8 @@ The study computes, and its result renders as:
 - **non-local basins on the impact piece** (``impact_basins.zarr``, ``impact_basins.png``,
   thesis Sec. 4.2, Fig. 4.3) for every orbit, in the normalised coordinates (tau, w), converged
   after 10, 20, 50 and 100 iterations (:mod:`kernels.impact_basin`);
-- **Chapter 3 against Chapter 4 switching** (``switching.csv``, Table 3.1 layout): seeded balls on
+- **Chapter 3 against Chapter 4 switching** (``switching.csv``, Table 3.1 layout;
+  :mod:`atlas.chapter_switching`): seeded balls on
   the chaos trajectory; Chapter 3 switches at chaos bottom points when an interpolation method
   (NNA, WAA, CA, RA of MODEL.md section 6) puts the state in the wanted orbit's basin on the
   bottom-phase basin grid; Chapter 4 switches at any of ``phases`` instants per chaos period when
@@ -38,8 +39,6 @@ from typing import Any
 
 import numpy as np
 
-from .. import kernels
-from ..kernels import labels as L
 from ..kernels.catalogue import map_jacobian
 from ..kernels.chaos import stability_limit
 from ..kernels.continuation import (
@@ -49,24 +48,16 @@ from ..kernels.continuation import (
     continue_orbit,
     orbit_fixed_point,
 )
-from ..kernels.designs import CHAOS_BOTTOM_PHASE, StabilizingDesign
+from ..kernels.designs import StabilizingDesign
 from ..kernels.errors import BasinAtlasError
-from ..kernels.impact_basin import first_impact_kernel, impact_basin_kernel
-from ..kernels.interpolate import METHOD_IDS, classify_batch, membership_table
+from ..kernels.impact_basin import impact_basin_kernel
 from ..kernels.labels import ORBIT_FAMILIES
 from ..kernels.params import check_int, check_range
+from .chapter_switching import SWITCHING_COLUMNS, SWITCHING_KEYS, SWITCHING_METHODS, switching_comparison
 from .cycles import cycle_states
-from .query import CA_THICKNESS_FRACTION, QueryOptions
 from .results import DataFile, FigureFile, Table, file_names
 from .study_spec import StudySpec
-from .switching import (
-    CLASSIFIER_METHODS,
-    SwitchPoint,
-    chaos_from_bottom,
-    progress_bar,
-    switch_candidates,
-    verify_switches,
-)
+from .switching import progress_bar
 
 __all__ = ["STABILITY_KEYS", "SWITCHING_KEYS", "SWITCHING_METHODS", "StabilityResult", "analytic_modulus",
            "branches_dataset", "basins_dataset", "finite_difference_moduli", "impact_piece_basins",
@@ -89,19 +80,6 @@ STABILITY_KEYS = {
     "w_points": 161,
     "w_range": 0.12,                       # |w| <= w_range [s] (w = dv / g)
 }
-#: The ``[switching]`` section: the Chapter 3 vs Chapter 4 comparison.
-SWITCHING_KEYS = {
-    "trials": 100,
-    "seed": 0,
-    "give_up": 60.0,        # [s] after the chaos start
-    "phases": 20,           # Chapter 4 candidate instants per chaos period
-    "grid": 256,            # Chapter 3 bottom-phase basin grid, grid x grid points (MODEL.md section 5)
-    "methods": list(CLASSIFIER_METHODS),  # the atlas's interpolation methods (MODEL.md section 6), Table 3.1
-}
-#: Methods the comparison can use on both grids: the atlas's classifiers.
-SWITCHING_METHODS = CLASSIFIER_METHODS
-# The orbits of the comparison, and the label codes that verify each, are the orbit families
-# (kernels.labels.ORBIT_FAMILIES).
 
 
 def analytic_modulus(acceleration, restitution, gravity):
@@ -280,119 +258,7 @@ def basins_dataset(basins, iterations):
                                                          "iterations": list(iterations)})  # fmt: skip
 
 
-# ------------------------------------------------------------------------------ switching comparison
-
-
-@dataclass
-class SwitchingRow:
-    """One (chapter, orbit, method) cell of the comparison, as a Table 3.1 cell: reliability = verified / trials."""
-
-    chapter: int
-    orbit: str
-    method: str
-    trials: int
-    switched: int
-    verified: int
-    reliability: float
-    mean_switch_time: float
-
-
-def _frame(design, join_time, t_hit):
-    """Impact time after the join in the design's phase-0 frame, folded into one period."""
-    s = design.bottom_time + (t_hit - join_time)
-    return design.trajectory.start_time + (s - design.trajectory.start_time) % design.period
-
-
-def _grid_members(labels, axis0, axis1, codes, query0, query1, method):
-    """Whether ``method`` (an atlas interpolation method) puts each query into the basin of ``codes`` on the grid.
-
-    The grid is ``labels[i, j]`` at (axis0[i], axis1[j]), uniform; unknown answers (off the grid,
-    next to OUTSIDE, NaN) count as "no", as a switching decision must.
-    """
-    member = membership_table(codes)
-    d0, d1 = axis0[1] - axis0[0], axis1[1] - axis1[0]
-    grid = (float(axis0[0]), float(d0), float(axis1[0]), float(d1))
-    options = QueryOptions()
-    q0 = np.ascontiguousarray(query0, dtype=np.float64).ravel()
-    q1 = np.ascontiguousarray(query1, dtype=np.float64).ravel()
-    out_member, out_unknown = np.empty(q0.size, np.bool_), np.empty(q0.size, np.bool_)
-    labels = np.ascontiguousarray(labels, dtype=np.int8)
-    classify_batch(labels, member, np.zeros_like(labels), grid, q0, q1, METHOD_IDS[method], options.alpha,
-                   CA_THICKNESS_FRACTION * math.hypot(d0, d1), options.radius, out_member, out_unknown)  # fmt: skip
-    return out_member.reshape(np.shape(query0))
-
-
-def switching_comparison(params, settings, basins, section, within, *, progress=False):
-    """Reliability and mean switching time of Chapter 3 and Chapter 4 switching per orbit and method (module docstring)."""
-    trials = check_int("trials", section["trials"], 1)
-    give_up = check_range("give_up", section["give_up"], 0.0)
-    n_phases = check_int("phases", section["phases"], 1)
-    grid_n = check_int("grid", section["grid"], 4)
-    methods = list(section["methods"])
-    for method in methods:
-        if method not in SWITCHING_METHODS:
-            raise BasinAtlasError(f"[switching] methods: {method!r} is not one of {list(SWITCHING_METHODS)}")
-    rng = np.random.default_rng(check_int("seed", section["seed"], 0))
-    x0 = -params.stroke + rng.uniform(0.05, 1.0, trials)  # as the Table 3.1 study draws them
-    v0 = rng.uniform(-2.0, 2.0, trials)
-    chaos = chaos_from_bottom(params, 0.0)
-    design = StabilizingDesign(params)
-    by_name = {b.orbit: b for b in basins}
-    rows = []
-    # Chapter 3: bottom points, the atlas's methods on the bottom-phase basin grid.
-    x_grid, v_grid = kernels.default_grid(params, settings, grid_n, grid_n)
-    labels, _ = kernels.simulate_tile(x_grid, v_grid, params, CHAOS_BOTTOM_PHASE, settings)
-    times3, _ = switch_candidates(0.0, chaos.period, [CHAOS_BOTTOM_PHASE], give_up)
-    x3, v3, _ = kernels.BallStates(0.0, x0, v0, params.restitution).sample(chaos, times3)
-    bottom = SwitchPoint(params, settings, CHAOS_BOTTOM_PHASE)
-    for orbit, codes in ORBIT_FAMILIES.items():
-        for method in methods:
-            accepted = _grid_members(labels, x_grid, v_grid, codes, x3, v3, method)
-            rows.append(_verify(3, orbit, method, codes, accepted, times3, np.zeros(times3.size, int), x3, v3,
-                                [bottom]))  # fmt: skip
-    # Chapter 4: any of n_phases instants per chaos period, first impact after the join on the impact piece.
-    phases = (np.arange(n_phases) / n_phases).tolist()
-    times4, phase_index = switch_candidates(0.0, chaos.period, phases, give_up)
-    x4, v4, _ = kernels.BallStates(0.0, x0, v0, params.restitution).sample(chaos, times4)
-    switches = [SwitchPoint(params, settings, phase) for phase in phases]
-    first_time = np.full(x4.shape, np.nan)
-    first_velocity = np.full(x4.shape, np.nan)
-    for p, switch in enumerate(progress_bar(switches, progress=progress, description="chapter 4", unit="phase")):
-        columns = np.flatnonzero(phase_index == p)
-        xs = np.ascontiguousarray(x4[:, columns].ravel())
-        vs = np.ascontiguousarray(v4[:, columns].ravel())
-        t_hit, v_hit = np.empty(xs.size), np.empty(xs.size)
-        first_impact_kernel(switch.paddle.trajectory.kernel_args(), params.gravity, xs, vs, t_hit, v_hit)
-        # An impact during the transfer is not on the stabilizing trajectory: no Chapter 4 decision.
-        after_join = np.isfinite(t_hit) & (t_hit >= switch.paddle.join_time)
-        frame = np.where(after_join, _frame(design, switch.paddle.join_time, np.where(after_join, t_hit, 0.0)), np.nan)
-        first_time[:, columns] = frame.reshape(trials, columns.size)
-        first_velocity[:, columns] = v_hit.reshape(trials, columns.size)
-    for orbit, codes in ORBIT_FAMILIES.items():
-        basin = by_name.get(orbit)
-        if basin is None:
-            continue
-        tau = first_time - basin.point.time
-        w = (first_velocity - basin.point.velocity_before) / params.gravity
-        converged = np.where(basin.iterations == -3, L.OUTSIDE, basin.converged(within)).astype(np.int8)
-        for method in methods:
-            accepted = _grid_members(converged, basin.taus, basin.ws, (1,), tau, w, method)
-            rows.append(_verify(4, orbit, method, codes, accepted, times4, phase_index, x4, v4, switches))
-    return rows
-
-
-def _verify(chapter, orbit, method, codes, accepted, times, phase_index, true_x, true_v, switches):
-    trial_ids, first, verified = verify_switches(accepted, phase_index, true_x, true_v, switches, codes)
-    trials = accepted.shape[0]
-    mean = float(times[first[trial_ids]].mean()) if trial_ids.size else math.nan
-    return SwitchingRow(chapter, orbit, method, trials, int(trial_ids.size), verified, verified / trials, mean)
-
-
 # ---------------------------------------------------------------------------------------- the study
-
-
-#: The columns of ``switching.csv``: the fields of :class:`SwitchingRow`.
-SWITCHING_COLUMNS = ("chapter", "orbit", "method", "trials", "switched", "verified", "reliability", "mean_switch_time")
 
 
 @dataclass(frozen=True)
