@@ -9,8 +9,13 @@ missing store, an unknown protocol or a missing fsspec backend reads the same ev
 from __future__ import annotations
 
 import contextlib
+import itertools
+import json
 import logging
+import os
 import warnings
+from datetime import timedelta
+from pathlib import Path
 
 from ..kernels.errors import BasinAtlasError
 
@@ -154,7 +159,6 @@ def damaged_store_error(location: str, error: BaseException, what: str = "the st
     Metadata is judged by parsing every ``zarr.json`` of a local store (only on this error path):
     an edited field makes zarr fail with a TypeError or KeyError that does not say which file.
     """
-    import json
 
     broken = broken_metadata_file(location) if not isinstance(error, (MemoryError, RecursionError)) else None
     if broken is not None or isinstance(error, json.JSONDecodeError) or _is_metadata_error(error):
@@ -205,7 +209,6 @@ def decoded_or_named(location: str, name: str, dims, positions, what: str, read)
 
 def chunk_error(location: str, array, name: str, region, what: str) -> BasinAtlasError | None:
     """Name the first chunk of ``region`` of zarr ``array`` (called ``name`` in the store) that fails to decode."""
-    import itertools
 
     chunks = array.chunks
     starts = [range(r.start // c, -(-r.stop // c)) for r, c in zip(region, chunks)]
@@ -230,8 +233,6 @@ def broken_metadata_file(location) -> str | None:
     ``location``: a local path, or a :class:`StoreLocation` (an object store's is read through
     its filesystem: one listing and one GET per array). A bare URL string is not read.
     """
-    import json
-    from pathlib import Path
 
     from zarr.core.group import GroupMetadata
     from zarr.core.metadata.v3 import ArrayV3Metadata
@@ -323,7 +324,6 @@ def reader_store(location: str):
     """What ``xarray.open_zarr`` should read for ``location``: a zarr ``ZipStore`` for a local ``.zip``
     file, the ``atlas.zarr`` inside a publication directory (``basin-atlas publish``), else ``location``.
     """
-    import os
 
     if not is_url(location):
         if os.path.isfile(location) and location.lower().endswith(".zip"):
@@ -352,7 +352,6 @@ def parse_storage_options(pairs) -> dict:
     A value that reads as JSON (``true``, ``3``, ``{"region_name": "eu-west-1"}``) is taken as
     that; any other value is a string.
     """
-    import json
 
     options = {}
     for pair in pairs or ():
@@ -385,8 +384,6 @@ class StoreLocation:
     @classmethod
     def of(cls, store, storage_options: dict | None = None) -> StoreLocation:
         """``store`` (path, URL or location) resolved: a local path made absolute, ``file://`` made a path."""
-        import os
-
         if isinstance(store, StoreLocation):
             return store if storage_options is None else cls(store.url, {**store.storage_options, **storage_options})
         text = os.fspath(store) if not isinstance(store, str) else store
@@ -479,9 +476,6 @@ class StoreLocation:
         obstore does not) keeps s3fs for everything. obstore reads the standard AWS
         environment variables itself, ``AWS_ENDPOINT_URL`` included.
         """
-        import os
-        from datetime import timedelta
-
         if self.protocol not in ("s3", "s3a"):
             return None
         cache_key = (self.url, repr(sorted(self.storage_options.items())))
