@@ -37,7 +37,15 @@ from .chunks import (
     write_slice,
     write_tile,
 )
-from .metadata import add_margin_array, append_history, consolidate, initialize_store, open_group, read_root_attrs
+from .metadata import (
+    add_margin_array,
+    append_history,
+    consolidate,
+    consolidate_through_zarr,
+    initialize_store,
+    open_group,
+    read_root_attrs,
+)
 from .objects import read_store_file, write_json_atomically, write_store_file, write_text_atomically
 from .plan import Tile
 
@@ -58,6 +66,7 @@ __all__ = [
     "chunk_etags",
     "configure_process",
     "consolidate",
+    "consolidate_through_zarr",
     "digest",
     "initialize_store",
     "is_url",
