@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..kernels.certificate import PROVEN, Certificate
+from ..kernels.certificate import PROVEN, STATUS_NAMES, Certificate
 from ..kernels.errors import BasinAtlasError
 from ..kernels.fingerprint import kernels_fingerprint as _kernels_fingerprint
 from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, LABEL_CODES, ORBIT_NAMES, orbit_family
@@ -278,7 +278,7 @@ def catalogue_variables(
         if name == "orbit_stable":
             attrs.update(flag_values=[0, 1], flag_meanings="unstable stable")
         if name == "orbit_certificate_status":
-            attrs.update(flag_values=[0, 1, 2], flag_meanings="not_certified proven failed")
+            attrs.update(flag_values=list(STATUS_NAMES), flag_meanings=" ".join(STATUS_NAMES.values()))
         variables[name] = (dims, arrays[name], attrs)
     return variables
 

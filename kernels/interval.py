@@ -42,10 +42,6 @@ def sub(a, b):
     return (down(a[0] - b[1]), up(a[1] - b[0]))
 
 
-def neg(a):
-    return (-a[1], -a[0])
-
-
 def mul(a, b):
     p, q, r, s = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
     return (down(np.minimum(np.minimum(p, q), np.minimum(r, s))), up(np.maximum(np.maximum(p, q), np.maximum(r, s))))

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from .errors import BasinAtlasError
-from .params import check_finite, check_range
+from .params import check_finite
 
 #: Periodic trajectories must close to this tolerance in position [m] and velocity [m/s].
 CLOSURE_TOLERANCE = 1e-9
@@ -259,8 +259,3 @@ def _piece_max(row):
     if a < 0 and 0 < v0 < -a * duration:  # the vertex t = -v0 / a lies inside the piece
         best = max(best, x0 - 0.5 * v0 * v0 / a)
     return best
-
-
-def validate_acceleration_bound(name, value):
-    """A transfer or chaos acceleration bound must be finite and > 0."""
-    return check_range(name, value, 0.0)
