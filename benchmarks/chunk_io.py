@@ -53,6 +53,18 @@ from .object_store import start_moto
 
 REFERENCE_SPEC = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "reference.toml"
 
+# Measured on the 2-core development host, shared with other jobs (load 4 to 6: CPU time is the
+# steadier figure), 2026-12-17, `python -m benchmarks.chunk_io --s3` (tiles 512^2, 15 rounds);
+# fast / public as wall, CPU, and the wall time a reference build saves (its median: 2.56 s):
+#   template            local 0.32, 0.17, 153 ms    s3 (moto) 0.11, 0.07, 2955 ms
+#   tile write + read   local 0.78, 0.48,   6 ms    s3 (moto) 0.44, 0.28,   69 ms
+#   margin plane (x7)   local 0.33, 0.53,  44 ms    s3 (moto) 0.49, 0.43,   92 ms
+#   re-hash row read    local 0.34, 0.34,   2 ms    s3 (moto) 0.33, 0.16,   43 ms
+#   consolidation       local 0.43, 0.26,  21 ms    s3 (moto) 0.03, 0.02,  703 ms
+# With tiles 256^2 (the reference spec's own, 4 tiles) the tile job saves 21 ms a build locally
+# (0.57 wall, 0.29 CPU). Every fast path costs well under the public path's CPU, and each saves
+# wall time that shows in a build on one store kind at least, so each stays.
+
 
 def reference_spec(tile: int) -> AtlasSpec:
     """The reference spec with tiles of ``tile`` x ``tile`` points."""
