@@ -24,9 +24,9 @@ logger = logging.getLogger(__name__)
 
 #: Stored bytes per grid point, uncompressed: label (int8) + steps (int16) + margin (int8 per orbit).
 BYTES_PER_POINT = 1 + 2 + len(ORBIT_NAMES)
-#: Driver bytes per planned tile: the Tile object and its share of the plan plus the ledger state
-#: (pipeline.ledger.LedgerState, 137 bytes); tracemalloc measured 353 bytes for both together, and
-#: finalize's transient per-tile hashes and key sets about as much again, so 800 is an upper bound.
+#: Driver bytes per planned tile: the Tile object and its share of the plan (about 220 bytes) plus
+#: the ledger state (pipeline.ledger.LedgerState, 169 bytes), and finalize's transient per-tile
+#: hashes and key sets about as much again, so 800 is an upper bound.
 DRIVER_BYTES_PER_TILE = 800
 #: Worker bytes per tile point in flight: inputs, label, steps, encoded chunks (generous).
 WORKER_BYTES_PER_POINT = 32

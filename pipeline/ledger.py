@@ -92,19 +92,17 @@ class BuildLedger(Protocol):
 
     def tiles(self) -> dict[str, dict[str, Any]]:
         """The currently valid tile records by tile id (a later ``invalid`` record cancels a tile)."""
-        return _valid_tiles(self.records())
-
-    def template_hash(self) -> str | None:
-        """The spec hash of the ``template`` record, or ``None`` if the template was never completed."""
-        return _template_hash(self.records())
+        done: dict[str, dict[str, Any]] = {}
+        for record in self.records():
+            if record["event"] == "tile":
+                done[record["tile"]] = record
+            elif record["event"] == "invalid":
+                done.pop(record["tile"], None)
+        return done
 
     def state(self, plan) -> LedgerState:
-        """Replay the ledger into a compact :class:`LedgerState` over ``plan``."""
+        """Replay the ledger into a compact :class:`LedgerState` over ``plan`` (its template hash, tiles, finalized)."""
         return LedgerState.replay(plan, self.records())
-
-    def finalized(self) -> bool:
-        """Whether a ``finalized`` record was written."""
-        return any(record["event"] == "finalized" for record in self.records())
 
 
 #: Longest time [s] between fsyncs of a local ledger's tile records (see :meth:`Ledger.append`).
@@ -184,20 +182,6 @@ class Ledger(BuildLedger):
                 self._handle = None
 
 
-def _valid_tiles(records) -> dict[str, dict[str, Any]]:
-    done: dict[str, dict[str, Any]] = {}
-    for record in records:
-        if record["event"] == "tile":
-            done[record["tile"]] = record
-        elif record["event"] == "invalid":
-            done.pop(record["tile"], None)
-    return done
-
-
-def _template_hash(records) -> str | None:
-    return next((r["spec_hash"] for r in records if r["event"] == "template"), None)
-
-
 class LedgerState:
     """The ledger replayed into fixed-size arrays over the plan: memory flat in the number of finished tiles.
 
@@ -268,9 +252,6 @@ class LedgerState:
             self.template_hash = self.template_hash or record["spec_hash"]
         elif event == "finalized":
             self.finalized = True
-
-    def is_done(self, tile) -> bool:
-        return bool(self.done[self.index(tile.tile_id)])
 
     def hash_of(self, tile_id: str) -> str | None:
         index = self.index(tile_id)
