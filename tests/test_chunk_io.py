@@ -11,6 +11,8 @@ import hashlib
 import json
 import logging
 import shutil
+import subprocess
+import sys
 import uuid
 import warnings
 
@@ -33,6 +35,8 @@ from basin_atlas.pipeline.metadata import (
     write_template,
 )
 from basin_atlas.pipeline.store import stored_chunk_keys
+
+from conftest import REPOSITORY
 
 #: Arrays as the build store lays them out (x 37 and v 21 points: edge chunks on both axes), and
 #: two layouts the fast path declines (sharded, an extra checksum codec), which go through zarr.
@@ -227,3 +231,16 @@ def test_open_store_dataset_reads_consolidated_metadata_else_the_store_directly(
     assert open_store_dataset(str(stores["deleted"]), missing_only=True)[1] is False
     with pytest.raises(ValueError, match="not a type"):
         open_store_dataset(str(stores["damaged"]), missing_only=True)
+
+
+def test_chunk_io_benchmark_runs_and_prints_every_job():
+    """benchmarks/chunk_io.py (tiny settings) prints a row per job with both paths' times."""
+    result = subprocess.run([sys.executable, "-m", "benchmarks.chunk_io", "--runs", "1", "--build-runs", "0",
+                             "--tile", "128"], cwd=REPOSITORY, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    rows = [row for row in (line.split("|") for line in result.stdout.splitlines()) if len(row) > 3
+            and row[2].strip() == "local"]
+    assert [row[1].strip() for row in rows] == ["template", "tile write + read (label, steps)",
+                                                "margin plane write (one orbit)", "re-hash row read (label, steps)",
+                                                "consolidation"]
+    assert all(float(row[3]) > 0 and float(row[4]) > 0 for row in rows)
