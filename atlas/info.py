@@ -13,12 +13,11 @@ import logging
 from typing import Any
 
 import numpy as np
-import xarray as xr
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES
 from .schema import DIMS, LABEL_FILL
-from .stores import METADATA_ADVICE, check_label_dtype, decoded_or_named, ignoring_build_files, reading_store
+from .stores import METADATA_ADVICE, check_label_dtype, decoded_or_named, open_store_dataset, reading_store
 
 __all__ = ["StoreSummary", "label_fractions", "open_summary_dataset", "store_summary"]
 
@@ -53,17 +52,13 @@ def open_summary_dataset(store: str, finalized: bool):
     """The store as a lazily indexed Dataset, with its metadata and coordinates checked (one clear line if damaged).
 
     A finalized store should have consolidated metadata; without it (deleted, or a copy that
-    dropped it) the store is read directly, with a warning.
+    dropped it) the store is read directly (:func:`atlas.stores.open_store_dataset`), with a warning.
     """
-    with ignoring_build_files(), reading_store(store, "its metadata"):
-        try:
-            dataset = xr.open_zarr(store, consolidated=finalized, chunks=None)
-        except (KeyError, ValueError) as error:
-            if not finalized or "consolidated" not in str(error).lower():
-                raise
-            logger.warning("store %s is finalized but has no consolidated metadata; reading it directly "
-                           "(basin-atlas verify reports it)", store)
-            dataset = xr.open_zarr(store, consolidated=False, chunks=None)
+    with reading_store(store, "its metadata"):
+        dataset, consolidated = open_store_dataset(store, consolidated=finalized, missing_only=True)
+    if finalized and not consolidated:
+        logger.warning("store %s is finalized but has no consolidated metadata; reading it directly "
+                       "(basin-atlas verify reports it)", store)
     if "label" not in dataset.data_vars:
         raise BasinAtlasError(f"store={store!r} has no 'label' variable; it is not a complete atlas: "
                               + METADATA_ADVICE.format(store=store))
