@@ -468,8 +468,8 @@ class StoreLocation:
         """An ``obstore`` store of this ``s3://`` location for whole-object chunk I/O, or None (use :meth:`filesystem`).
 
         The build's tile, margin and template objects go through obstore's Rust client where it
-        is installed: a third of s3fs's CPU per request (0.6 against 2 ms on this machine),
-        which the build's threads otherwise spend beside the kernels. Only storage options whose
+        is installed: a fraction of s3fs's CPU per request (benchmarks/chunk_io.py), which the
+        build's threads otherwise spend beside the kernels. Only storage options whose
         meaning is certain here are translated (key, secret, token, anon, endpoint_url, region,
         this project's timeouts and retries); any other option, an ``AWS_PROFILE`` (which
         obstore does not read), or AWS itself with no region given (s3fs finds a bucket's region,

@@ -63,7 +63,9 @@ REFERENCE_SPEC = Path(__file__).resolve().parents[1] / "workflows" / "specs" / "
 #   consolidation       local 0.43, 0.26,  21 ms    s3 (moto) 0.03, 0.02,  703 ms
 # With tiles 256^2 (the reference spec's own, 4 tiles) the tile job saves 21 ms a build locally
 # (0.57 wall, 0.29 CPU). Every fast path costs well under the public path's CPU, and each saves
-# wall time that shows in a build on one store kind at least, so each stays.
+# wall time that shows in a build on one store kind at least, so each stays. On S3 the fast
+# paths move whole objects through obstore (atlas.stores.StoreLocation.object_store): about
+# 0.6 ms of CPU per request against s3fs's 2 ms on this host.
 
 
 def reference_spec(tile: int) -> AtlasSpec:
