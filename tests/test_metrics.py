@@ -300,6 +300,29 @@ def test_metrics_command_writes_the_cube_table_report_and_figure(small_store, tm
     assert bad.exit_code == 1 and bad.output.strip().startswith("Error:") and len(bad.output.strip().splitlines()) == 1
 
 
+def test_metrics_study_writes_nothing_and_the_writer_renders_only_the_formats_asked_for(small_store, tmp_path):
+    import json
+
+    from basin_atlas.atlas.metrics import metrics_rows, metrics_study
+    from basin_atlas.atlas.report import write_result
+
+    result = metrics_study(small_store, box=4, radius=4)
+    assert list(tmp_path.iterdir()) == []
+    written = write_result(result, tmp_path / "out", formats=("csv", "json"))
+    assert sorted(path.name for path in (tmp_path / "out").iterdir()) == ["metrics.csv", "metrics.json"]
+    assert list(written) == ["table", "json"]
+    table = pd.read_csv(written["table"])
+    assert len(table) == len(metrics_rows(result.metrics)) == 2 * len(METRIC_OUTCOMES)
+    document = json.loads(written["json"].read_text())
+    expected = best_designs(result.metrics, 4)
+    assert [row["orbit"] for row in document["best_designs"]] == [row["orbit"] for row in expected]
+    assert document["radius"] == 4 and document["attrs"]["box_size"] == 4
+    with pytest.raises(BasinAtlasError, match=r"formats=\('pdf',\)"):
+        write_result(result, tmp_path / "bad", formats=("pdf",))
+    with pytest.raises(BasinAtlasError, match=r"radius=3"):
+        metrics_study(small_store, radius=3)
+
+
 def test_continuation_figure_has_one_column_per_swept_axis(small_store, tmp_path):
     from basin_atlas.atlas.figures import basin_continuation_figure
 
