@@ -1,9 +1,12 @@
 """Figures of the studies: reliability (thesis Fig. 3.9), planned runs (Fig. 3.14), patterns, and the
 chaos attractor (Figs. 3.10-3.13 and the Lyapunov exponent against a_c).
 
-Figures are built with :class:`matplotlib.figure.Figure`, not pyplot: no backend is selected and no
-global figure registry is touched, so importing this module leaves the user's backend alone, headless
-cluster nodes can draw (``savefig`` needs no display), and a notebook shows a returned figure.
+Each function draws one figure from the numbers it is given (a study's result) and returns it; saving is
+the writer's job (:func:`atlas.report.write_result`, which names these functions through
+:class:`atlas.results.FigureFile`). Figures are built with :class:`matplotlib.figure.Figure`, not pyplot: no
+backend is selected and no global figure registry is touched, so importing this module leaves the user's
+backend alone, headless cluster nodes can draw (``savefig`` needs no display), and a notebook shows a
+returned figure.
 """
 
 import math
