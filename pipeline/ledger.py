@@ -294,7 +294,8 @@ class SegmentLedger(BuildLedger):
         self._next_seq: int | None = None
         self.lock: ObjectLock | None = None
 
-    def _names(self) -> list[str]:
+    def object_names(self) -> list[str]:
+        """The names of the ledger's segment and checkpoint objects, sorted."""
         try:
             names = self.filesystem.ls(self.prefix, detail=False, refresh=True)
         except FileNotFoundError:
@@ -307,7 +308,7 @@ class SegmentLedger(BuildLedger):
 
     def _plan_reading(self) -> tuple[list[str], int]:
         """The objects to read (the newest checkpoint, then later segments, in order) and the last seq."""
-        names = self._names()
+        names = self.object_names()
         checkpoints = [name for name in names if name.startswith("checkpoint-")]
         base = max((self._seq(name) for name in checkpoints), default=-1)
         segments = sorted((name for name in names if not name.startswith("checkpoint-") and self._seq(name) > base),

@@ -162,7 +162,7 @@ def test_a_second_builder_is_refused_and_break_lock_takes_over(small_spec, s3_en
         ledger.lock = holder
         with pytest.raises(BuilderLockedError, match="taken over"):
             ledger.append({"event": "template", "spec_hash": "x"})  # flushed at once: refused, nothing written
-        assert ledger._names() == []
+        assert ledger.object_names() == []
         taker.release()
     finally:
         holder.release()  # does not delete a lock it lost

@@ -313,3 +313,22 @@ job_extra_directives = ["--exclusive"]
                  *(f"export {name}={value}" for name, value in compute_dask_environment().items())):
         assert line in script, line
     assert "--memory-limit 7.45GiB" in script and "--nthreads 4" in script
+
+
+def test_kept_labels_give_a_slice_only_when_every_tile_of_it_is_kept(small_spec, small_store):
+    """An in-process build's margin task takes its slice's labels from the tile tasks (``tasks.KeptLabels``):
+    exactly the stored labels, once; a slice with a tile not kept (an earlier run's) gives None, and is read."""
+    from basin_atlas.pipeline.tasks import KeptLabels
+
+    plan = TilePlan.from_spec(small_spec)
+    shape = (small_spec.grid_x.n, small_spec.grid_v.n)
+    first, second = plan.slices()
+    stored = read_arrays(small_store)["label"]
+    kept = KeptLabels()
+    for tile in plan.tiles:
+        in_second = (tile.parameter_index, tile.phase_index) == (second.parameter_index, second.phase_index)
+        if not (in_second and tile == plan.tiles[-1]):  # the second slice misses its last tile
+            kept.keep(tile, compute_tile_eagerly(small_spec, tile)[0])
+    np.testing.assert_array_equal(kept.take(first, shape), stored[first.region].reshape(shape))
+    assert kept.take(first, shape) is None  # taken once: the slice's margin is computed once
+    assert kept.take(second, shape) is None

@@ -120,7 +120,7 @@ def test_object_store_ledger_replays_1e5_tiles_and_compacts(monkeypatch):
     for number, tile in enumerate(plan.tiles[:90_000]):
         writer.append({"event": "tile", "tile": tile.tile_id, "hash": f"{number:064x}", "counts": [1] * 12})
     writer.close()
-    assert len(writer._names()) == 1 + 45
+    assert len(writer.object_names()) == 1 + 45
     replay_s, state = seconds(lambda: SegmentLedger(url).state(plan))
     assert state.done_count == 90_000 and state.template_hash == spec.spec_hash and replay_s < LIMIT_S
     assert state.hash_of(plan.tiles[7].tile_id) == f"{7:064x}"
@@ -133,13 +133,13 @@ def test_object_store_ledger_replays_1e5_tiles_and_compacts(monkeypatch):
         writer.append({"event": "tile", "tile": tile.tile_id, "hash": "0" * 64, "counts": [1] * 12})
         writer.flush()
     SegmentLedger(small_url).compact()
-    assert SegmentLedger(small_url)._names() == ["checkpoint-000000008.jsonl"]
+    assert SegmentLedger(small_url).object_names() == ["checkpoint-000000008.jsonl"]
     after = SegmentLedger(small_url)
     assert after.state(small_plan).done_count == 8
     after.append({"event": "invalid", "tile": small_plan.tiles[5].tile_id})  # written at once: not a tile record
     again = SegmentLedger(small_url).state(small_plan)
     assert again.done_count == 7 and not again.done[5]
-    assert SegmentLedger(small_url)._names() == ["000000009.jsonl", "checkpoint-000000008.jsonl"]
+    assert SegmentLedger(small_url).object_names() == ["000000009.jsonl", "checkpoint-000000008.jsonl"]
 
 
 def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, monkeypatch):
