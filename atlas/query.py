@@ -41,6 +41,7 @@ from .stores import (
     decoded_or_named,
     ignoring_build_files,
     is_url,
+    open_store_dataset,
     reader_store,
     reading_store,
     store_error,
@@ -87,14 +88,7 @@ def open_atlas(store, *, cache_size=DEFAULT_CACHE_SIZE, storage_options=None):
         raise BasinAtlasError(f"store={location!r} does not exist; give the path or URL of an atlas")
     target = reader_store(location)
     try:
-        with ignoring_build_files():
-            try:
-                reader = xr.open_zarr(target, consolidated=True, chunks=None, storage_options=storage_options)
-                consolidated = True
-            except (KeyError, ValueError) as error:
-                logger.debug("no consolidated metadata in %s (%s); reading it unconsolidated", location, error)
-                reader = xr.open_zarr(target, consolidated=False, chunks=None, storage_options=storage_options)
-                consolidated = False
+        reader, consolidated = open_store_dataset(target, storage_options=storage_options)
     except Exception as error:  # noqa: BLE001 - translated to one clear line where it is a store problem
         translated = store_error(location, error)
         if translated is None:

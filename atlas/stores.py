@@ -23,6 +23,7 @@ __all__ = [
     "DAMAGE_ADVICE",
     "METADATA_ADVICE",
     "PROTOCOL_EXTRAS",
+    "PUBLICATION_ZARR_NAME",
     "StoreLocation",
     "broken_metadata_file",
     "check_label_dtype",
@@ -320,6 +321,10 @@ def _is_metadata_error(error: BaseException) -> bool:
     return isinstance(error, getattr(zarr.errors, "MetadataValidationError", ()))
 
 
+#: The read copy's folder name inside a publication directory (``basin-atlas publish``).
+PUBLICATION_ZARR_NAME = "atlas.zarr"
+
+
 def reader_store(location: str):
     """What ``xarray.open_zarr`` should read for ``location``: a zarr ``ZipStore`` for a local ``.zip``
     file, the ``atlas.zarr`` inside a publication directory (``basin-atlas publish``), else ``location``.
@@ -330,7 +335,7 @@ def reader_store(location: str):
             import zarr.storage
 
             return zarr.storage.ZipStore(location, mode="r")
-        inner = os.path.join(location, "atlas.zarr")
+        inner = os.path.join(location, PUBLICATION_ZARR_NAME)
         if not os.path.exists(os.path.join(location, "zarr.json")) and os.path.exists(os.path.join(inner, "zarr.json")):
             return inner
     return location

@@ -32,14 +32,10 @@ from .plan import GridSlice, Tile
 from .run import BuildRun
 from .schedule import MARGIN, REHASH, TILE, TaskQueue, prefetched_simulate, run_tasks
 
-__all__ = ["DIGEST_ALGORITHM", "Digests", "NoProgressBar", "check_tiles_and_margin", "compute_and_finalize",
+__all__ = ["Digests", "NoProgressBar", "check_tiles_and_margin", "compute_and_finalize",
            "progress_bar", "write_tile_hashes"]
 
 logger = logging.getLogger(__name__)
-
-#: How the manifest's digests are computed (recorded in :data:`.store.TILE_HASHES_NAME`).
-DIGEST_ALGORITHM = "pipeline.store.digest: sha256 over dtype, shape and little-endian bytes of label then steps"
-
 
 @dataclass
 class Digests:
@@ -73,7 +69,7 @@ def compute_and_finalize(run: BuildRun) -> int:
 
 def write_tile_hashes(store, spec_hash: str, tiles: dict[str, str], margin: dict[str, str]) -> None:
     """Write the tile-hash manifest (:data:`.store.TILE_HASHES_NAME`) whole: every tile's and margin's digest."""
-    payload = {"spec_hash": spec_hash, "algorithm": DIGEST_ALGORITHM, "tiles": tiles, "margin": margin}
+    payload = atlas_store.tile_hashes_document(spec_hash, tiles, margin)
     atlas_store.write_store_file(store, atlas_store.TILE_HASHES_NAME, json.dumps(payload, indent=1, sort_keys=True))
 
 
@@ -117,9 +113,9 @@ class _FollowingChecks:
         self.rows: dict[tuple, list[Tile]] = {}
         for tile in checked:
             self.rows.setdefault(_row_key(tile), []).append(tile)
-        self.slices = {GridSlice(tile.parameter_index, tile.phase_index) for tile in checked}
+        self.slices = {tile.grid_slice for tile in checked}
         self.rows_waiting = collections.Counter(_row_key(tile) for tile in pending)
-        self.slices_waiting = collections.Counter(GridSlice(tile.parameter_index, tile.phase_index) for tile in pending)
+        self.slices_waiting = collections.Counter(tile.grid_slice for tile in pending)
         self.shape = (run.spec.grid_x.n, run.spec.grid_v.n)
         # An object store's tiles are checked by their ETags after the tasks (one listing instead of a
         # GET per chunk); a directory's are re-read row by row beside the last tiles.
@@ -140,7 +136,7 @@ class _FollowingChecks:
         self.rows_waiting[row] -= 1
         if not self.rows_waiting[row]:
             self._rehash(row)
-        grid_slice = GridSlice(tile.parameter_index, tile.phase_index)
+        grid_slice = tile.grid_slice
         self.slices_waiting[grid_slice] -= 1
         if not self.slices_waiting[grid_slice]:
             self._margin(grid_slice)

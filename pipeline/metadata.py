@@ -100,7 +100,7 @@ class TemplateContents:
 def template_contents(spec: AtlasSpec, plan: TilePlan, catalogues: dict, certificates: dict | None = None, *,
                       margin: bool = True) -> TemplateContents:
     """The template of ``spec`` cut by ``plan`` (see :func:`initialize_store` for the arguments)."""
-    coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
+    coords = spec.coordinates()
     attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
                               classification=spec.settings.classification)
     catalogue = catalogue_variables(catalogues, plan.shape[:5], certificates)

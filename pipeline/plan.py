@@ -15,6 +15,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 
+from ..atlas.schema import slice_id
 from .spec import PARAMETER_DIMS, AtlasSpec
 
 __all__ = ["GridSlice", "Tile", "TilePlan"]
@@ -51,6 +52,11 @@ class Tile:
         return ".".join(map(str, self.chunk_coords))
 
     @property
+    def grid_slice(self) -> GridSlice:
+        """The 2-D (x, v) slice the tile lies in."""
+        return GridSlice(self.parameter_index, self.phase_index)
+
+    @property
     def chunk_key(self) -> str:
         """The zarr v3 default chunk key of the tile inside an array ("c/0/0/0/0/0/0/1/0")."""
         return "c/" + "/".join(map(str, self.chunk_coords))
@@ -70,9 +76,14 @@ class GridSlice:
     phase_index: int
 
     @property
+    def index(self) -> tuple[int, ...]:
+        """The slice's six selection indices: five parameters, then phase."""
+        return (*self.parameter_index, self.phase_index)
+
+    @property
     def slice_id(self) -> str:
-        """Stable name: the six leading chunk coordinates joined by dots (e.g. "1.0.0.0.0.0")."""
-        return ".".join(map(str, (*self.parameter_index, self.phase_index)))
+        """Stable name (:func:`atlas.schema.slice_id`): the six selection indices joined by dots ("1.0.0.0.0.0")."""
+        return slice_id(self.index)
 
     @property
     def region(self) -> tuple[slice, ...]:
@@ -115,5 +126,11 @@ class TilePlan:
 
     def slices(self) -> list[GridSlice]:
         """Every 2-D (x, v) slice of the atlas, in C order."""
-        pairs = sorted({(tile.parameter_index, tile.phase_index) for tile in self.tiles})
-        return [GridSlice(parameter_index, phase_index) for parameter_index, phase_index in pairs]
+        return sorted({tile.grid_slice for tile in self.tiles}, key=lambda grid_slice: grid_slice.index)
+
+    def tiles_by_slice(self) -> dict[GridSlice, list[Tile]]:
+        """The tiles of each 2-D slice, slices in C order, tiles in plan order."""
+        by_slice: dict[GridSlice, list[Tile]] = {grid_slice: [] for grid_slice in self.slices()}
+        for tile in self.tiles:
+            by_slice[tile.grid_slice].append(tile)
+        return by_slice

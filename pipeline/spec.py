@@ -166,6 +166,10 @@ class AtlasSpec:
         """The five parameter dimensions and their values, in atlas order."""
         return {dim: self.axis_values(dim) for dim in PARAMETER_DIMS}
 
+    def coordinates(self) -> dict[str, Any]:
+        """The values of every atlas dimension, in atlas order: the five parameters, phase, x [m], v [m/s]."""
+        return {**self.parameter_axes(), "phase": self.phases, "x": self.x(), "v": self.v()}
+
     def parameters_at(self, index: tuple[int, ...]) -> ModelParameters:
         """The model parameters at an index into the five parameter axes (atlas order)."""
         values = {dim: self.axis_values(dim)[i] for dim, i in zip(PARAMETER_DIMS, index, strict=True)}

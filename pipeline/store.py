@@ -50,6 +50,7 @@ from .objects import read_store_file, write_json_atomically, write_store_file, w
 from .plan import Tile
 
 __all__ = [
+    "DIGEST_ALGORITHM",
     "LEDGER_NAME",
     "LEDGER_PREFIX",
     "LOCK_NAME",
@@ -81,6 +82,7 @@ __all__ = [
     "read_tile",
     "remove_partial_files",
     "stored_chunk_keys",
+    "tile_hashes_document",
     "write_json_atomically",
     "write_plane",
     "write_slice",
@@ -177,6 +179,21 @@ def digest(*blocks: np.ndarray) -> str:
         hasher.update(f"{little.dtype.str}{little.shape}".encode())
         hasher.update(little.reshape(-1).view(np.uint8).data)  # the bytes themselves, not a copy
     return hasher.hexdigest()
+
+
+#: How the tile-hash manifest's digests are computed (recorded in it beside them).
+DIGEST_ALGORITHM = "pipeline.store.digest: sha256 over dtype, shape and little-endian bytes of label then steps"
+
+
+def tile_hashes_document(spec_hash: str, tiles: dict[str, str], margin: dict[str, str] | None) -> dict:
+    """The tile-hash manifest (:data:`TILE_HASHES_NAME`) of a build store or a read copy.
+
+    Args:
+        spec_hash: the atlas's spec hash.
+        tiles: tile id -> :func:`digest` of its label and steps.
+        margin: margin id (``atlas.schema.margin_id``) -> digest of that margin block, or None.
+    """
+    return {"spec_hash": spec_hash, "algorithm": DIGEST_ALGORITHM, "tiles": tiles, "margin": margin}
 
 
 def label_counts(label: np.ndarray) -> list[int]:

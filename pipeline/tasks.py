@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..atlas.schema import MARGIN_LIMIT
+from ..atlas.schema import MARGIN_LIMIT, margin_id
 from ..kernels import (
     LABEL_CODES,
     ORBIT_NAMES,
@@ -73,7 +73,7 @@ class KeptLabels:
 
     def keep(self, tile: Tile, label: np.ndarray) -> None:
         """Keep the label block ``tile``'s task wrote."""
-        slice_id = GridSlice(tile.parameter_index, tile.phase_index).slice_id
+        slice_id = tile.grid_slice.slice_id
         self._slices.setdefault(slice_id, {})[(tile.x_start, tile.v_start)] = label
 
     def take(self, grid_slice: GridSlice, shape: tuple[int, int]) -> np.ndarray | None:
@@ -152,14 +152,14 @@ def margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int],
     orbit the digest "undecodable": the re-hash finds the same tile damaged, and finalize computes
     it and this slice's margin again.
     """
-    leading = (*grid_slice.parameter_index, grid_slice.phase_index)
+    leading = grid_slice.index
     try:
         labels = kept.take(grid_slice, shape) if kept is not None else None
         if labels is None:
             labels = atlas_store.read_plane(store, "label", leading, shape)
     except BasinAtlasError as error:
         logger.warning("margin of slice %s not computed: %s", grid_slice.slice_id, error)
-        return [(f"{orbit}/{grid_slice.slice_id}", "undecodable") for orbit in ORBIT_NAMES]
+        return [(margin_id(orbit, grid_slice.slice_id), "undecodable") for orbit in ORBIT_NAMES]
     own = None  # set below, before any write runs
 
     def write(position: int) -> tuple[str, str]:
@@ -167,7 +167,7 @@ def margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int],
         margin = np.empty_like(own)
         orbit_margin_into(labels, own, np.int8(LABEL_CODES[ORBIT_NAMES[position]]), margin)
         atlas_store.write_plane(store, "margin", (position, *leading), margin)
-        return f"{ORBIT_NAMES[position]}/{grid_slice.slice_id}", atlas_store.digest(margin)
+        return margin_id(ORBIT_NAMES[position], grid_slice.slice_id), atlas_store.digest(margin)
 
     # The kernels, zstd and sha256 release the GIL: the seven orbits' margins are expanded, encoded
     # and hashed on MARGIN_THREADS threads. A slice's margin waits for its last tile, so at the end

@@ -20,7 +20,7 @@ from typing import ClassVar
 import numpy as np
 import zarr
 
-from ..atlas.schema import DIMS
+from ..atlas.schema import DIMS, margin_id
 from ..atlas.stores import broken_metadata_file, damaged_store_error, ignoring_build_files, reader_store, reading_store
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
@@ -224,14 +224,14 @@ def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, st
     shape = (status.spec.grid_x.n, status.spec.grid_v.n)
     for grid_slice in status.plan.slices():
         for position, orbit in enumerate(ORBIT_NAMES):
-            margin_id = f"{orbit}/{grid_slice.slice_id}"
+            margin_key = margin_id(orbit, grid_slice.slice_id)
             try:
-                leading = (position, *grid_slice.parameter_index, grid_slice.phase_index)
+                leading = (position, *grid_slice.index)
                 found = atlas_store.digest(atlas_store.read_plane(store, "margin", leading, shape))
             except Exception as error:  # a corrupted chunk fails in the codec
                 found = f"undecodable: {error}"
-            if found != recorded.get(margin_id):
-                problems.append(f"margin {margin_id} does not match its recorded hash")
+            if found != recorded.get(margin_key):
+                problems.append(f"margin {margin_key} does not match its recorded hash")
     return problems
 
 
@@ -266,8 +266,7 @@ def check_metadata(store: str | Path, status: StoreStatus) -> list[str]:
             if tuple(array.shape) != tuple(status.plan.shape) or tuple(array.chunks) != tuple(status.plan.chunks):
                 problems.append(f"{name}/zarr.json has shape {array.shape} and chunks {array.chunks}; the stored "
                                 f"spec plans {status.plan.shape} in chunks {status.plan.chunks}")
-        expected = {**status.spec.parameter_axes(), "phase": status.spec.phases, "x": status.spec.x(),
-                    "v": status.spec.v()}
+        expected = status.spec.coordinates()
         for dim in DIMS:
             if dim not in group:
                 problems.append(f"the {dim!r} coordinate is missing ({dim}/zarr.json)")

@@ -36,7 +36,7 @@ def basin_figures(zarr_root: Path, plan: TilePlan, figures_dir: Path) -> list[tu
     dataset = xr.open_zarr(str(zarr_root), consolidated=True, chunks=None)
     written = []
     for grid_slice in plan.slices()[:MAX_FIGURES]:
-        basin = dataset.label.isel(dict(zip(schema.DIMS[:6], (*grid_slice.parameter_index, grid_slice.phase_index))))
+        basin = dataset.label.isel(dict(zip(schema.DIMS[:6], grid_slice.index)))
         figure = plot_basins(basin.load())
         name = f"{FIGURES_DIR}/basins-{grid_slice.slice_id}.png"
         figure.savefig(figures_dir.parent / name, dpi=110)

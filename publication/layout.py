@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..atlas.stores import StoreLocation, is_url
+from ..atlas.stores import PUBLICATION_ZARR_NAME, StoreLocation, is_url
 from ..kernels.errors import BasinAtlasError
 
 __all__ = [
@@ -32,8 +32,8 @@ __all__ = [
     "publication_filesystem",
 ]
 
-ZARR_NAME = "atlas.zarr"
-ZIP_NAME = "atlas.zarr.zip"
+ZARR_NAME = PUBLICATION_ZARR_NAME
+ZIP_NAME = f"{ZARR_NAME}.zip"
 CARD_NAME = "README.md"
 MANIFEST_NAME = "MANIFEST.sha256"
 DATACITE_NAME = "datacite.json"

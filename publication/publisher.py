@@ -44,7 +44,6 @@ from .manifest import write_checksum_manifest
 from .metadata import Creator, PublicationInfo, check_license, check_version, parse_creators, publication_info
 from .read_copy import (
     check_read_copy,
-    consolidate_read_copy,
     write_digests,
     write_read_copy,
     write_zip_copy,
@@ -171,7 +170,7 @@ def _stage(store, staging: Path, status: StoreStatus, info: PublicationInfo, *, 
     zarr_root = staging / ZARR_NAME
     tiles, margins, counts = write_read_copy(store, zarr_root, plan, info.attrs)
     write_digests(zarr_root, spec.spec_hash, tiles, margins)
-    consolidate_read_copy(zarr_root)
+    atlas_store.consolidate_through_zarr(zarr_root)
     check_read_copy(zarr_root, plan, tiles, margins)
     figure_started = time.perf_counter()
     drawn = basin_figures(zarr_root, plan, staging / FIGURES_DIR) if figures else []
@@ -183,7 +182,7 @@ def _stage(store, staging: Path, status: StoreStatus, info: PublicationInfo, *, 
     record = datacite_record(info, sizes)
     validate_datacite(record)
     (staging / DATACITE_NAME).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
-    coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
+    coords = spec.coordinates()
     collection = stac_collection(info, coords, has_zip=zip_copy)
     validate_stac(collection)
     (staging / STAC_NAME).parent.mkdir()

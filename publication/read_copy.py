@@ -11,8 +11,6 @@ build tile by tile.
 from __future__ import annotations
 
 import concurrent.futures
-import itertools
-import warnings
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,13 +25,12 @@ from ..atlas.stores import ignoring_build_files
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
 from ..pipeline import store as atlas_store
-from ..pipeline.plan import Tile, TilePlan
+from ..pipeline.plan import GridSlice, Tile, TilePlan
 from .layout import ZARR_NAME, files_below
 
 __all__ = [
     "SLICE_VARIABLES",
     "check_read_copy",
-    "consolidate_read_copy",
     "shard_file",
     "stored_digests",
     "write_digests",
@@ -43,19 +40,6 @@ __all__ = [
 
 #: The tile variables and the per-orbit derived one, sharded per slice in the read copy.
 SLICE_VARIABLES = ("label", "steps", "margin")
-#: The digest rule the tile hashes follow, as the build's finalize records it.
-DIGEST_ALGORITHM = "pipeline.store.digest: sha256 over dtype, shape and little-endian bytes of label then steps"
-
-
-def _slice_indices(shape: Sequence[int]) -> list[tuple[int, ...]]:
-    return list(itertools.product(*(range(n) for n in shape[:6])))
-
-
-def _tiles_by_slice(plan: TilePlan) -> dict[tuple[int, ...], list[Tile]]:
-    by_slice: dict[tuple[int, ...], list[Tile]] = {}
-    for tile in plan.tiles:
-        by_slice.setdefault((*tile.parameter_index, tile.phase_index), []).append(tile)
-    return by_slice
 
 
 def _tile_digests(label: np.ndarray, steps: np.ndarray, tiles: Sequence[Tile]) -> dict[str, str]:
@@ -65,9 +49,10 @@ def _tile_digests(label: np.ndarray, steps: np.ndarray, tiles: Sequence[Tile]) -
             for tile in tiles}
 
 
-def _margin_digests(margin: np.ndarray, slice_id: str) -> dict[str, str]:
-    """Margin id (``orbit/slice id``) -> digest, from one slice's (orbit, x, v) margin block."""
-    return {f"{orbit}/{slice_id}": atlas_store.digest(margin[position]) for position, orbit in enumerate(ORBIT_NAMES)}
+def _margin_digests(margin: np.ndarray, slice_name: str) -> dict[str, str]:
+    """Margin id (``schema.margin_id``) -> digest, from one slice's (orbit, x, v) margin block."""
+    return {schema.margin_id(orbit, slice_name): atlas_store.digest(margin[position])
+            for position, orbit in enumerate(ORBIT_NAMES)}
 
 
 def _copy_array_attrs(array: zarr.Array) -> dict[str, Any]:
@@ -121,9 +106,10 @@ def write_read_copy(store: str | Path, target: Path, plan: TilePlan, attrs: dict
         copy = group.create_array(name, shape=array.shape, dtype=data.dtype, fill_value=fill, chunks=array.shape,
                                   compressors=_codecs(), dimension_names=dims, attributes=attributes)
         copy[...] = data
-    by_slice = _tiles_by_slice(plan)
+    by_slice = plan.tiles_by_slice()
 
-    def copy_slice(index: tuple[int, ...]):
+    def copy_slice(grid_slice: GridSlice):
+        index, slice_id = grid_slice.index, grid_slice.slice_id
         blocks = {}
         for name in SLICE_VARIABLES:
             if name not in created:
@@ -133,16 +119,15 @@ def write_read_copy(store: str | Path, target: Path, plan: TilePlan, attrs: dict
             created[name].with_config({"write_empty_chunks": True})[key] = block
             blocks[name] = block
         label, steps = blocks["label"], blocks["steps"]
-        slice_id = ".".join(map(str, index))
         margins = _margin_digests(blocks["margin"], slice_id) if "margin" in blocks else {}
         if (label == schema.LABEL_FILL).any() or (steps == schema.STEPS_FILL).any():
             raise BasinAtlasError(f"slice {slice_id} of {str(store)!r} holds never-written fill values; nothing was "
                                   "published")
-        return _tile_digests(label, steps, by_slice[index]), margins, slice_id, atlas_store.label_counts(label)
+        return _tile_digests(label, steps, by_slice[grid_slice]), margins, slice_id, atlas_store.label_counts(label)
 
     tile_digests, margin_digests, counts = {}, {}, {}
     with concurrent.futures.ThreadPoolExecutor(threads) as pool:
-        for tiles, margins, slice_id, slice_counts in pool.map(copy_slice, _slice_indices(plan.shape)):
+        for tiles, margins, slice_id, slice_counts in pool.map(copy_slice, by_slice):
             tile_digests.update(tiles)
             margin_digests.update(margins)
             counts[slice_id] = slice_counts
@@ -151,15 +136,8 @@ def write_read_copy(store: str | Path, target: Path, plan: TilePlan, attrs: dict
 
 def write_digests(zarr_root: Path, spec_hash: str, tiles: dict[str, str], margins: dict[str, str]) -> None:
     """Write the copy's ``tile_hashes.json``: the digests every tile and margin slice must decode to."""
-    atlas_store.write_json_atomically(zarr_root / atlas_store.TILE_HASHES_NAME, {
-        "spec_hash": spec_hash, "algorithm": DIGEST_ALGORITHM, "tiles": tiles, "margin": margins or None})
-
-
-def consolidate_read_copy(zarr_root: Path) -> None:
-    """Consolidate the read copy's metadata (zarr v3), so a reader opens it with one request."""
-    with ignoring_build_files(), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "Consolidated metadata is currently not part", UserWarning)
-        zarr.consolidate_metadata(str(zarr_root), zarr_format=3)
+    atlas_store.write_json_atomically(zarr_root / atlas_store.TILE_HASHES_NAME,
+                                      atlas_store.tile_hashes_document(spec_hash, tiles, margins or None))
 
 
 def stored_digests(zarr_root: str, plan: TilePlan, storage_options: dict | None = None,
@@ -170,25 +148,25 @@ def stored_digests(zarr_root: str, plan: TilePlan, storage_options: dict | None 
     instead of an error, so that a verify names every damaged tile.
     """
     group = zarr.open_group(zarr_root, mode="r", storage_options=storage_options)
-    by_slice = _tiles_by_slice(plan)
+    by_slice = plan.tiles_by_slice()
 
-    def one(index):
-        slice_id = ".".join(map(str, index))
+    def one(grid_slice: GridSlice):
+        index, slice_id = grid_slice.index, grid_slice.slice_id
         tiles, margins = {}, {}
         try:
-            tiles = _tile_digests(group["label"][index], group["steps"][index], by_slice[index])
+            tiles = _tile_digests(group["label"][index], group["steps"][index], by_slice[grid_slice])
         except Exception as error:  # a corrupted shard fails in the codec (crc32c): name it, do not stop
-            tiles = {tile.tile_id: f"undecodable: {type(error).__name__}: {error}" for tile in by_slice[index]}
+            tiles = {tile.tile_id: f"undecodable: {type(error).__name__}: {error}" for tile in by_slice[grid_slice]}
         if "margin" in group:
             try:
                 margins = _margin_digests(group["margin"][(slice(None), *index)], slice_id)
             except Exception as error:  # noqa: BLE001
-                margins = {f"{orbit}/{slice_id}": f"undecodable: {error}" for orbit in ORBIT_NAMES}
+                margins = {schema.margin_id(orbit, slice_id): f"undecodable: {error}" for orbit in ORBIT_NAMES}
         return tiles, margins
 
     tiles, margins = {}, {}
     with concurrent.futures.ThreadPoolExecutor(threads) as pool:
-        for slice_tiles, slice_margins in pool.map(one, _slice_indices(plan.shape)):
+        for slice_tiles, slice_margins in pool.map(one, by_slice):
             tiles.update(slice_tiles)
             margins.update(slice_margins)
     return tiles, margins

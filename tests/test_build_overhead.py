@@ -37,7 +37,7 @@ def _xarray_template(store: Path, spec, plan, catalogues) -> None:
 
     from basin_atlas.atlas import schema
 
-    coords = {**spec.parameter_axes(), "phase": spec.phases, "x": spec.x(), "v": spec.v()}
+    coords = spec.coordinates()
     attrs = schema.global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
                                      classification=spec.settings.classification, created=CREATED)
     catalogue = schema.catalogue_variables(catalogues, plan.shape[:5])
