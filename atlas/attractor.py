@@ -41,6 +41,7 @@ from ..kernels import (
 )
 from ..kernels.chaos import bottom_point_states, height_bound, stability_limit
 from ..kernels.errors import BasinAtlasError
+from ..kernels.labels import THESIS_ORBITS
 from ..kernels.params import check_int
 from .chaos_runs import (
     LYAPUNOV_RUNS,
@@ -51,7 +52,6 @@ from .chaos_runs import (
     start_height,
 )
 from .model import atlas_model
-from .plots import THESIS_PANELS
 from .query import Atlas
 from .results import DataFile, FigureFile, Table, file_names
 from .schema import PARAMETER_DIMS, select_slice, selection_index
@@ -243,12 +243,12 @@ def overlap_fractions(atlas_slice, position: np.ndarray, velocity: np.ndarray, m
     """
     members = []
     unknown = np.zeros(position.shape, dtype=bool)
-    for orbit in THESIS_PANELS:
+    for orbit in THESIS_ORBITS:
         member, orbit_unknown = atlas_slice.classify(position, velocity, orbit=orbit, method=method)
         members.append(member)
         unknown |= orbit_unknown
     accepted = np.sum(members, axis=0)
-    fractions = {orbit: float(member.mean()) for orbit, member in zip(THESIS_PANELS, members)}
+    fractions = {orbit: float(member.mean()) for orbit, member in zip(THESIS_ORBITS, members)}
     fractions["unknown"] = float(unknown.mean())
     fractions["none"] = float(((accepted == 0) & ~unknown).mean())
     fractions["several"] = float(np.maximum(accepted - 1, 0).sum() / position.size)

@@ -22,6 +22,7 @@ import numpy as np
 
 from .. import kernels
 from ..kernels.errors import BasinAtlasError
+from ..kernels.labels import THESIS_ORBITS
 from ..kernels.params import check_int, check_range
 from .model import atlas_model
 from .query import query_options
@@ -42,7 +43,7 @@ __all__ = ["EVALUATION_METHODS", "EVALUATION_ORBITS", "ReliabilityRow", "Reliabi
 logger = logging.getLogger(__name__)
 
 #: Orbits of thesis Table 3.1, in its order.
-EVALUATION_ORBITS = ("P13", "P12A", "P12B", "P11", "P21")
+EVALUATION_ORBITS = THESIS_ORBITS
 #: The thesis's four interpolation methods, then the direct (shifting-window) upper bound.
 EVALUATION_METHODS = (*CLASSIFIER_METHODS, "direct")
 

@@ -12,7 +12,8 @@ __all__ = ["attach"]
 def attach(package, table):
     """``(__getattr__, __dir__)`` for package ``package`` serving ``table``: name -> (submodule, attribute).
 
-    ``submodule`` is relative to the package (``"query"``, ``".atlas.query"`` from the root).
+    ``submodule`` is relative to the package (``"query"``, ``".atlas.query"`` from the root); an
+    ``attribute`` of None serves the submodule itself.
     """
 
     def __getattr__(name):
@@ -21,7 +22,7 @@ def attach(package, table):
         except KeyError:
             raise AttributeError(f"module {package!r} has no attribute {name!r}") from None
         module = importlib.import_module(submodule if submodule.startswith(".") else f".{submodule}", package)
-        value = getattr(module, attribute)
+        value = module if attribute is None else getattr(module, attribute)
         setattr(importlib.import_module(package), name, value)  # later look-ups skip __getattr__
         return value
 

@@ -22,7 +22,7 @@ import basin_atlas
 from conftest import REPOSITORY, SMALL_SPEC
 
 #: The design card's folders; none may ever be installed or imported as a top-level module.
-GENERIC_NAMES = ("kernels", "pipeline", "atlas", "workflows")
+GENERIC_NAMES = ("kernels", "pipeline", "publication", "atlas", "workflows")
 
 
 def _run(command, cwd, env=None, timeout=600):

@@ -37,8 +37,8 @@ def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapun
     resumed in OUT/atlas.zarr first), or an atlas store (a directory or an fsspec URL).
     """
     from ..atlas.attractor import OVERLAP_METHODS
-    from ..atlas.plots import THESIS_PANELS
     from ..atlas.studies import run_attractor_study
+    from ..kernels.labels import THESIS_ORBITS
 
     # Bad input raises BasinAtlasError, which the basin-atlas group prints as one line (workflows.cli).
     store = build_or_store(source, out, workers=workers, progress=progress)
@@ -48,7 +48,7 @@ def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapun
         click.echo(f"overlap with the basins ({method.upper()}):")
         for case, row in zip(study.cases, study.overlap[method]):
             click.echo(f"  {case.describe(study.swept)}: "
-                       + ", ".join(f"{orbit} {row[orbit]:.4f}" for orbit in THESIS_PANELS))
+                       + ", ".join(f"{orbit} {row[orbit]:.4f}" for orbit in THESIS_ORBITS))
     two_g = study.lyapunov_near(2.0)
     click.echo(f"largest Lyapunov exponent at a_c = {two_g['a_c / g']:g} g: {two_g['largest [1/impact]']:.3f} "
                f"per impact; runs 1e-5 m apart separate after impact {study.sensitivity['separation_impact']}")
