@@ -48,7 +48,7 @@ def _write_data(data: DataFile, path: Path) -> None:
 def _draw(spec: FigureFile, path: Path) -> None:
     draw: Callable = getattr(figure_functions, spec.function)
     draw(*spec.args, **spec.kwargs).savefig(path, dpi=spec.dpi)
-    logger.info("wrote %s", path)
+    logger.debug("wrote %s", path)
 
 
 def write_result(result: StudyResult, out: str | Path, *, formats: Sequence[str] = DEFAULT_FORMATS) -> dict[str, Path]:
