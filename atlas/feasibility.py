@@ -30,7 +30,7 @@ from ..kernels import labels as L
 from ..kernels.catalogue import orbit_catalogue
 from ..kernels.continuation import OrbitNotFound, solve_fixed_point
 from ..kernels.feasibility import drop_balls
-from ..kernels.labels import OUTCOME_NAMES
+from ..kernels.labels import ORBIT_NAMES, OUTCOME_NAMES
 from ..kernels.params import check_int, check_range
 from .cycles import cycle_apexes, cycle_states, post_impact_velocities
 from .results import DataFile, FigureFile
@@ -48,7 +48,7 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 #: The orbit axis of the dataset: the catalogue's orbits, then anything else (OTHER).
-FEASIBILITY_ORBITS = ("P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21", "OTHER")
+FEASIBILITY_ORBITS = (*ORBIT_NAMES, L.LABEL_NAMES[L.OTHER])
 #: The ``[feasibility]`` section of a study spec, with its defaults.
 FEASIBILITY_KEYS = {
     "apex_height_min": 0.02,       # h1 [m] of the highest frequency
