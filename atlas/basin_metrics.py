@@ -24,7 +24,15 @@ import numpy as np
 
 from ..kernels import basin_margin, membership_table
 from ..kernels.errors import BasinAtlasError
-from ..kernels.labels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, OUTCOME_CODES, OUTSIDE, P13_UNION
+from ..kernels.labels import (
+    LABEL_CODES,
+    LABEL_NAMES,
+    ORBIT_NAMES,
+    OUTCOME_CODES,
+    OUTSIDE,
+    P13_UNION,
+    P13_UNION_NAME,
+)
 from .schema import LABEL_FILL, MARGIN_LIMIT
 
 __all__ = [
@@ -48,8 +56,6 @@ DEFAULT_BOX = 5
 OFFSETS = (1, 2, 4, 8, 16)
 #: Erosion radii r [cells] of the robust core.
 RADII = (1, 2, 4, 8)
-#: The name of the P13 union (the codes of kernels.labels.P13_UNION) among the outcomes and orbits.
-P13_UNION_NAME = "P13"
 #: Outcome names of the per-outcome metrics: each outcome code's name (kernels.labels.OUTCOME_CODES), then the
 #: P13 union.
 METRIC_OUTCOMES = (*(LABEL_NAMES[code] for code in OUTCOME_CODES), P13_UNION_NAME)

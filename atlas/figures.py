@@ -15,8 +15,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..kernels.chaos import stability_limit
-from ..kernels.labels import LABEL_NAMES, ORBIT_FAMILIES
-from .metrics import CORE_ORBITS, P13_UNION_NAME, SELECTION_DIMS, swept_dims
+from ..kernels.labels import LABEL_NAMES, ORBIT_FAMILIES, P13_UNION_NAME
+from .metrics import CORE_ORBITS, SELECTION_DIMS, swept_dims
 from .planner import PATTERN_ORBITS, replay
 from .plots import plot_basins
 

@@ -25,7 +25,7 @@ import numpy as np
 from .. import kernels
 from ..kernels import StabilizingDesign
 from ..kernels.errors import BasinAtlasError
-from ..kernels.labels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, P13_UNION
+from ..kernels.labels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, P13_UNION, P13_UNION_NAME
 from ..kernels.params import check_int, check_range
 from .model import atlas_model
 from .options import query_options
@@ -36,7 +36,7 @@ logger = logging.getLogger(__name__)
 
 #: Orbit names a pattern may hold: the catalogue orbits with the three P13 phases merged into "P13"
 #: (their union, as in the thesis), in catalogue order.
-PATTERN_ORBITS = tuple(dict.fromkeys("P13" if LABEL_CODES[name] in P13_UNION else name for name in ORBIT_NAMES))
+PATTERN_ORBITS = tuple(dict.fromkeys(P13_UNION_NAME if LABEL_CODES[name] in P13_UNION else name for name in ORBIT_NAMES))
 MAX_BALLS = 4
 #: Candidates sampled and classified per batch.
 _CHUNK = 256
@@ -50,7 +50,7 @@ MAX_PLAN_TIME = 3600.0
 
 def orbit_name(code):
     """Pattern name of a label code: P13A/B/C -> "P13"; other codes keep their MODEL.md name."""
-    return "P13" if int(code) in P13_UNION else LABEL_NAMES[int(code)]
+    return P13_UNION_NAME if int(code) in P13_UNION else LABEL_NAMES[int(code)]
 
 
 def parse_pattern(pattern):

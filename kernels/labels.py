@@ -38,12 +38,14 @@ ORBIT_NAMES = ("P11", "P12A", "P12B", "P13A", "P13B", "P13C", "P21")
 
 #: The codes of the three phases of P13, which queries, metrics and figures may merge into one "P13".
 P13_UNION = (P13A, P13B, P13C)
+#: The name of the P13 union (:data:`P13_UNION`) among query orbits, orbit families, patterns and metric outcomes.
+P13_UNION_NAME = "P13"
 
 #: The query orbits in the order of the thesis's figures and tables (Fig. 3.3 panels (a)-(e), Table 3.1).
-THESIS_ORBITS = ("P13", "P12A", "P12B", "P11", "P21")
+THESIS_ORBITS = (P13_UNION_NAME, "P12A", "P12B", "P11", "P21")
 
 #: Orbit families, the phases of an orbit merged: P12A/B are one P12, P13A/B/C one P13.
-ORBIT_FAMILIES = {"P11": (P11,), "P12": (P12A, P12B), "P13": P13_UNION, "P21": (P21,)}
+ORBIT_FAMILIES = {"P11": (P11,), "P12": (P12A, P12B), P13_UNION_NAME: P13_UNION, "P21": (P21,)}
 
 #: The label codes that are outcomes of a simulated ball (every code but OUTSIDE), in code order.
 OUTCOME_CODES = tuple(code for code in LABEL_NAMES if code != OUTSIDE)
@@ -58,7 +60,7 @@ QUERY_ORBITS = {
     "P13A": (P13A,),
     "P13B": (P13B,),
     "P13C": (P13C,),
-    "P13": P13_UNION,
+    P13_UNION_NAME: P13_UNION,
     "P21": (P21,),
 }
 
