@@ -383,7 +383,7 @@ class StoreLocation:
         self.url = url
         self.storage_options = dict(storage_options or {})
         #: Set by a build run (a fresh id each run): the store's array metadata is fixed while it
-        #: runs, so processes may cache opened arrays under it (pipeline.store); None: no caching.
+        #: runs, so processes may cache opened arrays under it (pipeline.chunks); None: no caching.
         self.token = token
 
     @classmethod

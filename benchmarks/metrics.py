@@ -5,7 +5,7 @@ real sweep, built first: about a minute on 2 cores) or ``python -m benchmarks.me
 The target is <= 5 s on 2 cores for ``metrics`` on a 16-slice 512^2 sweep.
 
 Building the real 16-slice 512^2 atlas takes about a minute on two cores, so by default the store is synthesised: the
-pipeline's own store functions (``pipeline.store.initialize_store`` with a restitution-sweep spec and its
+pipeline's own store functions (``pipeline.metadata.initialize_store`` with a restitution-sweep spec and its
 orbit catalogues, ``write_tile``, ``add_margin_array``, ``write_slice``, ``consolidate``) lay out a store of
 exactly the atlas schema, and the labels of each slice are :func:`benchmarks.query.synthetic_label_slice`
 (interleaved bands with 3 % speckle and the real OUTSIDE region), ``steps`` random deciding impacts, and
@@ -35,7 +35,8 @@ from basin_atlas.atlas.studies import write_metrics
 from basin_atlas.kernels import basin_margin, membership_table, orbit_catalogue
 from basin_atlas.kernels.labels import LABEL_CODES, ORBIT_NAMES
 from basin_atlas.pipeline import TilePlan, parse_spec
-from basin_atlas.pipeline import store as atlas_store
+from basin_atlas.pipeline.chunks import write_slice, write_tile
+from basin_atlas.pipeline.metadata import add_margin_array, consolidate, initialize_store
 
 from ._timing import timed_runs
 from .query import synthetic_label_slice
@@ -68,18 +69,18 @@ def synthetic_sweep_store(path, *, slices=16, n=512, seed=0):
     spec = sweep_spec(slices, n)
     plan = TilePlan.from_spec(spec)
     catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
-    atlas_store.initialize_store(path, spec, plan, catalogues)
-    atlas_store.add_margin_array(path, plan)
+    initialize_store(path, spec, plan, catalogues)
+    add_margin_array(path, plan)
     rng = np.random.default_rng(seed)
     for number, tile in enumerate(plan.tiles):
         labels, _, _ = synthetic_label_slice(n, n, seed=seed + number)
         steps = np.where(labels >= 0, rng.integers(1, 100, size=labels.shape), 0).astype(np.int16)
-        atlas_store.write_tile(path, tile, labels, steps)
+        write_tile(path, tile, labels, steps)
         margins = np.stack([basin_margin(labels, membership_table((LABEL_CODES[orbit],)), MARGIN_LIMIT)
                             for orbit in ORBIT_NAMES])
         region = (slice(None), *tile.region)
-        atlas_store.write_slice(path, "margin", region, margins.reshape((len(ORBIT_NAMES),) + (1,) * 6 + (n, n)))
-    atlas_store.consolidate(path)
+        write_slice(path, "margin", region, margins.reshape((len(ORBIT_NAMES),) + (1,) * 6 + (n, n)))
+    consolidate(path)
     return path
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..atlas.stores import StoreLocation
 from ..kernels import LABEL_NAMES
 from . import store as atlas_store
 from .cluster import bounded_call
@@ -118,7 +119,7 @@ def build(spec: AtlasSpec, store: str | Path, *, workers: int | None = None, sch
     started = time.perf_counter()
     options = BuildOptions(workers=workers, scheduler=scheduler, client=client, progress=progress,
                            break_lock=break_lock, simulate=simulate, executor=executor)
-    location = atlas_store.StoreLocation.of(store, storage_options)
+    location = StoreLocation.of(store, storage_options)
     plan = TilePlan.from_spec(spec)
     _check_limits(spec, plan, max_store_size, max_memory, confirmed)
     check_store_before_writing(location)
@@ -147,7 +148,7 @@ class _Setup:
 
     spec: AtlasSpec
     plan: TilePlan
-    location: atlas_store.StoreLocation
+    location: StoreLocation
     options: BuildOptions
     executor: BuildExecutor
     prefetched: dict

@@ -25,9 +25,12 @@ from typing import Any
 from ..kernels import kernels_fingerprint
 from . import store as atlas_store
 from . import tasks
+from .chunks import TILE_VARIABLES
 from .costs import longest_first, tile_inputs
 from .errors import IncompleteAtlasError
 from .ledger import LedgerState
+from .metadata import add_margin_array, consolidate
+from .objects import write_store_file
 from .plan import GridSlice, Tile
 from .run import BuildRun
 from .schedule import MARGIN, REHASH, TILE, TaskQueue, prefetched_simulate, run_tasks
@@ -55,22 +58,22 @@ def compute_and_finalize(run: BuildRun) -> int:
         IncompleteAtlasError: tiles stayed missing or altered after being recomputed.
     """
     if not run.created:  # a store started by an older version may lack the (empty) margin array
-        atlas_store.add_margin_array(run.location, run.plan)
+        add_margin_array(run.location, run.plan)
     digests = Digests()
     computed = _compute_and_check(run, digests)
     tile_hashes = run.state.tile_hashes()
     write_tile_hashes(run.location, run.spec.spec_hash, tile_hashes, dict(sorted(digests.margin.items())))
     run.ledger.append({"event": "finalized", "tiles": len(tile_hashes), "margin": True})
     # Last: readers see a complete atlas or no consolidated metadata.
-    atlas_store.consolidate(run.location, history=f"finalized: {len(tile_hashes)} tiles verified, margin derived",
-                            members=run.members)
+    consolidate(run.location, history=f"finalized: {len(tile_hashes)} tiles verified, margin derived",
+                members=run.members)
     return computed
 
 
 def write_tile_hashes(store, spec_hash: str, tiles: dict[str, str], margin: dict[str, str]) -> None:
     """Write the tile-hash manifest (:data:`.store.TILE_HASHES_NAME`) whole: every tile's and margin's digest."""
     payload = atlas_store.tile_hashes_document(spec_hash, tiles, margin)
-    atlas_store.write_store_file(store, atlas_store.TILE_HASHES_NAME, json.dumps(payload, indent=1, sort_keys=True))
+    write_store_file(store, atlas_store.TILE_HASHES_NAME, json.dumps(payload, indent=1, sort_keys=True))
 
 
 def _compute_and_check(run: BuildRun, digests: Digests) -> int:
@@ -211,10 +214,10 @@ def check_by_etag(run: BuildRun, checked: list[Tile], rows: dict[tuple, list[Til
     without recorded MD5s, or whose listing gives no plain MD5, is read back and re-hashed row by
     row as on a directory store. Returns the ids of tiles with a chunk missing.
     """
-    etags = {name: atlas_store.chunk_etags(run.location, name) for name in atlas_store.TILE_VARIABLES}
+    etags = {name: atlas_store.chunk_etags(run.location, name) for name in TILE_VARIABLES}
     missing, unverified = set(), set()
     for tile in checked:
-        stored = [etags[name].get(tile.chunk_key, "absent") for name in atlas_store.TILE_VARIABLES]
+        stored = [etags[name].get(tile.chunk_key, "absent") for name in TILE_VARIABLES]
         if "absent" in stored:
             missing.add(tile.tile_id)
             continue

@@ -19,10 +19,13 @@ import shutil
 import uuid
 from pathlib import Path
 
+from ..atlas.stores import StoreLocation
 from ..kernels import kernels_fingerprint, orbit_catalogue, orbit_certificates
 from . import store as atlas_store
 from .errors import SpecMismatchError, StoreStateError
 from .ledger import BuildLedger, LedgerState, open_ledger
+from .metadata import append_history, initialize_store, read_root_attrs
+from .objects import read_store_file, write_store_file
 from .plan import TilePlan
 from .spec import AtlasSpec
 
@@ -42,14 +45,14 @@ logger = logging.getLogger(__name__)
 INIT_MARKER = f"{atlas_store.LEDGER_PREFIX}/init.json"
 
 
-def has_template(location: atlas_store.StoreLocation) -> bool:
+def has_template(location: StoreLocation) -> bool:
     """Whether the store holds its root ``zarr.json`` (an object store: one GET; only then is it asked)."""
     if location.remote:
-        return atlas_store.read_store_file(location, "zarr.json") is not None
+        return read_store_file(location, "zarr.json") is not None
     return (Path(location.url) / "zarr.json").exists()
 
 
-def check_store_before_writing(location: atlas_store.StoreLocation) -> None:
+def check_store_before_writing(location: StoreLocation) -> None:
     """Refuse a store that a build must not write into (an object store is also checked reachable)."""
     if location.remote:
         atlas_store.check_reachable(location)
@@ -74,14 +77,14 @@ def _check_store_path(store: Path) -> None:
         )
 
 
-def _check_remote_store(location: atlas_store.StoreLocation) -> None:
+def _check_remote_store(location: StoreLocation) -> None:
     """Refuse, before any write, an object-store prefix that holds something basin-atlas build did not start."""
     filesystem, root = location.filesystem()
     try:
         names = [name.rsplit("/", 1)[-1] for name in filesystem.ls(root, detail=False, refresh=True)]
     except FileNotFoundError:
         return
-    ours = atlas_store.read_store_file(location, INIT_MARKER) is not None
+    ours = read_store_file(location, INIT_MARKER) is not None
     if names and not ours and set(names) - {atlas_store.LOCK_NAME}:
         raise StoreStateError(
             f"--store {location.url!r} already holds objects that basin-atlas build did not write "
@@ -100,7 +103,7 @@ def template_catalogues(spec: AtlasSpec) -> tuple[dict, dict | None]:
     return catalogues, certificates
 
 
-def initialize_remote(spec: AtlasSpec, plan: TilePlan, location: atlas_store.StoreLocation,
+def initialize_remote(spec: AtlasSpec, plan: TilePlan, location: StoreLocation,
                       ledger: BuildLedger) -> dict[str, dict]:
     """Write the template of an object store under the lock: marker, template (overwriting a killed attempt's), record.
 
@@ -112,7 +115,7 @@ def initialize_remote(spec: AtlasSpec, plan: TilePlan, location: atlas_store.Sto
         the template's array metadata (path -> zarr.json document), for the consolidation at finalize.
     """
     filesystem, root = location.filesystem()
-    if atlas_store.read_store_file(location, INIT_MARKER) is not None:
+    if read_store_file(location, INIT_MARKER) is not None:
         # A killed initialization: remove its partial template (never the ledger or the lock), then redo it.
         leftovers = [path for path in filesystem.ls(root, detail=False, refresh=True)
                      if path.rsplit("/", 1)[-1] not in (atlas_store.LEDGER_PREFIX, atlas_store.LOCK_NAME)]
@@ -120,9 +123,9 @@ def initialize_remote(spec: AtlasSpec, plan: TilePlan, location: atlas_store.Sto
             logger.info("removing the partial template of a killed initialization of %s", location.url)
             filesystem.rm(leftovers, recursive=True)
     else:
-        atlas_store.write_store_file(location, INIT_MARKER, f'{{"spec_hash": "{spec.spec_hash}"}}\n')
-    members = atlas_store.initialize_store(location, spec, plan, *template_catalogues(spec),
-                                           beside_build_files=True)
+        write_store_file(location, INIT_MARKER, f'{{"spec_hash": "{spec.spec_hash}"}}\n')
+    members = initialize_store(location, spec, plan, *template_catalogues(spec),
+                               beside_build_files=True)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.flush()
     return members
@@ -139,7 +142,7 @@ def initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> bool:
     """
     store.parent.mkdir(parents=True, exist_ok=True)
     staging = store.with_name(f".{store.name}.{uuid.uuid4().hex[:8]}.init")
-    atlas_store.initialize_store(staging, spec, plan, *template_catalogues(spec))
+    initialize_store(staging, spec, plan, *template_catalogues(spec))
     ledger = open_ledger(staging)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.close()
@@ -166,12 +169,12 @@ def check_resumable(spec: AtlasSpec, plan: TilePlan, store, state: LedgerState, 
     done = state.done_count
     if done:
         logger.info("resuming %s: %d of %d tiles already done", store, done, len(plan.tiles))
-        atlas_store.append_history(store, f"resumed with {done} of {len(plan.tiles)} tiles done (basin-atlas build)")
+        append_history(store, f"resumed with {done} of {len(plan.tiles)} tiles done (basin-atlas build)")
     return done
 
 
 def _check_store_is_ours(spec: AtlasSpec, store, state: LedgerState) -> None:
-    stored = atlas_store.read_root_attrs(store)
+    stored = read_root_attrs(store)
     stored_hash = stored.get("spec_hash")
     if stored_hash != spec.spec_hash:
         diff = "\n".join(itertools.islice(difflib.unified_diff(

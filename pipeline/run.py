@@ -6,11 +6,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..atlas.stores import StoreLocation
 from .cluster import ClusterWatch
 from .ledger import BuildLedger, LedgerState
 from .plan import TilePlan
 from .spec import AtlasSpec
-from .store import StoreLocation
 from .tasks import KeptLabels
 
 __all__ = ["BuildOptions", "BuildRun"]

@@ -6,7 +6,7 @@ so that every worker opens the same store. The ledger, the lock and the tile-has
 inside the store next to the zarr metadata (zarr ignores them); see :mod:`pipeline.ledger` for
 their object-store form.
 
-The store's I/O has one module per job, and every name stays reachable from here:
+The store's I/O lives in one module per job:
 :mod:`pipeline.metadata` (the template, the margin array, root attributes, consolidation),
 :mod:`pipeline.chunks` (tile, plane and region reads and writes) and :mod:`pipeline.objects`
 (whole objects and build files).
@@ -24,29 +24,10 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from ..atlas.stores import StoreLocation, is_url, store_error
+from ..atlas.stores import StoreLocation, store_error
 from ..kernels.errors import BasinAtlasError
-from .chunks import (
-    TILE_VARIABLES,
-    ChunkCodec,
-    chunk_codec,
-    read_plane,
-    read_slice,
-    read_tile,
-    write_plane,
-    write_slice,
-    write_tile,
-)
-from .metadata import (
-    add_margin_array,
-    append_history,
-    consolidate,
-    consolidate_through_zarr,
-    initialize_store,
-    open_group,
-    read_root_attrs,
-)
-from .objects import read_store_file, write_json_atomically, write_store_file, write_text_atomically
+from .chunks import TILE_VARIABLES
+from .objects import read_store_file
 from .plan import Tile
 
 __all__ = [
@@ -55,40 +36,18 @@ __all__ = [
     "LEDGER_PREFIX",
     "LOCK_NAME",
     "TILE_HASHES_NAME",
-    "TILE_VARIABLES",
-    "ChunkCodec",
-    "StoreLocation",
-    "add_margin_array",
-    "append_history",
     "check_reachable",
     "check_store_exists",
     "check_worker_sees_store",
-    "chunk_codec",
     "chunk_etags",
     "configure_process",
-    "consolidate",
-    "consolidate_through_zarr",
     "digest",
-    "initialize_store",
-    "is_url",
     "label_counts",
     "location",
     "missing_tiles",
-    "open_group",
-    "read_plane",
-    "read_root_attrs",
-    "read_slice",
-    "read_store_file",
-    "read_tile",
     "remove_partial_files",
     "stored_chunk_keys",
     "tile_hashes_document",
-    "write_json_atomically",
-    "write_plane",
-    "write_slice",
-    "write_store_file",
-    "write_text_atomically",
-    "write_tile",
 ]
 
 logger = logging.getLogger(__name__)

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..atlas.schema import MARGIN_LIMIT, margin_id
+from ..atlas.stores import StoreLocation
 from ..kernels import (
     LABEL_CODES,
     ORBIT_NAMES,
@@ -32,6 +33,7 @@ from ..kernels import (
 from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import orbit_margin_into, own_basin_margin_in_bands
 from . import store as atlas_store
+from .chunks import TILE_VARIABLES, read_plane, write_plane, write_tile
 from .cluster import inject_test_fault
 from .costs import tile_inputs
 from .errors import StoreStateError
@@ -87,7 +89,7 @@ class KeptLabels:
         return labels
 
 
-def tile_task(store: atlas_store.StoreLocation, tile: Tile, inputs: tuple, expected_kernels: str,
+def tile_task(store: StoreLocation, tile: Tile, inputs: tuple, expected_kernels: str,
               simulate_function: Callable | None = None, kept: KeptLabels | None = None) -> dict[str, Any]:
     """Compute one tile, write its chunks, return its id, digest and label counts.
 
@@ -110,7 +112,7 @@ def tile_task(store: atlas_store.StoreLocation, tile: Tile, inputs: tuple, expec
     atlas_store.check_worker_sees_store(store)
     inject_test_fault(tile.tile_id)
     label, steps = (simulate_function or simulate)(*inputs)
-    written = atlas_store.write_tile(store, tile, label, steps)
+    written = write_tile(store, tile, label, steps)
     if kept is not None:  # an in-process build: its slice's margin takes the labels from here
         kept.keep(tile, label)
     result = {"tile": tile.tile_id, "hash": atlas_store.digest(label, steps), "counts": atlas_store.label_counts(label)}
@@ -132,8 +134,8 @@ def rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
         return [digest for tile in tiles for digest in rehash_task(store, [tile])]
     shape = (first.x_stop - first.x_start, max(t.v_stop for t in tiles) - first.v_start)
     try:
-        rows = [atlas_store.read_plane(store, name, first.chunk_coords[:-2], shape, origin=first.chunk_coords[-2:])
-                for name in atlas_store.TILE_VARIABLES]
+        rows = [read_plane(store, name, first.chunk_coords[:-2], shape, origin=first.chunk_coords[-2:])
+                for name in TILE_VARIABLES]
     except BasinAtlasError:
         if len(tiles) > 1:
             return [digest for tile in tiles for digest in rehash_task(store, [tile])]
@@ -156,7 +158,7 @@ def margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int],
     try:
         labels = kept.take(grid_slice, shape) if kept is not None else None
         if labels is None:
-            labels = atlas_store.read_plane(store, "label", leading, shape)
+            labels = read_plane(store, "label", leading, shape)
     except BasinAtlasError as error:
         logger.warning("margin of slice %s not computed: %s", grid_slice.slice_id, error)
         return [(margin_id(orbit, grid_slice.slice_id), "undecodable") for orbit in ORBIT_NAMES]
@@ -166,7 +168,7 @@ def margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int],
         # Orbit codes are single label codes: its margin is the own-label margin where the label is its code.
         margin = np.empty_like(own)
         orbit_margin_into(labels, own, np.int8(LABEL_CODES[ORBIT_NAMES[position]]), margin)
-        atlas_store.write_plane(store, "margin", (position, *leading), margin)
+        write_plane(store, "margin", (position, *leading), margin)
         return margin_id(ORBIT_NAMES[position], grid_slice.slice_id), atlas_store.digest(margin)
 
     # The kernels, zstd and sha256 release the GIL: the seven orbits' margins are expanded, encoded

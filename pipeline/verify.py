@@ -21,12 +21,22 @@ import numpy as np
 import zarr
 
 from ..atlas.schema import DIMS, margin_id
-from ..atlas.stores import broken_metadata_file, damaged_store_error, ignoring_build_files, reader_store, reading_store
+from ..atlas.stores import (
+    StoreLocation,
+    broken_metadata_file,
+    damaged_store_error,
+    ignoring_build_files,
+    reader_store,
+    reading_store,
+)
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
 from . import store as atlas_store
+from .chunks import read_plane, read_tile
 from .cluster import available_cores
 from .ledger import open_ledger
+from .metadata import open_group, read_root_attrs
+from .objects import read_store_file
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec, parse_spec
 
@@ -109,8 +119,8 @@ def store_status(store: str | Path) -> StoreStatus:
     """
     with reading_store(store, "its root metadata (zarr.json)"):
         atlas_store.check_store_exists(store)
-        attrs = atlas_store.read_root_attrs(store)
-        atlas_store.open_group(store)  # with its consolidated metadata, which the local chunk listing never reads
+        attrs = read_root_attrs(store)
+        open_group(store)  # with its consolidated metadata, which the local chunk listing never reads
     if "spec_toml" not in attrs:
         raise BasinAtlasError(f"store {str(store)!r} has no 'spec_toml' attribute; it is not an atlas built by basin-atlas")
     if not isinstance(attrs["spec_toml"], str):
@@ -120,7 +130,7 @@ def store_status(store: str | Path) -> StoreStatus:
     plan = TilePlan.from_spec(spec)
     with reading_store(store, "its chunk listing"):
         missing = tuple(tile.tile_id for tile in atlas_store.missing_tiles(store, plan.tiles))
-    finalized = atlas_store.read_store_file(store, atlas_store.TILE_HASHES_NAME) is not None
+    finalized = read_store_file(store, atlas_store.TILE_HASHES_NAME) is not None
     return StoreStatus(spec, plan, missing, finalized)
 
 
@@ -139,12 +149,12 @@ def verify_store(store: str | Path, threads: int | None = None, *, storage_optio
     Raises:
         BasinAtlasError: ``store`` is a publication directory, or no atlas at all.
     """
-    store = atlas_store.StoreLocation.of(store, storage_options)
+    store = StoreLocation.of(store, storage_options)
     _refuse_publication(store)
     atlas_store.check_reachable(store)
     status = store_status(store)
     problems = []
-    stored_hash = atlas_store.read_root_attrs(store).get("spec_hash")
+    stored_hash = read_root_attrs(store).get("spec_hash")
     if stored_hash != status.spec.spec_hash:
         problems.append(f"the stored spec_hash {stored_hash!r} is not the hash of the stored spec_toml "
                         f"({status.spec.spec_hash!r}): the attributes were edited")
@@ -178,7 +188,7 @@ def verify_store(store: str | Path, threads: int | None = None, *, storage_optio
     return report
 
 
-def _refuse_publication(store: atlas_store.StoreLocation) -> None:
+def _refuse_publication(store: StoreLocation) -> None:
     """Raise a clear error when the local ``store`` is a publication directory rather than a build store.
 
     ``atlas.stores.reader_store`` knows the layout: it opens a publication's read copy one level down.
@@ -194,7 +204,7 @@ def _refuse_publication(store: atlas_store.StoreLocation) -> None:
 
 def _read_manifest(store: str | Path) -> dict:
     """The tile-hash manifest finalize wrote, or one clear error naming it when it is damaged."""
-    text = atlas_store.read_store_file(store, atlas_store.TILE_HASHES_NAME)
+    text = read_store_file(store, atlas_store.TILE_HASHES_NAME)
     try:
         manifest = json.loads(text)
     except ValueError as error:
@@ -214,7 +224,7 @@ def _read_manifest(store: str | Path) -> dict:
 
 def _stored_digest(store: str | Path, tile: Tile) -> tuple[str, str]:
     try:
-        return tile.tile_id, atlas_store.digest(*atlas_store.read_tile(store, tile))
+        return tile.tile_id, atlas_store.digest(*read_tile(store, tile))
     except Exception as error:  # a corrupted chunk fails in the codec; name it, do not stop
         return tile.tile_id, f"undecodable: {type(error).__name__}: {error}"
 
@@ -227,7 +237,7 @@ def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, st
             margin_key = margin_id(orbit, grid_slice.slice_id)
             try:
                 leading = (position, *grid_slice.index)
-                found = atlas_store.digest(atlas_store.read_plane(store, "margin", leading, shape))
+                found = atlas_store.digest(read_plane(store, "margin", leading, shape))
             except Exception as error:  # a corrupted chunk fails in the codec
                 found = f"undecodable: {error}"
             if found != recorded.get(margin_key):

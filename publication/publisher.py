@@ -26,6 +26,7 @@ from ..atlas.schema import DATA_LICENSE
 from ..atlas.stores import is_url
 from ..kernels.errors import BasinAtlasError
 from ..pipeline import store as atlas_store
+from ..pipeline.metadata import consolidate_through_zarr, read_root_attrs
 from ..pipeline.verify import StoreStatus, store_status, verify_store
 from .card import basin_figures, data_card
 from .datacite import datacite_record, validate_datacite
@@ -100,7 +101,7 @@ def publish(store: str | Path, out: str | Path, *, zip_copy: bool = False, versi
     _check_out(filesystem, root, str(out), overwrite, str(store))
     status = _check_store(store)
     issued = datetime.datetime.now(datetime.UTC).replace(microsecond=0)
-    info = publication_info(atlas_store.read_root_attrs(store), version=version, license_id=license_id,
+    info = publication_info(read_root_attrs(store), version=version, license_id=license_id,
                             creators=creators, issued=issued)
     if is_url(out):
         staging = Path(tempfile.mkdtemp(prefix="basin-atlas-publish-"))
@@ -170,7 +171,7 @@ def _stage(store, staging: Path, status: StoreStatus, info: PublicationInfo, *, 
     zarr_root = staging / ZARR_NAME
     tiles, margins, counts = write_read_copy(store, zarr_root, plan, info.attrs)
     write_digests(zarr_root, spec.spec_hash, tiles, margins)
-    atlas_store.consolidate_through_zarr(zarr_root)
+    consolidate_through_zarr(zarr_root)
     check_read_copy(zarr_root, plan, tiles, margins)
     figure_started = time.perf_counter()
     drawn = basin_figures(zarr_root, plan, staging / FIGURES_DIR) if figures else []

@@ -25,6 +25,7 @@ from ..atlas.stores import ignoring_build_files
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
 from ..pipeline import store as atlas_store
+from ..pipeline.objects import write_json_atomically
 from ..pipeline.plan import GridSlice, Tile, TilePlan
 from .layout import ZARR_NAME, files_below
 
@@ -136,8 +137,8 @@ def write_read_copy(store: str | Path, target: Path, plan: TilePlan, attrs: dict
 
 def write_digests(zarr_root: Path, spec_hash: str, tiles: dict[str, str], margins: dict[str, str]) -> None:
     """Write the copy's ``tile_hashes.json``: the digests every tile and margin slice must decode to."""
-    atlas_store.write_json_atomically(zarr_root / atlas_store.TILE_HASHES_NAME,
-                                      atlas_store.tile_hashes_document(spec_hash, tiles, margins or None))
+    write_json_atomically(zarr_root / atlas_store.TILE_HASHES_NAME,
+                          atlas_store.tile_hashes_document(spec_hash, tiles, margins or None))
 
 
 def stored_digests(zarr_root: str, plan: TilePlan, storage_options: dict | None = None,

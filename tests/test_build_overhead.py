@@ -82,7 +82,7 @@ def test_template_is_byte_for_byte_what_xarray_wrote(path, small_spec, tmp_path,
     catalogues = {index: orbit_catalogue(small_spec.parameters_at(index), small_spec.settings)
                   for index in small_spec.parameter_indices()}
     ours, theirs = tmp_path / "ours.zarr", tmp_path / "xarray.zarr"
-    atlas_store.initialize_store(ours, small_spec, plan, catalogues, margin=False)
+    store_metadata.initialize_store(ours, small_spec, plan, catalogues, margin=False)
     _xarray_template(theirs, small_spec, plan, catalogues)
     ours_files, their_files = _files(ours), _files(theirs)
     assert len(their_files) > 20 and "orbit_apex_height/zarr.json" in their_files
@@ -91,7 +91,7 @@ def test_template_is_byte_for_byte_what_xarray_wrote(path, small_spec, tmp_path,
         assert ours_files[name] == their_files[name], name
     assert calls and (path == "zarr-api" or direct(*calls[0]) is not None)  # the direct path really ran
     with pytest.raises(Exception, match="exists|contains"):  # mode="w-": never overwritten
-        atlas_store.initialize_store(ours, small_spec, plan, catalogues)
+        store_metadata.initialize_store(ours, small_spec, plan, catalogues)
 
 
 def test_the_rule_for_the_in_process_pool(monkeypatch):
@@ -340,10 +340,10 @@ def test_direct_chunk_io_writes_exactly_the_bytes_zarr_writes(text, tmp_path, mo
     assert_same_atlas(tmp_path / "direct.zarr", tmp_path / "zarr.zarr")
     plan = TilePlan.from_spec(spec)
     tile = plan.tiles[-1]  # an edge tile
-    label, steps = atlas_store.read_tile(tmp_path / "direct.zarr", tile)
+    label, steps = store_chunks.read_tile(tmp_path / "direct.zarr", tile)
     with monkeypatch.context() as patched:
         patched.setattr(store_chunks, "chunk_codec", lambda store, name: None)
-        expected = atlas_store.read_tile(tmp_path / "direct.zarr", tile)
+        expected = store_chunks.read_tile(tmp_path / "direct.zarr", tile)
     np.testing.assert_array_equal(label, expected[0])
     np.testing.assert_array_equal(steps, expected[1])
 
@@ -353,14 +353,14 @@ def test_chunk_codec_declines_what_it_does_not_encode_exactly(small_store):
     import json
 
     metadata = json.loads((small_store / "label" / "zarr.json").read_text())
-    assert atlas_store.ChunkCodec.from_metadata("label", metadata) is not None
+    assert store_chunks.ChunkCodec.from_metadata("label", metadata) is not None
     sharded = {**metadata, "codecs": [{"name": "sharding_indexed", "configuration": {}}]}
     checksummed = {**metadata, "codecs": [*metadata["codecs"], {"name": "crc32c"}]}
     big_endian = {**metadata, "codecs": [{"name": "bytes", "configuration": {"endian": "big"}}, metadata["codecs"][1]]}
     wide = {**metadata, "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": [2, 1, 1, 1, 1, 1, 16, 16]}}}
     floats = {**metadata, "data_type": "float64"}
     for declined in (sharded, checksummed, big_endian, wide, floats, {}):
-        assert atlas_store.ChunkCodec.from_metadata("label", declined) is None
+        assert store_chunks.ChunkCodec.from_metadata("label", declined) is None
 
 
 def test_a_damaged_chunk_found_at_finalize_is_computed_again(small_spec, tmp_path, monkeypatch):
@@ -395,11 +395,11 @@ def test_consolidated_metadata_is_byte_for_byte_what_zarr_writes(small_store, tm
     ours, theirs = tmp_path / "ours.zarr", tmp_path / "theirs.zarr"
     for copy in (ours, theirs):
         shutil.copytree(small_store, copy)
-    atlas_store.consolidate(ours)
+    store_metadata.consolidate(ours)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         zarr.consolidate_metadata(str(theirs), zarr_format=3)
     assert (ours / "zarr.json").read_bytes() == (theirs / "zarr.json").read_bytes()
-    atlas_store.consolidate(ours, history="a test line")
-    assert "a test line" in atlas_store.read_root_attrs(ours)["history"].splitlines()[-1]
-    assert zarr.open_group(str(ours), mode="r").attrs["history"] == atlas_store.read_root_attrs(ours)["history"]
+    store_metadata.consolidate(ours, history="a test line")
+    assert "a test line" in store_metadata.read_root_attrs(ours)["history"].splitlines()[-1]
+    assert zarr.open_group(str(ours), mode="r").attrs["history"] == store_metadata.read_root_attrs(ours)["history"]

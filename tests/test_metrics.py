@@ -272,7 +272,7 @@ def test_metrics_on_an_atlas_equal_the_eager_metrics_of_its_slices(small_store):
 def test_incomplete_atlas_is_refused(small_spec, tmp_path):
     from basin_atlas.kernels import orbit_catalogue
     from basin_atlas.pipeline import TilePlan
-    from basin_atlas.pipeline.store import initialize_store
+    from basin_atlas.pipeline.metadata import initialize_store
 
     store = tmp_path / "empty.zarr"
     plan = TilePlan.from_spec(small_spec)

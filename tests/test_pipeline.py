@@ -31,10 +31,11 @@ from basin_atlas.pipeline import (
     slurm_cluster,
     verify_store,
 )
+from basin_atlas.pipeline.chunks import read_tile, write_tile
 from basin_atlas.pipeline.cluster import compute_dask_environment
 from basin_atlas.pipeline.ledger import Ledger
 from basin_atlas.pipeline.locks import BuildLock
-from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME, read_tile, write_tile
+from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME
 from basin_atlas.workflows.cli import main
 
 from conftest import SMALL_SPEC, read_arrays
