@@ -15,17 +15,22 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..kernels.chaos import stability_limit
-from ..kernels.labels import LABEL_NAMES, ORBIT_FAMILIES, P13_UNION_NAME
+from ..kernels.labels import LABEL_NAMES, ORBIT_FAMILIES, P13_UNION, P13_UNION_NAME
 from .metrics import CORE_ORBITS, SELECTION_DIMS, swept_dims
 from .planner import PATTERN_ORBITS, replay
-from .plots import plot_basins
+from .plots import LABEL_COLOURS, plot_basins
 
-#: One colour per pattern orbit, and grey for anything else (REST, OTHER, ...).
-ORBIT_COLOURS = {"P11": "#1f77b4", "P12A": "#2ca02c", "P12B": "#98df8a", "P13": "#d62728", "P21": "#9467bd"}
+#: Label name -> colour: each code's colour from :data:`atlas.plots.LABEL_COLOURS` (the one table of a colour per
+#: label code, so a code has the same colour in every figure and basin map), and the P13 union in its first
+#: phase's colour, as an orbit family takes its first orbit's (where both are drawn, the union's line is dashed).
+_NAME_COLOURS = {**{LABEL_NAMES[code]: colour for code, colour in LABEL_COLOURS.items()},
+                 P13_UNION_NAME: LABEL_COLOURS[P13_UNION[0]]}
+#: One colour per pattern orbit (:data:`PATTERN_ORBITS`).
+ORBIT_COLOURS = {name: _NAME_COLOURS[name] for name in PATTERN_ORBITS}
+#: Grey, for a line that names no label (a ball that never switched).
 OTHER_COLOUR = "#7f7f7f"
-#: One colour per orbit family (kernels.labels.ORBIT_FAMILIES): its first orbit's, P13's for the P13 union.
-FAMILY_COLOURS = {family: ORBIT_COLOURS.get(family, ORBIT_COLOURS.get(LABEL_NAMES[codes[0]], OTHER_COLOUR))
-                  for family, codes in ORBIT_FAMILIES.items()}
+#: One colour per orbit family (kernels.labels.ORBIT_FAMILIES): its first orbit's.
+FAMILY_COLOURS = {family: LABEL_COLOURS[codes[0]] for family, codes in ORBIT_FAMILIES.items()}
 
 
 def reliability_figure(study, noise=0.0) -> Figure:
@@ -69,7 +74,7 @@ def timeline_figure(result, *, after=4.0, window=6.0, samples_per_second=400) ->
         ax.plot(times[shown], paddle[shown], color="black", lw=0.8, label="paddle")
         for b in range(heights.shape[0]):
             name = result.balls[b].verified if result.balls else "no switch"
-            ax.plot(times[shown], heights[b, shown], color=ORBIT_COLOURS.get(name, OTHER_COLOUR), lw=0.9,
+            ax.plot(times[shown], heights[b, shown], color=_NAME_COLOURS.get(name, OTHER_COLOUR), lw=0.9,
                     label=f"ball {b + 1}: {name}")  # fmt: skip
         ax.axvline(result.chaos_start, color="grey", ls=":", lw=1)
         for attempt in result.attempts:
@@ -239,8 +244,9 @@ def lyapunov_figure(rows, restitution) -> Figure:
 
 # ------------------------------------------------------------------------------ basin metrics over a sweep
 
-#: Colours of the metrics' orbits: the pattern colours, shades of red for the three P13 phases.
-METRIC_ORBIT_COLOURS = {**ORBIT_COLOURS, "P13A": "#ff9896", "P13B": "#e377c2", "P13C": "#8c564b", "P13": "#d62728"}
+#: Colours of the metrics' orbits (:data:`atlas.metrics.CORE_ORBITS`): each label code's, the P13 union its first
+#: phase's.
+METRIC_ORBIT_COLOURS = {orbit: _NAME_COLOURS[orbit] for orbit in CORE_ORBITS}
 
 
 def basin_continuation_figure(metrics, *, radius=2) -> Figure:
@@ -290,10 +296,7 @@ def basin_continuation_figure(metrics, *, radius=2) -> Figure:
 #: The orbit families (kernels.labels.ORBIT_FAMILIES), then anything else (OTHER).
 FEASIBILITY_BRANCHES = {**{family: (tuple(LABEL_NAMES[code] for code in codes), FAMILY_COLOURS[family])
                            for family, codes in ORBIT_FAMILIES.items()},
-                        "OTHER": (("OTHER",), OTHER_COLOUR)}
-_OUTCOME_COLOURS = {"P11": ORBIT_COLOURS["P11"], "P12A": ORBIT_COLOURS["P12A"], "P12B": ORBIT_COLOURS["P12B"],
-                    "P13A": ORBIT_COLOURS["P13"], "P13B": "#ff9896", "P13C": "#e377c2", "P21": ORBIT_COLOURS["P21"],
-                    "OTHER": OTHER_COLOUR, "REST": "#8c564b", "UNRESOLVED": "#17becf", "TOO_HIGH": "#bcbd22"}
+                        "OTHER": (("OTHER",), _NAME_COLOURS["OTHER"])}
 
 
 def feasibility_figure(dataset) -> Figure:
@@ -331,7 +334,7 @@ def feasibility_figure(dataset) -> Figure:
     shares = dataset["outcome_count"].values / drops
     for j, name in enumerate(dataset["outcome"].values.tolist()):
         if shares[:, j].any():
-            bottom.plot(frequency, shares[:, j], lw=1, label=name, color=_OUTCOME_COLOURS.get(name, OTHER_COLOUR))
+            bottom.plot(frequency, shares[:, j], lw=1, label=name, color=_NAME_COLOURS.get(name, OTHER_COLOUR))
     bottom.set_xlabel("paddle frequency 1/xi [Hz]")
     bottom.set_ylabel("share of drops")
     bottom.legend(loc="upper right", fontsize=7, ncol=5)
