@@ -124,10 +124,10 @@ def build(spec: AtlasSpec, store: str | Path, *, workers: int | None = None, sch
     _check_limits(spec, plan, max_store_size, max_memory, confirmed)
     check_store_before_writing(location)
     # The executor starts first (a cluster on a thread of its own) and comes up while the template is written.
-    tasks_executor = start_executor(spec, plan, client=client, workers=workers, scheduler=scheduler, executor=executor)
+    tasks_executor = start_executor(spec, plan, options)
     try:
         setup = _Setup(spec, plan, location, options, tasks_executor,
-                       _prefetch(spec, plan, location, tasks_executor, simulate))
+                       _prefetch(spec, plan, location, tasks_executor, options.simulate))
         outcome = _build_locked(setup)
     finally:
         tasks_executor.close()

@@ -40,6 +40,7 @@ from .costs import longest_first, tile_inputs
 from .errors import TaskFailedError
 from .inprocess import InProcessAsCompleted, InProcessClient
 from .plan import GridSlice, Tile, TilePlan
+from .run import BuildOptions
 from .spec import AtlasSpec
 
 if TYPE_CHECKING:  # distributed is imported only when a build runs on a dask cluster
@@ -171,11 +172,15 @@ class BuildExecutor:
             self._closed.result()
 
 
-def start_executor(spec: AtlasSpec, plan: TilePlan, *, client, workers, scheduler, executor) -> BuildExecutor:
-    """The executor :func:`runs_in_process` picks for this build, started (a dask cluster: in the background)."""
-    if client is not None:
-        return BuildExecutor(client)
-    if runs_in_process(spec, plan, workers=workers, scheduler=scheduler, executor=executor):
+def start_executor(spec: AtlasSpec, plan: TilePlan, options: BuildOptions) -> BuildExecutor:
+    """The executor :func:`runs_in_process` picks for this build, started (a dask cluster: in the background).
+
+    ``options`` gives the build's ``client``, ``workers``, ``scheduler`` and ``executor``.
+    """
+    if options.client is not None:
+        return BuildExecutor(options.client)
+    workers, scheduler = options.workers, options.scheduler
+    if runs_in_process(spec, plan, workers=workers, scheduler=scheduler, executor=options.executor):
         threads = local_threads(spec, workers)
         logger.info("in-process thread pool: %d thread(s) computing tiles", threads)
         pool = InProcessClient(threads)
