@@ -64,7 +64,8 @@ class BuildReport:
         tiles_computed: tiles computed by this run (including any recomputed at finalize).
         tiles_resumed: tiles taken from the ledger of an earlier run.
         label_fractions: label name -> fraction of all grid points of the atlas.
-        margin: whether the derived ``margin`` variable was computed.
+        margin: whether the derived ``margin`` variable was computed; every finished build derives
+            it, so this is always True (kept for readers of the report).
         seconds: wall time of the build [s].
     """
 
