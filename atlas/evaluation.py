@@ -74,7 +74,7 @@ class ReliabilityStudy:
     """All rows of a study, with its settings and timing [s].
 
     Renders (:func:`atlas.report.write_result`) as ``table.md`` (a Table 3.1 layout per noise level, titled
-    with ``source``, the atlas's name), ``table.csv`` (every row) and ``reliability_noise_<sigma>.png`` per
+    with ``source``, where the atlas was opened from: :attr:`atlas.query.Atlas.location`), ``table.csv`` (every row) and ``reliability_noise_<sigma>.png`` per
     noise level (:func:`atlas.figures.reliability_figure`).
     """
 
@@ -234,7 +234,8 @@ def reliability_study(
     rows = [cells[number, orbit, method] for number in range(len(levels)) for orbit in orbits for method in methods]
     wall = time.perf_counter() - started
     logger.info("reliability study done in %.1f s", wall)
-    return ReliabilityStudy(rows, trials, seed, give_up, dict(slices[0].selection), times.size, wall)
+    return ReliabilityStudy(rows, trials, seed, give_up, dict(slices[0].selection), times.size, wall,
+                            source=atlas.location)
 
 
 def _verify(orbit, method, sigma, accepted, times, phase_index, true_x, true_v, switches, give_up):

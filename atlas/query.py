@@ -169,6 +169,12 @@ class Atlas:
         self._lock = threading.Lock()
 
     @property
+    def location(self) -> str:
+        """Where the atlas was opened from: the path or URL given to :func:`open_atlas`, as a string
+        (``"<dataset>"`` for an atlas made from a Dataset without one)."""
+        return self._location
+
+    @property
     def reader(self):
         """The atlas as a lazily indexed xarray Dataset without dask: ``isel`` reads only what it selects.
 

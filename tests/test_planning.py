@@ -201,6 +201,13 @@ def test_cli_plan_evaluate_patterns(store, tmp_path):
     assert result.exit_code == 0, result.output
     assert (tmp_path / "ev" / "table.csv").read_text().count("\n") == 26
     assert (tmp_path / "ev" / "reliability_noise_0.png").exists()
+    assert (tmp_path / "ev" / "table.md").read_text().startswith(f"# Reliability study of {store}\n")
+
+
+def test_reliability_study_names_its_atlas(small_atlas, store):
+    study = reliability_study(small_atlas, trials=2, methods=["waa"], orbits=["P11"], give_up=10.0)
+    assert small_atlas.location == str(store) and study.source == str(store)
+    assert study.markdown().startswith(f"# Reliability study of {store}\n")
 
 
 def test_pattern_study_small(small_atlas):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 # The commands import the atlas and the pipeline inside their functions, so that `basin-atlas --help`
 # loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
-import dataclasses
 from pathlib import Path
 
 import click
@@ -45,7 +44,6 @@ def command(store, trials, seed, noise, methods, give_up, out_dir, progress, **p
         open_store(store), trials=trials, seed=seed, noise_levels=_floats(noise),
         methods=[m.strip() for m in methods.split(",")], give_up=give_up, progress=progress, **selected(parameters),
     )  # fmt: skip
-    study = dataclasses.replace(study, source=store)
     out = Path(out_dir)
     write_result(study, out)
     click.echo(study.markdown())
