@@ -36,6 +36,7 @@ __all__ = [
     "LEDGER_PREFIX",
     "LOCK_NAME",
     "TILE_HASHES_NAME",
+    "UNDECODABLE",
     "check_reachable",
     "check_store_exists",
     "check_worker_sees_store",
@@ -139,6 +140,10 @@ def digest(*blocks: np.ndarray) -> str:
         hasher.update(little.reshape(-1).view(np.uint8).data)  # the bytes themselves, not a copy
     return hasher.hexdigest()
 
+
+#: The digest recorded for a block that cannot be decoded (a damaged chunk or shard), alone or as
+#: the prefix of ``"undecodable: <why>"``; it never equals a :func:`digest`.
+UNDECODABLE = "undecodable"
 
 #: How the tile-hash manifest's digests are computed (recorded in it beside them).
 DIGEST_ALGORITHM = "pipeline.store.digest: sha256 over dtype, shape and little-endian bytes of label then steps"

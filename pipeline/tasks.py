@@ -126,7 +126,7 @@ def rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
 
     The row's chunks are read as one batch per variable (one concurrent request batch on an
     object store), then each tile's block is hashed. A chunk that does not decode gives its tile
-    the digest "undecodable", so finalize computes that tile again instead of failing the build.
+    the digest :data:`.store.UNDECODABLE`, so finalize computes that tile again instead of failing the build.
     """
     first = tiles[0]
     v_blocks = [tile.v_block for tile in tiles]
@@ -139,7 +139,7 @@ def rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
     except BasinAtlasError:
         if len(tiles) > 1:
             return [digest for tile in tiles for digest in rehash_task(store, [tile])]
-        return [(first.tile_id, "undecodable")]
+        return [(first.tile_id, atlas_store.UNDECODABLE)]
     return [(tile.tile_id, atlas_store.digest(*(row[:, tile.v_start - first.v_start:tile.v_stop - first.v_start]
                                                for row in rows)))
             for tile in tiles]
@@ -151,7 +151,7 @@ def margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int],
 
     One task per slice reads the labels once (from ``kept`` when its tiles left them there); it is
     the only writer of that slice's margin chunks. A label chunk that does not decode gives every
-    orbit the digest "undecodable": the re-hash finds the same tile damaged, and finalize computes
+    orbit the digest :data:`.store.UNDECODABLE`: the re-hash finds the same tile damaged, and finalize computes
     it and this slice's margin again.
     """
     leading = grid_slice.index
@@ -161,7 +161,7 @@ def margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int],
             labels = read_plane(store, "label", leading, shape)
     except BasinAtlasError as error:
         logger.warning("margin of slice %s not computed: %s", grid_slice.slice_id, error)
-        return [(margin_id(orbit, grid_slice.slice_id), "undecodable") for orbit in ORBIT_NAMES]
+        return [(margin_id(orbit, grid_slice.slice_id), atlas_store.UNDECODABLE) for orbit in ORBIT_NAMES]
     own = None  # set below, before any write runs
 
     def write(position: int) -> tuple[str, str]:

@@ -177,7 +177,7 @@ def verify_store(store: str | Path, threads: int | None = None, *, storage_optio
     altered = {}
     for tile_id, found_hash in sorted(found.items()):
         if found_hash != recorded[tile_id]:
-            altered[tile_id] = found_hash if found_hash.startswith("undecodable") else "hash differs"
+            altered[tile_id] = found_hash if found_hash.startswith(atlas_store.UNDECODABLE) else "hash differs"
     if margin_recorded is not None:
         problems += _check_margin(store, status, margin_recorded)
     problems += check_metadata(store, status)
@@ -226,7 +226,7 @@ def _stored_digest(store: str | Path, tile: Tile) -> tuple[str, str]:
     try:
         return tile.tile_id, atlas_store.digest(*read_tile(store, tile))
     except Exception as error:  # a corrupted chunk fails in the codec; name it, do not stop
-        return tile.tile_id, f"undecodable: {type(error).__name__}: {error}"
+        return tile.tile_id, f"{atlas_store.UNDECODABLE}: {type(error).__name__}: {error}"
 
 
 def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, str]) -> list[str]:
@@ -239,7 +239,7 @@ def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, st
                 leading = (position, *grid_slice.index)
                 found = atlas_store.digest(read_plane(store, "margin", leading, shape))
             except Exception as error:  # a corrupted chunk fails in the codec
-                found = f"undecodable: {error}"
+                found = f"{atlas_store.UNDECODABLE}: {error}"
             if found != recorded.get(margin_key):
                 problems.append(f"margin {margin_key} does not match its recorded hash")
     return problems

@@ -145,8 +145,8 @@ def stored_digests(zarr_root: str, plan: TilePlan, storage_options: dict | None 
                    threads: int = 4) -> tuple[dict[str, str], dict[str, str]]:
     """Digests of every tile (label + steps) and margin slice decoded from a read copy, one shard per read.
 
-    A shard that fails to decode (its crc32c) gives ``"undecodable: ..."`` for each of its tiles
-    instead of an error, so that a verify names every damaged tile.
+    A shard that fails to decode (its crc32c) gives ``"undecodable: ..."`` (:data:`pipeline.store.UNDECODABLE`)
+    for each of its tiles instead of an error, so that a verify names every damaged tile.
     """
     group = zarr.open_group(zarr_root, mode="r", storage_options=storage_options)
     by_slice = plan.tiles_by_slice()
@@ -157,12 +157,12 @@ def stored_digests(zarr_root: str, plan: TilePlan, storage_options: dict | None 
         try:
             tiles = _tile_digests(group["label"][index], group["steps"][index], by_slice[grid_slice])
         except Exception as error:  # a corrupted shard fails in the codec (crc32c): name it, do not stop
-            tiles = {tile.tile_id: f"undecodable: {type(error).__name__}: {error}" for tile in by_slice[grid_slice]}
+            tiles = {tile.tile_id: f"{atlas_store.UNDECODABLE}: {type(error).__name__}: {error}" for tile in by_slice[grid_slice]}
         if "margin" in group:
             try:
                 margins = _margin_digests(group["margin"][(slice(None), *index)], slice_id)
             except Exception as error:  # noqa: BLE001
-                margins = {schema.margin_id(orbit, slice_id): f"undecodable: {error}" for orbit in ORBIT_NAMES}
+                margins = {schema.margin_id(orbit, slice_id): f"{atlas_store.UNDECODABLE}: {error}" for orbit in ORBIT_NAMES}
         return tiles, margins
 
     tiles, margins = {}, {}

@@ -116,7 +116,7 @@ def _verify_tiles(location, zarr_root: str, filesystem, storage_options, altered
         found_tiles, found_margins = stored_digests(zarr_root, plan)
     for tile_id, found in sorted(found_tiles.items()):
         if found != hashes["tiles"].get(tile_id):
-            why = found if found.startswith("undecodable") else "hash differs"
+            why = found if found.startswith(atlas_store.UNDECODABLE) else "hash differs"
             altered[f"tile {tile_id}"] = f"{why} (in {shard_file('label', tile_id)} or {shard_file('steps', tile_id)})"
     for margin_id, found in sorted(found_margins.items()):
         if found != (hashes.get("margin") or {}).get(margin_id):

@@ -35,7 +35,7 @@ from basin_atlas.pipeline.chunks import read_tile, write_tile
 from basin_atlas.pipeline.cluster import compute_dask_environment
 from basin_atlas.pipeline.ledger import Ledger
 from basin_atlas.pipeline.locks import BuildLock
-from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME
+from basin_atlas.pipeline.store import LEDGER_NAME, LOCK_NAME, TILE_HASHES_NAME, UNDECODABLE
 from basin_atlas.workflows.cli import main
 
 from conftest import SMALL_SPEC, read_arrays
@@ -239,7 +239,7 @@ def test_verify_names_altered_corrupted_and_missing_tiles(small_spec, small_stor
     assert not report.ok
     assert report.missing == (tiles[5].tile_id,)
     assert report.altered[tiles[1].tile_id] == "hash differs"
-    assert report.altered[tiles[2].tile_id].startswith("undecodable")
+    assert report.altered[tiles[2].tile_id].startswith(UNDECODABLE)
     assert set(report.altered) == {tiles[1].tile_id, tiles[2].tile_id}
 
     result = CliRunner().invoke(main, ["verify", str(store)])
