@@ -4,7 +4,7 @@ Names are imported on first use, so ``import basin_atlas.atlas`` stays cheap and
 (matplotlib) load only when asked for.
 """
 
-from ..kernels._lazy import attach
+from ..kernels.lazy import attach
 
 #: Public name -> (submodule, attribute).
 _LAZY = {

@@ -22,7 +22,7 @@ shadow the builtin ``open``; it exports ``open_atlas`` instead.
 
 from __future__ import annotations
 
-from .kernels._lazy import attach
+from .kernels.lazy import attach
 
 __version__ = "0.2.0"
 

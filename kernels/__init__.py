@@ -2,10 +2,10 @@
 
 Imports numpy, numba and math only (plus the standard library); no I/O, no dask, no xarray.
 
-Every name is imported on first use (:mod:`._lazy`).
+Every name is imported on first use (:mod:`.lazy`).
 """
 
-from ._lazy import attach
+from .lazy import attach
 
 #: Public name -> (module, attribute).
 _LAZY = {

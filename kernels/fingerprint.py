@@ -32,7 +32,7 @@ from pathlib import Path
 #: because no stored value depends on them: ``errors`` (the exception class), ``chaos``
 #: (attractor studies, not stored in an atlas), ``continuation``, ``feasibility`` and
 #: ``impact_basin`` (the Chapter 2 and 4 studies, not stored either), ``fingerprint``,
-#: ``__init__`` and ``_lazy`` (lazy re-exports).  A test checks that the list is closed under the
+#: ``__init__`` and ``lazy`` (lazy re-exports).  A test checks that the list is closed under the
 #: modules' relative imports, apart from those.
 FINGERPRINT_MODULES = (
     "_numba.py",

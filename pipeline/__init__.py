@@ -4,7 +4,7 @@ Names are imported on first use, so reading a spec or verifying a store never lo
 dask.distributed (which only :mod:`.schedule` and :mod:`.cluster` clients need).
 """
 
-from ..kernels._lazy import attach
+from ..kernels.lazy import attach
 
 #: Public name -> (submodule, attribute).
 _LAZY = {

@@ -14,7 +14,7 @@ and never writes one, and the pipeline never imports it. One job per module:
 Names are imported on first use, so ``import basin_atlas.publication`` loads no zarr, matplotlib or pystac.
 """
 
-from ..kernels._lazy import attach
+from ..kernels.lazy import attach
 
 #: Public name -> (submodule, attribute).
 _LAZY = {

@@ -12,7 +12,7 @@ from basin_atlas.kernels.fingerprint import FINGERPRINT_MODULES, code_fingerprin
 
 KERNELS = Path(fingerprint.__file__).resolve().parent
 #: Kernel modules that no stored value depends on (see the FINGERPRINT_MODULES comment).
-NOT_FINGERPRINTED = {"errors.py", "chaos.py", "fingerprint.py", "__init__.py", "_lazy.py",
+NOT_FINGERPRINTED = {"errors.py", "chaos.py", "fingerprint.py", "__init__.py", "lazy.py",
                      "continuation.py", "feasibility.py", "impact_basin.py"}  # studies, not stored in an atlas
 
 

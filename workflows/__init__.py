@@ -3,7 +3,7 @@
 The CLI module is imported on first use, so importing a workflow module loads no click group.
 """
 
-from ..kernels._lazy import attach
+from ..kernels.lazy import attach
 
 _LAZY = {"cli": ("cli", None)}
 
