@@ -21,6 +21,7 @@ from ..kernels.errors import BasinAtlasError
 
 __all__ = [
     "DAMAGE_ADVICE",
+    "MANIFEST_NAME",
     "METADATA_ADVICE",
     "PROTOCOL_EXTRAS",
     "PUBLICATION_ZARR_NAME",
@@ -31,6 +32,7 @@ __all__ = [
     "damaged_store_error",
     "decoded_or_named",
     "ignoring_build_files",
+    "is_publication_location",
     "is_url",
     "open_store_dataset",
     "parse_storage_options",
@@ -323,21 +325,40 @@ def _is_metadata_error(error: BaseException) -> bool:
 
 #: The read copy's folder name inside a publication directory (``basin-atlas publish``).
 PUBLICATION_ZARR_NAME = "atlas.zarr"
+#: A publication directory's checksum manifest (``sha256sum -c`` lines for every other file).
+MANIFEST_NAME = "MANIFEST.sha256"
+
+
+def is_publication_location(location, storage_options: dict | None = None) -> bool:
+    """Whether ``location`` (a path, URL or :class:`StoreLocation`) is a publication directory.
+
+    A publication directory (``basin-atlas publish``) has no root ``zarr.json`` and holds a
+    :data:`MANIFEST_NAME` or an ``atlas.zarr/zarr.json``: a build store has its ``zarr.json`` at
+    the root, a publication keeps its zarr copy one level down. False where the location cannot
+    be read.
+    """
+    try:
+        filesystem, root = StoreLocation.of(location, storage_options).filesystem()
+        if filesystem.exists(f"{root}/zarr.json"):
+            return False
+        return (filesystem.exists(f"{root}/{MANIFEST_NAME}")
+                or filesystem.exists(f"{root}/{PUBLICATION_ZARR_NAME}/zarr.json"))
+    except (BasinAtlasError, OSError):
+        return False
 
 
 def reader_store(location: str):
     """What ``xarray.open_zarr`` should read for ``location``: a zarr ``ZipStore`` for a local ``.zip``
-    file, the ``atlas.zarr`` inside a publication directory (``basin-atlas publish``), else ``location``.
+    file, the ``atlas.zarr`` inside a local publication directory (:func:`is_publication_location`),
+    else ``location``.
     """
-
     if not is_url(location):
         if os.path.isfile(location) and location.lower().endswith(".zip"):
             import zarr.storage
 
             return zarr.storage.ZipStore(location, mode="r")
-        inner = os.path.join(location, PUBLICATION_ZARR_NAME)
-        if not os.path.exists(os.path.join(location, "zarr.json")) and os.path.exists(os.path.join(inner, "zarr.json")):
-            return inner
+        if is_publication_location(location):
+            return os.path.join(location, PUBLICATION_ZARR_NAME)
     return location
 
 

@@ -26,7 +26,7 @@ from ..atlas.stores import (
     broken_metadata_file,
     damaged_store_error,
     ignoring_build_files,
-    reader_store,
+    is_publication_location,
     reading_store,
 )
 from ..kernels.errors import BasinAtlasError
@@ -150,8 +150,8 @@ def verify_store(store: str | Path, threads: int | None = None, *, storage_optio
         BasinAtlasError: ``store`` is a publication directory, or no atlas at all.
     """
     store = StoreLocation.of(store, storage_options)
-    _refuse_publication(store)
     atlas_store.check_reachable(store)
+    _refuse_publication(store)
     status = store_status(store)
     problems = []
     stored_hash = read_root_attrs(store).get("spec_hash")
@@ -189,14 +189,8 @@ def verify_store(store: str | Path, threads: int | None = None, *, storage_optio
 
 
 def _refuse_publication(store: StoreLocation) -> None:
-    """Raise a clear error when the local ``store`` is a publication directory rather than a build store.
-
-    ``atlas.stores.reader_store`` knows the layout: it opens a publication's read copy one level down.
-    """
-    if store.remote:
-        return
-    inner = reader_store(store.url)
-    if isinstance(inner, str) and inner != store.url:
+    """Raise a clear error when ``store`` (local or a URL) is a publication directory rather than a build store."""
+    if is_publication_location(store):
         raise BasinAtlasError(f"{store.url!r} is a publication directory (basin-atlas publish), not a build store; "
                               "check it with basin_atlas.publication.verify_publication or `basin-atlas verify "
                               f"{store.url}`")

@@ -16,8 +16,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..atlas.stores import PUBLICATION_ZARR_NAME, StoreLocation, is_url
-from ..kernels.errors import BasinAtlasError
+from ..atlas.stores import MANIFEST_NAME, PUBLICATION_ZARR_NAME, StoreLocation, is_publication_location, is_url
 
 __all__ = [
     "CARD_NAME",
@@ -35,7 +34,6 @@ __all__ = [
 ZARR_NAME = PUBLICATION_ZARR_NAME
 ZIP_NAME = f"{ZARR_NAME}.zip"
 CARD_NAME = "README.md"
-MANIFEST_NAME = "MANIFEST.sha256"
 DATACITE_NAME = "datacite.json"
 STAC_NAME = "stac/collection.json"
 FIGURES_DIR = "figures"
@@ -52,15 +50,9 @@ def publication_filesystem(location: str | Path, storage_options: dict | None = 
 def is_publication(location: str | Path, storage_options: dict | None = None) -> bool:
     """Whether ``location`` is a publication directory: a manifest or ``atlas.zarr/`` and no root ``zarr.json``.
 
-    A build store has a ``zarr.json`` at its root; a publication keeps its zarr copy one level down.
+    The rule is :func:`atlas.stores.is_publication_location`'s (the layer below the build and publication).
     """
-    try:
-        filesystem, root = publication_filesystem(location, storage_options)
-        if filesystem.exists(f"{root}/zarr.json"):
-            return False
-        return filesystem.exists(f"{root}/{MANIFEST_NAME}") or filesystem.exists(f"{root}/{ZARR_NAME}/zarr.json")
-    except (BasinAtlasError, OSError):
-        return False
+    return is_publication_location(location, storage_options)
 
 
 def files_below(root: Path) -> list[str]:

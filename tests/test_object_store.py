@@ -22,7 +22,14 @@ import pytest
 import zarr
 from click.testing import CliRunner
 
-from basin_atlas.atlas.stores import StoreLocation, ignoring_build_files
+from basin_atlas import BasinAtlasError
+from basin_atlas.atlas.stores import (
+    MANIFEST_NAME,
+    PUBLICATION_ZARR_NAME,
+    StoreLocation,
+    ignoring_build_files,
+    is_publication_location,
+)
 from basin_atlas.pipeline import BuilderLockedError, TilePlan, build, parse_spec, verify_store
 from basin_atlas.pipeline.ledger import SegmentLedger
 from basin_atlas.pipeline.locks import ObjectLock
@@ -167,6 +174,22 @@ def test_a_second_builder_is_refused_and_break_lock_takes_over(small_spec, s3_en
     finally:
         holder.release()  # does not delete a lock it lost
     assert not location.filesystem()[0].exists(f"{bucket}/atlas.zarr/build.lock")
+
+
+def test_a_publication_on_object_storage_is_refused_by_verify_store_as_one(small_store, s3_endpoint, bucket):
+    """A publication URL is told apart from a build store by the local rule, and verify_store names it."""
+    filesystem, _ = StoreLocation(f"s3://{bucket}", options(s3_endpoint)).filesystem()
+    root_metadata = (small_store / "zarr.json").read_bytes()
+    filesystem.pipe_file(f"{bucket}/copied/{PUBLICATION_ZARR_NAME}/zarr.json", root_metadata)
+    filesystem.pipe_file(f"{bucket}/manifested/{MANIFEST_NAME}", b"")
+    filesystem.pipe_file(f"{bucket}/store/zarr.json", root_metadata)
+    filesystem.pipe_file(f"{bucket}/store/{MANIFEST_NAME}", b"")  # a root zarr.json makes it a store
+    found = {name: is_publication_location(f"s3://{bucket}/{name}", options(s3_endpoint))
+             for name in ("copied", "manifested", "store", "absent")}
+    assert found == {"copied": True, "manifested": True, "store": False, "absent": False}
+    for name in ("copied", "manifested"):
+        with pytest.raises(BasinAtlasError, match=rf"'s3://{bucket}/{name}' is a publication directory .*verify_publication"):
+            verify_store(f"s3://{bucket}/{name}", storage_options=options(s3_endpoint))
 
 
 def test_object_store_problems_are_one_quick_line(s3_endpoint, bucket, tmp_path, monkeypatch):
