@@ -195,6 +195,11 @@ class ObjectLock:
             except Exception as error:  # noqa: BLE001 - a transient failure; the next renewal tries again
                 logger.warning("could not renew the lock of %s: %s", self.location.url, error)
 
+    @property
+    def lost(self) -> str | None:
+        """Why this builder lost its lock (another builder took it over), or None while it holds it."""
+        return self._lost
+
     def check(self) -> None:
         """Raise :class:`BuilderLockedError` when this builder has lost its lock."""
         if self._lost:

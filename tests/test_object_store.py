@@ -161,7 +161,7 @@ def test_a_second_builder_is_refused_and_break_lock_takes_over(small_spec, s3_en
         # An explicit takeover: the old holder learns at its next renewal (a conditional PUT) that it lost.
         taker = ObjectLock(location, break_lock=True, lease_seconds=3).acquire()
         deadline = time.monotonic() + 10
-        while holder._lost is None and time.monotonic() < deadline:
+        while holder.lost is None and time.monotonic() < deadline:
             time.sleep(0.1)
         with pytest.raises(BuilderLockedError, match="taken over"):
             holder.check()
