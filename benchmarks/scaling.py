@@ -162,6 +162,11 @@ def _bare_kernels(spec, counter, start, answers) -> None:
     answers.put("done")
 
 
+# The idle cost that pipeline.cluster.COMPUTE_DASK_CONFIG removes, measured on this project's 2-core
+# machine: a stock ``dask worker`` used 4.2 % of a core and its scheduler 2.7 %; with the compute
+# settings, 0.4 % and 0.8 %. With two workers on two cores that share comes out of the other
+# worker's kernel ("stock" against "processes" below).
+
 #: Mode -> the environment of its dask processes (``None``: no dask processes).
 MODES = {"bare": None, "threads": None, "processes": compute_dask_environment, "stock": dict}
 

@@ -73,12 +73,10 @@ class SchedulerLostError(BasinAtlasError):
 #: dask settings for the scheduler and workers a build starts itself (the embedded LocalCluster, a
 #: SLURM cluster), and for ``dask worker`` processes started by hand (README, "Your own dask
 #: cluster"). A tile task is one long, GIL-free kernel call, so distributed's background sampling
-#: tells nothing and costs a share of a core: idle on this project's 2-core machine, a stock
-#: ``dask worker`` used 4.2 % of a core and its scheduler 2.7 %; with these, 0.4 % and 0.8 %. With
-#: two workers on two cores that share comes out of the other worker's kernel. What they cost:
-#: the dashboard's Profile page stays empty, its system plots refresh every 2 s, and the event-loop
-#: health check and the worker's memory limit act at 1 s resolution (a tile task holds well
-#: under a megabyte). A setting the user's own dask config already gives is left as given
+#: tells nothing and costs a share of a core, which with one worker per core comes out of another
+#: worker's kernel. What these settings cost: the dashboard's Profile page stays empty, its
+#: system plots refresh every 2 s, and the event-loop health check and the worker's memory limit
+#: act at 1 s resolution (a tile task holds well under a megabyte). A setting the user's own dask config already gives is left as given
 #: (:func:`compute_dask_config`).
 COMPUTE_DASK_CONFIG = {
     "distributed.worker.profile.enabled": False,
