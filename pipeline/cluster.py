@@ -76,8 +76,8 @@ class SchedulerLostError(BasinAtlasError):
 #: tells nothing and costs a share of a core, which with one worker per core comes out of another
 #: worker's kernel. What these settings cost: the dashboard's Profile page stays empty, its
 #: system plots refresh every 2 s, and the event-loop health check and the worker's memory limit
-#: act at 1 s resolution (a tile task holds well under a megabyte). A setting the user's own dask config already gives is left as given
-#: (:func:`compute_dask_config`).
+#: act at 1 s resolution (a tile task holds well under a megabyte). A setting the user's own dask
+#: config already gives is left as given (:func:`compute_dask_config`).
 COMPUTE_DASK_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
