@@ -162,7 +162,6 @@ def damaged_store_error(location: str, error: BaseException, what: str = "the st
     Metadata is judged by parsing every ``zarr.json`` of a local store (only on this error path):
     an edited field makes zarr fail with a TypeError or KeyError that does not say which file.
     """
-
     broken = broken_metadata_file(location) if not isinstance(error, (MemoryError, RecursionError)) else None
     if broken is not None or isinstance(error, json.JSONDecodeError) or _is_metadata_error(error):
         advice = METADATA_ADVICE.format(store=location)
@@ -212,7 +211,6 @@ def decoded_or_named(location: str, name: str, dims, positions, what: str, read)
 
 def chunk_error(location: str, array, name: str, region, what: str) -> BasinAtlasError | None:
     """Name the first chunk of ``region`` of zarr ``array`` (called ``name`` in the store) that fails to decode."""
-
     chunks = array.chunks
     starts = [range(r.start // c, -(-r.stop // c)) for r, c in zip(region, chunks)]
     for block in itertools.product(*starts):
@@ -236,7 +234,6 @@ def broken_metadata_file(location) -> str | None:
     ``location``: a local path, or a :class:`StoreLocation` (an object store's is read through
     its filesystem: one listing and one GET per array). A bare URL string is not read.
     """
-
     from zarr.core.group import GroupMetadata
     from zarr.core.metadata.v3 import ArrayV3Metadata
 
@@ -378,7 +375,6 @@ def parse_storage_options(pairs) -> dict:
     A value that reads as JSON (``true``, ``3``, ``{"region_name": "eu-west-1"}``) is taken as
     that; any other value is a string.
     """
-
     options = {}
     for pair in pairs or ():
         key, separator, value = str(pair).partition("=")
