@@ -28,6 +28,7 @@ from .query import CA_THICKNESS_FRACTION, QueryOptions
 from .switching import (
     CLASSIFIER_METHODS,
     SwitchPoint,
+    TrialSet,
     chaos_from_bottom,
     progress_bar,
     switch_candidates,
@@ -113,12 +114,12 @@ def switching_comparison(params, settings, basins, section, within, *, progress=
     labels, _ = kernels.simulate_tile(x_grid, v_grid, params, CHAOS_BOTTOM_PHASE, settings)
     times3, _ = switch_candidates(0.0, chaos.period, [CHAOS_BOTTOM_PHASE], give_up)
     x3, v3, _ = kernels.BallStates(0.0, x0, v0, params.restitution).sample(chaos, times3)
-    bottom = SwitchPoint(params, settings, CHAOS_BOTTOM_PHASE)
+    bottom_trials = TrialSet(times3, np.zeros(times3.size, int), x3, v3,
+                             [SwitchPoint(params, settings, CHAOS_BOTTOM_PHASE)])
     for orbit, codes in ORBIT_FAMILIES.items():
         for method in methods:
             accepted = _grid_members(labels, x_grid, v_grid, codes, x3, v3, method)
-            rows.append(_verify(3, orbit, method, codes, accepted, times3, np.zeros(times3.size, int), x3, v3,
-                                [bottom]))  # fmt: skip
+            rows.append(_row(3, orbit, method, verify_switches(bottom_trials, accepted, codes)))
     # Chapter 4: any of n_phases instants per chaos period, first impact after the join on the impact piece.
     phases = (np.arange(n_phases) / n_phases).tolist()
     times4, phase_index = switch_candidates(0.0, chaos.period, phases, give_up)
@@ -137,6 +138,7 @@ def switching_comparison(params, settings, basins, section, within, *, progress=
         frame = np.where(after_join, _frame(design, switch.paddle.join_time, np.where(after_join, t_hit, 0.0)), np.nan)
         first_time[:, columns] = frame.reshape(trials, columns.size)
         first_velocity[:, columns] = v_hit.reshape(trials, columns.size)
+    phase_trials = TrialSet(times4, phase_index, x4, v4, switches)
     for orbit, codes in ORBIT_FAMILIES.items():
         basin = by_name.get(orbit)
         if basin is None:
@@ -146,12 +148,10 @@ def switching_comparison(params, settings, basins, section, within, *, progress=
         converged = np.where(basin.iterations == -3, L.OUTSIDE, basin.converged(within)).astype(np.int8)
         for method in methods:
             accepted = _grid_members(converged, basin.taus, basin.ws, (1,), tau, w, method)
-            rows.append(_verify(4, orbit, method, codes, accepted, times4, phase_index, x4, v4, switches))
+            rows.append(_row(4, orbit, method, verify_switches(phase_trials, accepted, codes)))
     return rows
 
 
-def _verify(chapter, orbit, method, codes, accepted, times, phase_index, true_x, true_v, switches):
-    trial_ids, first, verified = verify_switches(accepted, phase_index, true_x, true_v, switches, codes)
-    trials = accepted.shape[0]
-    mean = float(times[first[trial_ids]].mean()) if trial_ids.size else math.nan
-    return SwitchingRow(chapter, orbit, method, trials, int(trial_ids.size), verified, verified / trials, mean)
+def _row(chapter, orbit, method, outcome):
+    return SwitchingRow(chapter, orbit, method, outcome.trials, outcome.switched, outcome.verified,
+                        outcome.reliability, outcome.mean_switch_time)

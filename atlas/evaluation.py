@@ -30,6 +30,7 @@ from .results import FigureFile, Table, markdown_table, table_csv
 from .switching import (
     CLASSIFIER_METHODS,
     SwitchPoint,
+    TrialSet,
     acceptance,
     chaos_from_bottom,
     check_decision_method,
@@ -215,6 +216,7 @@ def reliability_study(
     times, phase_index = switch_candidates(0.0, chaos.period, phases, give_up)
     balls = kernels.BallStates(0.0, x0, v0, params.restitution)
     true_x, true_v, _ = balls.sample(chaos, times)
+    candidates = TrialSet(times, phase_index, true_x, true_v, switches)
     logger.info("reliability study: %d trials x %d candidates, %d phase(s)", trials, times.size, len(phases))
 
     cells = {}
@@ -228,9 +230,8 @@ def reliability_study(
                     true_v + sigma * noise_rng.standard_normal(true_v.shape))
         accepted = acceptance(method, orbits, slices, switches, seen[1], seen[2], phase_index, options=options)
         for orbit in orbits:
-            cells[noise_number, orbit, method] = _verify(
-                orbit, method, sigma, accepted[orbit], times, phase_index, true_x, true_v, switches, give_up
-            )
+            outcome = verify_switches(candidates, accepted[orbit], kernels.orbit_codes(orbit))
+            cells[noise_number, orbit, method] = _row(orbit, method, sigma, outcome, give_up)
     rows = [cells[number, orbit, method] for number in range(len(levels)) for orbit in orbits for method in methods]
     wall = time.perf_counter() - started
     logger.info("reliability study done in %.1f s", wall)
@@ -238,23 +239,19 @@ def reliability_study(
                             source=atlas.location)
 
 
-def _verify(orbit, method, sigma, accepted, times, phase_index, true_x, true_v, switches, give_up):
-    """Switch at each trial's first accepted candidate and simulate the true state (its labels count as
-    ``orbit`` as :func:`atlas.switching.accepts` counts them)."""
-    codes = kernels.orbit_codes(orbit)
-    trial_ids, first, verified = verify_switches(accepted, phase_index, true_x, true_v, switches, codes)
-    switch_times = times[first[trial_ids]]
-    trials = accepted.shape[0]
+def _row(orbit, method, sigma, outcome, give_up):
+    """The cell of ``orbit`` and ``method`` at noise ``sigma`` from its :class:`atlas.switching.SwitchOutcome`
+    (the true states verified against ``orbit``'s codes, as :func:`atlas.switching.accepts` counts them)."""
     return ReliabilityRow(
         orbit=orbit,
         method=method,
         noise=sigma,
-        trials=trials,
-        switched=int(trial_ids.size),
-        verified=verified,
-        reliability=verified / trials,
-        mean_switch_time=float(switch_times.mean()) if trial_ids.size else float("nan"),
-        median_switch_time=float(np.median(switch_times)) if trial_ids.size else float("nan"),
-        gave_up=int(trials - trial_ids.size),
+        trials=outcome.trials,
+        switched=outcome.switched,
+        verified=outcome.verified,
+        reliability=outcome.reliability,
+        mean_switch_time=outcome.mean_switch_time,
+        median_switch_time=outcome.median_switch_time,
+        gave_up=outcome.trials - outcome.switched,
         give_up_time=give_up,
     )

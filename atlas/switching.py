@@ -6,13 +6,18 @@
 * :class:`SwitchPoint` simulates a switch at one phase: the true outcome of balls' states
   (verification), or the "direct" decision of the shifting window (thesis 3.4.2), which simulates
   the measured state instead of looking it up.
+* :class:`TrialSet` holds seeded trials' candidate instants and true states, and :func:`verify_switches`
+  switches each trial at its first accepted candidate and checks the orbit it really reaches
+  (:class:`SwitchOutcome`: the reliability study and the Chapter 3 vs 4 comparison count alike).
 * :func:`progress_bar` wraps the long loops of the studies (reliability, patterns, attractor) in an
   optional ``tqdm.auto`` bar.
 """
 
+import dataclasses
 import functools
 import logging
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -24,7 +29,9 @@ from ..kernels.interpolate import METHOD_IDS
 __all__ = [
     "CLASSIFIER_METHODS",
     "DECISION_METHODS",
+    "SwitchOutcome",
     "SwitchPoint",
+    "TrialSet",
     "acceptance",
     "accepts",
     "chaos_from_bottom",
@@ -156,24 +163,60 @@ def accepts(labels, orbit):
     return np.isin(labels, kernels.orbit_codes(orbit))
 
 
-def verify_switches(accepted, phase_index, true_x, true_v, switches, codes):
+@dataclasses.dataclass(frozen=True)
+class TrialSet:
+    """Seeded trials at their candidate switching instants: candidate ``k`` is at ``times[k]`` [s], at the switch
+    point ``switches[phase_index[k]]``, where trial ``i``'s true state is ``x[i, k]`` [m], ``v[i, k]`` [m/s]."""
+
+    times: np.ndarray
+    phase_index: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    switches: Sequence[SwitchPoint]
+
+
+@dataclasses.dataclass(frozen=True)
+class SwitchOutcome:
+    """Of ``trials`` trials, ``switched`` switched and ``verified`` of those reached the wanted orbit;
+    ``switch_times`` [s] are the switched trials' switching instants, in trial order."""
+
+    trials: int
+    switched: int
+    verified: int
+    switch_times: np.ndarray
+
+    @property
+    def reliability(self) -> float:
+        """``verified / trials`` (a trial that never switched counts as a failure)."""
+        return self.verified / self.trials
+
+    @property
+    def mean_switch_time(self) -> float:
+        """Mean switching time [s] of the switched trials (NaN if none switched)."""
+        return float(self.switch_times.mean()) if self.switched else math.nan
+
+    @property
+    def median_switch_time(self) -> float:
+        """Median switching time [s] of the switched trials (NaN if none switched)."""
+        return float(np.median(self.switch_times)) if self.switched else math.nan
+
+
+def verify_switches(trials: TrialSet, accepted, codes) -> SwitchOutcome:
     """Switch every trial at its first accepted candidate and simulate its true state from there.
 
-    ``accepted`` is (trials, candidates) bool; candidate ``k`` is at the switch point
-    ``switches[phase_index[k]]`` and the ball's true state there is ``true_x[:, k], true_v[:, k]``.
-    Returns ``(trial_ids, first, verified)``: the trials that switched, each trial's first accepted
-    candidate, and how many switched trials end in one of the label ``codes``.
+    ``accepted`` is (trials, candidates) bool over the candidates of ``trials``; a switched trial is verified
+    when its true state ends in one of the label ``codes``.
     """
     switched = accepted.any(axis=1)
     first = np.argmax(accepted, axis=1)
     trial_ids = np.flatnonzero(switched)
     verified = 0
-    for p, switch in enumerate(switches):
-        chosen = trial_ids[phase_index[first[trial_ids]] == p]
+    for p, switch in enumerate(trials.switches):
+        chosen = trial_ids[trials.phase_index[first[trial_ids]] == p]
         if chosen.size:
-            labels, _ = switch.outcome(true_x[chosen, first[chosen]], true_v[chosen, first[chosen]])
+            labels, _ = switch.outcome(trials.x[chosen, first[chosen]], trials.v[chosen, first[chosen]])
             verified += int(np.isin(labels, codes).sum())
-    return trial_ids, first, verified
+    return SwitchOutcome(accepted.shape[0], int(trial_ids.size), verified, trials.times[first[trial_ids]])
 
 
 def method_for(method, orbit):
