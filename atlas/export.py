@@ -112,15 +112,18 @@ def _guard(out: Path) -> str:
 def c_header(atlas_slice, attrs, *, guard: str = "BASIN_ATLAS_SLICE_H") -> str:
     """C99 header text: the label table, grid, orbit codes, and NNA/RA look-ups (see the module docstring)."""
     labels = np.asarray(atlas_slice.labels, dtype=np.int8)
-    nx, nv = labels.shape
-    x0, dx, v0, dv = atlas_slice.grid
-    rows = ",\n".join("  {" + ",".join(str(int(value)) for value in row) + "}" for row in labels)
-    orbit_defines = "\n".join(f"#define BASIN_ATLAS_CODE_{name} {code}" for code, name in sorted(LABEL_NAMES.items()))
-    orbit_sets = "\n".join(
-        f"/* {name}: codes {', '.join(map(str, codes))} */\n"
-        f"static const unsigned char basin_atlas_member_{name}[12] = "
-        "{" + ",".join("1" if code - 1 in codes else "0" for code in range(12)) + "};"
-        for name, codes in sorted(QUERY_ORBITS.items()))
+    sections = [
+        f"#ifndef {guard}\n#define {guard}\n#include <stdint.h>\n",
+        _c_grid(labels.shape, atlas_slice.grid) + _c_label_codes(),
+        _c_label_table(labels),
+        C_LOOKUPS,
+        f"#endif /* {guard} */\n",
+    ]
+    return _c_preamble(atlas_slice, attrs) + "\n".join(sections)  # the sections a blank line apart
+
+
+def _c_preamble(atlas_slice, attrs) -> str:
+    """The header's opening comment: which atlas and slice, and how to read the table and the look-ups."""
     selection = ", ".join(f"{key}={value!r}" for key, value in atlas_slice.selection.items())
     return f"""/* One (x, v) slice of a basin-atlas atlas, for a controller's NNA/RA look-up.
  * Atlas: {attrs.get('title')!s}; spec hash {attrs.get('spec_hash')!s}; kernels {attrs.get('kernels_fingerprint')!s}
@@ -130,26 +133,43 @@ def c_header(atlas_slice, attrs, *, guard: str = "BASIN_ATLAS_SLICE_H") -> str:
  * or -1 (unknown: off the grid, NaN, a cell corner OUTSIDE; for RA its 4x4 block off the grid or OUTSIDE).
  * member[code + 1] says whether a label code counts as the orbit (basin_atlas_member_P11, ...).
  */
-#ifndef {guard}
-#define {guard}
-#include <stdint.h>
+"""
 
-#define BASIN_ATLAS_NX {nx}
+
+def _c_grid(shape, grid) -> str:
+    """The grid's point counts, origin and spacing [m, m/s], and the look-ups' snapping tolerance [cells]."""
+    (nx, nv), (x0, dx, v0, dv) = shape, grid
+    return f"""#define BASIN_ATLAS_NX {nx}
 #define BASIN_ATLAS_NV {nv}
 static const double BASIN_ATLAS_X0 = {x0!r};
 static const double BASIN_ATLAS_DX = {dx!r};
 static const double BASIN_ATLAS_V0 = {v0!r};
 static const double BASIN_ATLAS_DV = {dv!r};
 static const double BASIN_ATLAS_SNAP = {SNAP_TOLERANCE!r};
-{orbit_defines}
-{orbit_sets}
+"""
 
-static const int8_t basin_atlas_label[BASIN_ATLAS_NX][BASIN_ATLAS_NV] = {{
-{rows}
-}};
 
-/* Cell index of a value on one axis, and its fraction in [0, 1]; -1 off the axis or NaN. */
-static inline int basin_atlas_axis(double origin, double spacing, int count, double value, double *fraction) {{
+def _c_label_codes() -> str:
+    """A ``#define`` per label code, and per query orbit its membership table over the codes -1..10."""
+    defines = "\n".join(f"#define BASIN_ATLAS_CODE_{name} {code}" for code, name in sorted(LABEL_NAMES.items()))
+    member_tables = "\n".join(
+        f"/* {name}: codes {', '.join(map(str, codes))} */\n"
+        f"static const unsigned char basin_atlas_member_{name}[12] = "
+        "{" + ",".join("1" if code - 1 in codes else "0" for code in range(12)) + "};"
+        for name, codes in sorted(QUERY_ORBITS.items()))
+    return f"{defines}\n{member_tables}\n"
+
+
+def _c_label_table(labels) -> str:
+    """The slice's label codes as a static ``int8_t [NX][NV]`` array."""
+    rows = ",\n".join("  {" + ",".join(str(int(value)) for value in row) + "}" for row in labels)
+    return f"static const int8_t basin_atlas_label[BASIN_ATLAS_NX][BASIN_ATLAS_NV] = {{\n{rows}\n}};\n"
+
+
+#: The header's look-up functions (C99), a transcription of kernels.interpolate's NNA and RA: the same cell rule,
+#: snapping tolerance and tie order.
+C_LOOKUPS = """/* Cell index of a value on one axis, and its fraction in [0, 1]; -1 off the axis or NaN. */
+static inline int basin_atlas_axis(double origin, double spacing, int count, double value, double *fraction) {
   double position = (value - origin) / spacing;
   int index;
   *fraction = 0.0;
@@ -160,16 +180,16 @@ static inline int basin_atlas_axis(double origin, double spacing, int count, dou
   *fraction = position - index;
   if (*fraction > 1.0) *fraction = 1.0;
   return index;
-}}
+}
 
-static inline int basin_atlas_snapped(double fraction) {{
+static inline int basin_atlas_snapped(double fraction) {
   if (fraction <= BASIN_ATLAS_SNAP) return 0;
   if (fraction >= 1.0 - BASIN_ATLAS_SNAP) return 1;
   return -1;
-}}
+}
 
 /* method: 0 = NNA, 3 = RA (the codes of basin_atlas.kernels.interpolate). */
-static inline int basin_atlas_classify(double x, double v, const unsigned char member[12], int method) {{
+static inline int basin_atlas_classify(double x, double v, const unsigned char member[12], int method) {
   double tx, tv;
   int ix = basin_atlas_axis(BASIN_ATLAS_X0, BASIN_ATLAS_DX, BASIN_ATLAS_NX, x, &tx);
   int iv = basin_atlas_axis(BASIN_ATLAS_V0, BASIN_ATLAS_DV, BASIN_ATLAS_NV, v, &tv);
@@ -177,17 +197,17 @@ static inline int basin_atlas_classify(double x, double v, const unsigned char m
   if (ix < 0 || iv < 0) return -1;
   cx = basin_atlas_snapped(tx);
   cv = basin_atlas_snapped(tv);
-  if (cx >= 0 && cv >= 0) {{
+  if (cx >= 0 && cv >= 0) {
     int code = basin_atlas_label[ix + cx][iv + cv];
     if (code == -1) return -1;
     return member[code + 1] ? 1 : 0;
-  }}
+  }
   l00 = basin_atlas_label[ix][iv];
   l10 = basin_atlas_label[ix + 1][iv];
   l01 = basin_atlas_label[ix][iv + 1];
   l11 = basin_atlas_label[ix + 1][iv + 1];
   if (l00 == -1 || l10 == -1 || l01 == -1 || l11 == -1) return -1;
-  if (method == 3) {{
+  if (method == 3) {
     if (ix < 1 || iv < 1 || ix + 2 > BASIN_ATLAS_NX - 1 || iv + 2 > BASIN_ATLAS_NV - 1) return -1;
     for (i = ix - 1; i < ix + 3; ++i)
       for (j = iv - 1; j < iv + 3; ++j)
@@ -196,7 +216,7 @@ static inline int basin_atlas_classify(double x, double v, const unsigned char m
       for (j = iv - 1; j < iv + 3; ++j)
         if (!member[basin_atlas_label[i][j] + 1]) return 0;
     return 1;
-  }} else {{
+  } else {
     double nx0 = (tx * BASIN_ATLAS_DX) * (tx * BASIN_ATLAS_DX), fx = ((1.0 - tx) * BASIN_ATLAS_DX) * ((1.0 - tx) * BASIN_ATLAS_DX);
     double nv0 = (tv * BASIN_ATLAS_DV) * (tv * BASIN_ATLAS_DV), fv = ((1.0 - tv) * BASIN_ATLAS_DV) * ((1.0 - tv) * BASIN_ATLAS_DV);
     double r[4];
@@ -205,8 +225,6 @@ static inline int basin_atlas_classify(double x, double v, const unsigned char m
     code[0] = l00; code[1] = l10; code[2] = l01; code[3] = l11;
     for (i = 1; i < 4; ++i) if (r[i] < r[best]) best = i;
     return member[code[best] + 1] ? 1 : 0;
-  }}
-}}
-
-#endif /* {guard} */
+  }
+}
 """
