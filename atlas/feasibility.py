@@ -113,128 +113,189 @@ def _orbit_slot(code):
 
 def feasibility_study(spec: StudySpec, *, progress=False) -> FeasibilityResult:
     """Run the feasibility sweep of ``spec`` (its model and ``[feasibility]`` section); see the module docstring."""
-    import xarray as xr
-
     started = time.perf_counter()
     section = spec.section("feasibility")
     params, settings = spec.params, spec.settings
-    g = params.gravity
-    apex_heights = _frequencies(section, settings, g)
+    sweep = _Sweep.empty(_frequencies(section, settings, params.gravity), params.gravity)
     drops = check_int("drops", section["drops"], 1)
     top = check_range("drop_height_max", section["drop_height_max"], 0.0)
     rng = np.random.default_rng(check_int("seed", section["seed"], 0))
     heights = top * (1.0 - rng.random(drops))  # U(0, top]
-    n_h, n_o = apex_heights.size, len(FEASIBILITY_ORBITS)
-    count = np.zeros((n_h, n_o), np.int64)
-    apex = np.full((n_h, n_o, 2), np.nan)
-    above = np.full((n_h, n_o, 2), np.nan)
-    modulus = np.full((n_h, n_o), np.nan)
-    lag_k = np.zeros((n_h, n_o, 2), np.int64)
-    in_catalogue = np.zeros((n_h, n_o), bool)
-    catalogue_modulus = np.full((n_h, n_o), np.nan)
-    catalogue_stable = np.zeros((n_h, n_o), bool)
-    catalogue_apex = np.full((n_h, n_o, 2), np.nan)
-    outcome = np.zeros((n_h, len(OUTCOME_NAMES)), np.int64)
-    problems: list[str] = []
-    for i, h1 in enumerate(progress_bar(apex_heights, progress=progress, description="feasibility", unit="freq")):
+    for i, h1 in enumerate(progress_bar(sweep.apex_heights, progress=progress, description="feasibility", unit="freq")):
         p = params.replace(apex_height=float(h1))
         drop = drop_balls(heights, p, settings)
-        design = drop.design
-        codes, counts = np.unique(drop.labels, return_counts=True)
-        for code, n in zip(codes.tolist(), counts.tolist()):
-            outcome[i, OUTCOME_NAMES.index(L.LABEL_NAMES[code])] = n
+        sweep.record_outcomes(i, drop.labels)
         catalogue = {o.name: o for o in orbit_catalogue(p, settings)}
+        sweep.record_catalogue(i, catalogue)
+        sweep.record_drops(i, drop, heights, catalogue)
+    dataset = sweep.to_dataset(attrs={"title": spec.title or "feasibility diagram (thesis Fig. 2.6)", "drops": drops,
+                                      "drop_height_max": top, "seed": int(section["seed"]), "spec": spec.source})
+    seconds = time.perf_counter() - started
+    logger.info("feasibility: %d frequencies x %d drops in %.1f s", sweep.apex_heights.size, drops, seconds)
+    return FeasibilityResult(dataset, sweep.unreached(), sweep.problems, seconds)
+
+
+@dataclasses.dataclass
+class _Sweep:
+    """The sweep's numbers as they are found: rows are the P11 apex heights h1 [m] (``apex_heights``), columns the
+    :data:`FEASIBILITY_ORBITS` (the arrays of the dataset's variables, see :meth:`to_dataset`), and the problems
+    found, in the order found; ``gravity`` [m/s^2]."""
+
+    apex_heights: np.ndarray
+    gravity: float
+    count: np.ndarray
+    apex: np.ndarray
+    above: np.ndarray
+    modulus: np.ndarray
+    lag_k: np.ndarray
+    in_catalogue: np.ndarray
+    catalogue_modulus: np.ndarray
+    catalogue_stable: np.ndarray
+    catalogue_apex: np.ndarray
+    outcome: np.ndarray
+    problems: list[str]
+
+    @classmethod
+    def empty(cls, apex_heights, gravity) -> _Sweep:
+        n_h, n_o = apex_heights.size, len(FEASIBILITY_ORBITS)
+        return cls(apex_heights, gravity, count=np.zeros((n_h, n_o), np.int64), apex=np.full((n_h, n_o, 2), np.nan),
+                   above=np.full((n_h, n_o, 2), np.nan), modulus=np.full((n_h, n_o), np.nan),
+                   lag_k=np.zeros((n_h, n_o, 2), np.int64), in_catalogue=np.zeros((n_h, n_o), bool),
+                   catalogue_modulus=np.full((n_h, n_o), np.nan), catalogue_stable=np.zeros((n_h, n_o), bool),
+                   catalogue_apex=np.full((n_h, n_o, 2), np.nan),
+                   outcome=np.zeros((n_h, len(OUTCOME_NAMES)), np.int64), problems=[])  # fmt: skip
+
+    def record_outcomes(self, i, labels) -> None:
+        """Drops per label at sweep point ``i``."""
+        codes, counts = np.unique(labels, return_counts=True)
+        for code, n in zip(codes.tolist(), counts.tolist()):
+            self.outcome[i, OUTCOME_NAMES.index(L.LABEL_NAMES[code])] = n
+
+    def record_catalogue(self, i, catalogue) -> None:
+        """The catalogue's orbits at sweep point ``i``: |lambda|, stability and apex heights, highest first."""
         for name, entry in catalogue.items():
             slot = FEASIBILITY_ORBITS.index(name)
-            catalogue_modulus[i, slot] = entry.eigenvalue_modulus
-            catalogue_stable[i, slot] = entry.stable
-            catalogue_apex[i, slot, : entry.l] = np.sort(entry.apex_heights)[::-1]
-        reached = np.flatnonzero(np.isfinite(drop.times))
-        remaining = reached
+            self.catalogue_modulus[i, slot] = entry.eigenvalue_modulus
+            self.catalogue_stable[i, slot] = entry.stable
+            self.catalogue_apex[i, slot, : entry.l] = np.sort(entry.apex_heights)[::-1]
+
+    def record_drops(self, i, drop, heights, catalogue) -> None:
+        """Refine each orbit the drops (:func:`kernels.feasibility.drop_balls` of ``heights`` [m]) reached at sweep
+        point ``i`` by Newton's method, count the drops on it, and record it (:meth:`record_orbit`)."""
+        h1 = self.apex_heights[i]
+        remaining = np.flatnonzero(np.isfinite(drop.times))
         while remaining.size:
             b = remaining[0]
             code, lag, order = int(drop.labels[b]), int(drop.lags[b]), int(drop.orders[b])
             same = remaining[(drop.labels[remaining] == code)]
             try:
-                point = solve_fixed_point(design, lag, order, drop.times[b], drop.velocities[b])
+                point = solve_fixed_point(drop.design, lag, order, drop.times[b], drop.velocities[b])
             except OrbitNotFound as error:
-                problems.append(f"h1={h1:.6g}: {L.LABEL_NAMES[code]} reached by a drop from {heights[b]:.4g} m, "
-                                f"but {error}")  # fmt: skip
+                self.problems.append(f"h1={h1:.6g}: {L.LABEL_NAMES[code]} reached by a drop from {heights[b]:.4g} m, "
+                                     f"but {error}")  # fmt: skip
                 remaining = remaining[remaining != b]
                 continue
-            times, befores = cycle_states(design, point)
-            # Which balls of this label sit on this refined orbit (near any impact of its cycle)?
-            folded = (drop.times[same][:, None] - times[None, :]) % design.period
-            dt = np.minimum(folded, design.period - folded)
-            posts = post_impact_velocities(design, times, befores)
-            dv = np.abs(drop.velocities[same][:, None] - posts[None, :])
-            on = np.min(dt / design.period + dv / (g * design.period), axis=1) < SAME_ORBIT
-            members = same[on]
+            orbit = _RefinedOrbit(point, (lag, order), *cycle_states(drop.design, point))
+            members = _on_orbit(drop, same, orbit, self.gravity)
             if members.size == 0:
                 members = np.array([b])
             remaining = np.setdiff1d(remaining, members)
-            slot = _orbit_slot(code)
-            if count[i, slot]:
-                problems.append(f"h1={h1:.6g}: two distinct {FEASIBILITY_ORBITS[slot]} orbits reached "
-                                f"(P{lag}{order}); the dataset keeps the first")  # fmt: skip
-                count[i, slot] += members.size
-                continue
-            count[i, slot] = members.size
-            absolute, rise = cycle_apexes(design, point)
-            order_desc = np.argsort(absolute)[::-1]
-            apex[i, slot, : point.l] = np.array(absolute)[order_desc]
-            above[i, slot, : point.l] = np.array(rise)[order_desc]
-            modulus[i, slot] = point.modulus
-            lag_k[i, slot] = (lag, order)
-            entry = catalogue.get(FEASIBILITY_ORBITS[slot])
-            if entry is None:
-                problems.append(f"h1={h1:.6g}: a P{lag}{order} orbit (OTHER) was reached, which the catalogue "
-                                "does not list")  # fmt: skip
-                continue
-            ok = _matches(entry, times, befores, point.modulus, design.period)
-            in_catalogue[i, slot] = ok
-            if not ok:
-                problems.append(f"h1={h1:.6g}: the {entry.name} orbit reached (t={times.tolist()}, "
-                                f"v-={befores.tolist()}, |lambda|={point.modulus:.6g}) is not the catalogue's "
-                                f"(t={entry.impact_times.tolist()}, v-={entry.impact_velocities.tolist()}, "
-                                f"|lambda|={entry.eigenvalue_modulus:.6g})")  # fmt: skip
-    xi = 2.0 * np.sqrt(2.0 * apex_heights / g)
-    dataset = xr.Dataset(
-        {
-            "count": (("apex_height", "orbit"), count, {"long_name": "drops that reached the orbit"}),
-            "apex": (("apex_height", "orbit", "impact"), apex,
-                     {"units": "m", "long_name": "apex height of the Newton-refined orbit (absolute), highest first"}),
-            "apex_above_impact": (("apex_height", "orbit", "impact"), above,
-                                  {"units": "m", "long_name": "apex above the impact point"}),
-            "modulus": (("apex_height", "orbit"), modulus, {"long_name": "largest |lambda| of the reached orbit"}),
-            "lk": (("apex_height", "orbit", "lk_index"), lag_k, {"long_name": "(l, k) of the reached orbit"}),
-            "in_catalogue": (("apex_height", "orbit"), in_catalogue,
-                             {"long_name": "reached orbit equals the catalogue's (fixed point, |lambda|)"}),
-            "catalogue_modulus": (("apex_height", "orbit"), catalogue_modulus),
-            "catalogue_stable": (("apex_height", "orbit"), catalogue_stable),
-            "catalogue_apex": (("apex_height", "orbit", "impact"), catalogue_apex,
-                               {"units": "m", "long_name": "apex heights of the catalogue's orbit, highest first"}),
-            "outcome_count": (("apex_height", "outcome"), outcome, {"long_name": "drops per label"}),
-        },
-        coords={
-            "apex_height": ("apex_height", apex_heights, {"units": "m", "long_name": "P11 apex height h1"}),
-            "frequency": ("apex_height", 1.0 / xi, {"units": "Hz", "long_name": "paddle frequency 1/xi"}),
-            "orbit": list(FEASIBILITY_ORBITS),
-            "outcome": list(OUTCOME_NAMES),
-            "impact": [0, 1],
-            "lk_index": ["l", "k"],
-        },
-        attrs={"title": spec.title or "feasibility diagram (thesis Fig. 2.6)", "drops": drops,
-               "drop_height_max": top, "seed": int(section["seed"]), "spec": spec.source},  # fmt: skip
-    )
-    unreached = {}
-    for slot, name in enumerate(FEASIBILITY_ORBITS[:-1]):
-        never = catalogue_stable[:, slot] & (count[:, slot] == 0)
-        if never.any():
-            unreached[name] = apex_heights[never].tolist()
-    seconds = time.perf_counter() - started
-    logger.info("feasibility: %d frequencies x %d drops in %.1f s", n_h, drops, seconds)
-    return FeasibilityResult(dataset, unreached, problems, seconds)
+            self.record_orbit(i, _orbit_slot(code), orbit, members.size, drop.design, catalogue)
+
+    def record_orbit(self, i, slot, orbit, drops, design, catalogue) -> None:
+        """The refined ``orbit`` that ``drops`` drops reached at sweep point ``i`` (in the ``slot`` of its label):
+        its apex heights and |lambda|, and whether it is the catalogue's (the first orbit of a slot is kept)."""
+        h1, (lag, order), point = self.apex_heights[i], orbit.lag_k, orbit.point
+        if self.count[i, slot]:
+            self.problems.append(f"h1={h1:.6g}: two distinct {FEASIBILITY_ORBITS[slot]} orbits reached "
+                                 f"(P{lag}{order}); the dataset keeps the first")  # fmt: skip
+            self.count[i, slot] += drops
+            return
+        self.count[i, slot] = drops
+        absolute, rise = cycle_apexes(design, point)
+        order_desc = np.argsort(absolute)[::-1]
+        self.apex[i, slot, : point.l] = np.array(absolute)[order_desc]
+        self.above[i, slot, : point.l] = np.array(rise)[order_desc]
+        self.modulus[i, slot] = point.modulus
+        self.lag_k[i, slot] = orbit.lag_k
+        entry = catalogue.get(FEASIBILITY_ORBITS[slot])
+        if entry is None:
+            self.problems.append(f"h1={h1:.6g}: a P{lag}{order} orbit (OTHER) was reached, which the catalogue "
+                                 "does not list")  # fmt: skip
+            return
+        times, befores = orbit.times, orbit.befores
+        ok = _matches(entry, times, befores, point.modulus, design.period)
+        self.in_catalogue[i, slot] = ok
+        if not ok:
+            self.problems.append(f"h1={h1:.6g}: the {entry.name} orbit reached (t={times.tolist()}, "
+                                 f"v-={befores.tolist()}, |lambda|={point.modulus:.6g}) is not the catalogue's "
+                                 f"(t={entry.impact_times.tolist()}, v-={entry.impact_velocities.tolist()}, "
+                                 f"|lambda|={entry.eigenvalue_modulus:.6g})")  # fmt: skip
+
+    def unreached(self) -> dict[str, list[float]]:
+        """Catalogue orbit -> the h1 [m] where it is stable but no drop reached it."""
+        unreached = {}
+        for slot, name in enumerate(FEASIBILITY_ORBITS[:-1]):
+            never = self.catalogue_stable[:, slot] & (self.count[:, slot] == 0)
+            if never.any():
+                unreached[name] = self.apex_heights[never].tolist()
+        return unreached
+
+    def to_dataset(self, attrs):
+        """The :class:`xarray.Dataset` of the sweep (see the module docstring), with the global ``attrs``."""
+        import xarray as xr
+
+        xi = 2.0 * np.sqrt(2.0 * self.apex_heights / self.gravity)
+        return xr.Dataset(
+            {
+                "count": (("apex_height", "orbit"), self.count, {"long_name": "drops that reached the orbit"}),
+                "apex": (("apex_height", "orbit", "impact"), self.apex,
+                         {"units": "m", "long_name": "apex height of the Newton-refined orbit (absolute), highest first"}),
+                "apex_above_impact": (("apex_height", "orbit", "impact"), self.above,
+                                      {"units": "m", "long_name": "apex above the impact point"}),
+                "modulus": (("apex_height", "orbit"), self.modulus, {"long_name": "largest |lambda| of the reached orbit"}),
+                "lk": (("apex_height", "orbit", "lk_index"), self.lag_k, {"long_name": "(l, k) of the reached orbit"}),
+                "in_catalogue": (("apex_height", "orbit"), self.in_catalogue,
+                                 {"long_name": "reached orbit equals the catalogue's (fixed point, |lambda|)"}),
+                "catalogue_modulus": (("apex_height", "orbit"), self.catalogue_modulus),
+                "catalogue_stable": (("apex_height", "orbit"), self.catalogue_stable),
+                "catalogue_apex": (("apex_height", "orbit", "impact"), self.catalogue_apex,
+                                   {"units": "m", "long_name": "apex heights of the catalogue's orbit, highest first"}),
+                "outcome_count": (("apex_height", "outcome"), self.outcome, {"long_name": "drops per label"}),
+            },
+            coords={
+                "apex_height": ("apex_height", self.apex_heights, {"units": "m", "long_name": "P11 apex height h1"}),
+                "frequency": ("apex_height", 1.0 / xi, {"units": "Hz", "long_name": "paddle frequency 1/xi"}),
+                "orbit": list(FEASIBILITY_ORBITS),
+                "outcome": list(OUTCOME_NAMES),
+                "impact": [0, 1],
+                "lk_index": ["l", "k"],
+            },
+            attrs=attrs,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class _RefinedOrbit:
+    """An orbit refined by Newton's method (``point``, of :func:`kernels.continuation.solve_fixed_point`), its
+    (l, k), and its cycle's impact times [s] and velocities before impact [m/s] (:func:`atlas.cycles.cycle_states`)."""
+
+    point: Any
+    lag_k: tuple[int, int]
+    times: np.ndarray
+    befores: np.ndarray
+
+
+def _on_orbit(drop, candidates, orbit, gravity):
+    """The drops among ``candidates`` (indices into ``drop``) whose last state lies on ``orbit``: near any impact of
+    its cycle, |dt|/xi + |dv|/(g xi) below :data:`SAME_ORBIT`."""
+    design = drop.design
+    folded = (drop.times[candidates][:, None] - orbit.times[None, :]) % design.period
+    dt = np.minimum(folded, design.period - folded)
+    posts = post_impact_velocities(design, orbit.times, orbit.befores)
+    dv = np.abs(drop.velocities[candidates][:, None] - posts[None, :])
+    on = np.min(dt / design.period + dv / (gravity * design.period), axis=1) < SAME_ORBIT
+    return candidates[on]
 
 
 def _matches(entry, times, befores, modulus, period):
