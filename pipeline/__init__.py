@@ -25,7 +25,7 @@ _LAZY = {
     "BuildEstimate": ("estimate", "BuildEstimate"),
     "PlanTooLargeError": ("estimate", "PlanTooLargeError"),
     "estimate_build": ("estimate", "estimate_build"),
-    "StoreLocation": ("store", "StoreLocation"),
+    "StoreLocation": ("..atlas.stores", "StoreLocation"),
     "GridSlice": ("plan", "GridSlice"),
     "Tile": ("plan", "Tile"),
     "TilePlan": ("plan", "TilePlan"),
