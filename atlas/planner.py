@@ -1,5 +1,7 @@
 """The multi-ball pattern planner (thesis 3.3-3.4): chaos excitation, atlas look-up, switch, verify, retry.
 
+One module over 500 lines: the steps of :func:`plan` share its private records and its ``_Run``.
+
 Up to four balls (the cloverleaf paddle: balls do not interact) start in P11.  At ``chaos_start``
 the paddle leaves the stabilizing trajectory at a bottom point for the chaos stroke (MODEL.md
 2.3).  At every candidate switching instant (the chaos phase equals a phase the atlas holds) the
@@ -257,118 +259,224 @@ def plan(
     Returns:
         :class:`PlanResult`.
     """
+    # Checked in this order (the first bad argument is the one reported), all before any simulation;
+    # the phases and the slice parameters are checked against the atlas by _atlas_stage.
+    request = _Request(
+        pattern=_checked_pattern(pattern, balls),
+        method=check_decision_method(method),
+        restitution_noise=_standard_deviation("restitution_noise", restitution_noise),
+        measurement_noise=_standard_deviation("measurement_noise", measurement_noise),
+        start_perturbation=_standard_deviation("start_perturbation", start_perturbation),
+        chaos_start=check_range("chaos_start", chaos_start, 0.0, MAX_PLAN_TIME, low_open=False, high_open=False),
+        give_up=check_range("give_up", give_up, 0.0, MAX_PLAN_TIME, high_open=False),
+        retries=check_int("retries", retries, 0),
+        seed=check_int("seed", seed, 0),
+        options=query_options(options),
+    )
+    stage = _atlas_stage(atlas, phases, parameters)
+    run = _Run(stage, request)
+    return _result(request, stage, run, _trial_and_error(request, stage, run))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Request:
+    """The checked arguments of :func:`plan`; the three noises are standard deviations, kept as given."""
+
+    pattern: tuple
+    method: str
+    restitution_noise: float
+    measurement_noise: float
+    start_perturbation: float
+    chaos_start: float
+    give_up: float
+    retries: int
+    seed: int
+    options: object
+
+
+def _checked_pattern(pattern, balls):
+    """The pattern as a tuple of orbit names, checked against ``balls`` (one orbit per ball)."""
     pattern = parse_pattern(pattern)
     n_balls = len(pattern) if balls is None else check_int("balls", balls, 1, MAX_BALLS)
     if n_balls != len(pattern):
         raise BasinAtlasError(f"balls={balls!r} must equal the pattern's length {len(pattern)} (one orbit per ball)")
-    method = check_decision_method(method)
-    noises = (("restitution_noise", restitution_noise), ("measurement_noise", measurement_noise),
-              ("start_perturbation", start_perturbation))  # fmt: skip
-    for name, value in noises:
-        check_range(name, value, 0.0, low_open=False, hint="; it is a standard deviation")
-    chaos_start = check_range("chaos_start", chaos_start, 0.0, MAX_PLAN_TIME, low_open=False, high_open=False)
-    give_up = check_range("give_up", give_up, 0.0, MAX_PLAN_TIME, high_open=False)
-    retries = check_int("retries", retries, 0)
-    seed = check_int("seed", seed, 0)
-    options = query_options(options)  # validated before any simulation
+    return pattern
+
+
+def _standard_deviation(name, value):
+    """``value`` itself once it is checked to be a standard deviation (finite, >= 0)."""
+    check_range(name, value, 0.0, low_open=False, hint="; it is a standard deviation")
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class _Stage:
+    """The atlas side of a plan: the candidate phases (the atlas's own values), their slices and
+    switch points, and the model parameters and simulation settings of the selected slice."""
+
+    phases: list
+    slices: list
+    switches: list
+    params: object
+    settings: object
+
+
+def _atlas_stage(atlas, phases, parameters):
+    """The :class:`_Stage` of ``phases`` (None: every phase in the atlas) at the slice ``parameters`` select."""
     available = atlas.selection_values("phase")
     # The one selection rule (atlas.schema.selection_index); the planner then uses the atlas's own values.
     phases = available if phases is None else [available[selection_index("phase", available, p)]
                                                for p in _phase_list(phases, available)]
     slices = [atlas.slice(phase=p, **parameters) for p in phases]
     params, settings = atlas_model(atlas, slices[0].selection)
-    switches = [SwitchPoint(params, settings, p) for p in phases]
+    return _Stage(phases, slices, [SwitchPoint(params, settings, p) for p in phases], params, settings)
 
-    design = StabilizingDesign(params)
-    x0, v0, restitution = initial_balls(
-        design, n_balls, seed, restitution_noise=restitution_noise, start_perturbation=start_perturbation
-    )
-    noise_rng = np.random.default_rng([seed, 1])
-    run = _Run(params, settings, restitution, x0, v0, design)
 
-    wanted = collections.Counter(pattern)
-    distinct = sorted(set(pattern))
-    t_leave = math.ceil(chaos_start / design.period - 1e-9) * design.period
-    first_chaos = None
-    attempts = []
-    final = None
+@dataclasses.dataclass(frozen=True)
+class _Switch:
+    """A candidate switch the method accepts: its time [s] and index into the stage's phases, the
+    assignment ball -> orbit, and every ball's true and measured state there [m, m/s]."""
+
+    time: float
+    phase_index: int
+    assignment: tuple
+    true_x: np.ndarray
+    true_v: np.ndarray
+    seen_x: np.ndarray
+    seen_v: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class _Trials:
+    """What trial and error gave: every switch, the last one (None: none) and its verified orbits,
+    and when chaos first began [s]."""
+
+    attempts: tuple
+    last: _Switch | None
+    verified: tuple
+    first_chaos: float
+
+
+def _trial_and_error(request, stage, run):
+    """Leave for chaos, switch at the first accepted candidate, verify; retry until the pattern
+    holds, ``retries`` failed switches are spent or ``give_up`` seconds of chaos have passed."""
+    period = run.design.period
+    t_leave = math.ceil(request.chaos_start / period - 1e-9) * period
+    wanted = collections.Counter(request.pattern)
+    first_chaos, attempts, last, verified = None, [], None, ()
     while True:
         chaos_begin = run.leave_for_chaos(t_leave)
         first_chaos = chaos_begin if first_chaos is None else first_chaos
-        deadline = first_chaos + give_up
-        found = None
-        candidates, candidate_phases = switch_candidates(chaos_begin, run.chaos_period, phases, deadline)
-        for start in range(0, candidates.size, _CHUNK):
-            times, phase_index = candidates[start:start + _CHUNK], candidate_phases[start:start + _CHUNK]
-            snapshot = run.balls.copy()  # to rewind to the switch, which may fall inside this batch
-            true_x, true_v = run.sample(times)
-            seen_x = true_x + measurement_noise * noise_rng.standard_normal(true_x.shape)
-            seen_v = true_v + measurement_noise * noise_rng.standard_normal(true_v.shape)
-            member = acceptance(method, distinct, slices, switches, seen_x, seen_v, phase_index, options=options)
-            index, assignment = find_assignment(member, pattern)
-            if index is not None:
-                run.balls = snapshot
-                found = (times[index], phase_index[index], assignment, true_x[:, index], true_v[:, index],
-                         seen_x[:, index], seen_v[:, index])  # fmt: skip
-                break
+        deadline = first_chaos + request.give_up
+        candidates = switch_candidates(chaos_begin, run.chaos_period, stage.phases, deadline)
+        found = _first_switch(request, stage, run, candidates)
         if found is None:
-            logger.info("plan %s: gave up after %.0f s of chaos", ",".join(pattern), give_up)
+            logger.info("plan %s: gave up after %.0f s of chaos", ",".join(request.pattern), request.give_up)
             break
-        t_switch, p, assignment, true_x, true_v, seen_x, seen_v = found
-        switch = switches[p]
-        labels, steps = switch.outcome(true_x, true_v, restitution=restitution)
-        verified = tuple(orbit_name(c) for c in labels)
+        switch = stage.switches[found.phase_index]
+        # Verification simulates every ball's true state with the ball's own restitution.
+        labels, steps = switch.outcome(found.true_x, found.true_v, restitution=run.restitution)
+        last, verified = found, tuple(orbit_name(c) for c in labels)
         success = collections.Counter(verified) == wanted
-        attempts.append(Attempt(float(t_switch), phases[p], tuple(assignment), verified, bool(success)))
-        final = (t_switch, assignment, verified, true_x, true_v, seen_x, seen_v)
-        run.switch(t_switch, switch)
-        logger.info("plan %s: switch at %.2f s -> %s (%s)", ",".join(pattern), t_switch, verified, "ok" if success else "retry")
-        if success or len(attempts) > retries:
+        attempts.append(Attempt(float(found.time), stage.phases[found.phase_index], tuple(found.assignment), verified,
+                                bool(success)))  # fmt: skip
+        run.switch(found.time, switch)
+        logger.info("plan %s: switch at %.2f s -> %s (%s)", ",".join(request.pattern), found.time, verified,
+                    "ok" if success else "retry")  # fmt: skip
+        if success or len(attempts) > request.retries:
             break
-        # The failure shows at the slowest ball's deciding impact; leave at the next stabilizing bottom.
-        known = t_switch + switch.outcome_times(true_x, true_v, steps, restitution).max()
-        first_bottom = t_switch + switch.paddle.join_time
-        t_leave = first_bottom + math.ceil(max(0.0, known - first_bottom) / design.period - 1e-9) * design.period
+        t_leave = _next_leave(found, switch, steps, run)
         if t_leave >= deadline:
             break
+    return _Trials(tuple(attempts), last, verified, first_chaos)
 
-    success = bool(attempts and attempts[-1].success)
+
+def _first_switch(request, stage, run, candidates):
+    """The first of ``candidates`` ``(times [s], phase indices)`` at which some assignment of the
+    balls to the pattern is accepted, as a :class:`_Switch`; None if there is none.
+
+    The candidates are sampled and classified in batches of ``_CHUNK``; on a hit the balls are
+    rewound to the start of its batch, so that :meth:`_Run.switch` restarts them at the switch.
+    """
+    times, phase_index = candidates
+    distinct = sorted(set(request.pattern))
+    for start in range(0, times.size, _CHUNK):
+        batch_times, batch_phases = times[start:start + _CHUNK], phase_index[start:start + _CHUNK]
+        snapshot = run.balls.copy()  # to rewind to the switch, which may fall inside this batch
+        true_x, true_v = run.sample(batch_times)
+        seen_x, seen_v = run.measure(true_x, true_v, request.measurement_noise)
+        member = acceptance(request.method, distinct, stage.slices, stage.switches, seen_x, seen_v, batch_phases,
+                            options=request.options)  # fmt: skip
+        index, assignment = find_assignment(member, request.pattern)
+        if index is not None:
+            run.balls = snapshot
+            return _Switch(batch_times[index], batch_phases[index], assignment, true_x[:, index], true_v[:, index],
+                           seen_x[:, index], seen_v[:, index])  # fmt: skip
+    return None
+
+
+def _next_leave(found, switch, steps, run):
+    """The stabilizing bottom [s] at which the paddle leaves for chaos again after the failed switch ``found``.
+
+    The failure shows at the slowest ball's deciding impact (``steps`` impacts after the switch);
+    the paddle leaves at the first stabilizing bottom at or after it.
+    """
+    known = found.time + switch.outcome_times(found.true_x, found.true_v, steps, run.restitution).max()
+    first_bottom = found.time + switch.paddle.join_time
+    period = run.design.period
+    return first_bottom + math.ceil(max(0.0, known - first_bottom) / period - 1e-9) * period
+
+
+def _result(request, stage, run, trials):
+    """The :class:`PlanResult` of a finished run: a success only if the last switch verified."""
+    success = bool(trials.attempts and trials.attempts[-1].success)
+    switch_time = trials.attempts[-1].switch_time if success else math.nan
     outcomes = []
-    if final is not None:
-        t_switch, assignment, verified, true_x, true_v, seen_x, seen_v = final
+    if trials.last is not None:
+        last, verified = trials.last, trials.verified
         outcomes = [
-            BallOutcome(b, float(restitution[b]), float(true_x[b]), float(true_v[b]), float(seen_x[b]), float(seen_v[b]),
-                        assignment[b], verified[b])  # fmt: skip
-            for b in range(n_balls)
+            BallOutcome(b, float(run.restitution[b]), float(last.true_x[b]), float(last.true_v[b]),
+                        float(last.seen_x[b]), float(last.seen_v[b]), last.assignment[b], verified[b])  # fmt: skip
+            for b in range(len(request.pattern))
         ]
-    switch_time = attempts[-1].switch_time if success else math.nan
     return PlanResult(
-        pattern=pattern,
-        method=method,
-        seed=int(seed),
+        pattern=request.pattern,
+        method=request.method,
+        seed=int(request.seed),
         success=success,
         switch_time=switch_time,
-        time_to_pattern=switch_time - first_chaos if success else math.nan,
-        chaos_start=first_chaos,
-        retries=max(0, len(attempts) - 1),
-        attempts=attempts,
+        time_to_pattern=switch_time - trials.first_chaos if success else math.nan,
+        chaos_start=trials.first_chaos,
+        retries=max(0, len(trials.attempts) - 1),
+        attempts=list(trials.attempts),
         balls=outcomes,
-        give_up=give_up,
+        give_up=request.give_up,
         segments=run.segments,
-        initial_state=(x0, v0, restitution),
-        params=params,
-        settings=settings,
+        initial_state=run.initial_state,
+        params=stage.params,
+        settings=stage.settings,
     )
 
 
 class _Run:
-    """The paddle's segments and the balls' states as the plan unfolds."""
+    """The balls, the paddle's segments and the measurement noise's generator as a plan unfolds.
 
-    def __init__(self, params, settings, restitution, x0, v0, design):
-        self.params, self.settings, self.restitution = params, settings, restitution
-        self.segments = [(0.0, "stabilizing", design.from_bottom(0.0))]
-        self.balls = kernels.BallStates(0.0, x0, v0, restitution)
-        self.chaos_period = kernels.chaos_trajectory(params.stroke, params.chaos_acceleration).period
+    The balls start at t = 0 (a stabilizing bottom) from :func:`initial_balls`, seeded by the
+    request's seed; the measurement noise has its own generator, seeded by ``[seed, 1]``.
+    """
+
+    def __init__(self, stage, request):
+        self.params, self.settings = stage.params, stage.settings
+        self.design = StabilizingDesign(stage.params)
+        x0, v0, self.restitution = initial_balls(
+            self.design, len(request.pattern), request.seed,
+            restitution_noise=request.restitution_noise, start_perturbation=request.start_perturbation,
+        )  # fmt: skip
+        self.initial_state = (x0, v0, self.restitution)
+        self.noise_rng = np.random.default_rng([request.seed, 1])
+        self.segments = [(0.0, "stabilizing", self.design.from_bottom(0.0))]
+        self.balls = kernels.BallStates(0.0, x0, v0, self.restitution)
+        self.chaos_period = kernels.chaos_trajectory(self.params.stroke, self.params.chaos_acceleration).period
 
     @property
     def paddle(self):
@@ -377,6 +485,12 @@ class _Run:
     def sample(self, times):
         x, v, _ = self.balls.sample(self.paddle, times, gravity=self.params.gravity, rest_interval=self.settings.rest_interval)
         return x, v
+
+    def measure(self, x, v, noise):
+        """The states (x [m], v [m/s]) the method sees: the true ones plus ``noise`` times standard normal draws."""
+        seen_x = x + noise * self.noise_rng.standard_normal(x.shape)
+        seen_v = v + noise * self.noise_rng.standard_normal(v.shape)
+        return seen_x, seen_v
 
     def _restart(self, t, kind, trajectory):
         x, v = self.sample(np.array([t]))
