@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import threading
 from collections import Counter
 from dataclasses import dataclass, field
@@ -65,6 +66,7 @@ def s3_server():
     """A moto S3 server on 127.0.0.1. Yields (endpoint URL, Requests); set AWS_* credentials yourself."""
     from moto.server import ThreadedMotoServer
 
+    logging.getLogger("werkzeug").setLevel(logging.ERROR)  # one access-log line per request otherwise
     requests = Requests()
     server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
     server.start()

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import logging
 import shutil
 import subprocess
 import sys
@@ -37,6 +36,7 @@ from basin_atlas.pipeline.metadata import (
 from basin_atlas.pipeline.store import stored_chunk_keys
 
 from conftest import REPOSITORY
+from servers import s3_server
 
 #: Arrays as the build store lays them out (x 37 and v 21 points: edge chunks on both axes), and
 #: two layouts the fast path declines (sharded, an extra checksum codec), which go through zarr.
@@ -54,15 +54,11 @@ FAST = {"label", "steps", "margin"}
 
 @pytest.fixture(scope="module")
 def s3_endpoint():
-    """``http://127.0.0.1:<free port>`` of a moto S3 server running for this module."""
+    """``http://127.0.0.1:<free port>`` of a moto S3 server (:func:`servers.s3_server`) running for this module."""
     pytest.importorskip("s3fs")
-    moto_server = pytest.importorskip("moto.server")
-    logging.getLogger("werkzeug").setLevel(logging.ERROR)
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
-    server.start()
-    host, port = server.get_host_and_port()
-    yield f"http://{host}:{port}"
-    server.stop()
+    pytest.importorskip("moto.server")
+    with s3_server() as (endpoint, _requests):
+        yield endpoint
 
 
 @pytest.fixture(params=["local", "s3"])

@@ -8,7 +8,6 @@ variables in its environment: all they get is the store's URL and its storage op
 from __future__ import annotations
 
 import json
-import logging
 import os
 import signal
 import subprocess
@@ -37,9 +36,10 @@ from basin_atlas.pipeline.store import TILE_HASHES_NAME, check_worker_sees_store
 from basin_atlas.workflows.cli import main
 
 from conftest import SMALL_SPEC, read_arrays
+from servers import s3_server
 
 pytest.importorskip("s3fs")
-moto_server = pytest.importorskip("moto.server")
+pytest.importorskip("moto.server")
 
 REPO = Path(__file__).resolve().parents[1]
 CREDENTIALS = {"key": "testing", "secret": "testing"}
@@ -47,13 +47,11 @@ CREDENTIALS = {"key": "testing", "secret": "testing"}
 
 @pytest.fixture(scope="module")
 def s3_endpoint():
-    """``http://127.0.0.1:<free port>`` of a moto S3 server running for this module."""
-    logging.getLogger("werkzeug").setLevel(logging.ERROR)
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
-    server.start()
-    host, port = server.get_host_and_port()
-    yield f"http://{host}:{port}"
-    server.stop()
+    """``http://127.0.0.1:<free port>`` of a moto S3 server (:func:`servers.s3_server`) running for this module."""
+    pytest.importorskip("s3fs")
+    pytest.importorskip("moto.server")
+    with s3_server() as (endpoint, _requests):
+        yield endpoint
 
 
 def options(endpoint: str) -> dict:
