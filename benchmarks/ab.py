@@ -36,7 +36,7 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 
 #: The code each fresh interpreter runs: argv[1] the workload, argv[2] a scratch folder; prints seconds as JSON.
 WORKLOAD = r'''
-import json, sys, time
+import json, sys, time, uuid
 from pathlib import Path
 import numpy as np
 import basin_atlas
@@ -59,9 +59,10 @@ if workload == "kernel":
     grid = kernels.default_grid()
     result["kernel_s"] = median_seconds(lambda: kernels.simulate_tile(*grid), repeats)
 elif workload == "build":
-    counter = iter(range(10**6))
+    # A fresh store name every call: a name reused across interpreters would time a resume.
     result["build_s"] = median_seconds(
-        lambda: basin_atlas.build(spec, scratch / f"atlas-{next(counter)}.zarr", workers=2, progress=False), repeats)
+        lambda: basin_atlas.build(spec, scratch / f"atlas-{uuid.uuid4().hex}.zarr", workers=2, progress=False),
+        repeats)
 elif workload == "query":
     store = scratch / "query.zarr"
     if not store.exists():
