@@ -1,7 +1,8 @@
 """A/B of the tile kernel against another checkout, in one process (``python -m benchmarks.kernels_ab --baseline DIR``).
 
 DIR is another checkout, e.g. ``git worktree add /tmp/baseline <commit>``; its ``kernels`` folder
-is imported as the top-level package ``kernels`` (the kernels use relative imports only). Both kernels compute the reference
+is imported as a package of its own name, ``baseline_kernels`` (the kernels use relative imports only,
+so nothing of it resolves to the current package). Both kernels compute the reference
 512 x 512 grid at phase 0.75 on one thread, alternating in the same process, so machine drift hits
 both alike; the script checks that labels and steps are bit-identical and prints the medians and
 their ratio.
@@ -10,10 +11,11 @@ their ratio.
 from __future__ import annotations
 
 import argparse
-import importlib
+import importlib.util
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -23,8 +25,12 @@ def main() -> None:
     parser.add_argument("--baseline", required=True, help="checkout of the baseline (its kernels/ folder is imported)")
     parser.add_argument("--repeats", type=int, default=12, help="timed calls of each kernel (default 12)")
     arguments = parser.parse_args()
-    sys.path.insert(0, arguments.baseline)
-    previous = importlib.import_module("kernels")
+    folder = Path(arguments.baseline) / "kernels"
+    spec = importlib.util.spec_from_file_location("baseline_kernels", folder / "__init__.py",
+                                                  submodule_search_locations=[str(folder)])
+    previous = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = previous
+    spec.loader.exec_module(previous)
     from basin_atlas import kernels as current
 
     versions = {"basin_atlas.kernels": current, "previous kernels": previous}
