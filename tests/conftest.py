@@ -21,6 +21,8 @@ sys.path[:] = [entry for entry in sys.path if Path(entry or os.getcwd()).resolve
 
 from basin_atlas.pipeline import build, parse_spec  # noqa: E402
 
+from servers import s3_server  # noqa: E402
+
 #: A 32 x 32 grid in 16 x 16 tiles, two restitution values: 8 tiles, fast on two cores.
 SMALL_SPEC = """
 title = "test atlas"
@@ -39,6 +41,15 @@ def read_arrays(store) -> dict[str, np.ndarray]:
     """Every tile-derived array of a store, decoded (label, steps and margin if present)."""
     group = zarr.open_group(str(store), mode="r")
     return {name: group[name][...] for name in ("label", "steps", "margin") if name in group}
+
+
+@pytest.fixture(scope="module")
+def s3_endpoint():
+    """``http://127.0.0.1:<free port>`` of a moto S3 server (:func:`servers.s3_server`) running for the module."""
+    pytest.importorskip("s3fs")
+    pytest.importorskip("moto.server")
+    with s3_server() as (endpoint, _requests):
+        yield endpoint
 
 
 @pytest.fixture(scope="session")

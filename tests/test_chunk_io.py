@@ -36,7 +36,6 @@ from basin_atlas.pipeline.metadata import (
 from basin_atlas.pipeline.store import stored_chunk_keys
 
 from conftest import REPOSITORY
-from servers import s3_server
 
 #: Arrays as the build store lays them out (x 37 and v 21 points: edge chunks on both axes), and
 #: two layouts the fast path declines (sharded, an extra checksum codec), which go through zarr.
@@ -50,15 +49,6 @@ ARRAYS = {
                     "compressors": (ZstdCodec(level=3), Crc32cCodec())},
 }
 FAST = {"label", "steps", "margin"}
-
-
-@pytest.fixture(scope="module")
-def s3_endpoint():
-    """``http://127.0.0.1:<free port>`` of a moto S3 server (:func:`servers.s3_server`) running for this module."""
-    pytest.importorskip("s3fs")
-    pytest.importorskip("moto.server")
-    with s3_server() as (endpoint, _requests):
-        yield endpoint
 
 
 @pytest.fixture(params=["local", "s3"])

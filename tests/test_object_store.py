@@ -36,22 +36,12 @@ from basin_atlas.pipeline.store import TILE_HASHES_NAME, check_worker_sees_store
 from basin_atlas.workflows.cli import main
 
 from conftest import SMALL_SPEC, read_arrays
-from servers import s3_server
 
 pytest.importorskip("s3fs")
 pytest.importorskip("moto.server")
 
 REPO = Path(__file__).resolve().parents[1]
 CREDENTIALS = {"key": "testing", "secret": "testing"}
-
-
-@pytest.fixture(scope="module")
-def s3_endpoint():
-    """``http://127.0.0.1:<free port>`` of a moto S3 server (:func:`servers.s3_server`) running for this module."""
-    pytest.importorskip("s3fs")
-    pytest.importorskip("moto.server")
-    with s3_server() as (endpoint, _requests):
-        yield endpoint
 
 
 def options(endpoint: str) -> dict:
