@@ -214,7 +214,7 @@ def _build_under_lock(setup: _Setup, ledger: BuildLedger, created: bool) -> _Out
     atlas_store.configure_process()
     run = BuildRun(spec=spec, plan=plan, location=location, ledger=ledger, state=state, client=client,
                    window=window_size(client), retries=spec.cluster.retries, watch=cluster_watch(spec, client),
-                   progress=setup.options.progress, simulate=setup.options.simulate, prefetched=setup.prefetched,
+                   options=setup.options, prefetched=setup.prefetched,
                    kept=KeptLabels() if isinstance(client, InProcessClient) else None, created=created,
                    members=members)
     return _Outcome(location.url, state, compute_and_finalize(run), resumed)

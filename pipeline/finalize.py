@@ -82,7 +82,7 @@ def _compute_and_check(run: BuildRun, digests: Digests) -> int:
     total = len(run.plan.tiles)
     computed = 0
     for _attempt in range(2):
-        with progress_bar(run.progress, total=total, initial=total - len(pending)) as bar:
+        with progress_bar(run.options.progress, total=total, initial=total - len(pending)) as bar:
             bad = check_tiles_and_margin(run, pending, checked, digests, bar)
         computed += len(pending)
         if not bad:
@@ -178,7 +178,7 @@ def check_tiles_and_margin(run: BuildRun, pending: list[Tile], checked: list[Til
     # Longest first (LPT): with uneven tiles this keeps every worker busy until the end.
     for tile in longest_first(run.spec, pending):
         future = run.prefetched.pop(tile.tile_id, None)
-        simulate = run.simulate if future is None else prefetched_simulate(future, run.simulate)
+        simulate = run.options.simulate if future is None else prefetched_simulate(future, run.options.simulate)
         arguments = (run.location, tile, tile_inputs(run.spec, tile), fingerprint, simulate, run.kept)
         calls.push(TILE, (tasks.tile_task, arguments, record))
     follow.push_complete()

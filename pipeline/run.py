@@ -54,8 +54,7 @@ class BuildRun:
         window: most task futures in flight at once.
         retries: how often a failed task is run again before the build fails.
         watch: the bounds on a dask cluster's faults; None for the in-process pool.
-        progress: show a progress bar over finished tiles.
-        simulate: replaces the kernels in the tile tasks, or None.
+        options: how ``build`` was asked to run (its progress bar and kernel replacement are read here).
         prefetched: tile id -> future of a tile's kernel result started before the template existed.
         kept: the in-process build's :class:`.tasks.KeptLabels`; None on dask.
         created: whether this run wrote the template (a fresh store).
@@ -71,8 +70,7 @@ class BuildRun:
     window: int
     retries: int
     watch: ClusterWatch | None = None
-    progress: bool = False
-    simulate: Callable | None = None
+    options: BuildOptions = field(default_factory=lambda: BuildOptions(progress=False))
     prefetched: dict = field(default_factory=dict)
     kept: KeptLabels | None = None
     created: bool = False
