@@ -27,7 +27,7 @@ from ..kernels import ModelParameters, SimulationSettings
 from ..kernels.errors import BasinAtlasError
 from .schema import PARAMETER_DIMS, selection_index
 
-__all__ = ["MODEL_KEYS", "SIMULATION_KEYS", "atlas_model"]
+__all__ = ["MODEL_KEYS", "OPTIONAL_MODEL_KEYS", "SIMULATION_KEYS", "atlas_model"]
 
 #: Spec key (section, key) -> field of :class:`kernels.ModelParameters` (the spec format's names).
 MODEL_KEYS: dict[tuple[str, str], str] = {
@@ -39,7 +39,11 @@ MODEL_KEYS: dict[tuple[str, str], str] = {
     ("chaos", "stroke"): "stroke",
     ("chaos", "acceleration"): "chaos_acceleration",
     ("transition", "acceleration"): "transition_acceleration",
+    # Optional: absent, the design follows the ball's restitution (every atlas built before the key).
+    ("model", "design_restitution"): "design_restitution",
 }
+#: Model keys a stored spec may omit (their ModelParameters default, None, is then the build's value).
+OPTIONAL_MODEL_KEYS: tuple[tuple[str, str], ...] = (("model", "design_restitution"),)
 #: Keys of the spec's ``[simulation]`` section, each a field of :class:`kernels.SimulationSettings`.
 SIMULATION_KEYS: tuple[str, ...] = ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance", "classification")
 
@@ -76,7 +80,8 @@ def atlas_model(atlas, selection: Mapping[str, float] | None = None) -> tuple[Mo
     if unknown:
         raise BasinAtlasError(f"selection has unknown key(s) {unknown}; valid keys are {list(_SELECTABLE)}")
 
-    values: dict[str, Any] = {name: _stored_value(tables, section, key) for (section, key), name in MODEL_KEYS.items()}
+    values: dict[str, Any] = {name: _stored_value(tables, section, key) for (section, key), name in MODEL_KEYS.items()
+                              if (section, key) not in OPTIONAL_MODEL_KEYS or key in tables.get(section, {})}
     for dim in PARAMETER_DIMS:
         available = dataset[dim].values.tolist() if dim in dataset.coords else None
         if dim in selection:

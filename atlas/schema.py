@@ -355,8 +355,13 @@ def creator_attributes(creators: Sequence[tuple[str, str | None, str | None]]) -
 
 
 def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: datetime.datetime | None = None,
-                      kernels_fingerprint: str | None = None, classification: str = "model") -> dict:
+                      kernels_fingerprint: str | None = None, classification: str = "model",
+                      design_restitution: float | None = None) -> dict:
     """CF/ACDD discovery attributes plus the spec (canonical TOML) and its hash and the package version.
+
+    ``design_restitution`` (the spec's ``[model] design_restitution``) is recorded when the design
+    is pinned: the ``restitution`` axis is then the ball's own e_ball (MODEL.md 2.1); without it
+    the attribute is absent and the design follows the axis.
 
     ``id`` is the spec hash's first 16 hex digits under ``naming_authority``; the data carry
     :data:`DATA_LICENSE` (``license``), distinct from the code's ``code_license``; creator and
@@ -406,7 +411,10 @@ def global_attributes(*, title: str, spec_toml: str, spec_hash: str, created: da
         "classification": classification,
         # The label-deciding kernel source (kernels.kernels_fingerprint): a store is built by one version.
         "kernels_fingerprint": kernels_fingerprint if kernels_fingerprint is not None else _kernels_fingerprint(),
-    }
+    } | ({} if design_restitution is None else {
+        "design_restitution": float(design_restitution),
+        "restitution_axis": "ball restitution e_ball; the stabilizing design is held at design_restitution",
+    })
 
 
 @dataclass(frozen=True)

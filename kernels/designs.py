@@ -22,7 +22,8 @@ class StabilizingDesign:
 
     Attributes (SI units):
         period: xi = 2 sqrt(2 h1 / g) [s].
-        nominal_impact_velocity: v1 = g T (1 - e) / (1 + e) [m/s], paddle velocity at the P11 impact.
+        nominal_impact_velocity: v1 = g T (1 - e) / (1 + e) [m/s], paddle velocity at the P11 impact, with
+            e = ``params.stabilizing_restitution`` (the design's restitution).
         trajectory: periodic :class:`Trajectory` in the phase-0 frame (nominal P11 impact at t = 0, x = 0),
             starting with the impact piece at t = -p.
         impact_piece_start, top_time: -p and q [s].
@@ -32,7 +33,7 @@ class StabilizingDesign:
     """
 
     def __init__(self, params: ModelParameters, acceleration_limit=None):
-        g, e = params.gravity, params.restitution
+        g, e = params.gravity, params.stabilizing_restitution  # the design's e, not the ball's (MODEL.md 2.1)
         h1, a_p, c = params.apex_height, params.impact_acceleration, params.start_velocity_factor
         self.params = params
         half_period = math.sqrt(2.0 * h1 / g)

@@ -138,9 +138,14 @@ class ModelParameters(_Bundle):
         stroke: A [m], amplitude of the chaos stroke, > 0.
         chaos_acceleration: a_c [m/s^2], > 0.
         transition_acceleration: a_t [m/s^2], bound of the time-optimal transfers, > 0.
+        design_restitution: e_design, the restitution the stabilizing design is made for (its v1),
+            in (0, 1); ``None`` (default) means the ball's ``restitution`` (design and ball move
+            together).  Pinned, ``restitution`` is the ball's own e_ball (MODEL.md 2.1).
 
     >>> ModelParameters(restitution=0.75).restitution
     0.75
+    >>> ModelParameters(restitution=0.79, design_restitution=0.8).stabilizing_restitution
+    0.8
     """
 
     __slots__ = (
@@ -152,6 +157,7 @@ class ModelParameters(_Bundle):
         "stroke",
         "chaos_acceleration",
         "transition_acceleration",
+        "design_restitution",
     )
 
     def __init__(
@@ -165,6 +171,7 @@ class ModelParameters(_Bundle):
         stroke=0.03,
         chaos_acceleration=2 * GRAVITY,
         transition_acceleration=2 * GRAVITY,
+        design_restitution=None,
     ):
         set_ = object.__setattr__
         set_(self, "gravity", check_range("gravity", gravity, 0.0))
@@ -185,6 +192,13 @@ class ModelParameters(_Bundle):
         set_(self, "stroke", check_range("stroke", stroke, 0.0))
         set_(self, "chaos_acceleration", check_range("chaos_acceleration", chaos_acceleration, 0.0))
         set_(self, "transition_acceleration", check_range("transition_acceleration", transition_acceleration, 0.0))
+        set_(self, "design_restitution", None if design_restitution is None
+             else check_range("design_restitution", design_restitution, 0.0, 1.0))
+
+    @property
+    def stabilizing_restitution(self):
+        """e_design: the restitution the stabilizing design's v1 uses (the ball's unless pinned)."""
+        return self.restitution if self.design_restitution is None else self.design_restitution
 
 
 

@@ -102,7 +102,8 @@ def template_contents(spec: AtlasSpec, plan: TilePlan, catalogues: dict, certifi
     """The template of ``spec`` cut by ``plan`` (see :func:`initialize_store` for the arguments)."""
     coords = spec.coordinates()
     attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
-                              classification=spec.settings.classification)
+                              classification=spec.settings.classification,
+                              design_restitution=spec.parameters.design_restitution)
     catalogue = catalogue_variables(catalogues, plan.shape[:5], certificates)
     template = template_arrays(coords, plan.chunks, catalogue)
     arrays = [array.create_arguments() for array in template]

@@ -318,7 +318,9 @@ def _parameters(check: _Checker, sections: Mapping[str, Mapping[str, Any]]) -> M
     defaults = ModelParameters()
     values = {}
     for (section, key), name in PARAMETER_KEYS.items():
-        values[name] = check.real(sections[section].get(key, getattr(defaults, name)), f"[{section}] {key}")
+        value = sections[section].get(key, getattr(defaults, name))
+        # [model] design_restitution is optional: absent (None), the design follows [model] restitution.
+        values[name] = None if value is None else check.real(value, f"[{section}] {key}")
     # The kernel's constructor owns the valid ranges; translate its message to the spec key.
     return check.build(ModelParameters, values, {name: f"[{s}] {k}" for (s, k), name in PARAMETER_KEYS.items()})
 
