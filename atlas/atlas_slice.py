@@ -11,6 +11,7 @@ import numbers
 import threading
 
 import numpy as np
+import xarray as xr
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import (
@@ -28,6 +29,7 @@ from ..kernels.interpolate import (
 from ..kernels.labels import ORBIT_NAMES, orbit_codes
 from ..kernels.params import check_int
 from .options import DEFAULT_OPTIONS, MAX_RADIUS, check_method, query_options
+from .plots import plot_basins
 
 logger = logging.getLogger(__name__)
 
@@ -95,6 +97,28 @@ class AtlasSlice:
     def __repr__(self):
         values = ", ".join(f"{name}={value!r}" for name, value in self.selection.items())
         return f"AtlasSlice({values}, shape={self.labels.shape})"
+
+    # --- the slice as data and as a figure -------------------------------------------------
+
+    def to_dataarray(self) -> xr.DataArray:
+        """The label slice as an int8 DataArray over ``x`` [m] and ``v`` [m/s], its selection as scalar coordinates."""
+        return xr.DataArray(self.labels, dims=("x", "v"), coords={"x": self.x, "v": self.v, **self.selection},
+                            name="label")
+
+    def plot(self, *, layout="map", ax=None, title=None):
+        """Draw the slice's basins (:func:`atlas.plots.plot_basins`; needs matplotlib, the ``[plots]`` extra).
+
+        Args:
+            layout: ``"map"`` (one categorical map) or ``"panels"`` (one panel per orbit, thesis Fig. 3.3).
+            ax: the Axes to draw into (five for ``"panels"``); None: a new pyplot figure, shown inline in Jupyter.
+            title: the title; defaults to the slice's parameter and phase values.
+
+        Returns:
+            The Axes (for ``"panels"`` an array of five), as xarray's ``.plot()`` does.
+
+        >>> atlas.slice(phase=0.75).plot(layout="panels")   # doctest: +SKIP
+        """
+        return plot_basins(self.to_dataarray(), layout=layout, ax=ax, title=title)
 
     # --- margins --------------------------------------------------------------------------
 

@@ -5,20 +5,23 @@ Each function draws one figure from the numbers it is given (a study's result) a
 the writer's job (:func:`atlas.report.write_result`, which names these functions through
 :class:`atlas.results.FigureFile`). Figures are built with :class:`matplotlib.figure.Figure`, not pyplot: no
 backend is selected and no global figure registry is touched, so importing this module leaves the user's
-backend alone, headless cluster nodes can draw (``savefig`` needs no display), and a notebook shows a
-returned figure.
+backend alone, and headless cluster nodes can draw (``savefig`` needs no display). They are
+:func:`atlas.plots.inline_figure` objects, so a notebook cell that ends in one shows its image.
 """
 
 import math
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from ..kernels.chaos import stability_limit
 from ..kernels.labels import LABEL_NAMES, ORBIT_FAMILIES, P13_UNION, P13_UNION_NAME
 from .metrics import CORE_ORBITS, SELECTION_DIMS, swept_dims
 from .planner import PATTERN_ORBITS, replay
-from .plots import LABEL_COLOURS, plot_basins
+from .plots import LABEL_COLOURS, basin_figure, inline_figure
 
 #: Label name -> colour: each code's colour from :data:`atlas.plots.LABEL_COLOURS` (the one table of a colour per
 #: label code, so a code has the same colour in every figure and basin map), and the P13 union in its first
@@ -37,7 +40,7 @@ def reliability_figure(study, noise=0.0) -> Figure:
     """Reliability and mean switching time per orbit and method at measurement noise ``noise`` [m, m/s]
     (like thesis Fig. 3.9); ``study`` is a :class:`atlas.evaluation.ReliabilityStudy`."""
     orbits, methods = study.orbits, study.methods
-    fig = Figure(figsize=(3.0 * len(orbits), 5.5))
+    fig = inline_figure(figsize=(3.0 * len(orbits), 5.5))
     axes = fig.subplots(2, len(orbits), sharey="row", squeeze=False)
     positions = np.arange(len(methods))
     for col, orbit in enumerate(orbits):
@@ -67,7 +70,7 @@ def timeline_figure(result, *, after=4.0, window=6.0, samples_per_second=400) ->
     windows = [(0.0, end, "whole run"),
                (max(0.0, result.chaos_start - 1.0), result.chaos_start + window, "chaos starts: the balls separate"),
                (max(0.0, last - window), end, "the switch")]  # fmt: skip
-    fig = Figure(figsize=(11, 9))
+    fig = inline_figure(figsize=(11, 9))
     axes = fig.subplots(3, 1)
     for ax, (lo, hi, title) in zip(axes, windows):
         shown = (times >= lo) & (times <= hi)
@@ -98,7 +101,7 @@ def patterns_figure(study) -> Figure:
     labels = [",".join(r.pattern) for r in rows]
     success = np.array([[r.success_rate] for r in rows])
     median = np.array([[r.median_time if np.isfinite(r.median_time) else np.nan] for r in rows])
-    fig = Figure(figsize=(9, max(6, 0.16 * len(rows))), layout="constrained")
+    fig = inline_figure(figsize=(9, max(6, 0.16 * len(rows))), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
     im0 = axes[0].imshow(success, aspect="auto", cmap="viridis", vmin=0, vmax=1)
     im1 = axes[1].imshow(median, aspect="auto", cmap="magma_r", vmin=0, vmax=study.give_up)
@@ -129,7 +132,7 @@ def strange_attractor_figure(tags, samples) -> Figure:
         tags: a short name per panel, e.g. ``"A0.03"``.
         samples: a :class:`kernels.BottomPointStates` per panel.
     """
-    figure = Figure(figsize=(5 * len(tags), 4.5), layout="constrained")
+    figure = inline_figure(figsize=(5 * len(tags), 4.5), layout="constrained")
     axes_row = figure.subplots(1, len(tags), squeeze=False, sharey=True)
     for axes, tag, states in zip(axes_row[0], tags, samples):
         _scatter(axes, states.position, states.velocity, color="black")
@@ -146,7 +149,7 @@ def attractor_over_basins_figure(basin, states, *, stroke, chaos_acceleration) -
         states: the attractor's :class:`kernels.BottomPointStates`.
         stroke, chaos_acceleration: A [m] and a_c [m/s^2], for the title.
     """
-    figure = plot_basins(basin, layout="panels",
+    figure = basin_figure(basin, layout="panels",
                          title=f"Attractor over the basins, A = {stroke:g} m, "
                                f"a_c = {chaos_acceleration:g} m/s² (thesis Fig. 3.13)")
     for axes in figure.axes:
@@ -163,7 +166,7 @@ def sensitivity_figure(result, *, separation_distance) -> Figure:
         result: the dict of :func:`atlas.attractor.sensitivity_runs`.
         separation_distance: the height difference [m] at which the runs count as apart.
     """
-    figure = Figure(figsize=(10, 4.5), layout="constrained")
+    figure = inline_figure(figsize=(10, 4.5), layout="constrained")
     axes = figure.subplots()
     axes.plot(result["time"], result["height_a"], label="run A", color="tab:blue")
     axes.plot(result["time"], result["height_b"], label="run B: 1e-5 m higher at impact 0", color="tab:red",
@@ -188,7 +191,7 @@ def onset_figure(factors, samples, stroke) -> Figure:
         samples: a :class:`kernels.BottomPointStates` per column.
         stroke: A [m].
     """
-    figure = Figure(figsize=(3.2 * len(factors), 6.5), layout="constrained")
+    figure = inline_figure(figsize=(3.2 * len(factors), 6.5), layout="constrained")
     axes_grid = figure.subplots(2, len(factors), squeeze=False)
     top = max(float(states.position.max()) for states in samples)
     slowest = min(float(states.velocity.min()) for states in samples)
@@ -221,7 +224,7 @@ def lyapunov_figure(rows, restitution) -> Figure:
     low = np.array([row["largest min"] for row in rows])
     high = np.array([row["largest max"] for row in rows])
     finite = np.isfinite(largest)
-    figure = Figure(figsize=(8, 4.5), layout="constrained")
+    figure = inline_figure(figsize=(8, 4.5), layout="constrained")
     axes = figure.subplots()
     axes.errorbar(factors[finite], largest[finite], yerr=[largest[finite] - low[finite], high[finite] - largest[finite]],
                   fmt="o-", markersize=3, capsize=2, label="largest exponent (mean, min-max over balls)")
@@ -261,7 +264,7 @@ def basin_continuation_figure(metrics, *, radius=2) -> Figure:
         radius: the robust-core radius r shown, one of :data:`atlas.metrics.RADII`.
     """
     dims = swept_dims(metrics) or [SELECTION_DIMS[-1]]
-    figure = Figure(figsize=(4.5 * len(dims), 9.5), layout="constrained")
+    figure = inline_figure(figsize=(4.5 * len(dims), 9.5), layout="constrained")
     axes_grid = figure.subplots(3, len(dims), squeeze=False, sharey="row")
     for column, dim in enumerate(dims):
         held = {other: 0 for other in SELECTION_DIMS if other != dim}
@@ -309,7 +312,7 @@ def feasibility_figure(dataset) -> Figure:
             the share of drops per outcome, phases apart.
     """
     frequency = dataset["frequency"].values
-    figure = Figure(figsize=(10, 8), layout="constrained")
+    figure = inline_figure(figsize=(10, 8), layout="constrained")
     top, bottom = figure.subplots(2, 1, sharex=True, height_ratios=[3, 1.4])
     drops = float(dataset.attrs["drops"])
     for name, (members, colour) in FEASIBILITY_BRANCHES.items():
@@ -328,8 +331,12 @@ def feasibility_figure(dataset) -> Figure:
             if never.any():
                 top.scatter(frequency[never], catalogue[never], s=12, facecolors="none", edgecolors=colour,
                             linewidths=0.7, label=f"{name}: stable, never reached" if impact == 0 else None)
-    top.set_ylabel("apex height [m]")
+    top.axhline(0.0, color="grey", lw=0.6, ls=":")
+    top.set_ylabel("apex position x [m] (0: the nominal impact point)")
     top.set_title("Orbits reached by balls dropped from U(0, 2] m, over the paddle frequency (thesis Fig. 2.6)")
+    # An apex is an absolute position, not a height above the paddle: P21's low apex can lie below x = 0.
+    top.annotate("apexes are absolute positions x, not heights above the paddle:\nP21's lower apex can lie below 0",
+                 (0.01, 0.02), xycoords="axes fraction", fontsize=8, va="bottom", ha="left", color="dimgrey")
     top.legend(loc="upper right", fontsize=8, ncol=2, markerscale=2)
     shares = dataset["outcome_count"].values / drops
     for j, name in enumerate(dataset["outcome"].values.tolist()):
@@ -349,7 +356,7 @@ _BRANCH_LABELS = {"impact_acceleration": "a_p [m/s²]", "restitution": "e [1]", 
 def branch_figure(branches) -> Figure:
     """Largest |lambda| along every continuation branch, one panel per parameter, a line per orbit."""
     parameters = list(dict.fromkeys(b.parameter for b in branches))
-    figure = Figure(figsize=(4.2 * len(parameters), 4), layout="constrained")
+    figure = inline_figure(figsize=(4.2 * len(parameters), 4), layout="constrained")
     axes_row = figure.subplots(1, len(parameters), squeeze=False, sharey=True)[0]
     colours = FAMILY_COLOURS
     for axes, parameter in zip(axes_row, parameters):
@@ -375,7 +382,7 @@ def local_stability_figure(params, fd_accelerations, fd_moduli, branches, analyt
     g, e = params.gravity, params.restitution
     limit = stability_limit(e, g)
     a = np.linspace(-1.5 * limit, -1e-3, 2000)
-    figure = Figure(figsize=(8, 4.5), layout="constrained")
+    figure = inline_figure(figsize=(8, 4.5), layout="constrained")
     axes = figure.subplots()
     axes.axvspan(-limit, 0.0, color="tab:green", alpha=0.12, label=f"stable: {-limit:.3f} < a_p < 0")
     axes.plot(a, analytic(a, e, g), color="black", lw=1.5, label="(4.17)")
@@ -394,20 +401,36 @@ def local_stability_figure(params, fd_accelerations, fd_moduli, branches, analyt
     return figure
 
 
+#: The three shades of Fig. 4.3: (value drawn, meaning); NaN is drawn blank.
+_IMPACT_BASIN_SHADES = ((math.nan, "not an impact (the ball does not approach the paddle)"),
+                        (0.0, "not converged within the iterations"), (1.0, "converged"))
+_IMPACT_BASIN_TOP = 1.2  # the Greens colour map's upper limit: converged points are mid-green, not black-green
+
+
 def impact_basins_figure(basins, iterations) -> Figure:
-    """Each orbit's basin on its impact piece in (tau, w), converged within each iteration count (thesis Fig. 4.3)."""
-    figure = Figure(figsize=(3.2 * len(iterations), 2.9 * len(basins)), layout="constrained")
+    """Each orbit's basin on its impact piece in (tau, w), converged within each iteration count (thesis Fig. 4.3).
+
+    tau [s] is the impact time minus the orbit's, w = (v^- - v̄^-) / g [s] the incoming ball velocity's offset
+    from the orbit's over g (thesis 4.19, 4.20; :mod:`kernels.impact_basin`).
+    """
+    cmap = colormaps["Greens"]
+    figure = inline_figure(figsize=(3.2 * len(iterations), 2.9 * len(basins) + 0.6), layout="constrained")
     grid = figure.subplots(len(basins), len(iterations), squeeze=False)
     for row, basin in zip(grid, basins):
         for axes, n in zip(row, iterations):
             shown = np.where(basin.iterations == -3, np.nan, basin.converged(n).astype(float))
-            axes.imshow(shown.T, origin="lower", aspect="auto", cmap="Greens", vmin=0, vmax=1.2,
+            axes.imshow(shown.T, origin="lower", aspect="auto", cmap=cmap, vmin=0, vmax=_IMPACT_BASIN_TOP,
                         extent=(basin.taus[0], basin.taus[-1], basin.ws[0], basin.ws[-1]))
             axes.plot(0, 0, "r+", ms=8)
             axes.set_title(f"{basin.orbit}, ≤ {n} iterations: {basin.converged(n).mean():.3f}", fontsize=9)
-            axes.set_xlabel("τ [s]")
-            axes.set_ylabel("w [s]")
-    figure.suptitle(f"Non-local basins on the impact piece, |τ| + |w| < {basins[0].epsilon:g} s (thesis Fig. 4.3)")
+            axes.set_xlabel("τ = t − t̄ [s]")
+            axes.set_ylabel("w = Δv⁻ / g [s]")
+    handles = [Patch(facecolor="white" if math.isnan(value) else cmap(value / _IMPACT_BASIN_TOP), edgecolor="black",
+                     label=meaning) for value, meaning in _IMPACT_BASIN_SHADES]
+    handles.append(Line2D([], [], color="red", marker="+", linestyle="none", markersize=8, label="the orbit's impact"))
+    figure.legend(handles=handles, loc="outside lower center", ncols=4, fontsize=8)
+    figure.suptitle(f"Non-local basins on the impact piece, |τ| + |w| < {basins[0].epsilon:g} s, "
+                    "w = Δv⁻/g with Δv⁻ the incoming velocity minus the orbit's (thesis Fig. 4.3)")
     return figure
 
 

@@ -6,26 +6,31 @@ Two layouts over one 2-D ``label`` slice (dims ``x``, ``v``):
 - ``"panels"``: one panel per orbit as in the thesis (P13 as the union of its three phases,
   P12A, P12B, P11, P21), the basin in red and the rest of the set R in green, OUTSIDE in white.
 
-Figures are built with :class:`matplotlib.figure.Figure`, not pyplot: no backend is selected and no
-global figure registry is touched, so importing this module leaves the user's backend alone;
-``figure.savefig(path)`` works without a display, and a notebook shows the returned figure.
+:func:`plot_basins` follows xarray's convention: it draws into ``ax=`` (an Axes, or for ``"panels"`` a
+sequence of five) and returns the Axes; without ``ax`` it draws into a new pyplot figure, so the plot
+shows inline in Jupyter and in a ``plt.show()`` window like any pyplot plot.  :func:`basin_figure` is the
+file writers' twin: a :class:`matplotlib.figure.Figure` made without pyplot (no backend chosen, no global
+figure registry touched, so headless nodes can ``savefig``).  Figures made without pyplot here and in
+:mod:`atlas.figures` are :func:`inline_figure` objects, which show as PNG when a notebook displays one.
+
+matplotlib (the ``[plots]`` extra) is imported inside the functions, so that the query-only core
+(:meth:`AtlasSlice.plot <atlas.atlas_slice.AtlasSlice.plot>` lives there) never loads it.
 """
 
 from __future__ import annotations
 
+import functools
+import io
 import textwrap
 
 import numpy as np
 import xarray as xr
-from matplotlib.colors import BoundaryNorm, ListedColormap
-from matplotlib.figure import Figure
-from matplotlib.patches import Patch
 
 from ..kernels import labels as L
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES, THESIS_ORBITS, orbit_codes
 
-__all__ = ["LABEL_COLOURS", "THESIS_PANELS", "plot_basins"]
+__all__ = ["BASIN_LAYOUTS", "LABEL_COLOURS", "THESIS_PANELS", "basin_figure", "inline_figure", "plot_basins"]
 
 #: A colour per label code (MODEL.md section 4).
 LABEL_COLOURS = {
@@ -44,34 +49,98 @@ LABEL_COLOURS = {
 }
 #: The orbits of the thesis's Fig. 3.3 panels (a)-(e): :data:`kernels.labels.THESIS_ORBITS`.
 THESIS_PANELS = THESIS_ORBITS
+#: The layouts of :func:`plot_basins`.
+BASIN_LAYOUTS = ("map", "panels")
 _BASIN, _REST, _OUTSIDE = "#d62728", "#98df8a", "#ffffff"
+#: Figure sizes [inches] of the two layouts.
+_SIZES = {"map": (8, 6), "panels": (4 * len(THESIS_PANELS), 4.5)}
+#: Resolution [dots per inch] of a figure shown in a notebook.
+_NOTEBOOK_DPI = 100
 
 
-def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None = None) -> Figure:
-    """Draw a 2-D label slice; x [m] on the horizontal axis, v [m/s] on the vertical one.
+@functools.cache
+def _inline_figure_class():
+    """A :class:`matplotlib.figure.Figure` that a notebook displays as PNG (made once, on first use)."""
+    from matplotlib.figure import Figure
+
+    class InlineFigure(Figure):
+        """A Figure made without pyplot that Jupyter shows as an image (``_repr_png_``), not as text."""
+
+        def _repr_png_(self):
+            buffer = io.BytesIO()
+            self.savefig(buffer, format="png", dpi=_NOTEBOOK_DPI)
+            return buffer.getvalue()
+
+    return InlineFigure
+
+
+def inline_figure(**options):
+    """A new pyplot-free :class:`matplotlib.figure.Figure` (``options`` as for ``Figure``) that a notebook shows.
+
+    It is not managed by pyplot (saving it selects no backend), and ``display(figure)`` or a cell ending in it
+    shows the PNG; a plain ``Figure`` would show as ``<Figure size 800x600 with 1 Axes>``.
+    """
+    return _inline_figure_class()(**options)
+
+
+def _check_basin(basin, layout) -> xr.DataArray:
+    if not isinstance(basin, xr.DataArray):
+        raise BasinAtlasError(f"basin={type(basin).__name__} is not an xarray.DataArray of labels with dims ('x', 'v')")
+    if set(basin.dims) != {"x", "v"}:
+        raise BasinAtlasError(f"basin has dims {basin.dims}; select one slice first so that only ('x', 'v') remain")
+    if layout not in BASIN_LAYOUTS:
+        raise BasinAtlasError(f"layout={layout!r} is not valid; choose one of {list(BASIN_LAYOUTS)}")
+    return basin.transpose("x", "v")
+
+
+def _axes_for(layout, figure):
+    return figure.subplots() if layout == "map" else figure.subplots(1, len(THESIS_PANELS), sharey=True)
+
+
+def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None = None, ax=None):
+    """Draw a 2-D label slice into ``ax``; x [m] on the horizontal axis, v [m/s] on the vertical one.
 
     Args:
         basin: int8 labels with dims ``("x", "v")`` and their coordinates (e.g.
             ``ds.label.sel(phase=0.75, restitution=0.8).squeeze()``, which keeps the selected values as
             scalar coordinates for the title).
         layout: ``"map"`` (one categorical map) or ``"panels"`` (one panel per orbit, thesis style).
-        title: figure title; defaults to a description of the selection from scalar coordinates.
+        title: the title; defaults to a description of the selection from scalar coordinates.
+        ax: where to draw: a matplotlib Axes for ``"map"``, a sequence of five Axes for ``"panels"``; None
+            draws into a new pyplot figure (shown inline in notebooks).
 
     Returns:
-        The matplotlib figure (save it with ``fig.savefig(path)``).
+        The Axes drawn into (``"panels"``: a numpy array of five), as xarray's ``.plot()`` does; the figure is
+        ``axes.figure`` (``axes[0].figure``). It used to return the Figure; :func:`basin_figure` still does.
     """
-    if set(basin.dims) != {"x", "v"}:
-        raise BasinAtlasError(f"basin has dims {basin.dims}; select one slice first so that only ('x', 'v') remain")
-    basin = basin.transpose("x", "v")
+    basin = _check_basin(basin, layout)
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        ax = _axes_for(layout, plt.figure(figsize=_SIZES[layout], layout="constrained"))
     labels = np.asarray(basin.values)
     extent = (float(basin.x[0]), float(basin.x[-1]), float(basin.v[0]), float(basin.v[-1]))
+    title = title or _describe(basin)
     if layout == "map":
-        figure = _categorical_map(labels, extent)
-    elif layout == "panels":
-        figure = _orbit_panels(labels, extent)
-    else:
-        raise BasinAtlasError(f"layout={layout!r} is not valid; choose 'map' or 'panels'")
-    figure.suptitle(title or _describe(basin), fontsize="medium")
+        if isinstance(ax, (list, tuple, np.ndarray)):
+            raise BasinAtlasError("layout='map' draws into one Axes; ax= is a sequence (that is for layout='panels')")
+        _categorical_map(ax, labels, extent)
+        ax.set_title(title, fontsize="medium")
+        return ax
+    axes_row = np.asarray(ax, dtype=object).ravel()
+    if axes_row.size != len(THESIS_PANELS):
+        raise BasinAtlasError(f"layout='panels' draws {len(THESIS_PANELS)} panels ({', '.join(THESIS_PANELS)}); "
+                              f"ax= holds {axes_row.size} Axes")
+    _orbit_panels(axes_row, labels, extent)
+    axes_row[0].figure.suptitle(title, fontsize="medium")
+    return axes_row
+
+
+def basin_figure(basin: xr.DataArray, *, layout: str = "map", title: str | None = None):
+    """:func:`plot_basins` into a new :func:`inline_figure` (no pyplot): the Figure, for ``figure.savefig(path)``."""
+    basin = _check_basin(basin, layout)
+    figure = inline_figure(figsize=_SIZES[layout], layout="constrained")
+    plot_basins(basin, layout=layout, title=title, ax=_axes_for(layout, figure))
     return figure
 
 
@@ -82,23 +151,24 @@ def _draw(axes, image, extent, **options) -> None:
     axes.set_ylabel("ball velocity v [m/s]")
 
 
-def _categorical_map(labels: np.ndarray, extent) -> Figure:
+def _categorical_map(axes, labels: np.ndarray, extent) -> None:
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
+
     codes = sorted(LABEL_COLOURS)
     colours = ListedColormap([LABEL_COLOURS[code] for code in codes])
     norm = BoundaryNorm(np.arange(codes[0] - 0.5, codes[-1] + 1.5), colours.N)
-    figure = Figure(figsize=(8, 6), layout="constrained")
-    axes = figure.subplots()
     _draw(axes, labels, extent, cmap=colours, norm=norm)
     present = np.unique(labels)
     handles = [Patch(facecolor=LABEL_COLOURS[code], edgecolor="black", label=LABEL_NAMES[code])
                for code in codes if code in present]
     axes.legend(handles=handles, title="orbit / label", loc="center left", bbox_to_anchor=(1.01, 0.5))
-    return figure
 
 
-def _orbit_panels(labels: np.ndarray, extent) -> Figure:
-    figure = Figure(figsize=(4 * len(THESIS_PANELS), 4.5), layout="constrained")
-    axes_row = figure.subplots(1, len(THESIS_PANELS), sharey=True)
+def _orbit_panels(axes_row, labels: np.ndarray, extent) -> None:
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
     colours = ListedColormap([_OUTSIDE, _REST, _BASIN])
     for letter, (axes, orbit) in zip("abcde", zip(axes_row, THESIS_PANELS)):
         image = np.where(labels == -1, 0, np.where(np.isin(labels, orbit_codes(orbit)), 2, 1))
@@ -106,8 +176,7 @@ def _orbit_panels(labels: np.ndarray, extent) -> Figure:
         axes.set_title(f"({letter}) basin of {orbit}")
     handles = [Patch(facecolor=_BASIN, label="in the basin"), Patch(facecolor=_REST, label="elsewhere in R"),
                Patch(facecolor=_OUTSIDE, edgecolor="black", label="outside R")]
-    figure.legend(handles=handles, loc="outside lower center", ncols=3)
-    return figure
+    axes_row[0].figure.legend(handles=handles, loc="outside lower center", ncols=3)
 
 
 def _describe(basin: xr.DataArray) -> str:

@@ -268,6 +268,16 @@ class Atlas:
         return decoded_or_named(self._location, name, variable.dims, positions, what,
                                 lambda: variable.isel(positions).transpose("x", "v").values)
 
+    def plot(self, *, layout="map", ax=None, title=None, phase=None, **parameters):
+        """Draw the basins of one slice (:meth:`AtlasSlice.plot`); returns the Axes (an array for ``"panels"``).
+
+        ``phase`` and the parameter keywords select the slice (see :class:`Atlas`); an axis of length 1
+        needs none.  Without ``ax`` the plot goes into a new pyplot figure, so a notebook shows it inline.
+
+        >>> open_atlas("reference.zarr").plot(layout="panels")   # doctest: +SKIP
+        """
+        return self.slice(phase=phase, **parameters).plot(layout=layout, ax=ax, title=title)
+
     def classify(self, x, v, *, orbit, method, options=None, phase=None, **parameters):
         """Membership of states (x [m], v [m/s]) in ``orbit``'s basin: (member, unknown) bool arrays.
 

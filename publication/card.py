@@ -13,7 +13,7 @@ import numpy as np
 import xarray as xr
 
 from ..atlas import schema
-from ..atlas.plots import plot_basins
+from ..atlas.plots import basin_figure
 from ..kernels.labels import LABEL_NAMES
 from ..pipeline.plan import TilePlan
 from ..pipeline.spec import AtlasSpec
@@ -37,7 +37,7 @@ def basin_figures(zarr_root: Path, plan: TilePlan, figures_dir: Path) -> list[tu
     written = []
     for grid_slice in plan.slices()[:MAX_FIGURES]:
         basin = dataset.label.isel(dict(zip(schema.DIMS[:6], grid_slice.index)))
-        figure = plot_basins(basin.load())
+        figure = basin_figure(basin.load())
         name = f"{FIGURES_DIR}/basins-{grid_slice.slice_id}.png"
         figure.savefig(figures_dir.parent / name, dpi=110)
         written.append((grid_slice.slice_id, name))

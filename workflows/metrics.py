@@ -15,6 +15,7 @@ import math
 import click
 
 from ._options import build_or_store, build_out_option, build_workers_option
+from .plot import file_description
 
 __all__ = ["command"]
 
@@ -61,5 +62,6 @@ def command(source: str, out: str, box: int, radius: str, workers: int | None, p
         where = ", ".join(f"{dim}={row['selection'][dim]:g}" for dim in (swept or ["phase"]))
         click.echo(f"  {row['orbit']:<5} {_value(row['robust_core_fraction'])} at {where} "
                    f"(basin fraction {_value(row['fraction'])})")
-    files = [written.dataset, written.table, written.report, *written.figures]
-    click.echo("wrote " + ", ".join(str(file) for file in files))
+    click.echo("wrote " + ", ".join(str(file) for file in (written.dataset, written.table, written.report)))
+    for figure in written.figures:
+        click.echo(f"wrote {file_description(figure)}")

@@ -11,7 +11,7 @@ import click
 from ..kernels.errors import BasinAtlasError
 from ._options import check_output_file, open_store, parameter_options, store_argument
 
-__all__ = ["command"]
+__all__ = ["command", "echo_figure", "file_description"]
 
 
 @click.command("plot")
@@ -19,14 +19,16 @@ __all__ = ["command"]
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output image (.png, .pdf, .svg).")
 @click.option("--layout", type=click.Choice(["map", "panels"]), default="map", show_default=True,
               help="One categorical map, or one panel per orbit as in thesis Fig. 3.3.")
+@click.option("--show", is_flag=True, default=False,
+              help="Also open the figure in a window (needs a display and an interactive matplotlib backend).")
 @click.option("--phase", type=float, help="Switching phase (fraction of the chaos period).")
 @parameter_options
-def command(store: str, out: str, layout: str, **selection: float | None) -> None:
+def command(store: str, out: str, layout: str, show: bool, **selection: float | None) -> None:
     """Plot the basins of one slice of STORE (a local directory or an fsspec URL) into --out.
 
-    An axis with one value needs no option; a swept axis needs its value.
+    An axis with one value needs no option; a swept axis needs its value. Prints the file's path and size.
     """
-    from ..atlas.plots import plot_basins
+    from ..atlas.plots import basin_figure
     from ..atlas.schema import LABEL_FILL, select_slice
 
     check_output_file(out, "--out")
@@ -36,12 +38,42 @@ def command(store: str, out: str, layout: str, **selection: float | None) -> Non
     if unwritten:
         raise BasinAtlasError(f"the selected slice of {store!r} has {unwritten} points never written (the build is "
                               "incomplete); resume it with basin-atlas build, then plot")
-    figure = plot_basins(basin, layout=layout)
+    figure = basin_figure(basin, layout=layout)
     formats = figure.canvas.get_supported_filetypes()
     suffix = Path(out).suffix.lstrip(".").lower()
     if suffix not in formats:
         raise BasinAtlasError(f"--out {out!r}: {suffix or 'no suffix'!r} is not an image format; valid suffixes are "
                               f"{sorted(formats)}")
     figure.savefig(out, dpi=150)
-    click.echo(f"wrote {out}")
+    echo_figure(out)
+    if show:
+        show_figure(basin, layout)
 
+
+def file_description(path) -> str:
+    """``/abs/path/fig.png (123 KiB)``: where a written file is and how big, so that a user knows what to open."""
+    target = Path(path)
+    if not target.is_file():
+        return str(target.resolve())
+    size = target.stat().st_size
+    return f"{target.resolve()} ({size / 1024:.0f} KiB)" if size >= 1024 else f"{target.resolve()} ({size} bytes)"
+
+
+def echo_figure(path) -> None:
+    """Print ``wrote PATH (SIZE)`` for a written figure."""
+    click.echo(f"wrote {file_description(path)}")
+
+
+def show_figure(basin, layout: str) -> None:
+    """Open the basins in a pyplot window; a headless session gets one line, not a silent no-op."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    from ..atlas.plots import plot_basins
+
+    backend = matplotlib.get_backend()
+    if backend.lower() in {"agg", "pdf", "ps", "svg", "pgf", "cairo", "template"}:
+        click.echo(f"--show: matplotlib's backend is {backend!r} (no display); open the file instead", err=True)
+        return
+    plot_basins(basin, layout=layout)
+    plt.show()
