@@ -291,4 +291,4 @@ def test_figures_are_plain_figures_and_importing_them_keeps_the_backend():
     from basin_atlas.atlas.figures import lyapunov_figure
 
     rows = lyapunov_sweep(ModelParameters(), [2.0], np.random.default_rng(0), impacts=100, transient=10, runs=1)
-    assert type(lyapunov_figure(rows, E)) is Figure
+    assert isinstance(lyapunov_figure(rows, E), Figure)  # an atlas.plots.inline_figure (shows in notebooks)
