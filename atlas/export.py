@@ -1,9 +1,14 @@
 """One (x, v) slice of an atlas for a controller: netCDF (CF/ACDD), npz, or a C header.
 
 ``export_slice(store, out, format=..., phase=..., **parameters)`` writes the slice's grid, label
-codes, steps and per-orbit margin. The C header holds a static ``int8_t`` label table plus the
-grid origin and spacing, and inline NNA and RA look-ups that transcribe ``kernels.interpolate``
-(same cell rule, same snapping tolerance, same tie order), so a controller needs no Python.
+codes, steps and per-orbit margin. The C header (:func:`c_header`) holds the label, steps and margin
+tables, the grid origin and spacing with their units (x [m], v [m/s]) and frame, named constants for
+the label codes, orbits and methods, and inline NNA and RA look-ups that transcribe
+``kernels.interpolate`` (same cell rule, same snapping tolerance, same tie order), so a controller
+needs no Python. Its tables are ``static const`` (``c_storage="static"``: include it in one
+translation unit), or ``extern`` declarations whose one definition a single translation unit
+compiles by defining ``BASIN_ATLAS_DEFINE_TABLES`` before the include (``c_storage="extern"``), so
+a program of many files holds one copy. docs/howto/c-header.md shows both.
 """
 
 from __future__ import annotations
@@ -11,21 +16,28 @@ from __future__ import annotations
 import datetime
 import json
 import logging
+import textwrap
 from pathlib import Path
 
 import numpy as np
 
 from ..kernels.errors import BasinAtlasError
-from ..kernels.interpolate import SNAP_TOLERANCE
+from ..kernels.interpolate import NNA, RA, SNAP_TOLERANCE
 from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, QUERY_ORBITS
 from . import schema
+from .glossary import LABEL_MEANINGS, STATE_FRAME, UNITS, VARIABLE_MEANINGS
 from .query import open_atlas
 
-__all__ = ["EXPORT_FORMATS", "export_slice"]
+__all__ = ["C_LOOKUPS", "C_METHODS", "C_STORAGES", "EXPORT_FORMATS", "c_header", "export_slice"]
 
 logger = logging.getLogger(__name__)
 
 EXPORT_FORMATS = ("netcdf", "npz", "c-header")
+#: How the C header stores its tables: ``static`` (one translation unit includes it) or ``extern`` (declarations,
+#: and the one definition where ``BASIN_ATLAS_DEFINE_TABLES`` is defined).
+C_STORAGES = ("static", "extern")
+#: The look-up methods of the C header: name -> the method id of kernels.interpolate (BASIN_ATLAS_METHOD_<NAME>).
+C_METHODS = {"NNA": NNA, "RA": RA}
 
 
 def _slice_data(store, phase, parameters):
@@ -38,14 +50,20 @@ def _slice_data(store, phase, parameters):
     return atlas_slice, dataset, selection, steps, margin
 
 
-def export_slice(store, out, *, format: str, phase: float | None = None, **parameters) -> Path:
+def export_slice(store, out, *, format: str, phase: float | None = None, c_storage: str = "static",
+                 **parameters) -> Path:
     """Write one 2-D slice of the atlas at ``store`` into ``out`` in ``format`` (:data:`EXPORT_FORMATS`).
 
+    Args:
+        c_storage: for ``format="c-header"``, ``"static"`` or ``"extern"`` tables (:data:`C_STORAGES`).
+        phase, parameters: select the slice (an axis of length 1 needs none).
+
     Raises:
-        BasinAtlasError: an unknown format, or a selection the atlas does not hold.
+        BasinAtlasError: an unknown format or storage, or a selection the atlas does not hold.
     """
     if format not in EXPORT_FORMATS:
         raise BasinAtlasError(f"--format {format!r} is not an export format; valid formats are {list(EXPORT_FORMATS)}")
+    _check_storage(c_storage)
     atlas_slice, dataset, selection, steps, margin = _slice_data(store, phase, parameters)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -60,7 +78,8 @@ def export_slice(store, out, *, format: str, phase: float | None = None, **param
                             label_names=np.array([LABEL_NAMES[c] for c in sorted(LABEL_NAMES)]),
                             selection=json.dumps(atlas_slice.selection), spec_hash=str(dataset.attrs.get("spec_hash")))
     else:
-        out.write_text(c_header(atlas_slice, dataset.attrs, guard=_guard(out)), encoding="utf-8")
+        out.write_text(c_header(atlas_slice, dataset.attrs, guard=_guard(out), steps=steps, margin=margin,
+                                storage=c_storage), encoding="utf-8")
     logger.info("exported the slice at %s of %s into %s (%s)", atlas_slice.selection, store, out, format)
     return out
 
@@ -109,43 +128,94 @@ def _guard(out: Path) -> str:
     return f"BASIN_ATLAS_{stem}"
 
 
-def c_header(atlas_slice, attrs, *, guard: str = "BASIN_ATLAS_SLICE_H") -> str:
-    """C99 header text: the label table, grid, orbit codes, and NNA/RA look-ups (see the module docstring)."""
+def _check_storage(storage) -> str:
+    if storage not in C_STORAGES:
+        raise BasinAtlasError(f"--c-storage {storage!r} is not valid; choose one of {list(C_STORAGES)}")
+    return storage
+
+
+def c_header(atlas_slice, attrs, *, guard: str = "BASIN_ATLAS_SLICE_H", steps=None, margin=None,
+             storage: str = "static") -> str:
+    """C99 header text: the label, steps and margin tables, the grid, named constants and NNA/RA look-ups.
+
+    Args:
+        atlas_slice: the :class:`atlas.atlas_slice.AtlasSlice` to export.
+        attrs: the atlas's global attributes (title, spec hash, kernels fingerprint) for the opening comment.
+        guard: the include-guard macro.
+        steps: the int16 (nx, nv) ``steps`` of the slice, or None (then the header has no steps table and
+            ``BASIN_ATLAS_HAS_STEPS`` is 0).
+        margin: the int8 (7, nx, nv) margin, one per :data:`kernels.labels.ORBIT_NAMES`; None computes it from
+            the labels (:meth:`AtlasSlice.margin`).
+        storage: ``"static"`` tables, or ``"extern"`` declarations with the definitions behind
+            ``BASIN_ATLAS_DEFINE_TABLES`` (:data:`C_STORAGES`).
+    """
+    _check_storage(storage)
     labels = np.asarray(atlas_slice.labels, dtype=np.int8)
+    if margin is None:
+        margin = np.stack([atlas_slice.margin(orbit, 1) for orbit in ORBIT_NAMES])
+    margin = np.asarray(margin, dtype=np.int8)
+    tables = [("int8_t", "basin_atlas_label", "[BASIN_ATLAS_NX][BASIN_ATLAS_NV]", labels)]
+    if steps is not None:
+        tables.append(("int16_t", "basin_atlas_steps", "[BASIN_ATLAS_NX][BASIN_ATLAS_NV]", np.asarray(steps)))
+    tables.append(("int8_t", "basin_atlas_margin", "[BASIN_ATLAS_ORBIT_COUNT][BASIN_ATLAS_NX][BASIN_ATLAS_NV]",
+                   margin))
     sections = [
         f"#ifndef {guard}\n#define {guard}\n#include <stdint.h>\n",
-        _c_grid(labels.shape, atlas_slice.grid) + _c_label_codes(),
-        _c_label_table(labels),
+        _c_grid(labels.shape, atlas_slice.grid) + _c_label_codes() + _c_orbits_and_methods(steps is not None),
+        _c_tables(tables, storage),
         C_LOOKUPS,
         f"#endif /* {guard} */\n",
     ]
-    return _c_preamble(atlas_slice, attrs) + "\n".join(sections)  # the sections a blank line apart
+    return _c_preamble(atlas_slice, attrs, storage) + "\n".join(sections)  # the sections a blank line apart
 
 
-def _c_preamble(atlas_slice, attrs) -> str:
-    """The header's opening comment: which atlas and slice, and how to read the table and the look-ups."""
+def _comment(text: str, width: int = 100) -> str:
+    """``text`` as lines of a C block comment (`` * ...``), wrapped at ``width``."""
+    return "\n".join(" * " + line for line in textwrap.wrap(text, width - 3)) + "\n"
+
+
+def _c_preamble(atlas_slice, attrs, storage) -> str:
+    """The header's opening comment: which atlas and slice, the state's units and frame, and how to read the tables."""
     selection = ", ".join(f"{key}={value!r}" for key, value in atlas_slice.selection.items())
+    codes = "".join(
+        "\n".join(textwrap.wrap(LABEL_MEANINGS[code], 97, initial_indent=f" *   {code:>3}  {LABEL_NAMES[code]:<10} ",
+                                subsequent_indent=" *" + " " * 19)) + "\n"
+        for code in sorted(LABEL_NAMES))
+    if storage == "extern":
+        use = ("The tables are extern: include this header anywhere, and in exactly one .c file write "
+               "#define BASIN_ATLAS_DEFINE_TABLES before the #include; that file holds the one copy.")
+    else:
+        use = ("The tables are static const: include this header in one translation unit (each unit that includes "
+               "it holds its own copy; export with --c-storage extern for one shared copy).")
     return f"""/* One (x, v) slice of a basin-atlas atlas, for a controller's NNA/RA look-up.
  * Atlas: {attrs.get('title')!s}; spec hash {attrs.get('spec_hash')!s}; kernels {attrs.get('kernels_fingerprint')!s}
  * Slice: {selection}
- * basin_atlas_label[i][j] is the MODEL.md section 4 label code at x = X0 + i*DX, v = V0 + j*DV.
- * The look-ups transcribe basin_atlas.kernels.interpolate: they return 1 (member), 0 (not a member)
- * or -1 (unknown: off the grid, NaN, a cell corner OUTSIDE; for RA its 4x4 block off the grid or OUTSIDE).
+ *
+ * Units: x in {UNITS['x']}, v in {UNITS['v']} (BASIN_ATLAS_X_UNITS, BASIN_ATLAS_V_UNITS); SI throughout.
+{_comment(STATE_FRAME)} * Grid: point (i, j) is x = BASIN_ATLAS_X0 + i*BASIN_ATLAS_DX, v = BASIN_ATLAS_V0 + j*BASIN_ATLAS_DV,
+ * i < BASIN_ATLAS_NX, j < BASIN_ATLAS_NV; basin_atlas_nearest() gives the nearest point of a state.
+ *
+{_comment("basin_atlas_label[i][j]: " + VARIABLE_MEANINGS['label'] + " (int8; BASIN_ATLAS_CODE_<NAME>):")}{codes}{_comment("basin_atlas_steps[i][j]: " + VARIABLE_MEANINGS['steps'] + " (int16; present when BASIN_ATLAS_HAS_STEPS is 1).")}{_comment("basin_atlas_margin[BASIN_ATLAS_ORBIT_<NAME>][i][j]: " + VARIABLE_MEANINGS['margin'] + " (int8).")} *
+ * The look-ups transcribe basin_atlas.kernels.interpolate. basin_atlas_classify(x, v, member, method)
+ * returns 1 (member), 0 (not a member) or -1 (unknown: off the grid, NaN, a cell corner OUTSIDE; for RA
+ * its 4x4 block off the grid or OUTSIDE); method is BASIN_ATLAS_METHOD_NNA or BASIN_ATLAS_METHOD_RA;
  * member[code + 1] says whether a label code counts as the orbit (basin_atlas_member_P11, ...).
- */
+{_comment(use)} */
 """
 
 
 def _c_grid(shape, grid) -> str:
-    """The grid's point counts, origin and spacing [m, m/s], and the look-ups' snapping tolerance [cells]."""
+    """The grid's point counts, origin and spacing [m, m/s], their units, and the look-ups' snapping tolerance [cells]."""
     (nx, nv), (x0, dx, v0, dv) = shape, grid
-    return f"""#define BASIN_ATLAS_NX {nx}
+    return f"""#define BASIN_ATLAS_X_UNITS "{UNITS['x']}"
+#define BASIN_ATLAS_V_UNITS "{UNITS['v']}"
+#define BASIN_ATLAS_NX {nx}
 #define BASIN_ATLAS_NV {nv}
-static const double BASIN_ATLAS_X0 = {x0!r};
-static const double BASIN_ATLAS_DX = {dx!r};
-static const double BASIN_ATLAS_V0 = {v0!r};
-static const double BASIN_ATLAS_DV = {dv!r};
-static const double BASIN_ATLAS_SNAP = {SNAP_TOLERANCE!r};
+static const double BASIN_ATLAS_X0 = {x0!r};  /* [m] first grid position */
+static const double BASIN_ATLAS_DX = {dx!r};  /* [m] position spacing */
+static const double BASIN_ATLAS_V0 = {v0!r};  /* [m/s] first grid velocity */
+static const double BASIN_ATLAS_DV = {dv!r};  /* [m/s] velocity spacing */
+static const double BASIN_ATLAS_SNAP = {SNAP_TOLERANCE!r};  /* [cells] a state this close to a grid line is on it */
 """
 
 
@@ -160,10 +230,29 @@ def _c_label_codes() -> str:
     return f"{defines}\n{member_tables}\n"
 
 
-def _c_label_table(labels) -> str:
-    """The slice's label codes as a static ``int8_t [NX][NV]`` array."""
-    rows = ",\n".join("  {" + ",".join(str(int(value)) for value in row) + "}" for row in labels)
-    return f"static const int8_t basin_atlas_label[BASIN_ATLAS_NX][BASIN_ATLAS_NV] = {{\n{rows}\n}};\n"
+def _c_orbits_and_methods(has_steps: bool) -> str:
+    """The margin table's orbit indices, the look-up method ids, and whether a steps table is present."""
+    orbits = "\n".join(f"#define BASIN_ATLAS_ORBIT_{name} {position}" for position, name in enumerate(ORBIT_NAMES))
+    methods = "\n".join(f"#define BASIN_ATLAS_METHOD_{name} {method}" for name, method in C_METHODS.items())
+    return (f"#define BASIN_ATLAS_ORBIT_COUNT {len(ORBIT_NAMES)}\n{orbits}\n{methods}\n"
+            f"#define BASIN_ATLAS_HAS_STEPS {int(has_steps)}\n")
+
+
+def _c_array(values) -> str:
+    """A C initializer of a 2-D or 3-D integer array, one row of the last axis per line."""
+    if values.ndim == 2:
+        return "{\n" + ",\n".join("  {" + ",".join(map(str, row.tolist())) + "}" for row in values) + "\n}"
+    return "{\n" + ",\n".join(_c_array(block) for block in values) + "\n}"
+
+
+def _c_tables(tables, storage) -> str:
+    """The tables as ``static const`` definitions, or as ``extern`` declarations plus their guarded definitions."""
+    if storage == "static":
+        return "".join(f"static const {ctype} {name}{dims} = {_c_array(values)};\n" for ctype, name, dims, values in tables)
+    declarations = "".join(f"extern const {ctype} {name}{dims};\n" for ctype, name, dims, _ in tables)
+    definitions = "".join(f"const {ctype} {name}{dims} = {_c_array(values)};\n" for ctype, name, dims, values in tables)
+    return (f"{declarations}\n/* The one definition: in exactly one .c file, #define BASIN_ATLAS_DEFINE_TABLES before "
+            f"including this header. */\n#ifdef BASIN_ATLAS_DEFINE_TABLES\n{definitions}#endif\n")
 
 
 #: The header's look-up functions (C99), a transcription of kernels.interpolate's NNA and RA: the same cell rule,
@@ -188,7 +277,16 @@ static inline int basin_atlas_snapped(double fraction) {
   return -1;
 }
 
-/* method: 0 = NNA, 3 = RA (the codes of basin_atlas.kernels.interpolate). */
+/* Nearest grid point (i, j) of a state (x [m], v [m/s]); returns 0, or -1 off the grid or NaN. */
+static inline int basin_atlas_nearest(double x, double v, int *i, int *j) {
+  double pi = (x - BASIN_ATLAS_X0) / BASIN_ATLAS_DX + 0.5, pj = (v - BASIN_ATLAS_V0) / BASIN_ATLAS_DV + 0.5;
+  if (!(pi >= 0.0 && pi < BASIN_ATLAS_NX && pj >= 0.0 && pj < BASIN_ATLAS_NV)) return -1;
+  *i = (int)pi;
+  *j = (int)pj;
+  return 0;
+}
+
+/* method: BASIN_ATLAS_METHOD_NNA or BASIN_ATLAS_METHOD_RA (the method ids of basin_atlas.kernels.interpolate). */
 static inline int basin_atlas_classify(double x, double v, const unsigned char member[12], int method) {
   double tx, tv;
   int ix = basin_atlas_axis(BASIN_ATLAS_X0, BASIN_ATLAS_DX, BASIN_ATLAS_NX, x, &tx);
@@ -207,7 +305,7 @@ static inline int basin_atlas_classify(double x, double v, const unsigned char m
   l01 = basin_atlas_label[ix][iv + 1];
   l11 = basin_atlas_label[ix + 1][iv + 1];
   if (l00 == -1 || l10 == -1 || l01 == -1 || l11 == -1) return -1;
-  if (method == 3) {
+  if (method == BASIN_ATLAS_METHOD_RA) {
     if (ix < 1 || iv < 1 || ix + 2 > BASIN_ATLAS_NX - 1 || iv + 2 > BASIN_ATLAS_NV - 1) return -1;
     for (i = ix - 1; i < ix + 3; ++i)
       for (j = iv - 1; j < iv + 3; ++j)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 
@@ -145,3 +146,92 @@ def test_compliance_checker_finds_no_cf_failures_on_an_export(small_store, tmp_p
     _, _, failed = scores["acdd:1.3"]
     # the only high-priority ACDD finding: no CF standard name exists for steps and margin
     assert all("standard_name" in item for item in failed), failed
+
+
+def _compiler():
+    compiler = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if compiler is None:
+        pytest.skip("no C compiler (cc, gcc or clang) on PATH: the header cannot be compiled here")
+    return compiler
+
+
+#: A controller's program in two translation units: main.c defines the tables (extern storage) or includes the
+#: static ones, probe.c reads the units, steps and margin at the nearest grid point of each state on stdin.
+_PROBE_C = """#include <stdio.h>
+#include "slice.h"
+void probe(double x, double v) {
+  int i, j;
+  if (basin_atlas_nearest(x, v, &i, &j) != 0) { printf("off\\n"); return; }
+  printf("%d %d %d %d %d %d\\n", i, j, basin_atlas_label[i][j], basin_atlas_steps[i][j],
+         basin_atlas_margin[BASIN_ATLAS_ORBIT_P11][i][j], basin_atlas_margin[BASIN_ATLAS_ORBIT_P21][i][j]);
+}
+"""
+_MAIN_C = """#include <stdio.h>
+#include <stdlib.h>
+{define}#include "slice.h"
+void probe(double x, double v);
+int main(void) {{
+  char a[64], b[64];
+  printf("%s %s %d %d %d %d\\n", BASIN_ATLAS_X_UNITS, BASIN_ATLAS_V_UNITS, BASIN_ATLAS_HAS_STEPS,
+         BASIN_ATLAS_METHOD_NNA, BASIN_ATLAS_METHOD_RA, BASIN_ATLAS_CODE_UNRESOLVED);
+  printf("%.17g %.17g\\n", BASIN_ATLAS_X0, BASIN_ATLAS_DX);
+  while (scanf("%63s %63s", a, b) == 2) probe(strtod(a, 0), strtod(b, 0));
+  return basin_atlas_classify(0.0, 0.0, basin_atlas_member_P11, BASIN_ATLAS_METHOD_NNA) < -1;
+}}
+"""
+
+
+@pytest.mark.parametrize("storage", ["extern", "static"])
+def test_a_compiled_controller_reads_units_steps_and_margin(small_store, tmp_path, storage):
+    """Issue 23 item 4: units, named constants, steps and margin tables, and the extern storage with one definition.
+
+    With extern tables, two translation units share one copy (the object file that does not define the tables
+    holds none of them); with static tables the program still compiles without a warning.
+    """
+    compiler = _compiler()
+    header = export_slice(small_store, tmp_path / "slice.h", format="c-header", restitution=0.8,
+                          c_storage=storage).read_text()
+    assert "x in m, v in m/s" in header and "measured upward from the paddle's position at the nominal P11" in header
+    assert "MODEL.md" not in header  # the label table is in the header itself
+    (tmp_path / "probe.c").write_text(_PROBE_C)
+    define = "#define BASIN_ATLAS_DEFINE_TABLES\n" if storage == "extern" else ""
+    (tmp_path / "main.c").write_text(_MAIN_C.format(define=define))
+    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
+    for unit in ("main", "probe"):
+        subprocess.run([compiler, *flags, "-c", f"{unit}.c", "-o", f"{unit}.o"], check=True, cwd=tmp_path,
+                       capture_output=True)
+    subprocess.run([compiler, "main.o", "probe.o", "-o", "controller"], check=True, cwd=tmp_path, capture_output=True)
+    if storage == "extern" and shutil.which("nm"):
+        symbols = {unit: subprocess.run(["nm", f"{unit}.o"], cwd=tmp_path, capture_output=True, text=True,
+                                        check=True).stdout for unit in ("main", "probe")}
+        assert re.search(r" R basin_atlas_label$", symbols["main"], re.M), symbols["main"]
+        assert re.search(r" U basin_atlas_label$", symbols["probe"], re.M), symbols["probe"]
+
+    atlas_slice = basin_atlas.open(small_store).slice(restitution=0.8)
+    dataset = basin_atlas.open(small_store).dataset
+    steps = dataset.steps.sel(restitution=0.8).squeeze().transpose("x", "v").values
+    margins = {orbit: atlas_slice.margin(orbit, 1) for orbit in ("P11", "P21")}
+    x, v = _states(atlas_slice, 2000, seed=11)
+    np.savetxt(tmp_path / "states.txt", np.column_stack([x, v]), fmt="%.17g")
+    with open(tmp_path / "states.txt") as states:
+        lines = subprocess.run([str(tmp_path / "controller")], stdin=states, cwd=tmp_path, capture_output=True,
+                               text=True, check=True).stdout.splitlines()
+    assert lines[0] == "m m/s 1 0 3 0"
+    x0, dx = map(float, lines[1].split())
+    assert (x0, dx) == atlas_slice.grid[:2]
+    nx, nv = atlas_slice.labels.shape
+    x0, dx, v0, dv = atlas_slice.grid
+    read = 0
+    for a, b, line in zip(x, v, lines[2:], strict=True):
+        pi, pj = (a - x0) / dx + 0.5, (b - v0) / dv + 0.5  # the header's nearest-point rule, in the same doubles
+        if not (0 <= pi < nx and 0 <= pj < nv):  # NaN too
+            assert line == "off", (a, b, line)
+            continue
+        got = list(map(int, line.split()))
+        i, j = got[0], got[1]
+        assert (i, j) == (int(pi), int(pj))
+        assert abs(atlas_slice.x[i] - a) <= dx / 2 * (1 + 1e-9) and abs(atlas_slice.v[j] - b) <= dv / 2 * (1 + 1e-9)
+        assert got[2:] == [atlas_slice.labels[i, j], steps[i, j], margins["P11"][i, j], margins["P21"][i, j]]
+        read += 1
+    assert read > 1500
+    assert len({tuple(map(int, line.split()))[3] for line in lines[2:] if line != "off"}) > 5  # steps vary

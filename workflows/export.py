@@ -14,16 +14,21 @@ __all__ = ["command"]
 @click.command("export")
 @store_argument
 @click.option("--format", "format_", required=True, type=click.Choice(["netcdf", "npz", "c-header"]),
-              help="netCDF-4 (CF/ACDD), numpy npz, or a C99 header with an int8 table and NNA/RA look-ups.")
+              help="netCDF-4 (CF/ACDD), numpy npz, or a C99 header with the label, steps and margin tables, units and "
+                   "NNA/RA look-ups.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Output file.")
+@click.option("--c-storage", type=click.Choice(["static", "extern"]), default="static", show_default=True,
+              help="c-header: static const tables (include it in one .c file), or extern declarations whose one "
+                   "definition a single .c file compiles with #define BASIN_ATLAS_DEFINE_TABLES before the include.")
 @click.option("--phase", type=float, help="Switching phase (fraction of the chaos period).")
 @parameter_options
-def command(store: str, format_: str, out: str, phase: float | None, **parameters: float | None) -> None:
+def command(store: str, format_: str, out: str, c_storage: str, phase: float | None,
+            **parameters: float | None) -> None:
     """Write one (x, v) slice of STORE (its grid, label codes, steps and margin) into --out.
 
     An axis with one value needs no option; a swept axis needs its value.
     """
     from ..atlas.export import export_slice
 
-    path = export_slice(store, out, format=format_, phase=phase, **selected(parameters))
+    path = export_slice(store, out, format=format_, phase=phase, c_storage=c_storage, **selected(parameters))
     click.echo(f"wrote {path}")
