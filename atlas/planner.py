@@ -18,85 +18,41 @@ perturbation, and its start state a tiny seeded perturbation of the P11 fixed po
 
 import collections
 import dataclasses
-import itertools
 import logging
 import math
 
 import numpy as np
 
 from .. import kernels
-from ..kernels import StabilizingDesign
 from ..kernels.errors import BasinAtlasError
-from ..kernels.labels import LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, P13_UNION, P13_UNION_NAME
 from ..kernels.params import check_int, check_range
-from .model import atlas_model
+from .online import (
+    CHAOS,
+    DEFAULT_MEASUREMENT_NOISE,
+    DEFAULT_METHOD,
+    DEFAULT_SAMPLES,
+    DEFAULT_THRESHOLD,
+    PLANNER_METHODS,
+    SWITCH,
+    OnlinePlanner,
+)
 from .options import query_options
-from .schema import selection_index
-from .switching import SwitchPoint, acceptance, check_decision_method, switch_candidates
+from .pattern_names import MAX_BALLS, PATTERN_ORBITS, assignments, find_assignment, orbit_name, parse_pattern
+from .restitution import DEFAULT_IMPACT_TIME_NOISE
+
+__all__ = ["Attempt", "BallOutcome", "MAX_BALLS", "PATTERN_ORBITS", "PlanResult", "assignments", "find_assignment",
+           "initial_balls", "orbit_name", "parse_pattern", "plan", "replay"]
 
 logger = logging.getLogger(__name__)
 
-#: Orbit names a pattern may hold: the catalogue orbits with the three P13 phases merged into "P13"
-#: (their union, as in the thesis), in catalogue order.
-PATTERN_ORBITS = tuple(dict.fromkeys(P13_UNION_NAME if LABEL_CODES[name] in P13_UNION else name for name in ORBIT_NAMES))
-MAX_BALLS = 4
-#: Candidates sampled and classified per batch.
-_CHUNK = 256
 #: Standard deviation of the start-state perturbation [m] around the P11 fixed point.
 START_PERTURBATION = 1e-6
 DEFAULT_RESTITUTION_NOISE = 0.005
 #: Largest ``chaos_start`` and ``give_up`` [s]: an hour of simulated juggling (about 12,600
 #: stabilizing periods) keeps a plan's run time and its candidate arrays bounded (seconds, MBs).
 MAX_PLAN_TIME = 3600.0
-
-
-def orbit_name(code):
-    """Pattern name of a label code: P13A/B/C -> "P13"; other codes keep their MODEL.md name."""
-    return P13_UNION_NAME if int(code) in P13_UNION else LABEL_NAMES[int(code)]
-
-
-def parse_pattern(pattern):
-    """A tuple of orbit names from "P11,P12A" or a sequence; ValueError naming a bad entry."""
-    if not isinstance(pattern, (str, list, tuple)):
-        raise BasinAtlasError(f"pattern={pattern!r} must be orbit names, e.g. 'P11,P12A' or ['P11', 'P12A'], "
-                              f"from {list(PATTERN_ORBITS)}")
-    names = [p.strip() for p in pattern.split(",")] if isinstance(pattern, str) else list(pattern)
-    if not names or any(not isinstance(n, str) for n in names):
-        raise BasinAtlasError(f"pattern={pattern!r} must be a non-empty list of orbit names from {list(PATTERN_ORBITS)}")
-    for name in names:
-        if name not in PATTERN_ORBITS:
-            raise BasinAtlasError(f"pattern entry {name!r} is not an orbit; valid names are {list(PATTERN_ORBITS)}")
-    if len(names) > MAX_BALLS:
-        raise BasinAtlasError(f"pattern={pattern!r} has {len(names)} balls; the cloverleaf paddle juggles at most {MAX_BALLS}")
-    return tuple(names)
-
-
-def assignments(pattern):
-    """Distinct assignments ball -> orbit realising the multiset ``pattern`` (permutations without repeats)."""
-    return sorted(set(itertools.permutations(pattern)))
-
-
-def find_assignment(member, pattern):
-    """First candidate at which some assignment of balls to ``pattern`` is accepted.
-
-    Args:
-        member: dict orbit name -> bool array (balls, candidates), the method accepts ball b in
-            the orbit at candidate c.
-    Returns:
-        ``(candidate index, assignment tuple)`` or ``(None, None)``.
-    """
-    any_member = next(iter(member.values()))
-    n_candidates = any_member.shape[1]
-    best = n_candidates
-    chosen = None
-    for assignment in assignments(pattern):
-        ok = np.ones(n_candidates, dtype=bool)
-        for ball, orbit in enumerate(assignment):
-            ok &= member[orbit][ball]
-        hits = np.flatnonzero(ok)
-        if hits.size and hits[0] < best:
-            best, chosen = int(hits[0]), assignment
-    return (best, chosen) if chosen is not None else (None, None)
+#: Candidate instants simulated and decided per batch (the planner's estimates are those of the batch's start).
+BATCH = 64
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,17 +67,23 @@ class BallOutcome:
     measured_velocity: float
     predicted: str
     verified: str
+    estimated_restitution: float = math.nan
+    restitution_std: float = math.nan
 
 
 @dataclasses.dataclass(frozen=True)
 class Attempt:
-    """One switch: time [s], phase, predicted and verified orbits per ball, success."""
+    """One switch: time [s], phase, predicted and verified (true) orbits per ball, success; the planner's
+    ``predicted_success`` (NaN for methods without a score) and the orbits it ``observed`` from the
+    impacts (None where undecided; an early failure shows here before the slowest ball's outcome)."""
 
     switch_time: float
     phase: float
     predicted: tuple
     verified: tuple
     success: bool
+    predicted_success: float = math.nan
+    observed: tuple | None = None
 
 
 @dataclasses.dataclass
@@ -148,6 +110,9 @@ class PlanResult:
     initial_state: tuple = dataclasses.field(repr=False)
     params: object = dataclasses.field(repr=False)
     settings: object = dataclasses.field(repr=False)
+    #: Candidate instants the planner decided on, and the final planner state (``OnlinePlanner.state()``).
+    decisions: int = 0
+    planner_state: dict = dataclasses.field(default=None, repr=False)
 
     @property
     def switch_times(self):
@@ -166,7 +131,11 @@ class PlanResult:
             "retries": self.retries,
             "give_up_s": self.give_up,
             "switch_times_s": self.switch_times,
-            "attempts": [dataclasses.asdict(a) | {"predicted": list(a.predicted), "verified": list(a.verified)} for a in self.attempts],
+            "decisions": self.decisions,
+            "attempts": [dataclasses.asdict(a) | {"predicted": list(a.predicted), "verified": list(a.verified),
+                                                  "predicted_success": _finite_or_none(a.predicted_success),
+                                                  "observed": None if a.observed is None else list(a.observed)}
+                         for a in self.attempts],
             "balls": [
                 {
                     "ball": b.ball,
@@ -175,6 +144,8 @@ class PlanResult:
                     "measured_state": {"x_m": b.measured_position, "v_m_per_s": b.measured_velocity},
                     "predicted_orbit": b.predicted,
                     "verified_orbit": b.verified,
+                    "estimated_restitution": _finite_or_none(b.estimated_restitution),
+                    "restitution_std": _finite_or_none(b.restitution_std),
                 }
                 for b in self.balls
             ],
@@ -185,18 +156,18 @@ def _finite_or_none(value):
     return float(value) if math.isfinite(value) else None
 
 
-def initial_balls(design, n_balls, seed, *, restitution_noise, start_perturbation):
+def initial_balls(design, n_balls, seed, *, restitution_noise, start_perturbation, nominal=None):
     """Seeded start of ``n_balls`` balls: states at t = 0 (a stabilizing bottom) near the P11 orbit, and restitutions.
 
     Each ball's position is the nominal P11 one plus ``start_perturbation`` [m] times a standard
-    normal draw, and its restitution the model's plus ``restitution_noise`` times one.
+    normal draw, and its restitution ``nominal`` (default: the model's) plus ``restitution_noise`` times one.
 
     Returns:
         ``(x [m], v [m/s], restitution)`` arrays of length ``n_balls``.
     """
     rng = np.random.default_rng(seed)
     params = design.params
-    restitution = params.restitution + restitution_noise * rng.standard_normal(n_balls)
+    restitution = (params.restitution if nominal is None else nominal) + restitution_noise * rng.standard_normal(n_balls)
     if np.any((restitution <= 0) | (restitution >= 1)):
         raise BasinAtlasError(f"restitution_noise={restitution_noise!r} drew restitutions {restitution} outside (0, 1)")
     g = params.gravity
@@ -207,63 +178,67 @@ def initial_balls(design, n_balls, seed, *, restitution_noise, start_perturbatio
     return x + start_perturbation * rng.standard_normal(n_balls), np.full(n_balls, v), restitution
 
 
-def _phase_list(phases, available):
-    """The candidate phases given to :func:`plan` as a non-empty list (each is matched to the atlas later)."""
-    if isinstance(phases, np.ndarray) and phases.ndim != 1:
-        values = [phases.item()] if phases.ndim == 0 else None
-        if values is None:
-            raise BasinAtlasError(f"phases={phases!r} must be a 1-D list of phases the atlas holds, from {available}")
-    else:
-        values = list(phases) if isinstance(phases, (list, tuple, np.ndarray)) else [phases]
-    if not values:
-        raise BasinAtlasError(f"phases={phases!r} is empty; give phases the atlas holds, from {available}, or None for all")
-    return values
-
-
 def plan(
     atlas,
     pattern,
     *,
-    method="ra",
+    method=DEFAULT_METHOD,
     seed=0,
     balls=None,
     restitution_noise=DEFAULT_RESTITUTION_NOISE,
-    measurement_noise=0.0,
+    measurement_noise=DEFAULT_MEASUREMENT_NOISE,
     start_perturbation=START_PERTURBATION,
     chaos_start=3.0,
     give_up=300.0,
     retries=20,
     options=None,
     phases=None,
+    impact_time_noise=DEFAULT_IMPACT_TIME_NOISE,
+    threshold=DEFAULT_THRESHOLD,
+    samples=DEFAULT_SAMPLES,
+    ideal=False,
     **parameters,
 ):
-    """Plan a juggling pattern: switch from chaos when every ball's state leads to its wanted orbit.
+    """Simulate a juggling pattern planned online: the robot's side is an :class:`atlas.online.OnlinePlanner`.
+
+    The simulation holds the truth (each ball's state and own restitution) and drives the planner
+    as a control loop would: it feeds every ball's impacts (times with ``impact_time_noise``), asks
+    for the candidate instants, gives the balls' measured states there (true plus
+    ``measurement_noise``) and executes the planner's commands.  Every switch is verified by
+    simulating each ball's true state with its true restitution; the run succeeds when the
+    planner holds the pattern and the last switch verified.
 
     Args:
-        atlas: an opened :class:`atlas.Atlas`.
+        atlas: an opened :class:`atlas.Atlas` (the built-in spec "planner" sweeps the ball's e and 16 phases).
         pattern: orbit names (multiset), e.g. ``"P11,P12A,P12B,P13"``; one per ball.
-        method: "nna", "waa", "ca", "ra", "margin" (atlas look-ups), "thesis" (RA, but WAA for
-            P21, thesis 3.2.5) or "direct" (simulate each candidate: the shifting window, 3.4.2).
-        seed: seeds the start perturbations, the restitution perturbations and the measurement noise.
+        method: "predicted" (default: predicted success, :mod:`atlas.online`), "direct" (simulate the
+            measured state with the estimated e), or an atlas classifier "nna", "waa", "ca", "ra",
+            "margin", "thesis" (first accepted candidate, as the thesis).
+        seed: seeds the start perturbations, the restitutions, the measurement and time noise and the score's draws.
         balls: number of balls; must equal ``len(pattern)`` (default).
-        restitution_noise: standard deviation of each ball's restitution around the atlas's e.
-        measurement_noise: standard deviation [m and m/s] of the noise on the state the method sees.
+        restitution_noise: standard deviation of each ball's restitution around the nominal e (also the
+            estimates' prior spread).
+        measurement_noise: standard deviation [m and m/s] of the noise on the states the planner sees.
         start_perturbation: standard deviation [m] of each ball's start position around P11.
         chaos_start: the paddle leaves for chaos at the first stabilizing bottom at or after it [s].
         give_up: total chaos time [s] after which the planner stops trying.
         retries: how many failed switches are retried (trial and error).
         options: the classifier options, a :class:`atlas.query.QueryOptions` (None: the defaults).
         phases: candidate switching phases (default: every phase in the atlas).
+        impact_time_noise: standard deviation [s] of the observed impact times (> 0).
+        threshold, samples: the "predicted" method's threshold (start, end) and draws per ball.
+        ideal: the ideal planner: "direct" on the true states with the true restitutions (no noise), so
+            it switches at the first instant whose true outcome matches.
         **parameters: exact parameter coordinates selecting the atlas slice when swept.
 
     Returns:
         :class:`PlanResult`.
     """
     # Checked in this order (the first bad argument is the one reported), all before any simulation;
-    # the phases and the slice parameters are checked against the atlas by _atlas_stage.
+    # the phases and the slice parameters are checked against the atlas by the planner.
     request = _Request(
         pattern=_checked_pattern(pattern, balls),
-        method=check_decision_method(method),
+        method=_checked_method(method),
         restitution_noise=_standard_deviation("restitution_noise", restitution_noise),
         measurement_noise=_standard_deviation("measurement_noise", measurement_noise),
         start_perturbation=_standard_deviation("start_perturbation", start_perturbation),
@@ -272,15 +247,39 @@ def plan(
         retries=check_int("retries", retries, 0),
         seed=check_int("seed", seed, 0),
         options=query_options(options),
+        impact_time_noise=check_range("impact_time_noise", impact_time_noise, 0.0,
+                                      hint="; it is a standard deviation (> 0)"),
+        ideal=_flag("ideal", ideal),
     )
-    stage = _atlas_stage(atlas, phases, parameters)
-    run = _Run(stage, request)
-    return _result(request, stage, run, _trial_and_error(request, stage, run))
+    planner = OnlinePlanner(
+        atlas, request.pattern, method="direct" if request.ideal else request.method, phases=phases,
+        measurement_noise=0.0 if request.ideal else request.measurement_noise,
+        restitution_spread=max(request.restitution_noise, 1e-6), impact_time_noise=request.impact_time_noise,
+        chaos_start=request.chaos_start, give_up=request.give_up, retries=request.retries, threshold=threshold,
+        samples=samples, seed=request.seed, options=request.options, **parameters,
+    )  # fmt: skip
+    run = _Run(planner, request)
+    if request.ideal:  # the ideal planner knows every ball's true e
+        planner.config = dataclasses.replace(planner.config, known_restitution=tuple(float(e) for e in run.restitution))
+    return _result(request, run, run.drive())
+
+
+def _flag(name, value):
+    if not isinstance(value, (bool, np.bool_)):
+        raise BasinAtlasError(f"{name}={value!r} must be True or False")
+    return bool(value)
+
+
+def _checked_method(method):
+    name = method.lower() if isinstance(method, str) else None  # an array would make `in` ambiguous
+    if name not in PLANNER_METHODS:
+        raise BasinAtlasError(f"method={method!r} is not a known method; valid methods are {list(PLANNER_METHODS)}")
+    return name
 
 
 @dataclasses.dataclass(frozen=True)
 class _Request:
-    """The checked arguments of :func:`plan`; the three noises are standard deviations, kept as given."""
+    """The checked arguments of :func:`plan`; the noises are standard deviations, kept as given."""
 
     pattern: tuple
     method: str
@@ -292,6 +291,8 @@ class _Request:
     retries: int
     seed: int
     options: object
+    impact_time_noise: float
+    ideal: bool
 
 
 def _checked_pattern(pattern, balls):
@@ -310,201 +311,199 @@ def _standard_deviation(name, value):
 
 
 @dataclasses.dataclass(frozen=True)
-class _Stage:
-    """The atlas side of a plan: the candidate phases (the atlas's own values), their slices and
-    switch points, and the model parameters and simulation settings of the selected slice."""
-
-    phases: list
-    slices: list
-    switches: list
-    params: object
-    settings: object
-
-
-def _atlas_stage(atlas, phases, parameters):
-    """The :class:`_Stage` of ``phases`` (None: every phase in the atlas) at the slice ``parameters`` select."""
-    available = atlas.selection_values("phase")
-    # The one selection rule (atlas.schema.selection_index); the planner then uses the atlas's own values.
-    phases = available if phases is None else [available[selection_index("phase", available, p)]
-                                               for p in _phase_list(phases, available)]
-    slices = [atlas.slice(phase=p, **parameters) for p in phases]
-    params, settings = atlas_model(atlas, slices[0].selection)
-    return _Stage(phases, slices, [SwitchPoint(params, settings, p) for p in phases], params, settings)
-
-
-@dataclasses.dataclass(frozen=True)
 class _Switch:
-    """A candidate switch the method accepts: its time [s] and index into the stage's phases, the
-    assignment ball -> orbit, and every ball's true and measured state there [m, m/s]."""
+    """A switch the planner made: its time [s], phase index, assignment, predicted success, every ball's
+    true and measured state there [m, m/s], and the verified (true) label codes."""
 
     time: float
     phase_index: int
     assignment: tuple
+    predicted_success: float
     true_x: np.ndarray
     true_v: np.ndarray
     seen_x: np.ndarray
     seen_v: np.ndarray
-
-
-@dataclasses.dataclass(frozen=True)
-class _Trials:
-    """What trial and error gave: every switch, the last one (None: none) and its verified orbits,
-    and when chaos first began [s]."""
-
-    attempts: tuple
-    last: _Switch | None
     verified: tuple
-    first_chaos: float
-
-
-def _trial_and_error(request, stage, run):
-    """Leave for chaos, switch at the first accepted candidate, verify; retry until the pattern
-    holds, ``retries`` failed switches are spent or ``give_up`` seconds of chaos have passed."""
-    period = run.design.period
-    t_leave = math.ceil(request.chaos_start / period - 1e-9) * period
-    wanted = collections.Counter(request.pattern)
-    first_chaos, attempts, last, verified = None, [], None, ()
-    while True:
-        chaos_begin = run.leave_for_chaos(t_leave)
-        first_chaos = chaos_begin if first_chaos is None else first_chaos
-        deadline = first_chaos + request.give_up
-        candidates = switch_candidates(chaos_begin, run.chaos_period, stage.phases, deadline)
-        found = _first_switch(request, stage, run, candidates)
-        if found is None:
-            logger.info("plan %s: gave up after %.0f s of chaos", ",".join(request.pattern), request.give_up)
-            break
-        switch = stage.switches[found.phase_index]
-        # Verification simulates every ball's true state with the ball's own restitution.
-        labels, steps = switch.outcome(found.true_x, found.true_v, restitution=run.restitution)
-        last, verified = found, tuple(orbit_name(c) for c in labels)
-        success = collections.Counter(verified) == wanted
-        attempts.append(Attempt(float(found.time), stage.phases[found.phase_index], tuple(found.assignment), verified,
-                                bool(success)))  # fmt: skip
-        run.switch(found.time, switch)
-        logger.info("plan %s: switch at %.2f s -> %s (%s)", ",".join(request.pattern), found.time, verified,
-                    "ok" if success else "retry")  # fmt: skip
-        if success or len(attempts) > request.retries:
-            break
-        t_leave = _next_leave(found, switch, steps, run)
-        if t_leave >= deadline:
-            break
-    return _Trials(tuple(attempts), last, verified, first_chaos)
-
-
-def _first_switch(request, stage, run, candidates):
-    """The first of ``candidates`` ``(times [s], phase indices)`` at which some assignment of the
-    balls to the pattern is accepted, as a :class:`_Switch`; None if there is none.
-
-    The candidates are sampled and classified in batches of ``_CHUNK``; on a hit the balls are
-    rewound to the start of its batch, so that :meth:`_Run.switch` restarts them at the switch.
-    """
-    times, phase_index = candidates
-    distinct = sorted(set(request.pattern))
-    for start in range(0, times.size, _CHUNK):
-        batch_times, batch_phases = times[start:start + _CHUNK], phase_index[start:start + _CHUNK]
-        snapshot = run.balls.copy()  # to rewind to the switch, which may fall inside this batch
-        true_x, true_v = run.sample(batch_times)
-        seen_x, seen_v = run.measure(true_x, true_v, request.measurement_noise)
-        member = acceptance(request.method, distinct, stage.slices, stage.switches, seen_x, seen_v, batch_phases,
-                            options=request.options)  # fmt: skip
-        index, assignment = find_assignment(member, request.pattern)
-        if index is not None:
-            run.balls = snapshot
-            return _Switch(batch_times[index], batch_phases[index], assignment, true_x[:, index], true_v[:, index],
-                           seen_x[:, index], seen_v[:, index])  # fmt: skip
-    return None
-
-
-def _next_leave(found, switch, steps, run):
-    """The stabilizing bottom [s] at which the paddle leaves for chaos again after the failed switch ``found``.
-
-    The failure shows at the slowest ball's deciding impact (``steps`` impacts after the switch);
-    the paddle leaves at the first stabilizing bottom at or after it.
-    """
-    known = found.time + switch.outcome_times(found.true_x, found.true_v, steps, run.restitution).max()
-    first_bottom = found.time + switch.paddle.join_time
-    period = run.design.period
-    return first_bottom + math.ceil(max(0.0, known - first_bottom) / period - 1e-9) * period
-
-
-def _result(request, stage, run, trials):
-    """The :class:`PlanResult` of a finished run: a success only if the last switch verified."""
-    success = bool(trials.attempts and trials.attempts[-1].success)
-    switch_time = trials.attempts[-1].switch_time if success else math.nan
-    outcomes = []
-    if trials.last is not None:
-        last, verified = trials.last, trials.verified
-        outcomes = [
-            BallOutcome(b, float(run.restitution[b]), float(last.true_x[b]), float(last.true_v[b]),
-                        float(last.seen_x[b]), float(last.seen_v[b]), last.assignment[b], verified[b])  # fmt: skip
-            for b in range(len(request.pattern))
-        ]
-    return PlanResult(
-        pattern=request.pattern,
-        method=request.method,
-        seed=int(request.seed),
-        success=success,
-        switch_time=switch_time,
-        time_to_pattern=switch_time - trials.first_chaos if success else math.nan,
-        chaos_start=trials.first_chaos,
-        retries=max(0, len(trials.attempts) - 1),
-        attempts=list(trials.attempts),
-        balls=outcomes,
-        give_up=request.give_up,
-        segments=run.segments,
-        initial_state=run.initial_state,
-        params=stage.params,
-        settings=stage.settings,
-    )
 
 
 class _Run:
-    """The balls, the paddle's segments and the measurement noise's generator as a plan unfolds.
+    """The truth of a planned run: the balls, their restitutions, and the noise generators.
 
-    The balls start at t = 0 (a stabilizing bottom) from :func:`initial_balls`, seeded by the
-    request's seed; the measurement noise has its own generator, seeded by ``[seed, 1]``.
+    The balls follow the paddle segments the planner commands (``planner.segments``), restarted at
+    each segment start as :func:`replay` does.  The balls start at t = 0 (a stabilizing bottom)
+    from :func:`initial_balls`; the measurement noise has the generator ``[seed, 1]``, the impact
+    times' noise ``[seed, 3]``.
     """
 
-    def __init__(self, stage, request):
-        self.params, self.settings = stage.params, stage.settings
-        self.design = StabilizingDesign(stage.params)
+    def __init__(self, planner, request):
+        self.planner, self.request = planner, request
+        self.params, self.settings = planner.params, planner.settings
+        design = planner.design
         x0, v0, self.restitution = initial_balls(
-            self.design, len(request.pattern), request.seed,
-            restitution_noise=request.restitution_noise, start_perturbation=request.start_perturbation,
+            design, len(request.pattern), request.seed, restitution_noise=request.restitution_noise,
+            start_perturbation=request.start_perturbation, nominal=planner.nominal,
         )  # fmt: skip
         self.initial_state = (x0, v0, self.restitution)
         self.noise_rng = np.random.default_rng([request.seed, 1])
-        self.segments = [(0.0, "stabilizing", self.design.from_bottom(0.0))]
+        self.time_rng = np.random.default_rng([request.seed, 3])
         self.balls = kernels.BallStates(0.0, x0, v0, self.restitution)
-        self.chaos_period = kernels.chaos_trajectory(self.params.stroke, self.params.chaos_acceleration).period
+        self.segment = 0  # index into planner.segments the balls follow
+        self.impacts = self._impacts(0.0, x0, v0)
+        self.switches = []
 
     @property
     def paddle(self):
-        return self.segments[-1][2]
+        return self.planner.segments[self.segment][2]
 
     def sample(self, times):
-        x, v, _ = self.balls.sample(self.paddle, times, gravity=self.params.gravity, rest_interval=self.settings.rest_interval)
+        x, v, _ = self.balls.sample(self.paddle, times, gravity=self.params.gravity,
+                                    rest_interval=self.settings.rest_interval)
         return x, v
 
-    def measure(self, x, v, noise):
-        """The states (x [m], v [m/s]) the method sees: the true ones plus ``noise`` times standard normal draws."""
-        seen_x = x + noise * self.noise_rng.standard_normal(x.shape)
-        seen_v = v + noise * self.noise_rng.standard_normal(v.shape)
-        return seen_x, seen_v
+    def measure(self, x, v):
+        """The states the planner sees: the true ones plus the measurement noise (none for the ideal planner)."""
+        noise = 0.0 if self.request.ideal else self.request.measurement_noise
+        return (x + noise * self.noise_rng.standard_normal(x.shape),
+                v + noise * self.noise_rng.standard_normal(v.shape))
 
-    def _restart(self, t, kind, trajectory):
-        x, v = self.sample(np.array([t]))
+    def _impacts(self, t, x, v):
+        """Every ball's observed impacts on the current segment from its state (x, v) at ``t``: a merged,
+        time-ordered list of (time [s], ball), the times with the impact-time noise (kept in order per ball)."""
+        start, kind, trajectory = self.planner.segments[self.segment]
+        chaos = kind == "chaos"
+        horizon = (self.planner.deadline if self.planner.deadline is not None else t + self.request.give_up)
+        budget = (int(100 * max(0.0, horizon - t)) + 200 if chaos
+                  else self.settings.max_impacts + 5 if self.segment > 0
+                  else int(self.request.chaos_start / self.planner.design.period) + 10)
+        merged = []
+        for b in range(len(x)):
+            seq = kernels.impact_sequence(trajectory, float(x[b]), float(v[b]), t0=t,
+                                          restitution=float(self.restitution[b]), gravity=self.params.gravity,
+                                          max_impacts=min(budget, 2**22), rest_interval=self.settings.rest_interval,
+                                          release_at_rest=chaos)  # fmt: skip
+            seen = seq.times + self.request.impact_time_noise * self.time_rng.standard_normal(seq.times.size)
+            seen = np.maximum.accumulate(np.maximum(seen, t + 1e-9))
+            seen = seen[np.concatenate([[True], np.diff(seen) > 0])] if seen.size else seen
+            merged += [(float(s), b) for s in seen]
+        merged.sort()
+        return collections.deque(merged)
+
+    def feed(self, until, *, while_verifying=False):
+        """Feed the planner every observed impact before ``until`` [s] on the current segment (with
+        ``while_verifying``, only until the planner's verdict: success, or an early failure)."""
+        impacts = self.impacts
+        while impacts and impacts[0][0] < until:
+            t, b = impacts.popleft()
+            self.planner.observe_impact(b, t)
+            if while_verifying and self.planner.status != "verifying":
+                return
+
+    def restart(self):
+        """Restart the balls on the planner's newest segment, at its start."""
+        self.segment = len(self.planner.segments) - 1
+        t = self.planner.segments[self.segment][0]
+        previous = self.planner.segments[self.segment - 1][2]
+        x, v, _ = self.balls.sample(previous, np.array([t]), gravity=self.params.gravity,
+                                    rest_interval=self.settings.rest_interval)
         self.balls = kernels.BallStates(t, x[:, 0], v[:, 0], self.restitution)
-        self.segments.append((t, kind, trajectory))
+        self.impacts = self._impacts(t, x[:, 0], v[:, 0])
+        return x[:, 0], v[:, 0]
 
-    def leave_for_chaos(self, t):
-        """Transfer from the stabilizing bottom at ``t`` to chaos; returns when chaos starts at its bottom [s]."""
-        trajectory, chaos_begin = kernels.chaos_paddle(self.params, t)
-        self._restart(t, "chaos", trajectory)
-        return chaos_begin
+    def drive(self):
+        """Run the control loop until the planner holds the pattern or gives up; the switches made."""
+        planner = self.planner
+        while planner.status in ("chaos", "verifying"):
+            if planner.status == "chaos":
+                if self.segment != len(planner.segments) - 1:
+                    self.feed(planner.segments[-1][0])  # impacts before the paddle leaves for chaos
+                    self.restart()
+                self._chaos()
+            else:
+                self._verify()
+        return self.switches
 
-    def switch(self, t, switch):
-        self._restart(t, "stabilizing", switch.paddle.trajectory.shifted(t))
+    def _chaos(self):
+        planner = self.planner
+        while planner.status == "chaos":
+            times, phase_index = planner.candidates(planner.decided_until + BATCH * planner.chaos_period
+                                                    / len(planner.config.phases))
+            if times.size == 0:
+                return
+            self.feed(times[0])
+            snapshot = self.balls.copy()
+            true_x, true_v = self.sample(times)
+            seen_x, seen_v = self.measure(true_x, true_v)
+            command = planner.decide(times, phase_index, seen_x, seen_v)
+            if command.action == SWITCH:
+                k = int(np.flatnonzero(times == command.time)[0])
+                self.balls = snapshot
+                self.feed(command.time)
+                switch = planner.slices.switches[int(phase_index[k])]
+                verified, _ = switch.outcome(true_x[:, k], true_v[:, k], restitution=self.restitution)
+                self.switches.append(_Switch(command.time, int(phase_index[k]), command.assignment,
+                                             command.predicted_success, true_x[:, k], true_v[:, k], seen_x[:, k],
+                                             seen_v[:, k], tuple(orbit_name(c) for c in verified)))  # fmt: skip
+                logger.info("plan %s: switch at %.2f s -> %s", ",".join(planner.config.pattern), command.time,
+                            self.switches[-1].verified)  # fmt: skip
+                self.restart()
+                return
+            if command.action != CHAOS:
+                return
+
+    def _verify(self):
+        planner = self.planner
+        self.feed(math.inf, while_verifying=True)
+        if planner.status == "verifying":
+            # Every impact fed and still undecided (cannot happen past max_impacts + 1 impacts per ball).
+            logger.warning("plan %s: verification ran out of impacts", ",".join(planner.config.pattern))
+            planner.attempts[-1]["observed"] = [None] * planner.n_balls
+            planner.status = "gave_up"
+
+
+def _result(request, run, switches):
+    """The :class:`PlanResult` of a finished run: a success only if the planner holds the pattern and
+    the last switch verified."""
+    planner = run.planner
+    wanted = collections.Counter(request.pattern)
+    attempts = []
+    for switch, record in zip(switches, planner.attempts, strict=True):
+        observed = record["observed"]
+        attempts.append(Attempt(float(switch.time), planner.config.phases[switch.phase_index], tuple(switch.assignment),
+                                switch.verified, collections.Counter(switch.verified) == wanted,
+                                float(switch.predicted_success),
+                                None if observed is None else tuple(observed)))  # fmt: skip
+    success = bool(attempts and attempts[-1].success and planner.status == "done")
+    switch_time = attempts[-1].switch_time if success else math.nan
+    estimates = planner.estimates()
+    outcomes = []
+    if switches:
+        last = switches[-1]
+        outcomes = [
+            BallOutcome(b, float(run.restitution[b]), float(last.true_x[b]), float(last.true_v[b]),
+                        float(last.seen_x[b]), float(last.seen_v[b]), last.assignment[b], last.verified[b],
+                        float(estimates[b].mean), float(estimates[b].std))  # fmt: skip
+            for b in range(len(request.pattern))
+        ]
+    first_chaos = planner.first_chaos
+    return PlanResult(
+        pattern=request.pattern,
+        method="ideal" if request.ideal else request.method,
+        seed=int(request.seed),
+        success=success,
+        switch_time=switch_time,
+        time_to_pattern=switch_time - first_chaos if success else math.nan,
+        chaos_start=first_chaos,
+        retries=max(0, len(attempts) - 1),
+        attempts=attempts,
+        balls=outcomes,
+        give_up=request.give_up,
+        segments=list(planner.segments),
+        initial_state=run.initial_state,
+        params=planner.params,
+        settings=planner.settings,
+        decisions=planner.decisions,
+        planner_state=planner.state(),
+    )
 
 
 def replay(result, times):

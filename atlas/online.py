@@ -1,0 +1,679 @@
+"""The online pattern planner: an object a robot's control loop drives, one observation at a time.
+
+One module over 500 lines: the planner's state machine, its decision rules and its saved state
+share the private records below, and splitting them would spread one object over three files.
+
+The loop feeds it what the robot observes and asks it what to do:
+
+* :meth:`OnlinePlanner.observe_impact` takes each observed impact (ball, time, and the position
+  where known) as it happens: it updates that ball's restitution estimate (:mod:`atlas.restitution`)
+  and, after a switch, checks the ball's impacts against the orbit it was assigned (an early
+  failure ends the try at the next stabilizing bottom, instead of after the slowest ball's outcome);
+* :meth:`OnlinePlanner.candidates` lists the switching instants of the current chaos run (the
+  chaos phase equals a phase of the atlas), and :meth:`OnlinePlanner.decide` takes the balls'
+  measured states there and answers whether to switch;
+* :attr:`OnlinePlanner.command` is always the next command: keep stabilizing, go to chaos at t,
+  or switch at t (with the chosen phase, assignment of balls to orbits and predicted success).
+
+Bad observations raise one :class:`ObservationError` and leave the state as it was.  The whole
+state saves to JSON-ready values (:meth:`OnlinePlanner.state`) and restores against the same atlas
+(:meth:`OnlinePlanner.restore`), so a controller can restart.  :func:`atlas.planner.plan` is a
+simulation that drives this object, so the controller and the studies share one code path.
+
+The decision methods (``method``):
+
+* ``"predicted"`` (default): each candidate is scored by its predicted chance of success.  A
+  screen interpolates each ball's saturated basin margin (in cells; the cap is 1 for P21, whose
+  basin holds no 4x4 block, 2 for the others, so every orbit gets the rule that serves it) on
+  every restitution slice the ball's estimate spans (mean +- 2 sd), and keeps the least of them,
+  so slices must agree.  A candidate whose best assignment has every ball's screen score >=
+  :data:`SCREEN_LEVEL` is then scored by simulation: ``samples`` draws per ball of the true state
+  (measured state plus the measurement noise) and of e (the estimate and its sd) give each ball's
+  chance of each orbit; the assignment with the largest product is chosen, and the planner
+  switches when that product clears the threshold, which falls linearly in time from
+  ``threshold[0]`` at the first chaos start to ``threshold[1]`` at ``give_up``.
+* ``"direct"``: simulate each measured state with the estimated e (the shifting window, 3.4.2).
+  With the true states and e (``known_restitution``, no noise) it is the *ideal* planner: it
+  switches at the first instant whose true outcome matches.
+* ``"nna"``, ``"waa"``, ``"ca"``, ``"ra"``, ``"margin"``, ``"thesis"``: the atlas classifiers on the
+  slice at the nominal restitution, first accepted candidate (the thesis planner).
+"""
+
+import bisect
+import dataclasses
+import math
+
+import numpy as np
+
+from .. import kernels
+from ..kernels.errors import BasinAtlasError
+from ..kernels.labels import OTHER, P11, P12A, P12B, P13A, P21, REST, TOO_HIGH, UNRESOLVED
+from ..kernels.params import check_finite, check_int, check_range
+from .model import atlas_model
+from .options import query_options
+from .pattern_names import assignments, find_assignment, orbit_name, parse_pattern
+from .restitution import DEFAULT_IMPACT_TIME_NOISE, RestitutionEstimate, RestitutionEstimator
+from .schema import selection_index
+from .switching import DECISION_METHODS, SwitchPoint, acceptance, accepts, switch_candidates
+
+__all__ = [
+    "DEFAULT_MEASUREMENT_NOISE",
+    "DEFAULT_METHOD",
+    "DEFAULT_RESTITUTION_SPREAD",
+    "DEFAULT_SAMPLES",
+    "DEFAULT_THRESHOLD",
+    "PLANNER_METHODS",
+    "SCREEN_LEVEL",
+    "Command",
+    "ObservationError",
+    "OnlinePlanner",
+]
+
+DEFAULT_METHOD = "predicted"
+#: Every decision method of the planner: the switching methods and the predicted-success score.
+PLANNER_METHODS = (*DECISION_METHODS, "predicted")
+#: Default standard deviation [m and m/s] of a measured ball state (issue 20's default).
+DEFAULT_MEASUREMENT_NOISE = 1e-3
+#: Default spread (standard deviation) of the balls' restitutions around the nominal e: the prior.
+DEFAULT_RESTITUTION_SPREAD = 0.005
+#: Predicted-success threshold at the first chaos start and at ``give_up`` (linear in between).
+DEFAULT_THRESHOLD = (0.9, 0.6)
+#: Simulated draws per ball of the predicted-success score.
+DEFAULT_SAMPLES = 24
+#: Screen: every ball's interpolated saturated margin (0..1) at least this under the best assignment.
+SCREEN_LEVEL = 0.75
+#: Margin cap [cells] of the screen per orbit: P21 holds no 4x4 block of cells, so RA's 2 cannot serve it.
+MARGIN_CAP = {"P21": 1}
+DEFAULT_MARGIN_CAP = 2
+#: Largest distance [m] between a reported impact position and the paddle's position then.
+POSITION_TOLERANCE = 0.01
+#: Observed-orbit test tolerance in units of the impact-time noise (the section 4 test, loosened).
+OBSERVED_TOLERANCE_SIGMAS = 10.0
+#: How far [estimate sds] a restitution slice may lie from the estimate and still be consulted.
+SLICE_SPAN_SIGMAS = 2.0
+
+STABILIZE, CHAOS, SWITCH = "stabilize", "chaos", "switch"
+
+
+class ObservationError(BasinAtlasError):
+    """An observation the planner refuses (out of time order, unknown ball, non-finite, off the paddle)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Command:
+    """What the paddle does next: ``action`` "stabilize" (keep the stabilizing trajectory), "chaos" (go to
+    chaos at ``time`` [s], or stay in it) or "switch" (switch at ``time`` at ``phase``), with the switch's
+    ``assignment`` (ball -> orbit) and ``predicted_success`` (NaN where the method has no score)."""
+
+    action: str
+    time: float
+    phase: float | None = None
+    assignment: tuple | None = None
+    predicted_success: float = math.nan
+
+
+def _method(method):
+    name = method.lower() if isinstance(method, str) else None
+    if name not in PLANNER_METHODS:
+        raise BasinAtlasError(f"method={method!r} is not a known method; valid methods are {list(PLANNER_METHODS)}")
+    return name
+
+
+def _phase_list(phases, available):
+    """The candidate phases as a non-empty list (each is matched to the atlas later)."""
+    if isinstance(phases, np.ndarray) and phases.ndim != 1:
+        if phases.ndim != 0:
+            raise BasinAtlasError(f"phases={phases!r} must be a 1-D list of phases the atlas holds, from {available}")
+        return [phases.item()]
+    values = list(phases) if isinstance(phases, (list, tuple, np.ndarray)) else [phases]
+    if not values:
+        raise BasinAtlasError(f"phases={phases!r} is empty; give phases the atlas holds, from {available}, or None for all")
+    return values
+
+
+def _standard_deviation(name, value):
+    check_range(name, value, 0.0, low_open=False, hint="; it is a standard deviation")
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class _Config:
+    """The planner's checked arguments (JSON-ready: :meth:`OnlinePlanner.state` saves them)."""
+
+    pattern: tuple
+    method: str
+    phases: tuple
+    measurement_noise: float
+    restitution_spread: float
+    impact_time_noise: float
+    chaos_start: float
+    give_up: float
+    retries: int
+    threshold: tuple
+    samples: int
+    seed: int
+    known_restitution: tuple | None
+    parameters: dict
+    options: object = None
+
+
+class _Verifier:
+    """One ball after a switch: its observed impacts tested against its assigned orbit (MODEL.md 4, loosened).
+
+    The post-impact velocity of impact n follows from the times of impacts n and n+1 and the
+    paddle's positions then (free flight).  ``verdict`` is None (undecided), the observed code
+    (when it is the assigned orbit) or a failure code (another orbit, REST, TOO_HIGH, UNRESOLVED).
+    """
+
+    def __init__(self, orbit, join_time, period, settings, gravity, tol_t, tol_v):
+        self.orbit, self.join_time, self.period = orbit, join_time, period
+        self.settings, self.gravity, self.tol_t, self.tol_v = settings, gravity, tol_t, tol_v
+        self.times, self.positions, self.velocities = [], [], []
+        self.verdict, self.ok = None, None
+
+    def add(self, t, x_paddle):
+        if self.verdict is not None:
+            return
+        if self.times:
+            tau = t - self.times[-1]
+            if tau < self.settings.rest_interval:
+                return self._decide(REST)
+            v_post = (x_paddle - self.positions[-1] + 0.5 * self.gravity * tau * tau) / tau
+            if self.positions[-1] + max(v_post, 0.0) ** 2 / (2 * self.gravity) > self.settings.height_limit:
+                return self._decide(TOO_HIGH)
+            self.velocities.append(v_post)
+        self.times.append(t)
+        self.positions.append(x_paddle)
+        code = self._classified()
+        if code is not None:
+            return self._decide(code)
+        if len(self.times) > self.settings.max_impacts:
+            self._decide(UNRESOLVED)
+
+    def _decide(self, code):
+        self.verdict = int(code)
+        self.ok = bool(accepts(np.array([code]), self.orbit)[0])
+
+    def _classified(self):
+        """The section 4 test on the impacts whose post-impact velocity is known; a code or None."""
+        n = len(self.velocities)
+        g_xi = self.gravity * self.period
+        for l in (1, 2):
+            if n < 3 * l:
+                continue
+            ks = set()
+            for j in range(n - 2 * l, n):
+                ratio = (self.times[j] - self.times[j - l]) / self.period
+                k = round(ratio)
+                if k < 1 or abs(ratio - k) >= self.tol_t or abs(self.velocities[j] - self.velocities[j - l]) / g_xi >= self.tol_v:
+                    break
+                ks.add(k)
+            else:
+                if len(ks) == 1:
+                    return _code(l, ks.pop(), math.floor((self.times[n - 1] - self.join_time) / self.period))
+        return None
+
+    def state(self):
+        return {"times": self.times, "positions": self.positions, "velocities": self.velocities,
+                "verdict": self.verdict, "ok": self.ok}
+
+    def restore(self, state):
+        self.times, self.positions = list(state["times"]), list(state["positions"])
+        self.velocities, self.verdict, self.ok = list(state["velocities"]), state["verdict"], state["ok"]
+
+
+def _code(l, k, m):
+    if l == 1 and k == 1:
+        return P11
+    if l == 1 and k == 2:
+        return P12A if m % 2 == 0 else P12B
+    if l == 1 and k == 3:
+        return P13A + m % 3
+    if l == 2 and k == 1:
+        return P21
+    return OTHER
+
+
+class _Slices:
+    """The atlas side: switch points per phase, and per (phase, restitution slice) the stacked
+    margins of the pattern's orbits (loaded on first use) for the screen."""
+
+    def __init__(self, atlas, phases, e_values, parameters, params, settings, orbits):
+        self.atlas, self.phases, self.e_values, self.parameters = atlas, phases, np.asarray(e_values), parameters
+        self.params, self.settings, self.orbits = params, settings, orbits
+        self.switches = [SwitchPoint(params, settings, p) for p in phases]
+        self.caps = np.array([MARGIN_CAP.get(o, DEFAULT_MARGIN_CAP) for o in orbits], dtype=float)[:, None]
+        self._margins = {}
+        self._legacy = None
+        self.nominal_index = 0
+
+    def slice(self, p, s):
+        return self.atlas.slice(phase=self.phases[p], **{**self.parameters, "restitution": float(self.e_values[s])})
+
+    def margins(self, p, s):
+        """(orbits, nx, nv) int8 margins and the grid (x0, dx, v0, dv) of phase ``p``, slice ``s``."""
+        found = self._margins.get((p, s))
+        if found is None:
+            atlas_slice = self.slice(p, s)
+            stack = np.stack([atlas_slice.margin(o, radius=int(c)) for o, c in zip(self.orbits, self.caps[:, 0])])
+            found = self._margins[(p, s)] = (stack, atlas_slice.grid)
+        return found
+
+    def legacy(self):
+        """One slice per phase at the nominal restitution (the thesis's classifiers)."""
+        if self._legacy is None:
+            self._legacy = [self.slice(p, self.nominal_index) for p in range(len(self.phases))]
+        return self._legacy
+
+    def screen(self, p, s, x, v):
+        """(orbits, n) interpolated saturated margins (0..1) of states ``x``, ``v`` [m, m/s] (n,) at ``(p, s)``."""
+        stack, (x0, dx, v0, dv) = self.margins(p, s)
+        fx, fv = (x - x0) / dx, (v - v0) / dv
+        i, j = np.floor(fx).astype(np.int64), np.floor(fv).astype(np.int64)
+        inside = (i >= 0) & (j >= 0) & (i < stack.shape[1] - 1) & (j < stack.shape[2] - 1)
+        i, j = np.where(inside, i, 0), np.where(inside, j, 0)
+        wx, wv = fx - i, fv - j
+        m = np.minimum(stack[:, i, j], self.caps) * ((1 - wx) * (1 - wv))
+        m += np.minimum(stack[:, i + 1, j], self.caps) * (wx * (1 - wv))
+        m += np.minimum(stack[:, i, j + 1], self.caps) * ((1 - wx) * wv)
+        m += np.minimum(stack[:, i + 1, j + 1], self.caps) * (wx * wv)
+        return np.where(inside, m / self.caps, 0.0)
+
+
+class OnlinePlanner:
+    """Plan a juggling pattern online; see the module docstring for the protocol and the methods.
+
+    Args:
+        atlas: an opened :class:`atlas.Atlas`.  An atlas that sweeps the ball's restitution (design
+            held, ``[model] design_restitution``) is consulted at the slices each ball's estimate spans.
+        pattern: orbit names (multiset), one per ball, e.g. ``"P11,P12A,P12B,P13"``.
+        method: a decision method (module docstring), default "predicted".
+        phases: candidate switching phases (default: every phase of the atlas).
+        measurement_noise: standard deviation [m and m/s] of the measured states given to :meth:`decide`.
+        restitution_spread: standard deviation of the balls' e around the nominal e (the estimates' prior).
+        impact_time_noise: standard deviation [s] of the observed impact times.
+        chaos_start: the paddle leaves for chaos at the first stabilizing bottom at or after it [s].
+        give_up: chaos time [s] after which the planner stops trying.
+        retries: how many failed switches are retried.
+        threshold: (start, end) of the predicted-success threshold ("predicted").
+        samples: simulated draws per ball of the predicted-success score.
+        seed: seeds the score's draws.
+        known_restitution: each ball's e, known exactly (the ideal planner); None: estimated.
+        options: classifier options of the atlas methods (:class:`atlas.query.QueryOptions`).
+        **parameters: exact parameter coordinates of the atlas slice when swept (a given
+            ``restitution`` pins every look-up to that slice).
+    """
+
+    def __init__(self, atlas, pattern, *, method=DEFAULT_METHOD, phases=None, measurement_noise=DEFAULT_MEASUREMENT_NOISE,
+                 restitution_spread=DEFAULT_RESTITUTION_SPREAD, impact_time_noise=DEFAULT_IMPACT_TIME_NOISE,
+                 chaos_start=3.0, give_up=300.0, retries=1000, threshold=DEFAULT_THRESHOLD, samples=DEFAULT_SAMPLES,
+                 seed=0, known_restitution=None, options=None, **parameters):
+        pattern = parse_pattern(pattern)
+        method = _method(method)
+        threshold = tuple(check_range("threshold", t, 0.0, 1.0, low_open=False, high_open=False)
+                          for t in (threshold if isinstance(threshold, (list, tuple)) else (threshold, threshold)))
+        if len(threshold) != 2:
+            raise BasinAtlasError(f"threshold={threshold!r} must be one value or (start, end) in [0, 1]")
+        known = None
+        if known_restitution is not None:
+            known = tuple(check_range("known_restitution", e, 0.0, 1.0) for e in np.atleast_1d(known_restitution))
+            if len(known) != len(pattern):
+                raise BasinAtlasError(f"known_restitution={known_restitution!r} must give one e per ball ({len(pattern)})")
+        config = _Config(
+            pattern=pattern, method=method, phases=(),
+            measurement_noise=_standard_deviation("measurement_noise", measurement_noise),
+            restitution_spread=check_range("restitution_spread", restitution_spread, 0.0,
+                                           hint="; it is the standard deviation of the prior on e (> 0)"),
+            impact_time_noise=check_range("impact_time_noise", impact_time_noise, 0.0,
+                                          hint="; it is a standard deviation (> 0)"),
+            chaos_start=check_range("chaos_start", chaos_start, 0.0, 3600.0, low_open=False, high_open=False),
+            give_up=check_range("give_up", give_up, 0.0, 3600.0, high_open=False),
+            retries=check_int("retries", retries, 0), threshold=threshold,
+            samples=check_int("samples", samples, 1, 4096), seed=check_int("seed", seed, 0),
+            known_restitution=known, parameters=dict(parameters), options=query_options(options),
+        )
+        self._setup(atlas, config, phases)
+
+    def _setup(self, atlas, config, phases):
+        available = atlas.selection_values("phase")
+        phases = available if phases is None else [available[selection_index("phase", available, p)]
+                                                   for p in _phase_list(phases, available)]
+        parameters = dict(config.parameters)
+        e_axis = atlas.selection_values("restitution")
+        design = atlas.dataset.attrs.get("design_restitution")
+        if "restitution" in parameters:
+            e_values = [e_axis[selection_index("restitution", e_axis, parameters.pop("restitution"))]]
+        elif len(e_axis) > 1 and design is None:
+            raise BasinAtlasError(f"the atlas sweeps restitution over {e_axis} with the stabilizing design moving "
+                                  "along; the planner needs one paddle: build it with [model] design_restitution "
+                                  "(the built-in spec 'planner'), or pass restitution= to pick one slice")
+        else:
+            e_values = list(e_axis)
+        params, settings = atlas_model(atlas, {**parameters, "phase": phases[0], "restitution": e_values[0]})
+        # The balls' nominal e (the estimates' prior mean): the design's on a ball-restitution axis, else the slice's.
+        self.nominal = float(design) if len(e_values) > 1 else params.restitution
+        self.config = dataclasses.replace(config, phases=tuple(float(p) for p in phases))
+        self.atlas = atlas
+        self.params, self.settings = params, settings
+        self.design = kernels.StabilizingDesign(params)
+        self.chaos_period = kernels.chaos_trajectory(params.stroke, params.chaos_acceleration).period
+        self.distinct = tuple(sorted(set(config.pattern)))
+        self.slices = _Slices(atlas, list(phases), e_values, parameters, params, settings, self.distinct)
+        self.slices.nominal_index = int(np.argmin(np.abs(np.asarray(e_values) - self.nominal)))
+        self._assignments = assignments(config.pattern)
+        self._assignment_index = np.array([[self.distinct.index(o) for o in a] for a in self._assignments])
+        n = len(config.pattern)
+        time_noise = config.impact_time_noise
+        self.estimators = [RestitutionEstimator(self.nominal, config.restitution_spread, time_noise,
+                                                gravity=params.gravity, rest_interval=settings.rest_interval)
+                           for _ in range(n)]
+        self._tol_t = max(settings.orbit_tolerance, OBSERVED_TOLERANCE_SIGMAS * time_noise / self.design.period)
+        self._tol_v = max(settings.orbit_tolerance, OBSERVED_TOLERANCE_SIGMAS * time_noise * 4.0 / self.design.period)
+        self.rng = np.random.default_rng([config.seed, 2])
+        self.last_impact = [-math.inf] * n
+        self.segments = [(0.0, "stabilizing", self.design.from_bottom(0.0))]
+        self.commands = []  # (action, time, phase index) that built the segments after the first
+        self.status, self.first_chaos, self.chaos_begin, self.deadline = "waiting", None, None, None
+        self.decided_until = -math.inf
+        self.attempts, self.verifiers, self._command = [], None, None
+        self.decisions = 0
+        period = self.design.period
+        self._go_chaos(math.ceil(config.chaos_start / period - 1e-9) * period)
+
+    # --- the protocol ----------------------------------------------------------------------------
+
+    @property
+    def command(self):
+        """The next :class:`Command`."""
+        return self._command
+
+    @property
+    def n_balls(self):
+        return len(self.config.pattern)
+
+    def estimates(self):
+        """Each ball's current :class:`atlas.restitution.RestitutionEstimate` (exact when known)."""
+        if self.config.known_restitution is not None:
+            return [RestitutionEstimate(e, 0.0, 0) for e in self.config.known_restitution]
+        return [est.estimate() for est in self.estimators]
+
+    def paddle_state(self, t):
+        """The commanded paddle's position [m], velocity [m/s] and acceleration [m/s^2] at ``t`` [s]."""
+        index = bisect.bisect_right([s[0] for s in self.segments], t) - 1
+        return self.segments[max(index, 0)][2].state(t)
+
+    def observe_impact(self, ball, time, position=None):
+        """Feed one observed impact: ``ball`` index, ``time`` [s], impact ``position`` [m] where known.
+
+        Returns the next :class:`Command`.  Raises :class:`ObservationError` (state unchanged) for
+        an unknown ball, a non-finite value, an impact at or before that ball's previous one, or a
+        position farther than :data:`POSITION_TOLERANCE` from the paddle's position then.
+        """
+        try:
+            ball = check_int("ball", ball, 0, self.n_balls - 1)
+            time = check_finite("time", time)
+            position = None if position is None else check_finite("position", position)
+        except BasinAtlasError as error:
+            raise ObservationError(f"impact refused: {error} (balls are 0..{self.n_balls - 1})") from None
+        if time <= self.last_impact[ball] or time < 0:
+            raise ObservationError(f"impact refused: time={time!r} s of ball {ball} is out of time order; its previous "
+                                   f"impact was at {self.last_impact[ball]!r} s (impacts of a ball must come in order, "
+                                   "at t >= 0)")
+        x_paddle, u, a = self.paddle_state(time)
+        if position is not None and abs(position - x_paddle) > POSITION_TOLERANCE:
+            raise ObservationError(f"impact refused: position={position!r} m of ball {ball} at {time!r} s is off the "
+                                   f"paddle, which is at {x_paddle!r} m then (tolerance {POSITION_TOLERANCE} m)")
+        self.last_impact[ball] = time
+        self.estimators[ball].observe(time, x_paddle, u, a)
+        if self.status == "verifying" and time > self.commands[-1][1]:  # impacts after the switch only
+            self.verifiers[ball].add(time, x_paddle)
+            self._check_verdicts(time)
+        return self._command
+
+    def candidates(self, until):
+        """Switching instants ``(times [s], phase indices)`` of the current chaos run not yet decided, up to ``until``."""
+        if self.status != "chaos":
+            return np.empty(0), np.empty(0, dtype=np.int64)
+        until = min(check_finite("until", until), self.deadline)
+        times, index = switch_candidates(self.chaos_begin, self.chaos_period, self.config.phases, until)
+        keep = times > self.decided_until
+        if not keep.any() and until >= self.deadline:
+            self._give_up()  # no instant is left before give_up
+        return times[keep], index[keep]
+
+    def decide(self, times, phase_index, x, v):
+        """Decide at candidate instants, given the balls' measured states there.
+
+        Args:
+            times: (n,) ascending candidate instants [s] from :meth:`candidates` (a scalar for one).
+            phase_index: (n,) their phase indices into the planner's phases.
+            x, v: (balls, n) measured positions [m] and velocities [m/s] (or (balls,) for one instant).
+
+        Returns:
+            The next :class:`Command`: "switch" at the first instant the method accepts, else "chaos"
+            (keep going) or, past ``give_up``, "stabilize" (gave up).
+        """
+        times, phase_index, x, v = self._checked_decision(times, phase_index, x, v)
+        if times.size == 0:
+            return self._command
+        self.decisions += times.size
+        found = self._decide(times, phase_index, x, v)
+        if found is None:
+            self.decided_until = float(times[-1])
+            if self.decided_until >= self.deadline - 1e-12:
+                self._give_up()
+            return self._command
+        k, assignment, score = found
+        self._switch(float(times[k]), int(phase_index[k]), assignment, score)
+        return self._command
+
+    # --- the state machine ---------------------------------------------------------------------
+
+    def _go_chaos(self, t_leave):
+        """Leave for chaos at the stabilizing bottom ``t_leave`` [s] (or give up past the deadline)."""
+        if self.deadline is not None and t_leave >= self.deadline:
+            return self._give_up()
+        trajectory, chaos_begin = kernels.chaos_paddle(self.params, t_leave)
+        self.segments.append((t_leave, "chaos", trajectory))
+        self.commands.append((CHAOS, t_leave, None))
+        self.chaos_begin = chaos_begin
+        if self.first_chaos is None:
+            self.first_chaos = chaos_begin
+            self.deadline = chaos_begin + self.config.give_up
+        self.status, self.verifiers = "chaos", None
+        self.decided_until = chaos_begin
+        self._command = Command(CHAOS, t_leave)
+
+    def _switch(self, t, p, assignment, score):
+        switch = self.slices.switches[p]
+        self.segments.append((t, "stabilizing", switch.paddle.trajectory.shifted(t)))
+        self.commands.append((SWITCH, t, p))
+        self.attempts.append({"time": t, "phase": self.config.phases[p], "assignment": list(assignment),
+                              "predicted_success": score, "observed": None})
+        join = t + switch.paddle.join_time
+        self.verifiers = [_Verifier(o, join, self.design.period, self.settings, self.params.gravity, self._tol_t,
+                                    self._tol_v) for o in assignment]
+        self.status, self.decided_until = "verifying", t
+        self._command = Command(SWITCH, t, self.config.phases[p], tuple(assignment), score)
+
+    def _check_verdicts(self, now):
+        verdicts = [vf.ok for vf in self.verifiers]
+        if any(ok is False for ok in verdicts):
+            self.attempts[-1]["observed"] = [orbit_name(vf.verdict) if vf.verdict is not None else None
+                                             for vf in self.verifiers]
+            if len(self.attempts) > self.config.retries:
+                return self._give_up()
+            # Early failure: the first wrong ball ends the try; leave at the next stabilizing bottom.
+            first_bottom = self.segments[-1][0] + self.slices.switches[self.commands[-1][2]].paddle.join_time
+            period = self.design.period
+            self._go_chaos(first_bottom + math.ceil(max(0.0, now - first_bottom) / period - 1e-9) * period)
+        elif all(verdicts):
+            self.attempts[-1]["observed"] = [orbit_name(vf.verdict) for vf in self.verifiers]
+            self.status = "done"
+            self._command = Command(STABILIZE, now)
+
+    def _give_up(self):
+        self.status, self.verifiers = "gave_up", None
+        self._command = Command(STABILIZE, self.deadline if self.deadline is not None else 0.0)
+
+    # --- decisions --------------------------------------------------------------------------------
+
+    def _checked_decision(self, times, phase_index, x, v):
+        try:
+            times = np.atleast_1d(np.asarray(times, dtype=float))
+            phase_index = np.atleast_1d(np.asarray(phase_index, dtype=np.int64))
+            x, v = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise ObservationError(f"decision refused: times, phase_index, x and v must be numbers ({error})") from None
+        if x.ndim == 1:
+            x, v = x[:, None], v[:, None] if v.ndim == 1 else v
+        shape = (self.n_balls, times.size)
+        if times.ndim != 1 or phase_index.shape != times.shape or x.shape != shape or v.shape != shape:
+            raise ObservationError(f"decision refused: times {times.shape}, phase_index {phase_index.shape}, x {x.shape} "
+                                   f"and v {v.shape} must be (n,), (n,), {shape} and {shape}")
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+            raise ObservationError("decision refused: times, x and v must be finite")
+        if self.status != "chaos":
+            raise ObservationError(f"decision refused: the planner is {self.status!r}, not in chaos; ask for "
+                                   "candidates only while its command is 'chaos'")
+        if times.size and (times[0] <= self.decided_until or np.any(np.diff(times) <= 0)):
+            raise ObservationError(f"decision refused: times must be ascending and after {self.decided_until!r} s "
+                                   "(the last instant decided)")
+        if np.any((phase_index < 0) | (phase_index >= len(self.config.phases))):
+            raise ObservationError(f"decision refused: phase_index must index the planner's {len(self.config.phases)} phases")
+        return times, phase_index, x, v
+
+    def _decide(self, times, phase_index, x, v):
+        """``(candidate index, assignment, score)`` of the first accepted candidate, or None."""
+        method = self.config.method
+        if method == "predicted":
+            return self._predicted(times, phase_index, x, v)
+        if method == "direct":
+            e = np.array([est.mean for est in self.estimates()])
+            member = {o: np.zeros(x.shape, dtype=bool) for o in self.distinct}
+            for p, switch in enumerate(self.slices.switches):
+                cols = np.flatnonzero(phase_index == p)
+                if cols.size:
+                    labels, _ = switch.outcome(x[:, cols], v[:, cols], restitution=np.repeat(e[:, None], cols.size, 1))
+                    for o in self.distinct:
+                        member[o][:, cols] = accepts(labels, o)
+        else:
+            member = acceptance(method, self.distinct, self.slices.legacy(), self.slices.switches, x, v, phase_index,
+                                options=self.config.options)
+        index, assignment = find_assignment(member, self.config.pattern)
+        return None if index is None else (index, assignment, math.nan)
+
+    def threshold(self, t):
+        """The predicted-success threshold at time ``t`` [s]: linear from start to end over ``give_up``."""
+        start, end = self.config.threshold
+        elapsed = 0.0 if self.first_chaos is None else max(0.0, t - self.first_chaos)
+        return start + (end - start) * min(1.0, elapsed / self.config.give_up)
+
+    def screen(self, times, phase_index, x, v):
+        """(balls, orbits, n) screen scores: the least interpolated saturated margin over the spanned slices."""
+        estimates = self.estimates()
+        e_values = self.slices.e_values
+        scores = np.zeros((self.n_balls, len(self.distinct), times.size))
+        for p in np.unique(phase_index):
+            cols = np.flatnonzero(phase_index == p)
+            for b, est in enumerate(estimates):
+                span = np.flatnonzero(np.abs(e_values - est.mean) <= SLICE_SPAN_SIGMAS * est.std + 1e-12)
+                span = span if span.size else [int(np.argmin(np.abs(e_values - est.mean)))]
+                least = None
+                for s in span:
+                    f = self.slices.screen(int(p), int(s), x[b, cols], v[b, cols])
+                    least = f if least is None else np.minimum(least, f)
+                scores[b, :, cols] = least.T
+        return scores
+
+    def _predicted(self, times, phase_index, x, v):
+        scores = self.screen(times, phase_index, x, v)  # (balls, orbits, n)
+        balls = np.arange(self.n_balls)[None, :]
+        per_assignment = scores[balls, self._assignment_index, :]  # (assignments, balls, n)
+        passing = np.flatnonzero(per_assignment.min(axis=1).max(axis=0) >= SCREEN_LEVEL)
+        for k in passing:
+            chances = self.success_chances(int(phase_index[k]), x[:, k], v[:, k])
+            joint = np.prod(chances[balls, self._assignment_index], axis=1)  # (assignments,)
+            best = int(np.argmax(joint))
+            if joint[best] >= self.threshold(float(times[k])):
+                return int(k), self._assignments[best], float(joint[best])
+        return None
+
+    def success_chances(self, p, x, v):
+        """(balls, orbits): each ball's simulated chance of each of the pattern's orbits if switched now.
+
+        ``samples`` draws per ball of its true state (the measured ``x``, ``v`` [m, m/s] plus the
+        measurement noise) and of its e (estimate and sd) are simulated through the switch at phase ``p``.
+        """
+        n, k = self.n_balls, self.config.samples
+        noise = self.config.measurement_noise
+        xs = x[:, None] + noise * self.rng.standard_normal((n, k))
+        vs = v[:, None] + noise * self.rng.standard_normal((n, k))
+        estimates = self.estimates()
+        mean = np.array([est.mean for est in estimates])[:, None]
+        std = np.array([est.std for est in estimates])[:, None]
+        es = np.clip(mean + std * self.rng.standard_normal((n, k)), 1e-6, 1 - 1e-6)
+        labels, _ = self.slices.switches[p].outcome(xs, vs, restitution=es)
+        return np.stack([accepts(labels, o).mean(axis=1) for o in self.distinct], axis=1)
+
+    # --- saved state ------------------------------------------------------------------------------
+
+    def state(self):
+        """The planner's whole state as JSON-ready values; :meth:`restore` rebuilds it against the same atlas."""
+        config = dataclasses.asdict(self.config) | {"options": None if self.config.options is None else
+                                                    dataclasses.asdict(self.config.options)}
+        return {
+            "config": config,
+            "commands": [list(c) for c in self.commands],
+            "status": self.status, "first_chaos": self.first_chaos, "chaos_begin": self.chaos_begin,
+            "deadline": self.deadline, "decided_until": self.decided_until, "decisions": self.decisions,
+            "attempts": self.attempts, "last_impact": self.last_impact,
+            "estimators": [est.state() for est in self.estimators],
+            "verifiers": None if self.verifiers is None else [vf.state() for vf in self.verifiers],
+            "command": dataclasses.asdict(self._command),
+            "rng": self.rng.bit_generator.state,
+        }
+
+    @classmethod
+    def restore(cls, atlas, state):
+        """A planner in the state saved by :meth:`state` (JSON round trip allowed), against ``atlas``."""
+        try:
+            config = dict(state["config"])
+            options = config.pop("options")
+            config = _Config(**{**config, "pattern": tuple(config["pattern"]), "threshold": tuple(config["threshold"]),
+                                "known_restitution": None if config["known_restitution"] is None
+                                else tuple(config["known_restitution"]),
+                                "options": query_options(None if options is None else options)})
+            planner = cls.__new__(cls)
+            planner._setup(atlas, config, list(config.phases))
+            planner.segments, planner.commands = planner.segments[:1], []
+            for action, t, p in state["commands"]:
+                if action == CHAOS:
+                    planner.segments.append((t, "chaos", kernels.chaos_paddle(planner.params, t)[0]))
+                else:
+                    planner.segments.append((t, "stabilizing", planner.slices.switches[p].paddle.trajectory.shifted(t)))
+                planner.commands.append((action, t, p))
+            for name in ("status", "first_chaos", "chaos_begin", "deadline", "decided_until", "decisions"):
+                setattr(planner, name, state[name])
+            planner.attempts = [dict(a) for a in state["attempts"]]
+            planner.last_impact = [float(t) for t in state["last_impact"]]
+            for est, saved in zip(planner.estimators, state["estimators"], strict=True):
+                est.restore(saved)
+            planner.verifiers = None
+            if state["verifiers"] is not None:
+                last = planner.attempts[-1]
+                join = planner.commands[-1][1] + planner.slices.switches[planner.commands[-1][2]].paddle.join_time
+                planner.verifiers = []
+                for orbit, saved in zip(last["assignment"], state["verifiers"], strict=True):
+                    verifier = _Verifier(orbit, join, planner.design.period, planner.settings, planner.params.gravity,
+                                         planner._tol_t, planner._tol_v)
+                    verifier.restore(saved)
+                    planner.verifiers.append(verifier)
+            command = dict(state["command"])
+            command["assignment"] = None if command["assignment"] is None else tuple(command["assignment"])
+            planner._command = Command(**command)
+            planner.rng.bit_generator.state = state["rng"]
+        except (KeyError, TypeError, ValueError, IndexError) as error:
+            raise BasinAtlasError(f"state is not a saved OnlinePlanner state ({error!r})") from None
+        return planner
+
