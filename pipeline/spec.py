@@ -35,14 +35,35 @@ from ..atlas.model import MODEL_KEYS as PARAMETER_KEYS  # the spec format's name
 from ..atlas.model import SIMULATION_KEYS
 from ..atlas.schema import PARAMETER_DIMS as SCHEMA_PARAMETER_DIMS
 from ..kernels import ModelParameters, SimulationSettings, StabilizingDesign
+from ..kernels.arguments import DERIVED, read_tables
+from ..kernels.catalogue import orbit_catalogue
+from ..kernels.designs import SwitchedPaddle
 from ..kernels.errors import BasinAtlasError
-from ..kernels.params import CLASSIFICATIONS, short_repr
+from ..kernels.params import short_repr
 from .cluster import ClusterSpec, SlurmSpec
+from .schema_spec import (
+    MAX_AXIS_POINTS,
+    MAX_COORDINATE,
+    MAX_GRID_POINTS,
+    MAX_SLICES,
+    MAX_TILE_POINTS,
+    MAX_TILES,
+    MIN_RELATIVE_SPACING,
+    MIN_SPACING,
+    SPEC_KEYS,
+    SWEEPABLE_KEYS,
+    WORKER_BYTES_PER_POINT,
+)
 
 __all__ = [
     "AtlasSpec",
     "ClusterSpec",
     "GridAxis",
+    "MAX_AXIS_POINTS",
+    "MAX_GRID_POINTS",
+    "MAX_SLICES",
+    "MAX_TILES",
+    "MAX_TILE_POINTS",
     "PARAMETER_DIMS",
     "SWEEPABLE_KEYS",
     "SlurmSpec",
@@ -54,58 +75,21 @@ __all__ = [
     "spec_from_mapping",
 ]
 
-DEFAULT_TITLE = "Bouncing-ball basin atlas: thesis reference setup"
-DEFAULT_PHASES = (0.75,)
-DEFAULT_TILE = 256
-DEFAULT_GRID_POINTS = 512
-
 #: The five parameter dimensions of the atlas, in order (the atlas adds phase, x, v after them).
 PARAMETER_DIMS: tuple[str, ...] = SCHEMA_PARAMETER_DIMS
 
-#: Sweepable dotted spec keys -> atlas dimension (= ModelParameters field), in atlas dimension order:
-#: the spec keys (atlas.model.MODEL_KEYS) of the schema's parameter dimensions.
-SWEEPABLE_KEYS: dict[str, str] = {
-    f"{section}.{key}": field
-    for dim in PARAMETER_DIMS
-    for (section, key), field in PARAMETER_KEYS.items()
-    if field == dim
-}
-
 GRID_AXIS_KEYS = ("min", "max", "n")
 
-# Parse-time bounds of an atlas: a spec outside them is refused before anything is planned, so no
-# spec can make planning run for minutes or ask for an unbounded allocation. They are far above
-# any real atlas: a 10^5-tile sweep of 1024^2 tiles (10^11 points) is valid.
-#: Most grid points along x or along v.
-MAX_AXIS_POINTS = 2**20
-#: Most points of the whole atlas (every parameter axis, phase, x and v): 2^40, about 1.1e12.
-MAX_GRID_POINTS = 2**40
-#: Most tiles (chunks, write tasks, ledger records) of one atlas.
-MAX_TILES = 10**6
-#: Largest |min| or |max| of a grid axis [m or m/s]: squares and energies stay finite floats.
-MAX_COORDINATE = 1e9
-#: Smallest grid spacing relative to the axis's largest |coordinate|: a linspace stays uniform to
-#: well within the query layer's tolerance (1e-6 of a spacing) despite round-off (~1e-16).
-MIN_RELATIVE_SPACING = 1e-8
-#: Smallest grid spacing [m or m/s]; far below any physical resolution, far above underflow.
-MIN_SPACING = 1e-12
-#: Bounds of the execution settings in [cluster] (a typo of 10**9 workers must not start them).
-MAX_WORKERS = 10_000
-MAX_RETRIES = 100
-CLUSTER_KINDS = ("local", "slurm")
-
-#: Section -> its keys, in canonical (spec file) order; the model sections come from MODEL_KEYS.
-_SECTIONS = {
-    **{section: tuple(key for (s, key) in PARAMETER_KEYS if s == section)
-       for section in dict.fromkeys(section for section, _ in PARAMETER_KEYS)},
-    "switch": ("phase",),
-    "grid": ("x", "v"),
-    "simulation": SIMULATION_KEYS,
-    "sweep": tuple(SWEEPABLE_KEYS),
-    "tiles": ("x", "v"),
-    "cluster": tuple(field.name for field in dataclasses.fields(ClusterSpec)),
-}
-_TOP_LEVEL_KEYS = ("title", *_SECTIONS)
+#: Section -> its hashed keys (a grid axis is one inline table), in canonical (spec file) order:
+#: the schema's, pipeline.schema_spec.SPEC_KEYS.
+_SECTIONS: dict[str, tuple[str, ...]] = {}
+for _key in SPEC_KEYS:
+    if _key.section and _key.hashed:
+        _name = _key.path[len(_key.section.split("."))]
+        _SECTIONS.setdefault(_key.section, ())
+        if _name not in _SECTIONS[_key.section]:
+            _SECTIONS[_key.section] += (_name,)
+_SECTIONS["cluster"] = tuple(field.name for field in dataclasses.fields(ClusterSpec))
 _SLURM_KEYS = tuple(field.name for field in dataclasses.fields(SlurmSpec))
 
 
@@ -288,75 +272,53 @@ def parse_spec(text: str, source: str = "<spec>") -> AtlasSpec:
 
 
 def spec_from_mapping(data: Mapping[str, Any], source: str = "<spec>") -> AtlasSpec:
-    """Validate a parsed spec (nested mappings as from ``tomllib``) and fill in every default."""
-    check = _Checker(source)
-    check.known_keys(data, _TOP_LEVEL_KEYS, where="the top level")
-    sections = {name: check.table(data, name) for name in _SECTIONS}
-    for name, keys in _SECTIONS.items():
-        check.known_keys(sections[name], keys, where=f"[{name}]")
+    """Validate a parsed spec (nested mappings as from ``tomllib``) and fill in every default.
 
-    title = check.string(data.get("title", DEFAULT_TITLE), "title")
-    parameters = _parameters(check, sections)
-    settings = _settings(check, sections["simulation"])
-    phases = check.increasing_list(
-        sections["switch"].get("phase", list(DEFAULT_PHASES)), "[switch] phase", low=0.0, high=1.0,
-        valid="switching phases are fractions of the chaos period in [0, 1), e.g. phase = [0.75]",
-    )
-    sweep = _sweep(check, sections["sweep"], parameters)
-    _check_designs(check, parameters, sweep)
-    grid_x, grid_v = _grid(check, sections["grid"], parameters, settings, sweep)
-    tiles = sections["tiles"]
-    tile_x = check.integer(tiles.get("x", DEFAULT_TILE), "[tiles] x", low=1, high=MAX_AXIS_POINTS)
-    tile_v = check.integer(tiles.get("v", DEFAULT_TILE), "[tiles] v", low=1, high=MAX_AXIS_POINTS)
-    cluster = _cluster(check, sections["cluster"])
-    spec = AtlasSpec(title, parameters, settings, phases, grid_x, grid_v, sweep, tile_x, tile_v, cluster)
+    Every key is checked by its schema entry (:data:`pipeline.schema_spec.SPEC_KEYS`: unknown keys,
+    types, ranges); then the rules between keys: the grid's spacing, the atlas's size (before any
+    trajectory is built), and a paddle and an orbit catalogue that can be built at every sweep point.
+    """
+    check = _Checker(source)
+    if not isinstance(data, Mapping):
+        raise check.fail("the spec", data, "expected a table of sections")
+    values = read_tables(SPEC_KEYS, data, source, error=SpecError)
+    title = values["", "title"]
+    parameters = _parameters(check, values)
+    settings = check.build(SimulationSettings, {key: values["simulation", key] for key in SIMULATION_KEYS},
+                           {key: f"[simulation] {key}" for key in SIMULATION_KEYS})
+    phases = values["switch", "phase"]
+    sweep = _sweep(check, values, parameters)
+    grid_x, grid_v = _grid(check, values, parameters, settings, sweep)
+    tile_x, tile_v = values["tiles", "x"], values["tiles", "v"]
+    cluster = _cluster(values)
+    spec = AtlasSpec(title, parameters, settings, tuple(phases), grid_x, grid_v, sweep, tile_x, tile_v, cluster)
     _check_size(check, spec)
+    _check_designs(check, parameters, sweep)
+    _check_buildable(check, spec)
     return spec
 
 
-def _parameters(check: _Checker, sections: Mapping[str, Mapping[str, Any]]) -> ModelParameters:
-    defaults = ModelParameters()
-    values = {}
-    for (section, key), name in PARAMETER_KEYS.items():
-        value = sections[section].get(key, getattr(defaults, name))
-        # [model] design_restitution is optional: absent (None), the design follows [model] restitution.
-        values[name] = None if value is None else check.real(value, f"[{section}] {key}")
-    # The kernel's constructor owns the valid ranges; translate its message to the spec key.
-    return check.build(ModelParameters, values, {name: f"[{s}] {k}" for (s, k), name in PARAMETER_KEYS.items()})
+def _parameters(check: _Checker, values: Mapping[tuple[str, str], Any]) -> ModelParameters:
+    # The schema has checked each value's type and range; the kernel's constructor checks them again
+    # (the same ranges), and its message is translated to the spec key.
+    fields = {name: values[section, key] for (section, key), name in PARAMETER_KEYS.items()}
+    return check.build(ModelParameters, fields, {name: f"[{s}] {k}" for (s, k), name in PARAMETER_KEYS.items()})
 
 
-def _settings(check: _Checker, table: Mapping[str, Any]) -> SimulationSettings:
-    defaults = SimulationSettings()
-    values = {}
-    for key in SIMULATION_KEYS:
-        value = table.get(key, getattr(defaults, key))
-        label = f"[simulation] {key}"
-        if key == "max_impacts":
-            values[key] = check.integer(value, label, low=1)
-        elif key == "classification":
-            values[key] = check.string(value, label)
-            if values[key] not in CLASSIFICATIONS:
-                raise SpecError(f"{check.source}: {label} = {value!r} is not valid; valid modes are "
-                                f"{list(CLASSIFICATIONS)} (MODEL.md sections 4 and 9)")
-        else:
-            values[key] = check.real(value, label)
-    return check.build(SimulationSettings, values, {key: f"[simulation] {key}" for key in SIMULATION_KEYS})
-
-
-def _sweep(check: _Checker, table: Mapping[str, Any], parameters: ModelParameters):
+def _sweep(check: _Checker, values: Mapping[tuple[str, str], Any], parameters: ModelParameters):
     sweep = []
     for key, dim in SWEEPABLE_KEYS.items():  # atlas dimension order, whatever the file's order
-        if key not in table:
+        axis = values["sweep", f'"{key}"']
+        if axis is None:
             continue
         label = f'[sweep] "{key}"'
-        values = check.increasing_list(table[key], label, valid="a list of increasing values")
-        for position, value in enumerate(values):
+        for position, value in enumerate(axis):
             check.build(ModelParameters, {**parameters.as_dict(), dim: value}, {dim: f"{label}[{position}]"})
-        sweep.append((key, values))
+        sweep.append((key, tuple(axis)))
     return tuple(sweep)
 
 
-def _grid(check, table, parameters, settings, sweep) -> tuple[GridAxis, GridAxis]:
+def _grid(check, values, parameters, settings, sweep) -> tuple[GridAxis, GridAxis]:
     # MODEL.md section 5: x in [-A, h_max], |v| <= sqrt(2 g (h_max + A)). A swept stroke takes the
     # largest A, so the one (x, v) grid of the atlas covers the set R of every slice.
     stroke = max(dict(sweep).get("chaos.stroke", (parameters.stroke,)))
@@ -364,14 +326,14 @@ def _grid(check, table, parameters, settings, sweep) -> tuple[GridAxis, GridAxis
     defaults = {"x": (-stroke, settings.height_limit), "v": (-speed, speed)}
     axes = []
     for name in ("x", "v"):
-        axis = check.table(table, name, where=f"[grid] {name}")
-        check.known_keys(axis, GRID_AXIS_KEYS, where=f"[grid] {name}")
-        low = check.real(axis.get("min", defaults[name][0]), f"[grid] {name}.min")
-        high = check.real(axis.get("max", defaults[name][1]), f"[grid] {name}.max")
-        n = check.integer(axis.get("n", DEFAULT_GRID_POINTS), f"[grid] {name}.n", low=2, high=MAX_AXIS_POINTS)
+        low, high = values["grid", f"{name}.min"], values["grid", f"{name}.max"]
+        defaulted = low is DERIVED or high is DERIVED
+        low = defaults[name][0] if low is DERIVED else low
+        high = defaults[name][1] if high is DERIVED else high
+        n = values["grid", f"{name}.n"]
         if not low < high:
             raise SpecError(f"{check.source}: [grid] {name} has min = {low!r} >= max = {high!r}; min must be below max")
-        _check_spacing(check, name, low, high, n, defaulted=not {"min", "max"} <= set(axis))
+        _check_spacing(check, name, low, high, n, defaulted=defaulted)
         axes.append(GridAxis(low, high, n))
     return axes[0], axes[1]
 
@@ -430,47 +392,70 @@ def _check_size(check: _Checker, spec: AtlasSpec) -> None:
     if tiles > MAX_TILES:
         raise SpecError(f"{check.source}: the atlas has {tiles:,} tiles, more than the limit {MAX_TILES:,}; "
                         "raise [tiles] x and v (a tile of 256 x 256 points is typical)")
+    tile_points = min(spec.tile_x, spec.grid_x.n) * min(spec.tile_v, spec.grid_v.n)
+    if tile_points > MAX_TILE_POINTS:
+        raise SpecError(f"{check.source}: [tiles] x = {spec.tile_x}, v = {spec.tile_v} makes tiles of {tile_points:,} "
+                        f"points, more than the limit {MAX_TILE_POINTS:,} (a worker holds about "
+                        f"{WORKER_BYTES_PER_POINT} B per point of its tile); lower [tiles] x or v")
+    if slices > MAX_SLICES:
+        raise SpecError(f"{check.source}: the atlas has {slices:,} (parameter point, phase) slices ({shape[:-2]}...), "
+                        f"more than the limit {MAX_SLICES:,}; shorten the [sweep] lists or [switch] phase")
 
 
-def _cluster(check: _Checker, table: Mapping[str, Any]) -> ClusterSpec:
-    kind = check.string(table.get("kind", "local"), "[cluster] kind")
-    if kind not in CLUSTER_KINDS:
-        raise SpecError(f"{check.source}: [cluster] kind = {kind!r} is not valid; valid kinds are {list(CLUSTER_KINDS)}")
-    workers = table.get("workers")
-    scheduler = table.get("scheduler")
-    slurm_table = check.table(table, "slurm", where="[cluster.slurm]")
-    check.known_keys(slurm_table, _SLURM_KEYS, where="[cluster.slurm]")
-    slurm = {}
-    for key, value in slurm_table.items():
-        label = f"[cluster.slurm] {key}"
-        if key in ("cores", "processes", "jobs"):
-            slurm[key] = check.integer(value, label, low=1, high=MAX_WORKERS)
-        elif key == "job_extra_directives":
-            if not isinstance(value, list):
-                raise SpecError(f"{check.source}: {label} = {value!r} is not a list of strings")
-            slurm[key] = tuple(check.string(item, label) for item in value)
-        else:
-            slurm[key] = check.string(value, label)
+def _check_buildable(check: _Checker, spec: AtlasSpec) -> None:
+    """Build what every tile will build, now, before any store exists: the switched paddle of every
+    (sweep point, phase) and the orbit catalogue of every stabilizing design (MAX_SLICES bounds the work).
+
+    A value that passes every range yet leaves a paddle that cannot be built (``[model] gravity =
+    1e-12``: the cycle does not close in floats; ``[stabilizing] apex_height = 1e-300``: the
+    catalogue's Jacobian is not finite) is refused here, naming the sweep point.
+    """
+    catalogues: set = set()
+    for index in spec.parameter_indices():
+        params = spec.parameters_at(index)
+        where = _point_label(spec, index)
+        design = (params.gravity, params.stabilizing_restitution, params.apex_height, params.impact_acceleration,
+                  params.start_velocity_factor)
+        try:
+            for phase in spec.phases:
+                SwitchedPaddle(params, phase)
+            if design not in catalogues:
+                catalogues.add(design)
+                _finite_catalogue(orbit_catalogue(params, spec.settings))
+        except (BasinAtlasError, ArithmeticError, np.linalg.LinAlgError) as error:
+            message = str(error) if isinstance(error, BasinAtlasError) else f"{type(error).__name__}: {error}"
+            raise SpecError(f"{check.source}: the paddle or the orbit catalogue cannot be built at {where}: "
+                            f"{message}") from None
+
+
+def _finite_catalogue(catalogue) -> None:
+    for orbit in catalogue:
+        for name, value in orbit._asdict().items():
+            if isinstance(value, float) and math.isinf(value):
+                raise BasinAtlasError(f"orbit {orbit.name}: {name} = {value!r} is not finite")
+
+
+def _point_label(spec: AtlasSpec, index: tuple[int, ...]) -> str:
+    """``[model] restitution = 0.8, ...`` for the swept values of a sweep point (the base values when unswept)."""
+    swept = dict(spec.sweep)
+    parts = [f'[sweep] "{key}"[{i}] = {swept[key][i]!r}'
+             for key, i in zip(SWEEPABLE_KEYS, _sweep_positions(spec, index), strict=True) if key in swept]
+    return ", ".join(parts) if parts else "the spec's parameters"
+
+
+def _sweep_positions(spec: AtlasSpec, index: tuple[int, ...]) -> tuple[int, ...]:
+    by_dim = dict(zip(PARAMETER_DIMS, index, strict=True))
+    return tuple(by_dim[dim] for dim in SWEEPABLE_KEYS.values())
+
+
+def _cluster(values: Mapping[tuple[str, str], Any]) -> ClusterSpec:
+    slurm = {key: values["cluster.slurm", key] for key in _SLURM_KEYS}
+    slurm["job_extra_directives"] = tuple(slurm["job_extra_directives"])
     return ClusterSpec(
-        kind=kind,
-        workers=None if workers is None else check.integer(workers, "[cluster] workers", low=1, high=MAX_WORKERS),
-        scheduler=None if scheduler is None else check.string(scheduler, "[cluster] scheduler"),
-        retries=check.integer(table.get("retries", 2), "[cluster] retries", low=0, high=MAX_RETRIES),
-        worker_timeout=_positive(check, table.get("worker_timeout", ClusterSpec.worker_timeout),
-                                 "[cluster] worker_timeout"),
+        kind=values["cluster", "kind"], workers=values["cluster", "workers"], scheduler=values["cluster", "scheduler"],
+        retries=values["cluster", "retries"], worker_timeout=values["cluster", "worker_timeout"],
         slurm=SlurmSpec(**slurm),
     )
-
-
-#: Longest wait a spec may ask for [s]: a week (a bigger number only overflows the event loop's clock).
-MAX_WAIT_SECONDS = 7 * 24 * 3600.0
-
-
-def _positive(check: _Checker, value: Any, label: str) -> float:
-    number = check.real(value, label)
-    if not 0 < number <= MAX_WAIT_SECONDS:
-        raise check.fail(label, value, f"expected a number of seconds in (0, {MAX_WAIT_SECONDS:g}]")
-    return number
 
 
 class _Checker:

@@ -107,7 +107,7 @@ def test_sweep_axes_and_parameters():
     "text, message",
     [
         ("resolution = 3", "unknown key 'resolution' in the top level; valid keys there are ['title', 'model',"),
-        ("[model]\nrestitutio = 0.5", "unknown key 'restitutio' in [model]; valid keys there are ['gravity', 'restitution']"),
+        ("[model]\nrestitutio = 0.5", "unknown key 'restitutio' in [model]; valid keys there are ['gravity', 'restitution',"),
         ("[grid]\nx = { n = 8, step = 1 }", "unknown key 'step' in [grid] x; valid keys there are ['min', 'max', 'n']"),
         ('[sweep]\n"model.gravity" = [9.0, 9.81]', "unknown key 'model.gravity' in [sweep]; valid keys there are "
          "['model.restitution', 'stabilizing.apex_height', 'stabilizing.impact_acceleration', 'chaos.stroke', "
@@ -126,14 +126,14 @@ def test_unknown_keys_are_named_with_the_valid_ones(text, message):
 @pytest.mark.parametrize(
     "text, message",
     [
-        ('[model]\nrestitution = "0.8"', "[model] restitution = '0.8' is invalid: expected a number, got str"),
-        ("[model]\nrestitution = true", "[model] restitution = True is invalid: expected a number, got bool"),
-        ("[simulation]\nmax_impacts = 100.0", "[simulation] max_impacts = 100.0 is invalid: expected an integer, got float"),
-        ("[tiles]\nx = '256'", "[tiles] x = '256' is invalid: expected an integer, got str"),
-        ("[switch]\nphase = 0.75", "[switch] phase = 0.75 is invalid: expected a non-empty list; switching phases"),
+        ('[model]\nrestitution = "0.8"', "[model] restitution = '0.8' is invalid: expected a finite number in (0.0, 1.0), got str"),
+        ("[model]\nrestitution = true", "[model] restitution = True is invalid: expected a finite number in (0.0, 1.0), got bool"),
+        ("[simulation]\nmax_impacts = 100.0", "[simulation] max_impacts = 100.0 is invalid: expected an integer in [1, 32767], got float"),
+        ("[tiles]\nx = '256'", "[tiles] x = '256' is invalid: expected an integer in [1, 1048576], got str"),
+        ("[switch]\nphase = 0.75", "[switch] phase = 0.75 is invalid: expected a list of 1 to 20000 strictly increasing items, each a finite number in [0.0, 1.0)"),
         ("[model] = 3", "not valid TOML"),
         ("model = 3", "[model] = 3 is invalid: expected a table"),
-        ("title = 3", "title = 3 is invalid: expected a string, got int"),
+        ("title = 3", "title = 3 is invalid: expected a string of at most 10000 characters, got int"),
     ],
 )
 def test_wrong_types_are_explained(text, message):
@@ -145,23 +145,23 @@ def test_wrong_types_are_explained(text, message):
 @pytest.mark.parametrize(
     "text, message",
     [
-        ("[model]\nrestitution = 1.5", "[model] restitution is invalid: restitution=1.5 is outside the valid range (0.0, 1.0)"),
-        ("[chaos]\nstroke = -0.01", "[chaos] stroke is invalid: stroke=-0.01 is outside the valid range (0.0, inf)"),
-        ("[stabilizing]\nimpact_acceleration = 2.0", "[stabilizing] impact_acceleration is invalid: "
-         "impact_acceleration=2.0 is outside the valid range (-inf, 0.0); the stabilizing design needs"),
-        ("[transition]\nacceleration = 0", "[transition] acceleration is invalid: transition_acceleration=0.0"),
-        ("[simulation]\nmax_impacts = 40000", "[simulation] max_impacts is invalid: max_impacts=40000 is outside the valid range [1, 32767]"),
-        ("[simulation]\nmax_impacts = 0", "[simulation] max_impacts = 0 is invalid: expected an integer >= 1"),
-        ("[switch]\nphase = [0.25, 1.0]", "[switch] phase[1] = 1.0 is invalid: outside [0.0, 1.0)"),
-        ("[switch]\nphase = [0.75, 0.25]", "[switch] phase = [0.75, 0.25] is invalid: values must be strictly increasing"),
-        ("[switch]\nphase = []", "[switch] phase = [] is invalid: expected a non-empty list"),
+        ("[model]\nrestitution = 1.5", "[model] restitution = 1.5 is invalid: expected a finite number in (0.0, 1.0)"),
+        ("[chaos]\nstroke = -0.01", "[chaos] stroke = -0.01 is invalid: expected a finite number in (0.0, inf)"),
+        ("[stabilizing]\nimpact_acceleration = 2.0", "[stabilizing] impact_acceleration = 2.0 is invalid: "
+         "expected a finite number in (-inf, 0.0)"),
+        ("[transition]\nacceleration = 0", "[transition] acceleration = 0 is invalid: expected a finite number in (0.0, inf)"),
+        ("[simulation]\nmax_impacts = 40000", "[simulation] max_impacts = 40000 is invalid: expected an integer in [1, 32767]"),
+        ("[simulation]\nmax_impacts = 0", "[simulation] max_impacts = 0 is invalid: expected an integer in [1, 32767]"),
+        ("[switch]\nphase = [0.25, 1.0]", "[switch] phase[1] = 1.0 is invalid: expected a finite number in [0.0, 1.0)"),
+        ("[switch]\nphase = [0.75, 0.25]", "[switch] phase = [0.75, 0.25] is invalid: expected a list of 1 to 20000 strictly increasing items"),
+        ("[switch]\nphase = []", "[switch] phase = [] is invalid: expected a list of 1 to 20000 strictly increasing items, each a finite number in [0.0, 1.0); it has 0 items"),
         ("[grid]\nx = { n = 1 }", "[grid] x.n = 1 is invalid: expected an integer in [2, 1048576]"),
         ("[grid]\nv = { min = 1.0, max = -1.0 }", "[grid] v has min = 1.0 >= max = -1.0; min must be below max"),
         ("[grid]\nx = { max = inf }", "[grid] x.max = inf is invalid: expected a finite number"),
         ("[tiles]\nv = 0", "[tiles] v = 0 is invalid: expected an integer in [1, 1048576]"),
-        ('[sweep]\n"model.restitution" = [0.8, 1.2]', '[sweep] "model.restitution"[1] is invalid: restitution=1.2 is outside'),
-        ('[sweep]\n"chaos.stroke" = [0.03, 0.02]', '[sweep] "chaos.stroke" = [0.03, 0.02] is invalid: values must be strictly increasing'),
-        ("[cluster]\nkind = 'kubernetes'", "[cluster] kind = 'kubernetes' is not valid; valid kinds are ['local', 'slurm']"),
+        ('[sweep]\n"model.restitution" = [0.8, 1.2]', '[sweep] "model.restitution"[1] = 1.2 is invalid: expected a finite number in (0.0, 1.0)'),
+        ('[sweep]\n"chaos.stroke" = [0.03, 0.02]', '[sweep] "chaos.stroke" = [0.03, 0.02] is invalid: expected a list of 1 to 20000 strictly increasing items'),
+        ("[cluster]\nkind = 'kubernetes'", "[cluster] kind = 'kubernetes' is invalid: expected one of 'local', 'slurm'"),
         ("[cluster]\nworkers = 0", "[cluster] workers = 0 is invalid: expected an integer in [1, 10000]"),
     ],
 )

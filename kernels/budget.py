@@ -1,0 +1,61 @@
+"""One budget for work whose size comes from input: memory of one allocation, and simulated impacts.
+
+Every allocation or loop whose size an argument sets (grid points, tiles, drops, samples, trials,
+impacts, give-up times) is checked here *before* it runs, so a typo (``samples=10**12``,
+``impacts=10**9``) is one clear error within milliseconds instead of a multi-GiB allocation or a
+loop of hours. The limits are far above any real use: a 4096^2 tile, 10^7 bottom-point samples,
+10^8 simulated impacts (about a minute of numba time) in one call.
+
+Lives in ``kernels`` (stdlib only) so that kernels, the atlas studies and the pipeline share it.
+
+>>> check_allocation("samples", 10**12, items=10**12, item_bytes=8)
+Traceback (most recent call last):
+...
+basin_atlas.kernels.errors.BasinAtlasError: samples=1000000000000 needs 8.0 TB (1,000,000,000,000 items of 8 B), over the budget of one allocation (1.1 GB); lower samples
+"""
+
+from __future__ import annotations
+
+from .errors import BasinAtlasError
+from .params import short_repr
+
+__all__ = ["MAX_ALLOCATION_BYTES", "MAX_IMPACTS", "check_allocation", "check_impacts", "human_bytes"]
+
+#: Most bytes one input-sized allocation may take: 1 GiB.
+MAX_ALLOCATION_BYTES = 2**30
+#: Most simulated impacts (impact-map steps, over every ball) of one call: 10^8, about a minute.
+MAX_IMPACTS = 10**8
+
+
+def human_bytes(size: float) -> str:
+    """``size`` bytes in decimal units (``"1.1 GB"``)."""
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(size) < 1000 or unit == "PB":
+            return f"{int(size)} B" if unit == "B" else f"{size:.1f} {unit}"
+        size /= 1000
+    raise AssertionError("unreachable")
+
+
+def check_allocation(name: str, value, *, items: int, item_bytes: int, hint: str = "") -> int:
+    """Refuse (``BasinAtlasError`` naming ``name=value``) ``items`` of ``item_bytes`` each over the budget.
+
+    Returns ``items * item_bytes``. ``hint`` replaces the default advice ("lower NAME").
+    """
+    total = int(items) * int(item_bytes)
+    if total > MAX_ALLOCATION_BYTES:
+        raise BasinAtlasError(
+            f"{name}={short_repr(value)} needs {human_bytes(total)} ({int(items):,} items of {item_bytes} B), over "
+            f"the budget of one allocation ({human_bytes(MAX_ALLOCATION_BYTES)}); {hint or f'lower {name}'}"
+        )
+    return total
+
+
+def check_impacts(name: str, value, *, impacts: int, hint: str = "") -> int:
+    """Refuse (``BasinAtlasError`` naming ``name=value``) a call that would simulate more than MAX_IMPACTS impacts."""
+    impacts = int(impacts)
+    if impacts > MAX_IMPACTS:
+        raise BasinAtlasError(
+            f"{name}={short_repr(value)} asks for {impacts:,} simulated impacts, over the budget of "
+            f"{MAX_IMPACTS:,} in one call (about a minute); {hint or f'lower {name}'}"
+        )
+    return impacts
