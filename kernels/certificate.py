@@ -26,6 +26,10 @@ class Certificate(NamedTuple):
             product of the flights' bounds along the chain of ellipses, see :mod:`kernels.certify`).
         defect: proven bound of |C (F(z*) - z*)|.
         status: PROVEN or FAILED.
+        agreement: proven bound that makes the region's label MODEL.md section 4's wherever section 4
+            decides (:func:`kernels.certify.prove`): for l = 1 the bound q < 1 of
+            |lag-1 deviation|_inf <= q |lag-2 deviation|_inf over the region; 0 for l = 2 (no lag-1 pair
+            passes there); NaN when not recorded (a certificate read back from an atlas).
     """
 
     orbit: str
@@ -39,3 +43,4 @@ class Certificate(NamedTuple):
     rho: float
     defect: float
     status: int
+    agreement: float = float("nan")

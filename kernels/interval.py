@@ -2,10 +2,16 @@
 
 An interval is a tuple ``(lo, hi)`` of floats, or of equal-shape float64 arrays (a batch of
 intervals, one per element: the prover evaluates a whole cover of boxes at once).  Every operation
-computes its bounds in round-to-nearest and widens each by one ulp (``nextafter``, the array form
-of :func:`math.nextafter`), so the result contains the exact real result for all reals in the
-operands: IEEE ``+ - * /`` and ``sqrt`` are correctly rounded, so the exact value lies within half
-an ulp of the computed one.  No numba: a proof runs once, before the tiles.
+computes its bounds in round-to-nearest and widens each by at least one ulp, so the result contains
+the exact real result for all reals in the operands: IEEE ``+ - * /`` and ``sqrt`` are correctly
+rounded, so the exact value lies within half an ulp of the computed one.
+
+The widening is ``x +- (|x| 2^-52 + 2^-1074)`` rather than ``nextafter``: numpy's ``nextafter`` costs
+about 27 ns an element against 7 ns for these four vectorized operations, and the rounding was two
+thirds of the prover's time.  It is at least one ulp: ``ulp(x) <= |x| 2^-52`` is a float (a power of
+two times a float), ``2^-1074`` is the subnormal spacing, and round-to-nearest is monotonic, so the
+sum lands at or beyond the neighbouring float (see :func:`up`).  No numba: a proof runs once per
+parameter point (and is cached by the pipeline), before the tiles.
 
 Division by an interval that contains 0 and the square root of negative members give the whole
 line ``(-inf, inf)`` (or NaN): callers test their preconditions (a divisor of one sign) and any
@@ -17,16 +23,24 @@ import math
 import numpy as np
 
 _INF = math.inf
+_ULP = 2.0**-52  # ulp(x) <= |x| 2^-52 for every normal x (the spacing of floats in x's binade)
+_TINY = 2.0**-1074  # the spacing of subnormals: the ulp of 0 and of every |x| < 2^-1021
 
 
 def down(x):
-    """The float(s) below ``x`` (one ulp): the lower bound of an exact result rounded to ``x``."""
-    return np.nextafter(x, -_INF)
+    """A float at or below the float(s) below ``x``: the lower bound of an exact result rounded to ``x``.
+
+    ``x - (|x| 2^-52 + 2^-1074)``: the step is at least ``ulp(x)`` (exact product, or a subnormal
+    rounded to nearest, still a multiple of 2^-1074 that is at least the ulp), so the difference
+    rounds to ``x``'s lower neighbour or below.  ``-inf`` stays ``-inf``; ``+inf`` gives NaN, which
+    fails every comparison of the proof.
+    """
+    return x - (np.abs(x) * _ULP + _TINY)
 
 
 def up(x):
-    """The float(s) above ``x`` (one ulp)."""
-    return np.nextafter(x, _INF)
+    """A float at or above the float(s) above ``x`` (see :func:`down`); ``+inf`` stays, ``-inf`` gives NaN."""
+    return x + (np.abs(x) * _ULP + _TINY)
 
 
 def point(x):

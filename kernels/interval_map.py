@@ -11,6 +11,8 @@ at departure, v- the ball's velocity at landing, q = -G'(t) > 0), ``dv-/ds = g (
 ``dv-/dw = 1 - g dt/dw``, and ``w' = -e v- + (1 + e) u(t)`` with ``du/dt = a_j``.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 
 from . import interval as iv
@@ -46,6 +48,7 @@ class ProofModel:
         self.one_plus_e = iv.add(iv.point(1.0), iv.point(params.restitution))
         self.rest_interval = settings.rest_interval
         self.height_limit = settings.height_limit
+        self.tolerance = settings.orbit_tolerance
 
 
 def itinerary(model, s, w, impacts):
@@ -79,6 +82,27 @@ def flight_enclosure(model, box, flight):
     ``ok`` (bool array) marks the boxes on which every condition of the proof holds; entries of the
     other boxes are meaningless.  Raises ProofFailure where the itinerary itself breaks a condition.
     """
+    image, jac, ok, _ = flight_observables(model, box, flight)
+    return image, jac, ok
+
+
+class Observables(NamedTuple):
+    """What MODEL.md section 4's test sees of one flight, as intervals over the boxes.
+
+    flight_time: t - s [s] (landing minus departure, whole periods included); landing_velocity: the
+    ball's velocity v- [m/s] just before the landing impact; their gradients in (s, w) (1 and s/m,
+    1/s and 1); departure_acceleration: the paddle's acceleration a_i [m/s^2] at departure.
+    """
+
+    flight_time: tuple
+    landing_velocity: tuple
+    time_gradient: tuple
+    velocity_gradient: tuple
+    departure_acceleration: float
+
+
+def flight_observables(model, box, flight):
+    """:func:`flight_enclosure` and the flight's :class:`Observables`: ``(image, J, ok, observables)``."""
     S, W = box
     i, j, n, between = flight
     g, table = model.g, model.table
@@ -155,7 +179,8 @@ def flight_enclosure(model, box, flight):
     ws = iv.add(iv.scale(-model.e, vs), iv.mul(model.one_plus_e, iv.scale(a, ts)))
     ww = iv.add(iv.scale(-model.e, vw), iv.mul(model.one_plus_e, iv.scale(a, tw)))
     ok &= np.isfinite(s_new[0]) & np.isfinite(s_new[1]) & np.isfinite(w_new[0]) & np.isfinite(w_new[1])
-    return (s_new, w_new), ((ts, tw), (ws, ww)), ok
+    observables = Observables(flight_time, v_minus, (iv.sub(ts, iv.point(1.0)), tw), (vs, vw), table[i][4])
+    return (s_new, w_new), ((ts, tw), (ws, ww)), ok, observables
 
 
 def return_map(model, box, flights):

@@ -209,7 +209,8 @@ def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_pe
     ``[theta*, w*, C00, C01, C10, C11, r^2, l, k]`` each; with zero rows (mode "model") this is
     MODEL.md section 4 exactly.  Otherwise, after the tests below, an impact on the stabilizing
     trajectory whose state (time since the start of its stabilizing period, post-impact velocity)
-    satisfies |C (z - z*)|^2 <= r^2 decides P_l^k, with the phase index m of that impact.
+    satisfies |C (z - z*)|^2 <= r^2 decides P_l^k, with the phase index m of that impact, unless
+    the impact's lag-2 pair passed (section 4 then keeps precedence until that streak breaks).
 
     Order of tests after impact n: REST (interval to impact n-1 below ``rest_interval``), then the
     periodic test for lag 1 then lag 2, then TOO_HIGH for the flight that impact n starts.  A ball
@@ -255,7 +256,9 @@ def classify_ball(paddle, rules, gravity, restitution, join_time, stabilizing_pe
         v_post = bounce(restitution, v_pre, paddle_v)
         if v_post > 0.0 and paddle_x + 0.5 * v_post * v_post / gravity > height_limit:
             return L.TOO_HIGH, n
-        if n_regions > 0 and t_hit >= join_time:
+        # A region decides only while the lag-2 streak is 0: then a later lag-2 decision of section 4 rests on
+        # pairs of impacts inside the region, where the certificate proves section 4 agrees (certify.agreement_bounds).
+        if n_regions > 0 and streak2 == 0 and t_hit >= join_time:
             m = math.floor((t_hit - join_time) / stabilizing_period)
             theta = (t_hit - join_time) - m * stabilizing_period
             for r in range(n_regions):

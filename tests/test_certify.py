@@ -89,12 +89,12 @@ def test_the_chain_of_ellipses_maps_each_flight_into_the_next():
     j1 = np.array([[iv.midpoint(jac[r][c])[0] for c in range(2)] for r in range(2)])
     c1 = np.array(links[1].shape)
     np.testing.assert_allclose(c1 @ j1 @ np.linalg.inv(np.array(shape)), np.eye(2), atol=1e-9)
-    assert links[0].threshold * links[1].threshold == pytest.approx(1.0)
+    assert links[0].threshold * links[1].threshold == pytest.approx(1.0 - certify.RHO_MARGIN)
     assert np.linalg.cond(np.array(shape)) > 100  # the thin, tilted ellipse the z-box covers are for
     # The proof of one radius: each flight's bound, the chained radii close, the product below 1.
     cert = [c for c in orbit_certificates(params, settings) if c.orbit == "P21" and c.impact == 0][0]
-    proven, rho, _ = certify.prove(model, links, np.array([cert.radius, 10 * cert.radius]))
-    assert proven.tolist() == [True, False] and rho[0] == cert.rho < 1.0
+    proven, rho, _, q = certify.prove(model, links, np.array([cert.radius, 10 * cert.radius]), cert.k)
+    assert proven.tolist() == [True, False] and rho[0] == cert.rho <= 1.0 - certify.RHO_MARGIN and q[0] == 0.0
 
 
 @pytest.mark.parametrize("shape", [((1.0, 0.0), (0.0, 1.0)), ((3.0, -40.0), (0.5, 7.0)),
@@ -198,7 +198,7 @@ def test_spec_classification_is_validated_hashed_and_recorded(tmp_path):
     assert certified.settings.classification == "certified"
     assert certified.spec_hash != base.spec_hash
     assert parse_spec(certified.to_toml()) == certified
-    with pytest.raises(SpecError, match=r"\[simulation\] classification = 'fast' is not valid"):
+    with pytest.raises(SpecError, match=r"\[simulation\] classification = 'fast' is (not valid|invalid)"):
         parse_spec('[simulation]\nclassification = "fast"')
     with pytest.raises(SpecError, match=r"\[simulation\] classification = 1 is invalid"):
         parse_spec("[simulation]\nclassification = 1")
