@@ -13,13 +13,15 @@ import dataclasses
 import itertools
 import logging
 import math
+import tomllib
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from ..kernels.catalogue import orbit_catalogue
 from ..kernels.errors import BasinAtlasError
-from ..kernels.labels import ORBIT_NAMES
+from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, UNRESOLVED
 from .basin_metrics import (
     CORE_ORBITS,
     DEFAULT_BOX,
@@ -52,9 +54,13 @@ __all__ = [
     "PARTITIONS",
     "RADII",
     "SELECTION_DIMS",
+    "BUDGET_FACTOR",
     "SliceMetrics",
+    "UNRESOLVED_LIMIT",
     "atlas_metrics",
     "best_designs",
+    "contraction_budget",
+    "contraction_impacts",
     "box_entropy",
     "check_radius",
     "metrics_markdown",
@@ -65,6 +71,7 @@ __all__ = [
     "swept_dims",
     "uncertain_fractions",
     "uncertainty_exponent",
+    "unranked_slices",
 ]
 
 #: The sweep axes of the metrics cube.
@@ -90,6 +97,127 @@ METRIC_VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
 }
 
 _EXTRA_COORDS = {"outcome": METRIC_OUTCOMES, "orbit": CORE_ORBITS, "radius": RADII, "offset": OFFSETS, "partition": PARTITIONS}
+
+#: A slice whose UNRESOLVED share of R is above this is not ranked: its entropies, dimension and fractions then
+#: mostly trace slow convergence within the impact budget, not basins (at e = 0.9, |lambda| = e needs about 110
+#: impacts to reach the 1e-5 tolerance, and half of R was UNRESOLVED within 100). 5 % keeps every slice of the
+#: reference sweep up to e = 0.85 (UNRESOLVED below 1 % there).
+UNRESOLVED_LIMIT = 0.05
+#: Why a partition metric is NaN: the words every output uses for it (MODEL.md section 8 leaves them undefined).
+UNDEFINED_REASONS = {
+    "boundary_basin_entropy": "undefined: no kept box holds two outcomes (N_b = 0)",
+    "uncertainty_exponent": "undefined: f(k) = 0 at some offset k (ln 0), or no point counts there",
+    "boundary_dimension": "undefined: alpha is undefined (f(k) = 0 at some offset k, or no point counts there)",
+    "basin_entropy": "undefined: no box is kept",
+}
+UNDEFINED = "undefined"
+_SLICE_VARIABLES = {
+    "contraction_impacts": "impacts the slowest-contracting stable orbit needs to converge within the orbit "
+                           "tolerance (estimate: l ln(tol) / ln|lambda| + 2 l); NaN: no stable orbit",
+    "ranked": "whether best_designs ranks the slice (UNRESOLVED share of R <= unresolved_limit)",
+}
+
+
+def contraction_impacts(modulus, impacts_per_cycle, tolerance) -> float:
+    """Impacts an orbit whose return map contracts by ``modulus`` per cycle needs to pass the MODEL.md section 4 test.
+
+    A deviation of order 1 (in the test's units) shrinks by ``modulus`` every cycle of ``impacts_per_cycle`` (l)
+    impacts, so it falls below ``tolerance`` after l ln(tol) / ln(modulus) impacts; the test then looks back 2 l
+    impacts. An estimate (the initial deviation is not 1), good to a few impacts; NaN unless 0 < modulus < 1.
+
+    >>> contraction_impacts(0.9, 1, 1e-5), contraction_impacts(0.8, 1, 1e-5)
+    (112.0, 54.0)
+    """
+    if not 0.0 < modulus < 1.0:
+        return math.nan
+    return float(math.ceil(impacts_per_cycle * math.log(tolerance) / math.log(modulus)) + 2 * impacts_per_cycle)
+
+
+#: The impact budget a sweep point gets per impact its slowest contraction needs (:func:`contraction_budget`).
+#: About as many impacts again go into the transient from the switching state to the orbit's neighbourhood:
+#: the thesis's 100 impacts at e = 0.8 are 1.9 times the 54 that |lambda| = 0.8 needs (2 % UNRESOLVED), and at
+#: e = 0.9 a budget of 112 (the contraction alone) leaves 25 % UNRESOLVED while 150 leaves none (48 x 48 grid).
+BUDGET_FACTOR = 2.0
+
+
+def contraction_budget(params, settings) -> tuple[int | None, str | None, float]:
+    """(impact budget, orbit, its contraction impacts) from the slowest-contracting stable orbit at ``params``.
+
+    The orbit catalogue (:func:`kernels.catalogue.orbit_catalogue`) gives each stable orbit's eigenvalue
+    modulus; :func:`contraction_impacts` turns it into impacts at ``settings.orbit_tolerance``, and the budget
+    is :data:`BUDGET_FACTOR` times the slowest. ``(None, None, nan)`` when no orbit is stable. ``basin-atlas
+    metrics`` raises a spec's ``max_impacts`` to the largest budget over the sweep where that is more.
+
+    >>> from basin_atlas.kernels import ModelParameters, SimulationSettings
+    >>> contraction_budget(ModelParameters(restitution=0.9), SimulationSettings())[:2]
+    (228, 'P21')
+    """
+    needed = [(contraction_impacts(info.eigenvalue_modulus, info.l, settings.orbit_tolerance), info.name)
+              for info in orbit_catalogue(params, settings) if info.stable]
+    needed = [(impacts, name) for impacts, name in needed if math.isfinite(impacts)]
+    if not needed:
+        return None, None, math.nan
+    impacts, name = max(needed)
+    return math.ceil(BUDGET_FACTOR * impacts), name, impacts
+
+
+def _budget(attrs) -> tuple[int, float, str]:
+    """(max_impacts, orbit_tolerance, classification) of the atlas, from its spec (the ``spec_toml`` attribute)."""
+    try:
+        simulation = tomllib.loads(str(attrs.get("spec_toml", ""))).get("simulation", {})
+    except tomllib.TOMLDecodeError:
+        simulation = {}
+    return (int(simulation.get("max_impacts", 100)), float(simulation.get("orbit_tolerance", 1e-5)),
+            str(simulation.get("classification", attrs.get("classification", "model"))))
+
+
+def _slice_contraction(reader, shape, tolerance) -> np.ndarray:
+    """Per (parameters, phase) slice, :func:`contraction_impacts` of its slowest stable orbit (the stored catalogue)."""
+    needed = np.full(shape, np.nan)
+    names = ("orbit_eigenvalue_modulus", "orbit_l", "orbit_stable")
+    if not all(name in reader.data_vars for name in names):
+        return needed
+    variables = [reader[name].load() for name in names]  # small: (orbit,) or (orbit, parameters)
+    for index in itertools.product(*(range(n) for n in shape[:len(PARAMETER_DIMS)])):
+        at = dict(zip(PARAMETER_DIMS, index))
+        modulus, cycle, stable = (np.asarray(variable.isel({dim: at[dim] for dim in variable.dims if dim in at})
+                                             .transpose("orbit").values) for variable in variables)
+        values = [contraction_impacts(float(m), int(l), tolerance) for m, l, ok in zip(modulus, cycle, stable) if ok]
+        values = [value for value in values if math.isfinite(value)]
+        needed[index] = max(values) if values else math.nan
+    return needed
+
+
+def unranked_slices(metrics) -> list[dict]:
+    """The slices :func:`best_designs` leaves out (UNRESOLVED share above the limit), one dict per slice.
+
+    Keys: ``selection`` (the six values), ``unresolved`` (share of R), ``contraction_impacts`` (what the
+    slowest stable orbit needs) and ``budget`` (the atlas's max_impacts).
+    """
+    if "ranked" not in metrics:
+        return []
+    ranked = _arrays(metrics, "ranked")
+    unresolved = _arrays(metrics, "fraction", "outcome")[..., METRIC_OUTCOMES.index(LABEL_NAMES[UNRESOLVED])]
+    needed = _arrays(metrics, "contraction_impacts")
+    return [dict(selection=_selection(metrics, dict(zip(SELECTION_DIMS, index))), unresolved=float(unresolved[index]),
+                 contraction_impacts=float(needed[index]), budget=int(metrics.attrs.get("impact_budget", 0)))
+            for index in zip(*np.nonzero(~ranked))]
+
+
+def _warn_unranked(metrics, store) -> None:
+    unranked = unranked_slices(metrics)
+    if not unranked:
+        return
+    worst = max(unranked, key=lambda row: row["unresolved"])
+    needed = max((row["contraction_impacts"] for row in unranked if math.isfinite(row["contraction_impacts"])),
+                 default=math.nan)
+    advice = (f"raise [simulation] max_impacts to {math.ceil(BUDGET_FACTOR * needed)} ({BUDGET_FACTOR:g} x the "
+              f"{needed:.0f} impacts of the slowest contraction) or use "
+              "classification = \"certified\"" if math.isfinite(needed) else "use classification = \"certified\"")
+    logger.warning("%s: %d of %d slice(s) are more than %.0f %% UNRESOLVED (worst %.0f %% at %s, impact budget %d): "
+                   "their metrics trace slow convergence, not basins, and the best-design table leaves them out; %s",
+                   store, len(unranked), int(metrics["ranked"].size), 100 * UNRESOLVED_LIMIT, 100 * worst["unresolved"],
+                   worst["selection"], worst["budget"], advice)
 
 
 def atlas_metrics(store, *, box=DEFAULT_BOX, progress=False, storage_options=None):
@@ -145,6 +273,14 @@ def atlas_metrics(store, *, box=DEFAULT_BOX, progress=False, storage_options=Non
     coords["offset"] = ("offset", np.array(OFFSETS, dtype=np.int64), {"long_name": "offset k", "units": "1"})
     data = {name: ((*SELECTION_DIMS, *extra), arrays[name], {"long_name": long_name, "units": units})
             for name, (extra, long_name, units) in METRIC_VARIABLES.items()}
+    for name, reason in UNDEFINED_REASONS.items():
+        data[name][2]["comment"] = f"NaN: {reason}"
+    budget, tolerance, classification = _budget(reader.attrs)
+    needed = _slice_contraction(reader, shape, tolerance)
+    unresolved = arrays["fraction"][..., METRIC_OUTCOMES.index(LABEL_NAMES[UNRESOLVED])]
+    data["contraction_impacts"] = (SELECTION_DIMS, needed, {"long_name": _SLICE_VARIABLES["contraction_impacts"],
+                                                             "units": "1"})
+    data["ranked"] = (SELECTION_DIMS, ~(unresolved > UNRESOLVED_LIMIT), {"long_name": _SLICE_VARIABLES["ranked"]})
     attrs = {
         "title": f"Basin metrics (MODEL.md section 8) of {reader.attrs.get('title', 'an atlas')}",
         "source_store": str(store),
@@ -153,9 +289,15 @@ def atlas_metrics(store, *, box=DEFAULT_BOX, progress=False, storage_options=Non
         "outcomes": "each label code other than OUTSIDE is its own outcome; P13 is the union of P13A, P13B, P13C",
         "partitions": "outcomes: the label codes; p13_union: P13A, P13B and P13C merged",
         "margin_source": "stored margin" if has_margin else "computed from the labels",
+        "impact_budget": budget,
+        "orbit_tolerance": tolerance,
+        "classification": classification,
+        "unresolved_limit": UNRESOLVED_LIMIT,
         "basin_atlas_version": package_version(),
     }
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+    metrics = xr.Dataset(data, coords=coords, attrs=attrs)
+    _warn_unranked(metrics, store)
+    return metrics
 
 
 def check_radius(radius) -> int:
@@ -180,12 +322,15 @@ def best_designs(metrics, radius=2) -> list[dict]:
     Returns one dict per orbit: ``orbit``, ``selection`` (the six selection values; None when the orbit's
     basin is empty at every sweep point), ``robust_core_fraction``, ``fraction`` (its basin fraction there)
     and ``robust_share`` (fraction x robust-core fraction: the robust core's share of R). Ties go to the first
-    sweep point in storage order.
+    sweep point in storage order. Slices whose UNRESOLVED share exceeds :data:`UNRESOLVED_LIMIT` (``ranked``
+    False) are never picked: their numbers trace slow convergence (:func:`unranked_slices`).
     """
     check_radius(radius)
     rows = []
+    ranked = _arrays(metrics, "ranked") if "ranked" in metrics else True
     for orbit in CORE_ORBITS:
         core = metrics["robust_core_fraction"].sel(orbit=orbit, radius=radius).transpose(*SELECTION_DIMS).values
+        core = np.where(ranked, core, np.nan)  # an UNRESOLVED-dominated slice is not a design to pick
         fraction = metrics["fraction"].sel(outcome=orbit).transpose(*SELECTION_DIMS).values
         if not np.isfinite(core).any():
             rows.append(dict(orbit=orbit, selection=None, robust_core_fraction=math.nan, fraction=0.0,
@@ -205,7 +350,8 @@ def metrics_rows(metrics) -> list[dict]:
     Columns: the six selection values, ``outcome``, ``points``, ``fraction``, ``mean_steps``,
     ``robust_core_r1`` ... (NaN for an outcome that is not an orbit), then the slice's partition metrics
     (``basin_entropy``, ``boundary_basin_entropy``, ``uncertainty_exponent``, ``boundary_dimension``, ``boxes``,
-    ``boundary_boxes``, and the same with suffix ``_p13_union``).
+    ``boundary_boxes``, and the same with suffix ``_p13_union``), ``contraction_impacts`` and ``ranked``
+    (:data:`UNRESOLVED_LIMIT`). In ``metrics.csv`` a NaN is written ``undefined`` (:data:`UNDEFINED_REASONS`).
     """
     records = []
     shape = tuple(metrics.sizes[dim] for dim in SELECTION_DIMS)
@@ -215,12 +361,15 @@ def metrics_rows(metrics) -> list[dict]:
     partition = {name: metrics[name].transpose(*SELECTION_DIMS, "partition").values
                  for name in ("basin_entropy", "boundary_basin_entropy", "uncertainty_exponent", "boundary_dimension",
                               "boxes", "boundary_boxes")}
+    per_slice = {name: _arrays(metrics, name) for name in _SLICE_VARIABLES if name in metrics}
     for index in itertools.product(*(range(n) for n in shape)):
         selection = _selection(metrics, dict(zip(SELECTION_DIMS, index)))
         slice_columns = {}
         for name, values in partition.items():
             for position, label in enumerate(PARTITIONS):
                 slice_columns[name if label == "outcomes" else f"{name}_{label}"] = values[index][position].item()
+        for name, values in per_slice.items():
+            slice_columns[name] = values[index].item()
         for position, outcome in enumerate(METRIC_OUTCOMES):
             record = {**selection, "outcome": outcome,
                       **{name: values[index][position].item() for name, values in per_outcome.items()}}
@@ -239,7 +388,7 @@ def metrics_table(metrics):
 
 
 def _number(value, digits=4) -> str:
-    return "—" if value is None or (isinstance(value, float) and not math.isfinite(value)) else f"{value:.{digits}g}"
+    return UNDEFINED if value is None or (isinstance(value, float) and not math.isfinite(value)) else f"{value:.{digits}g}"
 
 
 def _arrays(metrics, name, *extra) -> np.ndarray:
@@ -259,12 +408,36 @@ def metrics_markdown(metrics, radius=2) -> str:
                   "boundary_dimension")}
     fraction = _arrays(metrics, "fraction", "outcome")
     core = _arrays(metrics, "robust_core_fraction", "orbit", "radius")[..., RADII.index(radius)]
+    ranked = _arrays(metrics, "ranked") if "ranked" in metrics else np.ones(shape, dtype=bool)
     lines = [f"# {metrics.attrs.get('title', 'Basin metrics')}", "",
              f"Source: `{metrics.attrs.get('source_store', '')}`; box b = {metrics.attrs.get('box_size')}; "
              "definitions: MODEL.md section 8 (natural log; alpha fitted over k = 1, 2, 4, 8, 16; D = 2 - alpha). "
-             "The `p13_union` columns merge P13A, P13B and P13C. — marks an undefined value.", "",
-             "## Per slice", ""]
-    header = [*dims, "S_b", "S_bb", "N_b / N", "alpha", "D", "S_bb (P13 union)", "D (P13 union)"]
+             "The `p13_union` columns merge P13A, P13B and P13C. " + "; ".join(
+                 f"{symbol} {UNDEFINED_REASONS[name].replace(UNDEFINED + ':', 'is ' + UNDEFINED + ' where')}"
+                 for symbol, name in (("S_bb", "boundary_basin_entropy"), ("alpha", "uncertainty_exponent"))) + ".",
+             ""]
+    unranked = unranked_slices(metrics)
+    budget = metrics.attrs.get("impact_budget")
+    if unranked:
+        needed = max((row["contraction_impacts"] for row in unranked if math.isfinite(row["contraction_impacts"])),
+                     default=math.nan)
+        lines += ["## Warning: slices dominated by UNRESOLVED", "",
+                  f"{len(unranked)} of {int(metrics['ranked'].size)} slice(s) leave more than "
+                  f"{100 * UNRESOLVED_LIMIT:g} % of R UNRESOLVED within the impact budget of {budget} impacts. Their "
+                  "fractions, entropies and dimension mostly trace slow convergence, not basins, so the best-design "
+                  "table below does not rank them. "
+                  + (f"The slowest stable orbit there needs about {needed:.0f} impacts to pass the orbit test once "
+                     f"near it: raise `[simulation] max_impacts` to {math.ceil(BUDGET_FACTOR * needed)} "
+                     f"({BUDGET_FACTOR:g} x, for the transient), or use `classification = \"certified\"`."
+                     if math.isfinite(needed) else "Use `classification = \"certified\"`."), "",
+                  "| " + " | ".join([*dims, "UNRESOLVED share", "impacts needed"]) + " |", "|" + "---|" * (len(dims) + 2)]
+        for row in unranked:
+            lines.append("| " + " | ".join([*(f"{row['selection'][dim]:g}" for dim in dims), f"{row['unresolved']:.3f}",
+                                            _number(row["contraction_impacts"])]) + " |")
+        lines.append("")
+    lines += ["## Per slice", ""]
+    header = [*dims, "S_b", "S_bb", "N_b / N", "alpha", "D", "S_bb (P13 union)", "D (P13 union)", "UNRESOLVED",
+              "ranked"]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     indices = list(itertools.product(*(range(n) for n in shape)))
     for index in indices:
@@ -275,7 +448,9 @@ def metrics_markdown(metrics, radius=2) -> str:
                   _number(float(partition["uncertainty_exponent"][index][first])),
                   _number(float(partition["boundary_dimension"][index][first])),
                   _number(float(partition["boundary_basin_entropy"][index][union])),
-                  _number(float(partition["boundary_dimension"][index][union]))]
+                  _number(float(partition["boundary_dimension"][index][union])),
+                  _number(float(fraction[index][METRIC_OUTCOMES.index(LABEL_NAMES[UNRESOLVED])]), 3),
+                  ("yes" if bool(ranked[index]) else "no")]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"## Orbit fractions and robust-core fractions (r = {radius})", ""]
     header = [*dims, *(f"{orbit} f / core" for orbit in CORE_ORBITS)]
@@ -286,6 +461,7 @@ def metrics_markdown(metrics, radius=2) -> str:
                   f"{_number(float(core[index][position]), 3)}" for position, orbit in enumerate(CORE_ORBITS)]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"## Best design: the sweep point maximising each orbit's robust-core fraction at r = {radius}", "",
+              f"Only ranked slices (UNRESOLVED share at most {100 * UNRESOLVED_LIMIT:g} %) compete.", "",
               "| orbit | " + " | ".join(dims) + " | robust-core fraction | basin fraction | robust share of R |",
               "|" + "---|" * (len(dims) + 4)]
     for row in best_designs(metrics, radius):
@@ -314,7 +490,7 @@ class MetricsResult:
 
     def outputs(self) -> list:
         outputs = [DataFile("dataset", "metrics.zarr", self.metrics, zarr_format=3, consolidated=True),
-                   Table("table", "metrics", metrics_rows(self.metrics), line_terminator="\n", nan_text="")]
+                   Table("table", "metrics", metrics_rows(self.metrics), line_terminator="\n", nan_text=UNDEFINED)]
         if swept_dims(self.metrics):
             outputs.append(FigureFile("continuation", "continuation.png", "basin_continuation_figure",
                                       (self.metrics,), {"radius": self.radius}, dpi=110))
@@ -325,7 +501,8 @@ class MetricsResult:
 
     def to_json(self) -> dict:
         return {"attrs": dict(self.metrics.attrs), "swept": swept_dims(self.metrics), "radius": self.radius,
-                "best_designs": best_designs(self.metrics, self.radius), "rows": metrics_rows(self.metrics)}
+                "best_designs": best_designs(self.metrics, self.radius), "unranked": unranked_slices(self.metrics),
+                "rows": metrics_rows(self.metrics)}
 
 
 def metrics_study(store, *, box=DEFAULT_BOX, radius=2, progress=False, storage_options=None) -> MetricsResult:

@@ -8,13 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import re
-import shutil
-import subprocess
 import sys
-import zipfile
-from email.parser import Parser
 from pathlib import Path
 
 import numpy as np
@@ -111,3 +105,96 @@ def test_a_notebook_shows_the_basin_figures_inline(small_store, tmp_path, monkey
                  if output.get("data", {}).get("text/plain", "").startswith("<Figure size")
                  and "image/png" not in output.get("data", {})]
     assert not stand_ins, stand_ins
+
+
+# ------------------------------------------------------------------ item 8: metrics that refuse to mislead
+
+#: Restitution 0.8 and 0.9 on a small grid: at e = 0.9, |lambda| = e needs more than the 100-impact budget.
+E_SWEEP_SPEC = """
+title = "e sweep"
+[grid]
+x = {{ n = 32 }}
+v = {{ n = 32 }}
+[tiles]
+x = 32
+v = 32
+[simulation]
+classification = "{classification}"
+[sweep]
+"model.restitution" = [0.8, 0.9]
+"""
+
+
+def test_metrics_at_e_0_9_warn_and_do_not_rank_an_unresolved_slice(tmp_path, caplog):
+    """Item 8: with the 100-impact budget, half of R is UNRESOLVED at e = 0.9: a warning, and no 'best design' there."""
+    from basin_atlas.atlas.metrics import UNRESOLVED_LIMIT, atlas_metrics, best_designs, metrics_markdown
+    from basin_atlas.pipeline import build, parse_spec
+
+    store = tmp_path / "model.zarr"
+    build(parse_spec(E_SWEEP_SPEC.format(classification="model"), source="e sweep"), store, workers=1, progress=False)
+    with caplog.at_level(logging.WARNING, logger="basin_atlas.atlas.metrics"):
+        metrics = atlas_metrics(store)
+    unresolved = metrics.fraction.sel(outcome="UNRESOLVED").values.ravel()
+    assert unresolved[0] < UNRESOLVED_LIMIT < 0.3 < unresolved[1]  # e = 0.9: UNRESOLVED-dominated
+    assert metrics.ranked.values.ravel().tolist() == [True, False]
+    assert metrics.contraction_impacts.values.ravel()[1] > metrics.attrs["impact_budget"] == 100
+    (warning,) = [record for record in caplog.records if record.levelno == logging.WARNING]
+    assert "1 of 2 slice(s) are more than 5 % UNRESOLVED" in warning.getMessage()
+    assert 'max_impacts to 228' in warning.getMessage() and "certified" in warning.getMessage()
+    assert {row["selection"]["restitution"] for row in best_designs(metrics) if row["selection"]} == {0.8}
+    report = metrics_markdown(metrics)
+    assert "## Warning: slices dominated by UNRESOLVED" in report and "| 0.9 | 0.1 |" in report
+
+
+@pytest.mark.parametrize("classification", ["model", "certified"])
+def test_metrics_at_e_0_9_give_p11_its_basin_with_the_contraction_budget_or_certified_decisions(tmp_path, classification):
+    """Item 8: `basin-atlas metrics SPEC` raises the budget from the slowest contraction (model), or certified
+    decisions decide early; either way P11 holds >= 0.3 of R at e = 0.9 and every slice is ranked."""
+    spec = tmp_path / "e9.toml"
+    spec.write_text(E_SWEEP_SPEC.format(classification=classification))
+    result = CliRunner().invoke(main, ["metrics", str(spec), "--out", str(tmp_path / "out"), "--no-progress"])
+    assert result.exit_code == 0, result.output
+    raised = "impact budget: max_impacts 100 -> 228 (P21 contracts slowest" in result.output
+    assert raised == (classification == "model"), result.output
+    import xarray as xr
+
+    metrics = xr.open_zarr(tmp_path / "out" / "metrics.zarr")
+    p11 = metrics.fraction.sel(outcome="P11").values.ravel()
+    assert p11[1] >= 0.3, p11
+    assert metrics.ranked.values.all() and "warning:" not in result.output
+    assert metrics.attrs["impact_budget"] == (228 if classification == "model" else 100)
+
+
+def test_undefined_metrics_say_undefined_in_every_output(tmp_path):
+    """Item 8: S_bb without a boundary box and alpha with some f(k) = 0 read 'undefined' (the report, the CSV,
+    the cube's comment), never NaN in one output and 0 in another."""
+    import xarray as xr
+
+    from basin_atlas.atlas.metrics import UNDEFINED_REASONS, MetricsResult, metrics_markdown, metrics_rows
+    from basin_atlas.atlas.report import write_result
+    from basin_atlas.pipeline import build, parse_spec
+
+    store = tmp_path / "a.zarr"
+    build(parse_spec(E_SWEEP_SPEC.format(classification="model"), source="e"), store, workers=1, progress=False)
+    from basin_atlas.atlas.metrics import atlas_metrics
+
+    metrics = atlas_metrics(store)
+    # Make one slice's boundary empty and one f(k) zero, as a uniform slice would give.
+    metrics["boundary_basin_entropy"][..., 0, :] = np.nan
+    metrics["uncertainty_exponent"][..., 0, :] = np.nan
+    metrics["boundary_dimension"][..., 0, :] = np.nan
+    report = metrics_markdown(metrics)
+    row = next(line for line in report.splitlines() if line.startswith("| 0.8 | 0.1 |"))
+    cells = [cell.strip() for cell in row.strip("|").split("|")]
+    assert cells[7] == cells[9] == cells[10] == "undefined", row  # S_bb, alpha, D
+    assert "S_bb is undefined where no kept box holds two outcomes" in report
+    assert math_isnan(metrics_rows(metrics)[0]["boundary_basin_entropy"])
+    written = write_result(MetricsResult(metrics), tmp_path / "out")
+    csv_row = Path(written["table"]).read_text().splitlines()[1]
+    assert ",undefined," in csv_row and ",nan," not in csv_row.lower()
+    cube = xr.open_zarr(written["dataset"])
+    assert cube.boundary_basin_entropy.attrs["comment"] == "NaN: " + UNDEFINED_REASONS["boundary_basin_entropy"]
+
+
+def math_isnan(value) -> bool:
+    return isinstance(value, float) and value != value

@@ -19,10 +19,16 @@ __all__ = [
     "build_or_store",
     "build_out_option",
     "build_workers_option",
+    "AddressType",
+    "SizeType",
     "check_output_file",
+    "check_output_folder",
+    "check_store_location",
+    "containing_store",
     "echo_json",
     "json_option",
     "open_store",
+    "overwrite_option",
     "parameter_options",
     "seed_option",
     "selected",
@@ -101,12 +107,13 @@ build_workers_option = click.option("--workers", type=click.IntRange(min=1), def
                                     help="Tiles computed at once when building from a spec (default: one per core).")
 
 
-def build_or_store(source: str, out: str, *, workers: int | None, progress: bool) -> str:
+def build_or_store(source: str, out: str, *, workers: int | None, progress: bool, adjust=None) -> str:
     """The atlas store a study command reads: SOURCE's own atlas, built (or resumed) in OUT/atlas.zarr when
     SOURCE is a TOML spec file or a built-in spec name, else SOURCE itself (a store path or an fsspec URL).
 
     Prints one line on what the build computed and resumed. The pipeline (and distributed) is imported
-    only when there is something to build.
+    only when there is something to build. ``adjust``, if given, maps the loaded spec to the one built
+    (``metrics`` raises the impact budget with it).
     """
     from .spec_catalog import builtin_spec_names, load_spec
 
@@ -116,33 +123,178 @@ def build_or_store(source: str, out: str, *, workers: int | None, progress: bool
 
         store = Path(out) / "atlas.zarr"
         Path(out).mkdir(parents=True, exist_ok=True)
-        report = build(load_spec(source), store, workers=workers, progress=progress)
+        spec = load_spec(source)
+        report = build(adjust(spec) if adjust else spec, store, workers=workers, progress=progress)
         click.echo(f"atlas {store}: {report.tiles_computed} tiles computed, {report.tiles_resumed} resumed")
         return str(store)
     return source  # a path or an fsspec URL (Path() would fold the URL's //)
 
 
-def check_output_file(path: str | None, option: str) -> None:
-    """Refuse an output file that cannot be written, before any work (not after a long run).
+#: The longest file name (one path component) and path the guard accepts [bytes]: Linux's NAME_MAX and PATH_MAX.
+MAX_NAME_BYTES = 255
+MAX_PATH_BYTES = 4096
+#: Files that mark a folder as an atlas store or a publication (or a part of one).
+STORE_MARKERS = ("zarr.json", ".zgroup", ".zarray", "MANIFEST.sha256", "tile_hashes.json", "build-ledger.jsonl")
 
-    ``path`` may be None (the option was not given). Its folder must exist and be writable, and
-    the path itself must not be a folder.
+
+def _usable_path(path: str, option: str) -> Path:
+    if "\x00" in path:
+        raise BasinAtlasError(f"{option} {path!r} holds a NUL byte; no file name can hold one")
+    if not path.strip():
+        raise BasinAtlasError(f"{option} {path!r} is empty; give a file path")
+    target = Path(path).expanduser()
+    long_names = [part for part in target.parts if len(os.fsencode(part)) > MAX_NAME_BYTES]
+    if long_names:
+        raise BasinAtlasError(f"{option} {path[:60]!r}...: the name {long_names[0][:40]!r}... has "
+                              f"{len(os.fsencode(long_names[0]))} bytes, more than the {MAX_NAME_BYTES} a file name "
+                              "may have; give a shorter name")
+    if len(os.fsencode(str(target.absolute()))) > MAX_PATH_BYTES:
+        raise BasinAtlasError(f"{option}: the path has more than {MAX_PATH_BYTES} bytes; give a shorter path")
+    return target
+
+
+def containing_store(path: str | Path) -> Path | None:
+    """The atlas store or publication folder that ``path`` is (or lies inside), or None.
+
+    A folder is one when it holds a store marker (:data:`STORE_MARKERS`: zarr metadata, a MANIFEST,
+    the tile hashes or the ledger) or its name ends in ``.zarr``; every folder above ``path`` is looked at.
+    """
+    target = Path(path).expanduser().absolute()
+    for folder in (target, *target.parents):
+        try:
+            if folder.name.endswith((".zarr", ".zarr.zip")) and folder.exists():
+                return folder
+            if folder.is_dir() and any((folder / marker).exists() for marker in STORE_MARKERS):
+                return folder
+        except OSError:  # a folder we may not look into is not ours to judge
+            continue
+    return None
+
+
+def check_output_file(path: str | None, option: str, *, suffixes: tuple[str, ...] | None = None,
+                      overwrite: bool = False, what: str = "file") -> None:
+    """Refuse an output file that cannot or must not be written, before any work (not after a long run).
+
+    ``path`` may be None (the option was not given). Refused: a path that no file system takes (a NUL
+    byte, a name over 255 bytes), a folder, a path inside an atlas store or a publication
+    (:func:`containing_store`), an existing file unless ``overwrite`` (and then only a regular file,
+    never a device such as /dev/full), a suffix not in ``suffixes`` (lower case, with the dot), and a
+    folder that does not exist (it is not created), is not a folder, or is not writable.
     """
     if path is None:
         return
-    target = Path(path)
+    target = _usable_path(str(path), option)
     folder = target.parent
-    try:
-        target.is_dir()
-    except (OSError, ValueError) as error:  # a NUL byte, a name too long for the OS
-        raise BasinAtlasError(f"{option} {str(path)!r} is not a usable file path ({error})") from None
+    store = containing_store(target)
+    if store is not None:
+        raise BasinAtlasError(f"{option} {str(path)!r} lies inside the atlas store or publication {str(store)!r}; "
+                              "writing there would damage it; give a path outside it")
+    if suffixes is not None and target.suffix.lower() not in suffixes:
+        raise BasinAtlasError(f"{option} {str(path)!r}: the suffix {target.suffix or '(none)'!r} does not match the "
+                              f"{what} format; valid suffixes are {list(suffixes)}")
     if target.is_dir():
         raise BasinAtlasError(f"{option} {str(path)!r} is a folder; give a file path")
-    if not folder.is_dir():
+    if target.exists() or target.is_symlink():
+        if not overwrite:
+            raise BasinAtlasError(f"{option} {str(path)!r} exists; pass --overwrite to replace it, or give a new path")
+        if not target.is_file():
+            raise BasinAtlasError(f"{option} {str(path)!r} is not a regular file (a device, socket or broken link); "
+                                  "give the path of a regular file")
+    if not folder.exists():
         raise BasinAtlasError(f"{option} {str(path)!r}: the folder {str(folder)!r} does not exist; create it "
                               "or give another path")
-    if not os.access(folder, os.W_OK):
+    if not folder.is_dir():
+        raise BasinAtlasError(f"{option} {str(path)!r}: {str(folder)!r} is a file, not a folder; give a path in a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
         raise BasinAtlasError(f"{option} {str(path)!r}: the folder {str(folder)!r} is not writable; give another path")
+
+
+def check_output_folder(path: str, option: str, *, outputs: tuple[str, ...] = (), overwrite: bool = False) -> None:
+    """Refuse an output folder before any work: one inside a store or publication, an existing file,
+    a missing parent folder (never created), and, unless ``overwrite``, an existing output named in ``outputs``.
+    """
+    target = _usable_path(str(path), option)
+    store = containing_store(target)
+    if store is not None:
+        raise BasinAtlasError(f"{option} {str(path)!r} lies inside the atlas store or publication {str(store)!r}; "
+                              "writing there would damage it; give a folder outside it")
+    if target.exists() and not target.is_dir():
+        raise BasinAtlasError(f"{option} {str(path)!r} is a file, not a folder; give a folder path")
+    parent = target.absolute().parent
+    if not target.exists():
+        if not parent.is_dir():
+            raise BasinAtlasError(f"{option} {str(path)!r}: the folder {str(parent)!r} does not exist (it is not "
+                                  "created); create it or give another path")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise BasinAtlasError(f"{option} {str(path)!r}: the folder {str(parent)!r} is not writable")
+        return
+    if not os.access(target, os.W_OK | os.X_OK):
+        raise BasinAtlasError(f"{option} {str(path)!r} is not writable; give another folder")
+    existing = [name for name in outputs if (target / name).exists()]
+    if existing and not overwrite:
+        raise BasinAtlasError(f"{option} {str(path)!r} already holds {existing}; pass --overwrite to replace them, "
+                              "or give another folder")
+
+
+overwrite_option = click.option("--overwrite", is_flag=True, default=False,
+                                help="Replace an existing output file (never one inside a store or publication).")
+
+
+class SizeType(click.ParamType):
+    """A size in bytes: ``200GB``, ``16GiB``, ``5e9``; finite and positive (refused with one Error: line)."""
+
+    name = "size"
+
+    def convert(self, value, param, ctx):
+        from ..pipeline.estimate import parse_size
+
+        option = f"--{param.name.replace('_', '-')}" if param is not None else "size"
+        return parse_size(value, option)
+
+
+class AddressType(click.ParamType):
+    """A dask scheduler address (``tcp://host:8786``), checked before any connection is tried."""
+
+    name = "address"
+
+    def convert(self, value, param, ctx):
+        from ..kernels.arguments import check
+        from ..pipeline.schema_spec import SCHEDULER_ADDRESS
+
+        return check("--scheduler", value, SCHEDULER_ADDRESS)
+
+
+#: Known URL schemes of stores, and what their location needs after ``://``.
+STORE_SCHEMES = ("s3", "gs", "gcs", "az", "abfs", "abfss", "http", "https", "memory", "file", "zip", "adl")
+
+
+def check_store_location(store: str, option: str = "STORE") -> str:
+    """Refuse a store path or URL that can name no store, before anything is opened or created:
+    an empty path, a NUL byte, an unknown URL scheme, a URL without a bucket or host (``s3://``)."""
+    text = str(store)
+    if "\x00" in text:
+        raise BasinAtlasError(f"{option} {text!r} holds a NUL byte; no path or URL can hold one")
+    if not text.strip():
+        raise BasinAtlasError(f"{option} {text!r} is empty; give a path or a URL such as s3://bucket/atlas.zarr")
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        _usable_path(text, option)
+        return text
+    if scheme.lower() not in STORE_SCHEMES:
+        raise BasinAtlasError(f"{option} {text!r}: {scheme!r} is not a store URL scheme; valid schemes are "
+                              f"{list(STORE_SCHEMES)}")
+    bucket = rest.split("/", 1)[0]
+    if scheme.lower() not in ("file", "memory") and not bucket:
+        raise BasinAtlasError(f"{option} {text!r} names no bucket or host; give e.g. {scheme}://bucket/atlas.zarr")
+    if scheme.lower() in ("s3", "gs", "gcs") and not _valid_bucket(bucket):
+        raise BasinAtlasError(f"{option} {text!r}: {bucket!r} is not a valid bucket name (3-63 characters: lower-case "
+                              "letters, digits, dots and hyphens, starting and ending with a letter or digit)")
+    return text
+
+
+def _valid_bucket(name: str) -> bool:
+    allowed = set("abcdefghijklmnopqrstuvwxyz0123456789.-_")
+    return 3 <= len(name) <= 63 and set(name) <= allowed and name[0].isalnum() and name[-1].isalnum()
 
 
 def echo_json(payload: Any) -> None:

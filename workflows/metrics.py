@@ -32,17 +32,23 @@ def _value(value: float) -> str:
 @click.option("--radius", type=click.Choice(["1", "2", "4", "8"]), default="2", show_default=True,
               help="Robust-core radius r [cells] of the figure and the best-design table.")
 @build_workers_option
+@click.option("--keep-budget", is_flag=True, default=False,
+              help="Build a spec with its own max_impacts, even where the slowest contraction needs more.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the slices.")
-def command(source: str, out: str, box: int, radius: str, workers: int | None, progress: bool) -> None:
+def command(source: str, out: str, box: int, radius: str, workers: int | None, keep_budget: bool,
+            progress: bool) -> None:
     """Basin fractions, entropies, uncertainty exponent, convergence and robust cores of every slice.
 
     SPEC_OR_STORE is an atlas store (a directory or an fsspec URL), a built-in spec name (metrics) or a
-    TOML spec file (its atlas is built or resumed in OUT/atlas.zarr first).
+    TOML spec file (its atlas is built or resumed in OUT/atlas.zarr first). A spec with classification
+    "model" gets the impact budget its slowest-contracting stable orbit needs where its own max_impacts is
+    less (--keep-budget keeps it); slices more than 5 % UNRESOLVED are reported and not ranked.
     """
-    from ..atlas.metrics import best_designs, swept_dims
+    from ..atlas.metrics import UNDEFINED_REASONS, best_designs, swept_dims, unranked_slices
     from ..atlas.studies import write_metrics
 
-    store = build_or_store(source, out, workers=workers, progress=progress)
+    store = build_or_store(source, out, workers=workers, progress=progress,
+                           adjust=None if keep_budget else _contraction_budget)
     written = write_metrics(store, out, box=box, radius=int(radius), progress=progress)
     metrics = written.metrics
     slices = int(metrics["points_in_region"].size)
@@ -53,8 +59,18 @@ def command(source: str, out: str, box: int, radius: str, workers: int | None, p
         values = metrics[name].sel(partition="outcomes").values.ravel()
         finite = values[[math.isfinite(value) for value in values]]
         shown = f"{finite.min():.3f} .. {finite.max():.3f}" if finite.size else "undefined"
+        if 0 < finite.size < values.size:
+            shown += f" (undefined in {values.size - finite.size} slice(s): {UNDEFINED_REASONS[name]})"
+        elif not finite.size:
+            shown += f" ({UNDEFINED_REASONS[name]})"
         click.echo(f"  {label:<5} {shown}")
-    click.echo(f"best design (largest robust-core fraction at r = {radius}):")
+    unranked = unranked_slices(metrics)
+    if unranked:
+        click.echo(f"warning: {len(unranked)} of {slices} slice(s) are more than "
+                   f"{100 * metrics.attrs['unresolved_limit']:g} % UNRESOLVED (worst "
+                   f"{100 * max(row['unresolved'] for row in unranked):.0f} %, impact budget "
+                   f"{metrics.attrs['impact_budget']}): not ranked; see the warning in {written.report}", err=True)
+    click.echo(f"best design (largest robust-core fraction at r = {radius}, ranked slices only):")
     for row in best_designs(metrics, int(radius)):
         if row["selection"] is None:
             click.echo(f"  {row['orbit']:<5} no basin at any sweep point")
@@ -65,3 +81,24 @@ def command(source: str, out: str, box: int, radius: str, workers: int | None, p
     click.echo("wrote " + ", ".join(str(file) for file in (written.dataset, written.table, written.report)))
     for figure in written.figures:
         click.echo(f"wrote {file_description(figure)}")
+
+
+def _contraction_budget(spec):
+    """``spec`` with max_impacts raised to what the slowest contraction over its sweep needs, where that is more.
+
+    Only for classification "model": certified decisions do not wait for the orbit test. Prints what it did.
+    """
+    import dataclasses
+
+    from ..atlas.metrics import BUDGET_FACTOR, contraction_budget
+
+    if spec.settings.classification != "model":
+        return spec
+    budgets = [contraction_budget(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()]
+    budget, orbit, impacts = max((entry for entry in budgets if entry[0] is not None), default=(None, None, 0.0))
+    if budget is None or budget <= spec.settings.max_impacts:
+        return spec
+    click.echo(f"impact budget: max_impacts {spec.settings.max_impacts} -> {budget} ({orbit} contracts slowest: "
+               f"about {impacts:.0f} impacts to reach the orbit tolerance, x{BUDGET_FACTOR:g} for the transient; --keep-budget "
+               "keeps the spec's)")
+    return dataclasses.replace(spec, settings=spec.settings.replace(max_impacts=budget))
