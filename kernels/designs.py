@@ -20,15 +20,18 @@ CHAOS_BOTTOM_PHASE = 0.75
 class StabilizingDesign:
     """The reference stabilizing trajectory of MODEL.md section 2.1 and its derived quantities.
 
-    Attributes (SI units):
+    Attributes:
         period: xi = 2 sqrt(2 h1 / g) [s].
         nominal_impact_velocity: v1 = g T (1 - e) / (1 + e) [m/s], paddle velocity at the P11 impact, with
             e = ``params.stabilizing_restitution`` (the design's restitution).
         trajectory: periodic :class:`Trajectory` in the phase-0 frame (nominal P11 impact at t = 0, x = 0),
             starting with the impact piece at t = -p.
-        impact_piece_start, top_time: -p and q [s].
-        fall_velocity: u [m/s]; motor_acceleration: a_m [m/s^2].
-        bottom_time, bottom_position: the bottom of the stroke (v = 0) [s], [m].
+        impact_piece_start: -p [s], the start of the impact piece.
+        top_time: q [s], the top of the stroke.
+        fall_velocity: u [m/s].
+        motor_acceleration: a_m [m/s^2].
+        bottom_time: the bottom of the stroke (v = 0) [s].
+        bottom_position: the paddle position there [m].
         top_position: x(q) [m].
     """
 

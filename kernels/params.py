@@ -197,7 +197,7 @@ class ModelParameters(_Bundle):
 
     @property
     def stabilizing_restitution(self):
-        """e_design: the restitution the stabilizing design's v1 uses (the ball's unless pinned)."""
+        """The design restitution e_design: the one the stabilizing design's v1 uses (the ball's unless pinned)."""
         return self.restitution if self.design_restitution is None else self.design_restitution
 
 

@@ -56,9 +56,7 @@ def test_the_embedded_local_cluster_runs_with_the_compute_settings():
     assert dask.config.get("distributed.worker.profile.enabled") is True
 
 
-def test_the_readme_gives_the_same_settings_for_your_own_workers():
-    readme = (REPOSITORY / "README.md").read_text()
-    section = readme[readme.index("## Your own dask cluster"):]
-    section = section[:section.index("\n## ", 1)]
+def test_the_docs_give_the_same_settings_for_your_own_workers():
+    section = (REPOSITORY / "docs" / "howto" / "own-cluster.md").read_text()
     exports = dict(re.findall(r"^export (DASK_\w+)=(\S+)$", section, flags=re.MULTILINE))
     assert exports == compute_dask_environment()
