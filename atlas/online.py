@@ -40,8 +40,10 @@ The decision methods (``method``):
 """
 
 import bisect
+import collections
 import dataclasses
 import math
+import weakref
 
 import numpy as np
 
@@ -77,11 +79,11 @@ DEFAULT_MEASUREMENT_NOISE = 1e-3
 #: Default spread (standard deviation) of the balls' restitutions around the nominal e: the prior.
 DEFAULT_RESTITUTION_SPREAD = 0.005
 #: Predicted-success threshold at the first chaos start and at ``give_up`` (linear in between).
-DEFAULT_THRESHOLD = (0.9, 0.6)
+DEFAULT_THRESHOLD = (0.7, 0.4)
 #: Simulated draws per ball of the predicted-success score.
 DEFAULT_SAMPLES = 24
 #: Screen: every ball's interpolated saturated margin (0..1) at least this under the best assignment.
-SCREEN_LEVEL = 0.75
+SCREEN_LEVEL = 0.5
 #: Margin cap [cells] of the screen per orbit: P21 holds no 4x4 block of cells, so RA's 2 cannot serve it.
 MARGIN_CAP = {"P21": 1}
 DEFAULT_MARGIN_CAP = 2
@@ -93,6 +95,10 @@ OBSERVED_TOLERANCE_SIGMAS = 10.0
 SLICE_SPAN_SIGMAS = 2.0
 
 STABILIZE, CHAOS, SWITCH = "stabilize", "chaos", "switch"
+#: Capped margins kept per atlas: (orbit, restitution slice) entries of (phases, nx, nv) int8 (4 MiB each
+#: for the planner atlas's 16 phases of 512 x 512).
+MARGIN_CACHE_SIZE = 40
+_MARGIN_CACHE = weakref.WeakKeyDictionary()
 
 
 class ObservationError(BasinAtlasError):
@@ -250,13 +256,30 @@ class _Slices:
     def slice(self, p, s):
         return self.atlas.slice(phase=self.phases[p], **{**self.parameters, "restitution": float(self.e_values[s])})
 
-    def margins(self, p, s):
-        """(orbits, nx, nv) int8 margins and the grid (x0, dx, v0, dv) of phase ``p``, slice ``s``."""
-        found = self._margins.get((p, s))
+    def margins(self, s):
+        """(phases, orbits, nx, nv) int8 margins of restitution slice ``s`` and the grid (x0, dx, v0, dv)."""
+        found = self._margins.get(s)
         if found is None:
-            atlas_slice = self.slice(p, s)
-            stack = np.stack([atlas_slice.margin(o, radius=int(c)) for o, c in zip(self.orbits, self.caps[:, 0])])
-            found = self._margins[(p, s)] = (stack, atlas_slice.grid)
+            parts = [self._orbit_margins(s, o, int(c)) for o, c in zip(self.orbits, self.caps[:, 0])]
+            found = self._margins[s] = (np.stack([part[0] for part in parts], axis=1), parts[0][1])
+        return found
+
+    def _orbit_margins(self, s, orbit, cap):
+        """(phases, nx, nv) int8 margins of ``orbit`` capped at ``cap``, shared by the planners of one atlas
+        (a pattern study plans thousands of runs on the same slices)."""
+        cache = _MARGIN_CACHE.setdefault(self.atlas, collections.OrderedDict())
+        key = (tuple(self.phases), tuple(sorted(self.parameters.items())), float(self.e_values[s]), orbit, cap)
+        found = cache.get(key)
+        if found is None:
+            stacks, grid = [], None
+            for p in range(len(self.phases)):
+                atlas_slice = self.slice(p, s)
+                grid = atlas_slice.grid  # one (x, v) grid for every phase of the atlas
+                stacks.append(np.minimum(atlas_slice.margin(orbit, radius=cap), cap).astype(np.int8))
+            found = cache[key] = (np.stack(stacks), grid)
+            while len(cache) > MARGIN_CACHE_SIZE:
+                cache.popitem(last=False)
+        cache.move_to_end(key)
         return found
 
     def legacy(self):
@@ -265,19 +288,19 @@ class _Slices:
             self._legacy = [self.slice(p, self.nominal_index) for p in range(len(self.phases))]
         return self._legacy
 
-    def screen(self, p, s, x, v):
-        """(orbits, n) interpolated saturated margins (0..1) of states ``x``, ``v`` [m, m/s] (n,) at ``(p, s)``."""
-        stack, (x0, dx, v0, dv) = self.margins(p, s)
+    def screen(self, s, p, x, v):
+        """(orbits, n) interpolated saturated margins (0..1) of states ``x``, ``v`` [m, m/s] (n,) at phases ``p`` (n,)."""
+        stack, (x0, dx, v0, dv) = self.margins(s)
         fx, fv = (x - x0) / dx, (v - v0) / dv
         i, j = np.floor(fx).astype(np.int64), np.floor(fv).astype(np.int64)
-        inside = (i >= 0) & (j >= 0) & (i < stack.shape[1] - 1) & (j < stack.shape[2] - 1)
+        inside = (i >= 0) & (j >= 0) & (i < stack.shape[2] - 1) & (j < stack.shape[3] - 1)
         i, j = np.where(inside, i, 0), np.where(inside, j, 0)
         wx, wv = fx - i, fv - j
-        m = np.minimum(stack[:, i, j], self.caps) * ((1 - wx) * (1 - wv))
-        m += np.minimum(stack[:, i + 1, j], self.caps) * (wx * (1 - wv))
-        m += np.minimum(stack[:, i, j + 1], self.caps) * ((1 - wx) * wv)
-        m += np.minimum(stack[:, i + 1, j + 1], self.caps) * (wx * wv)
-        return np.where(inside, m / self.caps, 0.0)
+        m = stack[p, :, i, j] * ((1 - wx) * (1 - wv))[:, None]
+        m += stack[p, :, i + 1, j] * (wx * (1 - wv))[:, None]
+        m += stack[p, :, i, j + 1] * ((1 - wx) * wv)[:, None]
+        m += stack[p, :, i + 1, j + 1] * (wx * wv)[:, None]
+        return np.where(inside[None, :], m.T / self.caps, 0.0)
 
 
 class OnlinePlanner:
@@ -360,6 +383,8 @@ class OnlinePlanner:
         self.distinct = tuple(sorted(set(config.pattern)))
         self.slices = _Slices(atlas, list(phases), e_values, parameters, params, settings, self.distinct)
         self.slices.nominal_index = int(np.argmin(np.abs(np.asarray(e_values) - self.nominal)))
+        # Label code (-1..10) + 1 -> whether it counts as each of the pattern's orbits (accepts(), as a table).
+        self._member = np.stack([accepts(np.arange(-1, 11), o) for o in self.distinct])
         self._assignments = assignments(config.pattern)
         self._assignment_index = np.array([[self.distinct.index(o) for o in a] for a in self._assignments])
         n = len(config.pattern)
@@ -555,8 +580,8 @@ class OnlinePlanner:
                 cols = np.flatnonzero(phase_index == p)
                 if cols.size:
                     labels, _ = switch.outcome(x[:, cols], v[:, cols], restitution=np.repeat(e[:, None], cols.size, 1))
-                    for o in self.distinct:
-                        member[o][:, cols] = accepts(labels, o)
+                    for o, table in zip(self.distinct, self._member):
+                        member[o][:, cols] = table[labels + 1]
         else:
             member = acceptance(method, self.distinct, self.slices.legacy(), self.slices.switches, x, v, phase_index,
                                 options=self.config.options)
@@ -571,19 +596,16 @@ class OnlinePlanner:
 
     def screen(self, times, phase_index, x, v):
         """(balls, orbits, n) screen scores: the least interpolated saturated margin over the spanned slices."""
-        estimates = self.estimates()
         e_values = self.slices.e_values
-        scores = np.zeros((self.n_balls, len(self.distinct), times.size))
-        for p in np.unique(phase_index):
-            cols = np.flatnonzero(phase_index == p)
-            for b, est in enumerate(estimates):
-                span = np.flatnonzero(np.abs(e_values - est.mean) <= SLICE_SPAN_SIGMAS * est.std + 1e-12)
-                span = span if span.size else [int(np.argmin(np.abs(e_values - est.mean)))]
-                least = None
-                for s in span:
-                    f = self.slices.screen(int(p), int(s), x[b, cols], v[b, cols])
-                    least = f if least is None else np.minimum(least, f)
-                scores[b, :, cols] = least.T
+        spans = []
+        for est in self.estimates():
+            span = np.flatnonzero(np.abs(e_values - est.mean) <= SLICE_SPAN_SIGMAS * est.std + 1e-12)
+            spans.append(set(span.tolist()) if span.size else {int(np.argmin(np.abs(e_values - est.mean)))})
+        scores = np.full((self.n_balls, len(self.distinct), times.size), np.inf)
+        for s in sorted(set().union(*spans)):
+            balls = [b for b in range(self.n_balls) if s in spans[b]]
+            f = self.slices.screen(s, np.tile(phase_index, len(balls)), x[balls].ravel(), v[balls].ravel())
+            scores[balls] = np.minimum(scores[balls], f.reshape(len(self.distinct), len(balls), -1).transpose(1, 0, 2))
         return scores
 
     def _predicted(self, times, phase_index, x, v):
@@ -614,7 +636,7 @@ class OnlinePlanner:
         std = np.array([est.std for est in estimates])[:, None]
         es = np.clip(mean + std * self.rng.standard_normal((n, k)), 1e-6, 1 - 1e-6)
         labels, _ = self.slices.switches[p].outcome(xs, vs, restitution=es)
-        return np.stack([accepts(labels, o).mean(axis=1) for o in self.distinct], axis=1)
+        return self._member[:, labels + 1].mean(axis=2).T
 
     # --- saved state ------------------------------------------------------------------------------
 

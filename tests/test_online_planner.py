@@ -1,0 +1,145 @@
+"""The online planner (atlas.online) and the restitution estimator (atlas.restitution), on a small real atlas."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from basin_atlas import atlas, kernels
+from basin_atlas.atlas.online import ObservationError, OnlinePlanner
+from basin_atlas.atlas.planner import initial_balls, plan
+from basin_atlas.atlas.restitution import RestitutionEstimator, restitution_sample
+from basin_atlas.kernels import ModelParameters, StabilizingDesign
+from basin_atlas.pipeline import build, parse_spec
+
+SPEC = """
+[grid]
+x = { n = 96 }
+v = { n = 96 }
+[tiles]
+x = 96
+v = 96
+[switch]
+phase = [0.25, 0.75]
+"""
+
+
+@pytest.fixture(scope="module")
+def small_atlas(tmp_path_factory):
+    path = tmp_path_factory.mktemp("online") / "atlas.zarr"
+    build(parse_spec(SPEC), path, workers=1, progress=False)
+    return atlas.open(path)
+
+
+def _p11_impacts(e, seed=0, impacts=12):
+    design = StabilizingDesign(ModelParameters())
+    x0, v0, _ = initial_balls(design, 1, seed, restitution_noise=0.0, start_perturbation=1e-6)
+    trajectory = design.from_bottom(0.0)
+    seq = kernels.impact_sequence(trajectory, x0[0], v0[0], t0=0.0, restitution=e, max_impacts=impacts)
+    return trajectory, seq
+
+
+def test_one_sample_recovers_e_exactly_from_exact_times():
+    trajectory, seq = _p11_impacts(0.79)
+    states = np.array([trajectory.state(t) for t in seq.times[:3]])
+    e, gradient = restitution_sample(seq.times[:3], states[:, 0], states[:, 1], states[:, 2])
+    assert e == pytest.approx(0.79, abs=1e-9)
+    # The gradient is the derivative in the times: compare with a central difference.
+    step = 1e-7
+    for i in range(3):
+        shifted = [seq.times[:3].copy() for _ in range(2)]
+        shifted[0][i] += step
+        shifted[1][i] -= step
+        values = []
+        for times in shifted:
+            s = np.array([trajectory.state(t) for t in times])
+            values.append(restitution_sample(times, s[:, 0], s[:, 1], s[:, 2])[0])
+        assert gradient[i] == pytest.approx((values[0] - values[1]) / (2 * step), rel=1e-4)
+
+
+def test_estimator_error_matches_its_reported_uncertainty():
+    rng = np.random.default_rng(3)
+    z = []
+    for trial in range(40):
+        e = 0.8 + 0.005 * rng.standard_normal()
+        trajectory, seq = _p11_impacts(e, seed=trial)
+        estimator = RestitutionEstimator(0.8, 0.005, 1e-4)
+        for t in seq.times + 1e-4 * rng.standard_normal(seq.times.size):
+            estimator.observe(t, *trajectory.state(t))
+        estimate = estimator.estimate()
+        assert estimate.samples == seq.times.size - 2 and estimate.std < 0.001  # far below the prior's 0.005
+        z.append((estimate.mean - e) / estimate.std)
+    assert 0.4 < np.sqrt(np.mean(np.square(z))) < 1.5  # the reported sd is the error's scale
+
+
+def test_estimator_skips_the_flight_after_a_rest_and_restores():
+    trajectory, seq = _p11_impacts(0.8)
+    estimator = RestitutionEstimator(0.8, 0.005, 1e-4)
+    for t in seq.times[:5]:
+        estimator.observe(t, *trajectory.state(t))
+    saved = json.loads(json.dumps(estimator.state()))
+    before = estimator.estimate()
+    t = seq.times[5]
+    estimator.observe(t, *trajectory.state(t))
+    estimator.observe(t + 1e-4, *trajectory.state(t + 1e-4))  # a rest: no sample from it
+    assert estimator.estimate().samples == before.samples + 1
+    again = RestitutionEstimator(0.8, 0.005, 1e-4)
+    again.restore(saved)
+    assert again.estimate() == before
+
+
+def test_planner_validates_observations_and_keeps_its_state(small_atlas):
+    planner = OnlinePlanner(small_atlas, "P11,P12A", seed=1)
+    assert planner.command.action == "chaos" and planner.command.time >= 3.0
+    planner.observe_impact(0, 0.1)
+    saved = json.dumps(planner.state())
+    bad = [((2, 0.2), "ball=2 is outside the valid range"), ((0, 0.05), "out of time order"),
+           ((1, math.nan), "time=nan is not finite"), ((0, 0.3, 0.5), "off the paddle"),
+           (("a", 0.3), "ball='a' is not an integer")]
+    for arguments, match in bad:
+        with pytest.raises(ObservationError, match=match):
+            planner.observe_impact(*arguments)
+        assert json.dumps(planner.state()) == saved
+    with pytest.raises(ObservationError, match="not in chaos|times must be ascending"):
+        planner.decide([0.5], [0], [0.1, 0.1], [0.0, 0.0])
+    assert json.dumps(planner.state()) == saved
+
+
+def test_plan_drives_the_planner_and_succeeds_verified(small_atlas):
+    result = plan(small_atlas, "P11,P12A", seed=4, give_up=120.0)
+    assert result.success and result.method == "predicted"
+    last = result.attempts[-1]
+    assert last.success and 0 < last.predicted_success <= 1 and sorted(last.observed) == ["P11", "P12A"]
+    for ball in result.balls:
+        assert abs(ball.estimated_restitution - ball.restitution) < 5 * ball.restitution_std + 1e-4
+    # Re-simulate every ball's true state with its true e: the pattern holds.
+    from basin_atlas.atlas.switching import SwitchPoint
+    switch = SwitchPoint(result.params, result.settings, last.phase)
+    labels, _ = switch.outcome(np.array([b.switch_position for b in result.balls]),
+                               np.array([b.switch_velocity for b in result.balls]),
+                               restitution=np.array([b.restitution for b in result.balls]))
+    assert sorted(int(c) for c in labels) == sorted([1, 2])
+
+
+def test_saved_state_restores_an_identical_planner(small_atlas):
+    """Two planners fed the same observations decide alike, one restored from a JSON save midway."""
+    result = plan(small_atlas, "P11,P13", seed=2, give_up=30.0)
+    state = json.loads(json.dumps(result.planner_state))
+    restored = OnlinePlanner.restore(small_atlas, state)
+    assert json.loads(json.dumps(restored.state())) == state
+    assert [s[0] for s in restored.segments] == [s[0] for s in result.segments]
+    fresh = OnlinePlanner(small_atlas, "P11,P13", seed=2)
+    copy = OnlinePlanner.restore(small_atlas, json.loads(json.dumps(fresh.state())))
+    times, index = fresh.candidates(fresh.command.time + 2.0)
+    x = np.tile(np.linspace(0.2, 0.6, times.size), (2, 1))
+    v = np.tile(np.linspace(-2.0, 2.0, times.size), (2, 1))
+    assert repr(fresh.decide(times, index, x, v)) == repr(copy.decide(times, index, x, v))
+    assert json.dumps(fresh.state()) == json.dumps(copy.state())
+
+
+def test_ideal_planner_knows_the_truth(small_atlas):
+    result = plan(small_atlas, "P11,P12B", seed=3, give_up=60.0, ideal=True)
+    assert result.method == "ideal"
+    assert all(b.estimated_restitution == b.restitution and b.restitution_std == 0 for b in result.balls)
+    assert all(a.success for a in result.attempts)  # the truth never fails it
