@@ -42,6 +42,7 @@ radii and the subdivision thresholds.
 import functools
 import itertools
 import math
+import threading
 from typing import NamedTuple
 
 import numpy as np
@@ -586,9 +587,48 @@ def fixed_points(catalogue, model):
     return points
 
 
-@functools.lru_cache(maxsize=64)
+def prove_certificates(params=None, settings=None):
+    """Prove the certificates of the stable orbits of :func:`kernels.orbit_catalogue` at ``params`` (MODEL.md 9).
+
+    Uncached (:func:`orbit_certificates` is the cached entry point).
+
+    Returns:
+        tuple of :class:`Certificate`, one per fixed point (P21 has two); status PROVEN or FAILED.
+    """
+    params = params if params is not None else ModelParameters()
+    settings = settings if settings is not None else SimulationSettings()
+    model = ProofModel(params, settings)
+    catalogue = orbit_catalogue(params, settings)
+    return tuple(_certify_point(model, *point) for point in fixed_points(catalogue, model))
+
+
+# Certificates proven (or loaded by the pipeline's caches, :func:`remember_certificates`) in this process,
+# keyed by (parameters, settings with the classification dropped: it does not change a proof).
+_KNOWN: dict = {}
+_KNOWN_LOCK = threading.Lock()  # guards the two dicts; a proof runs under its key's own lock
+_KEY_LOCKS: dict = {}  # tile threads and the template step ask at once: one proof per key
+
+
+def _known_key(params, settings):
+    return params, tuple(settings.kernel_args())
+
+
+def known_certificates(params, settings):
+    """The certificates this process already holds for (params, settings), or None."""
+    return _KNOWN.get(_known_key(params, settings))
+
+
+def remember_certificates(params, settings, certificates):
+    """Hold ``certificates`` (from :func:`prove_certificates` at the same arguments, e.g. read from a cache) here."""
+    certificates = tuple(certificates)
+    if not all(isinstance(cert, Certificate) for cert in certificates):
+        raise BasinAtlasError(f"certificates={certificates!r} must be kernels.Certificate values")
+    with _KNOWN_LOCK:
+        _KNOWN[_known_key(params, settings)] = certificates
+
+
 def orbit_certificates(params=None, settings=None):
-    """Certificates of the stable orbits of :func:`kernels.orbit_catalogue` at ``params`` (MODEL.md 9).
+    """Certificates of the stable orbits at ``params`` (MODEL.md 9), proven once per process and arguments.
 
     Returns:
         tuple of :class:`Certificate`, one per fixed point (P21 has two); status PROVEN or FAILED.
@@ -598,9 +638,15 @@ def orbit_certificates(params=None, settings=None):
     """
     params = params if params is not None else ModelParameters()
     settings = settings if settings is not None else SimulationSettings()
-    model = ProofModel(params, settings)
-    catalogue = orbit_catalogue(params, settings)
-    return tuple(_certify_point(model, *point) for point in fixed_points(catalogue, model))
+    key = _known_key(params, settings)
+    with _KNOWN_LOCK:
+        lock = _KEY_LOCKS.setdefault(key, threading.Lock())
+    with lock:
+        if key not in _KNOWN:
+            certificates = prove_certificates(params, settings)
+            with _KNOWN_LOCK:
+                _KNOWN.setdefault(key, certificates)
+        return _KNOWN[key]
 
 
 def check_certificate(certificate, params=None, settings=None):

@@ -180,7 +180,8 @@ def _build_locked(setup: _Setup) -> _Outcome:
     if location.remote:
         lock = builder_lock(location, break_lock=setup.options.break_lock)
     else:
-        created = not has_template(location) and initialize_atomically(setup.spec, setup.plan, Path(location.url))
+        created = not has_template(location) and initialize_atomically(
+            setup.spec, setup.plan, Path(location.url), pool=setup.executor.ready_client())
         lock = builder_lock(location)
     with lock:
         ledger = open_ledger(location)

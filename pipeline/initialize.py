@@ -20,8 +20,9 @@ import uuid
 from pathlib import Path
 
 from ..atlas.stores import StoreLocation
-from ..kernels import kernels_fingerprint, orbit_catalogue, orbit_certificates
+from ..kernels import kernels_fingerprint, orbit_catalogue
 from . import store as atlas_store
+from .certificates import spec_certificates
 from .errors import SpecMismatchError, StoreStateError
 from .ledger import BuildLedger, LedgerState, open_ledger
 from .metadata import append_history, initialize_store, read_root_attrs
@@ -92,14 +93,16 @@ def _check_remote_store(location: StoreLocation) -> None:
         )
 
 
-def template_catalogues(spec: AtlasSpec) -> tuple[dict, dict | None]:
-    """The orbit catalogue of every parameter combination, and (classification "certified") its certificates."""
+def template_catalogues(spec: AtlasSpec, pool=None) -> tuple[dict, dict | None]:
+    """The orbit catalogue of every parameter combination, and (classification "certified") its certificates.
+
+    ``pool``: the build's client; a sweep's uncached certificates are proven on it, one task a point.
+    """
     catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
     certificates = None
     if spec.settings.classification == "certified":
-        # The proofs the tiles decide by (each worker proves the same again, deterministically).
-        certificates = {index: orbit_certificates(spec.parameters_at(index), spec.settings)
-                        for index in spec.parameter_indices()}
+        # The proofs the tiles decide by, through the caches; the template stores them for the workers.
+        certificates = spec_certificates(spec, pool)
     return catalogues, certificates
 
 
@@ -131,18 +134,19 @@ def initialize_remote(spec: AtlasSpec, plan: TilePlan, location: StoreLocation,
     return members
 
 
-def initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path) -> bool:
+def initialize_atomically(spec: AtlasSpec, plan: TilePlan, store: Path, pool=None) -> bool:
     """Write the template (``mode="w-"``) and its ledger record beside the store, then rename it into place.
 
     A store therefore either holds a complete template or does not exist. If another builder
-    renamed its template in first, the rename fails and this one goes on as a resume.
+    renamed its template in first, the rename fails and this one goes on as a resume.  ``pool``:
+    where a sweep's uncached certificates are proven (:func:`template_catalogues`).
 
     Returns:
         whether this call created the store (``False``: another builder did, and this one resumes it).
     """
     store.parent.mkdir(parents=True, exist_ok=True)
     staging = store.with_name(f".{store.name}.{uuid.uuid4().hex[:8]}.init")
-    initialize_store(staging, spec, plan, *template_catalogues(spec))
+    initialize_store(staging, spec, plan, *template_catalogues(spec, pool))
     ledger = open_ledger(staging)
     ledger.append({"event": "template", "spec_hash": spec.spec_hash, "tiles": len(plan.tiles)})
     ledger.close()

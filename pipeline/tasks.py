@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..atlas.schema import MARGIN_LIMIT, margin_id
-from ..atlas.stores import StoreLocation
+from ..atlas.stores import StoreLocation, open_store_dataset
 from ..kernels import (
     LABEL_CODES,
     ORBIT_NAMES,
@@ -33,6 +33,7 @@ from ..kernels import (
 from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import orbit_margin_into, own_basin_margin_in_bands
 from . import store as atlas_store
+from .certificates import cached_certificates, tile_certificates
 from .chunks import TILE_VARIABLES, read_plane, write_plane, write_tile
 from .cluster import inject_test_fault
 from .costs import tile_inputs
@@ -50,8 +51,14 @@ MARGIN_THREADS = 2
 
 
 def simulate(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.ndarray, np.ndarray]:
-    """``kernels.simulate_tile`` on a tile's inputs as :func:`.costs.tile_inputs` gives them (bundles as dicts)."""
-    return simulate_tile(x, v, ModelParameters(**parameters), phase, SimulationSettings(**settings))
+    """``kernels.simulate_tile`` on a tile's inputs as :func:`.costs.tile_inputs` gives them (bundles as dicts).
+
+    A certified tile takes its certificates through the caches (:func:`.certificates.cached_certificates`).
+    """
+    params, simulation = ModelParameters(**parameters), SimulationSettings(**settings)
+    if simulation.classification == "certified":
+        cached_certificates(params, simulation)
+    return simulate_tile(x, v, params, phase, simulation)
 
 
 def compute_tile_eagerly(spec: AtlasSpec, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
@@ -111,6 +118,9 @@ def tile_task(store: StoreLocation, tile: Tile, inputs: tuple, expected_kernels:
         )
     atlas_store.check_worker_sees_store(store)
     inject_test_fault(tile.tile_id)
+    # A worker without the certificates reads them from the template rather than proving them again.
+    tile_certificates(lambda: open_store_dataset(store.url, consolidated=False, storage_options=store.storage_options)[0],
+                      tile.parameter_index, inputs[2], inputs[4])
     label, steps = (simulate_function or simulate)(*inputs)
     written = write_tile(store, tile, label, steps)
     if kept is not None:  # an in-process build: its slice's margin takes the labels from here

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -18,6 +19,9 @@ import zarr
 #: stray absolute import fails in the tests exactly as it would for a user of the wheel.
 REPOSITORY = Path(__file__).resolve().parents[1]
 sys.path[:] = [entry for entry in sys.path if Path(entry or os.getcwd()).resolve() != REPOSITORY]
+#: Certified builds cache their certificates in the user cache (pipeline.certificates): the tests, and the
+#: CLI processes they start, use a fresh one instead of the user's.
+os.environ.setdefault("BASIN_ATLAS_CACHE_DIR", tempfile.mkdtemp(prefix="basin-atlas-test-cache-"))
 
 from basin_atlas.pipeline import build, parse_spec  # noqa: E402
 

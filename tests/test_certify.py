@@ -244,3 +244,58 @@ def test_the_proofs_jacobian_is_the_impact_maps():
         got = np.sort_complex(np.linalg.eigvals(matrix).astype(complex))
         expected = np.sort_complex(catalogue[name].eigenvalues)
         np.testing.assert_allclose(got, expected, atol=1e-5, err_msg=name)
+
+
+def test_certificates_are_paid_once_user_cache_then_store(tmp_path, monkeypatch):
+    from basin_atlas.kernels.certify import _KNOWN, prove_certificates
+    from basin_atlas.pipeline import certificates as cache
+
+    monkeypatch.setenv(cache.CACHE_ENVIRONMENT, str(tmp_path / "cache"))
+    params = ModelParameters(restitution=0.77)
+    monkeypatch.delitem(_KNOWN, (params, tuple(CERTIFIED.kernel_args())), raising=False)
+    first = cache.cached_certificates(params, CERTIFIED)
+    files = list((tmp_path / "cache" / "certificates").glob("*.json"))
+    assert [f.stem for f in files] == [cache.certificate_key(params, CERTIFIED)]
+    assert first == prove_certificates(params, CERTIFIED)  # deterministic: the same bits
+    # A fresh process (the in-process table emptied) reads the file and proves nothing.
+    _KNOWN.pop((params, tuple(CERTIFIED.kernel_args())))
+    monkeypatch.setattr(certify, "prove_certificates", lambda *a: pytest.fail("proved again"))
+    assert cache.cached_certificates(params, CERTIFIED) == first
+    # The key changes with the parameters, the proof's settings and the kernels fingerprint, not the mode.
+    assert cache.certificate_key(params, SimulationSettings()) == cache.certificate_key(params, CERTIFIED)
+    assert cache.certificate_key(params, SimulationSettings(orbit_tolerance=2e-5)) != cache.certificate_key(params, CERTIFIED)
+    monkeypatch.setattr(cache, "kernels_fingerprint", lambda: "other")
+    assert cache.certificate_key(params, CERTIFIED) != files[0].stem
+    # A damaged file is ignored (and proven again), never trusted.
+    monkeypatch.undo()
+    monkeypatch.setenv(cache.CACHE_ENVIRONMENT, str(tmp_path / "cache"))
+    files[0].write_text("{not json")
+    _KNOWN.pop((params, tuple(CERTIFIED.kernel_args())))
+    assert cache.cached_certificates(params, CERTIFIED) == first
+
+
+def test_a_worker_without_certificates_reads_them_from_the_store(tmp_path, monkeypatch):
+    from basin_atlas.kernels.certify import _KNOWN, known_certificates
+    from basin_atlas.pipeline import certificates as cache
+
+    monkeypatch.setenv(cache.CACHE_ENVIRONMENT, str(tmp_path / "cache"))
+    spec = parse_spec('[simulation]\nclassification = "certified"\n[model]\nrestitution = 0.78\n'
+                      '[grid]\nx = { n = 16 }\nv = { n = 16 }\n')
+    store = tmp_path / "a.zarr"
+    build(spec, store, workers=1, progress=False)
+    key = (spec.parameters, tuple(spec.settings.kernel_args()))
+    proven = _KNOWN.pop(key)
+    for path in (tmp_path / "cache" / "certificates").glob("*.json"):
+        path.unlink()  # another machine: no user cache either
+    opened = []
+
+    def opener():
+        opened.append(True)
+        return xr.open_zarr(store, consolidated=False)
+
+    cache.tile_certificates(opener, (0, 0, 0, 0, 0), spec.parameters.as_dict(), spec.settings.as_dict())
+    assert opened == [True]
+    assert [c[:9] for c in known_certificates(spec.parameters, spec.settings)] == [  # the store keeps no defect
+        c[:9] for c in proven if c.status == PROVEN]
+    cache.tile_certificates(opener, (0, 0, 0, 0, 0), spec.parameters.as_dict(), spec.settings.as_dict())
+    assert opened == [True]  # known in this process now
