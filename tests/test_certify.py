@@ -299,3 +299,148 @@ def test_a_worker_without_certificates_reads_them_from_the_store(tmp_path, monke
         c[:9] for c in proven if c.status == PROVEN]
     cache.tile_certificates(opener, (0, 0, 0, 0, 0), spec.parameters.as_dict(), spec.settings.as_dict())
     assert opened == [True]  # known in this process now
+
+
+# --- Next to a period doubling: MODEL.md 4 keeps precedence, checked by an independent long-run simulator ---
+
+#: P11's flip bifurcation: |lambda| = 1 at a = -2 g (1 + e^2) / (1 + e)^2 = -9.93 m/s^2 (e = 0.8, MODEL.md 7).
+FLIP_ACCELERATION = -2 * 9.81 * (1 + 0.8**2) / 1.8**2
+
+
+def _trapping_only_regions(params):
+    """The kernel rows of regions proven trapping but *without* the agreement proof (what the prover used to give)."""
+    original = certify.agreement_bounds
+
+    def accept(*arguments):
+        proven, q = original(*arguments)
+        return np.ones_like(proven), q
+
+    try:
+        certify.agreement_bounds = accept
+        certificates = certify.prove_certificates(params, SimulationSettings())
+    finally:
+        certify.agreement_bounds = original
+    return certify.kernel_regions(certificates, kernels.stabilizing_design(params))
+
+
+@pytest.mark.parametrize("acceleration", [-9.0, -9.7])
+def test_next_to_the_flip_model_keeps_precedence(acceleration, monkeypatch):
+    # Near the flip (eigenvalues -> -1) section 4's lag-2 test sees P_2^2 (OTHER) before lag 1 passes for
+    # balls that are already in P11's trapping region: a region deciding there would be wrong.
+    params = ModelParameters(impact_acceleration=acceleration)
+    assert FLIP_ACCELERATION < acceleration
+    x, v = kernels.default_grid(params, nx=48, nv=48)
+    model_label, _ = simulate_tile(x, v, params, 0.75)
+    other = model_label == kernels.LABEL_CODES["OTHER"]
+    assert other.sum() > 50
+    trapping = _trapping_only_regions(params)
+    assert trapping.shape[0] >= 1  # the trapping proof alone holds ...
+    from basin_atlas.kernels import tile
+
+    monkeypatch.setattr(tile, "certified_regions", lambda *arguments: trapping)
+    wrong, _ = simulate_tile(x, v, params, 0.75, CERTIFIED)
+    monkeypatch.undo()
+    # ... and would call them P11 (a few P12 or P13: P_2^2k beside those regions), where section 4 says OTHER.
+    assert np.all(np.isin(wrong[other], list(ORBIT_LABELS - {kernels.LABEL_CODES["P21"]})))
+    assert np.mean(wrong[other] == kernels.LABEL_CODES["P11"]) > 0.5
+    # The agreement proof refuses P11's region here, so certified labels are section 4's.
+    p11 = [c for c in orbit_certificates(params, SimulationSettings()) if c.orbit == "P11"][0]
+    assert p11.status == FAILED
+    cert_label, _ = simulate_tile(x, v, params, 0.75, CERTIFIED)
+    decided = model_label != kernels.LABEL_CODES["UNRESOLVED"]
+    np.testing.assert_array_equal(cert_label[decided], model_label[decided])
+
+
+def _reference_label(design, join_time, restitution, t_start, w_start, impacts, tolerance=1e-5):
+    """MODEL.md 4 on a run of the independent reference solver (tests/reference_solver.py) from a post-impact state.
+
+    ``t_start`` [s] is the impact's time since the switch; after the join the paddle is the periodic
+    stabilizing trajectory (its phase-0 frame shifted by join - bottom), integrated here by the
+    reference solver itself, with times kept modulo its period so that its piece walk stays short.
+    Returns the label and the impact count of section 4's first decision on this run, or (None, impacts).
+    """
+    from reference_solver import G, next_impact, paddle_pieces
+
+    trajectory, xi, e = design.trajectory, design.period, restitution
+    frame = join_time - design.bottom_time  # absolute time = phase-frame time + frame
+    t_start = t_start - frame
+
+    def paddle(t):
+        for start, end, x0, v0, a in paddle_pieces(trajectory, t + 1.0):
+            if start <= t < end:
+                return x0 + v0 * (t - start) + 0.5 * a * (t - start) ** 2, v0 + a * (t - start)
+        raise AssertionError(t)
+
+    base = t_start - math.floor((t_start - trajectory.start_time) / xi) * xi  # the same instant, reduced
+    shift = t_start - base + frame
+    t, x, w = base, paddle(base)[0], w_start
+    history = []
+    for count in range(1, impacts + 1):
+        hit = next_impact(trajectory, t, x, w, contact=True)
+        assert hit is not None and hit - t > 1e-3, (hit, t)  # no rest: the region forbids it
+        v_before = w - G * (hit - t)
+        history.append((hit + shift, v_before))
+        x, u = paddle(hit)
+        w = -e * v_before + (1 + e) * u
+        reduced = hit - math.floor((hit - trajectory.start_time) / xi) * xi
+        shift += hit - reduced
+        t = reduced
+        for lag in (1, 2):
+            if len(history) < 2 * lag + 1:
+                continue
+            ks = set()
+            for j in range(len(history) - 2 * lag, len(history)):
+                ratio = (history[j][0] - history[j - lag][0]) / xi
+                k = round(ratio)
+                if k < 1 or abs(ratio - k) >= tolerance or abs(history[j][1] - history[j - lag][1]) / (G * xi) >= tolerance:
+                    ks.add(None)
+                ks.add(k)
+            if None in ks or len(ks) != 1:
+                continue
+            k = ks.pop()
+            m = math.floor((history[-1][0] - join_time) / xi)
+            names = {(1, 1): "P11", (1, 2): "P12B" if m % 2 else "P12A", (1, 3): ("P13A", "P13B", "P13C")[m % 3],
+                     (2, 1): "P21"}
+            return names.get((lag, k), "OTHER"), count
+    return None, impacts
+
+
+def _check_against_reference(params, n, per_label, impacts, seed):
+    from basin_atlas.kernels.simulate import impact_sequence_kernel
+
+    x, v = kernels.default_grid(params, nx=n, nv=n)
+    model_label, model_steps = simulate_tile(x, v, params, 0.75)
+    cert_label, cert_steps = simulate_tile(x, v, params, 0.75, CERTIFIED)
+    early = (cert_label > 0) & ((cert_steps < model_steps) | (model_label == kernels.LABEL_CODES["UNRESOLVED"]))
+    paddle = kernels.switched_paddle(params, 0.75)
+    kernel_paddle = paddle.trajectory.kernel_args()
+    rng = np.random.default_rng(seed)
+    checked = 0
+    buffers = [np.empty(200) for _ in range(4)]
+    for code in np.unique(cert_label[early]):
+        where = np.argwhere(early & (cert_label == code))
+        for i, j in where[rng.permutation(len(where))[:per_label]]:
+            count, _ = impact_sequence_kernel(kernel_paddle, params.gravity, params.restitution, 0.0, x[i], v[j],
+                                              1e-3, False, *buffers)
+            n_decided = int(cert_steps[i, j])
+            assert count >= n_decided
+            times, _, _, v_post = buffers
+            label, _ = _reference_label(paddle.design, paddle.join_time, params.restitution, times[n_decided - 1],
+                                        v_post[n_decided - 1], impacts)
+            assert label == kernels.LABEL_NAMES[code], (x[i], v[j], label, kernels.LABEL_NAMES[code])
+            checked += 1
+    return checked
+
+
+@pytest.mark.parametrize("acceleration", [-4.905, -7.4])
+def test_certified_labels_agree_with_a_long_reference_run(acceleration):
+    # -7.4 m/s^2: the last P11 region the agreement proof accepts on the way to the flip (q = 0.99).
+    params = ModelParameters(impact_acceleration=acceleration)
+    assert _check_against_reference(params, 40, per_label=1, impacts=150, seed=3) >= 3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("acceleration,restitution", [(-4.905, 0.8), (-4.905, 0.9), (-7.4, 0.8), (-7.0, 0.8)])
+def test_certified_labels_agree_with_a_long_reference_run_thoroughly(acceleration, restitution):
+    params = ModelParameters(impact_acceleration=acceleration, restitution=restitution)
+    assert _check_against_reference(params, 96, per_label=6, impacts=600, seed=5) >= 12
