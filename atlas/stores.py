@@ -13,6 +13,9 @@ import itertools
 import json
 import logging
 import os
+import re
+import urllib.error
+import urllib.request
 import warnings
 from datetime import timedelta
 from pathlib import Path
@@ -32,10 +35,12 @@ __all__ = [
     "damaged_store_error",
     "decoded_or_named",
     "ignoring_build_files",
+    "ignores_range_requests",
     "is_publication_location",
     "is_url",
     "open_store_dataset",
     "parse_storage_options",
+    "range_request_error",
     "reader_store",
     "reading_store",
     "store_error",
@@ -156,12 +161,62 @@ def reading_store(location, what: str):
         raise translated from None
 
 
+#: An ``http(s)://`` URL inside a location, chained (``zip::https://host/atlas.zarr.zip``) or not.
+_HTTP_URL = re.compile(r"(?:^|::)(https?://.+)$")
+#: Seconds the range probe waits for the server.
+_PROBE_TIMEOUT = 10.0
+
+
+def ignores_range_requests(location: str) -> str | None:
+    """The probed URL if the HTTP server behind ``location`` ignores byte-range requests, else None.
+
+    It asks for ``Range: bytes=0-0`` of the location's first file (the zip itself, or the store's root
+    ``zarr.json``): a server that honours ranges answers 206 with one byte; ``python -m http.server`` answers 200
+    with the whole file. zarr reads shards (their index at the end) and fsspec reads zips by byte ranges, so
+    such a server makes every read come back wrong. None too for a location that is not HTTP, or when the
+    probe itself fails (then the original error stands).
+    """
+    match = _HTTP_URL.search(str(location))
+    if match is None:
+        return None
+    url = match[1]
+    if not url.lower().endswith(".zip"):
+        url = url.rstrip("/") + "/zarr.json"
+    request = urllib.request.Request(url, headers={"Range": "bytes=0-0"})
+    try:
+        with urllib.request.urlopen(request, timeout=_PROBE_TIMEOUT) as response:  # noqa: S310 - the user's URL
+            status, length = response.status, len(response.read(2))
+    except (OSError, ValueError, urllib.error.URLError):
+        return None
+    return url if status == 200 and length > 1 else None
+
+
+def range_request_error(location: str, error: BaseException) -> BasinAtlasError | None:
+    """The one line naming the cause when ``error`` comes from an HTTP server that ignores range requests, else None."""
+    url = ignores_range_requests(location)
+    if url is None:
+        return None
+    return BasinAtlasError(
+        f"store={location!r}: the HTTP server ignores byte-range requests (it answered 'Range: bytes=0-0' for "
+        f"{url} with the whole file), so zarr's ranged reads of shards and zips come back wrong "
+        f"({type(error).__name__}: {str(error)[:120]}); host the publication on a server that honours range requests "
+        "(nginx, Apache, an object store such as S3; `python -m http.server` does not), or download it and open "
+        "the local copy")
+
+
 def damaged_store_error(location: str, error: BaseException, what: str = "the store") -> BasinAtlasError | None:
     """The one-line error for a damaged store (unreadable metadata, an undecodable chunk), or None if it is not damage.
 
     Metadata is judged by parsing every ``zarr.json`` of a local store (only on this error path):
-    an edited field makes zarr fail with a TypeError or KeyError that does not say which file.
+    an edited field makes zarr fail with a TypeError or KeyError that does not say which file. Over HTTP, a
+    server that ignores range requests (:func:`range_request_error`) is named as the cause before any damage.
     """
+    # Only errors a whole file in place of a byte range produces: a checksum or codec failure, fsspec's own notice.
+    if _HTTP_URL.search(str(location)) and (_is_decode_error(error) or "range" in str(error).lower()
+                                            or "checksum" in str(error).lower()):
+        ranged = range_request_error(str(location), error)
+        if ranged is not None:
+            return ranged
     broken = broken_metadata_file(location) if not isinstance(error, (MemoryError, RecursionError)) else None
     if broken is not None or isinstance(error, json.JSONDecodeError) or _is_metadata_error(error):
         advice = METADATA_ADVICE.format(store=location)

@@ -13,12 +13,13 @@ import numpy as np
 import xarray as xr
 
 from ..atlas import schema
+from ..atlas.glossary import LABEL_MEANINGS, STATE_FRAME, UNITS, VARIABLE_MEANINGS
 from ..atlas.plots import basin_figure
 from ..kernels.labels import LABEL_NAMES
 from ..pipeline.plan import TilePlan
 from ..pipeline.spec import AtlasSpec
 from .layout import DATACITE_NAME, FIGURES_DIR, MANIFEST_NAME, STAC_NAME, ZARR_NAME, ZIP_NAME
-from .metadata import PUBLISHER, PublicationInfo
+from .metadata import PUBLISHER, REPOSITORY_URL, PublicationInfo
 
 __all__ = ["MAX_FIGURES", "basin_figures", "data_card"]
 
@@ -45,14 +46,25 @@ def basin_figures(zarr_root: Path, plan: TilePlan, figures_dir: Path) -> list[tu
 
 
 def _slice_description(spec: AtlasSpec, slice_id: str) -> str:
-    """The swept values of one slice (``restitution=0.8, phase=0.75``), or "the only slice"."""
+    """The values that tell one slice from the others (``restitution=0.8, phase=0.75``); for an atlas of one
+    slice, its phase and the five parameter values, so that no reader meets a bare ``0.0.0.0.0.0``."""
     index = [int(part) for part in slice_id.split(".")]
-    parts = []
-    for dim, position in zip(schema.DIMS[:6], index):
-        values = spec.phases if dim == "phase" else spec.axis_values(dim)
-        if len(values) > 1:
-            parts.append(f"{dim}={values[position]:g}")
-    return ", ".join(parts) or "the only slice"
+    values = {dim: (spec.phases if dim == "phase" else spec.axis_values(dim))[position]
+              for dim, position in zip(schema.DIMS[:6], index)}
+    swept = [dim for dim in schema.DIMS[:6] if len(spec.phases if dim == "phase" else spec.axis_values(dim)) > 1]
+    return ", ".join(f"{dim}={values[dim]:g}" for dim in (swept or schema.DIMS[:6]))
+
+
+def _label_table() -> list[str]:
+    """The label codes, their names and meanings, as a Markdown table (MODEL.md section 4, in the card itself)."""
+    return (["| code | name | meaning |", "|---|---|---|"]
+            + [f"| {code} | {LABEL_NAMES[code]} | {LABEL_MEANINGS[code]} |" for code in sorted(LABEL_NAMES)])
+
+
+def _variable_table() -> list[str]:
+    return (["| variable | type | units | meaning |", "|---|---|---|---|"]
+            + [f"| `{name}` | {dtype} | {UNITS[name]} | {VARIABLE_MEANINGS[name]} |"
+               for name, dtype in (("label", "int8"), ("steps", "int16"), ("margin", "int8, per orbit"))])
 
 
 def data_card(info: PublicationInfo, spec: AtlasSpec, plan: TilePlan, *, coords: Mapping[str, Sequence[float]],
@@ -74,11 +86,11 @@ def data_card(info: PublicationInfo, spec: AtlasSpec, plan: TilePlan, *, coords:
     lines = [f"# {attrs.get('title')} (version {version})", "", str(attrs.get("summary", "")), "",
              "## What it is", "",
              f"A zarr v3 atlas ({ZARR_NAME}{' and ' + ZIP_NAME if has_zip else ''}) of the orbit reached from every "
-             "grid state (x, v) at the switching instant, per switching phase and model parameters. "
-             "Variables: `label` (int8, MODEL.md section 4 codes, CF flags), `steps` (int16, impact index of the "
-             "decision), `margin` (int8, per orbit: Chebyshev distance in cells to the basin edge), and the orbit "
-             "catalogue (`orbit_*`).", "",
-             "| axis | points | first | last | units |", "|---|---|---|---|---|"]
+             "grid state (x, v) at the switching instant, per switching phase and model parameters, and the orbit "
+             "catalogue (`orbit_*`, over the `orbit` dimension, whose coordinate holds the orbits' int8 label codes).",
+             "", STATE_FRAME, "", *_variable_table(), "",
+             "Label codes (`label`; also the CF attributes `flag_values` and `flag_meanings`):", "", *_label_table(),
+             "", "| axis | points | first | last | units |", "|---|---|---|---|---|"]
     for dim in schema.DIMS:
         values = np.asarray(coords[dim], dtype=np.float64)
         lines.append(f"| {dim} | {values.size} | {values[0]:.6g} | {values[-1]:.6g} | "
@@ -96,23 +108,43 @@ def data_card(info: PublicationInfo, spec: AtlasSpec, plan: TilePlan, *, coords:
               "## How it was validated", ""]
     lines += [f"- {check}" for check in checks]
     lines += ["", "## Label fractions per slice", "",
-              "| slice | " + " | ".join(LABEL_NAMES[code] for code in codes) + " |",
+              "Each slice is one (x, v) grid at fixed parameters and phase; the figures' files are named by the "
+              "slice's index along restitution, apex_height, impact_acceleration, stroke, chaos_acceleration, phase.",
+              "", "| slice | " + " | ".join(LABEL_NAMES[code] for code in codes) + " |",
               "|---|" + "---|" * len(codes)]
     for slice_id, slice_counts in sorted(counts.items()):
         total = max(sum(slice_counts), 1)
-        lines.append(f"| {slice_id} ({_slice_description(spec, slice_id)}) | "
+        lines.append(f"| {_slice_description(spec, slice_id)} | "
                      + " | ".join(f"{slice_counts[code + 1] / total:.4f}" for code in codes) + " |")
     if figures:
         lines += ["", "## Basins", ""]
-        lines += [f"![basins of slice {slice_id}]({path})" for slice_id, path in figures]
-    lines += ["", "## Open it", "", "```python", "import xarray as xr",
+        lines += [f"![basins at {_slice_description(spec, slice_id)}]({path})" for slice_id, path in figures]
+    identifier = f"{attrs.get('naming_authority', PUBLISHER)}:{attrs.get('id', attrs.get('spec_hash'))}"
+    lines += ["", "## Open it", "", "The directory with plain xarray (any zarr v3 reader works):", "", "```python",
+              "import xarray as xr",
               f'atlas = xr.open_zarr("{ZARR_NAME}")   # or an https:// or s3:// URL of it',
               "basin = atlas.label[0, 0, 0, 0, 0, 0].load()  # first (x, v) slice; .sel(phase=..., restitution=...)",
-              "```", "", "## How to cite", "",
+              "```", ""]
+    if has_zip:
+        lines += [f"The zip ({ZIP_NAME}) opens without unpacking:", "", "```python", "import xarray as xr, zarr",
+                  f'atlas = xr.open_zarr(zarr.storage.ZipStore("{ZIP_NAME}", mode="r"))',
+                  f'# over HTTP: xr.open_zarr("zip::https://example.org/data/{ZIP_NAME}")',
+                  "```", ""]
+    lines += ["With basin-atlas (`pip install basin-atlas`), for the classifiers and figures:", "", "```python",
+              "import basin_atlas", f'atlas = basin_atlas.open("{ZARR_NAME}")   # the directory, the zip, or a URL',
+              "atlas.slice(phase=0.75).classify_one(0.1, -0.5, orbit=\"P11\", method=\"waa\")", "```", "",
+              "**Hosting it over HTTP** needs a server that honours byte-range requests (nginx, Apache, an object "
+              "store such as S3): zarr reads each shard's index, and fsspec the zip, by byte ranges. "
+              "`python -m http.server` ignores them and sends whole files, so reads come back wrong (zarr reports "
+              "\"Stored and computed checksum do not match\"; `basin_atlas.open` names the server as the cause).",
+              "", "## How to cite", "",
               f"{'; '.join(c.name for c in creators)} ({info.issued.year}). *{attrs.get('title')}*, version {version}. "
-              f"{PUBLISHER}. Dataset, licence {info.license_id} ({info.license_url}). "
-              "Computed with basin-atlas after T. Sutter, A Dynamical Approach to Create Different Juggling Patterns "
-              "Using Chaos, ETH Zurich, 2010.", "",
+              f"{PUBLISHER}. Dataset, licence {info.license_id} ({info.license_url}). Identifier `{identifier}` "
+              f"(spec hash `{attrs.get('spec_hash')}`). Computed with basin-atlas ({REPOSITORY_URL}) after T. Sutter, "
+              "A Dynamical Approach to Create Different Juggling Patterns Using Chaos, ETH Zurich, 2010.", "",
+              "The identifier is the dataset's own (the spec hash names exactly what was computed); no DOI is "
+              "minted by `basin-atlas publish`: once a repository mints one, cite it (it goes into "
+              f"`{DATACITE_NAME}` as the `identifier`).", "",
               f"Files: `{MANIFEST_NAME}` (`sha256sum -c {MANIFEST_NAME}`), `{DATACITE_NAME}` (DataCite 4.5), "
               f"`{STAC_NAME}` (STAC with the datacube extension). `basin-atlas verify DIR` re-checks all of it.", ""]
     return "\n".join(lines)

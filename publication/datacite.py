@@ -8,16 +8,22 @@ from typing import Any
 
 from ..kernels.errors import BasinAtlasError
 from .layout import DATACITE_NAME
-from .metadata import PUBLISHER, REPOSITORY_URL, Creator, PublicationInfo, keywords
+from .metadata import CREATOR_KINDS, PUBLISHER, REPOSITORY_URL, Creator, PublicationInfo, keywords
 
 __all__ = ["datacite_record", "validate_datacite"]
 
 
 def _creator(creator: Creator) -> dict[str, Any]:
-    entry: dict[str, Any] = {"name": creator.name, "nameType": "Personal"}
+    """A DataCite creator; nameType only where the creator's kind is known (:class:`Creator`), never guessed."""
+    entry: dict[str, Any] = {"name": creator.name}
+    if creator.kind:
+        entry["nameType"] = CREATOR_KINDS[creator.kind][0]
     if creator.orcid:
         entry["nameIdentifiers"] = [{"nameIdentifier": f"https://orcid.org/{creator.orcid}",
                                      "nameIdentifierScheme": "ORCID", "schemeUri": "https://orcid.org"}]
+    elif creator.ror:
+        entry["nameIdentifiers"] = [{"nameIdentifier": f"https://ror.org/{creator.ror}",
+                                     "nameIdentifierScheme": "ROR", "schemeUri": "https://ror.org"}]
     return entry
 
 

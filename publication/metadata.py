@@ -16,6 +16,7 @@ from ..atlas import schema
 from ..kernels.errors import BasinAtlasError
 
 __all__ = [
+    "CREATOR_KINDS",
     "DATA_LICENSES",
     "PUBLISHER",
     "REPOSITORY_URL",
@@ -49,6 +50,11 @@ PUBLISHER = "basin-atlas"
 REPOSITORY_URL = "https://github.com/basin-atlas/basin-atlas"
 
 _ORCID = re.compile(r"^(?:https?://orcid\.org/)?(\d{4}-\d{4}-\d{4}-\d{3}[\dX])$")
+_ROR = re.compile(r"^https?://ror\.org/(0[a-z0-9]{6}\d{2})$")
+#: ``"Test Lab (organisation) <lab@example.org>"``: the creator is an organisation, not a person.
+_ORGANISATION = re.compile(r"\s*\((?:organisation|organization)\)$", re.IGNORECASE)
+#: Creator kinds -> (DataCite nameType, ACDD creator_type).
+CREATOR_KINDS = {"person": ("Personal", "person"), "organisation": ("Organizational", "institution")}
 _EMAIL = re.compile(r"^[^@\s<>]+@[^@\s<>]+\.[^@\s<>]+$")
 _CREATOR = re.compile(r"^\s*(?P<name>[^<>]*\S)\s*<(?P<id>[^<>]*)>\s*$")
 _VERSION = re.compile(r"[0-9A-Za-z][0-9A-Za-z.+_-]*")
@@ -56,14 +62,23 @@ _VERSION = re.compile(r"[0-9A-Za-z][0-9A-Za-z.+_-]*")
 
 @dataclasses.dataclass(frozen=True)
 class Creator:
-    """A creator of the dataset: a name and an ORCID iD or an e-mail address."""
+    """A creator of the dataset: a name and an ORCID iD, a ROR id or an e-mail address, and what it is.
+
+    ``kind`` is ``"person"`` (an ORCID iD is a person's), ``"organisation"`` (a ROR id, or a name ending in
+    ``(organisation)``), or None when the text does not say (DataCite's nameType and ACDD's creator_type are
+    then left out rather than guessed).
+    """
 
     name: str
     orcid: str | None = None
     email: str | None = None
+    kind: str | None = None
+    ror: str | None = None
 
     def __str__(self) -> str:
-        return f"{self.name} <{self.orcid or self.email}>"
+        mark = " (organisation)" if self.kind == "organisation" and not self.ror else ""
+        identifier = self.orcid or (f"https://ror.org/{self.ror}" if self.ror else self.email)
+        return f"{self.name}{mark} <{identifier}>"
 
 
 def _orcid_checksum_ok(orcid: str) -> bool:
@@ -85,17 +100,26 @@ def parse_creator(text: str) -> Creator:
     match = _CREATOR.match(str(text))
     if match is None:
         raise BasinAtlasError(f"--creator {text!r} is malformed; give it as \"Name <ORCID or e-mail>\", e.g. "
-                              "\"Ada Lovelace <0000-0002-1825-0097>\" or \"Ada Lovelace <ada@example.org>\"")
+                              "\"Ada Lovelace <0000-0002-1825-0097>\" or \"Ada Lovelace <ada@example.org>\"; an "
+                              "organisation as \"Test Lab (organisation) <lab@example.org>\" or with its ROR id")
     name, identifier = match["name"].strip(), match["id"].strip()
+    organisation = _ORGANISATION.search(name) is not None
+    name = _ORGANISATION.sub("", name).strip()
     orcid = _ORCID.match(identifier)
     if orcid:
+        if organisation:
+            raise BasinAtlasError(f"--creator {text!r}: an ORCID iD names a person, not an organisation; give an "
+                                  "organisation its ROR id (https://ror.org/...) or an e-mail address")
         if not _orcid_checksum_ok(orcid[1]):
             raise BasinAtlasError(f"--creator {text!r}: {orcid[1]!r} is not a valid ORCID iD (its check digit is wrong)")
-        return Creator(name, orcid=orcid[1])
+        return Creator(name, orcid=orcid[1], kind="person")
+    ror = _ROR.match(identifier)
+    if ror:
+        return Creator(name, kind="organisation", ror=ror[1])
     if _EMAIL.match(identifier):
-        return Creator(name, email=identifier)
-    raise BasinAtlasError(f"--creator {text!r}: {identifier!r} is neither an ORCID iD (0000-0000-0000-0000) nor an "
-                          "e-mail address")
+        return Creator(name, email=identifier, kind="organisation" if organisation else None)
+    raise BasinAtlasError(f"--creator {text!r}: {identifier!r} is neither an ORCID iD (0000-0000-0000-0000), a ROR id "
+                          "(https://ror.org/...) nor an e-mail address")
 
 
 def parse_creators(creators: Iterable[str | Creator]) -> tuple[Creator, ...]:
@@ -166,8 +190,13 @@ def publication_info(source_attrs: Mapping[str, Any], *, version: str, license_i
     stamp = issued.isoformat(timespec="seconds")
     attrs = {key: value for key, value in source_attrs.items()
              if key not in ("creator_email", "creator_url", "creator_institution", "creator_type")}
-    attrs.update(schema.creator_attributes([(c.name, c.email, f"https://orcid.org/{c.orcid}" if c.orcid else None)
-                                            for c in creators]))
+    attrs.update(schema.creator_attributes([(c.name, c.email, _creator_url(c)) for c in creators]))
+    # ACDD's creator_type (person, institution, ...) only where every creator's kind is known: a name and an
+    # e-mail address do not tell a person from a lab, and ACDD reads a missing creator_type as "person".
+    if all(c.kind for c in creators):
+        attrs["creator_type"] = ", ".join(CREATOR_KINDS[c.kind][1] for c in creators)
+    else:
+        attrs.pop("creator_type", None)
     attrs.update({
         "license": license_id,
         "license_url": DATA_LICENSES[license_id],
@@ -179,6 +208,12 @@ def publication_info(source_attrs: Mapping[str, Any], *, version: str, license_i
     attrs["history"] = schema.append_history(attrs.get("history"), f"published as version {version} "
                                              f"(basin-atlas publish, licence {license_id})", when=issued)
     return PublicationInfo(attrs, version, license_id, creators, issued)
+
+
+def _creator_url(creator: Creator) -> str | None:
+    if creator.orcid:
+        return f"https://orcid.org/{creator.orcid}"
+    return f"https://ror.org/{creator.ror}" if creator.ror else None
 
 
 def keywords(attrs: Mapping[str, Any]) -> list[str]:

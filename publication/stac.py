@@ -1,7 +1,8 @@
 """The STAC Collection of a publication (``stac/collection.json``, datacube extension) and its offline validation.
 
-The atlas is not geospatial: the spatial extent is the whole globe (STAC requires one), and its
-axes are non-spatial datacube dimensions.
+The atlas is not geospatial: the spatial extent is the whole globe because STAC requires one (the
+collection's description says so, :data:`SPATIAL_EXTENT_NOTE`), and its axes are non-spatial datacube
+dimensions. The ``orbit`` dimension lists the int8 label codes that the store's ``orbit`` coordinate holds.
 """
 
 from __future__ import annotations
@@ -14,13 +15,18 @@ from typing import Any
 import numpy as np
 
 from ..atlas import schema
+from ..atlas.glossary import STATE_FRAME
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES
 from .layout import CARD_NAME, DATACITE_NAME, STAC_NAME, ZARR_NAME, ZIP_NAME
 from .metadata import PublicationInfo, keywords
 
-__all__ = ["stac_collection", "validate_stac"]
+__all__ = ["SPATIAL_EXTENT_NOTE", "stac_collection", "validate_stac"]
 
+#: Why a non-geospatial dataset has a whole-Earth bbox: said in the collection's description.
+SPATIAL_EXTENT_NOTE = ("This dataset is not geospatial: its spatial extent (the whole globe) is the placeholder STAC "
+                       "requires; the atlas's axes are the model parameters, the switching phase and the ball's state "
+                       "(the datacube dimensions).")
 #: A datacube axis listed with ``extent`` and ``step`` when it has more values than this, else with its values.
 MAX_LISTED_VALUES = 16
 
@@ -44,7 +50,7 @@ def stac_collection(info: PublicationInfo, coords: Mapping[str, np.ndarray], *, 
     collection = pystac.Collection(
         id=str(attrs.get("id", "basin-atlas")),
         title=str(attrs.get("title", "")),
-        description=str(attrs.get("summary", "")),
+        description=f"{attrs.get('summary', '')}\n\n{SPATIAL_EXTENT_NOTE} {STATE_FRAME}".strip(),
         extent=pystac.Extent(pystac.SpatialExtent([[-180.0, -90.0, 180.0, 90.0]]),
                              pystac.TemporalExtent([[issued, issued]])),
         license=info.license_id,
@@ -63,8 +69,11 @@ def stac_collection(info: PublicationInfo, coords: Mapping[str, np.ndarray], *, 
         else:
             entry["values"] = [float(value) for value in values]
         dimensions[dim] = Dimension(entry)
-    dimensions["orbit"] = Dimension({"type": "orbit", "description": schema.COORDINATE_ATTRS["orbit"]["long_name"],
-                                     "values": list(ORBIT_NAMES)})
+    # The values the store's orbit coordinate holds (int8 label codes), their names in the description.
+    names = ", ".join(f"{code} {name}" for code, name in zip(schema.ORBIT_CODES, ORBIT_NAMES))
+    dimensions["orbit"] = Dimension({"type": "orbit", "description": f"{schema.COORDINATE_ATTRS['orbit']['long_name']}: "
+                                                                     f"label codes ({names})",
+                                     "values": [int(code) for code in schema.ORBIT_CODES]})
     cube.dimensions = dimensions
     cube.variables = {
         "label": Variable({"type": "data", "dimensions": list(schema.DIMS), "description": schema.LABEL_ATTRS["long_name"],

@@ -198,3 +198,100 @@ def test_undefined_metrics_say_undefined_in_every_output(tmp_path):
 
 def math_isnan(value) -> bool:
     return isinstance(value, float) and value != value
+
+
+# ------------------------------------------------------------------ item 5: a card a new reader can read
+
+
+@pytest.fixture(scope="module")
+def lab_publication(small_store, tmp_path_factory):
+    """The small atlas published with its zip, by an organisation and a person, without figures (fast)."""
+    pytest.importorskip("pystac")
+    from basin_atlas import publication
+
+    out = tmp_path_factory.mktemp("lab") / "pub"
+    publication.publish(small_store, out, zip_copy=True, figures=False,
+                        creators=["Test Lab (organisation) <lab@example.org>", "Ada Lovelace <0000-0002-1825-0097>"])
+    return out
+
+
+def test_the_data_card_explains_itself_without_model_md(lab_publication):
+    """Item 5: the label-code table, units and meaning of label/steps/margin, the x origin, an identifier to
+    cite, how to open the zip, HTTP range requests, and slices named by their values."""
+    import xarray as xr
+
+    from basin_atlas.atlas.glossary import LABEL_MEANINGS, STATE_FRAME
+    from basin_atlas.kernels.labels import LABEL_NAMES
+
+    card = (lab_publication / "README.md").read_text()
+    for code, name in LABEL_NAMES.items():
+        assert f"| {code} | {name} | {LABEL_MEANINGS[code]} |" in card
+    assert "| `label` | int8 | 1 (a label code) |" in card and "| `steps` | int16 | 1 (impacts) |" in card
+    assert "| `margin` | int8, per orbit | 1 (grid cells) |" in card
+    assert STATE_FRAME in card and "x = -A (-0.03 m for A = 0.03 m)" in card
+    assert "MODEL.md section 4 codes" not in card
+    attrs = xr.open_zarr(lab_publication / "atlas.zarr").attrs
+    assert f"Identifier `{attrs['naming_authority']}:{attrs['id']}`" in card
+    assert 'zarr.storage.ZipStore("atlas.zarr.zip", mode="r")' in card
+    assert "honours byte-range requests" in card and "python -m http.server" in card
+    assert "0.0.0.0.0.0" not in card.replace("basins-0.0.0.0.0.0", "")
+    assert "| restitution=0.75 |" in card and "| restitution=0.8 |" in card
+    # The card's zip recipe works as written.
+    import zarr
+
+    opened = xr.open_zarr(zarr.storage.ZipStore(lab_publication / "atlas.zarr.zip", mode="r"))
+    assert opened.label.shape == xr.open_zarr(lab_publication / "atlas.zarr").label.shape
+
+
+def test_an_organisation_is_no_person_and_stac_says_what_it_holds(lab_publication):
+    """Item 5: DataCite nameType and ACDD creator_type follow what the creator is; the STAC bbox is explained,
+    and STAC's orbit dimension lists the codes the store's orbit coordinate holds."""
+    import xarray as xr
+
+    from basin_atlas.publication.stac import SPATIAL_EXTENT_NOTE
+
+    record = json.loads((lab_publication / "datacite.json").read_text())
+    assert [(c["name"], c.get("nameType")) for c in record["creators"]] == [("Test Lab", "Organizational"),
+                                                                             ("Ada Lovelace", "Personal")]
+    dataset = xr.open_zarr(lab_publication / "atlas.zarr")
+    assert dataset.attrs["creator_type"] == "institution, person"
+    assert dataset.attrs["creator_name"] == "Test Lab, Ada Lovelace"
+    collection = json.loads((lab_publication / "stac" / "collection.json").read_text())
+    assert SPATIAL_EXTENT_NOTE in collection["description"]
+    assert collection["cube:dimensions"]["orbit"]["values"] == dataset.orbit.values.tolist()
+    assert "1 P11" in collection["cube:dimensions"]["orbit"]["description"]
+    from basin_atlas.publication.metadata import parse_creator
+
+    assert parse_creator("Bob <bob@example.org>").kind is None  # not guessed: DataCite then omits nameType
+    with pytest.raises(basin_atlas.BasinAtlasError, match="an ORCID iD names a person"):
+        parse_creator("Lab (organisation) <0000-0002-1825-0097>")
+
+
+@pytest.fixture
+def plain_http_server(lab_publication):
+    """``python -m http.server``'s handler (no range requests) serving the publication on 127.0.0.1."""
+    import functools
+    import http.server
+    import threading
+
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(lab_publication))
+    handler.log_message = lambda *args: None
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{server.server_address[1]}"
+    server.shutdown()
+    server.server_close()
+
+
+def test_a_server_without_range_requests_is_named_as_the_cause(plain_http_server):
+    """Item 5: the zip over `python -m http.server` fails with one line naming the server, not a checksum error."""
+    pytest.importorskip("aiohttp")
+    from basin_atlas.atlas.stores import ignores_range_requests
+
+    url = f"zip::{plain_http_server}/atlas.zarr.zip"
+    assert ignores_range_requests(url) == f"{plain_http_server}/atlas.zarr.zip"
+    with pytest.raises(basin_atlas.BasinAtlasError, match=r"the HTTP server ignores byte-range requests \(it answered "
+                                                            r"'Range: bytes=0-0' .* `python -m http.server` does not"):
+        basin_atlas.open(url)
+    assert ignores_range_requests("/some/local/atlas.zarr") is None

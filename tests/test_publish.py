@@ -143,7 +143,7 @@ def test_card_has_its_sections_figures_and_runnable_lines(published):
         os.chdir(cwd)
     assert namespace["basin"].shape == (32, 32)
     # the fractions in the table are those of the store
-    fractions = [line for line in card.splitlines() if line.startswith("| 1.0.0.0.0.0")]
+    fractions = [line for line in card.splitlines() if line.startswith("| restitution=0.8 |")]  # named by its values
     assert len(fractions) == 1 and abs(sum(float(x) for x in fractions[0].split("|")[2:-1]) - 1) < 1e-3
 
 
