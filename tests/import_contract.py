@@ -24,6 +24,18 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def package_source(package: str, package_dirs: dict[str, str]) -> Path:
+    """The folder of ``package`` as setuptools resolves it: its own package-dir entry, or its nearest
+    listed parent's folder followed by the remaining name parts (``basin_atlas.workflows.specs`` is
+    ``workflows/specs``)."""
+    parts = package.split(".")
+    for cut in range(len(parts), 0, -1):
+        parent = ".".join(parts[:cut])
+        if parent in package_dirs:
+            return Path(package_dirs[parent]).joinpath(*parts[cut:])
+    return Path(*parts)
+
+
 def lay_out_package(destination: Path, root: Path = ROOT) -> Path:
     """Copy the ``basin_atlas`` package of the checkout ``root`` into ``destination`` in its installed layout.
 
@@ -32,7 +44,7 @@ def lay_out_package(destination: Path, root: Path = ROOT) -> Path:
     config = tomllib.loads((root / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
     package_dirs = config["package-dir"]
     for package in config["packages"]:
-        source = root / package_dirs[package]
+        source = root / package_source(package, package_dirs)
         target = destination.joinpath(*package.split("."))
         target.mkdir(parents=True, exist_ok=True)
         for module in source.glob("*.py"):
