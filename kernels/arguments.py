@@ -38,6 +38,7 @@ from .params import short_repr
 
 __all__ = [
     "DERIVED",
+    "Address",
     "Choice",
     "Flag",
     "Integer",
@@ -220,6 +221,45 @@ class Optional(Kind):
 
     def describe(self) -> str:
         return f"{self.kind.describe()}, or left out"
+
+
+@dataclass(frozen=True)
+class Address(Kind):
+    """A network address ``scheme://host:port`` (or ``host:port``, scheme ``default``): a scheme of
+    ``schemes``, a host of letters, digits, ``.-_`` or a bracketed IPv6 address, a port in [1, 65535]."""
+
+    schemes: tuple[str, ...] = ("tcp",)
+    default: str = "tcp"
+    port_required: bool = False
+
+    def parse(self, value: Any) -> str:
+        if not isinstance(value, str):
+            raise Invalid(f"expected {self.describe()}, got {type(value).__name__}")
+        scheme, sep, rest = value.partition("://")
+        if not sep:
+            scheme, rest = self.default, value
+        if scheme not in self.schemes:
+            raise Invalid(f"expected {self.describe()}; the scheme {scheme!r} is not one of them")
+        host, port = rest, None
+        if rest.startswith("["):
+            host, _, tail = rest[1:].partition("]")
+            port = tail[1:] if tail.startswith(":") else (None if not tail else "")
+            valid_host = bool(host) and all(char in "0123456789abcdefABCDEF:." for char in host)
+        else:
+            if ":" in rest:
+                host, _, port = rest.rpartition(":")
+            valid_host = bool(host) and all(char.isalnum() or char in ".-_" for char in host) and host.isascii()
+        if not valid_host or len(value) > 1024:
+            raise Invalid(f"expected {self.describe()}; {rest!r} has no valid host name")
+        if port is None:
+            if self.port_required:
+                raise Invalid(f"expected {self.describe()}; the port is missing")
+        elif not (port.isdigit() and port.isascii() and 1 <= int(port) <= 65535):
+            raise Invalid(f"expected {self.describe()}; the port {port!r} is not in [1, 65535]")
+        return value
+
+    def describe(self) -> str:
+        return f"an address scheme://host:port with scheme {' or '.join(self.schemes)} (e.g. tcp://host:8786)"
 
 
 def _sequence(value: Any, kind: Kind) -> Sequence:

@@ -19,12 +19,18 @@ from __future__ import annotations
 from .errors import BasinAtlasError
 from .params import short_repr
 
-__all__ = ["MAX_ALLOCATION_BYTES", "MAX_IMPACTS", "check_allocation", "check_impacts", "human_bytes"]
+__all__ = ["MAX_ALLOCATION_BYTES", "MAX_IMPACTS", "MAX_PERIODS_PER_FLIGHT", "check_allocation", "check_flight",
+           "check_impacts", "human_bytes"]
 
 #: Most bytes one input-sized allocation may take: 1 GiB.
 MAX_ALLOCATION_BYTES = 2**30
 #: Most simulated impacts (impact-map steps, over every ball) of one call: 10^8, about a minute.
 MAX_IMPACTS = 10**8
+
+
+#: Most paddle periods one ball flight may span: the impact solver walks a flight piece by piece,
+#: so a period far below the flight time (``apex_height = 1e-300``: 1e-150 s) would loop for hours.
+MAX_PERIODS_PER_FLIGHT = 10**4
 
 
 def human_bytes(size: float) -> str:
@@ -59,3 +65,15 @@ def check_impacts(name: str, value, *, impacts: int, hint: str = "") -> int:
             f"{MAX_IMPACTS:,} in one call (about a minute); {hint or f'lower {name}'}"
         )
     return impacts
+
+
+def check_flight(name: str, value, *, period: float, gravity: float, height: float) -> None:
+    """Refuse (``BasinAtlasError`` naming ``name=value``) a paddle period [s] so short that the longest
+    flight (apex ``height`` [m] under ``gravity`` [m/s^2]) spans more than MAX_PERIODS_PER_FLIGHT periods."""
+    flight = 2.0 * (2.0 * max(height, 0.0) / gravity) ** 0.5
+    if not period > 0 or flight / period > MAX_PERIODS_PER_FLIGHT:
+        raise BasinAtlasError(
+            f"{name}={short_repr(value)} makes the paddle period {period!r} s, so short that a flight of "
+            f"{flight:.3g} s spans more than {MAX_PERIODS_PER_FLIGHT:,} periods (the simulation would take hours); "
+            f"raise {name}"
+        )

@@ -7,13 +7,16 @@ user confirms. Nothing here writes anything: the calibration tile is computed in
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import math
 import time
 from dataclasses import dataclass
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import ORBIT_NAMES
-from .costs import longest_first, tile_cost_function
+from ..kernels.params import short_repr
+from .costs import longest_first, tile_cost_function, window_cost
 from .plan import TilePlan
 from .spec import AtlasSpec
 from .tasks import compute_tile_eagerly
@@ -42,19 +45,36 @@ class PlanTooLargeError(BasinAtlasError):
     """The plan's store-size or memory estimate exceeds the stated limit, and the user did not confirm."""
 
 
+#: Largest size a limit may name: 1 EB (a bigger "limit" is a typo, and an infinite one is no limit).
+MAX_SIZE_BYTES = 10**18
+
+
 def parse_size(text: str | int, name: str = "size") -> int:
-    """``"200GB"``, ``"16GiB"``, ``"5e9"`` or an int as bytes."""
+    """``"200GB"``, ``"16GiB"``, ``"5e9"`` or an int as bytes: finite, positive, at most MAX_SIZE_BYTES.
+
+    >>> parse_size("16GiB")
+    17179869184
+    """
+    if isinstance(text, bool) or not isinstance(text, (str, int)):
+        raise BasinAtlasError(f"{name}={short_repr(text)} is not a size; give bytes with a unit, e.g. '200GB' or '16GiB'")
     if isinstance(text, int):
-        return text
-    raw = str(text).strip().upper().replace(" ", "")
-    number = raw.rstrip("KMGTIB")
-    unit = raw[len(number):]
-    try:
-        if unit not in _UNITS:
-            raise ValueError(unit)
-        return int(float(number) * _UNITS[unit])
-    except ValueError:
-        raise BasinAtlasError(f"{name}={text!r} is not a size; give bytes with a unit, e.g. '200GB' or '16GiB'") from None
+        number, unit = float(text) if abs(text) < 10**300 else math.inf, ""
+    else:
+        raw = text.strip().upper().replace(" ", "")
+        number_text = raw.rstrip("KMGTIB")
+        unit = raw[len(number_text):]
+        try:
+            if unit not in _UNITS or len(raw) > 64:
+                raise ValueError(unit)
+            number = float(number_text)
+        except ValueError:
+            raise BasinAtlasError(f"{name}={short_repr(text)} is not a size; give bytes with a unit, e.g. '200GB' "
+                                  "or '16GiB'") from None
+    size = number * _UNITS[unit]
+    if not math.isfinite(size) or not 0 < size <= MAX_SIZE_BYTES:
+        raise BasinAtlasError(f"{name}={short_repr(text)} is not a usable size; give a positive, finite size of at "
+                              f"most {MAX_SIZE_BYTES:.0e} bytes, e.g. '200GB' or '16GiB'")
+    return int(size)
 
 
 def human(size: float) -> str:
@@ -95,7 +115,7 @@ class BuildEstimate:
                 f"driver memory: about {human(self.driver_memory_bytes)}; per worker thread: about "
                 f"{human(self.worker_memory_bytes)}"]
         if self.core_hours is not None:
-            text.append(f"estimate: {self.core_hours:.3g} core-hours (calibration tile {self.calibration_tile} took "
+            text.append(f"estimate: {self.core_hours:.3g} core-hours (a window of calibration tile {self.calibration_tile} took "
                         f"{self.calibration_seconds:.3g} s)")
         return text
 
@@ -121,16 +141,40 @@ def estimate_build(spec: AtlasSpec, *, calibrate: bool = True, plan: TilePlan | 
     tile = ordered[len(ordered) // 2]
     if cost(tile) == 0:
         tile = ordered[0]
-    compute_tile_eagerly(spec, tile)  # compile (numba) outside the timing
+    # Time a window of at most CALIBRATION_SIDE^2 points at the tile's centre, not the whole tile:
+    # the estimate's cost stays bounded whatever the tile size (a 4096^2 tile would take minutes).
+    window = _calibration_window(tile)
+    gravity = spec.parameters_at(tile.parameter_index).gravity
+    window_points = window_cost(spec, gravity, window.x_start, window.x_stop, window.v_start, window.v_stop)
+    compute_tile_eagerly(spec, window)  # compile (numba) outside the timing
     started = time.perf_counter()
-    compute_tile_eagerly(spec, tile)
+    compute_tile_eagerly(spec, window)
     seconds = time.perf_counter() - started
     total_cost = sum(cost(t) for t in plan.tiles)
-    per_cost = seconds / max(cost(tile), 1)
-    core_seconds = per_cost * total_cost if cost(tile) else seconds * len(plan.tiles)
+    per_cost = seconds / max(window_points, 1)
+    window_share = (window.x_stop - window.x_start) * (window.v_stop - window.v_start) / max(
+        (tile.x_stop - tile.x_start) * (tile.v_stop - tile.v_start), 1)
+    core_seconds = per_cost * total_cost if window_points else seconds / window_share * len(plan.tiles)
     logger.info("calibration tile %s: %.3f s", tile.tile_id, seconds)
     return BuildEstimate(**estimate, calibration_tile=tile.tile_id, calibration_seconds=seconds,
                          core_hours=core_seconds / 3600.0)
+
+
+#: Largest side of the window of the calibration tile that is timed [grid points].
+CALIBRATION_SIDE = 64
+
+
+def _calibration_window(tile):
+    """``tile`` cut to at most CALIBRATION_SIDE x CALIBRATION_SIDE points around its centre."""
+    def centred(start: int, stop: int) -> tuple[int, int]:
+        if stop - start <= CALIBRATION_SIDE:
+            return start, stop
+        middle = (start + stop) // 2
+        return middle - CALIBRATION_SIDE // 2, middle - CALIBRATION_SIDE // 2 + CALIBRATION_SIDE
+
+    x_start, x_stop = centred(tile.x_start, tile.x_stop)
+    v_start, v_stop = centred(tile.v_start, tile.v_stop)
+    return dataclasses.replace(tile, x_start=x_start, x_stop=x_stop, v_start=v_start, v_stop=v_stop)
 
 
 def check_limits(estimate: BuildEstimate, *, max_store_bytes: int | None = None, max_memory_bytes: int | None = None,

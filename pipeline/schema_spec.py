@@ -24,6 +24,7 @@ from ..atlas.schema import PARAMETER_DIMS
 from ..atlas.study_spec import STUDY_KEYS
 from ..kernels.arguments import (
     DERIVED,
+    Address,
     Choice,
     Integer,
     Key,
@@ -50,6 +51,7 @@ __all__ = [
     "MAX_WORKERS",
     "MIN_RELATIVE_SPACING",
     "MIN_SPACING",
+    "SCHEDULER_ADDRESS",
     "SPEC_KEYS",
     "SWEEPABLE_KEYS",
     "spec_reference",
@@ -103,6 +105,10 @@ SWEEPABLE_KEYS: dict[str, str] = {
     if field == dim
 }
 
+#: A dask scheduler's address, as distributed.Client takes it (checked before connecting: a malformed
+#: one would make the client retry a name lookup for its whole timeout).
+SCHEDULER_ADDRESS = Address(("tcp", "tls", "ws", "wss", "ucx"), port_required=False)
+
 _SLURM_TEXT = Optional(Text(max_length=1024, empty=False))
 
 
@@ -145,7 +151,7 @@ SPEC_KEYS: tuple[Key, ...] = (
         hashed=False),
     Key("cluster", "workers", Optional(Integer(1, MAX_WORKERS)), None, "threads",
         "tiles computing at once on the local cluster; absent: one per core", hashed=False),
-    Key("cluster", "scheduler", Optional(Text(max_length=2048, empty=False)), None, "-",
+    Key("cluster", "scheduler", Optional(SCHEDULER_ADDRESS), None, "-",
         "address of an existing dask scheduler (tcp://host:8786); overrides kind", hashed=False),
     Key("cluster", "retries", Integer(0, MAX_RETRIES), 2, "retries", "retries of a failed tile task", hashed=False),
     Key("cluster", "worker_timeout", Real(0.0, MAX_WAIT_SECONDS, low_open=True), 600.0, "s",

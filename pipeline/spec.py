@@ -34,8 +34,10 @@ import numpy as np
 from ..atlas.model import MODEL_KEYS as PARAMETER_KEYS  # the spec format's names, one home
 from ..atlas.model import SIMULATION_KEYS
 from ..atlas.schema import PARAMETER_DIMS as SCHEMA_PARAMETER_DIMS
+from ..atlas.study_spec import read_spec_text
 from ..kernels import ModelParameters, SimulationSettings, StabilizingDesign
 from ..kernels.arguments import DERIVED, read_tables
+from ..kernels.budget import check_flight
 from ..kernels.catalogue import orbit_catalogue
 from ..kernels.designs import SwitchedPaddle
 from ..kernels.errors import BasinAtlasError
@@ -250,15 +252,19 @@ def load_spec(name_or_path: str | Path) -> AtlasSpec:
     """
     text = str(name_or_path)
     path = Path(text)
+    try:
+        path.exists()
+    except (OSError, ValueError) as error:  # a NUL byte, a name too long for the OS
+        raise SpecError(f"spec={short_repr(text)} is not a usable path ({error})") from None
     if not path.exists() and text in builtin_spec_names():
         return parse_spec(builtin_spec_text(text), source=f"built-in spec {text!r}")
     if not path.exists() and not text.endswith(".toml") and "/" not in text:
         raise SpecError(f"spec={text!r} is neither a spec file nor a built-in spec; built-in specs are "
                         f"{builtin_spec_names()}")  # fmt: skip
     try:
-        toml = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise SpecError(f"cannot read spec file {str(path)!r}: {error.strerror}") from None
+        toml = read_spec_text(path)
+    except BasinAtlasError as error:
+        raise SpecError(str(error)) from None
     return parse_spec(toml, source=str(path))
 
 
@@ -418,7 +424,9 @@ def _check_buildable(check: _Checker, spec: AtlasSpec) -> None:
                   params.start_velocity_factor)
         try:
             for phase in spec.phases:
-                SwitchedPaddle(params, phase)
+                paddle = SwitchedPaddle(params, phase)
+            check_flight("[stabilizing] apex_height", params.apex_height, period=paddle.design.period,
+                         gravity=params.gravity, height=spec.settings.height_limit + params.stroke)
             if design not in catalogues:
                 catalogues.add(design)
                 _finite_catalogue(orbit_catalogue(params, spec.settings))

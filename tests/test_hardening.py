@@ -221,11 +221,11 @@ def test_plan_bad_arguments(small_atlas, kwargs, start):
 
 
 def test_cli_plan_checks_output_paths_before_the_work(small_store, tmp_path):
-    for option in ("--json", "--out"):
+    for option, name in (("--json", "r.json"), ("--out", "r.png")):
         result = CliRunner().invoke(main, ["plan", str(small_store), "--pattern", "P11", "--restitution", "0.8",
-                                           option, "/nonexistent/dir/r.json"])
+                                           option, f"/nonexistent/dir/{name}"])
         line = _one_error_line(result)
-        assert f"{option} '/nonexistent/dir/r.json'" in line and "does not exist" in line
+        assert f"{option} '/nonexistent/dir/{name}'" in line and "does not exist" in line
         assert "pattern P11" not in result.output  # refused before planning
     result = CliRunner().invoke(main, ["plan", str(small_store), "--pattern", "P11", "--restitution", "0.8",
                                        "--give-up", "1e9"])

@@ -23,6 +23,7 @@ __all__ = [
     "SizeType",
     "check_output_file",
     "check_output_folder",
+    "check_publication_target",
     "check_store_location",
     "containing_store",
     "echo_json",
@@ -39,8 +40,13 @@ __all__ = [
 #: The decision methods of the planner and the studies, for --method (atlas.switching imports numpy only).
 DECISION_METHOD_CHOICES = DECISION_METHODS
 
-#: STORE: a local directory, a zip, or an fsspec URL (s3://..., https://...); checked when opened.
-store_argument = click.argument("store", metavar="STORE")
+def _store_callback(ctx, param, value):
+    return None if value is None else check_store_location(value, param.human_readable_name)
+
+
+#: STORE: a local directory, a zip, or an fsspec URL (s3://..., https://...); its form is checked
+#: as the command line is parsed (check_store_location), the store itself when opened.
+store_argument = click.argument("store", metavar="STORE", callback=_store_callback)
 
 #: --storage-option key=value (repeatable): fsspec options of a URL store, e.g. endpoint_url=..., anon=true.
 storage_option = click.option(
@@ -160,7 +166,7 @@ def containing_store(path: str | Path) -> Path | None:
     the tile hashes or the ledger) or its name ends in ``.zarr``; every folder above ``path`` is looked at.
     """
     target = Path(path).expanduser().absolute()
-    for folder in (target, *target.parents):
+    for folder in reversed((target, *target.parents)):  # the outermost store names the damage best
         try:
             if folder.name.endswith((".zarr", ".zarr.zip")) and folder.exists():
                 return folder
@@ -234,6 +240,34 @@ def check_output_folder(path: str, option: str, *, outputs: tuple[str, ...] = ()
     if existing and not overwrite:
         raise BasinAtlasError(f"{option} {str(path)!r} already holds {existing}; pass --overwrite to replace them, "
                               "or give another folder")
+
+
+def check_publication_target(out: str, store: str) -> None:
+    """Refuse a publication --out inside the source STORE or inside another store or publication, or
+    an atlas store itself, before any work (an existing publication is publish's to judge: --overwrite)."""
+    if "://" in str(out):
+        source = str(store).rstrip("/")
+        if str(out).rstrip("/") == source or str(out).startswith(source + "/"):
+            raise BasinAtlasError(f"--out {out!r} lies inside the atlas store {store!r}; give a location outside it")
+        check_store_location(out, "--out")
+        return
+    target = _usable_path(str(out), "--out").absolute()
+    if "://" not in str(store):
+        source = Path(store).expanduser().absolute()
+        if target == source or source in target.parents:
+            raise BasinAtlasError(f"--out {out!r} lies inside the atlas store {store!r}; give a folder outside it")
+    around = containing_store(target.parent)
+    if around is not None:
+        raise BasinAtlasError(f"--out {out!r} lies inside the atlas store or publication {str(around)!r}; "
+                              "give a folder outside it")
+    if target.is_dir() and any((target / marker).exists() for marker in STORE_MARKERS if marker != "MANIFEST.sha256") \
+            and not (target / "MANIFEST.sha256").exists():
+        raise BasinAtlasError(f"--out {out!r} is an atlas store, not a publication folder; give another folder")
+    if target.exists() and not target.is_dir():
+        raise BasinAtlasError(f"--out {out!r} is a file, not a folder; give a folder path")
+    if not target.exists() and not target.parent.is_dir():
+        raise BasinAtlasError(f"--out {out!r}: the folder {str(target.parent)!r} does not exist (it is not created); "
+                              "create it or give another path")
 
 
 overwrite_option = click.option("--overwrite", is_flag=True, default=False,

@@ -9,7 +9,7 @@ import dataclasses
 import click
 
 from ..pipeline.cluster import EXECUTORS
-from ._options import echo_json, json_option, storage_option
+from ._options import AddressType, SizeType, check_store_location, echo_json, json_option, storage_option
 
 __all__ = ["command"]
 
@@ -23,16 +23,16 @@ __all__ = ["command"]
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Tiles computed at once on the local cluster (default: one per core); "
                    "with a [cluster] kind = \"slurm\" spec, the number of SLURM jobs.")
-@click.option("--scheduler", default=None, metavar="ADDRESS",
+@click.option("--scheduler", default=None, metavar="ADDRESS", type=AddressType(),
               help="Use an existing dask scheduler, e.g. tcp://host:8786.")
 @click.option("--break-lock", is_flag=True, default=False,
               help="Take over the lock of an object store whose builder died (its owner is named when refused).")
 @click.option("--dry-run", is_flag=True, default=False,
               help="Print tiles, grid points, store size, core-hours from one calibration tile (and the SLURM job "
                    "script); write nothing.")
-@click.option("--max-store-size", default=None, metavar="SIZE",
+@click.option("--max-store-size", default=None, metavar="SIZE", type=SizeType(),
               help="Refuse a plan whose store is larger (default 200GB) unless --yes.")
-@click.option("--max-memory", default=None, metavar="SIZE",
+@click.option("--max-memory", default=None, metavar="SIZE", type=SizeType(),
               help="Refuse a plan whose driver memory is larger (default 16GB) unless --yes.")
 @click.option("--yes", "confirmed", is_flag=True, default=False, help="Confirm a plan over --max-store-size or --max-memory.")
 @click.option("--executor", type=click.Choice(EXECUTORS), default="auto", show_default=True,
@@ -53,6 +53,7 @@ def command(spec_name: str, store: str, storage_options: tuple[str, ...], worker
     from ..atlas.stores import parse_storage_options
     from .spec_catalog import load_spec
 
+    check_store_location(store, "--store")
     spec = load_spec(spec_name)
     options = parse_storage_options(storage_options)
     if dry_run:

@@ -7,8 +7,10 @@ matplotlib); a command's module is imported only when that command runs.
 
 Errors: every error a command can meet on bad input derives from
 :class:`basin_atlas.BasinAtlasError`; the group prints it as one line (``Error: ...``) with exit
-code 1. Anything else is a bug: it is reported in one line too, exit code 2, and
-``--log-level debug`` shows its traceback.
+code 1. Foreign errors with a known cause (the file system, an object store, an HTTP server,
+decoding, damaged zarr data) are translated to such a line too (:mod:`workflows.errors`).
+Anything else is a bug: it is reported in one line, exit code 3 (click keeps 2 for its usage
+errors), and ``--log-level debug`` shows its traceback. docs/reference/errors.md lists them.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import importlib
 import logging
 import sys
 
-from ..kernels.errors import BasinAtlasError
+from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, translate
 
 try:
     import click
@@ -80,35 +82,33 @@ else:
                 formatter.write_dl(list(COMMANDS.items()))
 
         def invoke(self, ctx: click.Context):
+            # The command's raw arguments, to name a URL in a translated error (click 8.2 keeps the
+            # command name and its first arguments apart; the public name of that list is deprecated).
+            protected = ctx._protected_args if hasattr(ctx, "_protected_args") else ctx.protected_args
+            arguments = [*protected, *ctx.args]
             try:
                 return super().invoke(ctx)
             except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
                 raise
             except (Exception, KeyboardInterrupt) as error:
-                _report(ctx, error)
+                _report(ctx, error, arguments)
 
-    def _report(ctx: click.Context, error: BaseException) -> None:
-        """One line for ``error`` (exit 1 for bad input, 2 for a bug); the traceback only at debug level."""
+    def _report(ctx: click.Context, error: BaseException, arguments: list[str]) -> None:
+        """One line for ``error`` (exit 1 for bad input, 3 for a bug: workflows.errors); the traceback only at debug level."""
         if logging.getLogger(_PROJECT_LOGGER).isEnabledFor(logging.DEBUG):
             raise error
-        if isinstance(error, (BasinAtlasError, FileNotFoundError, PermissionError, IsADirectoryError,
-                              NotADirectoryError)):
-            click.echo(f"Error: {error}", err=True)
-            ctx.exit(1)
-        if isinstance(error, ValueError) and "null byte" in str(error):  # click's Path type passes it on
-            click.echo("Error: a path argument contains a NUL byte ('\\x00'); no file name can hold one", err=True)
-            ctx.exit(1)
         module = (getattr(error, "name", None) or "").split(".")[0]
         if isinstance(error, ModuleNotFoundError) and module in OPTIONAL_MODULES:
             click.echo(f"Error: this command needs {module}: pip install 'basin-atlas[{OPTIONAL_MODULES[module]}]'",
                        err=True)
-            ctx.exit(1)
+            ctx.exit(EXIT_BAD_INPUT)
         if isinstance(error, KeyboardInterrupt):
             click.echo("Interrupted; finished tiles are kept, rerun the same build to resume.", err=True)
-            ctx.exit(130)
-        click.echo(f"Internal error: {type(error).__name__}: {error} (rerun with --log-level debug for the traceback)",
-                   err=True)
-        ctx.exit(2)
+            ctx.exit(EXIT_INTERRUPTED)
+        message, code = translate(error, arguments)
+        first_line = " ".join(message.split())  # one line, whatever the message holds
+        click.echo(f"{'Error' if code == EXIT_BAD_INPUT else 'Internal error'}: {first_line}", err=True)
+        ctx.exit(code)
 
     @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
     @click.option("--log-level", type=click.Choice(["debug", "info", "warning", "error"]), default="info",

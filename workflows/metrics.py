@@ -14,8 +14,11 @@ import math
 
 import click
 
-from ._options import build_or_store, build_out_option, build_workers_option
+from ._options import build_or_store, build_out_option, build_workers_option, check_output_folder, overwrite_option
 from .plot import file_description
+
+#: What the command writes into --out (an existing one needs --overwrite).
+OUTPUTS = ("metrics.zarr", "metrics.csv", "metrics.md")
 
 __all__ = ["command"]
 
@@ -35,8 +38,9 @@ def _value(value: float) -> str:
 @click.option("--keep-budget", is_flag=True, default=False,
               help="Build a spec with its own max_impacts, even where the slowest contraction needs more.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the slices.")
+@overwrite_option
 def command(source: str, out: str, box: int, radius: str, workers: int | None, keep_budget: bool,
-            progress: bool) -> None:
+            progress: bool, overwrite: bool) -> None:
     """Basin fractions, entropies, uncertainty exponent, convergence and robust cores of every slice.
 
     SPEC_OR_STORE is an atlas store (a directory or an fsspec URL), a built-in spec name (metrics) or a
@@ -47,6 +51,7 @@ def command(source: str, out: str, box: int, radius: str, workers: int | None, k
     from ..atlas.metrics import UNDEFINED_REASONS, best_designs, swept_dims, unranked_slices
     from ..atlas.studies import write_metrics
 
+    check_output_folder(out, "--out", outputs=OUTPUTS, overwrite=overwrite)
     store = build_or_store(source, out, workers=workers, progress=progress,
                            adjust=None if keep_budget else _contraction_budget)
     written = write_metrics(store, out, box=box, radius=int(radius), progress=progress)

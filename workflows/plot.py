@@ -9,7 +9,10 @@ from pathlib import Path
 import click
 
 from ..kernels.errors import BasinAtlasError
-from ._options import check_output_file, open_store, parameter_options, store_argument
+from ._options import check_output_file, open_store, overwrite_option, parameter_options, store_argument
+
+#: Image suffixes matplotlib writes (checked before the atlas is opened; savefig checks again).
+IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp")
 
 __all__ = ["command", "echo_figure", "file_description"]
 
@@ -22,8 +25,9 @@ __all__ = ["command", "echo_figure", "file_description"]
 @click.option("--show", is_flag=True, default=False,
               help="Also open the figure in a window (needs a display and an interactive matplotlib backend).")
 @click.option("--phase", type=float, help="Switching phase (fraction of the chaos period).")
+@overwrite_option
 @parameter_options
-def command(store: str, out: str, layout: str, show: bool, **selection: float | None) -> None:
+def command(store: str, out: str, layout: str, show: bool, overwrite: bool, **selection: float | None) -> None:
     """Plot the basins of one slice of STORE (a local directory or an fsspec URL) into --out.
 
     An axis with one value needs no option; a swept axis needs its value. Prints the file's path and size.
@@ -31,7 +35,7 @@ def command(store: str, out: str, layout: str, show: bool, **selection: float | 
     from ..atlas.plots import basin_figure
     from ..atlas.schema import LABEL_FILL, select_slice
 
-    check_output_file(out, "--out")
+    check_output_file(out, "--out", suffixes=IMAGE_SUFFIXES, overwrite=overwrite, what="image")
     dataset = open_store(store).dataset
     basin = select_slice(dataset.label, selection).load()
     unwritten = int((basin.values == LABEL_FILL).sum())

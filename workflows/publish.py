@@ -7,7 +7,7 @@ from __future__ import annotations
 import click
 
 from ..atlas.schema import DATA_LICENSE  # numpy only: the --license default has one home
-from ._options import store_argument
+from ._options import check_publication_target, store_argument
 
 __all__ = ["command"]
 
@@ -33,6 +33,7 @@ def command(store: str, out: str, zip_copy: bool, version: str, license_id: str,
     """
     from ..publication import publish
 
+    check_publication_target(out, store)
     report = publish(store, out, zip_copy=zip_copy, version=version, license=license_id, creators=creators,
                      overwrite=overwrite, figures=not no_figures)
     click.echo(f"published {store} into {report.out}: {len(report.files)} files, {report.tiles} tiles identical "
