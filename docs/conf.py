@@ -88,6 +88,10 @@ nb_merge_streams = True
 html_theme = "pydata_sphinx_theme"
 html_title = f"basin-atlas {release}"
 html_static_path = ["_static"]
+# A favicon of our own: without one the browser asks for /favicon.ico, a 404 in the console.
+html_favicon = "_static/favicon.svg"
+# The theme's light/dark switch starts from this mode (an empty one is a console error on first load).
+html_context = {"default_mode": "auto"}
 html_theme_options = {
     "navigation_with_keys": False,
     "show_toc_level": 2,

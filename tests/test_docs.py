@@ -24,6 +24,7 @@ import subprocess
 import sys
 import threading
 import time
+import types
 import urllib.request
 from pathlib import Path
 
@@ -254,7 +255,8 @@ def test_every_public_name_is_in_the_api_reference(site):
         package = importlib.import_module(package_name)
         page = (site / "reference" / "api" / f"{package_name.replace('.', '-')}.html").read_text(encoding="utf-8")
         for name in package.__all__:
-            entry = f'id="{package_name}.{name}"'
+            is_module = isinstance(getattr(package, name), types.ModuleType)
+            entry = f'id="module-{package_name}.{name}"' if is_module else f'id="{package_name}.{name}"'
             also = f"<code class=\"docutils literal notranslate\"><span class=\"pre\">{name}</span></code>: the same"
             assert entry in page or also in page, f"{package_name}.{name} has no entry in the API reference"
 

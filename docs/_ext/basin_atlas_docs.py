@@ -93,7 +93,9 @@ def _entry(package, name, obj) -> list[str]:
     if kind == "data":
         comment = _data_comment(package, name)
         body = "\n".join("   " + line if line else "" for line in comment.splitlines())
-        return [f"```{{eval-rst}}\n.. py:data:: {full}\n   :value: {_short_repr(obj)}\n\n{body}\n```", ""]
+        # The page declares its module (py:module), so the name here is relative to it.
+        return [f"```{{eval-rst}}\n.. py:currentmodule:: {package.__name__}\n\n.. py:data:: {name}\n"
+                f"   :value: {_short_repr(obj)}\n\n{body}\n```", ""]
     directive = {"class": "autoclass", "exception": "autoexception", "function": "autofunction"}[kind]
     options = ""
     if kind in ("class", "exception"):
