@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..kernels.certificate import CLASSIFICATION_MEANINGS
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES
 from .schema import DIMS, LABEL_FILL
@@ -91,6 +92,7 @@ class StoreSummary:
     finalized: bool
     unwritten_points: int
     label_fractions: dict[str, float]
+    classification: str = "model"  # the atlas's attribute; an atlas from before the attribute was built so
     report_name: str = ""
 
     def outputs(self) -> list:
@@ -100,6 +102,7 @@ class StoreSummary:
         """The summary as the lines ``basin-atlas info`` prints."""
         lines = [f"store: {self.store}", f"title: {self.title}",
                  f"spec hash: {self.spec_hash}  (basin-atlas {self.basin_atlas_version})",
+                 f"classification: {self.classification} ({CLASSIFICATION_MEANINGS.get(self.classification, 'unknown')})",
                  "dimensions: " + ", ".join(f"{dim}={size}" for dim, size in self.dimensions.items()), "parameters:"]
         for dim, coordinate in self.coordinates.items():
             values = coordinate["values"]
@@ -145,4 +148,5 @@ def store_summary(store: str, *, tiles_total: int, tiles_present: int, finalized
         finalized=finalized,
         unwritten_points=unwritten,
         label_fractions=fractions,
+        classification=str(dataset.attrs.get("classification", "model")),
     )

@@ -3,7 +3,7 @@
 Times ``simulate_tile`` on one thread over the reference grid at phase 0.75 and over a 4-slice
 restitution sweep (e = 0.6, 0.7, 0.8, 0.9), alternating the two modes call by call so machine
 drift hits both alike; prints medians, grid points/s/core, the same-run ratio, the mean ``steps``,
-and the prover's wall and CPU time per parameter point (uncached).  It checks MODEL.md 9 on the way: labels are
+and the prover's wall and CPU time per parameter point (uncached, median of ``--prover-repeats``).  It checks MODEL.md 9 on the way: labels are
 identical wherever "model" decides, and differ elsewhere only by a certified orbit.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 
 from basin_atlas import kernels
 from basin_atlas.kernels import ModelParameters, SimulationSettings, default_grid, simulate_tile
-from basin_atlas.kernels.certify import orbit_certificates
+from basin_atlas.kernels.certify import prove_certificates
 
 MODES = {"model": SimulationSettings(), "certified": SimulationSettings(classification="certified")}
 SWEEP = (0.6, 0.7, 0.8, 0.9)
@@ -62,14 +62,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--n", type=int, default=512, help="grid points per axis (default 512)")
     parser.add_argument("--repeats", type=int, default=5, help="timed calls per mode (default 5)")
+    parser.add_argument("--prover-repeats", type=int, default=3, help="uncached proofs per parameter point (median)")
     arguments = parser.parse_args()
     print("| restitution | prover wall [s] | prover CPU [s] | certified orbits (radius) |\n|---|---|---|---|")
     for e in SWEEP:
         params = ModelParameters(restitution=e)
         kernels.orbit_catalogue(params, MODES["certified"])
-        started, cpu = time.perf_counter(), time.process_time()
-        certificates = orbit_certificates.__wrapped__(params, MODES["certified"])
-        elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
+        walls, cpus = [], []
+        for _ in range(arguments.prover_repeats):
+            started, cpu = time.perf_counter(), time.process_time()
+            certificates = prove_certificates(params, MODES["certified"])
+            walls.append(time.perf_counter() - started)
+            cpus.append(time.process_time() - cpu)
+        elapsed, cpu = statistics.median(walls), statistics.median(cpus)
         proven = ", ".join(f"{c.orbit}/{c.impact} ({c.radius:.3g})" for c in certificates if c.radius > 0)
         print(f"| {e} | {elapsed:.2f} | {cpu:.2f} | {proven} |")
     _case("reference (e = 0.8, phase 0.75)", [ModelParameters()], arguments.n, arguments.repeats)

@@ -6,6 +6,14 @@ certificates (:func:`atlas.schema.stored_certificates`) imports nothing heavy.
 
 from typing import NamedTuple
 
+#: What each classification mode (``SimulationSettings.classification``, the atlas attribute) means, as
+#: ``basin-atlas info`` and the data card say it.
+CLASSIFICATION_MEANINGS = {
+    "model": "MODEL.md section 4 exactly: an orbit is declared when the last 2l impact pairs repeat within tol",
+    "certified": "MODEL.md section 4, plus certified early decisions (section 9): a ball is also declared at its "
+                 "first impact inside a proven trapping region of a stable orbit",
+}
+
 #: Certificate status codes (stored in the atlas's ``orbit_certificate_status``).
 NOT_CERTIFIED, PROVEN, FAILED = 0, 1, 2
 STATUS_NAMES = {NOT_CERTIFIED: "not_certified", PROVEN: "proven", FAILED: "failed"}

@@ -15,6 +15,7 @@ import xarray as xr
 from ..atlas import schema
 from ..atlas.glossary import LABEL_MEANINGS, STATE_FRAME, UNITS, VARIABLE_MEANINGS
 from ..atlas.plots import basin_figure
+from ..kernels.certificate import CLASSIFICATION_MEANINGS
 from ..kernels.labels import LABEL_NAMES
 from ..pipeline.plan import TilePlan
 from ..pipeline.spec import AtlasSpec
@@ -101,6 +102,8 @@ def data_card(info: PublicationInfo, spec: AtlasSpec, plan: TilePlan, *, coords:
               f"- Simulation: at most {spec.settings.max_impacts if hasattr(spec.settings, 'max_impacts') else '?'} "
               f"impacts per state, orbit tolerance {getattr(spec.settings, 'orbit_tolerance', '?')}, height limit "
               f"{getattr(spec.settings, 'height_limit', '?')} m, rest interval {getattr(spec.settings, 'rest_interval', '?')} s.",
+              f"- Classification: `{attrs.get('classification', 'model')}`, "
+              f"{CLASSIFICATION_MEANINGS.get(attrs.get('classification', 'model'), 'unknown')}.",
               f"- Code: basin-atlas {attrs.get('basin_atlas_version')}, kernels fingerprint "
               f"`{attrs.get('kernels_fingerprint')}` (strict IEEE arithmetic: bit-identical on every machine).",
               f"- {len(plan.tiles)} tiles in {len(plan.slices())} slices; history:", "", "```",

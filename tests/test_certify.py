@@ -214,6 +214,11 @@ def test_spec_classification_is_validated_hashed_and_recorded(tmp_path):
     assert {c.orbit for c in certificates} >= {"P11", "P12", "P13"}
     assert all(check_certificate(c, spec.parameters, spec.settings) for c in certificates)
     assert dataset["orbit_certificate_status"].values[0, 0, 0, 0, 0, 0, 0] == PROVEN
+    from basin_atlas.atlas.info import store_summary
+
+    summary = store_summary(str(store), tiles_total=2, tiles_present=2, finalized=True)
+    assert summary.classification == "certified" and summary.to_json()["classification"] == "certified"
+    assert any(line.startswith("classification: certified (MODEL.md section 4, plus certified") for line in summary.lines())
 
 
 def test_atlas_model_reads_the_mode_and_takes_model_for_specs_stored_before_it():
