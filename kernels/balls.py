@@ -64,6 +64,22 @@ def impact_sequence(
 
     ``release_at_rest=False`` stops at rest (the stabilizing rule); True applies ride-and-release
     (the chaos rule, MODEL.md section 3).  ``t0`` defaults to the trajectory's start.
+
+    Args:
+        trajectory: the paddle (:class:`Trajectory`).
+        x0, v0: the ball's position [m] and velocity [m/s] at ``t0``, above the paddle.
+        t0: the start time [s] (default: the trajectory's start).
+        restitution: e, in (0, 1); gravity: g [m/s^2], > 0.
+        max_impacts: impacts simulated at most (at most ``MAX_SEQUENCE_IMPACTS``).
+        rest_interval: two impacts closer than this [s] mean the ball is at rest.
+        release_at_rest: apply ride-and-release at a rest instead of stopping.
+
+    Returns:
+        :class:`ImpactSequence`.
+
+    Raises:
+        BasinAtlasError: a trajectory that is not a :class:`Trajectory`, a non-finite number, or a
+            gravity that is not positive.
     """
     if not isinstance(trajectory, Trajectory):
         raise BasinAtlasError(f"trajectory={short_repr(trajectory)} is not a kernels.Trajectory")

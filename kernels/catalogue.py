@@ -58,6 +58,11 @@ class OrbitInfo(NamedTuple):
 def impact_map(design: StabilizingDesign, t, v_pre, impacts=1):
     """Apply the exact impact map ``impacts`` times from an impact at time ``t`` [s] with pre-impact velocity ``v_pre`` [m/s].
 
+    Args:
+        design: the :class:`StabilizingDesign` whose trajectory the ball bounces on.
+        t: the impact time [s]; v_pre: the ball's velocity just before it [m/s].
+        impacts: how many impacts to advance, >= 1.
+
     Returns ``(t_next [s], v_pre_next [m/s])`` (NaN if the ball comes to rest first).
     """
     params = design.params
@@ -164,6 +169,11 @@ def _describe(design, name, code, l, k, phase_index, fixed):
 @functools.lru_cache(maxsize=64)
 def orbit_catalogue(params=None, settings=None):
     """The seven orbits of the atlas's ``orbit`` dimension on the stabilizing trajectory for ``params``.
+
+    Args:
+        params: :class:`ModelParameters` (default: the reference).
+        settings: :class:`SimulationSettings` (default: the reference): the rest interval and the
+            orbit tolerance the fixed points are checked with.
 
     Returns:
         list of :class:`OrbitInfo` in the order of :data:`kernels.labels.ORBIT_NAMES`.

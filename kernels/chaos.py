@@ -225,6 +225,7 @@ def impact_step(trajectory, time, post_velocity, *, restitution=DEFAULT_RESTITUT
         trajectory: the paddle (:class:`kernels.Trajectory`).
         time: impact time t_n [s]; the ball is on the paddle there.
         post_velocity: ball velocity right after that impact, v_n [m/s].
+        restitution: e, in (0, 1); gravity: g [m/s^2].
 
     Returns:
         ``(t_next [s], v_next [m/s], jacobian)``: the next impact and d(t_next, v_next)/d(t_n, v_n),
@@ -282,6 +283,17 @@ def lyapunov_exponents(
     QR (Gram-Schmidt) on the exact Jacobians (module docstring); the first ``transient`` impacts are
     discarded.  Rests reset the tangent basis; a ball never released again, or one in a sticking
     cycle, gives -inf (module docstring).
+
+    Args:
+        trajectory: the paddle (:class:`Trajectory`), usually :func:`chaos_trajectory`.
+        position, velocity: the ball's state at ``start_time`` [m], [m/s], above the paddle.
+        start_time: [s] (default: the trajectory's start).
+        restitution: e, in (0, 1); gravity: g [m/s^2].
+        impacts: impacts averaged over; transient: impacts discarded first.
+        rest_interval: two impacts closer than this [s] mean a rest (ride-and-release follows).
+
+    Returns:
+        :class:`LyapunovEstimate` (per impact and per second).
 
     >>> estimate = lyapunov_exponents(chaos_trajectory(0.03, 2 * 9.81), 0.5, 0.0, impacts=5000)
     >>> estimate.largest > 0.3
@@ -357,6 +369,7 @@ def bottom_point_states(
         position, velocity: the ball's free-flight state at t = 0 [m], [m/s] (the paddle is at x = 0
             there, moving up); position must be above the paddle.
         samples: bottom points recorded, >= 1; burn_in: bottom points skipped first, >= 0.
+    restitution: e, in (0, 1); gravity: g [m/s^2]; rest_interval: the rest test's interval [s].
 
     Returns:
         :class:`BottomPointStates`.  Ride-and-release applies at rest (MODEL.md section 3).
@@ -382,6 +395,9 @@ def bottom_point_states(
 def height_bound(stroke, acceleration, restitution=DEFAULT_RESTITUTION, gravity=GRAVITY):
     """Proposition 1: the ball stays below ((1 + e) / (1 - e))^2 a_c A / g [m] under the chaos stroke.
 
+    Args:
+        stroke: A [m]; acceleration: a_c [m/s^2]; restitution: e; gravity: g [m/s^2].
+
     >>> round(height_bound(0.03, 2 * 9.81), 6)
     4.86
     """
@@ -397,5 +413,8 @@ def stability_limit(restitution=DEFAULT_RESTITUTION, gravity=GRAVITY):
 
     (4.17), MODEL.md section 7: stable for -2 g (1 + e^2) / (1 + e)^2 < a < 0; at the limit an
     eigenvalue crosses -1 (period doubling). With ``gravity=1`` it is in units of g.
+
+    Args:
+        restitution: e, in (0, 1); gravity: g [m/s^2].
     """
     return 2.0 * gravity * (1.0 + restitution**2) / (1.0 + restitution) ** 2

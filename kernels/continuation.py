@@ -195,6 +195,7 @@ def solve_fixed_point(design, l, k, time, velocity, *, before=False, iterations=
         l, k: impacts per cycle and paddle periods per cycle (>= 1).
         time, velocity: the guess: an impact time and the ball's velocity right after it
             (``before=True``: right before it, as the orbit catalogue lists it).
+        iterations: Newton steps at most; tolerance: the residual at which Newton stops [s and m/s].
 
     Returns:
         :class:`FixedPoint`.
@@ -302,6 +303,7 @@ def continue_orbit(start, parameter, values, params=None, *, name=None, locate_t
         values: monotone parameter values; the branch is solved at each in order, each guess
             extrapolated linearly from the two previous solutions.
         params: the other parameters (default: the reference).
+        name: the branch's name (default ``"P<l><k>"`` from ``start``).
         locate_tolerance: bisection width at which events and the branch end are located, in
             the parameter's unit.
         max_jump: largest change of the impact time [s] between neighbouring steps before the

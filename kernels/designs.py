@@ -91,6 +91,14 @@ class StabilizingDesign:
 def stabilizing_design(params=None, *, acceleration_limit=None, **parameters):
     """The reference stabilizing design for ``params`` (or keyword parameters of :class:`ModelParameters`).
 
+    Args:
+        params: :class:`ModelParameters` (default: built from ``parameters``).
+        acceleration_limit: if given, the motor's bound [m/s^2]: a design whose pieces exceed it is refused.
+        parameters: :class:`ModelParameters` fields, when ``params`` is not given.
+
+    Raises:
+        BasinAtlasError: parameters for which the design does not close or exceeds the limit.
+
     >>> round(stabilizing_design().period, 12)
     0.285568624585
     """
@@ -104,6 +112,7 @@ def chaos_trajectory(stroke=0.03, acceleration=2 * 9.81, *, start_time=0.0):
     Args:
         stroke: A [m], > 0; the paddle oscillates between +A (phase 0.25) and -A (phase 0.75).
         acceleration: a_c [m/s^2], > 0.
+        start_time: when the stroke starts at x = 0 moving up (phase 0) [s].
     """
     stroke = check_range("stroke", stroke, 0.0)
     acceleration = check_range("chaos acceleration", acceleration, 0.0)
@@ -116,6 +125,12 @@ def chaos_trajectory(stroke=0.03, acceleration=2 * 9.81, *, start_time=0.0):
 
 def transfer_trajectory(position, velocity, target_position, acceleration, *, start_time=0.0):
     """Time-optimal |a| <= a_t transfer from (position, velocity) to (target_position, 0), MODEL.md 2.3.
+
+    Args:
+        position, velocity: the paddle's state at the start [m], [m/s].
+        target_position: where the paddle comes to rest [m].
+        acceleration: a_t [m/s^2], > 0, the transfer's acceleration bound.
+        start_time: [s].
 
     Returns a one-shot :class:`Trajectory` of one or two pieces, or ``None`` when the start
     already is the target (no motion needed).
@@ -168,7 +183,16 @@ class SwitchedPaddle:
 
 
 def switched_paddle(params=None, phase=CHAOS_BOTTOM_PHASE, **parameters):
-    """The paddle an atlas point at switching phase ``phase`` in [0, 1) is simulated on."""
+    """The paddle an atlas point at switching phase ``phase`` in [0, 1) is simulated on.
+
+    Args:
+        params: :class:`ModelParameters` (default: built from ``parameters``).
+        phase: the switching phase, a fraction of the chaos period (0.75 is the chaos bottom point).
+        parameters: :class:`ModelParameters` fields, when ``params`` is not given.
+
+    Returns:
+        :class:`SwitchedPaddle`: the chaos stroke up to the switch, the transfer, then the stabilizing trajectory.
+    """
     params = params if params is not None else ModelParameters(**parameters)
     return SwitchedPaddle(params, phase)
 
@@ -177,6 +201,7 @@ def chaos_paddle(params: ModelParameters, start_time, start_position=None, start
     """Leave the stabilizing trajectory for chaos: transfer to the chaos bottom (-A, 0), then chaos from phase 0.75.
 
     Args:
+        params: :class:`ModelParameters`: the stabilizing design, the chaos stroke and a_t.
         start_time: the switching instant [s] (the planner uses a stabilizing bottom point).
         start_position, start_velocity: paddle state at ``start_time``; defaults to the stabilizing bottom.
 

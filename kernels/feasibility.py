@@ -77,6 +77,12 @@ def drop_balls(heights, params=None, settings=None, *, start_time=None):
     ``start_time`` [s] defaults to the start of the impact piece (the trajectory's start, phase-0
     frame); the P12/P13 phase is counted from it.
 
+    Args:
+        heights: drop heights above the paddle's nominal impact point [m], an array.
+        params: :class:`ModelParameters` (default: the reference).
+        settings: :class:`SimulationSettings` (default: the reference): the classifier's budget and limits.
+        start_time: the drop instant [s].
+
     Returns:
         :class:`DropOutcome`.
     """

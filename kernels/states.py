@@ -62,6 +62,15 @@ def classify_states(
     Unlike :func:`kernels.tile.simulate_tile` there is no R test: any finite state is simulated.  ``join_time``
     is where the P12/P13 phase count starts; ``restitution`` may give each ball its own e.
 
+    Args:
+        x, v: ball positions [m] and velocities [m/s], arrays of one shape.
+        trajectory: the paddle (:class:`Trajectory`), e.g. a :class:`SwitchedPaddle`'s ``trajectory``.
+        join_time: when the paddle joins the stabilizing trajectory [s].
+        stabilizing_period: the stabilizing trajectory's period xi [s].
+        params: :class:`ModelParameters` (default: the reference); settings: :class:`SimulationSettings`.
+        t0: the states' time [s], a scalar or an array like ``x`` (default: the trajectory's start).
+        restitution: a per-ball e, an array like ``x`` (default: ``params.restitution`` for all).
+
     Returns:
         ``(label int8, steps int16)`` with the shape of ``x``.
     """

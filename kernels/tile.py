@@ -68,6 +68,11 @@ def simulate_tile(x, v, params=None, phase=0.75, settings=None):
 def default_grid(params=None, settings=None, nx=512, nv=512):
     """The reference grid of MODEL.md section 5: inclusive linspaces x in [-A, h_max], |v| <= sqrt(2 g (h_max + A)).
 
+    Args:
+        params: :class:`ModelParameters` (default: the reference): A is its ``stroke``, g its ``gravity``.
+        settings: :class:`SimulationSettings` (default: the reference): h_max is its ``height_limit``.
+        nx, nv: grid points along x and v.
+
     Returns:
         ``(x [m], v [m/s])`` 1-D float64 arrays of lengths ``nx`` and ``nv``.
     """
