@@ -67,7 +67,7 @@ def check_impacts(name: str, value, *, impacts: int, hint: str = "") -> int:
     return impacts
 
 
-def check_flight(name: str, value, *, period: float, gravity: float, height: float) -> None:
+def check_flight(name: str, value, *, period: float, gravity: float, height: float, hint: str = "") -> None:
     """Refuse (``BasinAtlasError`` naming ``name=value``) a paddle period [s] so short that the longest
     flight (apex ``height`` [m] under ``gravity`` [m/s^2]) spans more than MAX_PERIODS_PER_FLIGHT periods."""
     flight = 2.0 * (2.0 * max(height, 0.0) / gravity) ** 0.5
@@ -75,5 +75,5 @@ def check_flight(name: str, value, *, period: float, gravity: float, height: flo
         raise BasinAtlasError(
             f"{name}={short_repr(value)} makes the paddle period {period!r} s, so short that a flight of "
             f"{flight:.3g} s spans more than {MAX_PERIODS_PER_FLIGHT:,} periods (the simulation would take hours); "
-            f"raise {name}"
+            f"{hint or f'raise {name}'}"
         )

@@ -46,7 +46,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ._numba import jit
+from .arguments import check_instance
 from .balls import BallStates
+from .budget import check_allocation, check_flight, check_impacts
 from .designs import CHAOS_BOTTOM_PHASE, chaos_trajectory
 from .errors import BasinAtlasError
 from .params import DEFAULT_REST_INTERVAL, DEFAULT_RESTITUTION, GRAVITY, check_finite, check_int, check_range
@@ -60,6 +62,7 @@ from .simulate import (
     paddle_state,
     release_time,
 )
+from .trajectory import Trajectory
 
 __all__ = [
     "BottomPointStates",
@@ -231,6 +234,7 @@ def impact_step(trajectory, time, post_velocity, *, restitution=DEFAULT_RESTITUT
         ``(t_next [s], v_next [m/s], jacobian)``: the next impact and d(t_next, v_next)/d(t_n, v_n),
         a 2x2 array in units [[1, s^2/m], [m/s^2, 1]].  No rest test: a step is one impact.
     """
+    check_instance("trajectory", trajectory, Trajectory, "a kernels.Trajectory")
     time = check_finite("time", time)
     post_velocity = check_finite("post_velocity", post_velocity)
     restitution = check_range("restitution", restitution, 0.0, 1.0)
@@ -299,6 +303,7 @@ def lyapunov_exponents(
     >>> estimate.largest > 0.3
     True
     """
+    check_instance("trajectory", trajectory, Trajectory, "a kernels.Trajectory")
     start_time = trajectory.start_time if start_time is None else check_finite("start_time", start_time)
     position = check_finite("position", position)
     velocity = check_finite("velocity", velocity)
@@ -306,6 +311,11 @@ def lyapunov_exponents(
     gravity = check_range("gravity", gravity, 0.0)
     impacts = check_int("impacts", impacts, 1)
     transient = check_int("transient", transient, 0)
+    check_impacts("impacts", impacts, impacts=impacts + transient, hint="lower impacts or transient")
+    if trajectory.periodic:
+        check_flight("trajectory", trajectory, period=trajectory.period, gravity=gravity,
+                     height=max(position, 0.0) + velocity * velocity / (2.0 * gravity),
+                     hint="give a trajectory with a longer period or a lower ball")
     rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
     if not trajectory.periodic:
         raise BasinAtlasError(f"{trajectory.name} is one-shot; Lyapunov exponents need a periodic trajectory")
@@ -380,6 +390,9 @@ def bottom_point_states(
         raise BasinAtlasError(f"position={position!r} m is below the paddle (x = 0 at t = 0); start the ball above it")
     samples = check_int("samples", samples, 1)
     burn_in = check_int("burn_in", burn_in, 0)
+    # The sample times, states and apexes: about 6 float64 arrays of burn_in + samples, made before any check below.
+    check_allocation("samples", samples, items=samples + burn_in, item_bytes=48, hint="lower samples or burn_in")
+    check_impacts("samples", samples, impacts=samples + burn_in, hint="lower samples or burn_in")
     balls = BallStates(0.0, [position], [velocity], restitution)
     bottoms = (CHAOS_BOTTOM_PHASE + np.arange(burn_in + samples)) * trajectory.period
     if burn_in:

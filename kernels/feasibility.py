@@ -14,10 +14,12 @@ import numpy as np
 
 from . import labels as L
 from ._numba import jit
+from .budget import check_allocation, check_impacts
 from .designs import StabilizingDesign
 from .errors import BasinAtlasError
-from .params import ModelParameters, SimulationSettings
+from .params import ModelParameters, SimulationSettings, check_finite, real_array, short_repr
 from .simulate import REGION_COLUMNS, classify_ball, impact_sequence_kernel
+from .states import check_bundles
 
 __all__ = ["DropOutcome", "drop_balls"]
 
@@ -88,11 +90,19 @@ def drop_balls(heights, params=None, settings=None, *, start_time=None):
     """
     params = params if params is not None else ModelParameters()
     settings = settings if settings is not None else SimulationSettings()
-    heights = np.ascontiguousarray(heights, dtype=np.float64)
+    check_bundles(params, settings)
+    heights = real_array("heights", heights)
     if heights.ndim != 1 or not np.all(np.isfinite(heights)):
-        raise BasinAtlasError(f"heights must be a 1-D array of finite drop heights [m]; got shape {heights.shape}")
+        raise BasinAtlasError(f"heights={short_repr(heights)} is invalid: expected a 1-D array of finite drop heights "
+                              f"[m]; got shape {heights.shape}")
+    check_allocation("heights", heights.shape, items=heights.size, item_bytes=40)
+    check_impacts("heights", heights.shape, impacts=heights.size * settings.max_impacts)
     design = StabilizingDesign(params)
-    t0 = design.trajectory.start_time if start_time is None else float(start_time)
+    t0 = design.trajectory.start_time if start_time is None else check_finite("start_time", start_time)
+    paddle = float(design.trajectory.position(t0))
+    if heights.size and not heights.min() > paddle:
+        raise BasinAtlasError(f"heights={short_repr(heights)} is invalid: a drop height {float(heights.min())!r} m is not above "
+                              f"the paddle ({paddle!r} m at start_time {t0!r} s); balls fall onto the paddle from above")
     n = heights.size
     out = (np.empty(n, np.int8), np.empty(n, np.int16), np.empty(n), np.empty(n), np.empty(n, np.int64),
            np.empty(n, np.int64))  # fmt: skip

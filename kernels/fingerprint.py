@@ -29,7 +29,8 @@ from pathlib import Path
 #: ``states.classify_states``), and the certified regions of classification "certified"
 #: (``certify`` with ``interval``, ``interval_map`` and ``certificate``: labels, steps and the
 #: certificate variables).  Not listed,
-#: because no stored value depends on them: ``errors`` (the exception class), ``chaos``
+#: because no stored value depends on them: ``errors`` (the exception class), ``budget`` and
+#: ``arguments`` (refusals of input before any work), ``chaos``
 #: (attractor studies, not stored in an atlas), ``continuation``, ``feasibility`` and
 #: ``impact_basin`` (the Chapter 2 and 4 studies, not stored either), ``fingerprint``,
 #: ``__init__`` and ``lazy`` (lazy re-exports).  A test checks that the list is closed under the

@@ -6,6 +6,7 @@ The boundary where names, units and validation turn into arrays for
 
 import numpy as np
 
+from .budget import check_allocation, check_flight
 from .errors import BasinAtlasError
 from .params import ModelParameters, SimulationSettings, check_range, real_array, short_repr
 from .simulate import classify_states_kernel
@@ -89,10 +90,14 @@ def classify_states(
     e = check_coordinates("restitution", per_ball("restitution", e, shape))
     if np.any((e <= 0) | (e >= 1)):
         raise BasinAtlasError(f"restitution values must lie in (0, 1); got {e[(e <= 0) | (e >= 1)][0]!r}")
-    label = np.empty(x.size, dtype=np.int8)
-    steps = np.empty(x.size, dtype=np.int16)
     join_time = check_range("join_time", join_time, None, None)
     stabilizing_period = check_range("stabilizing_period", stabilizing_period, 0.0)
+    check_allocation("x", shape, items=x.size, item_bytes=3)
+    if trajectory.periodic:
+        check_flight("trajectory", trajectory, period=trajectory.period, gravity=params.gravity,
+                     height=settings.height_limit, hint="give a trajectory with a longer period")
+    label = np.empty(x.size, dtype=np.int8)
+    steps = np.empty(x.size, dtype=np.int16)
     classify_states_kernel(
         t0, x, v, e, trajectory.kernel_args(), settings.kernel_args(), params.gravity, join_time, stabilizing_period,
         label, steps,

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from .budget import check_allocation, check_flight
 from .certify import certified_regions
 from .designs import SwitchedPaddle
 from .params import ModelParameters, SimulationSettings, check_int, check_range
@@ -56,6 +57,9 @@ def simulate_tile(x, v, params=None, phase=0.75, settings=None):
     paddle = _check_inputs(params, settings, phase)
     x = check_coordinates("x", x)
     v = check_coordinates("v", v)
+    check_allocation("x, v", (x.size, v.size), items=x.size * v.size, item_bytes=3, hint="simulate a smaller tile")
+    check_flight("params.apex_height", params.apex_height, period=paddle.design.period, gravity=params.gravity,
+                 height=settings.height_limit + params.stroke)
     label = np.empty((x.size, v.size), dtype=np.int8)
     steps = np.empty((x.size, v.size), dtype=np.int16)
     tile_kernel(
@@ -78,8 +82,11 @@ def default_grid(params=None, settings=None, nx=512, nv=512):
     """
     params = params if params is not None else ModelParameters()
     settings = settings if settings is not None else SimulationSettings()
+    check_bundles(params, settings)
     nx = check_int("nx", nx, 2)
     nv = check_int("nv", nv, 2)
+    check_allocation("nx", nx, items=nx, item_bytes=8)
+    check_allocation("nv", nv, items=nv, item_bytes=8)
     h_max = settings.height_limit
     v_max = math.sqrt(2.0 * params.gravity * (h_max + params.stroke))
     return np.linspace(-params.stroke, h_max, nx), np.linspace(-v_max, v_max, nv)

@@ -12,7 +12,8 @@ from basin_atlas.kernels.fingerprint import FINGERPRINT_MODULES, code_fingerprin
 
 KERNELS = Path(fingerprint.__file__).resolve().parent
 #: Kernel modules that no stored value depends on (see the FINGERPRINT_MODULES comment).
-NOT_FINGERPRINTED = {"errors.py", "chaos.py", "fingerprint.py", "__init__.py", "lazy.py",
+# errors, budget and arguments only refuse input before any work: no stored value depends on them.
+NOT_FINGERPRINTED = {"errors.py", "budget.py", "arguments.py", "chaos.py", "fingerprint.py", "__init__.py", "lazy.py",
                      "continuation.py", "feasibility.py", "impact_basin.py"}  # studies, not stored in an atlas
 
 
@@ -105,8 +106,9 @@ def test_the_list_covers_every_module_a_stored_value_imports():
         if name not in closure:
             closure.add(name)
             frontier.extend(relative_imports(name))
-    assert closure - {"errors.py"} == set(FINGERPRINT_MODULES)
-    assert not closure & (NOT_FINGERPRINTED - {"errors.py"})
+    refusals = {"errors.py", "budget.py", "arguments.py"}
+    assert closure - refusals == set(FINGERPRINT_MODULES)
+    assert not closure & (NOT_FINGERPRINTED - refusals)
     listed = {path.name for path in KERNELS.glob("*.py")}
     assert listed == set(FINGERPRINT_MODULES) | NOT_FINGERPRINTED, "a new kernel module: decide whether it is fingerprinted"
 
