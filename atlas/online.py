@@ -56,7 +56,7 @@ from .options import query_options
 from .pattern_names import assignments, find_assignment, orbit_name, parse_pattern
 from .restitution import DEFAULT_IMPACT_TIME_NOISE, RestitutionEstimate, RestitutionEstimator
 from .schema import selection_index
-from .switching import DECISION_METHODS, SwitchPoint, acceptance, accepts, switch_candidates
+from .switching import DEFAULT_PLANNER_METHOD, PLANNER_METHODS, SwitchPoint, acceptance, accepts, switch_candidates
 
 __all__ = [
     "DEFAULT_MEASUREMENT_NOISE",
@@ -71,19 +71,17 @@ __all__ = [
     "OnlinePlanner",
 ]
 
-DEFAULT_METHOD = "predicted"
-#: Every decision method of the planner: the switching methods and the predicted-success score.
-PLANNER_METHODS = (*DECISION_METHODS, "predicted")
+DEFAULT_METHOD = DEFAULT_PLANNER_METHOD
 #: Default standard deviation [m and m/s] of a measured ball state (issue 20's default).
 DEFAULT_MEASUREMENT_NOISE = 1e-3
 #: Default spread (standard deviation) of the balls' restitutions around the nominal e: the prior.
 DEFAULT_RESTITUTION_SPREAD = 0.005
 #: Predicted-success threshold at the first chaos start and at ``give_up`` (linear in between).
-DEFAULT_THRESHOLD = (0.7, 0.4)
+DEFAULT_THRESHOLD = (0.5, 0.25)
 #: Simulated draws per ball of the predicted-success score.
 DEFAULT_SAMPLES = 24
 #: Screen: every ball's interpolated saturated margin (0..1) at least this under the best assignment.
-SCREEN_LEVEL = 0.5
+SCREEN_LEVEL = 0.01
 #: Margin cap [cells] of the screen per orbit: P21 holds no 4x4 block of cells, so RA's 2 cannot serve it.
 MARGIN_CAP = {"P21": 1}
 DEFAULT_MARGIN_CAP = 2
@@ -183,20 +181,21 @@ class _Verifier:
         if self.times:
             tau = t - self.times[-1]
             if tau < self.settings.rest_interval:
-                return self._decide(REST)
+                return self.decide(REST)
             v_post = (x_paddle - self.positions[-1] + 0.5 * self.gravity * tau * tau) / tau
             if self.positions[-1] + max(v_post, 0.0) ** 2 / (2 * self.gravity) > self.settings.height_limit:
-                return self._decide(TOO_HIGH)
+                return self.decide(TOO_HIGH)
             self.velocities.append(v_post)
         self.times.append(t)
         self.positions.append(x_paddle)
         code = self._classified()
         if code is not None:
-            return self._decide(code)
+            return self.decide(code)
         if len(self.times) > self.settings.max_impacts:
-            self._decide(UNRESOLVED)
+            self.decide(UNRESOLVED)
 
-    def _decide(self, code):
+    def decide(self, code):
+        """Record the ball's verdict ``code`` (whether it is the assigned orbit goes to ``ok``)."""
         self.verdict = int(code)
         self.ok = bool(accepts(np.array([code]), self.orbit)[0])
 
@@ -392,6 +391,8 @@ class OnlinePlanner:
         self.estimators = [RestitutionEstimator(self.nominal, config.restitution_spread, time_noise,
                                                 gravity=params.gravity, rest_interval=settings.rest_interval)
                            for _ in range(n)]
+        # Longest flight under the height limit (apex height_limit above the paddle), and a half second more.
+        self.silence = 2.0 * math.sqrt(2.0 * settings.height_limit / params.gravity) + 0.5
         self._tol_t = max(settings.orbit_tolerance, OBSERVED_TOLERANCE_SIGMAS * time_noise / self.design.period)
         self._tol_v = max(settings.orbit_tolerance, OBSERVED_TOLERANCE_SIGMAS * time_noise * 4.0 / self.design.period)
         self.rng = np.random.default_rng([config.seed, 2])
@@ -452,6 +453,26 @@ class OnlinePlanner:
         self.estimators[ball].observe(time, x_paddle, u, a)
         if self.status == "verifying" and time > self.commands[-1][1]:  # impacts after the switch only
             self.verifiers[ball].add(time, x_paddle)
+            self._check_verdicts(time)
+        return self._command
+
+    def observe_time(self, time):
+        """Tell the planner the clock reads ``time`` [s] with no impact since the last one fed.
+
+        After a switch, a ball silent for longer than ``silence`` [s] (longer than any flight under
+        the height limit) is resting on the paddle or lost: the try has failed.  Returns the next
+        :class:`Command`; raises :class:`ObservationError` (state unchanged) for a non-finite time.
+        """
+        try:
+            time = check_finite("time", time)
+        except BasinAtlasError as error:
+            raise ObservationError(f"clock refused: {error}") from None
+        if self.status == "verifying":
+            switched = self.commands[-1][1]
+            for verifier in self.verifiers:
+                last = verifier.times[-1] if verifier.times else switched
+                if verifier.verdict is None and time - last > self.silence:
+                    verifier.decide(REST)
             self._check_verdicts(time)
         return self._command
 
@@ -595,25 +616,54 @@ class OnlinePlanner:
         return start + (end - start) * min(1.0, elapsed / self.config.give_up)
 
     def screen(self, times, phase_index, x, v):
-        """(balls, orbits, n) screen scores: the least interpolated saturated margin over the spanned slices."""
+        """(balls, orbits, n) screen scores from the restitution slices each ball's estimate spans.
+
+        Where the estimate's mean +- 2 sd spans more than the two slices around the mean (a fresh
+        estimate), the score is the least over the spanned slices (they must agree); otherwise it
+        is the linear interpolation in e between the two slices around the mean (they are weighed).
+        """
         e_values = self.slices.e_values
-        spans = []
+        weights = []  # per ball: {slice: weight} (weight None: take the least)
         for est in self.estimates():
             span = np.flatnonzero(np.abs(e_values - est.mean) <= SLICE_SPAN_SIGMAS * est.std + 1e-12)
-            spans.append(set(span.tolist()) if span.size else {int(np.argmin(np.abs(e_values - est.mean)))})
-        scores = np.full((self.n_balls, len(self.distinct), times.size), np.inf)
-        for s in sorted(set().union(*spans)):
-            balls = [b for b in range(self.n_balls) if s in spans[b]]
+            if span.size > 2:
+                weights.append(dict.fromkeys(span.tolist()))
+                continue
+            hi = int(np.searchsorted(e_values, est.mean))
+            if hi == 0 or hi == e_values.size:
+                weights.append({min(hi, e_values.size - 1): 1.0})
+                continue
+            w = (est.mean - e_values[hi - 1]) / (e_values[hi] - e_values[hi - 1])
+            weights.append({hi - 1: 1.0 - w, hi: w})
+        scores = np.zeros((self.n_balls, len(self.distinct), times.size))
+        least = np.full_like(scores, np.inf)
+        for s in sorted(set().union(*weights)):
+            balls = [b for b in range(self.n_balls) if s in weights[b]]
             f = self.slices.screen(s, np.tile(phase_index, len(balls)), x[balls].ravel(), v[balls].ravel())
-            scores[balls] = np.minimum(scores[balls], f.reshape(len(self.distinct), len(balls), -1).transpose(1, 0, 2))
+            f = f.reshape(len(self.distinct), len(balls), -1).transpose(1, 0, 2)
+            for row, b in enumerate(balls):
+                if weights[b][s] is None:
+                    least[b] = np.minimum(least[b], f[row])
+                else:
+                    scores[b] += weights[b][s] * f[row]
+        agree = [b for b in range(self.n_balls) if None in weights[b].values()]
+        scores[agree] = least[agree]
         return scores
 
-    def _predicted(self, times, phase_index, x, v):
+    def screen_passes(self, times, phase_index, x, v):
+        """(n,) bool: the candidates whose best assignment has every ball's screen score >= :data:`SCREEN_LEVEL`."""
         scores = self.screen(times, phase_index, x, v)  # (balls, orbits, n)
+        per_assignment = scores[np.arange(self.n_balls)[None, :], self._assignment_index, :]  # (assignments, balls, n)
+        return per_assignment.min(axis=1).max(axis=0) >= SCREEN_LEVEL
+
+    def _predicted(self, times, phase_index, x, v):
         balls = np.arange(self.n_balls)[None, :]
-        per_assignment = scores[balls, self._assignment_index, :]  # (assignments, balls, n)
-        passing = np.flatnonzero(per_assignment.min(axis=1).max(axis=0) >= SCREEN_LEVEL)
-        for k in passing:
+        e = np.array([est.mean for est in self.estimates()])
+        for k in np.flatnonzero(self.screen_passes(times, phase_index, x, v)):
+            # The measured state itself, simulated with the estimated e, must realise the pattern first.
+            labels, _ = self.slices.switches[int(phase_index[k])].outcome(x[:, k], v[:, k], restitution=e)
+            if not self._member[self._assignment_index, labels[balls] + 1].all(axis=1).any():
+                continue
             chances = self.success_chances(int(phase_index[k]), x[:, k], v[:, k])
             joint = np.prod(chances[balls, self._assignment_index], axis=1)  # (assignments,)
             best = int(np.argmax(joint))

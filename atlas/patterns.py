@@ -9,6 +9,7 @@ import dataclasses
 import itertools
 import logging
 import math
+import multiprocessing
 import time
 
 import numpy as np
@@ -16,8 +17,9 @@ import numpy as np
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import check_int
 from .planner import MAX_BALLS, PATTERN_ORBITS, plan
+from .query import open_atlas
 from .results import FigureFile, Table, markdown_table, table_csv
-from .switching import progress_bar
+from .switching import DEFAULT_PLANNER_METHOD, progress_bar
 
 __all__ = ["PatternRow", "PatternStudy", "all_patterns", "pattern_study"]
 
@@ -93,48 +95,91 @@ class PatternStudy:
         return dataclasses.asdict(self)
 
 
-def pattern_study(atlas, *, seeds=20, method="ra", give_up=300.0, patterns=None, progress=False, **plan_options):
+def pattern_study(atlas, *, seeds=20, method=DEFAULT_PLANNER_METHOD, give_up=300.0, patterns=None, progress=False,
+                  processes=1, **plan_options):
     """Plan every pattern with seeds ``0..seeds-1`` and summarise each pattern's successes.
 
     Args:
         atlas: an opened :class:`atlas.Atlas`.
         seeds: seeds per pattern, >= 1.
-        method, give_up, **plan_options: passed to :func:`atlas.planner.plan`.
+        method, give_up, **plan_options: passed to :func:`atlas.planner.plan` (``ideal=True`` gives
+            the ideal planner).
         patterns: multisets of orbit names; default :func:`all_patterns` (the 125 of 1-4 balls).
         progress: draw a ``tqdm.auto`` progress bar over the patterns (one tick per finished
             pattern); needs the optional tqdm (without it the study runs without a bar).  A callable
             is also accepted: it is called with each finished :class:`PatternRow` instead of drawing
             a bar.
+        processes: plan in a pool of this many processes (each opens the atlas from its
+            location); 1 plans in this process.  The rows are the same either way.
 
     Returns:
         :class:`PatternStudy`, one row per pattern in the order given.
     """
     started = time.perf_counter()
     seeds = check_int("seeds", seeds, 1)
+    processes = check_int("processes", processes, 1, 256)
     patterns = list(all_patterns() if patterns is None else patterns)
     if not patterns:
         raise BasinAtlasError("patterns=[] holds no pattern; pass multisets of orbit names, or None for all "
                               f"{len(all_patterns())} patterns of 1-{MAX_BALLS} balls")
     on_row = progress if callable(progress) else None
     rows = []
-    for pattern in progress_bar(patterns, progress=bool(progress) and on_row is None, total=len(patterns),
-                                description="patterns", unit="pattern"):
-        results = [plan(atlas, pattern, method=method, seed=seed, give_up=give_up, **plan_options) for seed in range(seeds)]
-        times = np.array([r.time_to_pattern for r in results if r.success])
-        rows.append(
-            PatternRow(
-                pattern=tuple(pattern),
-                seeds=seeds,
-                successes=int(times.size),
-                success_rate=times.size / seeds,
-                median_time=float(np.median(times)) if times.size else math.nan,
-                p90_time=float(np.quantile(times, 0.9)) if times.size else math.nan,
-                mean_time=float(times.mean()) if times.size else math.nan,
-                mean_retries=float(np.mean([r.retries for r in results])),
-            )
-        )
-        if on_row is not None:
-            on_row(rows[-1])
+    options = {"method": method, "give_up": give_up, **plan_options}
+    pool = _pool(atlas, processes) if processes > 1 else None
+    try:
+        for pattern in progress_bar(patterns, progress=bool(progress) and on_row is None, total=len(patterns),
+                                    description="patterns", unit="pattern"):
+            jobs = [(tuple(pattern), seed, options) for seed in range(seeds)]
+            results = pool.map(_planned, jobs) if pool is not None else [_summary(plan(atlas, p, seed=s, **o))
+                                                                           for p, s, o in jobs]
+            rows.append(_row(pattern, seeds, results))
+            if on_row is not None:
+                on_row(rows[-1])
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
     wall = time.perf_counter() - started
     logger.info("pattern study: %d patterns x %d seeds in %.1f s", len(rows), seeds, wall)
-    return PatternStudy(rows, method, seeds, give_up, wall)
+    return PatternStudy(rows, "ideal" if plan_options.get("ideal") else method, seeds, give_up, wall)
+
+
+_POOL_ATLAS = None
+
+
+def _pool(atlas, processes):
+    location = getattr(atlas, "location", None)
+    if location is None:
+        raise BasinAtlasError("processes > 1 needs an atlas opened from a path or URL (its location), "
+                              f"got {atlas!r}; open it with basin_atlas.open(path)")
+    return multiprocessing.get_context("spawn").Pool(processes, initializer=_open_pool_atlas, initargs=(str(location),))
+
+
+def _open_pool_atlas(location):
+    global _POOL_ATLAS
+    _POOL_ATLAS = open_atlas(location)
+
+
+def _planned(job):
+    pattern, seed, options = job
+    return _summary(plan(_POOL_ATLAS, pattern, seed=seed, **options))
+
+
+def _summary(result):
+    """What a row needs of one plan: success, time to pattern [s], retries."""
+    return result.success, result.time_to_pattern, result.retries
+
+
+def _row(pattern, seeds, results):
+    """The :class:`PatternRow` of one pattern's ``(success, time to pattern, retries)`` per seed."""
+    times = np.array([t for ok, t, _ in results if ok])
+    return PatternRow(
+        pattern=tuple(pattern),
+        seeds=seeds,
+        successes=int(times.size),
+        success_rate=times.size / seeds,
+        median_time=float(np.median(times)) if times.size else math.nan,
+        p90_time=float(np.quantile(times, 0.9)) if times.size else math.nan,
+        mean_time=float(times.mean()) if times.size else math.nan,
+        mean_retries=float(np.mean([r for _, _, r in results])),
+    )

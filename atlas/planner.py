@@ -454,6 +454,9 @@ class _Run:
         planner = self.planner
         self.feed(math.inf, while_verifying=True)
         if planner.status == "verifying":
+            # No impact comes any more (a ball rests): the clock runs on, and the planner sees the silence.
+            planner.observe_time(max(planner.last_impact) + planner.silence + 1e-6)
+        if planner.status == "verifying":
             # Every impact fed and still undecided (cannot happen past max_impacts + 1 impacts per ball).
             logger.warning("plan %s: verification ran out of impacts", ",".join(planner.config.pattern))
             planner.attempts[-1]["observed"] = [None] * planner.n_balls

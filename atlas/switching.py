@@ -29,6 +29,8 @@ from ..kernels.interpolate import METHOD_IDS
 __all__ = [
     "CLASSIFIER_METHODS",
     "DECISION_METHODS",
+    "DEFAULT_PLANNER_METHOD",
+    "PLANNER_METHODS",
     "SwitchOutcome",
     "SwitchPoint",
     "TrialSet",
@@ -50,6 +52,10 @@ CLASSIFIER_METHODS = tuple(name for name in METHOD_IDS if name != "margin")
 #: "thesis" (RA, but WAA for P21, as thesis 3.2.5 does: no 4x4 neighbourhood fits in the P21 basin)
 #: and "direct" simulation.
 DECISION_METHODS = (*CLASSIFIER_METHODS, "margin", "thesis", "direct")
+#: Methods of the pattern planner (:mod:`atlas.online`): the decision methods and "predicted" (predicted
+#: success from margins, slices, noise and restitution uncertainty), its default.
+PLANNER_METHODS = (*DECISION_METHODS, "predicted")
+DEFAULT_PLANNER_METHOD = "predicted"
 
 
 def chaos_from_bottom(params, start_time):

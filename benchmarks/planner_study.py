@@ -39,7 +39,7 @@ def _one(job):
             "success": result.success, "time_to_pattern": result.time_to_pattern if result.success else None,
             "retries": result.retries, "decisions": result.decisions, "wall_s": time.perf_counter() - started,
             "attempts": [{"predicted_success": a.predicted_success, "success": a.success,
-                          "observed_ok": a.observed is not None and sorted(a.observed) == sorted(a.predicted)}
+                          "observed_ok": a.observed is not None and list(a.observed) == list(a.predicted)}
                          for a in result.attempts],
             "estimate_errors": [b.estimated_restitution - b.restitution for b in result.balls],
             "estimate_stds": [b.restitution_std for b in result.balls]}

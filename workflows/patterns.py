@@ -8,7 +8,8 @@ from pathlib import Path
 
 import click
 
-from ._options import method_option, open_store, parameter_options, selected, store_argument
+from ._options import open_store, parameter_options, selected, store_argument
+from .plan import planner_method_option
 
 __all__ = ["command"]
 
@@ -17,19 +18,22 @@ __all__ = ["command"]
 @store_argument
 @click.option("--seeds", default=20, show_default=True, type=click.IntRange(min=1),
               help="Planner runs (seeds 0..SEEDS-1) per pattern.")
-@method_option()
+@planner_method_option
+@click.option("--ideal", is_flag=True, help="The ideal planner (true states and restitutions, first matching instant).")
+@click.option("--processes", default=1, show_default=True, type=click.IntRange(1, 256),
+              help="Plan the seeds in a pool of this many processes.")
 @click.option("--give-up", default=300.0, show_default=True, type=float, help="Reasonable time [s] (thesis: 5 minutes).")
 @click.option("--out", "out_dir", default="patterns", show_default=True, type=click.Path(file_okay=False),
               help="Folder for patterns.md, patterns.csv and the heatmap patterns.png.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the patterns.")
 @parameter_options
-def command(store, seeds, method, give_up, out_dir, progress, **parameters):
+def command(store, seeds, method, ideal, processes, give_up, out_dir, progress, **parameters):
     """Plan every multiset of 1-4 orbits with SEEDS seeds; write a table and a heatmap to --out."""
     from ..atlas.patterns import pattern_study
     from ..atlas.report import write_result
 
     study = pattern_study(open_store(store), seeds=seeds, method=method, give_up=give_up, progress=progress,
-                          **selected(parameters))
+                          processes=processes, **({"ideal": True} if ideal else {}), **selected(parameters))
     out = Path(out_dir)
     write_result(study, out)
     click.echo(study.to_markdown())

@@ -1,0 +1,118 @@
+"""Decision time of the online planner for four balls, against the real-time budget of 0.1 ms per decision.
+
+    python -m benchmarks.online_planner --store planner.zarr [--rounds 5]
+
+A real chaos run of four balls (seeded, the planner atlas's 16 phases) gives the measured states
+at 2,000 consecutive candidate instants.  Each round replays them through fresh planners, one
+candidate per ``decide`` call as a control loop would, and times:
+
+* ``decide`` of the default method "predicted" (the screen on every candidate; the simulated
+  score where the screen passes), with the threshold at 1.0 so that it never switches and every
+  candidate is decided;
+* the screen alone (``OnlinePlanner.screen``), and one simulated score (``success_chances``);
+* ``observe_impact`` (the restitution estimate and bookkeeping) per impact;
+* the baseline in the same rounds: the thesis's RA look-up of the same four states
+  (``AtlasSlice.classify_one`` per ball and orbit), what the old planner did per candidate.
+
+Rounds interleave the measurements (forward, then backward); medians over rounds.  The machine is
+shared, so absolute times are noisy; the ratio to the baseline is measured in the same rounds.
+"""
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from basin_atlas import atlas, kernels
+from basin_atlas.atlas.online import OnlinePlanner
+from basin_atlas.atlas.planner import initial_balls
+
+PATTERN = "P12A,P12B,P13,P21"
+
+
+def _states(planner, candidates):
+    """True states of four balls at the first ``candidates`` switching instants of the planner's chaos run."""
+    x0, v0, e = initial_balls(planner.design, 4, 0, restitution_noise=0.005, start_perturbation=1e-6,
+                              nominal=planner.nominal)
+    times, index = planner.candidates(planner.deadline)
+    times, index = times[:candidates], index[:candidates]
+    balls = kernels.BallStates(0.0, x0, v0, e)
+    leave = planner.segments[-1][0]
+    x, v, _ = balls.sample(planner.segments[0][2], np.array([leave]))
+    balls = kernels.BallStates(leave, x[:, 0], v[:, 0], e)
+    x, v, _ = balls.sample(planner.segments[-1][2], times)
+    return times, index, x, v
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--store", required=True)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--candidates", type=int, default=2000)
+    args = parser.parse_args(argv)
+    opened = atlas.open(args.store)
+    probe = OnlinePlanner(opened, PATTERN, threshold=1.0)
+    times, index, x, v = _states(probe, args.candidates)
+    rng = np.random.default_rng(1)
+    x, v = x + 1e-3 * rng.standard_normal(x.shape), v + 1e-3 * rng.standard_normal(v.shape)
+    ra_slices = [opened.slice(phase=p, restitution=probe.nominal) for p in probe.config.phases]
+    orbits = sorted(set(PATTERN.split(",")))
+
+    def decide_all():
+        planner = OnlinePlanner(opened, PATTERN, threshold=1.0)
+        for k in range(times.size):
+            planner.decide(times[k], index[k], x[:, k], v[:, k])
+        return planner
+
+    def screen_all():
+        for k in range(times.size):
+            probe.screen(times[k:k + 1], index[k:k + 1], x[:, k:k + 1], v[:, k:k + 1])
+
+    def score_some():
+        for k in range(200):
+            probe.success_chances(int(index[k]), x[:, k], v[:, k])
+
+    impact_times = np.cumsum(np.full(2000, 0.05)) + 0.01
+
+    def observe_all():
+        planner = OnlinePlanner(opened, PATTERN)
+        for k, t in enumerate(impact_times):
+            planner.observe_impact(k % 4, t)
+
+    def ra_all():
+        for k in range(times.size):
+            atlas_slice = ra_slices[index[k]]
+            for b in range(4):
+                for orbit in orbits:
+                    atlas_slice.classify_one(float(x[b, k]), float(v[b, k]), orbit=orbit,
+                                             method="waa" if orbit == "P21" else "ra")
+
+    measurements = {"decide": decide_all, "screen": screen_all, "score": score_some, "observe": observe_all,
+                    "ra baseline": ra_all}
+    for function in measurements.values():  # compile, load the slices
+        function()
+    seconds = {name: [] for name in measurements}
+    names = list(measurements)
+    for r in range(args.rounds):
+        for name in names if r % 2 == 0 else names[::-1]:
+            start = time.perf_counter()
+            measurements[name]()
+            seconds[name].append(time.perf_counter() - start)
+    median = {name: statistics.median(values) for name, values in seconds.items()}
+    passing = decide_all().decisions
+    scored = int(probe.screen_passes(times, index, x, v).sum())
+    per = {"decide": median["decide"] / times.size, "screen": median["screen"] / times.size,
+           "score": median["score"] / 200, "observe": median["observe"] / impact_times.size,
+           "ra baseline": median["ra baseline"] / times.size}
+    print(f"Online planner, pattern {PATTERN}, {times.size} candidates, median of {args.rounds} interleaved rounds "
+          f"(shared machine; ratios are same-run)\n")
+    print("| quantity | per call [ms] | / RA baseline |\n|---|---|---|")
+    for name, value in per.items():
+        print(f"| {name} | {1e3 * value:.4f} | {value / per['ra baseline']:.2f} |")
+    print(f"\ncandidates decided: {passing}; screened into the simulated score: {scored} "
+          f"({100 * scored / times.size:.1f} %)")
+
+
+if __name__ == "__main__":
+    main()
