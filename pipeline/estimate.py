@@ -125,6 +125,14 @@ def estimate_build(spec: AtlasSpec, *, calibrate: bool = True, plan: TilePlan | 
 
     The calibration tile is the one of median estimated cost (grid points inside the region R;
     the rest are OUTSIDE and free); the total scales its time by the summed cost of all tiles.
+
+    Args:
+        spec: the atlas's :class:`AtlasSpec`.
+        calibrate: time one tile in memory for the core-hours (otherwise they are not estimated).
+        plan: the spec's :class:`TilePlan`, if already made.
+
+    Returns:
+        :class:`BuildEstimate`: tiles, grid points, store size and memory [bytes], core-hours.
     """
     plan = plan or TilePlan.from_spec(spec)
     points = 1

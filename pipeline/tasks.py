@@ -62,7 +62,15 @@ def simulate(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.n
 
 
 def compute_tile_eagerly(spec: AtlasSpec, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
-    """One tile's ``label`` (int8) and ``steps`` (int16) in memory: the eager twin of a tile task."""
+    """One tile's ``label`` (int8) and ``steps`` (int16) in memory: the eager twin of a tile task.
+
+    Args:
+        spec: the atlas's :class:`AtlasSpec`.
+        tile: one :class:`Tile` of ``TilePlan.from_spec(spec)``.
+
+    Returns:
+        ``(label, steps)``, arrays of the tile's shape (x, v).
+    """
     return simulate(*tile_inputs(spec, tile))
 
 

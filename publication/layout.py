@@ -51,6 +51,10 @@ def is_publication(location: str | Path, storage_options: dict | None = None) ->
     """Whether ``location`` is a publication directory: a manifest or ``atlas.zarr/`` and no root ``zarr.json``.
 
     The rule is :func:`atlas.stores.is_publication_location`'s (the layer below the build and publication).
+
+    Args:
+        location: a local path or an fsspec URL.
+        storage_options: fsspec options for a URL (endpoint, credentials; default: the environment).
     """
     return is_publication_location(location, storage_options)
 

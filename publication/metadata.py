@@ -136,7 +136,17 @@ def parse_creators(creators: Iterable[str | Creator]) -> tuple[Creator, ...]:
 
 
 def check_license(license_id: str) -> str:
-    """The SPDX id of a data licence in :data:`DATA_LICENSES` (matched case-insensitively)."""
+    """The SPDX id of a data licence in :data:`DATA_LICENSES` (matched case-insensitively).
+
+    Args:
+        license_id: an SPDX licence id, e.g. ``"cc-by-4.0"``.
+
+    Returns:
+        The id as :data:`DATA_LICENSES` spells it (``"CC-BY-4.0"``).
+
+    Raises:
+        BasinAtlasError: not an open data licence of :data:`DATA_LICENSES`.
+    """
     for known in DATA_LICENSES:
         if str(license_id).lower() == known.lower():
             return known

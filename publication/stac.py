@@ -100,6 +100,9 @@ def stac_collection(info: PublicationInfo, coords: Mapping[str, np.ndarray], *, 
 def validate_stac(collection: dict[str, Any]) -> None:
     """Validate a STAC Collection and each extension it declares against schemas shipped in pystac, offline.
 
+    Args:
+        collection: the Collection as a JSON document (a dict, as ``stac/collection.json`` holds it).
+
     Raises:
         BasinAtlasError: invalid, or it declares an extension whose schema is not bundled.
     """
