@@ -1,0 +1,278 @@
+"""Periodic paddle excitations other than the thesis designs (MODEL.md section 10).
+
+* :class:`Harmonics` - a sinusoid ``x_p(t) = A sin(omega t + phi0)`` or a sum of harmonics
+  ``sum_j A_j sin(n_j omega t + phi_j)``; :func:`sinusoid` builds one from (A, f) or (Gamma, f).
+* :class:`PiecewiseExcitation` - an explicit piecewise parabola (durations, accelerations), continuous
+  by construction and checked to close (periodic) to 1e-9, as every :class:`Trajectory` is.
+
+These are the boundary where names and units become numbers for :mod:`kernels.sinusoid`:
+:meth:`Harmonics.kernel_args` gives the term table and the derivative bounds the solver's proof uses.
+Bad values are refused here, naming the argument, the value and what is valid.
+"""
+
+import math
+
+import numpy as np
+
+from .errors import BasinAtlasError
+from .params import GRAVITY, check_int, check_range, real_array, short_repr
+from .trajectory import Trajectory
+
+__all__ = [
+    "EXCITATION_KINDS",
+    "Harmonics",
+    "PiecewiseExcitation",
+    "gamma_of",
+    "piecewise_excitation",
+    "sinusoid",
+]
+
+#: The excitation kinds a spec may name (``[excitation] kind = ...``).
+EXCITATION_KINDS = ("sinusoid", "harmonics", "piecewise")
+
+#: Columns of the term table: amplitude [m], angular frequency n_j omega [rad/s], phase [rad].
+TERM_COLUMNS = 3
+
+
+def gamma_of(amplitude, frequency, gravity=GRAVITY):
+    """Gamma = A omega^2 / g, the peak acceleration of x_p = A sin(omega t) in units of g (omega = 2 pi f)."""
+    omega = 2.0 * math.pi * frequency
+    return amplitude * omega * omega / gravity
+
+
+class Harmonics:
+    """``x_p(t) = sum_j A_j sin(n_j omega t + phi_j)`` [m], omega = 2 pi f; a sinusoid is one term with n = 1.
+
+    Args:
+        amplitudes: A_j [m], each finite and > 0 (a sign is a phase of pi).
+        frequency: f [Hz] of the fundamental, finite and > 0; the excitation period is T = 1/f.
+        harmonics: integers n_j >= 1 (default all 1 for one term, else required).
+        phases: phi_j [rad], finite (default 0).
+        gravity: g [m/s^2], > 0 (for Gamma and the release rule).
+
+    Attributes:
+        period: T [s].  omega: 2 pi f [rad/s].
+        acceleration_bound: sum_j A_j (n_j omega)^2 [m/s^2], the bound on |x_p''| of the solver's proof.
+        jerk_bound, snap_bound: the same for |x_p'''| and |x_p''''| [m/s^3], [m/s^4].
+        gamma: A omega^2 / g of a single sinusoid; for a sum, ``acceleration_bound / g``.
+        release_times: the instants in [0, T) where x_p'' falls below -g (ride-and-release); empty
+            when it never does (Gamma <= 1 for a sinusoid: a ball at rest never leaves).
+
+    >>> round(Harmonics([0.01], 10.0).gamma, 6)
+    4.024711
+    """
+
+    def __init__(self, amplitudes, frequency, harmonics=None, phases=None, *, gravity=GRAVITY):
+        amplitudes = np.atleast_1d(real_array("amplitude", amplitudes))
+        if amplitudes.ndim != 1 or amplitudes.size == 0:
+            raise BasinAtlasError(f"amplitude={short_repr(amplitudes.tolist())} must be one number or a 1-D list")
+        for j, value in enumerate(amplitudes.tolist()):
+            label = "amplitude" if amplitudes.size == 1 else f"amplitude[{j}]"
+            check_range(label, value, 0.0, hint=" m; an amplitude must be finite and > 0 (use the phase for a sign)")
+        self.frequency = check_range("frequency", frequency, 0.0, hint=" Hz; the frequency must be finite and > 0")
+        self.gravity = check_range("gravity", gravity, 0.0)
+        n_terms = amplitudes.size
+        if harmonics is None:
+            if n_terms > 1:
+                raise BasinAtlasError(
+                    f"harmonics=None with {n_terms} amplitudes: give one harmonic number n_j >= 1 per amplitude"
+                )
+            harmonics = [1]
+        harmonics = list(np.atleast_1d(np.asarray(harmonics)).tolist())
+        if len(harmonics) != n_terms:
+            raise BasinAtlasError(f"harmonics={harmonics!r} has {len(harmonics)} entries; give one per amplitude ({n_terms})")
+        harmonics = [check_int(f"harmonics[{j}]", n, 1, 1000) for j, n in enumerate(harmonics)]
+        if phases is None:
+            phases = [0.0] * n_terms
+        phases = np.atleast_1d(real_array("phase", phases)).tolist()
+        if len(phases) != n_terms:
+            raise BasinAtlasError(f"phase={phases!r} has {len(phases)} entries; give one per amplitude ({n_terms})")
+        phases = [check_range(f"phase[{j}]", p) for j, p in enumerate(phases)]
+        self.amplitudes = amplitudes.copy()
+        self.harmonics = tuple(harmonics)
+        self.phases = tuple(phases)
+        self.omega = 2.0 * math.pi * self.frequency
+        self.period = 1.0 / self.frequency
+        table = np.empty((n_terms, TERM_COLUMNS))
+        for j in range(n_terms):
+            table[j] = (amplitudes[j], harmonics[j] * self.omega, phases[j])
+        table.setflags(write=False)
+        self.table = table
+        rates = table[:, 1]
+        self.max_position = float(np.sum(amplitudes))
+        self.velocity_bound = float(np.sum(amplitudes * rates))
+        self.acceleration_bound = float(np.sum(amplitudes * rates**2))
+        self.jerk_bound = float(np.sum(amplitudes * rates**3))
+        self.snap_bound = float(np.sum(amplitudes * rates**4))
+        self.is_sinusoid = n_terms == 1 and harmonics[0] == 1
+        self.gamma = self.acceleration_bound / self.gravity
+        self.release_times = self._release_times()
+
+    # ------------------------------------------------------------------ evaluation
+    def state(self, t):
+        """Paddle position [m], velocity [m/s] and acceleration [m/s^2] at ``t`` [s] (scalars or arrays)."""
+        t = np.asarray(t, dtype=float)[..., None]
+        amplitude, rate, phase = self.table[:, 0], self.table[:, 1], self.table[:, 2]
+        angle = rate * t + phase
+        s, c = np.sin(angle), np.cos(angle)
+        return (
+            np.sum(amplitude * s, axis=-1),
+            np.sum(amplitude * rate * c, axis=-1),
+            -np.sum(amplitude * rate**2 * s, axis=-1),
+        )
+
+    def _jerk(self, t):
+        amplitude, rate, phase = self.table[:, 0], self.table[:, 1], self.table[:, 2]
+        return float(-np.sum(amplitude * rate**3 * np.cos(rate * t + phase)))
+
+    def _release_times(self):
+        """Instants in [0, T) where x_p'' + g changes sign from >= 0 to < 0 (sorted)."""
+        g = self.gravity
+        if self.is_sinusoid:
+            amplitude, omega, phase = self.table[0]
+            gamma = amplitude * omega * omega / g
+            if gamma <= 1.0:
+                return np.empty(0)
+            # x_p'' = -A omega^2 sin(theta) < -g  <=>  sin(theta) > 1/Gamma; it falls below -g at the
+            # rising crossing theta_r = asin(1/Gamma) (cos > 0).
+            theta = math.asin(1.0 / gamma)
+            t = ((theta - phase) / omega) % self.period
+            return np.array([t])
+        # A sum of harmonics: every root of h(t) = x_p''(t) + g on [0, T) by a proven scan: with
+        # |h'| <= jerk_bound, an interval of length dt on which |h| > jerk_bound dt / 2 at both ends
+        # with one sign holds no root; others are halved until bisection isolates the crossing.
+        roots = []
+        pieces = 64 * max(self.harmonics)
+        edges = np.linspace(0.0, self.period, pieces + 1)
+        stack = [(float(a), float(b)) for a, b in zip(edges[:-1], edges[1:])][::-1]
+        while stack:
+            a, b = stack.pop()
+            ha, hb = float(self.state(a)[2]) + g, float(self.state(b)[2]) + g
+            if ha * hb > 0 and min(abs(ha), abs(hb)) > self.jerk_bound * (b - a) / 2:
+                continue
+            if b - a < 1e-13 * self.period:
+                if ha >= 0 > hb:
+                    roots.append(b)
+                continue
+            bound = self.snap_bound * (b - a) / 2
+            if ha >= 0 > hb and self._jerk(a) < -bound and self._jerk(b) < -bound:
+                # A downward crossing where h' < 0 throughout (|h''| <= snap_bound): one root; bisect it.
+                while b - a > 1e-15 * self.period:
+                    mid = 0.5 * (a + b)
+                    if float(self.state(mid)[2]) + g >= 0:
+                        a = mid
+                    else:
+                        b = mid
+                roots.append(b)
+                continue
+            mid = 0.5 * (a + b)
+            stack.extend([(mid, b), (a, mid)])
+        return np.array(sorted(set(roots)))
+
+    def kernel_args(self):
+        """``(terms (m, 3), period [s], acceleration_bound, jerk_bound, snap_bound, max_position, release_times)``."""
+        return (
+            self.table,
+            self.period,
+            self.acceleration_bound,
+            self.jerk_bound,
+            self.snap_bound,
+            self.max_position,
+            np.ascontiguousarray(self.release_times, dtype=np.float64),
+        )
+
+    def replace(self, *, gamma=None, amplitude=None, frequency=None):
+        """A copy with the fundamental's amplitude set directly or through Gamma, or another frequency."""
+        frequency = self.frequency if frequency is None else frequency
+        amplitudes = self.amplitudes.copy()
+        if gamma is not None and amplitude is not None:
+            raise BasinAtlasError("give gamma or amplitude, not both")
+        if gamma is not None:
+            gamma = check_range("gamma", gamma, 0.0, hint="; Gamma = A omega^2 / g must be finite and > 0")
+            scale = gamma / gamma_of(1.0, frequency, self.gravity) / amplitudes[0]
+            amplitudes = amplitudes * scale
+        elif amplitude is not None:
+            amplitudes = amplitudes * (check_range("amplitude", amplitude, 0.0) / amplitudes[0])
+        return Harmonics(amplitudes, frequency, self.harmonics, self.phases, gravity=self.gravity)
+
+    def __eq__(self, other):
+        return type(other) is Harmonics and self._key() == other._key()
+
+    def __hash__(self):
+        return hash(self._key())
+
+    def _key(self):
+        return (tuple(self.amplitudes.tolist()), self.frequency, self.harmonics, self.phases, self.gravity)
+
+    def __reduce__(self):
+        return _rebuild_harmonics, self._key()
+
+    def __repr__(self):
+        if self.is_sinusoid:
+            return (
+                f"sinusoid(amplitude={float(self.amplitudes[0])!r}, frequency={self.frequency!r}, "
+                f"phase={self.phases[0]!r}; Gamma={self.gamma:.6g})"
+            )
+        return f"Harmonics(amplitudes={self.amplitudes.tolist()!r}, frequency={self.frequency!r}, harmonics={self.harmonics!r})"
+
+
+def sinusoid(*, frequency, amplitude=None, gamma=None, phase=0.0, gravity=GRAVITY):
+    """``x_p = A sin(2 pi f t + phase)`` from (amplitude [m], frequency [Hz]) or (gamma, frequency).
+
+    Gamma = A omega^2 / g may be below 1 (a ball at rest then never leaves the paddle: REST).
+
+    >>> round(sinusoid(gamma=2.0, frequency=10.0).amplitude, 9)
+    0.004969988
+    """
+    if (amplitude is None) == (gamma is None):
+        raise BasinAtlasError(
+            f"amplitude={amplitude!r}, gamma={gamma!r}: give exactly one of amplitude [m] or gamma (A omega^2 / g)"
+        )
+    frequency = check_range("frequency", frequency, 0.0, hint=" Hz; the frequency must be finite and > 0")
+    if gamma is not None:
+        gamma = check_range("gamma", gamma, 0.0, hint="; Gamma = A omega^2 / g must be finite and > 0")
+        amplitude = gamma / gamma_of(1.0, frequency, gravity)
+    excitation = Harmonics([amplitude], frequency, [1], [phase], gravity=gravity)
+    return excitation
+
+
+def _rebuild_harmonics(amplitudes, frequency, harmonics, phases, gravity):
+    """Unpickle a :class:`Harmonics` through its validating constructor."""
+    return Harmonics(list(amplitudes), frequency, list(harmonics), list(phases), gravity=gravity)
+
+
+# Convenience attribute of a sinusoid: its one amplitude [m].
+Harmonics.amplitude = property(lambda self: float(self.amplitudes[0]), doc="A [m] of the fundamental (first term).")
+
+
+class PiecewiseExcitation:
+    """An explicit periodic piecewise parabola: ``durations`` [s] > 0 and ``accelerations`` [m/s^2].
+
+    Position and velocity are continuous by construction; the cycle must close (end state equal
+    to the start, 1e-9), else the pieces are refused naming the mismatch.  Attributes: ``trajectory``
+    (periodic, starting at t = 0), ``period`` [s].
+    """
+
+    def __init__(self, durations, accelerations, start_position=0.0, start_velocity=0.0):
+        self.trajectory = Trajectory(
+            durations, accelerations, start_position, start_velocity, 0.0, periodic=True, name="excitation pieces"
+        )
+        self.period = self.trajectory.period
+
+    def state(self, t):
+        """Paddle position [m], velocity [m/s] and acceleration [m/s^2] at ``t`` [s] (scalar)."""
+        return self.trajectory.state(t)
+
+    def __eq__(self, other):
+        return type(other) is PiecewiseExcitation and np.array_equal(self.trajectory.table, other.trajectory.table)
+
+    def __hash__(self):
+        return hash(self.trajectory.table.tobytes())
+
+    def __repr__(self):
+        return f"PiecewiseExcitation(pieces={self.trajectory.n_pieces}, period={self.period!r})"
+
+
+def piecewise_excitation(durations, accelerations, start_position=0.0, start_velocity=0.0):
+    """:class:`PiecewiseExcitation` (checked: finite pieces, durations > 0, a closing cycle)."""
+    return PiecewiseExcitation(durations, accelerations, start_position, start_velocity)
