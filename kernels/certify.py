@@ -564,6 +564,8 @@ def _certify_point(model, name, l, k, impact, s, w):
         return failed._replace(shape=shape)
     if best + 1 < ladder.size:
         fine = radius * (ladder[best + 1] / radius) ** (np.arange(1, _REFINE + 1) / (_REFINE + 1))
+        fine = fine[_plausible(model, links, fine)]  # the samples rule out what the proof would reject anyway
+    if best + 1 < ladder.size and fine.size:
         proven, rho, defect, q = prove(model, links, fine, k)
         if np.any(proven):
             index = int(np.flatnonzero(proven)[-1])

@@ -449,3 +449,18 @@ def test_certified_labels_agree_with_a_long_reference_run(acceleration):
 def test_certified_labels_agree_with_a_long_reference_run_thoroughly(acceleration, restitution):
     params = ModelParameters(impact_acceleration=acceleration, restitution=restitution)
     assert _check_against_reference(params, 96, per_label=6, impacts=600, seed=5) >= 12
+
+
+@pytest.mark.slow
+def test_end_to_end_benchmark_runs_and_reports_every_comparison():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    result = subprocess.run([sys.executable, "-m", "benchmarks.end_to_end", "--small-n", "16", "--large-n", "24",
+                             "--sweep-n", "16", "--repeats", "1"], cwd=Path(__file__).resolve().parents[1],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    for row in ("| 16^2: model / certified |", "| 24^2: model / certified |", "| sweep 16 x 16^2: model / certified |",
+                "| sweep 16 x 16^2: model / certified (cold certificate cache) |", "| 16^2 model build - bare import |"):
+        assert row in result.stdout, result.stdout
