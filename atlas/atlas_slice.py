@@ -28,10 +28,12 @@ from ..kernels.interpolate import (
 )
 from ..kernels.labels import ORBIT_NAMES, orbit_codes
 from ..kernels.params import check_int
+from .compilation import install_compile_notice
 from .options import DEFAULT_OPTIONS, MAX_RADIUS, check_method, query_options
 from .plots import plot_basins
 
 logger = logging.getLogger(__name__)
+install_compile_notice()  # the first query of a fresh install waits seconds on numba: say so
 
 #: Distinct option sets remembered by the scalar fast path before it starts afresh.
 _FAST_PATH_CACHE_SIZE = 256

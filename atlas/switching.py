@@ -25,6 +25,7 @@ from .. import kernels
 from ..kernels import CHAOS_BOTTOM_PHASE
 from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import METHOD_IDS
+from .progress import tqdm_class
 
 __all__ = [
     "CLASSIFIER_METHODS",
@@ -255,7 +256,7 @@ def progress_bar(iterable, *, progress, total=None, description=None, unit="it")
     if not progress:
         return iterable
     try:
-        from tqdm.auto import tqdm
+        tqdm = tqdm_class()  # tqdm.auto's choice, without its warning where ipywidgets is missing
     except ImportError:
         logger.debug("progress bar requested but tqdm is not installed (pip install 'basin-atlas[build]'); "
                      "running without one")

@@ -15,6 +15,7 @@ The pieces share one :class:`.run.BuildRun`, made here once the lock is held.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 import uuid
@@ -25,6 +26,7 @@ from typing import TYPE_CHECKING
 
 from ..atlas.stores import StoreLocation
 from ..kernels import LABEL_NAMES
+from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
 from .cluster import bounded_call
 from .estimate import check_limits, estimate_build, parse_size
@@ -39,9 +41,10 @@ from .initialize import (
 from .inprocess import InProcessClient
 from .ledger import BuildLedger, LedgerState, open_ledger
 from .locks import builder_lock
+from .objects import read_store_file
 from .plan import TilePlan
 from .run import BuildOptions, BuildRun
-from .schedule import BuildExecutor, cluster_watch, prefetch_first_tiles, start_executor, window_size
+from .schedule import BuildExecutor, cluster_watch, local_threads, prefetch_first_tiles, start_executor, window_size
 from .spec import AtlasSpec
 from .tasks import KeptLabels
 
@@ -124,8 +127,9 @@ def build(spec: AtlasSpec, store: str | Path, *, workers: int | None = None, sch
     plan = TilePlan.from_spec(spec)
     _check_limits(spec, plan, max_store_size, max_memory, confirmed)
     check_store_before_writing(location)
-    # The executor starts first (a cluster on a thread of its own) and comes up while the template is written.
-    tasks_executor = start_executor(spec, plan, options)
+    # The executor starts first (a cluster on a thread of its own) and comes up while the template is written;
+    # an atlas already finalized for this spec is only re-checked, which needs no cluster.
+    tasks_executor = _finished_atlas_executor(spec, plan, location, options) or start_executor(spec, plan, options)
     try:
         setup = _Setup(spec, plan, location, options, tasks_executor,
                        _prefetch(spec, plan, location, tasks_executor, options.simulate))
@@ -133,6 +137,27 @@ def build(spec: AtlasSpec, store: str | Path, *, workers: int | None = None, sch
     finally:
         tasks_executor.close()
     return _report(spec, plan, outcome, started)
+
+
+def _finished_atlas_executor(spec: AtlasSpec, plan: TilePlan, location: StoreLocation,
+                             options: BuildOptions) -> BuildExecutor | None:
+    """An in-process pool when the store already holds this spec's finalized atlas (its tile-hash manifest names
+    every tile) and the build runs on this machine; else None. A resume then re-checks the tiles without the
+    seconds a dask cluster takes to start and stop (``--executor dask`` included)."""
+    if options.client is not None or options.scheduler or spec.cluster.scheduler or spec.cluster.kind != "local":
+        return None
+    try:
+        text = read_store_file(location, atlas_store.TILE_HASHES_NAME)
+        document = json.loads(text) if text else {}
+    except (BasinAtlasError, ValueError, OSError):
+        return None  # the build's own checks report a damaged store
+    if document.get("spec_hash") != spec.spec_hash or len(document.get("tiles") or ()) != len(plan.tiles):
+        return None
+    threads = local_threads(spec, options.workers)
+    logger.info("%s holds this spec's finalized atlas: re-checking it on an in-process thread pool of %d thread(s), "
+                "no dask cluster", location.url, threads)
+    pool = InProcessClient(threads)
+    return BuildExecutor(pool, close=pool.close)
 
 
 def _check_limits(spec: AtlasSpec, plan: TilePlan, max_store_size, max_memory, confirmed: bool) -> None:

@@ -22,6 +22,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..atlas.progress import tqdm_class
 from ..kernels import kernels_fingerprint
 from . import store as atlas_store
 from . import tasks
@@ -253,6 +254,6 @@ def progress_bar(progress: bool, *, total: int, initial: int):
     """A tqdm bar over tiles, or a :class:`NoProgressBar` (tqdm is then never imported)."""
     if not progress:
         return NoProgressBar()
-    from tqdm.auto import tqdm  # an optional dependency, imported only when a bar is drawn
+    tqdm = tqdm_class()  # tqdm, an optional dependency, is imported only when a bar is drawn
 
     return tqdm(total=total, initial=initial, unit="tile", desc="tiles", dynamic_ncols=True)

@@ -25,6 +25,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import CancelledError
 from typing import TYPE_CHECKING, Any
 
+from ..atlas.compilation import install_compile_notice
 from ..kernels.errors import BasinAtlasError
 from . import tasks
 from .cluster import (
@@ -67,6 +68,7 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
+install_compile_notice()  # a fresh install waits seconds on numba before the first tile: say so
 
 #: Futures in flight per worker thread, and at least this many in all: enough to keep every thread
 #: busy across the driver's round trips, few enough that the scheduler never holds a giant graph.

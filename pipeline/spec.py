@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atlas.compilation import install_compile_notice
 from ..atlas.model import MODEL_KEYS as PARAMETER_KEYS  # the spec format's names, one home
 from ..atlas.model import SIMULATION_KEYS
 from ..atlas.schema import PARAMETER_DIMS as SCHEMA_PARAMETER_DIMS
@@ -56,6 +57,8 @@ from .schema_spec import (
     SWEEPABLE_KEYS,
     WORKER_BYTES_PER_POINT,
 )
+
+install_compile_notice()  # checking a spec computes its orbit catalogue: a fresh install compiles kernels first
 
 __all__ = [
     "AtlasSpec",
@@ -259,8 +262,9 @@ def load_spec(name_or_path: str | Path) -> AtlasSpec:
     if not path.exists() and text in builtin_spec_names():
         return parse_spec(builtin_spec_text(text), source=f"built-in spec {text!r}")
     if not path.exists() and not text.endswith(".toml") and "/" not in text:
-        raise SpecError(f"spec={text!r} is neither a spec file nor a built-in spec; built-in specs are "
-                        f"{builtin_spec_names()}")  # fmt: skip
+        raise SpecError(f"spec={text!r} is neither a spec file nor a built-in spec; built-in atlas specs are "
+                        f"{builtin_spec_names()}, and {list(STUDY_SPEC_NAMES)} are the study specs of "
+                        f"`basin-atlas {' / '.join(STUDY_SPEC_NAMES)}` (all in workflows/specs/)")  # fmt: skip
     try:
         toml = read_spec_text(path)
     except BasinAtlasError as error:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 import sys
 from pathlib import Path
 
@@ -94,17 +95,74 @@ def test_a_notebook_shows_the_basin_figures_inline(small_store, tmp_path, monkey
         "from basin_atlas.atlas.plots import basin_figure\nbasin_figure(atlas.slice(restitution=0.8).to_dataarray())",
         "import matplotlib.pyplot as plt\nfig, ax = plt.subplots()\nreturned = atlas.plot(ax=ax, restitution=0.8)\n"
         "assert returned is ax",
+        # a progress bar in a kernel without ipywidgets: a text bar, no "IProgress not found" warning
+        "from basin_atlas.atlas.switching import progress_bar\nassert sum(progress_bar(range(3), progress=True)) == 3",
     ]
     notebook = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(source) for source in cells])
     nbclient.NotebookClient(notebook, kernel_name=kernel, timeout=300,
                             resources={"metadata": {"path": str(tmp_path)}}).execute()
     images = [[output for output in cell.outputs if "image/png" in output.get("data", {})] for cell in notebook.cells]
-    assert [len(found) for found in images] == [0, 1, 1, 1, 1], [cell.outputs for cell in notebook.cells]
+    assert [len(found) for found in images] == [0, 1, 1, 1, 1, 0], [cell.outputs for cell in notebook.cells]
+    streams = " ".join(output.get("text", "") for output in notebook.cells[-1].outputs)
+    assert "IProgress" not in streams and "3/3" in streams, notebook.cells[-1].outputs
     # What a bare Figure showed before: its text stand-in, with no image beside it.
     stand_ins = [output for cell in notebook.cells for output in cell.outputs
                  if output.get("data", {}).get("text/plain", "").startswith("<Figure size")
                  and "image/png" not in output.get("data", {})]
     assert not stand_ins, stand_ins
+
+
+def test_progress_bars_in_a_kernel_without_ipywidgets_are_text_bars_without_a_warning(monkeypatch):
+    """Item 1: tqdm.auto warns "IProgress not found" in a kernel without ipywidgets; our bars ask first."""
+    tqdm_std = pytest.importorskip("tqdm.std")
+    import types
+    import warnings
+
+    from basin_atlas.atlas.progress import in_notebook_kernel, tqdm_class
+
+    assert not in_notebook_kernel()
+    shell = types.SimpleNamespace(config={"IPKernelApp": {}})
+    monkeypatch.setitem(sys.modules, "IPython", types.SimpleNamespace(get_ipython=lambda: shell))
+    monkeypatch.setitem(sys.modules, "ipywidgets", None)  # as if not installed
+    monkeypatch.setattr("importlib.util.find_spec", lambda name, *args: None if name == "ipywidgets" else object())
+    assert in_notebook_kernel()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert tqdm_class() is tqdm_std.tqdm
+
+
+# ------------------------------------------------------------------ item 2: no silent waits
+
+
+def test_a_log_line_precedes_numba_compiling(caplog):
+    """Item 2: the first compilation of a wave logs one line before it runs; a cached or compiled kernel none."""
+    import numba
+
+    import basin_atlas.atlas.compilation  # noqa: F401 - importing basin_atlas's query layer installs the listener
+
+    @numba.njit(cache=False)
+    def first_hour_kernel(value):
+        return value + 1
+
+    with caplog.at_level(logging.INFO, logger="basin_atlas.atlas.compilation"):
+        assert first_hour_kernel(1) == 2
+        assert first_hour_kernel(2) == 3  # compiled: no second line
+    lines = [record.getMessage() for record in caplog.records if record.name == "basin_atlas.atlas.compilation"]
+    assert len(lines) == 1 and lines[0].startswith("numba is compiling the kernels (first: test_a_log_line_precedes"), lines
+
+
+def test_resuming_a_complete_atlas_starts_no_dask_cluster(small_store, tmp_path, caplog, small_spec):
+    """Item 2: `build --executor dask` on a finished atlas re-checks it in-process: no LocalCluster start-up."""
+    from basin_atlas.pipeline import build
+
+    store = tmp_path / "copy.zarr"
+    shutil.copytree(small_store, store)
+    with caplog.at_level(logging.INFO):
+        report = build(small_spec, store, workers=1, progress=False, executor="dask")
+    assert (report.tiles_computed, report.tiles_resumed) == (0, 8)
+    messages = " ".join(record.getMessage() for record in caplog.records)
+    assert "holds this spec's finalized atlas: re-checking it on an in-process thread pool" in messages
+    assert "dashboard" not in messages.lower() and "LocalCluster" not in messages
 
 
 # ------------------------------------------------------------------ item 8: metrics that refuse to mislead

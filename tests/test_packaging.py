@@ -64,7 +64,7 @@ def test_builtin_specs_load_by_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # outside the checkout: no path "reference" or "reference.toml" here
     spec = basin_atlas.load_spec("reference")
     assert spec.spec_hash == basin_atlas.load_spec(REPOSITORY / "workflows" / "specs" / "reference.toml").spec_hash
-    with pytest.raises(basin_atlas.BasinAtlasError, match="built-in specs are \\['attractor', .*'metrics', .*'reference'"):
+    with pytest.raises(basin_atlas.BasinAtlasError, match="built-in atlas specs are \\['attractor', .*'metrics', .*'reference'"):
         basin_atlas.load_spec("referenc")
 
 
@@ -116,7 +116,7 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path, small_store):
     cases = {
         ("info", str(missing)): "does not exist",
         ("verify", str(missing)): "does not exist",
-        ("build", "nonexistent-spec", "--store", str(tmp_path / "a.zarr")): "built-in specs are",
+        ("build", "nonexistent-spec", "--store", str(tmp_path / "a.zarr")): "built-in atlas specs are",
         ("build", "reference", "--store", str(plain)): "basin-atlas build did not write",
         ("plot", str(plain), "--out", str(tmp_path / "a.png")): "not an atlas built by basin-atlas",
         ("plot", str(small_store), "--out", str(tmp_path / "a.txt"), "--restitution", "0.8"): "is not an image format",

@@ -17,5 +17,6 @@ def builtin_study_spec_text(name: str) -> str:
     """The TOML text of built-in study spec ``name`` (one of :data:`STUDY_SPEC_NAMES`)."""
     if name not in STUDY_SPEC_NAMES:
         raise BasinAtlasError(f"spec={name!r} is neither a spec file nor a built-in study spec; built-in study specs "
-                              f"are {list(STUDY_SPEC_NAMES)}")  # fmt: skip
+                              f"are {list(STUDY_SPEC_NAMES)}, and {builtin_spec_names()} are the built-in atlas specs "
+                              "(for build, metrics, attractor; all in workflows/specs/)")  # fmt: skip
     return (BUILTIN_SPEC_FOLDER / f"{name}.toml").read_text(encoding="utf-8")
