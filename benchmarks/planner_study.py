@@ -17,6 +17,8 @@ import time
 
 import numpy as np
 
+from basin_atlas.atlas.patterns import all_patterns
+
 FOUR_ORBIT_PATTERNS = ("P11,P12A,P12B,P13", "P11,P12A,P12B,P21", "P11,P12A,P13,P21", "P11,P12B,P13,P21",
                        "P12A,P12B,P13,P21")
 _ATLAS = None
@@ -69,10 +71,12 @@ def main():
     parser.add_argument("--noise", type=float, default=1e-3)
     parser.add_argument("--give-up", type=float, default=300.0)
     parser.add_argument("--no-ideal", action="store_true")
-    parser.add_argument("--patterns", default=";".join(FOUR_ORBIT_PATTERNS))
+    parser.add_argument("--patterns", default=";".join(FOUR_ORBIT_PATTERNS),
+                        help="patterns separated by ';', or 'all' for the 125 patterns of 1-4 balls")
     parser.add_argument("--out", default="planner_study.json")
     args = parser.parse_args()
-    jobs = [(p, s, ideal, args.noise, args.give_up) for p in args.patterns.split(";") for s in range(args.seeds)
+    patterns = ([",".join(p) for p in all_patterns()] if args.patterns == "all" else args.patterns.split(";"))
+    jobs = [(p, s, ideal, args.noise, args.give_up) for p in patterns for s in range(args.seeds)
             for ideal in ((False,) if args.no_ideal else (False, True))]
     started = time.perf_counter()
     with multiprocessing.Pool(args.processes, initializer=_init, initargs=(args.atlas,)) as pool:
