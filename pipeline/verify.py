@@ -10,6 +10,7 @@ A publication directory (``basin-atlas publish``) is checked by
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 from concurrent.futures import ThreadPoolExecutor
@@ -20,7 +21,7 @@ from typing import ClassVar
 import numpy as np
 import zarr
 
-from ..atlas.schema import DIMS, margin_id
+from ..atlas.schema import DIMS, catalogue_variables, margin_id
 from ..atlas.stores import (
     StoreLocation,
     broken_metadata_file,
@@ -34,13 +35,15 @@ from ..kernels.labels import ORBIT_NAMES
 from . import store as atlas_store
 from .chunks import read_plane, read_tile
 from .cluster import available_cores
+from .initialize import template_catalogues
 from .ledger import open_ledger
 from .metadata import open_group, read_root_attrs
 from .objects import read_store_file
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec, parse_spec
 
-__all__ = ["IntegrityReport", "StoreStatus", "VerifyReport", "check_metadata", "store_status", "verify_store"]
+__all__ = ["IntegrityReport", "StoreStatus", "VerifyReport", "check_contents", "check_metadata", "store_status",
+           "verify_store"]
 
 logger = logging.getLogger(__name__)
 
@@ -259,17 +262,21 @@ def check_metadata(store: str | Path, status: StoreStatus) -> list[str]:
             group = zarr.open_group(target, mode="r", use_consolidated=False)
         except Exception as error:  # noqa: BLE001 - reported, not raised: verify lists every problem
             return [f"the store's metadata cannot be read: {error}"]
-        expected_types = {"label": np.int8, "steps": np.int16}
+        expected_types = {"label": np.int8, "steps": np.int16, "margin": np.int8}
         for name, dtype in expected_types.items():
             if name not in group:
-                problems.append(f"the {name!r} array is missing ({name}/zarr.json)")
+                if name != "margin":  # an unfinalized store may have no margin yet
+                    problems.append(f"the {name!r} array is missing ({name}/zarr.json)")
                 continue
             array = group[name]
+            lead = (len(ORBIT_NAMES),) if name == "margin" else ()
+            shape, chunks = (*lead, *status.plan.shape), (*(1,) * len(lead), *status.plan.chunks)
             if array.dtype != dtype:
                 problems.append(f"{name}/zarr.json has data type {array.dtype}; an atlas stores {np.dtype(dtype)}")
-            if tuple(array.shape) != tuple(status.plan.shape) or tuple(array.chunks) != tuple(status.plan.chunks):
+            # A margin chunk is one whole slice (orbit, slice, x, v), not a tile.
+            if tuple(array.shape) != shape or (name != "margin" and tuple(array.chunks) != chunks):
                 problems.append(f"{name}/zarr.json has shape {array.shape} and chunks {array.chunks}; the stored "
-                                f"spec plans {status.plan.shape} in chunks {status.plan.chunks}")
+                                f"spec plans {shape} in chunks {chunks}")
         expected = status.spec.coordinates()
         for dim in DIMS:
             if dim not in group:
@@ -287,6 +294,98 @@ def check_metadata(store: str | Path, status: StoreStatus) -> list[str]:
                                 f"is missing or altered): found {_preview(values)}, expected {_preview(expected[dim])}")
         if status.finalized:
             problems += _check_consolidated(target, group)
+        problems += check_contents(where, group, status.spec, read_root_attrs(where))
+    return problems
+
+
+#: Arrays the tile hashes cover (label, steps, and margin through its slice digests).
+TILE_ARRAYS = ("label", "steps", "margin")
+#: Root attributes whose value is a function of the stored spec (their meaning is the labels' meaning).
+SPEC_ATTRIBUTES = ("title", "spec_hash", "classification", "design_restitution", "id")
+
+
+def check_contents(where: StoreLocation, group, spec: AtlasSpec, attrs: dict, *, list_chunks: bool = True) -> list[str]:
+    """Problems with what the tile hashes do not cover: every other array's chunks and values, and the
+    attributes that give the labels their meaning.
+
+    - Every array other than label, steps and margin has all of its chunks (or shards) stored: a
+      deleted chunk reads as the fill value, so keys are listed, never inferred from reading.
+    - The orbit catalogue and certificate variables (``orbit_*``) equal, bit for bit, what the
+      kernels compute from the stored spec (they are deterministic): a flipped byte that still
+      decodes is found by its value.
+    - The attributes that say what the labels mean agree with the stored spec: ``classification``
+      (MODEL.md 9), ``design_restitution``, ``title``, ``spec_hash`` and ``id``; the kernels
+      fingerprint is a 16-digit hex string.
+    """
+    problems = []
+    for name, array in sorted(group.arrays()):
+        if name in TILE_ARRAYS or not list_chunks:
+            continue
+        grid = array.shards or array.chunks
+        counts = [-(-size // step) for size, step in zip(array.shape, grid, strict=True)]
+        expected = {"c/" + "/".join(map(str, index)) for index in itertools.product(*map(range, counts))}
+        try:
+            stored = atlas_store.stored_chunk_keys(where, name)
+        except Exception as error:  # noqa: BLE001 - reported: verify lists every problem
+            problems.append(f"the chunks of {name!r} cannot be listed ({type(error).__name__}: {error})")
+            continue
+        lost = sorted(expected - stored)
+        if lost:
+            problems.append(f"{name}: {len(lost)} of {len(expected)} chunk(s) missing ({name}/{lost[0]}...): deleted "
+                            "or never written; re-publish the atlas from an intact source")
+    problems += _check_catalogue(group, spec)
+    problems += _check_attributes(attrs, spec)
+    return problems
+
+
+def _check_catalogue(group, spec: AtlasSpec) -> list[str]:
+    axis_lengths = [len(values) for values in spec.parameter_axes().values()]
+    try:
+        catalogues, certificates = _catalogues(spec)
+        expected = catalogue_variables(catalogues, axis_lengths, certificates)
+    except Exception as error:  # noqa: BLE001 - the spec itself is checked elsewhere; this must not stop verify
+        return [f"the orbit catalogue of the stored spec cannot be recomputed ({type(error).__name__}: {error})"]
+    problems = []
+    for name, (_, values, _) in expected.items():
+        if name not in group:
+            problems.append(f"the catalogue variable {name!r} is missing ({name}/zarr.json)")
+            continue
+        try:
+            stored = group[name][...]
+        except Exception as error:  # noqa: BLE001 - a damaged chunk fails in the codec
+            problems.append(f"the catalogue variable {name!r} cannot be decoded ({type(error).__name__}: {error})")
+            continue
+        same = stored.shape == values.shape and np.array_equal(
+            np.asarray(stored, dtype=np.float64), np.asarray(values, dtype=np.float64), equal_nan=True)
+        if not same:
+            problems.append(f"the catalogue variable {name!r} does not hold what the stored spec's kernels compute "
+                            f"(its chunk {name}/c/... is altered, or was written by other code)")
+    return problems
+
+
+def _catalogues(spec: AtlasSpec):
+    """The template's catalogues and certificates of ``spec`` (initialize's; certificates only when certified)."""
+    return template_catalogues(spec)
+
+
+def _check_attributes(attrs: dict, spec: AtlasSpec) -> list[str]:
+    expected = {"title": spec.title, "spec_hash": spec.spec_hash, "classification": spec.settings.classification,
+                "id": f"basin-atlas-{spec.spec_hash[:16]}"}
+    design = spec.parameters.design_restitution
+    problems = []
+    for name, value in expected.items():
+        if attrs.get(name) != value:
+            problems.append(f"the root attribute {name!r} = {attrs.get(name)!r} disagrees with the stored spec "
+                            f"({value!r}): the attributes were edited")
+    if (design is None) != ("design_restitution" not in attrs) or (
+            design is not None and attrs.get("design_restitution") != float(design)):
+        problems.append(f"the root attribute 'design_restitution' = {attrs.get('design_restitution')!r} disagrees "
+                        f"with the stored spec ({design!r}): the attributes were edited")
+    fingerprint = attrs.get("kernels_fingerprint")
+    if not (isinstance(fingerprint, str) and len(fingerprint) == 16
+            and all(char in "0123456789abcdef" for char in fingerprint)):
+        problems.append(f"the root attribute 'kernels_fingerprint' = {fingerprint!r} is not a kernels fingerprint "
+                        "(16 hex digits): the attributes were edited")
     return problems
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .layout import MANIFEST_NAME, files_below
 
-__all__ = ["parse_checksum_manifest", "sha256_of", "write_checksum_manifest"]
+__all__ = ["confined", "parse_checksum_manifest", "sha256_of", "write_checksum_manifest"]
 
 _LINE = re.compile(r"([0-9a-f]{64})  (\S.*)")
 
@@ -44,13 +44,32 @@ def write_checksum_manifest(root: Path) -> list[str]:
     return files
 
 
+def confined(name: str) -> bool:
+    """Whether manifest path ``name`` names a file inside the publication: relative, POSIX, no ``..``,
+    no empty or ``.`` part, no backslash, drive or control character."""
+    parts = name.split("/")
+    return (bool(name) and not name.startswith("/") and "\\" not in name and ":" not in parts[0]
+            and all(part not in ("", ".", "..") for part in parts)
+            and not any(ord(char) < 0x20 or ord(char) == 0x7F for char in name))
+
+
 def parse_checksum_manifest(text: str) -> tuple[dict[str, str], list[str]]:
-    """``(path -> sha256 hex, problems)`` of a manifest's text; each malformed line is one problem, not an error."""
+    """``(path -> sha256 hex, problems)`` of a manifest's text; each malformed line is one problem, not an error.
+
+    A path outside the publication (absolute, with ``..``, :func:`confined`) is a problem, never
+    listed: verify must not read files outside the publication on a manifest's word. A path listed
+    twice is a problem too.
+    """
     listed, problems = {}, []
     for number, line in enumerate(text.splitlines(), start=1):
         match = _LINE.fullmatch(line)
         if match is None:
             problems.append(f"{MANIFEST_NAME} line {number} is malformed: {line[:80]!r}")
+        elif not confined(match[2]):
+            problems.append(f"{MANIFEST_NAME} line {number} names {match[2][:80]!r}, a path outside the publication: "
+                            "the manifest was edited")
+        elif match[2] in listed:
+            problems.append(f"{MANIFEST_NAME} line {number} lists {match[2][:80]!r} a second time")
         else:
             listed[match[2]] = match[1]
     return listed, problems

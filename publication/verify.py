@@ -11,15 +11,20 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import json
+import zipfile
 from pathlib import Path
 
-from ..atlas.stores import is_url
+import numpy as np
+import zarr
+
+from ..atlas.stores import StoreLocation, ignoring_build_files, is_url
 from ..pipeline import store as atlas_store
+from ..pipeline.objects import read_store_file
 from ..pipeline.plan import TilePlan
 from ..pipeline.spec import parse_spec
-from ..pipeline.verify import IntegrityReport
-from .layout import MANIFEST_NAME, ZARR_NAME, publication_filesystem
-from .manifest import parse_checksum_manifest, sha256_of
+from ..pipeline.verify import IntegrityReport, check_contents
+from .layout import MANIFEST_NAME, ZARR_NAME, ZIP_NAME, publication_filesystem
+from .manifest import confined, parse_checksum_manifest, sha256_of
 from .read_copy import shard_file, stored_digests
 
 __all__ = ["PublicationVerifyReport", "verify_publication"]
@@ -45,12 +50,21 @@ class PublicationVerifyReport(IntegrityReport):
     item_prefix = ""
 
 
-def verify_publication(location: str | Path, storage_options: dict | None = None) -> PublicationVerifyReport:
+def verify_publication(location: str | Path, storage_options: dict | None = None, *,
+                       source: str | Path | None = None) -> PublicationVerifyReport:
     """Check a publication (directory or URL): every manifest line, files missing from or extra to it, every tile.
+
+    Besides the manifest: every tile and margin slice of the read copy against its digests; every
+    other array of the read copy (coordinates against the stored spec, the orbit catalogue and
+    certificates against what the kernels compute from it, every chunk present) and the attributes
+    that give the labels their meaning (``pipeline.verify.check_contents``); every member of
+    ``atlas.zarr.zip`` against the file of the read copy it copies; manifest paths confined to the
+    publication; and with ``source``, the read copy's digests against the build store's own.
 
     Args:
         location: the publication directory, or its ``s3://`` / ``https://`` URL.
         storage_options: fsspec options for a URL (endpoint, credentials; or the environment).
+        source: the build store the publication was made from (optional).
     """
     filesystem, root = publication_filesystem(location, storage_options)
     missing, extra, problems, altered = [], [], [], {}
@@ -60,7 +74,13 @@ def verify_publication(location: str | Path, storage_options: dict | None = None
         problems.append(f"{MANIFEST_NAME} is missing: this is no complete publication (an interrupted publish "
                         "writes it last)")
     else:
-        listed, malformed = parse_checksum_manifest(filesystem.cat_file(manifest_path).decode("utf-8"))
+        raw = filesystem.cat_file(manifest_path)
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as error:
+            problems.append(f"{MANIFEST_NAME} is not UTF-8 text (byte {error.start}): the manifest was edited")
+            text = raw.decode("utf-8", errors="replace")
+        listed, malformed = parse_checksum_manifest(text)
         problems += malformed
     try:
         present = sorted(path[len(root) + 1:] for path in filesystem.find(root) if path != manifest_path)
@@ -87,8 +107,13 @@ def verify_publication(location: str | Path, storage_options: dict | None = None
     zarr_root = f"{root}/{ZARR_NAME}"
     if filesystem.exists(f"{zarr_root}/zarr.json"):
         tiles_total = _verify_tiles(location, zarr_root, filesystem, storage_options, altered, problems)
+        problems += _verify_contents(location, zarr_root, storage_options)
     else:
         problems.append(f"{ZARR_NAME}/zarr.json is missing: no read copy")
+    if filesystem.exists(f"{root}/{ZIP_NAME}"):
+        _verify_zip(filesystem, root, altered, problems)
+    if source is not None:
+        problems += _against_source(filesystem, zarr_root, source, storage_options)
     return PublicationVerifyReport(
         str(location), tiles_total, f"{MANIFEST_NAME} and {ZARR_NAME}/{atlas_store.TILE_HASHES_NAME}",
         files_total=len(listed), missing=tuple(missing), altered=altered, extra=tuple(extra), problems=tuple(problems))
@@ -122,3 +147,84 @@ def _verify_tiles(location, zarr_root: str, filesystem, storage_options, altered
         if found != (hashes.get("margin") or {}).get(margin_id):
             altered[f"margin {margin_id}"] = "hash differs"
     return len(plan.tiles)
+
+
+def _verify_contents(location, zarr_root: str, storage_options) -> list[str]:
+    """The read copy's coordinates, catalogue, chunks and meaning attributes (what no tile digest covers)."""
+    try:
+        where = StoreLocation.of(f"{str(location).rstrip('/')}/{ZARR_NAME}" if is_url(location) else zarr_root,
+                                 storage_options)
+        filesystem, root = where.filesystem()
+        attrs = json.loads(filesystem.cat_file(f"{root}/zarr.json"))["attributes"]
+        spec = parse_spec(attrs["spec_toml"], source=f"{location} spec_toml attribute")
+    except Exception:  # noqa: BLE001 - reported by _verify_tiles already
+        return []
+    target = where.zarr_store(read_only=True) if where.remote else where.url
+    problems = []
+    try:
+        with ignoring_build_files():
+            group = zarr.open_group(target, mode="r", use_consolidated=False)
+            expected = spec.coordinates()
+            for dim, values in expected.items():
+                try:
+                    found = np.asarray(group[dim][...], dtype=np.float64)
+                except Exception as error:  # noqa: BLE001 - missing or undecodable: a finding
+                    problems.append(f"the {dim!r} coordinate of the read copy cannot be read ({type(error).__name__})")
+                    continue
+                if found.shape != np.shape(values) or not np.array_equal(found, np.asarray(values)):
+                    problems.append(f"the {dim!r} coordinate of the read copy does not hold the stored spec's values "
+                                    f"({ZARR_NAME}/{dim} is altered)")
+            # The read copy leaves all-fill chunks unwritten (the manifest lists every file it has), so
+            # chunks are not listed here: their values are compared instead.
+            problems += [f"read copy: {problem}" for problem in
+                         check_contents(where, group, spec, attrs, list_chunks=False)]
+    except Exception as error:  # noqa: BLE001 - an unreadable read copy is a finding, not a crash
+        problems.append(f"the read copy cannot be opened ({type(error).__name__}: {error})")
+    return problems
+
+
+def _verify_zip(filesystem, root: str, altered: dict[str, str], problems: list[str]) -> None:
+    """Every member of atlas.zarr.zip against the read-copy file it copies; members and files must match one to one."""
+    try:
+        with filesystem.open(f"{root}/{ZIP_NAME}", "rb") as handle, zipfile.ZipFile(handle) as archive:
+            members = {info.filename: info for info in archive.infolist() if not info.is_dir()}
+            for name, info in sorted(members.items()):
+                if not confined(name):
+                    problems.append(f"{ZIP_NAME} has a member {name[:80]!r} outside the archive's root")
+                    continue
+                path = f"{root}/{ZARR_NAME}/{name}"
+                if not filesystem.exists(path):
+                    altered[f"file {ZIP_NAME}"] = f"member {name!r} is not a file of {ZARR_NAME}/"
+                    continue
+                with archive.open(info) as member:
+                    inside = sha256_of(member)
+                with filesystem.open(path, "rb") as copy:
+                    if inside != sha256_of(copy):
+                        altered[f"file {ZIP_NAME}"] = f"member {name!r} differs from {ZARR_NAME}/{name}"
+            try:
+                files = {path[len(root) + len(ZARR_NAME) + 2:] for path in filesystem.find(f"{root}/{ZARR_NAME}")}
+            except Exception:  # noqa: BLE001 - no listing (HTTP): members are checked one way only
+                files = set(members)
+            lacking = sorted(files - set(members))
+            if lacking:
+                altered[f"file {ZIP_NAME}"] = f"lacks {len(lacking)} file(s) of {ZARR_NAME}/, e.g. {lacking[0]!r}"
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
+        altered[f"file {ZIP_NAME}"] = f"not a readable zip ({type(error).__name__}: {error})"
+
+
+def _against_source(filesystem, zarr_root: str, source, storage_options) -> list[str]:
+    """The read copy's tile and margin digests against those the build store recorded."""
+    try:
+        copy = json.loads(filesystem.cat_file(f"{zarr_root}/{atlas_store.TILE_HASHES_NAME}"))
+        text = read_store_file(StoreLocation.of(source, storage_options), atlas_store.TILE_HASHES_NAME)
+        if text is None:
+            return [f"the source store {str(source)!r} has no {atlas_store.TILE_HASHES_NAME} (not finalized)"]
+        original = json.loads(text)
+    except Exception as error:  # noqa: BLE001 - a finding
+        return [f"the digests of the source store {str(source)!r} cannot be compared ({type(error).__name__}: {error})"]
+    problems = []
+    for part in ("spec_hash", "tiles", "margin"):
+        if copy.get(part) != original.get(part):
+            problems.append(f"the read copy's {part} differ from those of the source store {str(source)!r}: the "
+                            "publication is not a copy of it")
+    return problems

@@ -13,6 +13,7 @@ import dataclasses
 import click
 
 from ..atlas.stores import parse_storage_options
+from ..kernels.errors import BasinAtlasError
 from ._options import echo_json, json_option, storage_option, store_argument
 
 __all__ = ["command"]
@@ -21,8 +22,10 @@ __all__ = ["command"]
 @click.command("verify")
 @store_argument
 @storage_option
+@click.option("--against", "source", default=None, metavar="STORE",
+              help="For a publication: also compare its digests with those of the build store it was made from.")
 @json_option
-def command(store: str, storage_options: tuple[str, ...], as_json: bool) -> None:
+def command(store: str, storage_options: tuple[str, ...], source: str | None, as_json: bool) -> None:
     """Check that every tile of STORE is present and matches its recorded hash (exit 1 if not).
 
     STORE is a local directory or an fsspec URL: a build store, or a publication directory
@@ -34,7 +37,10 @@ def command(store: str, storage_options: tuple[str, ...], as_json: bool) -> None
 
     options = parse_storage_options(storage_options) or None
     if is_publication(store, options):
-        report = verify_publication(store, options)
+        report = verify_publication(store, options, source=source)
+    elif source is not None:
+        raise BasinAtlasError(f"--against {source!r} compares a publication with its source store, but {store!r} is "
+                              "a build store; verify the build store alone")
     else:
         report = verify_store(store, storage_options=options)
     if as_json:
