@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import re
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -353,3 +356,37 @@ def test_a_server_without_range_requests_is_named_as_the_cause(plain_http_server
                                                             r"'Range: bytes=0-0' .* `python -m http.server` does not"):
         basin_atlas.open(url)
     assert ignores_range_requests("/some/local/atlas.zarr") is None
+
+
+# ------------------------------------------------------------------ item 6: packaging without noise
+
+
+@pytest.mark.slow  # builds the wheel in an isolated environment (pip fetches setuptools>=77 the first time)
+def test_the_wheel_builds_without_a_warning_and_its_metadata_is_clean(tmp_path):
+    """Item 6: zero setuptools warnings (PEP 639 licence, no licence classifier, specs installed as package data),
+    an SPDX License-Expression instead of the licence text, a Homepage URL, and every built-in spec inside."""
+    import zipfile
+    from email.parser import Parser
+
+    source = tmp_path / "source"
+    shutil.copytree(REPOSITORY, source, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "dist", "*.egg-info", "*.zarr", "__pycache__", ".hypothesis", ".pytest_cache"))
+    env = {key: value for key, value in os.environ.items() if key not in ("PYTHONDONTWRITEBYTECODE", "PYTHONPATH")}
+    result = subprocess.run([sys.executable, "-m", "build", "--wheel", "--outdir", str(tmp_path / "dist"), str(source)],
+                            capture_output=True, text=True, env=env, timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
+    output = result.stdout + result.stderr
+    noise = [line for line in output.splitlines()
+             if re.search(r"warn|deprecat|would be ignored", line, re.IGNORECASE)]
+    assert not noise, "\n".join(noise)
+    (wheel,) = (tmp_path / "dist").glob("basin_atlas-*.whl")
+    with zipfile.ZipFile(wheel) as archive:
+        names = archive.namelist()
+        metadata_name = next(name for name in names if name.endswith(".dist-info/METADATA"))
+        metadata = Parser().parsestr(archive.read(metadata_name).decode())
+    assert metadata["License-Expression"] == "MIT" and metadata["License"] is None
+    assert not [value for value in metadata.get_all("Classifier") if value.startswith("License ::")]
+    assert "Homepage, https://github.com/basin-atlas/basin-atlas" in metadata.get_all("Project-URL")
+    assert any(name.endswith(".dist-info/licenses/LICENSE") for name in names)
+    specs = {Path(name).name for name in names if name.startswith("basin_atlas/workflows/specs/")}
+    assert specs == {path.name for path in (REPOSITORY / "workflows" / "specs").glob("*.toml")}
