@@ -143,3 +143,31 @@ def test_ideal_planner_knows_the_truth(small_atlas):
     assert result.method == "ideal"
     assert all(b.estimated_restitution == b.restitution and b.restitution_std == 0 for b in result.balls)
     assert all(a.success for a in result.attempts)  # the truth never fails it
+
+
+def _run_benchmark(name, *arguments):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    result = subprocess.run([sys.executable, "-m", f"benchmarks.{name}", *arguments], capture_output=True, text=True,
+                            cwd=Path(__file__).resolve().parent.parent, timeout=600)
+    assert result.returncode == 0, result.stderr
+    return result.stdout
+
+
+@pytest.mark.slow
+def test_decision_time_benchmark_runs(small_atlas):
+    output = _run_benchmark("online_planner", "--store", small_atlas.location, "--rounds", "1", "--candidates", "200")
+    row = next(line for line in output.splitlines() if line.startswith("| decide |"))
+    assert float(row.split("|")[2]) > 0
+
+
+@pytest.mark.slow
+def test_planner_study_benchmark_runs(small_atlas, tmp_path):
+    out = tmp_path / "study.json"
+    _run_benchmark("planner_study", small_atlas.location, "--seeds", "1", "--processes", "1", "--give-up", "20",
+                   "--patterns", "P11,P12A", "--out", str(out))
+    study = json.loads(out.read_text())
+    assert {row["planner"] for row in study["summary"]} == {"planner", "ideal"}
+    assert all(len(row["estimate_errors"]) in (0, 2) for row in study["rows"])
