@@ -262,6 +262,21 @@ def test_every_public_name_is_in_the_api_reference(site):
 
 
 @pytest.mark.slow
+def test_every_command_and_option_is_in_the_cli_reference(site):
+    from basin_atlas.workflows import cli
+
+    page = (site / "reference" / "cli.html").read_text(encoding="utf-8")
+    for name in cli.COMMANDS:
+        assert f'id="basin-atlas-{name}"' in page, f"basin-atlas {name} is not in the CLI reference"
+        for parameter in cli.main.get_command(None, name).params:
+            # sphinx-click gives each option an anchor: cmdoption-basin-atlas-<command>-<option>.
+            for option in parameter.opts:
+                anchor = f'id="cmdoption-basin-atlas-{name}-{option.lstrip("-")}"' if option.startswith("-") else \
+                    f'id="cmdoption-basin-atlas-{name}-arg-{parameter.human_readable_name}"'
+                assert anchor in page, f"basin-atlas {name} {option} is not in the CLI reference"
+
+
+@pytest.mark.slow
 def test_the_tutorial_shows_the_basin_figure(served, browser, tmp_path):
     """A screenshot of the first tutorial at its basin figure, kept for a person to look at."""
     import numpy as np
