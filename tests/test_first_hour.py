@@ -390,3 +390,36 @@ def test_the_wheel_builds_without_a_warning_and_its_metadata_is_clean(tmp_path):
     assert any(name.endswith(".dist-info/licenses/LICENSE") for name in names)
     specs = {Path(name).name for name in names if name.startswith("basin_atlas/workflows/specs/")}
     assert specs == {path.name for path in (REPOSITORY / "workflows" / "specs").glob("*.toml")}
+
+
+# ------------------------------------------------------------------ item 4: the C header's how-to compiles
+
+
+def test_the_c_header_howto_compiles_and_runs_as_written(small_store, tmp_path):
+    """Item 4: docs/howto/c-header.md's tables.c and controller.c, built with its commands against an exported
+    header, print the units and the label, steps and margin the atlas holds at the state."""
+    compiler = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if compiler is None:
+        pytest.skip("no C compiler on PATH")
+    page = (REPOSITORY / "docs" / "howto" / "c-header.md").read_text()
+    tables_c, controller_c = re.findall(r"```c\n(.*?)```", page, re.S)
+    (tmp_path / "tables.c").write_text(tables_c)
+    (tmp_path / "controller.c").write_text(controller_c)
+    result = CliRunner().invoke(main, ["export", str(small_store), "--format", "c-header", "--c-storage", "extern",
+                                       "--restitution", "0.8", "--out", str(tmp_path / "basin_slice.h")])
+    assert result.exit_code == 0, result.output
+    commands = re.findall(r"```bash\n(cc .*?)```", page, re.S)[0].strip().splitlines()
+    for command in commands:
+        subprocess.run([compiler if word == "cc" else word for word in command.split()] + ["-Werror"] * (" -c " in command),
+                       check=True, cwd=tmp_path, capture_output=True)
+    output = subprocess.run(["./controller"], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+    atlas_slice = basin_atlas.open(small_store).slice(restitution=0.8)
+    x0, dx, v0, dv = atlas_slice.grid
+    i, j = int((0.1 - x0) / dx + 0.5), int((-0.5 - v0) / dv + 0.5)
+    steps = basin_atlas.open(small_store).dataset.steps.sel(restitution=0.8).squeeze().transpose("x", "v").values
+    lines = output.splitlines()
+    assert lines[0] == "state x = 0.1 m, v = -0.5 m/s"
+    assert lines[1] == (f"label {atlas_slice.labels[i, j]} after {steps[i, j]} impacts, "
+                        f"P11 margin {atlas_slice.margin('P11', 1)[i, j]} cells")
+    member, unknown = atlas_slice.classify_one(0.1, -0.5, orbit="P11", method="ra")
+    assert lines[2] == f"switch now: {int(member and not unknown and atlas_slice.margin('P11', 2)[i, j] >= 2)}"
