@@ -20,6 +20,7 @@ from .trajectory import Trajectory
 
 __all__ = [
     "EXCITATION_KINDS",
+    "periodic_roots",
     "Harmonics",
     "PiecewiseExcitation",
     "gamma_of",
@@ -32,6 +33,53 @@ EXCITATION_KINDS = ("sinusoid", "harmonics", "piecewise")
 
 #: Columns of the term table: amplitude [m], angular frequency n_j omega [rad/s], phase [rad].
 TERM_COLUMNS = 3
+
+
+def periodic_roots(function, derivative, slope_bound, curvature_bound, period, *, pieces=64):
+    """Every root of a smooth T-periodic ``function`` on [0, period), each with the sign of its slope.
+
+    The scan is a proof, not a sample: with |f'| <= ``slope_bound``, an interval of length dt whose
+    ends have one sign and |f| > slope_bound dt / 2 holds no root; with |f''| <= ``curvature_bound``,
+    an interval whose ends have opposite signs and |f'| > curvature_bound dt / 2 at both is monotone
+    and holds exactly one, which is bisected to 1e-15 of the period.  Other intervals are halved.
+    Roots closer than 1e-13 periods to a double root (a tangency) are reported once.
+
+    Returns:
+        list of ``(t [s], slope sign +1 or -1)``, sorted by t.
+    """
+    roots = []
+    edges = np.linspace(0.0, period, pieces + 1)
+    stack = [(float(a), float(b)) for a, b in zip(edges[:-1], edges[1:])][::-1]
+    while stack:
+        a, b = stack.pop()
+        fa, fb = function(a), function(b)
+        if fa * fb > 0 and min(abs(fa), abs(fb)) > slope_bound * (b - a) / 2:
+            continue
+        bound = curvature_bound * (b - a) / 2
+        da, db = derivative(a), derivative(b)
+        monotone = (da > bound and db > bound) or (da < -bound and db < -bound)
+        if monotone or b - a < 1e-13 * period:
+            if monotone and fa * fb > 0:
+                continue
+            if (fa <= 0) == (fb <= 0) and not monotone:
+                continue  # a tangency below resolution with no sign change: no crossing
+            rising = fb > fa
+            while b - a > 1e-15 * period:
+                mid = 0.5 * (a + b)
+                if (function(mid) < 0) == rising:
+                    a = mid
+                else:
+                    b = mid
+            roots.append((b % period, 1 if rising else -1))
+            continue
+        mid = 0.5 * (a + b)
+        stack.extend([(mid, b), (a, mid)])
+    roots.sort()
+    unique = []
+    for t, sign in roots:
+        if not unique or abs(t - unique[-1][0]) > 1e-13 * period:
+            unique.append((t, sign))
+    return unique
 
 
 def gamma_of(amplitude, frequency, gravity=GRAVITY):
@@ -138,36 +186,12 @@ class Harmonics:
             theta = math.asin(1.0 / gamma)
             t = ((theta - phase) / omega) % self.period
             return np.array([t])
-        # A sum of harmonics: every root of h(t) = x_p''(t) + g on [0, T) by a proven scan: with
-        # |h'| <= jerk_bound, an interval of length dt on which |h| > jerk_bound dt / 2 at both ends
-        # with one sign holds no root; others are halved until bisection isolates the crossing.
-        roots = []
-        pieces = 64 * max(self.harmonics)
-        edges = np.linspace(0.0, self.period, pieces + 1)
-        stack = [(float(a), float(b)) for a, b in zip(edges[:-1], edges[1:])][::-1]
-        while stack:
-            a, b = stack.pop()
-            ha, hb = float(self.state(a)[2]) + g, float(self.state(b)[2]) + g
-            if ha * hb > 0 and min(abs(ha), abs(hb)) > self.jerk_bound * (b - a) / 2:
-                continue
-            if b - a < 1e-13 * self.period:
-                if ha >= 0 > hb:
-                    roots.append(b)
-                continue
-            bound = self.snap_bound * (b - a) / 2
-            if ha >= 0 > hb and self._jerk(a) < -bound and self._jerk(b) < -bound:
-                # A downward crossing where h' < 0 throughout (|h''| <= snap_bound): one root; bisect it.
-                while b - a > 1e-15 * self.period:
-                    mid = 0.5 * (a + b)
-                    if float(self.state(mid)[2]) + g >= 0:
-                        a = mid
-                    else:
-                        b = mid
-                roots.append(b)
-                continue
-            mid = 0.5 * (a + b)
-            stack.extend([(mid, b), (a, mid)])
-        return np.array(sorted(set(roots)))
+        # A sum of harmonics: every downward crossing of h(t) = x_p''(t) + g, by a proven scan.
+        roots = periodic_roots(
+            lambda t: float(self.state(t)[2]) + g, self._jerk, self.jerk_bound, self.snap_bound, self.period,
+            pieces=64 * max(self.harmonics),
+        )
+        return np.array([t for t, slope in roots if slope < 0])
 
     def kernel_args(self):
         """``(terms (m, 3), period [s], acceleration_bound, jerk_bound, snap_bound, max_position, release_times)``."""
