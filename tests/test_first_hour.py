@@ -423,3 +423,53 @@ def test_the_c_header_howto_compiles_and_runs_as_written(small_store, tmp_path):
                         f"P11 margin {atlas_slice.margin('P11', 1)[i, j]} cells")
     member, unknown = atlas_slice.classify_one(0.1, -0.5, orbit="P11", method="ra")
     assert lines[2] == f"switch now: {int(member and not unknown and atlas_slice.margin('P11', 2)[i, j] >= 2)}"
+
+
+# ------------------------------------------------------------------ item 9: labelled figures
+
+
+def test_fig_4_3_has_a_legend_of_its_shades_and_says_what_w_is():
+    """Item 9: impact_basins.png names its three shades and defines w = Δv⁻/g."""
+    pytest.importorskip("matplotlib")
+    from basin_atlas.atlas.figures import impact_basins_figure
+    from basin_atlas.atlas.stability import ImpactBasin
+
+    iterations = np.array([[-3, -1, 4], [0, -2, 12]], dtype=np.int64)  # not an impact, not converged, converged
+    basin = ImpactBasin(orbit="P11", point=None, taus=np.array([-0.01, 0.01]), ws=np.array([-0.01, 0.0, 0.01]),
+                        iterations=iterations, windows=np.zeros(1), epsilon=0.02)
+    figure = impact_basins_figure([basin], [5])
+    (axes,) = figure.axes
+    assert axes.get_ylabel() == "w = Δv⁻ / g [s]" and axes.get_xlabel() == "τ = t − t̄ [s]"
+    legend = [text.get_text() for text in figure.legends[0].get_texts()]
+    assert legend == ["not an impact (the ball does not approach the paddle)", "not converged within the iterations",
+                      "converged", "the orbit's impact"]
+    drawn = np.ma.filled(np.asarray(axes.images[0].get_array(), dtype=float).T, np.nan)
+    assert np.isnan(drawn[0, 0]) and drawn[0, 1] == 0 and drawn[0, 2] == 1 and drawn[1, 2] == 0  # 12 > 5 iterations
+    assert "w = Δv⁻/g" in figure.get_suptitle()
+
+
+def test_feasibility_figure_says_apexes_are_absolute_positions():
+    """Item 9: feasibility.png says that P21's apex is an absolute position that can lie below 0."""
+    pytest.importorskip("matplotlib")
+    from basin_atlas.atlas.feasibility import FEASIBILITY_KEYS, feasibility_study
+    from basin_atlas.atlas.figures import feasibility_figure
+    from basin_atlas.atlas.study_spec import parse_study_spec
+
+    result = feasibility_study(parse_study_spec("[feasibility]\nfrequencies = 3\ndrops = 60\n",
+                                                {"feasibility": FEASIBILITY_KEYS}))
+    top = feasibility_figure(result.dataset).axes[0]
+    assert top.get_ylabel() == "apex position x [m] (0: the nominal impact point)"
+    notes = [text.get_text() for text in top.texts]
+    assert any("P21's lower apex can lie below 0" in note for note in notes), notes
+
+
+def test_the_plot_command_prints_the_figure_path_and_size(small_store, tmp_path, monkeypatch):
+    """Item 9: `basin-atlas plot` says where the figure is and how big; --show without a display says so."""
+    pytest.importorskip("matplotlib")
+    monkeypatch.setattr("matplotlib.get_backend", lambda: "agg")  # a headless session, even where a display is
+    out = tmp_path / "basins.png"
+    result = CliRunner().invoke(main, ["plot", str(small_store), "--out", str(out), "--restitution", "0.8", "--show"])
+    assert result.exit_code == 0, result.output
+    size = out.stat().st_size
+    assert f"wrote {out.resolve()} ({size / 1024:.0f} KiB)" in result.stdout
+    assert "--show: matplotlib's backend is" in result.stderr and "open the file instead" in result.stderr
