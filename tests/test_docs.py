@@ -19,6 +19,7 @@ import io
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -69,6 +70,46 @@ def test_the_readme_example_runs(tmp_path):
     assert success == "False" or float(time_to_pattern) > 0
     assert verified.startswith("[") and verified.count("'") == 8, verified
     assert (tmp_path / "reference.zarr" / "zarr.json").exists()
+
+
+def _command_lines():
+    """Every ``basin-atlas ...`` line in a code block of the README and the docs' pages: (file, line)."""
+    pages = [README, *sorted((REPOSITORY / "docs").rglob("*.md"))]
+    for page in pages:
+        if "_build" in page.parts or "jupyter_execute" in page.parts:
+            continue
+        for block in re.findall(r"^```[a-z]*\n(.*?)^```", page.read_text(encoding="utf-8"), flags=re.MULTILINE | re.DOTALL):
+            for line in block.splitlines():
+                for command in re.split(r"\s&&\s", line):
+                    command = command.strip().removeprefix("$ ").strip()
+                    if re.match(r"(\S*/)?basin-atlas \S", command):
+                        yield page.relative_to(REPOSITORY), command
+
+
+def test_every_command_line_in_the_docs_parses():
+    """The commands the README and the docs show exist, with the options they show (click's own parser).
+
+    A synopsis line (``[--workers N]``, ``auto|dask``) is read with its optional parts in and the first
+    alternative of each ``a|b``; nothing is run.
+    """
+    import click
+
+    from basin_atlas.workflows import cli
+
+    checked = 0
+    for page, line in _command_lines():
+        words = shlex.split(re.sub(r"\s+#.*$", "", line))      # without a trailing comment
+        words = [word.strip("[]").split("|")[0] for word in words]
+        name, args = words[1], [word for word in words[2:] if word not in ("", "...")]
+        assert name in cli.COMMANDS, f"{page}: {line!r}: no command {name!r}"
+        command = cli.main.get_command(None, name)
+        parser = command.make_parser(click.Context(command, info_name=name))
+        try:
+            parser.parse_args(args)
+        except click.UsageError as error:
+            pytest.fail(f"{page}: {line!r}: {error.format_message()}")
+        checked += 1
+    assert checked >= 20, f"only {checked} command lines found in the docs"
 
 
 # --- the built site in a browser ---------------------------------------------------------------------
