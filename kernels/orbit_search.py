@@ -29,8 +29,13 @@ from .params import check_int, check_range
 from .sinusoid import harmonic_impact_sequence_kernel, harmonic_impact_step, harmonic_state
 
 __all__ = [
+    "Branch",
+    "CATALOGUE_CODES",
     "HarmonicOrbit",
     "OrbitSearchError",
+    "catalogue_rows",
+    "continue_orbit",
+    "sweep_branches",
     "find_orbits",
     "flip_parameter",
     "phase_copies",
@@ -202,8 +207,8 @@ def phase_copies(orbit, period):
     cycle = orbit.k * period
     copies = []
     for p in range(orbit.k):
-        shifted = np.sort(np.mod(orbit.impact_times + p * period, cycle))
-        if not any(np.allclose(shifted, c, rtol=0, atol=SAME_ORBIT * period) for c in copies):
+        shifted = np.mod(orbit.impact_times + p * period, cycle)  # in the orbit's impact order
+        if not any(np.allclose(np.sort(shifted), np.sort(c), rtol=0, atol=SAME_ORBIT * period) for c in copies):
             copies.append(shifted)
     return copies
 
@@ -253,7 +258,7 @@ def find_orbits(excitation, restitution, *, l_max=2, k_max=4, heights=None):
     Args:
         excitation: :class:`kernels.excitation.Harmonics`.
         restitution: e in (0, 1).
-        heights: drop heights [m] of the attractor search (default 24 heights up to g (k_max T)^2 / 2).
+        heights: drop heights [m] of the attractor search (default 12 heights up to g (k_max T)^2 / 2).
 
     Returns:
         list of :class:`HarmonicOrbit`, distinct, sorted by (l, k, first impact time).
@@ -290,7 +295,7 @@ def find_orbits(excitation, restitution, *, l_max=2, k_max=4, heights=None):
                         pass
     if heights is None:
         top = g * (k_max * period) ** 2 / 2
-        heights = excitation.max_position + np.linspace(0.02, 1.0, 24) * top
+        heights = excitation.max_position + np.linspace(0.02, 1.0, 12) * top
     for l, k, t, v in _attractor_guesses(excitation, restitution, l_max, k_max, heights):
         try:
             add(solve_orbit(excitation, restitution, l, k, t, v))
@@ -348,3 +353,136 @@ def flip_parameter(make_excitation, restitution, orbit, low, high, *, tolerance=
             return 0.5 * (a + b)
         previous_value, previous = value, current
     raise OrbitSearchError(f"the branch does not flip in [{low!r}, {high!r}] (p(-1) = {previous.flip!r} at the end)")
+
+
+#: Label codes an atlas's own catalogue may give its orbits: 1..7 and 11..127 (-1, 0, 8, 9, 10 keep MODEL.md 4's meaning).
+CATALOGUE_CODES = tuple(range(1, 8)) + tuple(range(11, 128))
+
+
+class Branch(NamedTuple):
+    """One orbit branch across the slices of a sweep: the same P_l^k, followed by continuation.
+
+    ``orbits[i]`` is the branch's :class:`HarmonicOrbit` at slice i (None where it does not exist);
+    ``copies[i]`` its phase copies (impact times modulo k T [s]) in a fixed order along the branch;
+    ``codes`` one label code per copy (empty when the branch is stable nowhere), ``names`` theirs.
+    """
+
+    l: int
+    k: int
+    orbits: list
+    copies: list
+    codes: tuple
+    names: tuple
+
+
+def _between(a, b, s):
+    """The excitation a fraction ``s`` of the way from ``a`` to ``b`` (same harmonics and phases)."""
+    return Harmonics(a.amplitudes + s * (b.amplitudes - a.amplitudes), a.frequency + s * (b.frequency - a.frequency),
+                     list(a.harmonics), list(a.phases), gravity=a.gravity)  # fmt: skip
+
+
+def continue_orbit(orbit, start, end, *, max_substeps=64):
+    """Follow ``orbit`` from slice ``start`` to ``end`` (each ``(excitation, restitution)``) by Newton; or None."""
+    (exc_a, e_a), (exc_b, e_b) = start, end
+    substeps = 4
+    while substeps <= max_substeps:
+        current, ok = orbit, True
+        for j in range(1, substeps + 1):
+            s = j / substeps
+            try:
+                current = solve_orbit(_between(exc_a, exc_b, s), e_a + s * (e_b - e_a), orbit.l, orbit.k,
+                                      current.impact_times[0], current.v_post[0])  # fmt: skip
+            except OrbitSearchError:
+                ok = False
+                break
+        if ok:
+            return current
+        substeps *= 2
+    return None
+
+
+def _order_copies(copies, previous, cycle):
+    """``copies`` reordered so copy p continues ``previous[p]`` (nearest first impact modulo the cycle)."""
+    if previous is None or len(previous) != len(copies):
+        return copies
+    ordered = []
+    remaining = list(copies)
+    for old in previous:
+        distances = [abs((c[0] - old[0] + cycle / 2) % cycle - cycle / 2) for c in remaining]
+        ordered.append(remaining.pop(int(np.argmin(distances))))
+    return ordered
+
+
+def sweep_branches(slices, *, l_max=2, k_max=4):
+    """The orbit branches of a sweep: orbits found in every slice and matched by continuation.
+
+    Args:
+        slices: ``(excitation, restitution)`` per slice, in an order where consecutive slices are
+            neighbours (a path through the sweep grid), so continuation between them is short.
+
+    Returns:
+        list of :class:`Branch`; a code names one branch (and one phase copy) in every slice.
+        An orbit found in a slice that no branch continues into starts a new branch.
+    """
+    branches = []  # [l, k, orbits, copies]
+    for i, (excitation, restitution) in enumerate(slices):
+        period, g = excitation.period, excitation.gravity
+        found = find_orbits(excitation, restitution, l_max=l_max, k_max=k_max)
+        claimed = [False] * len(found)
+        for branch in branches:
+            previous = branch[2][i - 1] if i > 0 else None
+            orbit = None
+            if previous is not None:
+                orbit = continue_orbit(previous, slices[i - 1], slices[i])
+            if orbit is not None:
+                for j, other in enumerate(found):
+                    if not claimed[j] and same_orbit(orbit, other, period, g):
+                        claimed[j], orbit = True, other
+                        break
+                else:
+                    if any(same_orbit(orbit, other[2][i], period, g) for other in branches
+                           if len(other[2]) > i and other[2][i] is not None):  # fmt: skip
+                        orbit = None  # two branches merged (a fold): the older one keeps it
+            branch[2].append(orbit)
+            cycle = branch[1] * period
+            copies = phase_copies(orbit, period) if orbit is not None else None
+            branch[3].append(_order_copies(copies, branch[3][i - 1] if i > 0 else None, cycle) if copies else None)
+        for j, orbit in enumerate(found):
+            if not claimed[j]:
+                branches.append([orbit.l, orbit.k, [None] * i + [orbit], [None] * i + [phase_copies(orbit, period)]])
+    result = []
+    codes = iter(CATALOGUE_CODES)
+    counts = {}
+    for l, k, orbits, copies in branches:
+        stable = any(o is not None and o.stable for o in orbits)
+        n_copies = max(len(c) for c in copies if c is not None)
+        names, branch_codes = (), ()
+        if stable:
+            counts[(l, k)] = counts.get((l, k), 0) + 1
+            suffix = "" if counts[(l, k)] == 1 else f"#{counts[(l, k)]}"
+            letters = "ABCDEFGHIJKLMNOP"
+            names = tuple(f"P{l}{k}{letters[p] if n_copies > 1 else ''}{suffix}" for p in range(n_copies))
+            try:
+                branch_codes = tuple(next(codes) for _ in range(n_copies))
+            except StopIteration:
+                raise BasinAtlasError(
+                    f"the sweep has more stable orbit copies than the {len(CATALOGUE_CODES)} label codes; "
+                    "narrow the sweep or lower k_max"
+                ) from None
+        result.append(Branch(l, k, orbits, copies, branch_codes, names))
+    return result
+
+
+def catalogue_rows(branches, index):
+    """The kernel's catalogue table (:data:`kernels.sinusoid.CATALOGUE_COLUMNS`) at slice ``index``: stable orbits only."""
+    rows = []
+    for branch in branches:
+        orbit = branch.orbits[index]
+        if orbit is None or not orbit.stable or not branch.codes:
+            continue
+        copies = branch.copies[index]
+        for p, copy in enumerate(copies):
+            code = branch.codes[min(p, len(branch.codes) - 1)]
+            for j in range(orbit.l):  # a copy's impact times are in the orbit's impact order
+                rows.append((code, orbit.l, orbit.k, copy[j], orbit.v_pre[j]))
+    return np.array(rows, dtype=float).reshape(-1, 5)
