@@ -281,11 +281,18 @@ def label_table() -> str:
     from basin_atlas.kernels import labels
 
     meaning = {
-        "OUTSIDE": "the state is outside the region R of MODEL.md (not simulated)",
-        "UNRESOLVED": "no decision within the impact budget",
-        "OTHER": "a periodic orbit that is not in the catalogue",
-        "REST": "the ball comes to rest on the paddle",
-        "TOO_HIGH": "a flight above the height limit",
+        "OUTSIDE": "the initial state is not in the region R (MODEL.md 5); not simulated",
+        "UNRESOLVED": "no orbit within `max_impacts` impacts",
+        "P11": "one impact per period, apex h1",
+        "P12A": "one impact every 2 periods, apex 4 h1, even periods since the join",
+        "P12B": "one impact every 2 periods, odd periods",
+        "P13A": "one impact every 3 periods, apex 9 h1, periods since the join = 0 mod 3",
+        "P13B": "as P13A, = 1 mod 3",
+        "P13C": "as P13A, = 2 mod 3",
+        "P21": "two impacts per period, two apex heights",
+        "OTHER": "another P_l^k orbit, not in the catalogue",
+        "REST": "the ball comes to rest on the paddle (two impacts closer than `rest_interval`)",
+        "TOO_HIGH": "a flight above `height_limit`",
     }
     rows = ["| code | name | flag meaning | what it means |", "|---|---|---|---|"]
     flags = labels.FLAG_MEANINGS.split()
