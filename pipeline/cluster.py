@@ -137,6 +137,10 @@ class SlurmSpec:
     """Options of a dask-jobqueue ``SLURMCluster`` (``[cluster.slurm]``); ``None`` means jobqueue's default.
 
     ``memory`` is per job ("4GB"), ``walltime`` is "HH:MM:SS", ``jobs`` is how many jobs to start.
+    ``queue`` and ``account`` are SLURM's partition and account; ``cores`` and ``processes`` are per
+    job (the tile tasks run single-threaded, one per core); ``job_extra_directives`` are further
+    ``#SBATCH`` lines; ``local_directory`` is the workers' scratch space (node-local disk) and
+    ``log_directory`` where the jobs' logs go.
     """
 
     queue: str | None = None

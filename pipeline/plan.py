@@ -70,7 +70,12 @@ class Tile:
 
 @dataclass(frozen=True)
 class GridSlice:
-    """One 2-D (x, v) slice of the atlas: a parameter combination and a phase."""
+    """One 2-D (x, v) slice of the atlas: a parameter combination and a phase.
+
+    Attributes:
+        parameter_index: the index along each of the five parameter axes.
+        phase_index: the index along ``phase``.
+    """
 
     parameter_index: tuple[int, ...]
     phase_index: int
@@ -93,7 +98,13 @@ class GridSlice:
 
 @dataclass(frozen=True)
 class TilePlan:
-    """Every tile of an atlas, in a fixed order, with the array shape and chunk shape they imply."""
+    """Every tile of an atlas, in a fixed order, with the array shape and chunk shape they imply.
+
+    Attributes:
+        shape: the ``label`` array's shape, the eight dimensions of the schema.
+        chunks: its chunk shape: one tile of one (parameters, phase) slice.
+        tiles: every :class:`Tile`, in plan order.
+    """
 
     shape: tuple[int, ...]
     chunks: tuple[int, ...]

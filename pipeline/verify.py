@@ -104,7 +104,15 @@ class IntegrityReport:
 
 @dataclass(frozen=True)
 class VerifyReport(IntegrityReport):
-    """Result of :func:`verify_store`: the tiles (and margin slices) of a build store that are missing or altered."""
+    """Result of :func:`verify_store`: the tiles (and margin slices) of a build store that are missing or altered.
+
+    Attributes:
+        store: the store verified (path or URL).
+        tiles_total: tiles in the store's plan.
+        reference: what the tiles were checked against (the finalized manifest, or the build ledger).
+        missing: tiles (and margin slices) with no chunk in the store.
+        altered: tile -> why it differs from its recorded digest.
+        problems: any other inconsistency (metadata, coordinates, the stored spec and its hash)."""
 
     store: str
     tiles_total: int

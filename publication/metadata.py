@@ -64,6 +64,8 @@ _VERSION = re.compile(r"[0-9A-Za-z][0-9A-Za-z.+_-]*")
 class Creator:
     """A creator of the dataset: a name and an ORCID iD, a ROR id or an e-mail address, and what it is.
 
+    ``name`` is as given; ``orcid`` (``0000-0002-1825-0097``, check digit verified), ``ror`` and
+    ``email`` are the identifier the text held, if any.
     ``kind`` is ``"person"`` (an ORCID iD is a person's), ``"organisation"`` (a ROR id, or a name ending in
     ``(organisation)``), or None when the text does not say (DataCite's nameType and ACDD's creator_type are
     then left out rather than guessed).
