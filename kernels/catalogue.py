@@ -12,9 +12,10 @@ from typing import NamedTuple
 import numpy as np
 
 from . import labels as L
+from .arguments import check_instance
 from .balls import impact_sequence
 from .designs import StabilizingDesign
-from .params import ModelParameters, SimulationSettings
+from .params import ModelParameters, SimulationSettings, check_finite, check_int
 from .simulate import bounce
 from .states import classify_states
 
@@ -65,6 +66,9 @@ def impact_map(design: StabilizingDesign, t, v_pre, impacts=1):
 
     Returns ``(t_next [s], v_pre_next [m/s])`` (NaN if the ball comes to rest first).
     """
+    check_instance("design", design, StabilizingDesign, "a kernels.StabilizingDesign")
+    t, v_pre = check_finite("t", t), check_finite("v_pre", v_pre)
+    impacts = check_int("impacts", impacts, 1, 10**6)
     params = design.params
     trajectory = design.trajectory
     start = trajectory.start_time
@@ -166,7 +170,6 @@ def _describe(design, name, code, l, k, phase_index, fixed):
     return OrbitInfo(name, code, l, k, phase_index, times, positions, v_pres, apex, eigenvalues, modulus, modulus < 1)
 
 
-@functools.lru_cache(maxsize=64)
 def orbit_catalogue(params=None, settings=None):
     """The seven orbits of the atlas's ``orbit`` dimension on the stabilizing trajectory for ``params``.
 
@@ -183,6 +186,13 @@ def orbit_catalogue(params=None, settings=None):
     """
     params = params if params is not None else ModelParameters()
     settings = settings if settings is not None else SimulationSettings()
+    check_instance("params", params, ModelParameters, "a kernels.ModelParameters")
+    check_instance("settings", settings, SimulationSettings, "a kernels.SimulationSettings")
+    return _catalogue(params, settings)
+
+
+@functools.lru_cache(maxsize=64)
+def _catalogue(params, settings):
     design = StabilizingDesign(params)
     g = params.gravity
     half_period = design.period / 2

@@ -386,10 +386,16 @@ def bottom_point_states(
     """
     trajectory = chaos_trajectory(stroke, acceleration)
     position = check_finite("position", position)
+    velocity = check_finite("velocity", velocity)
     if position < 0.0:
         raise BasinAtlasError(f"position={position!r} m is below the paddle (x = 0 at t = 0); start the ball above it")
     samples = check_int("samples", samples, 1)
     burn_in = check_int("burn_in", burn_in, 0)
+    restitution = check_range("restitution", restitution, 0.0, 1.0)
+    gravity = check_range("gravity", gravity, 0.0)
+    apex = max(position + velocity * velocity / (2.0 * gravity), height_bound(stroke, acceleration, restitution, gravity))
+    check_flight("stroke", stroke, period=trajectory.period, gravity=gravity, height=apex,
+                 hint="give a longer chaos period (a larger stroke or a smaller acceleration) or a lower ball")
     # The sample times, states and apexes: about 6 float64 arrays of burn_in + samples, made before any check below.
     check_allocation("samples", samples, items=samples + burn_in, item_bytes=48, hint="lower samples or burn_in")
     check_impacts("samples", samples, impacts=samples + burn_in, hint="lower samples or burn_in")
@@ -430,4 +436,6 @@ def stability_limit(restitution=DEFAULT_RESTITUTION, gravity=GRAVITY):
     Args:
         restitution: e, in (0, 1); gravity: g [m/s^2].
     """
+    restitution = check_range("restitution", restitution, 0.0, 1.0)
+    gravity = check_range("gravity", gravity, 0.0)
     return 2.0 * gravity * (1.0 + restitution**2) / (1.0 + restitution) ** 2

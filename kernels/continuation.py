@@ -23,12 +23,14 @@ from typing import NamedTuple
 import numpy as np
 
 from ._numba import jit
+from .arguments import check_instance
+from .budget import check_allocation
 from .catalogue import CATALOGUE_ROWS, orbit_catalogue
 from .chaos import impact_step_kernel
 from .designs import StabilizingDesign
 from .errors import BasinAtlasError
 from .labels import ORBIT_FAMILIES, P21
-from .params import ModelParameters, check_int, check_range
+from .params import ModelParameters, check_finite, check_int, check_range, real_array, short_repr
 from .simulate import bounce
 
 __all__ = [
@@ -203,11 +205,15 @@ def solve_fixed_point(design, l, k, time, velocity, *, before=False, iterations=
     Raises:
         OrbitNotFound: Newton failed (no impact, singular, diverged, not converged, chatter).
     """
-    l = check_int("l", l, 1)
-    k = check_int("k", k, 1)
+    check_instance("design", design, StabilizingDesign, "a kernels.StabilizingDesign")
+    l = check_int("l", l, 1, 64)
+    k = check_int("k", k, 1, 64)
+    iterations = check_int("iterations", iterations, 1, 10_000)
+    tolerance = check_range("tolerance", tolerance, 0.0)
+    before = check_instance("before", before, (bool, np.bool_), "true or false")
     params = design.params
-    time = float(time)
-    velocity = float(velocity)
+    time = check_finite("time", time)
+    velocity = check_finite("velocity", velocity)
     if before:
         _, u, _ = design.trajectory.state(time)
         velocity = bounce(params.restitution, velocity, u)
@@ -216,7 +222,8 @@ def solve_fixed_point(design, l, k, time, velocity, *, before=False, iterations=
                            time, velocity, iterations, tolerance, out)  # fmt: skip
     if status != CONVERGED:
         raise OrbitNotFound(
-            f"no P{l}{k} fixed point from the guess (t={time!r} s, v+={velocity!r} m/s) for {params!r}: "
+            f"no P{l}{k} fixed point from the guess (time={time!r} s, velocity={velocity!r} m/s after the impact) "
+            f"for {params!r}: "
             f"{STATUS_TEXT[status]} (after {int(out[6])} iterations, residual {out[7]!r})"
         )
     return _describe(design, l, k, out)
@@ -313,12 +320,17 @@ def continue_orbit(start, parameter, values, params=None, *, name=None, locate_t
         :class:`Branch`.  A failure at the first value raises :class:`OrbitNotFound`; a later one
         ends the branch, with ``end_reason`` and ``end_value`` set.
     """
-    if parameter not in BRANCH_PARAMETERS:
-        raise BasinAtlasError(f"parameter={parameter!r} cannot be continued; choose one of {sorted(BRANCH_PARAMETERS)}")
+    if not isinstance(parameter, str) or parameter not in BRANCH_PARAMETERS:
+        raise BasinAtlasError(f"parameter={short_repr(parameter)} cannot be continued; choose one of "
+                              f"{sorted(BRANCH_PARAMETERS)}")
     params = params if params is not None else ModelParameters()
-    values = np.asarray(values, dtype=float)
+    check_instance("params", params, ModelParameters, "a kernels.ModelParameters")
+    check_instance("start", start, FixedPoint, "a kernels.FixedPoint")
+    values = real_array("values", values)
     if values.ndim != 1 or values.size < 2 or not np.all(np.isfinite(values)):
-        raise BasinAtlasError(f"values={values!r} must be a 1-D array of at least two finite parameter values")
+        raise BasinAtlasError(f"values={short_repr(values)} must be a 1-D array of at least two finite parameter values")
+    check_allocation("values", values.shape, items=values.size, item_bytes=4096,
+                     hint="continue over fewer values")
     steps = np.diff(values)
     if not (np.all(steps > 0) or np.all(steps < 0)):
         raise BasinAtlasError("values must be strictly monotone (increasing or decreasing)")
@@ -463,7 +475,8 @@ def orbit_fixed_point(params=None, orbit="P11"):
         OrbitNotFound: Newton failed, or the catalogue has no P21 for these parameters.
     """
     params = params if params is not None else ModelParameters()
-    if orbit not in FIXED_POINT_ORBITS:
+    check_instance("params", params, ModelParameters, "a kernels.ModelParameters")
+    if not isinstance(orbit, str) or orbit not in FIXED_POINT_ORBITS:
         raise BasinAtlasError(f"orbit={orbit!r} is not a fixed point of the catalogue; choose one of "
                               f"{list(FIXED_POINT_ORBITS)}")  # fmt: skip
     l, k = FIXED_POINT_ORBITS[orbit]

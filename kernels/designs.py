@@ -9,8 +9,9 @@
 
 import math
 
+from .arguments import check_instance
 from .errors import BasinAtlasError
-from .params import ModelParameters, check_range
+from .params import ModelParameters, check_finite, check_range
 from .trajectory import Trajectory
 
 #: Phase of the chaos bottom point (x = -A, v = 0), where the thesis switches.
@@ -36,6 +37,9 @@ class StabilizingDesign:
     """
 
     def __init__(self, params: ModelParameters, acceleration_limit=None):
+        check_instance("params", params, ModelParameters, "a kernels.ModelParameters")
+        if acceleration_limit is not None:
+            acceleration_limit = check_range("acceleration_limit", acceleration_limit, 0.0)
         g, e = params.gravity, params.stabilizing_restitution  # the design's e, not the ball's (MODEL.md 2.1)
         h1, a_p, c = params.apex_height, params.impact_acceleration, params.start_velocity_factor
         self.params = params
@@ -75,7 +79,8 @@ class StabilizingDesign:
             c * v1,
             -p,
             acceleration_limit=acceleration_limit,
-            name="stabilizing trajectory",
+            name="stabilizing trajectory (acceleration_limit)" if acceleration_limit is not None
+            else "stabilizing trajectory",
         )
         self.bottom_time = q + 2.0 * u / a_m
         self.bottom_position = self.trajectory.state(self.bottom_time)[0]
@@ -118,6 +123,9 @@ def chaos_trajectory(stroke=0.03, acceleration=2 * 9.81, *, start_time=0.0):
     acceleration = check_range("chaos acceleration", acceleration, 0.0)
     period = math.sqrt(32.0 * stroke / acceleration)
     v0 = math.sqrt(2.0 * stroke * acceleration)
+    if not (math.isfinite(period) and math.isfinite(v0) and period > 0 and math.isfinite(period * period * acceleration)):
+        raise BasinAtlasError(f"stroke={stroke!r} with acceleration={acceleration!r}: the chaos period {period!r} s "
+                              "or its velocity is not a finite positive float; give values of physical size")
     return Trajectory(
         [period / 2, period / 2], [-acceleration, acceleration], 0.0, v0, start_time, name="chaos trajectory"
     )
@@ -136,6 +144,14 @@ def transfer_trajectory(position, velocity, target_position, acceleration, *, st
     already is the target (no motion needed).
     """
     a_t = check_range("transition acceleration", acceleration, 0.0)
+    position, velocity = check_finite("position", position), check_finite("velocity", velocity)
+    target_position = check_finite("target_position", target_position)
+    start_time = check_finite("start_time", start_time)
+    # The pieces' durations must stay finite floats: |e0| a_t and v^2 far below the float range.
+    for name, value in (("position", position), ("velocity", velocity), ("target_position", target_position)):
+        if abs(value) > 1e100:
+            raise BasinAtlasError(f"{name}={value!r} is invalid: expected |{name}| <= 1e100 (the transfer's "
+                                  "durations would not be finite)")
     e0 = position - target_position
     stop_offset = e0 + velocity * abs(velocity) / (2.0 * a_t)
     if stop_offset > 0:
@@ -167,6 +183,7 @@ class SwitchedPaddle:
     """
 
     def __init__(self, params: ModelParameters, phase):
+        check_instance("params", params, ModelParameters, "a kernels.ModelParameters")
         phase = check_range("phase", phase, 0.0, 1.0, low_open=False)
         self.params, self.phase = params, phase
         self.design = design = StabilizingDesign(params)
@@ -209,8 +226,16 @@ def chaos_paddle(params: ModelParameters, start_time, start_position=None, start
         ``(trajectory, chaos_start)``: the paddle from ``start_time`` on, and the time [s] at which
         the chaos trajectory starts at its bottom point (phase 0.75).
     """
+    check_instance("params", params, ModelParameters, "a kernels.ModelParameters")
+    start_time = check_finite("start_time", start_time)
+    start_velocity = check_finite("start_velocity", start_velocity)
     if start_position is None:
         start_position = StabilizingDesign(params).bottom_position
+    start_position = check_finite("start_position", start_position)
+    for name, value in (("start_position", start_position), ("start_velocity", start_velocity)):
+        if abs(value) > 1e100:
+            raise BasinAtlasError(f"{name}={value!r} is invalid: expected |{name}| <= 1e100 (the transfer's "
+                                  "durations would not be finite)")
     chaos = chaos_trajectory(params.stroke, params.chaos_acceleration)
     transfer = transfer_trajectory(
         start_position, start_velocity, -params.stroke, params.transition_acceleration, start_time=start_time

@@ -67,6 +67,7 @@ import numpy as np
 
 from ._numba import jit
 from .errors import BasinAtlasError
+from .params import check_int, short_repr
 
 #: Method ids of the kernels.
 NNA = 0
@@ -105,8 +106,12 @@ def membership_table(codes):
     array([4, 5, 6])
     """
     table = np.zeros(MEMBER_TABLE_SIZE, dtype=np.bool_)
-    for code in codes:
-        if not FIRST_ORBIT_CODE - 1 <= code <= MEMBER_TABLE_SIZE - 2:
+    if isinstance(codes, (str, bytes)) or not isinstance(codes, (list, tuple, set, frozenset, range, np.ndarray)):
+        raise BasinAtlasError(f"codes={short_repr(codes)} is not a collection of label codes (got "
+                              f"{type(codes).__name__}); give e.g. (4, 5, 6)")
+    for code in np.asarray(list(codes), dtype=object).ravel():
+        if isinstance(code, (bool, np.bool_)) or not isinstance(code, (int, np.integer)) or \
+                not FIRST_ORBIT_CODE - 1 <= code <= MEMBER_TABLE_SIZE - 2:
             raise BasinAtlasError(f"codes contains {code!r}; valid member codes are 0..10 (OUTSIDE, -1, never counts)")
         table[code + 1] = True
     return table
@@ -533,7 +538,10 @@ def orbit_margin_into(labels, own, code, out):
 
 def _margin_labels(labels) -> np.ndarray:
     """``labels`` as a contiguous 2-D int8 array, or one clear error."""
-    labels = np.ascontiguousarray(labels)
+    try:
+        labels = np.ascontiguousarray(labels)
+    except (TypeError, ValueError) as error:  # ragged nested lists
+        raise BasinAtlasError(f"labels={short_repr(labels)} is not an array ({error}); give a 2-D int8 array") from None
     if labels.ndim != 2 or labels.dtype != np.int8:
         raise BasinAtlasError(f"labels must be a 2-D int8 array; got dtype {labels.dtype} and shape {labels.shape}")
     return labels
@@ -573,7 +581,10 @@ def own_basin_margin_in_bands(labels, limit=MAX_MARGIN, bands=2, mapper=map):
     """
     labels, limit = _margin_labels(labels), _margin_limit(limit)
     nx = labels.shape[0]
-    bands = max(1, min(int(bands), nx // (2 * limit)))
+    bands = check_int("bands", bands, 1, 4096)
+    if not callable(mapper):
+        raise BasinAtlasError(f"mapper={short_repr(mapper)} is not callable; give map or a thread pool's map")
+    bands = max(1, min(bands, nx // (2 * limit)))
     if bands == 1:
         return own_basin_margin(labels, limit)
     edges = [nx * k // bands for k in range(bands + 1)]
@@ -598,8 +609,11 @@ def orbit_margins(labels, codes, limit=MAX_MARGIN):
         limit: saturation, an integer in [1, 127].
     """
     labels, limit = _margin_labels(labels), _margin_limit(limit)
+    table = membership_table(codes)  # checks every code
+    codes = [int(code) for code in np.asarray(list(codes), dtype=object).ravel()]
+    if len(codes) > int(table.sum()):
+        raise BasinAtlasError(f"codes={short_repr(codes)} repeats a code; give each orbit's code once")
     own = own_basin_margin(labels, limit)
-    codes = list(codes)
     out = np.empty((len(codes), *labels.shape), dtype=np.int8)
     for position, code in enumerate(codes):
         orbit_margin_into(labels, own, np.int8(code), out[position])

@@ -183,7 +183,8 @@ def test_a_consistently_rewritten_manifest_does_not_hide_changed_values(publishe
     label[1, 0, 0, 0, 0, 0] = block
     publication.write_checksum_manifest(pub)
     report = publication.verify_publication(pub)
-    assert list(report.altered) == ["tile 1.0.0.0.0.0.0.0"], report.altered
+    # The tile's digest, and (with --zip) the zip member that no longer copies the edited shard.
+    assert set(report.altered) - {"file atlas.zarr.zip"} == {"tile 1.0.0.0.0.0.0.0"}, report.altered
 
 
 def test_bad_input_and_faults_are_refused(small_store, tmp_path, monkeypatch):
