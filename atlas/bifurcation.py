@@ -20,15 +20,16 @@ import dataclasses
 import logging
 import math
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from ..kernels import labels as L
 from ..kernels.errors import BasinAtlasError
-from ..kernels.excitation import Harmonics
+from ..kernels.excitation import Harmonics, excitation_from_mapping
 from ..kernels.orbit_search import OrbitSearchError, catalogue_rows, flip_parameter, solve_orbit, sweep_branches
-from ..kernels.params import SimulationSettings, check_int, check_range
+from ..kernels.params import GRAVITY, SimulationSettings, check_int, check_range
 from ..kernels.sinusoid import bifurcation_kernel, harmonic_tile_kernel
 from .basin_metrics import box_entropy, uncertain_fractions, uncertainty_exponent
 
@@ -36,6 +37,8 @@ __all__ = [
     "BIFURCATION_AXES",
     "BifurcationDiagram",
     "SweepBasins",
+    "VibratedSpec",
+    "parse_vibrated_spec",
     "basins_figure",
     "bifurcation_diagram",
     "bifurcation_figure",
@@ -76,6 +79,76 @@ class BifurcationDiagram:
     branches: tuple
     flips: tuple
     seconds: float
+
+
+#: Sections and keys of a vibrated-ball spec (``[excitation]``'s keys: kernels.excitation.EXCITATION_KEYS).
+VIBRATED_SECTIONS = {
+    "model": ("gravity", "restitution"),
+    "simulation": ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance"),
+    "grid": ("nx", "nv"),
+    "sweep": ("excitation.gamma", "model.restitution"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class VibratedSpec:
+    """A vibrated-ball spec: the excitation, e, the simulation settings, the basin grid and the (Gamma, e) sweep."""
+
+    title: str
+    excitation: object
+    restitution: float
+    settings: SimulationSettings
+    nx: int
+    nv: int
+    gammas: tuple
+    restitutions: tuple
+
+
+def parse_vibrated_spec(text, source="<spec>"):
+    """A :class:`VibratedSpec` from TOML ``text``; unknown sections or keys are refused, naming the valid ones.
+
+    The five-line classical spec (``workflows/specs/vibrated.toml``)::
+
+        title = "The classical vibrated ball"
+        [excitation]
+        kind = "sinusoid"
+        gamma = 1.2
+        frequency = 10.0
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise BasinAtlasError(f"{source} is not valid TOML: {error}") from None
+    unknown = sorted(set(data) - {"title", "excitation", *VIBRATED_SECTIONS})
+    if unknown:
+        raise BasinAtlasError(f"{source}: unknown section(s) or key(s) {unknown}; valid are "
+                              f"{['title', 'excitation', *VIBRATED_SECTIONS]}")  # fmt: skip
+    if "excitation" not in data:
+        raise BasinAtlasError(f"{source} has no [excitation] section; a vibrated-ball spec needs one (kind, gamma, frequency)")
+    for section, keys in VIBRATED_SECTIONS.items():
+        extra = sorted(set(data.get(section, {})) - set(keys))
+        if extra:
+            raise BasinAtlasError(f"{source} [{section}] has unknown key(s) {extra}; valid keys are {list(keys)}")
+    model = data.get("model", {})
+    gravity = check_range("[model] gravity", model.get("gravity", GRAVITY), 0.0)
+    restitution = check_range("[model] restitution", model.get("restitution", 0.8), 0.0, 1.0)
+    excitation = excitation_from_mapping(data["excitation"], gravity, source=f"{source} [excitation]")
+    settings = SimulationSettings(**data.get("simulation", {}))
+    grid = data.get("grid", {})
+    nx = check_int("[grid] nx", grid.get("nx", 128), 2, 8192)
+    nv = check_int("[grid] nv", grid.get("nv", 128), 2, 8192)
+    sweep = data.get("sweep", {})
+    gamma = getattr(excitation, "gamma", math.nan)
+    gammas = tuple(check_range("[sweep] excitation.gamma", g, 0.0) for g in sweep.get("excitation.gamma", [gamma]))
+    restitutions = tuple(check_range("[sweep] model.restitution", e, 0.0, 1.0)
+                         for e in sweep.get("model.restitution", [restitution]))  # fmt: skip
+    for name, values in (("excitation.gamma", gammas), ("model.restitution", restitutions)):
+        if list(values) != sorted(set(values)):
+            raise BasinAtlasError(f"{source} [sweep] {name}={list(values)!r} must be increasing, without repeats")
+    title = data.get("title", "Vibrated-ball atlas")
+    if not isinstance(title, str):
+        raise BasinAtlasError(f"{source} title={title!r} must be a string")
+    return VibratedSpec(title, excitation, restitution, settings, nx, nv, gammas, restitutions)
 
 
 def _excitation_at(excitation, restitution, axis, value):
@@ -331,14 +404,19 @@ def bifurcation_figure(diagram, variable="phase"):
         colour = colours[number % len(colours)]
         values = branch[variable]
         for j in range(branch["l"]):
+            series = values[:, j].copy()
+            if variable == "phase":  # no line across the wrap from phase 1 to 0
+                wraps = np.abs(np.diff(series)) > 0.5
+                series[1:][wraps] = np.nan
             for stable, style in ((True, "-"), (False, "--")):
-                y = np.where(branch["stable"] == stable, values[:, j], np.nan)
+                y = np.where(branch["stable"] == stable, series, np.nan)
                 ax.plot(diagram.branch_values, y, style, color=colour, lw=1.4,
                         label=branch["name"] if (j == 0 and stable and branch["stable"].any()) else None)  # fmt: skip
-    for name, value in diagram.flips:
+    for number, (name, value) in enumerate(sorted(diagram.flips, key=lambda flip: flip[1])):
         ax.axvline(value, color="k", lw=0.8, ls=":")
-        ax.annotate(f"PD {name}\n{value:.9f}", (value, 1.0), xycoords=("data", "axes fraction"), fontsize=7,
-                    ha="left", va="top")  # fmt: skip
+        ax.plot([value], [1.0 - 0.06 * (number % 5)], "kv", ms=4, transform=ax.get_xaxis_transform())
+        ax.annotate(f"PD {name} {value:.9f}", (value, 1.0 - 0.06 * (number % 5)), xycoords=("data", "axes fraction"),
+                    fontsize=7, ha="left", va="top", xytext=(3, 0), textcoords="offset points")  # fmt: skip
     ax.set_xlabel("Γ = A ω² / g" if diagram.axis == "gamma" else "restitution e")
     ax.set_ylabel("impact phase (t mod T) / T" if variable == "phase" else "post-impact velocity v⁺ [m/s]")
     ax.set_title("Bifurcation diagram (points: impacts after the transient; solid: stable, dashed: unstable)")

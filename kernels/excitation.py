@@ -19,7 +19,9 @@ from .params import GRAVITY, check_int, check_range, real_array, short_repr
 from .trajectory import Trajectory
 
 __all__ = [
+    "EXCITATION_KEYS",
     "EXCITATION_KINDS",
+    "excitation_from_mapping",
     "periodic_roots",
     "Harmonics",
     "PiecewiseExcitation",
@@ -300,3 +302,49 @@ class PiecewiseExcitation:
 def piecewise_excitation(durations, accelerations, start_position=0.0, start_velocity=0.0):
     """:class:`PiecewiseExcitation` (checked: finite pieces, durations > 0, a closing cycle)."""
     return PiecewiseExcitation(durations, accelerations, start_position, start_velocity)
+
+
+#: Keys of an ``[excitation]`` section, per kind (``kind`` itself is always allowed).
+EXCITATION_KEYS = {
+    "sinusoid": ("gamma", "amplitude", "frequency", "phase"),
+    "harmonics": ("amplitudes", "harmonics", "phases", "frequency"),
+    "piecewise": ("durations", "accelerations", "start_position", "start_velocity"),
+}
+
+
+def excitation_from_mapping(section, gravity=GRAVITY, source="[excitation]"):
+    """The excitation an ``[excitation]`` mapping describes (MODEL.md 10), every key checked.
+
+    ``kind = "sinusoid"`` takes ``frequency`` [Hz] and ``gamma`` or ``amplitude`` [m] (and ``phase``
+    [rad]); ``"harmonics"`` takes ``amplitudes`` [m], ``harmonics`` (integers), ``phases`` [rad] and
+    ``frequency``; ``"piecewise"`` takes ``durations`` [s], ``accelerations`` [m/s^2] and optionally
+    ``start_position`` [m] and ``start_velocity`` [m/s].  Unknown keys are refused, naming the valid ones.
+
+    >>> round(excitation_from_mapping({"kind": "sinusoid", "gamma": 2.0, "frequency": 10.0}).gamma, 12)
+    2.0
+    """
+    if not isinstance(section, dict):
+        raise BasinAtlasError(f"{source} must be a table of keys; got {short_repr(section)}")
+    kind = section.get("kind", "sinusoid")
+    if kind not in EXCITATION_KINDS:
+        raise BasinAtlasError(f"{source} kind={kind!r} is not an excitation kind; valid kinds are {list(EXCITATION_KINDS)}")
+    unknown = sorted(set(section) - {"kind", *EXCITATION_KEYS[kind]})
+    if unknown:
+        raise BasinAtlasError(
+            f"{source} has unknown key(s) {unknown} for kind={kind!r}; valid keys are {['kind', *EXCITATION_KEYS[kind]]}"
+        )
+    if "frequency" not in section and kind != "piecewise":
+        raise BasinAtlasError(f"{source} kind={kind!r} needs frequency [Hz] (finite, > 0)")
+    if kind == "sinusoid":
+        return sinusoid(frequency=section["frequency"], amplitude=section.get("amplitude"), gamma=section.get("gamma"),
+                        phase=section.get("phase", 0.0), gravity=gravity)  # fmt: skip
+    if kind == "harmonics":
+        if "amplitudes" not in section:
+            raise BasinAtlasError(f"{source} kind='harmonics' needs amplitudes [m] (a list, each > 0)")
+        return Harmonics(section["amplitudes"], section["frequency"], section.get("harmonics"), section.get("phases"),
+                         gravity=gravity)  # fmt: skip
+    for key in ("durations", "accelerations"):
+        if key not in section:
+            raise BasinAtlasError(f"{source} kind='piecewise' needs {key} (a list, one per piece)")
+    return piecewise_excitation(section["durations"], section["accelerations"], section.get("start_position", 0.0),
+                                section.get("start_velocity", 0.0))  # fmt: skip

@@ -220,9 +220,15 @@ def _p1k_guesses(excitation, restitution, k):
     target = take_off * (1 - restitution) / (1 + restitution)
     if target > excitation.velocity_bound:
         return []
+    if excitation.is_sinusoid:
+        # u = A omega cos(omega t + phi0) = u*: theta = +-acos(u* / (A omega)), both roots in closed form.
+        amplitude, omega, phase = excitation.table[0]
+        theta = math.acos(target / (amplitude * omega))
+        return [(((sign * theta - phase) / omega) % period, take_off) for sign in (1.0, -1.0)]
+    terms = excitation.table
     roots = periodic_roots(
-        lambda t: float(excitation.state(t)[1]) - target,
-        lambda t: float(excitation.state(t)[2]),
+        lambda t: harmonic_state(terms, t)[1] - target,
+        lambda t: harmonic_state(terms, t)[2],
         excitation.acceleration_bound,
         excitation.jerk_bound,
         period,
