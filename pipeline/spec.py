@@ -222,7 +222,7 @@ class AtlasSpec:
 BUILTIN_SPEC_FOLDER = Path(__file__).parent.parent / "workflows" / "specs"
 #: Built-in specs of the atlas-free studies (``basin-atlas feasibility``, ``stability``; format
 #: :mod:`atlas.study_spec`): they live in the same folder but are not atlas specs.
-STUDY_SPEC_NAMES = ("feasibility", "stability")
+STUDY_SPEC_NAMES = ("feasibility", "stability", "vibrated")
 
 
 def builtin_spec_names() -> list[str]:

@@ -45,6 +45,7 @@ COMMANDS = {
     "stability": "Orbit continuation, local (Fig. 4.2) and impact-piece (Fig. 4.3) stability, Ch. 3 vs 4.",
     "publish": "Publish a finished atlas as a citable dataset: read copy, data card, manifest, DataCite, STAC.",
     "export": "Write one (x, v) slice for a controller: netCDF, npz or a C header.",
+    "bifurcation": "The vibrated ball (MODEL.md 10): bifurcation diagram with orbit branches, and (Gamma, e) basins.",
 }
 
 #: Optional dependency (top-level module) -> the extra that installs it, for a one-line hint.
