@@ -37,6 +37,10 @@ hundreds for P21) is covered by many small boxes rather than by the z-hulls of y
 cond C times too large.  Pure Python with numpy (no numba): the proof evaluates whole covers, for
 several radii at once, as arrays of intervals; float arithmetic only *chooses* the shapes, the
 radii and the subdivision thresholds.
+
+One module of about 700 lines: the proof's steps (the cover and its covering, the contraction
+through the chain, the agreement with MODEL.md section 4, the radius search) read the same links
+and hulls, and a reader checks the proof in one place.
 """
 
 import functools
@@ -52,7 +56,7 @@ from .catalogue import orbit_catalogue
 from .certificate import FAILED, PROVEN, Certificate
 from .designs import StabilizingDesign
 from .errors import BasinAtlasError
-from .interval_map import ProofFailure, ProofModel, flight_enclosure, flight_observables, itinerary, require, return_map
+from .interval_map import ProofFailure, ProofModel, flight_enclosure, flight_norms, itinerary, require, return_map
 from .labels import orbit_family
 from .params import ModelParameters, SimulationSettings
 from .simulate import REGION_COLUMNS, bounce
@@ -114,6 +118,7 @@ class _Link(NamedTuple):
     shape: tuple  # C, floats
     inverse: tuple  # interval enclosure of C^-1
     target_shape: tuple  # C' as a degenerate interval matrix
+    target: tuple  # C' (floats)
     threshold: float  # a box of the cover whose norm bound is not below it is cut in four
     defect: float  # proven bound of |C' (F(z*) - z')|
     cover: tuple  # z-boxes (offsets from z*) covering the ellipse of radius 1: (lo0, hi0, lo1, hi1)
@@ -143,21 +148,19 @@ def _unit_cover(shape):
     require(columns * (2.0 * math.hypot(*inverse[1]) / width_w + 4.0) <= _UNIT_COVER_MAX)  # e.g. a forged shape
     a01, a11 = c00 * c01 + c10 * c11, c01 * c01 + c11 * c11
     det = (c00 * c11 - c01 * c10) ** 2
-    lo0, hi0, lo1, hi1, edges = [], [], [], [], []
-    for column in range(-columns, columns):
-        s0, s1 = column * width_s, (column + 1) * width_s
-        nearest = 0.0 if s0 <= 0.0 <= s1 else min(s0 * s0, s1 * s1)
-        half = math.sqrt(max(a11 - det * nearest, 0.0)) / a11
-        centers = (-a01 * s0 / a11, -a01 * s1 / a11)
-        first = math.floor((min(centers) - half) / width_w) - 1
-        last = math.ceil((max(centers) + half) / width_w) + 1
-        rows = np.arange(first, last)
-        lo0.append(np.full(rows.size, s0))
-        hi0.append(np.full(rows.size, s1))
-        lo1.append(rows * width_w)  # the same float expression for a row's top and the next row's bottom
-        hi1.append((rows + 1) * width_w)
-        edges.append((s0, s1, lo1[-1][0], hi1[-1][-1]))
-    return tuple(np.concatenate(part) for part in (lo0, hi0, lo1, hi1)), tuple(np.array(e) for e in zip(*edges))
+    column = np.arange(-columns, columns)
+    s0, s1 = column * width_s, (column + 1) * width_s
+    nearest = np.where((s0 <= 0.0) & (0.0 <= s1), 0.0, np.minimum(s0 * s0, s1 * s1))
+    half = np.sqrt(np.maximum(a11 - det * nearest, 0.0)) / a11
+    low_center, high_center = np.minimum(-a01 * s0 / a11, -a01 * s1 / a11), np.maximum(-a01 * s0 / a11, -a01 * s1 / a11)
+    first = np.floor((low_center - half) / width_w).astype(np.int64) - 1
+    last = np.ceil((high_center + half) / width_w).astype(np.int64) + 1
+    counts = last - first
+    owner = np.repeat(np.arange(column.size), counts)
+    rows = first[owner] + (np.arange(owner.size) - np.repeat(np.cumsum(counts) - counts, counts))
+    # The same float expression for a row's top and the next row's bottom (and a column's edges).
+    boxes = (s0[owner], s1[owner], rows * width_w, (rows + 1) * width_w)
+    return boxes, (s0, s1, first * width_w, last * width_w)
 
 
 def cover_covers(shape, columns, radii):
@@ -227,8 +230,8 @@ def chain(model, flights, center, shape):
         room = (1.0 - RHO_MARGIN) ** (1.0 / count)
         threshold = room if count == 1 else norms[i] / product ** (1.0 / count) * room
         cover, columns = _unit_cover(shapes[i])
-        links.append(_Link(flight, centers[i], shapes[i], _inverse(shapes[i]), target_shape, threshold, defect,
-                           cover, columns))
+        links.append(_Link(flight, centers[i], shapes[i], _inverse(shapes[i]), target_shape, shapes[(i + 1) % count],
+                           threshold, defect, cover, columns))
     return tuple(links)
 
 
@@ -242,10 +245,9 @@ def _box_norm(model, link, d0, d1):
     the intervals of :data:`_HULLS` on each box (a dict of (lo, hi) arrays)."""
     box = (iv.add(iv.point(link.center[0]), d0), iv.add(iv.point(link.center[1]), d1))
     with np.errstate(all="ignore"):
-        _, jac, ok, seen = flight_observables(model, box, link.flight)
-        norm = iv.spectral_norm_bound(iv.matmul(iv.matmul(link.target_shape, jac), link.inverse))
+        norm, _, jac, _, seen = flight_norms(model, box, link.flight, link.target, link.inverse)
     values = (seen.flight_time, *seen.time_gradient, *seen.velocity_gradient, *jac[0], *jac[1])
-    return np.where(ok & np.isfinite(norm), norm, math.inf), dict(zip(_HULLS, values, strict=True))
+    return norm, dict(zip(_HULLS, values, strict=True))
 
 
 def _cover_norms(model, link, radii):
@@ -333,16 +335,17 @@ def _combination_bound(target, rows, first):
     ``target = x_a rows_a + x_b rows_b + R`` with R an interval row, and
     ``|target . d| <= (|x_a| + |x_b|) max_j |rows_j . d| + |R first^-1|_1 |first . d|``.
     """
-    centre = np.array([iv.midpoint(entry) for entry in target])
-    middles = [np.array([iv.midpoint(entry) for entry in row]) for row in rows]
+    centre = [float(iv.midpoint(entry)) for entry in target]
+    middles = [[float(iv.midpoint(entry)) for entry in row] for row in rows]
     best = None
     for a, b in itertools.combinations(range(len(rows)), 2):
-        basis = np.column_stack([middles[a], middles[b]])
-        if not abs(np.linalg.det(basis)) > 1e-12 * np.abs(basis).max() ** 2:
+        (p, q), (r, t) = middles[a], middles[b]  # solve x_a (p, q) + x_b (r, t) = centre (Cramer)
+        det = p * t - r * q
+        if not abs(det) > 1e-12 * max(abs(p), abs(q), abs(r), abs(t)) ** 2:
             continue
-        x = np.linalg.solve(basis, centre)
-        if best is None or abs(x).sum() < best[0]:
-            best = (abs(x).sum(), a, b, float(x[0]), float(x[1]))
+        xa, xb = (centre[0] * t - r * centre[1]) / det, (p * centre[1] - centre[0] * q) / det
+        if best is None or abs(xa) + abs(xb) < best[0]:
+            best = (abs(xa) + abs(xb), a, b, xa, xb)
     if best is None:
         return math.inf
     _, a, b, xa, xb = best

@@ -3,7 +3,10 @@
 The certificates' proofs (:mod:`kernels.certify`) evaluate it over whole batches of boxes: the
 itinerary of a float state (:func:`itinerary`), the enclosure of one impact-to-impact flight with
 its Jacobian and the conditions of the proof (:func:`flight_enclosure`), and the l-impact return map
-(:func:`return_map`).  Pure Python with numpy (no numba), in :mod:`kernels.interval`.
+(:func:`return_map`).  The flight is compiled (:func:`flight_kernel`, scalar intervals box by box,
+with the norm bound of the proof in :func:`norm_kernel`); :func:`flight_observables_reference` is the
+same computation in numpy over :mod:`kernels.interval`, kept as the readable form and the reference
+the tests compare with bit for bit.  (Over 500 lines for that reason: the two forms side by side.)
 
 The map between impacts, with G(t) the ball-minus-paddle gap on the landing piece j:
 ``dt/ds = (u0 - v-)/q``, ``dt/dw = (t - s)/q`` (implicit function theorem; u0 the paddle velocity
@@ -11,11 +14,13 @@ at departure, v- the ball's velocity at landing, q = -G'(t) > 0), ``dv-/ds = g (
 ``dv-/dw = 1 - g dt/dw``, and ``w' = -e v- + (1 + e) u(t)`` with ``du/dt = a_j``.
 """
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from . import interval as iv
+from ._numba import jit
 from .designs import StabilizingDesign
 from .params import ModelParameters, SimulationSettings
 from .simulate import bounce, locate_piece, next_impact, next_piece, paddle_state
@@ -101,8 +106,8 @@ class Observables(NamedTuple):
     departure_acceleration: float
 
 
-def flight_observables(model, box, flight):
-    """:func:`flight_enclosure` and the flight's :class:`Observables`: ``(image, J, ok, observables)``."""
+def flight_observables_reference(model, box, flight):
+    """:func:`flight_observables` in numpy, operation by operation: the readable form and the tests' reference."""
     S, W = box
     i, j, n, between = flight
     g, table = model.g, model.table
@@ -192,3 +197,342 @@ def return_map(model, box, flights):
         ok &= good
         jac = iv.matmul(step, jac)
     return box, jac, ok
+
+
+# --- The same flight, compiled: one box at a time in scalar interval arithmetic (numba) ---------------
+#
+# flight_observables_reference above is the readable numpy form and the slow reference the tests compare
+# with; the kernel below performs the same IEEE operations in the same order on each box (no fastmath),
+# so both give the same bits, and it is about ten times faster: the prover spends nearly all its time here.
+
+_ULP = 2.0**-52
+_TINY = 2.0**-1074
+#: Columns of the kernel's output per box: s', w', the Jacobian (ts, tw, ws, ww), flight time, v-,
+#: d(flight time)/ds, /dw, dv-/ds, /dw, each as (lo, hi).
+_OUT = 24
+
+
+@jit(inline="always")
+def _dn(x):
+    return x - (abs(x) * _ULP + _TINY)
+
+
+@jit(inline="always")
+def _upr(x):
+    return x + (abs(x) * _ULP + _TINY)
+
+
+@jit(inline="always")
+def _min2(a, b):
+    return a if (a < b or a != a) else b  # NaN propagates, as np.minimum
+
+
+@jit(inline="always")
+def _max2(a, b):
+    return a if (a > b or a != a) else b
+
+
+@jit(inline="always")
+def _add(al, ah, bl, bh):
+    return _dn(al + bl), _upr(ah + bh)
+
+
+@jit(inline="always")
+def _sub(al, ah, bl, bh):
+    return _dn(al - bh), _upr(ah - bl)
+
+
+@jit(inline="always")
+def _mul(al, ah, bl, bh):
+    p, q, r, s = al * bl, al * bh, ah * bl, ah * bh
+    return _dn(_min2(_min2(p, q), _min2(r, s))), _upr(_max2(_max2(p, q), _max2(r, s)))
+
+
+@jit(inline="always")
+def _scale(c, al, ah):
+    if c >= 0:
+        return _dn(c * al), _upr(c * ah)
+    return _dn(c * ah), _upr(c * al)
+
+
+@jit(inline="always")
+def _sqr(lo, hi):
+    low_sq, high_sq = lo * lo, hi * hi
+    if lo >= 0:
+        smallest = low_sq
+    elif hi <= 0:
+        smallest = high_sq
+    else:
+        smallest = 0.0
+    return _max2(_dn(smallest), 0.0), _upr(_max2(low_sq, high_sq))
+
+
+@jit(inline="always")
+def _div(al, ah, bl, bh):
+    if bl <= 0.0 and bh >= 0.0:
+        return -math.inf, math.inf
+    p, q, r, s = al / bl, al / bh, ah / bl, ah / bh
+    return _dn(_min2(_min2(p, q), _min2(r, s))), _upr(_max2(_max2(p, q), _max2(r, s)))
+
+
+@jit(inline="always")
+def _sqrt(lo, hi):
+    top = _upr(math.sqrt(_max2(hi, 0.0)))
+    if lo < 0.0:
+        return math.nan, top
+    if lo != lo:
+        return math.nan, top
+    return _max2(_dn(math.sqrt(lo)), 0.0), top
+
+
+@jit
+def flight_kernel(s_lo, s_hi, w_lo, w_hi, table, legs, same_piece, constants, out, ok_out):
+    """:func:`flight_observables_reference` box by box: ``out[b]`` the :data:`_OUT` bounds, ``ok_out[b]``.
+
+    ``legs``: rows (piece, periods) of the pieces flown over and, last, the landing piece (the
+    departure piece, row 0, when ``same_piece``).  ``constants``: departure piece, g, e, (1 + e) lo/hi,
+    bottom - period, bottom, height limit, rest interval, paddle period.
+    """
+    i = int(constants[0])
+    g, e, one_lo, one_hi = constants[1], constants[2], constants[3], constants[4]
+    period_start, bottom, height_limit = constants[5], constants[6], constants[7]
+    rest_interval, paddle_period = constants[8], constants[9]
+    T, d, X, V, a = table[i, 0], table[i, 1], table[i, 2], table[i, 3], table[i, 4]
+    for b in range(s_lo.shape[0]):
+        sl, sh, wl, wh = s_lo[b], s_hi[b], w_lo[b], w_hi[b]
+        t0l, t0h = _dn(sl - T), _upr(sh - T)
+        rml, rmh = _dn(d - t0h), _upr(d - t0l)
+        ok = (t0l > 0.0) and (rml > 0.0)
+        ok = ok and (sl > period_start) and (sh < bottom)
+        vl, vh = _scale(V, t0l, t0h)
+        ql, qh = _sqr(t0l, t0h)
+        ql, qh = _scale(0.5 * a, ql, qh)
+        vl, vh = _add(vl, vh, ql, qh)
+        xdl, xdh = _add(X, X, vl, vh)
+        ul, uh = _scale(a, t0l, t0h)
+        u0l, u0h = _add(V, V, ul, uh)
+        lvl, lvh = _sub(wl, wh, u0l, u0h)
+        ok = ok and lvl > 0.0
+        cvl, cvh = _add(g, g, a, a)
+        rl, rh = _sqr(_max2(wl, 0.0), _max2(wh, 0.0))
+        rl, rh = _div(rl, rh, 2.0 * g, 2.0 * g)
+        apl, aph = _add(xdl, xdh, rl, rh)
+        ok = ok and aph < height_limit
+        Tl, Vl, al_ = T, V, a
+        if same_piece:
+            tl, th = _scale(2.0, lvl, lvh)
+            tl, th = _div(tl, th, cvl, cvh)
+            ok = ok and th < rml
+            ltl, lth = _add(t0l, t0h, tl, th)
+            ftl, fth = tl, th
+            cll, clh = lvl, lvh
+        else:
+            if cvh > 0.0:
+                hl, hh = _scale(0.5, rml, rmh)
+                hl, hh = _mul(cvl, cvh, hl, hh)
+                hl, hh = _sub(lvl, lvh, hl, hh)
+                ok = ok and hl > 0.0
+            fll = flh = gpl = gph = rll = rlh = cl = ch = dp = 0.0
+            for leg in range(legs.shape[0]):
+                index, periods = legs[leg, 0], legs[leg, 1]
+                Tp, dp, Xp, Vp, ap = table[index, 0], table[index, 1], table[index, 2], table[index, 3], table[index, 4]
+                stl, sth = Tp, Tp
+                if periods != 0:
+                    pl, ph = _scale(float(periods), paddle_period, paddle_period)
+                    stl, sth = _add(stl, sth, pl, ph)
+                fll, flh = _sub(stl, sth, sl, sh)
+                ml, mh = _mul(wl, wh, fll, flh)
+                ql, qh = _sqr(fll, flh)
+                ql, qh = _scale(0.5 * g, ql, qh)
+                ml, mh = _sub(ml, mh, ql, qh)
+                bxl, bxh = _add(xdl, xdh, ml, mh)
+                ql, qh = _scale(g, fll, flh)
+                bvl, bvh = _sub(wl, wh, ql, qh)
+                gpl, gph = _sub(bxl, bxh, Xp, Xp)
+                rll, rlh = _sub(bvl, bvh, Vp, Vp)
+                cl, ch = _add(g, g, ap, ap)
+                ok = ok and gpl > 0.0
+                if leg == legs.shape[0] - 1:
+                    Tl, Vl, al_ = Tp, Vp, ap
+                    break
+                el, eh = _scale(dp, rll, rlh)
+                ql, qh = _scale(0.5 * dp * dp, cl, ch)
+                el, eh = _sub(el, eh, ql, qh)
+                el, eh = _add(gpl, gph, el, eh)
+                ok = ok and el > 0.0
+                if ch < 0.0:
+                    vxl, vxh = _div(rll, rlh, cl, ch)
+                    inside = (vxh > 0.0) and (vxl < dp)
+                    ql, qh = _sqr(rll, rlh)
+                    pl, ph = _scale(2.0, cl, ch)
+                    ql, qh = _div(ql, qh, pl, ph)
+                    ql, qh = _add(gpl, gph, ql, qh)
+                    ok = ok and ((not inside) or ql > 0.0)
+            if ch < 0.0:
+                ok = ok and rlh < 0.0
+            ql, qh = _sqr(rll, rlh)
+            pl, ph = _scale(2.0, cl, ch)
+            pl, ph = _mul(pl, ph, gpl, gph)
+            dsl, dsh = _add(ql, qh, pl, ph)
+            ok = ok and dsl > 0.0
+            cll, clh = _sqrt(_max2(dsl, 0.0), dsh)
+            dnl, dnh = _sub(cll, clh, rll, rlh)
+            ok = ok and dnl > 0.0
+            tl, th = _scale(2.0, gpl, gph)
+            tl, th = _div(tl, th, dnl, dnh)
+            ok = ok and (tl > 0.0) and (th < dp)
+            ltl, lth = tl, th
+            ftl, fth = _add(fll, flh, tl, th)
+        ok = ok and ftl > rest_interval
+        ok = ok and cll > 0.0
+        snl, snh = _add(Tl, Tl, ltl, lth)
+        ql, qh = _scale(al_, ltl, lth)
+        ul, uh = _add(Vl, Vl, ql, qh)
+        vml, vmh = _sub(ul, uh, cll, clh)
+        ql, qh = _scale(-e, vml, vmh)
+        pl, ph = _mul(one_lo, one_hi, ul, uh)
+        wnl, wnh = _add(ql, qh, pl, ph)
+        ql, qh = _sub(u0l, u0h, vml, vmh)
+        tsl, tsh = _div(ql, qh, cll, clh)
+        twl, twh = _div(ftl, fth, cll, clh)
+        ql, qh = _sub(1.0, 1.0, tsl, tsh)
+        vsl, vsh = _scale(g, ql, qh)
+        ql, qh = _scale(g, twl, twh)
+        vwl, vwh = _sub(1.0, 1.0, ql, qh)
+        ql, qh = _scale(-e, vsl, vsh)
+        pl, ph = _scale(al_, tsl, tsh)
+        pl, ph = _mul(one_lo, one_hi, pl, ph)
+        wsl, wsh = _add(ql, qh, pl, ph)
+        ql, qh = _scale(-e, vwl, vwh)
+        pl, ph = _scale(al_, twl, twh)
+        pl, ph = _mul(one_lo, one_hi, pl, ph)
+        wwl, wwh = _add(ql, qh, pl, ph)
+        ok = ok and math.isfinite(snl) and math.isfinite(snh) and math.isfinite(wnl) and math.isfinite(wnh)
+        gsl, gsh = _sub(tsl, tsh, 1.0, 1.0)
+        values = (snl, snh, wnl, wnh, tsl, tsh, twl, twh, wsl, wsh, wwl, wwh, ftl, fth, vml, vmh,
+                  gsl, gsh, twl, twh, vsl, vsh, vwl, vwh)
+        for column in range(_OUT):
+            out[b, column] = values[column]
+        ok_out[b] = ok
+
+
+def _legs(model, flight):
+    """The kernel's legs and the flight's box-independent conditions (a ProofFailure where they break)."""
+    i, j, n, between = flight
+    same = between == () and j == i and n == 0
+    g = model.g
+    if same:
+        require(iv.add(iv.point(g), iv.point(model.table[i][4]))[0] > 0.0)
+        return np.array([[i, 0]], dtype=np.int64), True
+    legs = [*between, (j, n)]
+    for index, _ in legs:
+        c = iv.add(iv.point(g), iv.point(model.table[index][4]))
+        require(c[0] > 0.0 or c[1] < 0.0)
+    return np.array(legs, dtype=np.int64).reshape(len(legs), 2), False
+
+
+def flight_observables(model, box, flight):
+    """:func:`flight_enclosure` and the flight's :class:`Observables`: ``(image, J, ok, observables)``.
+
+    The compiled :func:`flight_kernel` over the batch of boxes; :func:`flight_observables_reference`
+    is the same computation in numpy (the same bits).
+    """
+    return _flight(model, box, flight)[:4]
+
+
+def _flight(model, box, flight):
+    legs, same = _legs(model, flight)
+    s_lo, s_hi, w_lo, w_hi = np.broadcast_arrays(*(np.asarray(edge, dtype=np.float64) for edge in (*box[0], *box[1])))
+    shape = s_lo.shape
+    s_lo, s_hi, w_lo, w_hi = (np.ascontiguousarray(edge).ravel() for edge in (s_lo, s_hi, w_lo, w_hi))
+    out = np.empty((s_lo.size, _OUT))
+    ok = np.empty(s_lo.size, dtype=np.bool_)
+    if not hasattr(model, "kernel_table"):
+        model.kernel_table = np.array(model.table, dtype=np.float64)
+        model.kernel_constants = np.array([0.0, model.g, model.e, model.one_plus_e[0], model.one_plus_e[1],
+                                           model.bottom - model.period, model.bottom, model.height_limit,
+                                           model.rest_interval, model.paddle_period])
+    constants = model.kernel_constants.copy()
+    constants[0] = flight[0]
+    flight_kernel(s_lo, s_hi, w_lo, w_hi, model.kernel_table, legs, same, constants, out, ok)
+    columns = [out[:, c].reshape(shape) for c in range(_OUT)]
+    pair = lambda c: (columns[c], columns[c + 1])  # noqa: E731
+    image = (pair(0), pair(2))
+    jac = ((pair(4), pair(6)), (pair(8), pair(10)))
+    observables = Observables(pair(12), pair(14), (pair(16), pair(18)), (pair(20), pair(22)), model.table[flight[0]][4])
+    return image, jac, ok.reshape(shape), observables, out
+
+
+@jit
+def norm_kernel(out, ok, target, inverse, norms):
+    """``norms[b]``: :func:`kernels.interval.spectral_norm_bound` of ``target J_b inverse`` (inf where not ``ok``).
+
+    ``out``: :func:`flight_kernel`'s rows (J_b in columns 4-11); ``target``: a float 2x2 matrix;
+    ``inverse``: a 2x2 interval matrix as [row, column, lo/hi]; the same operations, in the same order,
+    as the numpy form in :func:`kernels.certify` (``iv.matmul`` twice, then the norm bound).
+    """
+    for b in range(out.shape[0]):
+        j00l, j00h, j01l, j01h = out[b, 4], out[b, 5], out[b, 6], out[b, 7]
+        j10l, j10h, j11l, j11h = out[b, 8], out[b, 9], out[b, 10], out[b, 11]
+        # target J (target as degenerate intervals)
+        pl, ph = _mul(target[0, 0], target[0, 0], j00l, j00h)
+        ql, qh = _mul(target[0, 1], target[0, 1], j10l, j10h)
+        a00l, a00h = _add(pl, ph, ql, qh)
+        pl, ph = _mul(target[0, 0], target[0, 0], j01l, j01h)
+        ql, qh = _mul(target[0, 1], target[0, 1], j11l, j11h)
+        a01l, a01h = _add(pl, ph, ql, qh)
+        pl, ph = _mul(target[1, 0], target[1, 0], j00l, j00h)
+        ql, qh = _mul(target[1, 1], target[1, 1], j10l, j10h)
+        a10l, a10h = _add(pl, ph, ql, qh)
+        pl, ph = _mul(target[1, 0], target[1, 0], j01l, j01h)
+        ql, qh = _mul(target[1, 1], target[1, 1], j11l, j11h)
+        a11l, a11h = _add(pl, ph, ql, qh)
+        # (target J) inverse
+        entries = np.empty(8)
+        for r in range(2):
+            rl0, rh0 = (a00l, a00h) if r == 0 else (a10l, a10h)
+            rl1, rh1 = (a01l, a01h) if r == 0 else (a11l, a11h)
+            for c in range(2):
+                pl, ph = _mul(rl0, rh0, inverse[0, c, 0], inverse[0, c, 1])
+                ql, qh = _mul(rl1, rh1, inverse[1, c, 0], inverse[1, c, 1])
+                entries[4 * r + 2 * c], entries[4 * r + 2 * c + 1] = _add(pl, ph, ql, qh)
+        radius = 0.0
+        mids = np.empty(4)
+        for e in range(4):
+            lo, hi = entries[2 * e], entries[2 * e + 1]
+            m = 0.5 * (lo + hi)
+            mids[e] = m
+            width = _upr(_max2(_upr(hi - m), _upr(m - lo)))
+            radius = _upr(radius + _upr(width * width))
+        # sigma_max of the midpoint matrix from F and det^2 (kernels.interval._closed_form_norm)
+        f0l, f0h = _sqr(mids[0], mids[0])
+        f1l, f1h = _sqr(mids[1], mids[1])
+        f2l, f2h = _sqr(mids[2], mids[2])
+        f3l, f3h = _sqr(mids[3], mids[3])
+        fal, fah = _add(f0l, f0h, f1l, f1h)
+        fbl, fbh = _add(f2l, f2h, f3l, f3h)
+        _, f_hi = _add(fal, fah, fbl, fbh)
+        pl, ph = _mul(mids[0], mids[0], mids[3], mids[3])
+        ql, qh = _mul(mids[1], mids[1], mids[2], mids[2])
+        dl, dh = _sub(pl, ph, ql, qh)
+        det_sq_lo, _ = _sqr(dl, dh)
+        sl, sh = _sqr(f_hi, f_hi)
+        tl, th = _scale(4.0, det_sq_lo, det_sq_lo)
+        _, disc_hi = _sub(sl, sh, tl, th)
+        root = math.sqrt(_max2(disc_hi, 0.0))
+        closed = _upr(math.sqrt(_upr(_upr(f_hi + _upr(root)) * 0.5)))
+        norm = _upr(closed + _upr(math.sqrt(radius)))
+        norms[b] = norm if (ok[b] and math.isfinite(norm)) else math.inf
+
+
+def flight_norms(model, box, flight, target, inverse):
+    """:func:`flight_observables` and the bound of ``|target DF inverse|_2`` on each box: ``(norm, image, J, ok, observables)``.
+
+    ``target``: a float 2x2 matrix; ``inverse``: a 2x2 interval matrix (nested tuples of (lo, hi)
+    floats).  The norm is inf where a condition of the proof fails.
+    """
+    image, jac, ok, observables, out = _flight(model, box, flight)
+    norms = np.empty(out.shape[0])
+    inverse = np.array([[[float(entry[0]), float(entry[1])] for entry in row] for row in inverse], dtype=np.float64)
+    norm_kernel(out, ok.ravel(), np.array(target, dtype=np.float64), inverse, norms)
+    return norms.reshape(ok.shape), image, jac, ok, observables

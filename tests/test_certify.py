@@ -464,3 +464,40 @@ def test_end_to_end_benchmark_runs_and_reports_every_comparison():
     for row in ("| 16^2: model / certified |", "| 24^2: model / certified |", "| sweep 16 x 16^2: model / certified |",
                 "| sweep 16 x 16^2: model / certified (cold certificate cache) |", "| 16^2 model build - bare import |"):
         assert row in result.stdout, result.stdout
+
+
+def _flat(value):
+    if isinstance(value, (tuple, list)):
+        return [leaf for item in value for leaf in _flat(item)]
+    return [np.asarray(value)]
+
+
+@pytest.mark.parametrize("restitution", [0.8, 0.9])
+def test_the_compiled_flight_is_the_numpy_reference_bit_for_bit(restitution):
+    # The prover's compiled kernel (interval_map.flight_kernel) and its readable numpy form give the same
+    # bits, on boxes from a point to far beyond the proven region (ok and not ok, NaN and inf included).
+    params, settings = ModelParameters(restitution=restitution), SimulationSettings()
+    model = interval_map.ProofModel(params, settings)
+    rng = np.random.default_rng(11)
+    for _, l, _, _, s, w in certify.fixed_points(kernels.orbit_catalogue(params, settings), model):
+        for flight in interval_map.itinerary(model, s, w, l):
+            for width in (0.0, 1e-6, 1e-3, 3e-2, 0.3):
+                d0, d1 = rng.uniform(-width, width, (2, 500))
+                box = ((s + np.minimum(d0, 0.0), s + np.maximum(d0, 0.0) + 0.1 * width),
+                       (w + np.minimum(d1, 0.0) - 0.1 * width, w + np.maximum(d1, 0.0)))
+                fast = interval_map.flight_observables(model, box, flight)
+                slow = interval_map.flight_observables_reference(model, box, flight)
+                np.testing.assert_array_equal(fast[2], slow[2])
+                for a, b in zip(_flat(fast[:2] + tuple(fast[3][:4])), _flat(slow[:2] + tuple(slow[3][:4])), strict=True):
+                    np.testing.assert_array_equal(a, b)  # equal_nan by default
+    # The compiled norm bound is the numpy one (kernels.interval.spectral_norm_bound of C' J C^-1).
+    name, l, _, _, s, w = certify.fixed_points(kernels.orbit_catalogue(params, settings), model)[-1]
+    flights = interval_map.itinerary(model, s, w, l)
+    link = certify.chain(model, flights, (s, w), certify.proof_shape(model, flights, (s, w)))[0]
+    d0, d1 = rng.uniform(-1e-3, 1e-3, (2, 300))
+    box = ((s + np.minimum(d0, 0.0), s + np.maximum(d0, 0.0)), (w + np.minimum(d1, 0.0), w + np.maximum(d1, 0.0)))
+    norm, _, jac, ok, _ = interval_map.flight_norms(model, box, link.flight, link.target, link.inverse)
+    with np.errstate(all="ignore"):
+        reference = iv.spectral_norm_bound(iv.matmul(iv.matmul(link.target_shape, jac), link.inverse))
+    np.testing.assert_array_equal(norm, np.where(ok & np.isfinite(reference), reference, np.inf))
+    assert ok.mean() > 0.5
