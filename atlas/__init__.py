@@ -18,8 +18,10 @@ _LAZY = {
     "export_slice": ("export", "export_slice"),
     "atlas_metrics": ("metrics", "atlas_metrics"),
     "slice_metrics": ("basin_metrics", "slice_metrics"),
+    "bifurcation_diagram": ("bifurcation", "bifurcation_diagram"),
+    "sweep_basins": ("bifurcation", "sweep_basins"),
 }
 
-__all__ = ["Atlas", "AtlasSlice", "QueryOptions", "atlas_metrics", "atlas_model", "export_slice", "open_atlas", "schema",
-           "slice_metrics"]
+__all__ = ["Atlas", "AtlasSlice", "QueryOptions", "atlas_metrics", "atlas_model", "bifurcation_diagram", "export_slice",
+           "open_atlas", "schema", "slice_metrics", "sweep_basins"]
 __getattr__, __dir__ = attach(__name__, _LAZY)

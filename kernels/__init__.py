@@ -64,6 +64,9 @@ _LAZY = {
     "orbit_fixed_point": ("continuation", "orbit_fixed_point"),
     "solve_fixed_point": ("continuation", "solve_fixed_point"),
     "drop_balls": ("feasibility", "drop_balls"),
+    "Harmonics": ("excitation", "Harmonics"),
+    "find_orbits": ("orbit_search", "find_orbits"),
+    "sweep_branches": ("orbit_search", "sweep_branches"),
 }
 
 __all__ = sorted(_LAZY)

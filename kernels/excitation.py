@@ -215,8 +215,9 @@ class Harmonics:
             raise BasinAtlasError("give gamma or amplitude, not both")
         if gamma is not None:
             gamma = check_range("gamma", gamma, 0.0, hint="; Gamma = A omega^2 / g must be finite and > 0")
-            scale = gamma / gamma_of(1.0, frequency, self.gravity) / amplitudes[0]
-            amplitudes = amplitudes * scale
+            if self.is_sinusoid:
+                return sinusoid(gamma=gamma, frequency=frequency, phase=self.phases[0], gravity=self.gravity)
+            amplitudes = amplitudes * (gamma / (self.acceleration_bound / self.gravity))
         elif amplitude is not None:
             amplitudes = amplitudes * (check_range("amplitude", amplitude, 0.0) / amplitudes[0])
         return Harmonics(amplitudes, frequency, self.harmonics, self.phases, gravity=self.gravity)
@@ -259,6 +260,8 @@ def sinusoid(*, frequency, amplitude=None, gamma=None, phase=0.0, gravity=GRAVIT
         gamma = check_range("gamma", gamma, 0.0, hint="; Gamma = A omega^2 / g must be finite and > 0")
         amplitude = gamma / gamma_of(1.0, frequency, gravity)
     excitation = Harmonics([amplitude], frequency, [1], [phase], gravity=gravity)
+    if gamma is not None:
+        excitation.gamma = gamma  # the value asked for, not its round trip through A (which may differ by an ulp)
     return excitation
 
 

@@ -29,7 +29,7 @@ from .params import check_int, check_range
 from .sinusoid import harmonic_impact_sequence_kernel, harmonic_impact_step, harmonic_state
 
 __all__ = [
-    "Branch",
+    "SweepBranch",
     "CATALOGUE_CODES",
     "HarmonicOrbit",
     "OrbitSearchError",
@@ -365,7 +365,7 @@ def flip_parameter(make_excitation, restitution, orbit, low, high, *, tolerance=
 CATALOGUE_CODES = tuple(range(1, 8)) + tuple(range(11, 128))
 
 
-class Branch(NamedTuple):
+class SweepBranch(NamedTuple):
     """One orbit branch across the slices of a sweep: the same P_l^k, followed by continuation.
 
     ``orbits[i]`` is the branch's :class:`HarmonicOrbit` at slice i (None where it does not exist);
@@ -427,7 +427,7 @@ def sweep_branches(slices, *, l_max=2, k_max=4):
             neighbours (a path through the sweep grid), so continuation between them is short.
 
     Returns:
-        list of :class:`Branch`; a code names one branch (and one phase copy) in every slice.
+        list of :class:`SweepBranch`; a code names one branch (and one phase copy) in every slice.
         An orbit found in a slice that no branch continues into starts a new branch.
     """
     branches = []  # [l, k, orbits, copies]
@@ -475,7 +475,7 @@ def sweep_branches(slices, *, l_max=2, k_max=4):
                     f"the sweep has more stable orbit copies than the {len(CATALOGUE_CODES)} label codes; "
                     "narrow the sweep or lower k_max"
                 ) from None
-        result.append(Branch(l, k, orbits, copies, branch_codes, names))
+        result.append(SweepBranch(l, k, orbits, copies, branch_codes, names))
     return result
 
 

@@ -119,3 +119,43 @@ def test_piecewise_excitation_must_close():
         piecewise_excitation([0.05, 0.0], [-20.0, 20.0])
     with pytest.raises(BasinAtlasError, match="piece 0 has acceleration=nan"):
         piecewise_excitation([0.05, 0.05], [math.nan, 20.0])
+
+
+def test_excitation_sections_build_each_kind_and_refuse_unknown_keys():
+    from basin_atlas.kernels.excitation import PiecewiseExcitation, excitation_from_mapping
+
+    assert excitation_from_mapping({"kind": "sinusoid", "amplitude": 0.01, "frequency": 5.0}).amplitude == 0.01
+    harmonics = excitation_from_mapping({"kind": "harmonics", "amplitudes": [0.004, 0.001], "harmonics": [1, 2],
+                                         "frequency": 10.0})  # fmt: skip
+    assert harmonics.harmonics == (1, 2)
+    pieces = excitation_from_mapping({"kind": "piecewise", "durations": [0.05, 0.05], "accelerations": [-20.0, 20.0],
+                                      "start_velocity": 0.5})  # fmt: skip
+    assert isinstance(pieces, PiecewiseExcitation)
+    with pytest.raises(BasinAtlasError, match="unknown key\\(s\\) \\['amplitudes'\\]"):
+        excitation_from_mapping({"kind": "sinusoid", "amplitudes": [0.01], "frequency": 5.0})
+    with pytest.raises(BasinAtlasError, match="kind='square'"):
+        excitation_from_mapping({"kind": "square", "frequency": 5.0})
+    with pytest.raises(BasinAtlasError, match="needs frequency"):
+        excitation_from_mapping({"kind": "sinusoid", "gamma": 2.0})
+    with pytest.raises(BasinAtlasError, match="does not close"):
+        excitation_from_mapping({"kind": "piecewise", "durations": [0.05, 0.07], "accelerations": [-20.0, 20.0]})
+
+
+def test_the_five_line_vibrated_spec_and_its_checks():
+    from pathlib import Path
+
+    from basin_atlas.atlas.bifurcation import parse_vibrated_spec
+
+    text = (Path(__file__).resolve().parents[1] / "workflows" / "specs" / "vibrated.toml").read_text()
+    assert len(text.strip().splitlines()) == 5
+    spec = parse_vibrated_spec(text)
+    assert spec.excitation == sinusoid(gamma=1.2, frequency=10.0) and spec.restitution == 0.8
+    assert spec.gammas == (1.2,) and spec.restitutions == (0.8,)
+    swept = parse_vibrated_spec(text + '[sweep]\n"excitation.gamma" = [1.1, 1.3]\n"model.restitution" = [0.5, 0.8]\n')
+    assert swept.gammas == (1.1, 1.3) and swept.restitutions == (0.5, 0.8)
+    with pytest.raises(BasinAtlasError, match="unknown section"):
+        parse_vibrated_spec(text + "[chaos]\nstroke = 0.03\n")
+    with pytest.raises(BasinAtlasError, match="must be increasing"):
+        parse_vibrated_spec(text + '[sweep]\n"excitation.gamma" = [1.3, 1.1]\n')
+    with pytest.raises(BasinAtlasError, match="no \\[excitation\\]"):
+        parse_vibrated_spec("title = 'x'\n")

@@ -244,3 +244,65 @@ def test_a_ball_started_on_the_stable_orbit_is_classified_to_its_catalogue_code(
     assert (code, steps) == (11, 3)
     code, _ = S.classify_harmonic_ball(excitation.kernel_args(), rules, G, 0.5, np.empty((0, 5)), t + half, x0, v0)
     assert code == L.OTHER
+
+
+# ------------------------------------------------------------------ the studies: bifurcation diagram, sweep basins, CLI
+def test_bifurcation_diagram_puts_balls_on_the_p11_branch_and_marks_its_flip():
+    from basin_atlas.atlas.bifurcation import bifurcation_diagram
+
+    e = 0.5
+    values = np.linspace(1.1, 1.6, 21)
+    diagram = bifurcation_diagram(sinusoid(gamma=1.2, frequency=10.0), e, values=values, states=12, transient=300,
+                                  recorded=4, k_max=2)  # fmt: skip
+    gamma_1 = math.pi / 3
+    expected = np.arccos(gamma_1 / values) / (2 * math.pi)  # the stable branch's impact phase
+    p11 = [b for b in diagram.branches if b["name"] == "P11"][0]
+    on_grid = np.interp(diagram.branch_values, values, expected)
+    inside = p11["stable"]
+    assert inside.any() and np.nanmax(np.abs(p11["phase"][inside, 0] - on_grid[inside])) < 1e-10
+    # Below the flip some balls settle on the orbit: their impact phase is the branch's.
+    below = values < 1.5
+    hits = np.abs(diagram.phase[below] - expected[below, None, None]) < 1e-6
+    assert hits.any(axis=(1, 2)).all()
+    flips = dict(diagram.flips)
+    assert abs(flips["P11"] - math.sqrt(math.pi**2 / 9 + 100 / 81)) < 1e-9
+
+
+def test_sweep_basins_one_code_per_branch_across_slices():
+    from basin_atlas.atlas.bifurcation import sweep_basins
+    from basin_atlas.kernels import SimulationSettings
+
+    settings = SimulationSettings(height_limit=0.5, max_impacts=300)
+    basins = sweep_basins(sinusoid(gamma=1.2, frequency=10.0), [1.2, 1.3], [0.5], nx=24, nv=24, settings=settings)
+    codes = {name: code for code, name in basins.orbits.items()}
+    assert "P11" in codes
+    for i in range(2):
+        labels = basins.label[i, 0]
+        assert np.count_nonzero(labels == codes["P11"]) > 0
+        assert set(np.unique(labels)) <= {*basins.orbits, L.OUTSIDE, L.UNRESOLVED, L.OTHER, L.REST, L.TOO_HIGH}
+        assert math.isclose(sum(basins.fractions[(i, 0)].values()), 1.0, rel_tol=1e-12)
+    # Chunked equals eager: one slice computed alone gives the same labels.
+    alone = sweep_basins(sinusoid(gamma=1.2, frequency=10.0), [1.2], [0.5], nx=24, nv=24, settings=settings)
+    remap = {alone.orbits[c]: c for c in alone.orbits}
+    same = np.vectorize(lambda c: codes.get(alone.orbits.get(c, ""), c))(alone.label[0, 0])
+    assert remap and np.array_equal(same, basins.label[0, 0])
+
+
+def test_cli_bifurcation_writes_the_diagram_and_refuses_bad_input(tmp_path):
+    from click.testing import CliRunner
+
+    from basin_atlas.workflows.cli import main
+
+    runner = CliRunner()
+    out = tmp_path / "out"
+    result = runner.invoke(main, ["bifurcation", "vibrated", "--range", "1:1.3", "--values", "12", "--states", "4",
+                                  "--transient", "50", "--out", str(out)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "period doubling of P11 at gamma = 1.0708364682" in result.output  # e = 0.8: MODEL.md 10's Gamma_PD(1)
+    assert {p.name for p in out.iterdir()} >= {"bifurcation.png", "bifurcation.npz", "branches.md"}
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[excitation]\nkind = "sinusoid"\namplitude = -0.01\nfrequency = 10.0\n')
+    result = runner.invoke(main, ["bifurcation", str(bad), "--out", str(tmp_path / "o2")])
+    assert result.exit_code == 1 and result.output.count("\n") == 1 and "amplitude=-0.01" in result.output
+    result = runner.invoke(main, ["bifurcation", "vibrated", "--range", "5:1", "--out", str(tmp_path / "o3")])
+    assert result.exit_code == 1 and "--range='5:1'" in result.output
