@@ -254,6 +254,10 @@ def resolve_by_definition(app, env, node, contnode):
 _SUBSTITUTION = re.compile(r"(?<![\\`|])\|(?=[^\s|])([^|\n`]*?[^\s|\\])\|(?![`|])")
 
 
+#: What napoleon may take for an attribute's type: ``int``, ``tuple[str, ...]``, ``str | None``.
+_TYPE = re.compile(r"[\w.]+(\[[\w., |\[\]]*\])?( \| [\w.]+(\[[\w., |\[\]]*\])?)*")
+
+
 def prepare_docstring(app, what, name, obj, options, lines) -> None:
     """Before napoleon: keep math-style ``|x|`` as text, and prose first lines of attributes as prose.
 
@@ -265,7 +269,7 @@ def prepare_docstring(app, what, name, obj, options, lines) -> None:
         lines[index] = _SUBSTITUTION.sub(lambda match: "\\|" + match.group(1) + "\\|", line)
     if what in ("attribute", "property", "data") and lines:
         head, colon, _ = lines[0].partition(":")
-        if colon and " " in head.strip() and "[" not in head:
+        if colon and not _TYPE.fullmatch(head.strip()):
             # Napoleon takes "X: y" apart but leaves a line ending in its colon whole; the rest follows on.
             lines[0:1] = [head + colon, lines[0][len(head) + 1:].lstrip()]
 
