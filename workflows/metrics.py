@@ -24,7 +24,7 @@ __all__ = ["command"]
 
 
 def _value(value: float) -> str:
-    return "—" if not math.isfinite(value) else f"{value:.3f}"
+    return "undefined" if not math.isfinite(value) else f"{value:.3f}"
 
 
 @click.command("metrics")
@@ -78,7 +78,7 @@ def command(source: str, out: str, box: int, radius: str, workers: int | None, k
     click.echo(f"best design (largest robust-core fraction at r = {radius}, ranked slices only):")
     for row in best_designs(metrics, int(radius)):
         if row["selection"] is None:
-            click.echo(f"  {row['orbit']:<5} no basin at any sweep point")
+            click.echo(f"  {row['orbit']:<5} no basin at any ranked sweep point")
             continue
         where = ", ".join(f"{dim}={row['selection'][dim]:g}" for dim in (swept or ["phase"]))
         click.echo(f"  {row['orbit']:<5} {_value(row['robust_core_fraction'])} at {where} "
