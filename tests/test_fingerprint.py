@@ -14,7 +14,9 @@ KERNELS = Path(fingerprint.__file__).resolve().parent
 #: Kernel modules that no stored value depends on (see the FINGERPRINT_MODULES comment).
 # errors, budget and arguments only refuse input before any work: no stored value depends on them.
 NOT_FINGERPRINTED = {"errors.py", "budget.py", "arguments.py", "chaos.py", "fingerprint.py", "__init__.py", "lazy.py",
-                     "continuation.py", "feasibility.py", "impact_basin.py"}  # studies, not stored in an atlas
+                     "continuation.py", "feasibility.py", "impact_basin.py",  # studies, not stored in an atlas
+                     # The vibrated ball (MODEL.md 10): its basins and diagrams are studies, not yet stored atlases.
+                     "excitation.py", "sinusoid.py", "orbit_search.py"}
 
 
 @pytest.fixture
