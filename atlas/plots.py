@@ -84,6 +84,11 @@ def inline_figure(**options):
 
 
 def _check_basin(basin, layout) -> xr.DataArray:
+    try:
+        import matplotlib  # noqa: F401 - the [plots] extra, asked for by name where it is missing
+    except ImportError as error:
+        raise ModuleNotFoundError(f"plotting needs matplotlib: pip install 'basin-atlas[plots]' ({error})",
+                                  name=error.name) from error
     if not isinstance(basin, xr.DataArray):
         raise BasinAtlasError(f"basin={type(basin).__name__} is not an xarray.DataArray of labels with dims ('x', 'v')")
     if set(basin.dims) != {"x", "v"}:
