@@ -42,8 +42,11 @@ SIMULATION_KINDS: dict[str, tuple] = {
     "rest_interval": (Real(0.0), 1e-3, "s", "two impacts closer than this mean REST"),
     "height_limit": (_POSITIVE, 2.0, "m", "a flight whose apex exceeds it is TOO_HIGH; h_max of the set R"),
     "orbit_tolerance": (_UNIT_INTERVAL, 1e-5, "-", "relative tolerance of the periodic-orbit test"),
-    "classification": (Choice(CLASSIFICATIONS), "model", "-",
-                       "'model' (MODEL.md 4 exactly) or 'certified' (early decisions, MODEL.md 9)"),
+    # New specs are certified (issue 25: a proof at every step, paid once, faster end to end); the
+    # kernels' SimulationSettings() and atlases stored before the key existed stay "model".
+    "classification": (Choice(CLASSIFICATIONS), "certified", "-",
+                       "'certified' (MODEL.md 4 plus proven early decisions, MODEL.md 9; the default) or "
+                       "'model' (MODEL.md 4 exactly)"),
 }
 
 

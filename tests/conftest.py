@@ -27,9 +27,12 @@ from basin_atlas.pipeline import build, parse_spec  # noqa: E402
 
 from servers import s3_server  # noqa: E402
 
-#: A 32 x 32 grid in 16 x 16 tiles, two restitution values: 8 tiles, fast on two cores.
+#: A 32 x 32 grid in 16 x 16 tiles, two restitution values: 8 tiles, fast on two cores. Mode "model" (the
+#: pipeline tests compare with kernels.simulate_tile's default; certified builds are tested in test_certify).
 SMALL_SPEC = """
 title = "test atlas"
+[simulation]
+classification = "model"
 [grid]
 x = { n = 32 }
 v = { n = 32 }

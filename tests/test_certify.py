@@ -192,11 +192,12 @@ def test_model_mode_has_no_regions_and_is_the_default():
 
 
 def test_spec_classification_is_validated_hashed_and_recorded(tmp_path):
-    base = parse_spec("")
+    base = parse_spec('[simulation]\nclassification = "model"')
     certified = parse_spec('[simulation]\nclassification = "certified"')
     assert base.settings.classification == "model"
     assert certified.settings.classification == "certified"
     assert certified.spec_hash != base.spec_hash
+    assert parse_spec("") == certified  # the default for new specs (the kernels' SimulationSettings() stays model)
     assert parse_spec(certified.to_toml()) == certified
     with pytest.raises(SpecError, match=r"\[simulation\] classification = 'fast' is (not valid|invalid)"):
         parse_spec('[simulation]\nclassification = "fast"')

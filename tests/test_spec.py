@@ -31,7 +31,9 @@ def sections(text: str) -> list[str]:
 
 def test_the_reference_file_is_the_defaults():
     reference = load_spec(REFERENCE)
-    empty = parse_spec("")
+    # New specs are certified (issue 25); the thesis reference names "model", its only difference.
+    assert parse_spec("").settings.classification == "certified"
+    empty = parse_spec('[simulation]\nclassification = "model"')
     assert reference == empty and reference.spec_hash == empty.spec_hash
     assert reference.parameters == ModelParameters() and reference.settings == SimulationSettings()
     assert reference.title == "Bouncing-ball basin atlas: thesis reference setup"
