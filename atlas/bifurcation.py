@@ -481,8 +481,9 @@ def write_sweep(basins, out):
     for (i, j), fractions in sorted(basins.fractions.items()):
         s_b, s_bb = basins.entropy[i, j]
         for name, fraction in fractions.items():
-            rows.append(f"{basins.gamma[i]!r},{basins.restitution[j]!r},{name},{fraction!r},{s_b!r},{s_bb!r},"
-                        f"{basins.uncertainty_exponent[i, j]!r}")  # fmt: skip
+            numbers = (basins.gamma[i], basins.restitution[j], fraction, s_b, s_bb, basins.uncertainty_exponent[i, j])
+            gamma, e, fraction, s_b, s_bb, alpha = (repr(float(n)) for n in numbers)
+            rows.append(f"{gamma},{e},{name},{fraction},{s_b},{s_bb},{alpha}")
         basins_figure(basins, i, j).savefig(out / f"basins_gamma{basins.gamma[i]:.4g}_e{basins.restitution[j]:.4g}.png")
     (out / "metrics.csv").write_text("\n".join(rows) + "\n")
     lines = ["# Orbits of the sweep (one code = one branch, matched by continuation)", "",

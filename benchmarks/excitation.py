@@ -5,7 +5,8 @@ interleaved round by round so that the load of a shared machine hits every measu
 
 * the cost of one impact: the exact sinusoid solver (Gamma = 3, f = 10 Hz) on 100 000 take-offs at random
   phases and speeds, against the parabolic solver on the same take-offs over a 256-piece parabolic
-  approximation of the same sinusoid, and on 200 000 impacts of one ball on the thesis's stabilizing
+  approximation of the same sinusoid and on the same take-off phases and speeds over the stabilizing
+  trajectory, and on 200 000 impacts of one ball on the thesis's stabilizing
   trajectory (the reference atlas's paddle, e = 0.8, rest rule off);
 * a basin: the sinusoid tile kernel on an n x n grid (Gamma = 1.2, e = 0.5, its catalogue found by
   Newton) against the reference atlas's tile kernel on its n x n grid, one thread each;
@@ -58,15 +59,17 @@ def _parabolic_flights(paddle, starts, out):
         out[i], _, _, _ = next_impact(paddle, G, starts[i, 0], starts[i, 1], starts[i, 2], True, piece, offset)
 
 
-def _flights(excitation, trajectory, count, seed=3):
-    """``count`` take-offs from the paddle at random phases with relative speeds 0.2-3 m/s, on both paddles."""
+def _flights(state, period, count, seed=3):
+    """``count`` take-offs (t0 [s], x0 [m], v0 [m/s]) from a paddle ``state(t) -> (x, v, ...)`` at random phases
+    of its period, with relative speeds 0.2-3 m/s (the same phases and speeds for every paddle)."""
     rng = np.random.default_rng(seed)
-    t0 = rng.uniform(0, excitation.period, count)
+    t0 = rng.uniform(0, 1, count) * period
     speed = rng.uniform(0.2, 3.0, count)
-    x_s, v_s, _ = excitation.state(t0)
-    x_p = np.array([trajectory.state(t)[0] for t in t0])
-    v_p = np.array([trajectory.state(t)[1] for t in t0])
-    return np.column_stack([t0, x_s, v_s + speed]), np.column_stack([t0, x_p, v_p + speed])
+    x = np.empty(count)
+    v = np.empty(count)
+    for i, t in enumerate(t0):
+        x[i], v[i] = (float(q) for q in state(t)[:2])
+    return np.column_stack([t0, x, v + speed])
 
 
 def _parabolic_sine(excitation, pieces):
@@ -93,8 +96,14 @@ def main(argv=None):
     approximation = _parabolic_sine(chaotic, 256)
     buffers = [np.empty(IMPACTS) for _ in range(4)]
 
-    sine_starts, parabola_starts = _flights(chaotic, approximation, FLIGHTS)
+    sine_starts = _flights(chaotic.state, chaotic.period, FLIGHTS)
+    parabola_starts = _flights(approximation.state, approximation.period, FLIGHTS)
+    design_starts = _flights(lambda t: stabilizing.state(stabilizing.start_time + t), stabilizing.period, FLIGHTS)
+    design_starts[:, 0] += stabilizing.start_time
     hits = np.empty(FLIGHTS)
+
+    def design_flights():
+        _parabolic_flights(stabilizing.kernel_args(), design_starts, hits)
 
     def sine_flights():
         _sine_flights(exc, sine_starts, hits)
@@ -125,7 +134,7 @@ def main(argv=None):
         return simulate_tile(ref_x, ref_v)[0]
 
     # Compile (or load from the cache) before timing.
-    for warm in (sine_flights, parabola_flights, stabilizing_impacts):
+    for warm in (sine_flights, parabola_flights, design_flights, stabilizing_impacts):
         warm()
     _sine_flights(exc, sine_starts, hits)
     sine_hits = hits.copy()
@@ -137,6 +146,7 @@ def main(argv=None):
     times = interleaved({
         "sinusoid flights": sine_flights,
         "parabolic (256-piece sine) flights": parabola_flights,
+        "parabolic (stabilizing trajectory) flights": design_flights,
         "parabolic (stabilizing trajectory) impacts": stabilizing_impacts,
         f"sinusoid basin {args.n}^2": sine_basin,
         f"reference basin {args.n}^2": reference_basin,
@@ -145,12 +155,15 @@ def main(argv=None):
     sine = median["sinusoid flights"] / FLIGHTS
     parabola = median["parabolic (256-piece sine) flights"] / FLIGHTS
     home = median["parabolic (stabilizing trajectory) impacts"] / IMPACTS
+    design = median["parabolic (stabilizing trajectory) flights"] / FLIGHTS
     print(f"| measurement | median over {args.repeats} runs | ratio |")
     print("|---|---|---|")
     print(f"| sinusoid solver, one impact ({FLIGHTS} take-offs) | {sine * 1e9:.0f} ns | |")
     print(f"| parabolic solver, the same take-offs on a 256-piece sine | {parabola * 1e9:.0f} ns "
           f"| sinusoid / parabolic = {sine / parabola:.2f} (impact times agree to {agreement:.1e} s, median) |")
-    print(f"| parabolic solver, impacts on the stabilizing trajectory | {home * 1e9:.0f} ns "
+    print(f"| parabolic solver, the same take-off phases and speeds on the stabilizing trajectory | {design * 1e9:.0f} ns "
+          f"| sinusoid / parabolic = {sine / design:.2f} |")
+    print(f"| parabolic solver, impacts of one ball on the stabilizing trajectory | {home * 1e9:.0f} ns "
           f"| sinusoid / parabolic = {sine / home:.2f} |")
     ratio = median[f"sinusoid basin {args.n}^2"] / median[f"reference basin {args.n}^2"]
     print(f"| reference basin {args.n}^2, one thread | {median[f'reference basin {args.n}^2']:.2f} s | |")

@@ -440,6 +440,8 @@ def sweep_branches(slices, *, l_max=2, k_max=4):
             orbit = None
             if previous is not None:
                 orbit = continue_orbit(previous, slices[i - 1], slices[i])
+                if orbit is not None and _repeats_shorter(orbit, period, g):
+                    orbit = None  # continued through its flip into the parent orbit run twice: the branch ends
             if orbit is not None:
                 for j, other in enumerate(found):
                     if not claimed[j] and same_orbit(orbit, other, period, g):

@@ -229,8 +229,8 @@ def harmonic_impact_step(exc, gravity, restitution, t, v_post, out):
 
 
 @jit
-def _catalogue_code(catalogue, lag, k, t_hit, v_pre, period, gravity):
-    """The code of the catalogue orbit a ball declared P_lag^k at (t_hit, v_pre) is on, else OTHER."""
+def _catalogue_match(catalogue, lag, k, t_hit, v_pre, period, gravity):
+    """The code of the catalogue row of P_lag^k that (t_hit, v_pre) lies on, or -1."""
     cycle = k * period
     for r in range(catalogue.shape[0]):
         if int(catalogue[r, 1]) != lag or int(catalogue[r, 2]) != k:
@@ -239,7 +239,18 @@ def _catalogue_code(catalogue, lag, k, t_hit, v_pre, period, gravity):
         dt -= math.floor(dt / cycle + 0.5) * cycle
         if abs(dt) < MATCH_TOLERANCE * period and abs(v_pre - catalogue[r, 4]) < MATCH_TOLERANCE * gravity * period:
             return int(catalogue[r, 0])
-    return L.OTHER
+    return -1
+
+
+@jit
+def _catalogue_code(catalogue, lag, k, t_hit, v_pre, period, gravity):
+    """The code of the catalogue orbit a ball declared P_lag^k at (t_hit, v_pre) is on, else OTHER."""
+    code = _catalogue_match(catalogue, lag, k, t_hit, v_pre, period, gravity)
+    if code < 0 and lag == 2 and k % 2 == 0:
+        # A ball converging to a P_1^(k/2) orbit near its flip (eigenvalue near -1) passes the lag-2 test
+        # first; its impacts are on that orbit.
+        code = _catalogue_match(catalogue, 1, k // 2, t_hit, v_pre, period, gravity)
+    return L.OTHER if code < 0 else code
 
 
 @jit

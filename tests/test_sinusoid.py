@@ -306,3 +306,14 @@ def test_cli_bifurcation_writes_the_diagram_and_refuses_bad_input(tmp_path):
     assert result.exit_code == 1 and result.output.count("\n") == 1 and "amplitude=-0.01" in result.output
     result = runner.invoke(main, ["bifurcation", "vibrated", "--range", "5:1", "--out", str(tmp_path / "o3")])
     assert result.exit_code == 1 and "--range='5:1'" in result.output
+
+
+def test_a_period_doubled_branch_ends_at_its_flip_and_is_never_its_parent_run_twice():
+    from basin_atlas.kernels.orbit_search import sweep_branches
+
+    slices = [(sinusoid(gamma=g, frequency=10.0), 0.5) for g in (1.6, 1.55, 1.5, 1.45)]  # flip at 1.5268
+    branches = sweep_branches(slices, k_max=2)
+    doubled = [b for b in branches if (b.l, b.k) == (2, 2) and b.orbits[0] is not None]
+    assert doubled and all(b.orbits[2] is None and b.orbits[3] is None for b in doubled)
+    p11 = [b for b in branches if (b.l, b.k) == (1, 1) and b.codes]
+    assert len(p11) == 1 and p11[0].orbits[3].stable and not p11[0].orbits[0].stable
