@@ -20,7 +20,9 @@ __all__ = ["command"]
 @click.option("--license", "license_id", default=DATA_LICENSE, show_default=True,
               help="SPDX id of the data licence (CC-BY-4.0, CC0-1.0, ODbL-1.0, ...).")
 @click.option("--creator", "creators", multiple=True, required=True,
-              help='A creator, "Name <ORCID or e-mail>"; repeat for several.')
+              help='A creator: "Name <ORCID>" (a person), "Lab (organisation) <e-mail>" or '
+                   '"Lab <https://ror.org/ROR-ID>" (an organisation), or "Name <e-mail>" (kind left unstated); '
+                   'repeat for several.')
 @click.option("--overwrite", is_flag=True, default=False, help="Replace what a non-empty --out holds.")
 @click.option("--no-figures", is_flag=True, default=False, help="Leave the basin figures out of the data card.")
 def command(store: str, out: str, zip_copy: bool, version: str, license_id: str, creators: tuple[str, ...],
