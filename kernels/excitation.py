@@ -113,11 +113,11 @@ class Harmonics:
     """
 
     def __init__(self, amplitudes, frequency, harmonics=None, phases=None, *, gravity=GRAVITY):
-        amplitudes = np.atleast_1d(real_array("amplitude", amplitudes))
+        amplitudes = np.atleast_1d(real_array("amplitudes", amplitudes))
         if amplitudes.ndim != 1 or amplitudes.size == 0:
-            raise BasinAtlasError(f"amplitude={short_repr(amplitudes.tolist())} must be one number or a 1-D list")
+            raise BasinAtlasError(f"amplitudes={short_repr(amplitudes.tolist())} must be one number or a 1-D list")
         for j, value in enumerate(amplitudes.tolist()):
-            label = "amplitude" if amplitudes.size == 1 else f"amplitude[{j}]"
+            label = "amplitudes" if amplitudes.size == 1 else f"amplitudes[{j}]"
             check_range(label, value, 0.0, hint=" m; an amplitude must be finite and > 0 (use the phase for a sign)")
         self.frequency = check_range("frequency", frequency, 0.0, hint=" Hz; the frequency must be finite and > 0")
         self.gravity = check_range("gravity", gravity, 0.0)
@@ -134,10 +134,10 @@ class Harmonics:
         harmonics = [check_int(f"harmonics[{j}]", n, 1, 1000) for j, n in enumerate(harmonics)]
         if phases is None:
             phases = [0.0] * n_terms
-        phases = np.atleast_1d(real_array("phase", phases)).tolist()
+        phases = np.atleast_1d(real_array("phases", phases)).tolist()
         if len(phases) != n_terms:
-            raise BasinAtlasError(f"phase={phases!r} has {len(phases)} entries; give one per amplitude ({n_terms})")
-        phases = [check_range(f"phase[{j}]", p) for j, p in enumerate(phases)]
+            raise BasinAtlasError(f"phases={phases!r} has {len(phases)} entries; give one per amplitude ({n_terms})")
+        phases = [check_range(f"phases[{j}]" if n_terms > 1 else "phase", p) for j, p in enumerate(phases)]
         self.amplitudes = amplitudes.copy()
         self.harmonics = tuple(harmonics)
         self.phases = tuple(phases)
@@ -259,6 +259,7 @@ def sinusoid(*, frequency, amplitude=None, gamma=None, phase=0.0, gravity=GRAVIT
     if gamma is not None:
         gamma = check_range("gamma", gamma, 0.0, hint="; Gamma = A omega^2 / g must be finite and > 0")
         amplitude = gamma / gamma_of(1.0, frequency, gravity)
+    amplitude = check_range("amplitude", amplitude, 0.0, hint=" m; the amplitude must be finite and > 0")
     excitation = Harmonics([amplitude], frequency, [1], [phase], gravity=gravity)
     if gamma is not None:
         excitation.gamma = gamma  # the value asked for, not its round trip through A (which may differ by an ulp)

@@ -25,7 +25,7 @@ import numpy as np
 from ._numba import jit
 from .errors import BasinAtlasError
 from .excitation import Harmonics, periodic_roots
-from .params import check_int, check_range
+from .params import check_int, check_range, short_repr
 from .sinusoid import harmonic_impact_sequence_kernel, harmonic_impact_step, harmonic_state
 
 __all__ = [
@@ -107,6 +107,12 @@ def _cycle(excitation, restitution, t, v, l):
     return out if ok else None
 
 
+def _check_excitation(excitation, name="excitation"):
+    if not isinstance(excitation, Harmonics):
+        raise BasinAtlasError(f"{name}={short_repr(excitation)} must be a kernels.excitation.Harmonics "
+                              "(a sinusoid or a sum of harmonics)")  # fmt: skip
+
+
 def solve_orbit(excitation, restitution, l, k, t_guess, v_guess):
     """Newton's method for a P_l^k orbit from the guess (t [s], v+ [m/s]); returns :class:`HarmonicOrbit`.
 
@@ -114,8 +120,7 @@ def solve_orbit(excitation, restitution, l, k, t_guess, v_guess):
         OrbitSearchError: Newton did not converge, a step has no impact, DF^l - I is singular,
             or the cycle holds a flight shorter than 1e-6 T (chatter).
     """
-    if not isinstance(excitation, Harmonics):
-        raise BasinAtlasError(f"excitation={excitation!r} must be a kernels.excitation.Harmonics")
+    _check_excitation(excitation)
     restitution = check_range("restitution", restitution, 0.0, 1.0)
     l = check_int("l", l, 1, 8)
     k = check_int("k", k, 1, 64)
@@ -273,6 +278,7 @@ def find_orbits(excitation, restitution, *, l_max=2, k_max=4, heights=None):
     >>> [(o.l, o.k, o.stable) for o in find_orbits(sinusoid(gamma=1.2, frequency=10.0), 0.5, k_max=1)]
     [(1, 1, True), (1, 1, False)]
     """
+    _check_excitation(excitation)
     restitution = check_range("restitution", restitution, 0.0, 1.0)
     l_max = check_int("l_max", l_max, 1, 4)
     k_max = check_int("k_max", k_max, 1, 16)
@@ -430,6 +436,15 @@ def sweep_branches(slices, *, l_max=2, k_max=4):
         list of :class:`SweepBranch`; a code names one branch (and one phase copy) in every slice.
         An orbit found in a slice that no branch continues into starts a new branch.
     """
+    if isinstance(slices, (str, bytes)) or not hasattr(slices, "__len__") or len(slices) == 0:
+        raise BasinAtlasError(f"slices={short_repr(slices)} must be a non-empty list of (excitation, restitution) pairs")
+    for position, pair in enumerate(slices):
+        if not isinstance(pair, tuple) or len(pair) != 2:
+            raise BasinAtlasError(f"slices[{position}]={short_repr(pair)} is not an (excitation, restitution) pair")
+        _check_excitation(pair[0], f"slices[{position}][0]")
+        check_range(f"slices[{position}][1] (restitution)", pair[1], 0.0, 1.0)
+    l_max = check_int("l_max", l_max, 1, 4)
+    k_max = check_int("k_max", k_max, 1, 16)
     branches = []  # [l, k, orbits, copies]
     for i, (excitation, restitution) in enumerate(slices):
         period, g = excitation.period, excitation.gravity

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from .errors import BasinAtlasError
-from .params import check_finite
+from .params import check_finite, real_array
 
 #: Periodic trajectories must close to this tolerance in position [m] and velocity [m/s].
 CLOSURE_TOLERANCE = 1e-9
@@ -59,8 +59,9 @@ class Trajectory:
         acceleration_limit=None,
         name="trajectory",
     ):
-        durations = np.atleast_1d(np.asarray(durations, dtype=float))
-        accelerations = np.atleast_1d(np.asarray(accelerations, dtype=float))
+        # real_array refuses ragged, non-numeric or complex input with an error naming it (not a numpy TypeError).
+        durations = np.atleast_1d(real_array(f"{name}: durations", durations))
+        accelerations = np.atleast_1d(real_array(f"{name}: accelerations", accelerations))
         if durations.ndim != 1 or durations.shape != accelerations.shape or durations.size == 0:
             raise BasinAtlasError(
                 f"{name}: durations (shape {durations.shape}) and accelerations (shape {accelerations.shape}) "
