@@ -291,6 +291,10 @@ def spec_from_mapping(data: Mapping[str, Any], source: str = "<spec>") -> AtlasS
     check = _Checker(source)
     if not isinstance(data, Mapping):
         raise check.fail("the spec", data, "expected a table of sections")
+    if "excitation" in data:  # MODEL.md 10: read by the vibrated-ball studies, not (yet) stored as an atlas
+        raise SpecError(f"{source}: an [excitation] spec (MODEL.md 10) is run by `basin-atlas bifurcation SPEC` "
+                        "(the bifurcation diagram, and --basins for its (Gamma, e) sweep); `basin-atlas build` "
+                        "does not store excitation atlases yet")  # fmt: skip
     values = read_tables(SPEC_KEYS, data, source, error=SpecError)
     title = values["", "title"]
     parameters = _parameters(check, values)

@@ -159,3 +159,11 @@ def test_the_five_line_vibrated_spec_and_its_checks():
         parse_vibrated_spec(text + '[sweep]\n"excitation.gamma" = [1.3, 1.1]\n')
     with pytest.raises(BasinAtlasError, match="no \\[excitation\\]"):
         parse_vibrated_spec("title = 'x'\n")
+
+
+def test_an_atlas_spec_with_an_excitation_points_to_the_bifurcation_command():
+    from basin_atlas.pipeline import parse_spec
+    from basin_atlas.pipeline.spec import SpecError
+
+    with pytest.raises(SpecError, match="basin-atlas bifurcation SPEC"):
+        parse_spec('[excitation]\nkind = "sinusoid"\ngamma = 1.2\nfrequency = 10.0\n')
