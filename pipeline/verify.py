@@ -190,7 +190,7 @@ def verify_store(store: str | Path, threads: int | None = None, *, storage_optio
         if found_hash != recorded[tile_id]:
             altered[tile_id] = found_hash if found_hash.startswith(atlas_store.UNDECODABLE) else "hash differs"
     if margin_recorded is not None:
-        problems += _check_margin(store, status, margin_recorded)
+        problems += _check_margin(store, status, margin_recorded, reference)
     problems += check_metadata(store, status)
     report = VerifyReport(store.url, len(status.plan.tiles), reference, tuple(sorted(missing)), altered,
                           tuple(problems))
@@ -234,7 +234,7 @@ def _stored_digest(store: str | Path, tile: Tile) -> tuple[str, str]:
         return tile.tile_id, f"{atlas_store.UNDECODABLE}: {type(error).__name__}: {error}"
 
 
-def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, str]) -> list[str]:
+def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, str], reference: str) -> list[str]:
     problems = []
     shape = (status.spec.grid_x.n, status.spec.grid_v.n)
     for grid_slice in status.plan.slices():
@@ -246,7 +246,7 @@ def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, st
             except Exception as error:  # a corrupted chunk fails in the codec
                 found = f"{atlas_store.UNDECODABLE}: {error}"
             if found != recorded.get(margin_key):
-                problems.append(f"margin {margin_key} does not match its recorded hash")
+                problems.append(f"margin {margin_key} does not match its recorded hash in {reference}")
     return problems
 
 
@@ -354,6 +354,8 @@ def _check_catalogue(group, spec: AtlasSpec) -> list[str]:
     except Exception as error:  # noqa: BLE001 - the spec itself is checked elsewhere; this must not stop verify
         return [f"the orbit catalogue of the stored spec cannot be recomputed ({type(error).__name__}: {error})"]
     problems = []
+    # The orbit dimension's coordinate holds the catalogue's codes.
+    expected = {**expected, "orbit": (None, expected["orbit_code"][1], None)} if "orbit_code" in expected else expected
     for name, (_, values, _) in expected.items():
         if name not in group:
             problems.append(f"the catalogue variable {name!r} is missing ({name}/zarr.json)")

@@ -163,7 +163,8 @@ def _verify_contents(location, zarr_root: str, storage_options) -> list[str]:
     problems = []
     try:
         with ignoring_build_files():
-            group = zarr.open_group(target, mode="r", use_consolidated=False)
+            # Through the consolidated metadata: HTTP has no listing to find the arrays with.
+            group = zarr.open_group(target, mode="r")
             expected = spec.coordinates()
             for dim, values in expected.items():
                 try:
