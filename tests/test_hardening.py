@@ -391,3 +391,77 @@ def test_ball_sampling_refuses_a_time_span_it_cannot_finish():
     balls = kernels.BallStates(0.0, [0.1], [0.0], 0.8)
     message = _error(lambda: balls.sample(kernels.switched_paddle().trajectory, [1e9]))
     assert "times" in message and "MAX_SAMPLE_SPAN" in message
+
+
+# --- issue 21: reproducers of the independent campaign -----------------------------------------
+
+ISSUE_21_CLI = [
+    (["build", "{bad_utf8}", "--store", "{tmp}/a.zarr", "--no-progress"], "is not UTF-8 text"),
+    (["info", "http://127.0.0.1:1/a.zarr"], "http://127.0.0.1:1/a.zarr"),
+    (["export", "{store}", "--format", "npz", "--restitution", "0.8", "--out", "/dev/full"], "--out '/dev/full'"),
+    (["export", "{store}", "--format", "npz", "--restitution", "0.8", "--out", "/etc/hostname/x.npz"], "is a file"),
+    (["export", "{store}", "--format", "npz", "--restitution", "0.8", "--out", "{tmp}/" + "a" * 300 + ".npz"],
+     "more than the 255"),
+    (["export", "{store}", "--format", "c-header", "--restitution", "0.8", "--out", "{store}/label/zarr.json"],
+     "inside the atlas store"),
+    (["export", "{store}", "--format", "npz", "--restitution", "0.8", "--out", "{tmp}/slice.nc"],
+     "does not match the npz format"),
+    (["build", "{small}", "--store", "{tmp}/b.zarr", "--dry-run", "--max-store-size", "inf"], "--max-store-size"),
+    (["build", "{small}", "--store", "{tmp}/c.zarr", "--max-memory", "-5GB", "--no-progress"], "--max-memory"),
+    (["build", "{small}", "--store", "{tmp}/d.zarr", "--scheduler", "not a url", "--no-progress"], "--scheduler"),
+    (["build", "{small}", "--store", "s3://", "--no-progress"], "names no bucket"),
+    (["build", "{apex}", "--store", "{tmp}/e.zarr", "--dry-run"], "[stabilizing] apex_height"),
+    (["build", "{gravity}", "--store", "{tmp}/f.zarr", "--dry-run"], "cannot be built"),
+    (["build", "{tile}", "--store", "{tmp}/g.zarr", "--dry-run"], "[tiles]"),
+    (["plot", "{store}", "--restitution", "0.8", "--out", "{tmp}/existing.png"], "pass --overwrite"),
+    (["metrics", "{store}", "--out", "{store}/inside"], "inside the atlas store"),
+    (["publish", "{store}", "--out", "{store}/pub", "--creator", "A <a@b.c>"], "inside the atlas store"),
+]
+
+
+@pytest.mark.parametrize("arguments, needle", ISSUE_21_CLI, ids=lambda value: str(value)[:60])
+def test_issue_21_cli_reproducers_are_one_error_line(arguments, needle, small_store, tmp_path):
+    files = {"bad_utf8": b"[model]\nrestitution = 0.8\n\xff\xfe\n", "apex": b"[stabilizing]\napex_height = 1e-300\n",
+             "gravity": b"[model]\ngravity = 1e-12\n",
+             "tile": b"[grid]\nx = { n = 65536 }\nv = { n = 65536 }\n[tiles]\nx = 65536\nv = 65536\n",
+             "small": b"[grid]\nx = { n = 8 }\nv = { n = 8 }\n[tiles]\nx = 8\nv = 8\n"}
+    names = {"store": str(small_store), "tmp": str(tmp_path)}
+    for name, content in files.items():
+        (tmp_path / f"{name}.toml").write_bytes(content)
+        names[name] = str(tmp_path / f"{name}.toml")
+    (tmp_path / "existing.png").write_bytes(b"png")
+    before = sorted(path.name for path in small_store.rglob("*"))
+    start = time.monotonic()
+    result = CliRunner().invoke(main, [argument.format(**names) for argument in arguments])
+    line = _one_error_line(result)
+    assert needle in line, line
+    assert time.monotonic() - start < 30
+    assert sorted(path.name for path in small_store.rglob("*")) == before, "the store was changed"
+    assert not (tmp_path / "s3:").exists()
+
+
+def test_issue_21_kernel_reproducers_are_one_error():
+    from basin_atlas import kernels
+
+    trajectory = kernels.chaos_trajectory()
+    for call, name in [
+        (lambda: kernels.drop_balls([0.5], params="p"), "params="),
+        (lambda: kernels.lyapunov_exponents(None, 0.5, 0), "trajectory=None"),
+        (lambda: kernels.impact_step(None, 0.1, 1.0), "trajectory=None"),
+        (lambda: kernels.default_grid(nx=10**12, nv=2), "nx=1000000000000"),
+        (lambda: kernels.bottom_point_states(0.03, 19.62, 0.5, samples=10**12), "samples=1000000000000"),
+        (lambda: kernels.lyapunov_exponents(trajectory, 0.5, 0.0, impacts=10**9), "impacts=1000000000"),
+        (lambda: kernels.drop_balls([-1.0, 0.0]), "heights="),
+    ]:
+        start = time.monotonic()
+        assert _error(call).startswith(name)
+        assert time.monotonic() - start < 5
+
+
+def test_issue_21_internal_errors_have_their_own_exit_code():
+    from basin_atlas.workflows.errors import EXIT_INTERNAL, EXIT_USAGE, translate
+
+    assert translate(ZeroDivisionError("a bug"))[1] == EXIT_INTERNAL == 3
+    assert CliRunner().invoke(main, ["info", "--no-such-option"]).exit_code == EXIT_USAGE
+    assert translate(OSError(28, "No space left on device", "/x/y.npz"))[0].startswith("no space is left")
+    assert translate(UnicodeDecodeError("utf-8", b"\xff", 0, 1, "bad"))[1] == 1
