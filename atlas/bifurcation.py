@@ -43,6 +43,7 @@ __all__ = [
     "bifurcation_diagram",
     "bifurcation_figure",
     "sweep_basins",
+    "sweep_figure_name",
     "write_bifurcation",
     "write_sweep",
 ]
@@ -471,6 +472,11 @@ def write_bifurcation(diagram, out, variable="phase"):
     return out
 
 
+def sweep_figure_name(basins, gamma_index, restitution_index) -> str:
+    """The file name :func:`write_sweep` gives the figure of one (Gamma, e) slice, e.g. ``basins_gamma2.5_e0.8.png``."""
+    return f"basins_gamma{basins.gamma[gamma_index]:.4g}_e{basins.restitution[restitution_index]:.4g}.png"
+
+
 def write_sweep(basins, out):
     """Write ``basins.npz``, ``metrics.csv`` (a row per slice and outcome) and a figure per slice into ``out``."""
     out = Path(out)
@@ -484,7 +490,7 @@ def write_sweep(basins, out):
             numbers = (basins.gamma[i], basins.restitution[j], fraction, s_b, s_bb, basins.uncertainty_exponent[i, j])
             gamma, e, fraction, s_b, s_bb, alpha = (repr(float(n)) for n in numbers)
             rows.append(f"{gamma},{e},{name},{fraction},{s_b},{s_bb},{alpha}")
-        basins_figure(basins, i, j).savefig(out / f"basins_gamma{basins.gamma[i]:.4g}_e{basins.restitution[j]:.4g}.png")
+        basins_figure(basins, i, j).savefig(out / sweep_figure_name(basins, i, j))
     (out / "metrics.csv").write_text("\n".join(rows) + "\n")
     lines = ["# Orbits of the sweep (one code = one branch, matched by continuation)", "",
              "| code | name | l | k | stable in slices (Gamma, e) |", "|---|---|---|---|---|"]  # fmt: skip

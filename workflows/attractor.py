@@ -12,6 +12,7 @@ from __future__ import annotations
 import click
 
 from ._options import build_or_store, build_out_option, build_workers_option, open_store
+from .outputs import echo_figures
 
 __all__ = ["command"]
 
@@ -54,3 +55,4 @@ def command(source: str, out: str, samples: int, seed: int, burn_in: int, lyapun
                f"per impact; runs 1e-5 m apart separate after impact {study.sensitivity['separation_impact']}")
     click.echo(f"wrote the figures and tables to {study.out} (listed in {study.files['summary']}) "
                f"in {study.seconds:.1f} s")
+    echo_figures(study.files.values())

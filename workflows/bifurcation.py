@@ -18,6 +18,7 @@ import click
 
 from ..kernels.errors import BasinAtlasError
 from ._options import check_output_folder, overwrite_option
+from .outputs import echo_figures
 
 __all__ = ["command", "parse_range"]
 
@@ -77,6 +78,7 @@ def command(spec: str, axis: str, value_range: str, values: int, states: int, tr
         bifurcation_diagram,
         parse_vibrated_spec,
         sweep_basins,
+        sweep_figure_name,
         write_bifurcation,
         write_sweep,
     )
@@ -104,4 +106,8 @@ def command(spec: str, axis: str, value_range: str, values: int, states: int, tr
         write_sweep(result, out)
         click.echo(f"basins of {len(vibrated.gammas)} x {len(vibrated.restitutions)} (Gamma, e) slices: "
                    f"orbits {result.orbits}")  # fmt: skip
-    click.echo(f"wrote {Path(out) / 'bifurcation.png'}")
+    click.echo(f"wrote {Path(out) / 'bifurcation.npz'} and {Path(out) / 'branches.md'}")
+    figures = [Path(out) / "bifurcation.png"]
+    if basins:
+        figures += [Path(out) / sweep_figure_name(result, i, j) for i, j in sorted(result.fractions)]
+    echo_figures(figures)

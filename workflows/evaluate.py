@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from ._options import open_store, parameter_options, seed_option, selected, store_argument
+from .outputs import echo_figures
 
 __all__ = ["command"]
 
@@ -45,6 +46,7 @@ def command(store, trials, seed, noise, methods, give_up, out_dir, progress, **p
         methods=[m.strip() for m in methods.split(",")], give_up=give_up, progress=progress, **selected(parameters),
     )  # fmt: skip
     out = Path(out_dir)
-    write_result(study, out)
+    written = write_result(study, out)
     click.echo(study.markdown())
-    click.echo(f"wrote {out / 'table.md'}, {out / 'table.csv'} and reliability_noise_*.png in {study.wall_time:.1f} s")
+    click.echo(f"wrote {out / 'table.md'} and {out / 'table.csv'} in {study.wall_time:.1f} s")
+    echo_figures(written.values())

@@ -10,6 +10,8 @@ from __future__ import annotations
 # loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import click
 
+from .outputs import IMAGE_SUFFIXES, echo_figures
+
 __all__ = ["command"]
 
 
@@ -42,4 +44,5 @@ def command(spec: str, out: str, progress: bool) -> None:
     for name, values in result.unreached.items():
         click.echo(f"  {name}: stable in the catalogue but never reached at {len(values)} frequencies")
     click.echo(f"  problems: {len(result.problems)}" + (f" (first: {result.problems[0]})" if result.problems else ""))
-    click.echo(f"wrote {', '.join(str(p) for p in result.files.values())}")
+    click.echo(f"wrote {', '.join(str(p) for p in result.files.values() if p.suffix.lower() not in IMAGE_SUFFIXES)}")
+    echo_figures(result.files.values())

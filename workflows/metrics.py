@@ -15,7 +15,7 @@ import math
 import click
 
 from ._options import build_or_store, build_out_option, build_workers_option, check_output_folder, overwrite_option
-from .plot import file_description
+from .outputs import echo_figures
 
 #: What the command writes into --out (an existing one needs --overwrite).
 OUTPUTS = ("metrics.zarr", "metrics.csv", "metrics.md")
@@ -84,8 +84,7 @@ def command(source: str, out: str, box: int, radius: str, workers: int | None, k
         click.echo(f"  {row['orbit']:<5} {_value(row['robust_core_fraction'])} at {where} "
                    f"(basin fraction {_value(row['fraction'])})")
     click.echo("wrote " + ", ".join(str(file) for file in (written.dataset, written.table, written.report)))
-    for figure in written.figures:
-        click.echo(f"wrote {file_description(figure)}")
+    echo_figures(written.figures)
 
 
 def _contraction_budget(spec):

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from ._options import open_store, parameter_options, selected, store_argument
+from .outputs import echo_figures
 from .plan import planner_method_option
 
 __all__ = ["command"]
@@ -35,6 +36,7 @@ def command(store, seeds, method, ideal, processes, give_up, out_dir, progress, 
     study = pattern_study(open_store(store), seeds=seeds, method=method, give_up=give_up, progress=progress,
                           processes=processes, **({"ideal": True} if ideal else {}), **selected(parameters))
     out = Path(out_dir)
-    write_result(study, out)
+    written = write_result(study, out)
     click.echo(study.to_markdown())
-    click.echo(f"wrote {out}/patterns.md, patterns.csv and patterns.png in {study.wall_time:.1f} s")
+    click.echo(f"wrote {out}/patterns.md and patterns.csv in {study.wall_time:.1f} s")
+    echo_figures(written.values())

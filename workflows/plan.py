@@ -20,6 +20,7 @@ from ._options import (
     selected,
     store_argument,
 )
+from .outputs import echo_figures
 
 __all__ = ["command", "planner_method_option"]
 
@@ -82,4 +83,4 @@ def command(store, pattern, method, seed, measurement_noise, impact_time_noise, 
         from ..atlas.figures import timeline_figure
 
         timeline_figure(result).savefig(figure, dpi=110)
-        click.echo(f"wrote {figure}")
+        echo_figures([figure])

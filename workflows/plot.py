@@ -10,11 +10,9 @@ import click
 
 from ..kernels.errors import BasinAtlasError
 from ._options import check_output_file, open_store, overwrite_option, parameter_options, store_argument
+from .outputs import IMAGE_SUFFIXES, file_description
 
-#: Image suffixes matplotlib writes (checked before the atlas is opened; savefig checks again).
-IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp")
-
-__all__ = ["command", "echo_figure", "file_description"]
+__all__ = ["command", "echo_figure"]
 
 
 @click.command("plot")
@@ -52,15 +50,6 @@ def command(store: str, out: str, layout: str, show: bool, overwrite: bool, **se
     echo_figure(out)
     if show:
         show_figure(basin, layout)
-
-
-def file_description(path) -> str:
-    """``/abs/path/fig.png (123 KiB)``: where a written file is and how big, so that a user knows what to open."""
-    target = Path(path)
-    if not target.is_file():
-        return str(target.resolve())
-    size = target.stat().st_size
-    return f"{target.resolve()} ({size / 1024:.0f} KiB)" if size >= 1024 else f"{target.resolve()} ({size} bytes)"
 
 
 def echo_figure(path) -> None:

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 # The command imports the publication inside its function, so that `basin-atlas publish --help` loads no
 # xarray, zarr, numba or matplotlib; these are layers below the CLI, and none dodges a cycle.
+from pathlib import Path
+
 import click
 
 from ..atlas.schema import DATA_LICENSE  # numpy only: the --license default has one home
 from ._options import check_publication_target, store_argument
+from .outputs import echo_figures
 
 __all__ = ["command"]
 
@@ -40,3 +43,5 @@ def command(store: str, out: str, zip_copy: bool, version: str, license_id: str,
                      overwrite=overwrite, figures=not no_figures)
     click.echo(f"published {store} into {report.out}: {len(report.files)} files, {report.tiles} tiles identical "
                f"to the store, in {report.seconds:.1f} s")
+    if "://" not in report.out:  # a local publication: say where the card's figures are, and how big
+        echo_figures(Path(report.out) / name for name in report.files)

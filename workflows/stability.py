@@ -13,6 +13,8 @@ import math
 
 import click
 
+from .outputs import echo_figures
+
 __all__ = ["command"]
 
 
@@ -54,3 +56,4 @@ def command(spec: str, out: str, switching: bool, progress: bool) -> None:
             if cells:
                 click.echo(f"  Chapter {chapter} {orbit} (reliability/mean switch): {', '.join(cells)}")
     click.echo(f"wrote {result.files['summary']} in {result.seconds:.1f} s")
+    echo_figures(result.files.values())
