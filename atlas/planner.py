@@ -1,19 +1,17 @@
-"""The multi-ball pattern planner (thesis 3.3-3.4): chaos excitation, atlas look-up, switch, verify, retry.
+"""The multi-ball pattern planner as a simulation (thesis 3.3-3.4): the truth side of a planned run.
 
-One module over 500 lines: the steps of :func:`plan` share its private records and its ``_Run``.
+One module over 500 lines: the simulation's steps (feed impacts, ask, measure, execute, verify) share
+its private records and its ``_Run``.
 
-Up to four balls (the cloverleaf paddle: balls do not interact) start in P11.  At ``chaos_start``
-the paddle leaves the stabilizing trajectory at a bottom point for the chaos stroke (MODEL.md
-2.3).  At every candidate switching instant (the chaos phase equals a phase the atlas holds) the
-planner classifies every ball's *measured* state and looks for an assignment of balls to the
-wanted multiset of orbits; which ball takes which orbit does not matter (thesis 3.4.1).  When one
-exists it switches (transfer, then stabilizing), and verifies by simulating every ball's *true*
-state with the ball's own restitution.  On failure it waits until the failure shows (the slowest
-ball's deciding impact), leaves for chaos again at the next stabilizing bottom and retries
-("trial and error", 3.4.1), until ``give_up`` seconds of chaos have passed.
-
-Symmetry breaking needs the balls to differ: each ball has its own seeded restitution
-perturbation, and its start state a tiny seeded perturbation of the P11 fixed point.
+Up to four balls (the cloverleaf paddle: balls do not interact) start in P11, each with its own
+seeded restitution and a tiny seeded perturbation of the P11 state (symmetry breaking).  The robot's
+side is an :class:`atlas.online.OnlinePlanner`, driven as a control loop drives it: every simulated
+impact is fed (with impact-time noise), the candidate switching instants of the chaos run are
+measured (true state plus measurement noise) and decided, and its commands (leave for chaos at a
+stabilizing bottom, switch at an instant) are executed on the truth.  Every switch is verified by
+simulating each ball's *true* state with its *true* restitution; the planner itself sees only its
+observations, estimates each ball's restitution from them, detects a failed try from the impacts
+and retries ("trial and error", 3.4.1) until ``give_up`` seconds of chaos have passed.
 """
 
 import collections
