@@ -256,11 +256,14 @@ def decoded_or_named(location: str, name: str, dims, positions, what: str, read)
         if not is_url(location):
             import zarr
 
-            with ignoring_build_files():
-                array = zarr.open_array(location, path=name, mode="r")
-                region = tuple(slice(positions[d], positions[d] + 1) if d in positions else slice(0, array.shape[i])
-                               for i, d in enumerate(dims))
-                named = chunk_error(location, array, name, region, what)
+            try:  # naming the chunk is a courtesy: a publication's folder is no zarr group itself
+                with ignoring_build_files():
+                    array = zarr.open_array(location, path=name, mode="r")
+                    region = tuple(slice(positions[d], positions[d] + 1) if d in positions
+                                   else slice(0, array.shape[i]) for i, d in enumerate(dims))
+                    named = chunk_error(location, array, name, region, what)
+            except Exception:  # noqa: BLE001 - the general message stands
+                named = None
         raise (named or general) from None
 
 

@@ -188,3 +188,15 @@ def test_verify_names_a_damage_of_every_store_object_kind(small_store, tmp_path)
 def test_verify_names_a_damage_of_every_publication_object_kind(published, tmp_path):
     for name, damage in _rotation(_kinds(published)):
         _damage_publication(published, tmp_path, name, damage)
+
+
+def test_a_query_on_a_damaged_publication_is_one_error(published, tmp_path):
+    # Issue 21: basin_atlas.open(publication).classify(...) after a flipped byte raised ArrayNotFoundError.
+    import basin_atlas
+
+    folder = tmp_path / "pub-query"
+    shutil.copytree(published, folder)
+    _flip(folder / "atlas.zarr" / "label" / "c" / "1" / "0" / "0" / "0" / "0" / "0" / "0" / "0")
+    atlas = basin_atlas.open(folder)
+    with pytest.raises(BasinAtlasError, match="damaged"):
+        atlas.classify([0.5], [0.0], orbit="P11", method="nna", restitution=0.8)
