@@ -470,6 +470,8 @@ class StoreLocation:
         if text.startswith("file://"):
             text = text[len("file://"):]
         if is_url(text):
+            if not text.split("://", 1)[1].strip("/"):  # "s3://" would become a local folder "s3:"
+                raise BasinAtlasError(f"store={text!r} names no bucket or host; give e.g. s3://bucket/atlas.zarr")
             return cls(text.rstrip("/"), storage_options)
         return cls(os.path.abspath(os.path.expanduser(text)), storage_options)
 
