@@ -281,16 +281,18 @@ def test_cli_build_info_plot(tmp_path):
     result = runner.invoke(main, ["plot", str(store), "--out", str(out), "--restitution", "0.8", "--layout", "panels"])
     assert result.exit_code == 0, result.output
     assert out.stat().st_size > 10_000
-    result = runner.invoke(main, ["plot", str(store), "--out", str(out)])
+    result = runner.invoke(main, ["plot", str(store), "--out", str(out), "--overwrite"])
     assert result.exit_code == 1 and "restitution must be given: the atlas holds 2 values, [0.75, 0.8]" in result.output
-    result = runner.invoke(main, ["plot", str(store), "--out", str(out), "--restitution", str(0.7 + 0.1)])
+    result = runner.invoke(main, ["plot", str(store), "--out", str(out), "--restitution", "0.8"])
+    assert result.exit_code == 1 and "exists; pass --overwrite" in result.output  # never replaced unasked
+    result = runner.invoke(main, ["plot", str(store), "--out", str(out), "--overwrite", "--restitution", str(0.7 + 0.1)])
     assert result.exit_code == 0, result.output  # 0.7999999999999999 selects 0.8: the one selection rule
 
     bad_spec = tmp_path / "bad.toml"
     bad_spec.write_text("[model]\nrestitution = 1.5\n")
     result = runner.invoke(main, ["build", str(bad_spec), "--store", str(tmp_path / "bad.zarr")])
     assert result.exit_code == 1
-    assert "[model] restitution is invalid: restitution=1.5 is outside the valid range (0.0, 1.0)" in result.output
+    assert "[model] restitution = 1.5 is invalid: expected a finite number in (0.0, 1.0)" in result.output
 
 
 def test_slurm_cluster_renders_a_job_script():
