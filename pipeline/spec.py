@@ -40,7 +40,7 @@ from ..kernels import ModelParameters, SimulationSettings, StabilizingDesign
 from ..kernels.arguments import DERIVED, read_tables
 from ..kernels.budget import check_flight
 from ..kernels.catalogue import orbit_catalogue
-from ..kernels.designs import SwitchedPaddle
+from ..kernels.designs import SwitchedPaddle, chaos_trajectory, transfer_trajectory
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import short_repr
 from .cluster import ClusterSpec, SlurmSpec
@@ -416,6 +416,12 @@ def _check_size(check: _Checker, spec: AtlasSpec) -> None:
                         f"more than the limit {MAX_SLICES:,}; shorten the [sweep] lists or [switch] phase")
 
 
+#: Up to this many (sweep point, phase) slices every switched paddle is built whole (about 2 ms each);
+#: beyond, each one's pieces are (the design, the chaos stroke, the transfer; designs and strokes
+#: shared between points once), so a 20,000-slice sweep is checked in seconds too.
+WHOLE_PADDLES = 500
+
+
 def _check_buildable(check: _Checker, spec: AtlasSpec) -> None:
     """Build what every tile will build, now, before any store exists: the switched paddle of every
     (sweep point, phase) and the orbit catalogue of every stabilizing design (MAX_SLICES bounds the work).
@@ -424,20 +430,31 @@ def _check_buildable(check: _Checker, spec: AtlasSpec) -> None:
     1e-12``: the cycle does not close in floats; ``[stabilizing] apex_height = 1e-300``: the
     catalogue's Jacobian is not finite) is refused here, naming the sweep point.
     """
-    catalogues: set = set()
+    whole = len(spec.parameter_indices()) * len(spec.phases) <= WHOLE_PADDLES
+    designs: dict = {}
+    strokes: dict = {}
     for index in spec.parameter_indices():
         params = spec.parameters_at(index)
         where = _point_label(spec, index)
-        design = (params.gravity, params.stabilizing_restitution, params.apex_height, params.impact_acceleration,
-                  params.start_velocity_factor)
+        design_key = (params.gravity, params.stabilizing_restitution, params.apex_height, params.impact_acceleration,
+                      params.start_velocity_factor)
         try:
-            for phase in spec.phases:
-                paddle = SwitchedPaddle(params, phase)
-            check_flight("[stabilizing] apex_height", params.apex_height, period=paddle.design.period,
-                         gravity=params.gravity, height=spec.settings.height_limit + params.stroke)
-            if design not in catalogues:
-                catalogues.add(design)
+            if design_key not in designs:
+                design = designs[design_key] = StabilizingDesign(params)
+                check_flight("[stabilizing] apex_height", params.apex_height, period=design.period,
+                             gravity=params.gravity, height=spec.settings.height_limit + params.stroke)
                 _finite_catalogue(orbit_catalogue(params, spec.settings))
+            design = designs[design_key]
+            for phase in spec.phases:
+                if whole:
+                    SwitchedPaddle(params, phase)
+                    continue
+                stroke_key = (params.stroke, params.chaos_acceleration)
+                if stroke_key not in strokes:
+                    strokes[stroke_key] = chaos_trajectory(params.stroke, params.chaos_acceleration)
+                chaos = strokes[stroke_key]
+                position, velocity, _ = chaos.state(phase * chaos.period)
+                transfer_trajectory(position, velocity, design.bottom_position, params.transition_acceleration)
         except (BasinAtlasError, ArithmeticError, np.linalg.LinAlgError) as error:
             message = str(error) if isinstance(error, BasinAtlasError) else f"{type(error).__name__}: {error}"
             raise SpecError(f"{check.source}: the paddle or the orbit catalogue cannot be built at {where}: "
