@@ -117,6 +117,7 @@ def next_harmonic_impact(exc, gravity, t0, x0, v0, start):
     bound = gravity + acceleration_bound  # M
     s = t0
     jumped = False
+    cached = False  # the paddle state at s is already in (xp, vp, ap)
     fresh = False  # on the paddle at t0 and leaving: the gap is exactly 0 there, not an impact
     xp, vp, ap = harmonic_state(terms, s)
     if start != FLIGHT:
@@ -149,7 +150,9 @@ def next_harmonic_impact(exc, gravity, t0, x0, v0, start):
             gap = 0.0
             d = ball_v - vp
         else:
-            xp, vp, ap = harmonic_state(terms, s)
+            if not cached:
+                xp, vp, ap = harmonic_state(terms, s)
+            cached = False
             gap = ball_x - xp
             d = ball_v - vp
             if gap <= 0.0 or (gap <= CONTACT_GAP and d <= 0.0):
@@ -169,11 +172,53 @@ def next_harmonic_impact(exc, gravity, t0, x0, v0, start):
                 if r > tau:
                     tau = r
                 break
+        if d < 0.0:
+            # Closing: try the Taylor root with the true curvature c. Where gap'' keeps the sign of c on
+            # [s, s + guess] (|c| > J guess), one evaluation there either brackets the only root of that
+            # stretch or proves it root-free (concave, or convex and still closing at its end).
+            guess = _first_root(gap, d, c)
+            if tau < guess < math.inf and abs(c) > jerk_bound * guess:
+                b = s + guess
+                xq, vq, aq = harmonic_state(terms, b)
+                flown = b - t0
+                fb = x0 + v0 * flown - 0.5 * gravity * flown * flown - xq
+                db = v0 - gravity * flown - vq
+                if fb <= 0.0 or (fb <= CONTACT_GAP and db <= 0.0):
+                    return _bracketed_root(terms, gravity, t0, x0, v0, s + tau, b, fb, db), True
+                if c < 0.0 or db < 0.0:
+                    s, xp, vp, ap = b, xq, vq, aq
+                    cached = True
+                    continue
         following = s + tau
         if following == s:
             return s, True
         s = following
     return math.inf, False
+
+
+@jit
+def _bracketed_root(terms, gravity, t0, x0, v0, low, high, gap_high, closing_high):
+    """The one root of the gap in [low, high] (gap(low) > 0 >= gap(high) or within CONTACT_GAP): Newton from
+    ``high``, kept inside the bracket (bisection where a step leaves it)."""
+    t, gap, closing = high, gap_high, closing_high
+    for _ in range(200):
+        if abs(gap) <= CONTACT_GAP:
+            return t
+        z = t - gap / closing if closing < 0.0 else 0.5 * (low + high)
+        if not (low < z < high):
+            z = 0.5 * (low + high)
+        if z == low or z == high:
+            return high
+        xq, vq, _ = harmonic_state(terms, z)
+        flown = z - t0
+        gap = x0 + v0 * flown - 0.5 * gravity * flown * flown - xq
+        closing = v0 - gravity * flown - vq
+        if gap > 0.0:
+            low = z
+        else:
+            high = z
+        t = z
+    return high
 
 
 @jit
