@@ -393,8 +393,10 @@ def bottom_point_states(
     burn_in = check_int("burn_in", burn_in, 0)
     restitution = check_range("restitution", restitution, 0.0, 1.0)
     gravity = check_range("gravity", gravity, 0.0)
-    apex = max(position + velocity * velocity / (2.0 * gravity), height_bound(stroke, acceleration, restitution, gravity))
-    check_flight("stroke", stroke, period=trajectory.period, gravity=gravity, height=apex,
+    start_apex = position + velocity * velocity / (2.0 * gravity)
+    bound = height_bound(stroke, acceleration, restitution, gravity)
+    name, value = ("velocity", velocity) if start_apex > bound else ("stroke", stroke)
+    check_flight(name, value, period=trajectory.period, gravity=gravity, height=max(start_apex, bound),
                  hint="give a longer chaos period (a larger stroke or a smaller acceleration) or a lower ball")
     # The sample times, states and apexes: about 6 float64 arrays of burn_in + samples, made before any check below.
     check_allocation("samples", samples, items=samples + burn_in, item_bytes=48, hint="lower samples or burn_in")
