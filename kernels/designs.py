@@ -227,15 +227,12 @@ def chaos_paddle(params: ModelParameters, start_time, start_position=None, start
         the chaos trajectory starts at its bottom point (phase 0.75).
     """
     check_instance("params", params, ModelParameters, "a kernels.ModelParameters")
-    start_time = check_finite("start_time", start_time)
-    start_velocity = check_finite("start_velocity", start_velocity)
+    # Physical bounds: beyond them the joins of transfer and chaos lose their 1e-9 precision in floats.
+    start_time = check_range("start_time", start_time, -1e7, 1e7, low_open=False, high_open=False)
+    start_velocity = check_range("start_velocity", start_velocity, -1e3, 1e3, low_open=False, high_open=False)
     if start_position is None:
         start_position = StabilizingDesign(params).bottom_position
-    start_position = check_finite("start_position", start_position)
-    for name, value in (("start_position", start_position), ("start_velocity", start_velocity)):
-        if abs(value) > 1e100:
-            raise BasinAtlasError(f"{name}={value!r} is invalid: expected |{name}| <= 1e100 (the transfer's "
-                                  "durations would not be finite)")
+    start_position = check_range("start_position", start_position, -1e3, 1e3, low_open=False, high_open=False)
     chaos = chaos_trajectory(params.stroke, params.chaos_acceleration)
     transfer = transfer_trajectory(
         start_position, start_velocity, -params.stroke, params.transition_acceleration, start_time=start_time
