@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from ._options import open_store, parameter_options, seed_option, selected, store_argument
+from ._options import check_output_folder, open_store, parameter_options, seed_option, selected, store_argument
 from .outputs import echo_figures
 
 __all__ = ["command"]
@@ -40,6 +40,8 @@ def command(store, trials, seed, noise, methods, give_up, out_dir, progress, **p
     """Reliability and switching time of each interpolation method, per orbit (Table 3.1), written to --out."""
     from ..atlas.evaluation import reliability_study
     from ..atlas.report import write_result
+
+    check_output_folder(out_dir, "--out")
 
     study = reliability_study(
         open_store(store), trials=trials, seed=seed, noise_levels=_floats(noise),

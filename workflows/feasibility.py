@@ -10,6 +10,7 @@ from __future__ import annotations
 # loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import click
 
+from ._options import check_output_folder
 from .outputs import IMAGE_SUFFIXES, echo_figures
 
 __all__ = ["command"]
@@ -25,6 +26,7 @@ def command(spec: str, out: str, progress: bool) -> None:
 
     SPEC is a built-in study spec name (feasibility, the default) or a TOML file.
     """
+    check_output_folder(out, "--out")
     from ..atlas.feasibility import FEASIBILITY_KEYS, FEASIBILITY_ORBITS
     from ..atlas.studies import run_feasibility_study
     from ..atlas.study_spec import load_study_spec

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from ._options import open_store, parameter_options, selected, store_argument
+from ._options import check_output_folder, open_store, parameter_options, selected, store_argument
 from .outputs import echo_figures
 from .plan import planner_method_option
 
@@ -32,6 +32,8 @@ def command(store, seeds, method, ideal, processes, give_up, out_dir, progress, 
     """Plan every multiset of 1-4 orbits with SEEDS seeds; write a table and a heatmap to --out."""
     from ..atlas.patterns import pattern_study
     from ..atlas.report import write_result
+
+    check_output_folder(out_dir, "--out")
 
     study = pattern_study(open_store(store), seeds=seeds, method=method, give_up=give_up, progress=progress,
                           processes=processes, **({"ideal": True} if ideal else {}), **selected(parameters))

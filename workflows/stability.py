@@ -13,6 +13,7 @@ import math
 
 import click
 
+from ._options import check_output_folder
 from .outputs import echo_figures
 
 __all__ = ["command"]
@@ -30,6 +31,7 @@ def command(spec: str, out: str, switching: bool, progress: bool) -> None:
 
     SPEC is a built-in study spec name (stability, the default) or a TOML file.
     """
+    check_output_folder(out, "--out")
     from ..atlas.stability import STABILITY_KEYS, SWITCHING_KEYS
     from ..atlas.studies import run_stability_study
     from ..atlas.study_spec import load_study_spec
