@@ -8,7 +8,8 @@ candidate per ``decide`` call as a control loop would, and times:
 
 * ``decide`` of the default method "predicted" (the screen on every candidate; the simulated
   score where the screen passes), with the threshold at 1.0 so that it never switches and every
-  candidate is decided;
+  candidate is decided, one candidate per call and in batches of 64; the estimates are settled
+  (each ball's e known, as after the P11 impacts before chaos, which leave an sd of about 5e-5);
 * the screen alone (``OnlinePlanner.screen``), and one simulated score (``success_chances``);
 * ``observe_impact`` (the restitution estimate and bookkeeping) per impact;
 * the baseline in the same rounds: the thesis's RA look-up of the same four states
@@ -42,7 +43,7 @@ def _states(planner, candidates):
     x, v, _ = balls.sample(planner.segments[0][2], np.array([leave]))
     balls = kernels.BallStates(leave, x[:, 0], v[:, 0], e)
     x, v, _ = balls.sample(planner.segments[-1][2], times)
-    return times, index, x, v
+    return times, index, x, v, e
 
 
 def main(argv=None):
@@ -52,18 +53,26 @@ def main(argv=None):
     parser.add_argument("--candidates", type=int, default=2000)
     args = parser.parse_args(argv)
     opened = atlas.open(args.store)
-    probe = OnlinePlanner(opened, PATTERN, threshold=1.0)
-    times, index, x, v = _states(probe, args.candidates)
+    first = OnlinePlanner(opened, PATTERN, threshold=1.0)
+    times, index, x, v, e = _states(first, args.candidates)
+    # Settled estimates, as after the P11 impacts before chaos (sd ~5e-5): two slices around each ball's e.
+    settled = {"threshold": 1.0, "known_restitution": e}
+    probe = OnlinePlanner(opened, PATTERN, **settled)
     rng = np.random.default_rng(1)
     x, v = x + 1e-3 * rng.standard_normal(x.shape), v + 1e-3 * rng.standard_normal(v.shape)
     ra_slices = [opened.slice(phase=p, restitution=probe.nominal) for p in probe.config.phases]
     orbits = sorted(set(PATTERN.split(",")))
 
     def decide_all():
-        planner = OnlinePlanner(opened, PATTERN, threshold=1.0)
+        planner = OnlinePlanner(opened, PATTERN, **settled)
         for k in range(times.size):
             planner.decide(times[k], index[k], x[:, k], v[:, k])
         return planner
+
+    def decide_batches():
+        planner = OnlinePlanner(opened, PATTERN, **settled)
+        for k in range(0, times.size, 64):
+            planner.decide(times[k:k + 64], index[k:k + 64], x[:, k:k + 64], v[:, k:k + 64])
 
     def screen_all():
         for k in range(times.size):
@@ -88,7 +97,7 @@ def main(argv=None):
                     atlas_slice.classify_one(float(x[b, k]), float(v[b, k]), orbit=orbit,
                                              method="waa" if orbit == "P21" else "ra")
 
-    measurements = {"decide": decide_all, "screen": screen_all, "score": score_some, "observe": observe_all,
+    measurements = {"decide": decide_all, "decide, batches of 64": decide_batches, "screen": screen_all, "score": score_some, "observe": observe_all,
                     "ra baseline": ra_all}
     for function in measurements.values():  # compile, load the slices
         function()
@@ -102,7 +111,8 @@ def main(argv=None):
     median = {name: statistics.median(values) for name, values in seconds.items()}
     passing = decide_all().decisions
     scored = int(probe.screen_passes(times, index, x, v).sum())
-    per = {"decide": median["decide"] / times.size, "screen": median["screen"] / times.size,
+    per = {"decide": median["decide"] / times.size,
+           "decide, batches of 64": median["decide, batches of 64"] / times.size, "screen": median["screen"] / times.size,
            "score": median["score"] / 200, "observe": median["observe"] / impact_times.size,
            "ra baseline": median["ra baseline"] / times.size}
     print(f"Online planner, pattern {PATTERN}, {times.size} candidates, median of {args.rounds} interleaved rounds "
