@@ -320,7 +320,8 @@ def test_progress_bar_uses_tqdm_auto_or_runs_without_it(monkeypatch, caplog):
     assert progress_bar(items, progress=False) is items
     bar = progress_bar(items, progress=True, description="test")
     assert type(bar).__module__.startswith("tqdm") and list(bar) == items
-    monkeypatch.setitem(sys.modules, "tqdm.auto", None)  # as if tqdm were not installed
+    for name in ("tqdm.auto", "tqdm.std", "tqdm.notebook"):  # as if tqdm were not installed
+        monkeypatch.setitem(sys.modules, name, None)
     with caplog.at_level(logging.DEBUG, logger="basin_atlas"):
         assert progress_bar(items, progress=True) is items
     assert "tqdm is not installed" in caplog.text
