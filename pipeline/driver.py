@@ -65,7 +65,8 @@ class BuildReport:
         spec_hash: the atlas's spec hash.
         tiles_total: tiles in the plan.
         tiles_computed: tiles computed by this run (including any recomputed at finalize).
-        tiles_resumed: tiles taken from the ledger of an earlier run.
+        tiles_resumed: tiles taken from the ledger of an earlier run and found intact (a ledgered tile
+            whose chunks finalize found missing or altered is computed again and counts as computed).
         label_fractions: label name -> fraction of all grid points of the atlas.
         margin: whether the derived ``margin`` variable was computed; every finished build derives
             it, so this is always True (kept for readers of the report).
@@ -243,7 +244,9 @@ def _build_under_lock(setup: _Setup, ledger: BuildLedger, created: bool) -> _Out
                    options=setup.options, prefetched=setup.prefetched,
                    kept=KeptLabels() if isinstance(client, InProcessClient) else None, created=created,
                    members=members)
-    return _Outcome(location.url, state, compute_and_finalize(run), resumed)
+    computed = compute_and_finalize(run)
+    # A ledgered tile that finalize found missing or altered was computed again, not resumed.
+    return _Outcome(location.url, state, computed.computed, resumed - computed.redone)
 
 
 def _report(spec: AtlasSpec, plan: TilePlan, outcome: _Outcome, started: float) -> BuildReport:

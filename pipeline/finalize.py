@@ -36,7 +36,7 @@ from .plan import GridSlice, Tile
 from .run import BuildRun
 from .schedule import MARGIN, REHASH, TILE, TaskQueue, prefetched_simulate, run_tasks
 
-__all__ = ["Digests", "NoProgressBar", "check_tiles_and_margin", "compute_and_finalize",
+__all__ = ["Computed", "Digests", "NoProgressBar", "check_tiles_and_margin", "compute_and_finalize",
            "progress_bar", "write_tile_hashes"]
 
 logger = logging.getLogger(__name__)
@@ -49,11 +49,25 @@ class Digests:
     margin: dict[str, str] = field(default_factory=dict)
 
 
-def compute_and_finalize(run: BuildRun) -> int:
+@dataclass(frozen=True)
+class Computed:
+    """What :func:`compute_and_finalize` computed.
+
+    Attributes:
+        computed: tile computations run (a tile recomputed after a failed check counts twice).
+        redone: tiles the ledger had as done when the run began that finalize found missing or
+            altered and computed again: they were not resumed.
+    """
+
+    computed: int
+    redone: int
+
+
+def compute_and_finalize(run: BuildRun) -> Computed:
     """Compute ``run``'s pending tiles, check every tile, derive the margin, write the manifest, consolidate.
 
     Returns:
-        the number of tiles computed (those recomputed after a failed check included).
+        the tile computations run and the ledgered tiles redone (:class:`Computed`).
 
     Raises:
         IncompleteAtlasError: tiles stayed missing or altered after being recomputed.
@@ -77,9 +91,11 @@ def write_tile_hashes(store, spec_hash: str, tiles: dict[str, str], margin: dict
     write_store_file(store, atlas_store.TILE_HASHES_NAME, json.dumps(payload, indent=1, sort_keys=True))
 
 
-def _compute_and_check(run: BuildRun, digests: Digests) -> int:
+def _compute_and_check(run: BuildRun, digests: Digests) -> Computed:
     """Compute the pending tiles and check them all; a tile that fails its check is computed once more."""
     pending, checked = run.state.pending(), list(run.plan.tiles)
+    ledgered = {tile.tile_id for tile in checked} - {tile.tile_id for tile in pending}
+    redone: set[str] = set()
     total = len(run.plan.tiles)
     computed = 0
     for _attempt in range(2):
@@ -87,7 +103,8 @@ def _compute_and_check(run: BuildRun, digests: Digests) -> int:
             bad = check_tiles_and_margin(run, pending, checked, digests, bar)
         computed += len(pending)
         if not bad:
-            return computed
+            return Computed(computed, len(redone))
+        redone |= ledgered & set(bad)  # done in an earlier run, but its chunks were not there: not resumed
         pending = checked = _invalidate(run, bad)
     raise IncompleteAtlasError(f"tiles still missing or altered after recomputing them: {sorted(bad)}")
 

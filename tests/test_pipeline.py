@@ -254,7 +254,24 @@ def test_rebuild_recomputes_a_deleted_chunk_instead_of_reading_fill_values(small
     tile = TilePlan.from_spec(small_spec).tiles[3]
     (store / "steps" / tile.chunk_key).unlink()
     report = build(small_spec, store, workers=1, progress=False)
-    assert report.tiles_computed == 1
+    total = len(TilePlan.from_spec(small_spec).tiles)
+    # The deleted tile was ledgered as done but computed again: it is not counted as resumed.
+    assert (report.tiles_computed, report.tiles_resumed) == (1, total - 1)
+    assert_same_atlas(small_store, store)
+
+
+def test_cli_resume_after_a_deleted_chunk_reports_what_was_recomputed(small_spec, small_store, tmp_path):
+    store = tmp_path / "copy.zarr"
+    shutil.copytree(small_store, store)
+    spec_path = tmp_path / "spec.toml"
+    spec_path.write_text(SMALL_SPEC)
+    plan = TilePlan.from_spec(small_spec)
+    for tile in plan.tiles[2:4]:
+        (store / "label" / tile.chunk_key).unlink()
+    result = CliRunner().invoke(main, ["build", str(spec_path), "--store", str(store), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    total = len(plan.tiles)
+    assert f"(2 computed, {total - 2} resumed)" in result.output
     assert_same_atlas(small_store, store)
 
 
