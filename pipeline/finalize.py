@@ -37,7 +37,7 @@ from .run import BuildRun
 from .schedule import MARGIN, REHASH, TILE, TaskQueue, prefetched_simulate, run_tasks
 
 __all__ = ["Computed", "Digests", "NoProgressBar", "check_tiles_and_margin", "compute_and_finalize",
-           "progress_bar", "write_tile_hashes"]
+           "meaning_attributes", "progress_bar", "write_tile_hashes"]
 
 logger = logging.getLogger(__name__)
 
@@ -77,7 +77,8 @@ def compute_and_finalize(run: BuildRun) -> Computed:
     digests = Digests()
     computed = _compute_and_check(run, digests)
     tile_hashes = run.state.tile_hashes()
-    write_tile_hashes(run.location, run.spec.spec_hash, tile_hashes, dict(sorted(digests.margin.items())))
+    write_tile_hashes(run.location, run.spec.spec_hash, tile_hashes, dict(sorted(digests.margin.items())),
+                      meaning=meaning_attributes(run.spec))
     run.ledger.append({"event": "finalized", "tiles": len(tile_hashes), "margin": True})
     # Last: readers see a complete atlas or no consolidated metadata.
     consolidate(run.location, history=f"finalized: {len(tile_hashes)} tiles verified, margin derived",
@@ -85,9 +86,28 @@ def compute_and_finalize(run: BuildRun) -> Computed:
     return computed
 
 
-def write_tile_hashes(store, spec_hash: str, tiles: dict[str, str], margin: dict[str, str]) -> None:
-    """Write the tile-hash manifest (:data:`.store.TILE_HASHES_NAME`) whole: every tile's and margin's digest."""
+def meaning_attributes(spec) -> dict:
+    """The root attributes that change what the labels mean, as this build wrote them.
+
+    Recorded in the tile-hash manifest beside the digests, so that verify names an edited
+    ``kernels_fingerprint``, ``classification``, ``spec_hash`` or ``design_restitution``
+    (the tile digests cannot see an attribute). Taken from the spec and the running kernels,
+    never read back from the store: a resume refuses a store of other kernels, so they agree.
+    """
+    meaning = {"spec_hash": spec.spec_hash, "classification": spec.settings.classification,
+               "kernels_fingerprint": kernels_fingerprint()}
+    design = spec.parameters.design_restitution
+    meaning["design_restitution"] = None if design is None else float(design)  # None: the attribute is absent
+    return meaning
+
+
+def write_tile_hashes(store, spec_hash: str, tiles: dict[str, str], margin: dict[str, str], *,
+                      meaning: dict | None = None) -> None:
+    """Write the tile-hash manifest (:data:`.store.TILE_HASHES_NAME`) whole: every tile's and margin's digest,
+    and the ``meaning`` attributes (:func:`meaning_attributes`) when given."""
     payload = atlas_store.tile_hashes_document(spec_hash, tiles, margin)
+    if meaning is not None:
+        payload["meaning"] = meaning
     write_store_file(store, atlas_store.TILE_HASHES_NAME, json.dumps(payload, indent=1, sort_keys=True))
 
 

@@ -42,8 +42,8 @@ from .objects import read_store_file
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec, parse_spec
 
-__all__ = ["IntegrityReport", "StoreStatus", "VerifyReport", "check_contents", "check_metadata", "store_status",
-           "verify_store"]
+__all__ = ["IntegrityReport", "StoreStatus", "VerifyReport", "check_contents", "check_metadata", "meaning_problems",
+           "store_status", "verify_store"]
 
 logger = logging.getLogger(__name__)
 
@@ -175,6 +175,7 @@ def verify_store(store: str | Path, threads: int | None = None, *, storage_optio
             problems.append(f"the tile-hash manifest belongs to spec hash {manifest.get('spec_hash')!r}")
         recorded, reference = manifest["tiles"], atlas_store.TILE_HASHES_NAME
         margin_recorded = manifest.get("margin")
+        problems += meaning_problems(read_root_attrs(store), manifest, "the root attribute")
     else:
         state = open_ledger(store).state(status.plan)
         recorded = state.tile_hashes()
@@ -197,6 +198,29 @@ def verify_store(store: str | Path, threads: int | None = None, *, storage_optio
     logger.info("verified %s: %d tiles, %d missing, %d altered", store, report.tiles_total, len(report.missing),
                 len(report.altered))
     return report
+
+
+def meaning_problems(attrs: dict, manifest: dict, what: str) -> list[str]:
+    """The meaning attributes in ``attrs`` that differ from those finalize recorded in ``manifest`` (its ``meaning``).
+
+    ``what`` names the attributes' place in messages ("the root attribute"). A store finalized
+    before the record existed has no ``meaning``: nothing to compare. A ``None`` value records an
+    absent attribute.
+    """
+    recorded = manifest.get("meaning")
+    if recorded is None:
+        return []
+    if not isinstance(recorded, dict):
+        return [f"the 'meaning' record of {atlas_store.TILE_HASHES_NAME} is {type(recorded).__name__}, not a table: "
+                "the manifest was edited"]
+    problems = []
+    for name, value in sorted(recorded.items()):
+        found = attrs.get(name)
+        if found != value:
+            problems.append(f"{what} {name!r} = {found!r} differs from the value recorded at finalize in "
+                            f"{atlas_store.TILE_HASHES_NAME} ({value!r}): the attributes were edited, and the labels "
+                            "no longer mean what they say; re-publish the atlas from an intact source")
+    return problems
 
 
 def _refuse_publication(store: StoreLocation) -> None:

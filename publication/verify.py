@@ -22,7 +22,7 @@ from ..pipeline import store as atlas_store
 from ..pipeline.objects import read_store_file
 from ..pipeline.plan import TilePlan
 from ..pipeline.spec import parse_spec
-from ..pipeline.verify import IntegrityReport, check_contents
+from ..pipeline.verify import IntegrityReport, check_contents, meaning_problems
 from .layout import MANIFEST_NAME, ZARR_NAME, ZIP_NAME, publication_filesystem
 from .manifest import confined, parse_checksum_manifest, sha256_of
 from .read_copy import shard_file, stored_digests
@@ -228,4 +228,9 @@ def _against_source(filesystem, zarr_root: str, source, storage_options) -> list
         if copy.get(part) != original.get(part):
             problems.append(f"the read copy's {part} differ from those of the source store {str(source)!r}: the "
                             "publication is not a copy of it")
-    return problems
+    try:  # the attributes that give the labels their meaning, against those the source's finalize recorded
+        attrs = json.loads(filesystem.cat_file(f"{zarr_root}/zarr.json")).get("attributes") or {}
+    except Exception as error:  # noqa: BLE001 - a finding
+        return [*problems, f"the read copy's root metadata ({ZARR_NAME}/zarr.json) cannot be read "
+                           f"({type(error).__name__}: {error})"]
+    return problems + meaning_problems(attrs, original, f"the read copy's ({ZARR_NAME}/zarr.json) root attribute")

@@ -200,3 +200,45 @@ def test_a_query_on_a_damaged_publication_is_one_error(published, tmp_path):
     atlas = basin_atlas.open(folder)
     with pytest.raises(BasinAtlasError, match="damaged"):
         atlas.classify([0.5], [0.0], orbit="P11", method="nna", restitution=0.8)
+
+
+MEANING_EDITS = {
+    "kernels_fingerprint": lambda value: "0123456789abcdef" if value != "0123456789abcdef" else "fedcba9876543210",
+    "classification": lambda value: "certified" if value == "model" else "model",
+    "design_restitution": lambda value: 0.5 if value != 0.5 else 0.6,
+}
+
+
+@pytest.mark.parametrize("name", sorted(MEANING_EDITS))
+def test_verify_names_an_edited_meaning_attribute(small_store, tmp_path, name):
+    # Issue 21: a kernels_fingerprint edited to another well-formed fingerprint passed verify; finalize now
+    # records the meaning attributes in tile_hashes.json, and verify compares the root's against them.
+    store = tmp_path / "store"
+    shutil.copytree(small_store, store)
+    assert "meaning" in json.loads((store / "tile_hashes.json").read_text())
+    path = store / "zarr.json"
+    document = json.loads(path.read_text())
+    document["attributes"][name] = MEANING_EDITS[name](document["attributes"].get(name))
+    path.write_text(json.dumps(document))
+    ok, findings = _verify_store(store)
+    assert not ok
+    assert f"root attribute {name!r}" in findings and "recorded at finalize" in findings, findings
+
+
+def test_verify_against_the_source_names_an_edited_fingerprint_in_the_read_copy(small_store, published, tmp_path):
+    import hashlib
+
+    folder = tmp_path / "pub-meaning"
+    shutil.copytree(published, folder)
+    path = folder / "atlas.zarr" / "zarr.json"
+    document = json.loads(path.read_text())
+    document["attributes"]["kernels_fingerprint"] = MEANING_EDITS["kernels_fingerprint"](
+        document["attributes"]["kernels_fingerprint"])
+    path.write_text(json.dumps(document))
+    manifest = folder / "MANIFEST.sha256"
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    manifest.write_text("".join(f"{digest}  atlas.zarr/zarr.json\n" if line.endswith("  atlas.zarr/zarr.json") else
+                                f"{line}\n" for line in manifest.read_text().splitlines()))
+    report = publication.verify_publication(folder, source=small_store)
+    assert not report.ok
+    assert any("root attribute 'kernels_fingerprint'" in line for line in report.findings()), report.findings()
