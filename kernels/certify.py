@@ -52,6 +52,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import interval as iv
+from .arguments import check_instance
 from .catalogue import orbit_catalogue
 from .certificate import FAILED, PROVEN, Certificate
 from .designs import StabilizingDesign
@@ -643,6 +644,9 @@ def orbit_certificates(params=None, settings=None):
     """
     params = params if params is not None else ModelParameters()
     settings = settings if settings is not None else SimulationSettings()
+    # Checked at entry: anything else fails later as an AttributeError or an unhashable cache key.
+    check_instance("params", params, ModelParameters, "a kernels.ModelParameters")
+    check_instance("settings", settings, SimulationSettings, "a kernels.SimulationSettings")
     key = _known_key(params, settings)
     with _KNOWN_LOCK:
         lock = _KEY_LOCKS.setdefault(key, threading.Lock())

@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from .arguments import Flag, Integer, Optional, Real, Text, check
+from .budget import check_allocation
 from .errors import BasinAtlasError
 from .params import check_finite, real_array
 
@@ -59,9 +61,16 @@ class Trajectory:
         acceleration_limit=None,
         name="trajectory",
     ):
+        # Every argument checked at entry: a bool, string or NaN is named here, not a numpy or int() error later.
+        name = check("name", name, Text(max_length=1000))
+        periodic = check(f"{name}: periodic", periodic, Flag())
+        n_prefix = check(f"{name}: n_prefix", n_prefix, Integer(0, None))
+        acceleration_limit = check(f"{name}: acceleration_limit", acceleration_limit,
+                                   Optional(Real(0.0, None, finite=False)))  # inf: no limit
         # real_array refuses ragged, non-numeric or complex input with an error naming it (not a numpy TypeError).
         durations = np.atleast_1d(real_array(f"{name}: durations", durations))
         accelerations = np.atleast_1d(real_array(f"{name}: accelerations", accelerations))
+        check_allocation(f"{name}: durations", durations, items=durations.size, item_bytes=5 * 8)  # the table
         if durations.ndim != 1 or durations.shape != accelerations.shape or durations.size == 0:
             raise BasinAtlasError(
                 f"{name}: durations (shape {durations.shape}) and accelerations (shape {accelerations.shape}) "
@@ -75,9 +84,8 @@ class Trajectory:
             if acceleration_limit is not None and abs(acceleration) > acceleration_limit * (1 + 1e-12):
                 raise BasinAtlasError(
                     f"{name}: piece {i} has acceleration={acceleration!r} m/s^2, beyond the limit "
-                    f"|a| <= {acceleration_limit!r} m/s^2"
+                    f"|a| <= acceleration_limit={acceleration_limit!r} m/s^2"
                 )
-        n_prefix = int(n_prefix)
         if not 0 <= n_prefix <= durations.size or (periodic and n_prefix == durations.size):
             raise BasinAtlasError(
                 f"{name}: n_prefix={n_prefix!r} must leave at least one cycle piece of {durations.size} "
@@ -110,8 +118,10 @@ class Trajectory:
             dx, dv = x - cycle_x, v - cycle_v
             if abs(dx) > CLOSURE_TOLERANCE or abs(dv) > CLOSURE_TOLERANCE:
                 raise BasinAtlasError(
-                    f"{name}: the periodic cycle does not close: its end differs from its start by "
-                    f"{dx!r} m in position and {dv!r} m/s in velocity (tolerance {CLOSURE_TOLERANCE})"
+                    f"{name}: the periodic cycle (pieces {self.n_prefix}.. of the durations and accelerations, "
+                    f"n_prefix={self.n_prefix}, from start_velocity={self.start_velocity!r}) does not close: its end "
+                    f"differs from its start by {float(dx)!r} m in position and {float(dv)!r} m/s in velocity "
+                    f"(tolerance {CLOSURE_TOLERANCE})"
                 )
         self.max_position = float(max(_piece_max(row) for row in table))
 

@@ -50,11 +50,6 @@ def _callables() -> list[str]:
 
 
 CALLABLES = _callables()
-#: Defects this fuzz found in modules other helpers own (issue 21's report names them); skipped, not hidden.
-KNOWN_DEFECTS = {
-    "Trajectory": "kernels/trajectory.py: ragged or non-numeric durations/accelerations raise ValueError/TypeError",
-    "orbit_certificates": "kernels/certify.py: a non-bundle params or settings raises AttributeError/TypeError",
-}
 
 _PARAMS = ModelParameters()
 _DESIGN = StabilizingDesign(_PARAMS)
@@ -68,7 +63,7 @@ VALID = {
     "start_time": 0.0, "target_position": 0.0, "phase": 0.75, "orbit": "P11", "l": 1, "k": 1,
     "join_time": 0.0, "stabilizing_period": _DESIGN.period, "samples": 50, "burn_in": 5, "impacts": 200,
     "transient": 10, "max_impacts": 20, "codes": [1], "labels": np.zeros((4, 4), dtype=np.int8),
-    "durations": [0.1, 0.1], "accelerations": [1.0, -1.0], "restitution": 0.8, "gravity": 9.81,
+    "durations": [0.1] * 4, "accelerations": [1.0, -1.0, -1.0, 1.0],  # a cycle that closes from rest "restitution": 0.8, "gravity": 9.81,
     "nx": 8, "nv": 8,
 }
 
@@ -97,8 +92,6 @@ def _parameters(name: str) -> list[inspect.Parameter]:
 
 
 def _call(name: str, data) -> None:
-    if name in KNOWN_DEFECTS:
-        pytest.skip(f"known defect, owned elsewhere: {KNOWN_DEFECTS[name]}")
     function = getattr(kernels, name)
     parameters = _parameters(name)
     if not parameters:
