@@ -465,3 +465,52 @@ def test_issue_21_internal_errors_have_their_own_exit_code():
     assert CliRunner().invoke(main, ["info", "--no-such-option"]).exit_code == EXIT_USAGE
     assert translate(OSError(28, "No space left on device", "/x/y.npz"))[0].startswith("no space is left")
     assert translate(UnicodeDecodeError("utf-8", b"\xff", 0, 1, "bad"))[1] == 1
+
+
+# --- 7. folder outputs ------------------------------------------------------------------------
+
+FOLDER_COMMANDS = {  # command -> (its arguments before --out given its input, a file it writes into --out)
+    "evaluate": (lambda source: ["evaluate", source, "--trials", "1", "--noise", "0,0.01"], "reliability_noise_0.01.png"),
+    "patterns": (lambda source: ["patterns", source, "--seeds", "1"], "patterns.csv"),
+    "feasibility": (lambda source: ["feasibility", source], "feasibility.md"),
+    "stability": (lambda source: ["stability", source], "stability.md"),
+}
+
+
+@pytest.mark.parametrize("command", sorted(FOLDER_COMMANDS))
+def test_folder_outputs_are_not_replaced_without_overwrite(small_store, tmp_path, command):
+    arguments, name = FOLDER_COMMANDS[command]
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / name).write_text("mine")
+    started = time.monotonic()
+    source = str(small_store) if command in ("evaluate", "patterns") else command  # the built-in study spec
+    result = CliRunner().invoke(main, [*arguments(source), "--out", str(out)])
+    line = _one_error_line(result)
+    assert name in line and "--overwrite" in line, line
+    assert time.monotonic() - started < 10  # refused before any work
+    assert (out / name).read_text() == "mine" and sorted(path.name for path in out.iterdir()) == [name]
+    # With --overwrite the guard lets the command go on: it fails next on its missing input, not on --out.
+    missing = str(tmp_path / "no-such.zarr") if command in ("evaluate", "patterns") else "no-such-spec"
+    result = CliRunner().invoke(main, [*arguments(missing), "--out", str(out), "--overwrite"])
+    line = _one_error_line(result)
+    assert "no-such" in line and "--overwrite" not in line, line
+    assert (out / name).read_text() == "mine"
+
+
+def test_a_study_never_creates_the_missing_parents_of_its_out_folder(tmp_path):
+    # build_or_store (attractor, metrics from a spec) made OUT with mkdir(parents=True).
+    from basin_atlas.workflows._options import build_or_store
+
+    spec = tmp_path / "spec.toml"
+    from conftest import SMALL_SPEC
+
+    spec.write_text(SMALL_SPEC)
+    out = tmp_path / "missing" / "deeper" / "out"
+    result = CliRunner().invoke(main, ["attractor", str(spec), "--out", str(out), "--no-progress"])
+    line = _one_error_line(result)
+    assert "does not exist" in line and "--out" in line, line
+    assert not (tmp_path / "missing").exists()
+    with pytest.raises(BasinAtlasError, match="does not exist"):
+        build_or_store(str(spec), str(out), workers=1, progress=False)
+    assert not (tmp_path / "missing").exists()

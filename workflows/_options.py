@@ -11,11 +11,9 @@ from typing import Any
 
 import click
 
-from ..atlas.switching import DECISION_METHODS
 from ..kernels.errors import BasinAtlasError
 
 __all__ = [
-    "DECISION_METHOD_CHOICES",
     "build_or_store",
     "build_out_option",
     "build_workers_option",
@@ -37,8 +35,27 @@ __all__ = [
     "store_argument",
 ]
 
-#: The decision methods of the planner and the studies, for --method (atlas.switching imports numpy only).
-DECISION_METHOD_CHOICES = DECISION_METHODS
+
+class _MethodChoice(click.Choice):
+    """``click.Choice`` of the decision methods (atlas.switching), read when a command first needs them.
+
+    atlas.switching imports numba (kernels.interpolate): a choice read at import would make every
+    command's ``--help``, ``build --help`` included, load numba.
+    """
+
+    def __init__(self):
+        super().__init__((), case_sensitive=False)
+
+    @property
+    def choices(self) -> tuple[str, ...]:
+        from ..atlas.switching import DECISION_METHODS
+
+        return DECISION_METHODS
+
+    @choices.setter
+    def choices(self, value) -> None:  # click.Choice.__init__ stores its (empty) argument here
+        pass
+
 
 def _store_callback(ctx, param, value):
     return None if value is None else check_store_location(value, param.human_readable_name)
@@ -86,7 +103,7 @@ def seed_option(help_text: str = "Seed of every random draw, for reproducible ru
 
 def method_option(default: str = "ra"):
     return click.option(
-        "--method", default=default, show_default=True, type=click.Choice(DECISION_METHOD_CHOICES, case_sensitive=False),
+        "--method", default=default, show_default=True, type=_MethodChoice(),
         help="How a switching decision is made: an atlas look-up (nna, waa, ca, ra, margin), 'thesis' (RA, "
              "WAA for P21) or 'direct' (simulate the measured state).",
     )
@@ -128,7 +145,11 @@ def build_or_store(source: str, out: str, *, workers: int | None, progress: bool
         from ..pipeline import build  # distributed only when there is something to build
 
         store = Path(out) / "atlas.zarr"
-        Path(out).mkdir(parents=True, exist_ok=True)
+        # OUT itself may be made, never its missing parents: a mistyped path must not grow a tree of folders.
+        if not Path(out).expanduser().absolute().parent.is_dir():
+            raise BasinAtlasError(f"--out {str(out)!r}: the folder {str(Path(out).expanduser().absolute().parent)!r} "
+                                  "does not exist (it is not created); create it or give another path")
+        Path(out).mkdir(exist_ok=True)
         spec = load_spec(source)
         report = build(adjust(spec) if adjust else spec, store, workers=workers, progress=progress)
         click.echo(f"atlas {store}: {report.tiles_computed} tiles computed, {report.tiles_resumed} resumed")

@@ -8,7 +8,15 @@ from pathlib import Path
 
 import click
 
-from ._options import check_output_folder, open_store, parameter_options, seed_option, selected, store_argument
+from ._options import (
+    check_output_folder,
+    open_store,
+    overwrite_option,
+    parameter_options,
+    seed_option,
+    selected,
+    store_argument,
+)
 from .outputs import echo_figures
 
 __all__ = ["command"]
@@ -35,16 +43,20 @@ def _floats(text: str) -> list[float]:
 @click.option("--out", "out_dir", default="evaluation", show_default=True, type=click.Path(file_okay=False),
               help="Folder for table.md, table.csv and the reliability figures.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the trials.")
+@overwrite_option
 @parameter_options
-def command(store, trials, seed, noise, methods, give_up, out_dir, progress, **parameters):
+def command(store, trials, seed, noise, methods, give_up, out_dir, progress, overwrite, **parameters):
     """Reliability and switching time of each interpolation method, per orbit (Table 3.1), written to --out."""
     from ..atlas.evaluation import reliability_study
     from ..atlas.report import write_result
 
-    check_output_folder(out_dir, "--out")
+    noise_levels = _floats(noise)
+    # What write_result puts into --out (atlas.evaluation's outputs): an existing one needs --overwrite.
+    outputs = ("table.md", "table.csv", *(f"reliability_noise_{sigma:g}.png" for sigma in noise_levels))
+    check_output_folder(out_dir, "--out", outputs=outputs, overwrite=overwrite)
 
     study = reliability_study(
-        open_store(store), trials=trials, seed=seed, noise_levels=_floats(noise),
+        open_store(store), trials=trials, seed=seed, noise_levels=noise_levels,
         methods=[m.strip() for m in methods.split(",")], give_up=give_up, progress=progress, **selected(parameters),
     )  # fmt: skip
     out = Path(out_dir)

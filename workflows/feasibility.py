@@ -10,10 +10,13 @@ from __future__ import annotations
 # loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
 import click
 
-from ._options import check_output_folder
+from ._options import check_output_folder, overwrite_option
 from .outputs import IMAGE_SUFFIXES, echo_figures
 
 __all__ = ["command"]
+
+#: What the command writes into --out (atlas.feasibility's outputs and report); an existing one needs --overwrite.
+OUTPUTS = ("feasibility.zarr", "feasibility.png", "feasibility.md")
 
 
 @click.command("feasibility")
@@ -21,12 +24,13 @@ __all__ = ["command"]
 @click.option("--out", default="feasibility", show_default=True, type=click.Path(file_okay=False),
               help="Output directory.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="A progress bar over the frequencies.")
-def command(spec: str, out: str, progress: bool) -> None:
+@overwrite_option
+def command(spec: str, out: str, progress: bool, overwrite: bool) -> None:
     """Drop balls onto the stabilizing trajectory over the paddle frequency; plot the orbits they reach.
 
     SPEC is a built-in study spec name (feasibility, the default) or a TOML file.
     """
-    check_output_folder(out, "--out")
+    check_output_folder(out, "--out", outputs=OUTPUTS, overwrite=overwrite)
     from ..atlas.feasibility import FEASIBILITY_KEYS, FEASIBILITY_ORBITS
     from ..atlas.studies import run_feasibility_study
     from ..atlas.study_spec import load_study_spec

@@ -8,11 +8,14 @@ from pathlib import Path
 
 import click
 
-from ._options import check_output_folder, open_store, parameter_options, selected, store_argument
+from ._options import check_output_folder, open_store, overwrite_option, parameter_options, selected, store_argument
 from .outputs import echo_figures
 from .plan import planner_method_option
 
 __all__ = ["command"]
+
+#: What the command writes into --out (atlas.patterns' outputs and report); an existing one needs --overwrite.
+OUTPUTS = ("patterns.md", "patterns.csv", "patterns.png")
 
 
 @click.command("patterns")
@@ -27,13 +30,14 @@ __all__ = ["command"]
 @click.option("--out", "out_dir", default="patterns", show_default=True, type=click.Path(file_okay=False),
               help="Folder for patterns.md, patterns.csv and the heatmap patterns.png.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the patterns.")
+@overwrite_option
 @parameter_options
-def command(store, seeds, method, ideal, processes, give_up, out_dir, progress, **parameters):
+def command(store, seeds, method, ideal, processes, give_up, out_dir, progress, overwrite, **parameters):
     """Plan every multiset of 1-4 orbits with SEEDS seeds; write a table and a heatmap to --out."""
     from ..atlas.patterns import pattern_study
     from ..atlas.report import write_result
 
-    check_output_folder(out_dir, "--out")
+    check_output_folder(out_dir, "--out", outputs=OUTPUTS, overwrite=overwrite)
 
     study = pattern_study(open_store(store), seeds=seeds, method=method, give_up=give_up, progress=progress,
                           processes=processes, **({"ideal": True} if ideal else {}), **selected(parameters))

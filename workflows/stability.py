@@ -13,10 +13,14 @@ import math
 
 import click
 
-from ._options import check_output_folder
+from ._options import check_output_folder, overwrite_option
 from .outputs import echo_figures
 
 __all__ = ["command"]
+
+#: What the command writes into --out (atlas.stability's outputs and report); an existing one needs --overwrite.
+OUTPUTS = ("stability.md", "branches.zarr", "continuation.png", "local_stability.png", "impact_basins.zarr",
+           "impact_basins.png", "switching.csv", "switching.md")
 
 
 @click.command("stability")
@@ -26,12 +30,13 @@ __all__ = ["command"]
 @click.option("--switching/--no-switching", default=True, show_default=True,
               help="Run the Chapter 3 vs Chapter 4 switching comparison.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bars.")
-def command(spec: str, out: str, switching: bool, progress: bool) -> None:
+@overwrite_option
+def command(spec: str, out: str, switching: bool, progress: bool, overwrite: bool) -> None:
     """Continue the orbits over a_p, e, h1 and c; local and impact-piece stability; Chapter 3 vs 4 switching.
 
     SPEC is a built-in study spec name (stability, the default) or a TOML file.
     """
-    check_output_folder(out, "--out")
+    check_output_folder(out, "--out", outputs=OUTPUTS, overwrite=overwrite)
     from ..atlas.stability import STABILITY_KEYS, SWITCHING_KEYS
     from ..atlas.studies import run_stability_study
     from ..atlas.study_spec import load_study_spec
