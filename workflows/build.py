@@ -4,7 +4,9 @@ from __future__ import annotations
 
 # The commands import the atlas and the pipeline inside their functions, so that `basin-atlas --help`
 # loads no xarray, numba, dask or matplotlib; these are layers below the CLI, and none dodges a cycle.
+import contextlib
 import dataclasses
+import gc
 
 import click
 
@@ -12,6 +14,9 @@ from ..pipeline.cluster import EXECUTORS
 from ._options import AddressType, SizeType, check_store_location, echo_json, json_option, storage_option
 
 __all__ = ["command"]
+
+#: The collector's first threshold while a build runs (Python's default is 700 allocations).
+_BUILD_GC_THRESHOLD = 50_000
 
 
 @click.command("build")
@@ -50,6 +55,34 @@ def command(spec_name: str, store: str, storage_options: tuple[str, ...], worker
     the standard AWS environment variables (AWS_ACCESS_KEY_ID, AWS_ENDPOINT_URL, ...) or
     --storage-option; they never enter the spec.
     """
+    with _few_collections():
+        _build(spec_name, store, storage_options, workers, scheduler, break_lock, dry_run, max_store_size, max_memory,
+               confirmed, executor, progress, as_json)
+
+
+@contextlib.contextmanager
+def _few_collections():
+    """Fewer passes of Python's garbage collector while a build runs, and none over what it leaves behind.
+
+    Importing numba, zarr and the kernels and loading numba's cached kernels make a few hundred
+    thousand long-lived objects, and the collector traverses them again and again (and once more
+    as the interpreter exits): about 0.3-0.4 s of CPU in a 1.5 s CLI build at 64 x 64
+    (``benchmarks.end_to_end``). A build makes little cyclic garbage, so the first threshold is
+    raised while it runs, and what is alive at its end is frozen (``gc.freeze``: kept, never
+    traversed), which is all an exiting CLI process still holds.
+    """
+    threshold = gc.get_threshold()
+    gc.set_threshold(max(threshold[0], _BUILD_GC_THRESHOLD), *threshold[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*threshold)
+        gc.freeze()
+
+
+def _build(spec_name: str, store: str, storage_options: tuple[str, ...], workers: int | None, scheduler: str | None,
+           break_lock: bool, dry_run: bool, max_store_size: str | None, max_memory: str | None, confirmed: bool,
+           executor: str, progress: bool, as_json: bool) -> None:
     from ..atlas.stores import parse_storage_options
     from .spec_catalog import load_spec
 
