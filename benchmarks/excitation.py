@@ -8,6 +8,10 @@ interleaved round by round so that the load of a shared machine hits every measu
   approximation of the same sinusoid and on the same take-off phases and speeds over the stabilizing
   trajectory, and on 200 000 impacts of one ball on the thesis's stabilizing
   trajectory (the reference atlas's paddle, e = 0.8, rest rule off);
+* the same take-offs with the paddle's state at the take-off given, as the simulation kernels run
+  the solvers (each flight starts where the last impact left the paddle): the sinusoid's
+  ``next_harmonic_impact_state`` with the paddle state at t0, the parabolic ``next_impact`` with
+  its piece located before timing;
 * a basin: the sinusoid tile kernel on an n x n grid (Gamma = 1.2, e = 0.5, its catalogue found by
   Newton) against the reference atlas's tile kernel on its n x n grid, one thread each;
 * the bifurcation diagram of ``basin-atlas bifurcation vibrated``: 1000 Gamma values x 100 initial
@@ -31,8 +35,10 @@ from basin_atlas.kernels.params import SimulationSettings
 from basin_atlas.kernels.simulate import impact_sequence_kernel, locate_piece, next_impact
 from basin_atlas.kernels.sinusoid import (
     CONTACT,
+    harmonic_state,
     harmonic_tile_kernel,
     next_harmonic_impact,
+    next_harmonic_impact_state,
 )
 from basin_atlas.kernels.tile import default_grid, simulate_tile
 from basin_atlas.kernels.trajectory import Trajectory
@@ -57,6 +63,21 @@ def _parabolic_flights(paddle, starts, out):
     for i in range(starts.shape[0]):
         piece, offset = locate_piece(paddle, starts[i, 0])
         out[i], _, _, _ = next_impact(paddle, G, starts[i, 0], starts[i, 1], starts[i, 2], True, piece, offset)
+
+
+@jit
+def _sine_flights_carried(exc, starts, paddle_states, out):
+    """:func:`_sine_flights` given the paddle state (x, v, a) at each take-off, as a simulation hands it on."""
+    for i in range(starts.shape[0]):
+        out[i], _, _, _, _ = next_harmonic_impact_state(exc, G, starts[i, 0], starts[i, 1], starts[i, 2], CONTACT,
+                                                        paddle_states[i, 0], paddle_states[i, 1], paddle_states[i, 2])
+
+
+@jit
+def _parabolic_flights_carried(paddle, starts, pieces, offsets, out):
+    """:func:`_parabolic_flights` given each take-off's piece, as a simulation carries it from impact to impact."""
+    for i in range(starts.shape[0]):
+        out[i], _, _, _ = next_impact(paddle, G, starts[i, 0], starts[i, 1], starts[i, 2], True, pieces[i], offsets[i])
 
 
 def _flights(state, period, count, seed=3):
@@ -101,6 +122,16 @@ def main(argv=None):
     design_starts = _flights(lambda t: stabilizing.state(stabilizing.start_time + t), stabilizing.period, FLIGHTS)
     design_starts[:, 0] += stabilizing.start_time
     hits = np.empty(FLIGHTS)
+    sine_paddle = np.array([harmonic_state(exc[0], t) for t in sine_starts[:, 0]])
+    located = [locate_piece(stabilizing.kernel_args(), t) for t in design_starts[:, 0]]
+    design_pieces = np.array([piece for piece, _ in located], dtype=np.int64)
+    design_offsets = np.array([offset for _, offset in located])
+
+    def design_flights_carried():
+        _parabolic_flights_carried(stabilizing.kernel_args(), design_starts, design_pieces, design_offsets, hits)
+
+    def sine_flights_carried():
+        _sine_flights_carried(exc, sine_starts, sine_paddle, hits)
 
     def design_flights():
         _parabolic_flights(stabilizing.kernel_args(), design_starts, hits)
@@ -134,7 +165,8 @@ def main(argv=None):
         return simulate_tile(ref_x, ref_v)[0]
 
     # Compile (or load from the cache) before timing.
-    for warm in (sine_flights, parabola_flights, design_flights, stabilizing_impacts):
+    for warm in (sine_flights, parabola_flights, design_flights, stabilizing_impacts, sine_flights_carried,
+                 design_flights_carried):
         warm()
     _sine_flights(exc, sine_starts, hits)
     sine_hits = hits.copy()
@@ -148,6 +180,8 @@ def main(argv=None):
         "parabolic (256-piece sine) flights": parabola_flights,
         "parabolic (stabilizing trajectory) flights": design_flights,
         "parabolic (stabilizing trajectory) impacts": stabilizing_impacts,
+        "sinusoid flights, paddle state given": sine_flights_carried,
+        "parabolic (stabilizing trajectory) flights, piece given": design_flights_carried,
         f"sinusoid basin {args.n}^2": sine_basin,
         f"reference basin {args.n}^2": reference_basin,
     }, args.repeats)  # fmt: skip
@@ -165,6 +199,12 @@ def main(argv=None):
           f"| sinusoid / parabolic = {sine / design:.2f} |")
     print(f"| parabolic solver, impacts of one ball on the stabilizing trajectory | {home * 1e9:.0f} ns "
           f"| sinusoid / parabolic = {sine / home:.2f} |")
+    sine_carried = median["sinusoid flights, paddle state given"] / FLIGHTS
+    design_carried = median["parabolic (stabilizing trajectory) flights, piece given"] / FLIGHTS
+    print(f"| sinusoid solver, the same take-offs, paddle state at t0 given (as in a simulation) | "
+          f"{sine_carried * 1e9:.0f} ns | |")
+    print(f"| parabolic solver, the same stabilizing take-offs, piece given (as in a simulation) | "
+          f"{design_carried * 1e9:.0f} ns | sinusoid / parabolic = {sine_carried / design_carried:.2f} |")
     ratio = median[f"sinusoid basin {args.n}^2"] / median[f"reference basin {args.n}^2"]
     print(f"| reference basin {args.n}^2, one thread | {median[f'reference basin {args.n}^2']:.2f} s | |")
     print(f"| sinusoid basin {args.n}^2 (Gamma 1.2, e 0.5), one thread | {median[f'sinusoid basin {args.n}^2']:.2f} s "

@@ -46,6 +46,7 @@ __all__ = [
     "harmonic_state",
     "harmonic_tile_kernel",
     "next_harmonic_impact",
+    "next_harmonic_impact_state",
     "release_after",
 ]
 
@@ -113,13 +114,24 @@ def next_harmonic_impact(exc, gravity, t0, x0, v0, start):
     impact) or RELEASE (leaving a ride at a release instant).  Returns ``(t_impact, found)``;
     ``found`` is False only if :data:`MAX_STEPS` steps did not reach a root (never seen).
     """
+    xp, vp, ap = harmonic_state(exc[0], t0)
+    t_impact, found, _, _, _ = next_harmonic_impact_state(exc, gravity, t0, x0, v0, start, xp, vp, ap)
+    return t_impact, found
+
+
+@jit
+def next_harmonic_impact_state(exc, gravity, t0, x0, v0, start, xp0, vp0, ap0):
+    """:func:`next_harmonic_impact` given the paddle state at ``t0`` (xp0 [m], vp0 [m/s], ap0 [m/s^2], as
+    :func:`harmonic_state` gives it); returns ``(t_impact, found, xp, vp, ap)`` with the paddle state at the
+    impact.  A simulation passes each impact's state on to the next flight: two paddle evaluations fewer
+    per impact, with the same values (NaN state when not found)."""
     terms, _, acceleration_bound, jerk_bound, snap_bound, max_position, _ = exc
     bound = gravity + acceleration_bound  # M
     s = t0
     jumped = False
     cached = False  # the paddle state at s is already in (xp, vp, ap)
     fresh = False  # on the paddle at t0 and leaving: the gap is exactly 0 there, not an impact
-    xp, vp, ap = harmonic_state(terms, s)
+    xp, vp, ap = xp0, vp0, ap0
     if start != FLIGHT:
         d = v0 - vp
         c = -gravity - ap
@@ -132,7 +144,7 @@ def next_harmonic_impact(exc, gravity, t0, x0, v0, start):
             if start == RELEASE and jerk > 0.0:
                 tau = max(tau, 2.0 * jerk / snap_bound)  # jerk tau^3/6 - S tau^4/24 >= jerk tau^3/12 > 0
             if tau <= 0.0:
-                return s, True  # the paddle pushes the ball: an impact at once (the caller sees a rest)
+                return s, True, xp, vp, ap  # the paddle pushes the ball: an impact at once (the caller sees a rest)
             s = s + tau
         else:
             fresh = True
@@ -156,9 +168,30 @@ def next_harmonic_impact(exc, gravity, t0, x0, v0, start):
             gap = ball_x - xp
             d = ball_v - vp
             if gap <= 0.0 or (gap <= CONTACT_GAP and d <= 0.0):
-                return s, True
+                return s, True, xp, vp, ap
         c = -gravity - ap
-        tau = _first_root(gap, d, -bound)
+        tau = _first_root(gap, d, -bound)  # the proven step with the global bound M
+        if d < 0.0:
+            # Closing: try the Taylor root with the true curvature c first (before the windows: when it
+            # decides, they are not needed). Where gap'' keeps the sign of c on [s, s + guess]
+            # (|c| > J guess), one evaluation there either brackets the only root of that stretch
+            # (beyond s + tau, which is root-free) or proves it root-free (concave, or convex and
+            # still closing at its end).
+            guess = _first_root(gap, d, c)
+            b = s + guess
+            # b > s: a guess below the resolution of t would evaluate s again and never advance.
+            if tau < guess < math.inf and abs(c) > jerk_bound * guess and b > s:
+                xq, vq, aq = harmonic_state(terms, b)
+                flown = b - t0
+                fb = x0 + v0 * flown - 0.5 * gravity * flown * flown - xq
+                db = v0 - gravity * flown - vq
+                if fb <= 0.0 or (fb <= CONTACT_GAP and db <= 0.0):
+                    t_root, xr, vr, ar = _bracketed_root(terms, gravity, t0, x0, v0, s + tau, b, fb, db, xq, vq, aq)
+                    return t_root, True, xr, vr, ar
+                if c < 0.0 or db < 0.0:
+                    s, xp, vp, ap = b, xq, vq, aq
+                    cached = True
+                    continue
         h = 2.0 * tau
         for _ in range(WINDOW_DOUBLINGS):
             m = c - jerk_bound * h  # a lower bound of gap'' on [s, s + h]
@@ -172,53 +205,39 @@ def next_harmonic_impact(exc, gravity, t0, x0, v0, start):
                 if r > tau:
                     tau = r
                 break
-        if d < 0.0:
-            # Closing: try the Taylor root with the true curvature c. Where gap'' keeps the sign of c on
-            # [s, s + guess] (|c| > J guess), one evaluation there either brackets the only root of that
-            # stretch or proves it root-free (concave, or convex and still closing at its end).
-            guess = _first_root(gap, d, c)
-            if tau < guess < math.inf and abs(c) > jerk_bound * guess:
-                b = s + guess
-                xq, vq, aq = harmonic_state(terms, b)
-                flown = b - t0
-                fb = x0 + v0 * flown - 0.5 * gravity * flown * flown - xq
-                db = v0 - gravity * flown - vq
-                if fb <= 0.0 or (fb <= CONTACT_GAP and db <= 0.0):
-                    return _bracketed_root(terms, gravity, t0, x0, v0, s + tau, b, fb, db), True
-                if c < 0.0 or db < 0.0:
-                    s, xp, vp, ap = b, xq, vq, aq
-                    cached = True
-                    continue
         following = s + tau
         if following == s:
-            return s, True
+            return s, True, xp, vp, ap
         s = following
-    return math.inf, False
+    return math.inf, False, math.nan, math.nan, math.nan
 
 
-@jit
-def _bracketed_root(terms, gravity, t0, x0, v0, low, high, gap_high, closing_high):
+@jit(inline="always")
+def _bracketed_root(terms, gravity, t0, x0, v0, low, high, gap_high, closing_high, xh, vh, ah):
     """The one root of the gap in [low, high] (gap(low) > 0 >= gap(high) or within CONTACT_GAP): Newton from
-    ``high``, kept inside the bracket (bisection where a step leaves it)."""
+    ``high``, kept inside the bracket (bisection where a step leaves it).  (xh, vh, ah) is the paddle state at
+    ``high``; returns the root and the paddle state there."""
     t, gap, closing = high, gap_high, closing_high
+    xt, vt, at = xh, vh, ah
     for _ in range(200):
         if abs(gap) <= CONTACT_GAP:
-            return t
+            return t, xt, vt, at
         z = t - gap / closing if closing < 0.0 else 0.5 * (low + high)
         if not (low < z < high):
             z = 0.5 * (low + high)
         if z == low or z == high:
-            return high
-        xq, vq, _ = harmonic_state(terms, z)
+            return high, xh, vh, ah
+        xt, vt, at = harmonic_state(terms, z)
         flown = z - t0
-        gap = x0 + v0 * flown - 0.5 * gravity * flown * flown - xq
-        closing = v0 - gravity * flown - vq
+        gap = x0 + v0 * flown - 0.5 * gravity * flown * flown - xt
+        closing = v0 - gravity * flown - vt
         if gap > 0.0:
             low = z
         else:
             high = z
+            xh, vh, ah = xt, vt, at
         t = z
-    return high
+    return high, xh, vh, ah
 
 
 @jit
@@ -249,11 +268,11 @@ def harmonic_impact_step(exc, gravity, restitution, t, v_post, out):
     w the pre-impact velocity, u, u' the paddle velocities at t, t_next).  Returns False if not found.
     """
     terms = exc[0]
-    x, u_before, _ = harmonic_state(terms, t)
-    t_next, found = next_harmonic_impact(exc, gravity, t, x, v_post, CONTACT)
+    x, u_before, a_before = harmonic_state(terms, t)
+    t_next, found, _, u_after, a_after = next_harmonic_impact_state(exc, gravity, t, x, v_post, CONTACT,
+                                                                    x, u_before, a_before)
     if not found:
         return False
-    _, u_after, a_after = harmonic_state(terms, t_next)
     tau = t_next - t
     v_pre = v_post - gravity * tau
     approach = v_pre - u_after
@@ -323,20 +342,22 @@ def classify_harmonic_ball(exc, rules, gravity, restitution, catalogue, t0, x0, 
     seen = 0  # impacts since the start or the last release
     rests = 0
     start = FLIGHT
+    xp, vp, ap = harmonic_state(terms, t0)  # the paddle at t0: each flight hands its impact's state on
     for n in range(1, max_impacts + 1):
-        t_hit, found = next_harmonic_impact(exc, gravity, t0, x0, v0, start)
+        t_hit, found, paddle_x, paddle_v, paddle_a = next_harmonic_impact_state(exc, gravity, t0, x0, v0, start,
+                                                                                xp, vp, ap)
         if not found:
             return L.UNRESOLVED, n - 1
         v_pre = v0 - gravity * (t_hit - t0)
         seen += 1
-        paddle_x, paddle_v, _ = harmonic_state(terms, t_hit)
         if seen >= 2 and t_hit - t1 < rest_interval:
             rests += 1
             t_release = release_after(exc, gravity, t_hit)
             if rests >= 2 or t_release == math.inf:
                 return L.REST, n
             t0 = t_release
-            x0, v0, _ = harmonic_state(terms, t_release)
+            x0, v0, ap = harmonic_state(terms, t_release)
+            xp, vp = x0, v0
             start = RELEASE
             seen = 0
             streak1 = streak2 = k1 = k2 = 0
@@ -359,6 +380,7 @@ def classify_harmonic_ball(exc, rules, gravity, restitution, catalogue, t0, x0, 
         if v_post > 0.0 and paddle_x + 0.5 * v_post * v_post / gravity > height_limit:
             return L.TOO_HIGH, n
         t0, x0, v0 = t_hit, paddle_x, v_post
+        xp, vp, ap = paddle_x, paddle_v, paddle_a
         start = CONTACT
     return L.UNRESOLVED, max_impacts
 
@@ -393,11 +415,12 @@ def harmonic_impact_sequence_kernel(exc, gravity, restitution, t0, x0, v0, rest_
     last = -math.inf
     rests = 0
     count = 0
+    xp, vp, ap = harmonic_state(terms, t0)
     while count < times.shape[0]:
-        t_hit, found = next_harmonic_impact(exc, gravity, t0, x0, v0, start)
+        t_hit, found, paddle_x, paddle_v, paddle_a = next_harmonic_impact_state(exc, gravity, t0, x0, v0, start,
+                                                                                xp, vp, ap)
         if not found:
             break
-        paddle_x, paddle_v, _ = harmonic_state(terms, t_hit)
         before = v0 - gravity * (t_hit - t0)
         after = bounce(restitution, before, paddle_v)
         times[count] = t_hit
@@ -410,11 +433,13 @@ def harmonic_impact_sequence_kernel(exc, gravity, restitution, t0, x0, v0, rest_
             if t_release == math.inf:
                 break
             t0 = t_release
-            x0, v0, _ = harmonic_state(terms, t_release)
+            x0, v0, ap = harmonic_state(terms, t_release)
+            xp, vp = x0, v0
             start = RELEASE
             last = -math.inf
         else:
             t0, x0, v0 = t_hit, paddle_x, after
+            xp, vp, ap = paddle_x, paddle_v, paddle_a
             start = CONTACT
             last = t_hit
     return count, rests
@@ -449,11 +474,12 @@ def bifurcation_kernel(terms, scales, restitutions, releases, release_counts, pe
             last = -math.inf
             count = 0
             total = transient + recorded
+            xp, vp, ap = harmonic_state(scaled, t0)
             while count < total:
-                t_hit, found = next_harmonic_impact(exc, gravity, t0, x0, v0, start)
+                t_hit, found, paddle_x, paddle_v, paddle_a = next_harmonic_impact_state(exc, gravity, t0, x0, v0,
+                                                                                        start, xp, vp, ap)
                 if not found:
                     break
-                paddle_x, paddle_v, _ = harmonic_state(scaled, t_hit)
                 after = bounce(e, v0 - gravity * (t_hit - t0), paddle_v)
                 if count >= transient:
                     phase = t_hit / period
@@ -465,11 +491,13 @@ def bifurcation_kernel(terms, scales, restitutions, releases, release_counts, pe
                     if t_release == math.inf:
                         break
                     t0 = t_release
-                    x0, v0, _ = harmonic_state(scaled, t_release)
+                    x0, v0, ap = harmonic_state(scaled, t_release)
+                    xp, vp = x0, v0
                     start = RELEASE
                     last = -math.inf
                 else:
                     t0, x0, v0 = t_hit, paddle_x, after
+                    xp, vp, ap = paddle_x, paddle_v, paddle_a
                     start = CONTACT
                     last = t_hit
             for m in range(max(count - transient, 0), recorded):

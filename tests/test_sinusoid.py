@@ -108,6 +108,35 @@ def test_a_shallow_dip_into_the_paddle_is_the_first_root(depth):
     assert reference_impact(excitation, t0, x0, v0, contact=False, step=1e-5, horizon=t - t0 - 2 * width) == math.inf
 
 
+
+def test_a_root_closer_than_the_resolution_of_t_ends_the_flight():
+    # Found on the P11 orbit at Gamma 1.1, e 0.5 (impact 226 of a dropped ball): the solver reaches a gap of
+    # 1.06e-15 m, just above CONTACT_GAP, closing at 0.65 m/s, so the Taylor root lies below the spacing of the
+    # floats near t = 22.8 s; it must end there, not evaluate the same instant forever (found = False).
+    excitation = sinusoid(gamma=1.1, frequency=10.0)
+    t0, v0 = 22.70495129236661, 0.4904999999999995
+    x0 = float(excitation.state(t0)[0])
+    t, found = S.next_harmonic_impact(excitation.kernel_args(), G, t0, x0, v0, S.CONTACT)
+    assert found and abs(t - (t0 + excitation.period)) < 1e-12
+    gap = x0 + v0 * (t - t0) - 0.5 * G * (t - t0) ** 2 - paddle_x(excitation, t)
+    assert abs(gap) < 1e-14
+
+
+def test_the_state_variant_hands_on_the_paddle_state_at_the_impact():
+    # The simulation kernels pass each impact's paddle state to the next flight instead of evaluating it twice.
+    excitation = sinusoid(gamma=3.0, frequency=10.0)
+    exc = excitation.kernel_args()
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        t0 = rng.uniform(0, excitation.period)
+        xp, vp, ap = S.harmonic_state(exc[0], t0)
+        v0 = vp + rng.uniform(0.1, 3.0)
+        t, found = S.next_harmonic_impact(exc, G, t0, xp, v0, S.CONTACT)
+        t2, found2, x_hit, v_hit, a_hit = S.next_harmonic_impact_state(exc, G, t0, xp, v0, S.CONTACT, xp, vp, ap)
+        assert found and found2 and t2 == t
+        assert (x_hit, v_hit, a_hit) == S.harmonic_state(exc[0], t)
+
+
 def _state_at(t0, x0, v0, t):
     return x0 + v0 * (t - t0) - 0.5 * G * (t - t0) ** 2, v0 - G * (t - t0)
 
