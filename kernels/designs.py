@@ -126,9 +126,13 @@ def chaos_trajectory(stroke=0.03, acceleration=2 * 9.81, *, start_time=0.0):
     if not (math.isfinite(period) and math.isfinite(v0) and period > 0 and math.isfinite(period * period * acceleration)):
         raise BasinAtlasError(f"stroke={stroke!r} with acceleration={acceleration!r}: the chaos period {period!r} s "
                               "or its velocity is not a finite positive float; give values of physical size")
-    return Trajectory(
-        [period / 2, period / 2], [-acceleration, acceleration], 0.0, v0, start_time, name="chaos trajectory"
-    )
+    try:
+        return Trajectory(
+            [period / 2, period / 2], [-acceleration, acceleration], 0.0, v0, start_time, name="chaos trajectory"
+        )
+    except BasinAtlasError as error:  # e.g. a stroke so large that the cycle cannot close to 1e-9 m in floats
+        raise BasinAtlasError(f"stroke={stroke!r} with acceleration={acceleration!r} and start_time={start_time!r}: "
+                              f"{error}; give values of physical size") from None
 
 
 def transfer_trajectory(position, velocity, target_position, acceleration, *, start_time=0.0):
@@ -163,15 +167,20 @@ def transfer_trajectory(position, velocity, target_position, acceleration, *, st
     keep = [i for i in range(2) if durations[i] > 0]
     if not keep:
         return None
-    return Trajectory(
-        [durations[i] for i in keep],
-        [accelerations[i] for i in keep],
-        position,
-        velocity,
-        start_time,
-        periodic=False,
-        name="transfer",
-    )
+    try:
+        return Trajectory(
+            [durations[i] for i in keep],
+            [accelerations[i] for i in keep],
+            position,
+            velocity,
+            start_time,
+            periodic=False,
+            name="transfer",
+        )
+    except BasinAtlasError as error:  # e.g. durations beyond the float range at an extreme acceleration
+        raise BasinAtlasError(f"the transfer from position={position!r}, velocity={velocity!r} to target_position="
+                              f"{target_position!r} at acceleration={acceleration!r}: {error}; give values of "
+                              "physical size") from None
 
 
 class SwitchedPaddle:
