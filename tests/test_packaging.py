@@ -119,11 +119,11 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path, small_store):
         ("build", "nonexistent-spec", "--store", str(tmp_path / "a.zarr")): "built-in atlas specs are",
         ("build", "reference", "--store", str(plain)): "basin-atlas build did not write",
         ("plot", str(plain), "--out", str(tmp_path / "a.png")): "not an atlas built by basin-atlas",
-        ("plot", str(small_store), "--out", str(tmp_path / "a.txt"), "--restitution", "0.8"): "is not an image format",
+        ("plot", str(small_store), "--out", str(tmp_path / "a.txt"), "--restitution", "0.8"): "does not match",
         ("plot", str(small_store), "--out", str(tmp_path / "a.png"), "--restitution", "0.9"): "restitution=0.9 is not in",
         ("plan", str(small_store), "--pattern", "P99"): "is not an orbit",
-        ("info", "zzz://nowhere/a.zarr"): "is not a known fsspec protocol",
-        ("plan", str(small_store), "--pattern", "P11"): "restitution must be given: the atlas holds 2 values",
+        ("info", "zzz://nowhere/a.zarr"): "is not a store URL scheme",
+        ("plan", str(small_store), "--pattern", "P11"): "the planner needs one paddle",
     }
     for arguments, message in cases.items():
         result = subprocess.run([sys.executable, "-m", "basin_atlas.workflows", "--log-level", "warning", *arguments],
@@ -136,7 +136,7 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path, small_store):
     # The swept axis chosen with its option, as for plot.
     chosen = subprocess.run([sys.executable, "-m", "basin_atlas.workflows", "plan", str(small_store), "--pattern", "P11",
                              "--restitution", "0.8", "--give-up", "5"], capture_output=True, text=True, timeout=120)
-    assert chosen.returncode == 0 and "pattern P11 with RA, seed 0" in chosen.stdout, chosen.stderr
+    assert chosen.returncode == 0 and "pattern P11 with PREDICTED, seed 0" in chosen.stdout, chosen.stderr
 
 
 def test_cli_json_output(small_store):
@@ -162,7 +162,8 @@ def test_help_imports_no_command_module():
             "('numpy', 'numba', 'dask', 'zarr', 'xarray', 'matplotlib')))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.strip().splitlines()[-1] == "['basin_atlas.workflows.cli']"
+    # workflows.errors (the boundary's error translation, stdlib and click only) loads with the group.
+    assert result.stdout.strip().splitlines()[-1] == "['basin_atlas.workflows.cli', 'basin_atlas.workflows.errors']"
 
 
 @pytest.mark.slow

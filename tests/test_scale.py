@@ -155,7 +155,7 @@ def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     assert "tiles: 8" in result.output and "grid points: 2048" in result.output
     assert "store size: at most 20.5 kB" in result.output  # 2048 points x (1 + 2 + 7 orbits) bytes
-    assert "core-hours (calibration tile" in result.output
+    assert "core-hours (a window of calibration tile" in result.output
     assert "#SBATCH -p short" in result.output
     assert sorted(path.name for path in tmp_path.iterdir()) == ["spec.toml"]  # no 's3:' directory, nothing
     refused = CliRunner().invoke(main, ["build", str(spec_path), "--store", "local.zarr", "--dry-run",
