@@ -17,13 +17,15 @@ pay every proof (on the driver, or as parallel tasks on the build's pool).
 
 Targets (issue 25): certified >= 2x model at 512^2, >= 2.5x on the sweep, never slower at 64^2; the
 64^2 build within 0.8 s of the bare import.  Only ratios and differences measured in this same run
-mean anything on a loaded machine.
+mean anything on a loaded machine.  The CPU column (user + system time of the child process) is
+printed beside the wall medians: other processes' load inflates wall time far more than CPU time.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -57,13 +59,19 @@ def _command(spec: Path, store: Path) -> list[str]:
             "--no-progress"]
 
 
-def _runner(command_for, environment):
-    """A measurement: one fresh process, a fresh store (and, for cold runs, a fresh cache) each call."""
+def _runner(command_for, environment, cpu: list):
+    """A measurement: one fresh process, a fresh store (and, for cold runs, a fresh cache) each call.
+
+    Each call appends the child's CPU seconds (user + system) to ``cpu``.
+    """
     counter = iter(range(1_000_000))
 
     def run():
         command = command_for(next(counter))
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         done = subprocess.run(command, env=environment(), capture_output=True, text=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
         if done.returncode != 0:
             raise SystemExit(f"{' '.join(command)} failed:\n{done.stdout}\n{done.stderr}")
 
@@ -86,30 +94,41 @@ def main() -> None:
         small, large = f"{arguments.small_n}^2", f"{arguments.large_n}^2"
         cases = {small: (arguments.small_n, ()), large: (arguments.large_n, ()),
                  f"sweep 16 x {arguments.sweep_n}^2": (arguments.sweep_n, SWEEP)}
-        measurements = {"bare import": _runner(lambda i: [sys.executable, "-c", BARE_IMPORT], lambda: base_environment)}
+        cpu: dict[str, list] = {}
+        measurements = {"bare import": _runner(lambda i: [sys.executable, "-c", BARE_IMPORT], lambda: base_environment,
+                                               cpu.setdefault("bare import", []))}
         for label, (n, sweep) in cases.items():
             for mode in ("model", "certified"):
                 spec = _spec(scratch, f"{'sweep' if sweep else 'one'}-{n}-{mode}", n, mode, sweep)
                 measurements[f"{label} {mode}"] = _runner(
-                    lambda i, spec=spec: _command(spec, scratch / f"{spec.stem}-{i}.zarr"), lambda: base_environment)
+                    lambda i, spec=spec: _command(spec, scratch / f"{spec.stem}-{i}.zarr"), lambda: base_environment,
+                    cpu.setdefault(f"{label} {mode}", []))
                 if mode == "certified" and not arguments.no_cold:
                     measurements[f"{label} certified, cold"] = _runner(
                         lambda i, spec=spec: _command(spec, scratch / f"{spec.stem}-cold-{i}.zarr"),
-                        lambda: {**base_environment, "BASIN_ATLAS_CACHE_DIR": str(scratch / f"cold-{next(cold_dirs)}")})
+                        lambda: {**base_environment, "BASIN_ATLAS_CACHE_DIR": str(scratch / f"cold-{next(cold_dirs)}")},
+                        cpu.setdefault(f"{label} certified, cold", []))
         started = time.perf_counter()
         interleaved(measurements, 1)  # warm-up: numba's cache, the certificate cache, the page cache
+        load_before = os.getloadavg()[0]
+        for values in cpu.values():
+            values.clear()
         times = interleaved(measurements, arguments.repeats)
         median = {name: statistics.median(values) for name, values in times.items()}
+        cpu_median = {name: statistics.median(values) for name, values in cpu.items()}
         print(f"\n{arguments.repeats} alternating rounds after a warm-up round, --workers 1, "
-              f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, {time.perf_counter() - started:.0f} s in all\n")
-        print("| build | median [s] | runs [s] |\n|---|---|---|")
+              f"{os.cpu_count()} cores, load average {load_before:.1f} before the timed rounds and "
+              f"{os.getloadavg()[0]:.1f} after, {time.perf_counter() - started:.0f} s in all\n")
+        print("| build | median wall [s] | median CPU [s] | runs, wall [s] |\n|---|---|---|---|")
         for name, values in times.items():
-            print(f"| {name} | {median[name]:.2f} | {', '.join(f'{t:.2f}' for t in values)} |")
+            print(f"| {name} | {median[name]:.2f} | {cpu_median[name]:.2f} | {', '.join(f'{t:.2f}' for t in values)} |")
         print("\n| comparison (same run) | value | target |\n|---|---|---|")
         for label in cases:
             ratio = median[f"{label} model"] / median[f"{label} certified"]
             target = {small: ">= 1.0", large: ">= 2.0"}.get(label, ">= 2.5")
             print(f"| {label}: model / certified | {ratio:.2f}x | {target} |")
+            cpu_ratio = cpu_median[f"{label} model"] / cpu_median[f"{label} certified"]
+            print(f"| {label}: model / certified, CPU time | {cpu_ratio:.2f}x | (for comparison) |")
             if not arguments.no_cold:
                 cold = median[f"{label} model"] / median[f"{label} certified, cold"]
                 print(f"| {label}: model / certified (cold certificate cache) | {cold:.2f}x | (paid once) |")

@@ -4,7 +4,7 @@ Run ``python -m benchmarks.startup --store reference.zarr`` (build it first with
 ``basin-atlas build reference --store reference.zarr``). Each measurement is a fresh interpreter,
 timed end to end with ``time.perf_counter`` around ``subprocess.run``; medians of ``--repeats``:
 
-* ``basin-atlas --help`` (target <= 0.5 s);
+* ``basin-atlas --help`` (target <= 0.5 s) and ``basin-atlas build --help`` (no numba: about the same);
 * ``basin-atlas info STORE`` (target <= 1.5 s);
 * ``import basin_atlas`` + ``basin_atlas.open(STORE)`` + one ``classify_one`` (target <= 1.5 s);
 * ``basin-atlas build`` of a 64 x 64 atlas (the reference spec on a 64 x 64 grid) into a fresh
@@ -88,6 +88,7 @@ def commands(store: str, baseline: str | None, scratch: Path) -> dict[str, tuple
     table = {
         "python -c pass": ([sys.executable, "-c", "pass"], {}),
         "basin-atlas --help": ([cli, "--help"], {}),
+        "basin-atlas build --help": ([cli, "build", "--help"], {}),
         "basin-atlas info STORE": ([cli, "info", store], {}),
         "import + open + classify_one": ([sys.executable, "-c", _query_code(store, "basin_atlas")], {}),
         BUILD: ([cli, *build], {}),
@@ -99,6 +100,7 @@ def commands(store: str, baseline: str | None, scratch: Path) -> dict[str, tuple
         env = {"PYTHONPATH": path}
         table |= {
             "baseline: basin-atlas --help": ([*old_cli, "--help"], env),
+            "baseline: basin-atlas build --help": ([*old_cli, "build", "--help"], env),
             "baseline: basin-atlas info STORE": ([*old_cli, "info", store], env),
             "baseline: import + open + classify_one": (
                 [sys.executable, "-c", _query_code(store, "basin_atlas" if prefix else "atlas")], env),
