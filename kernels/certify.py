@@ -633,6 +633,12 @@ def remember_certificates(params, settings, certificates):
         _KNOWN[_known_key(params, settings)] = certificates
 
 
+def forget_certificates(params, settings):
+    """Drop what this process holds for (params, settings), as a fresh process starts; returns it (or None)."""
+    with _KNOWN_LOCK:
+        return _KNOWN.pop(_known_key(params, settings), None)
+
+
 def orbit_certificates(params=None, settings=None):
     """Certificates of the stable orbits at ``params`` (MODEL.md 9), proven once per process and arguments.
 

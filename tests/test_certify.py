@@ -253,18 +253,18 @@ def test_the_proofs_jacobian_is_the_impact_maps():
 
 
 def test_certificates_are_paid_once_user_cache_then_store(tmp_path, monkeypatch):
-    from basin_atlas.kernels.certify import _KNOWN, prove_certificates
+    from basin_atlas.kernels.certify import forget_certificates, prove_certificates
     from basin_atlas.pipeline import certificates as cache
 
     monkeypatch.setenv(cache.CACHE_ENVIRONMENT, str(tmp_path / "cache"))
     params = ModelParameters(restitution=0.77)
-    monkeypatch.delitem(_KNOWN, (params, tuple(CERTIFIED.kernel_args())), raising=False)
+    forget_certificates(params, CERTIFIED)
     first = cache.cached_certificates(params, CERTIFIED)
     files = list((tmp_path / "cache" / "certificates").glob("*.json"))
     assert [f.stem for f in files] == [cache.certificate_key(params, CERTIFIED)]
     assert first == prove_certificates(params, CERTIFIED)  # deterministic: the same bits
     # A fresh process (the in-process table emptied) reads the file and proves nothing.
-    _KNOWN.pop((params, tuple(CERTIFIED.kernel_args())))
+    assert forget_certificates(params, CERTIFIED) == first
     monkeypatch.setattr(certify, "prove_certificates", lambda *a: pytest.fail("proved again"))
     assert cache.cached_certificates(params, CERTIFIED) == first
     # The key changes with the parameters, the proof's settings and the kernels fingerprint, not the mode.
@@ -276,12 +276,12 @@ def test_certificates_are_paid_once_user_cache_then_store(tmp_path, monkeypatch)
     monkeypatch.undo()
     monkeypatch.setenv(cache.CACHE_ENVIRONMENT, str(tmp_path / "cache"))
     files[0].write_text("{not json")
-    _KNOWN.pop((params, tuple(CERTIFIED.kernel_args())))
+    assert forget_certificates(params, CERTIFIED) == first
     assert cache.cached_certificates(params, CERTIFIED) == first
 
 
 def test_a_worker_without_certificates_reads_them_from_the_store(tmp_path, monkeypatch):
-    from basin_atlas.kernels.certify import _KNOWN, known_certificates
+    from basin_atlas.kernels.certify import forget_certificates, known_certificates
     from basin_atlas.pipeline import certificates as cache
 
     monkeypatch.setenv(cache.CACHE_ENVIRONMENT, str(tmp_path / "cache"))
@@ -289,8 +289,7 @@ def test_a_worker_without_certificates_reads_them_from_the_store(tmp_path, monke
                       '[grid]\nx = { n = 16 }\nv = { n = 16 }\n')
     store = tmp_path / "a.zarr"
     build(spec, store, workers=1, progress=False)
-    key = (spec.parameters, tuple(spec.settings.kernel_args()))
-    proven = _KNOWN.pop(key)
+    proven = forget_certificates(spec.parameters, spec.settings)
     for path in (tmp_path / "cache" / "certificates").glob("*.json"):
         path.unlink()  # another machine: no user cache either
     opened = []
