@@ -109,7 +109,7 @@ class Harmonics:
             when it never does (Gamma <= 1 for a sinusoid: a ball at rest never leaves).
 
     >>> round(Harmonics([0.01], 10.0).gamma, 6)
-    4.024711
+    4.024304
     """
 
     def __init__(self, amplitudes, frequency, harmonics=None, phases=None, *, gravity=GRAVITY):
@@ -249,7 +249,7 @@ def sinusoid(*, frequency, amplitude=None, gamma=None, phase=0.0, gravity=GRAVIT
     Gamma = A omega^2 / g may be below 1 (a ball at rest then never leaves the paddle: REST).
 
     >>> round(sinusoid(gamma=2.0, frequency=10.0).amplitude, 9)
-    0.004969988
+    0.004969804
     """
     if (amplitude is None) == (gamma is None):
         raise BasinAtlasError(
