@@ -51,6 +51,7 @@ from .. import kernels
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import OTHER, P11, P12A, P12B, P13A, P21, REST, TOO_HIGH, UNRESOLVED
 from ..kernels.params import check_finite, check_int, check_range
+from ..kernels.screen import accumulate_screen, best_assignment_scores
 from .model import atlas_model
 from .options import query_options
 from .pattern_names import assignments, find_assignment, orbit_name, parse_pattern
@@ -66,6 +67,7 @@ __all__ = [
     "DEFAULT_THRESHOLD",
     "PLANNER_METHODS",
     "SCREEN_LEVEL",
+    "VERIFY_MAX_IMPACTS",
     "Command",
     "ObservationError",
     "OnlinePlanner",
@@ -91,6 +93,10 @@ POSITION_TOLERANCE = 0.01
 OBSERVED_TOLERANCE_SIGMAS = 10.0
 #: How far [estimate sds] a restitution slice may lie from the estimate and still be consulted.
 SLICE_SPAN_SIGMAS = 2.0
+#: Impacts after a switch within which a ball must settle on its orbit (the planner's own verdict from the
+#: observed impacts, the simulated outcomes it decides by, and the truth re-simulation that confirms a
+#: success): a P21 ball still converging at the atlas's 100 impacts is not yet a failure.
+VERIFY_MAX_IMPACTS = 1000
 
 STABILIZE, CHAOS, SWITCH = "stabilize", "chaos", "switch"
 #: Capped margins kept per atlas: (orbit, restitution slice) entries of (phases, nx, nv) int8 (4 MiB each
@@ -191,7 +197,7 @@ class _Verifier:
         code = self._classified()
         if code is not None:
             return self.decide(code)
-        if len(self.times) > self.settings.max_impacts:
+        if len(self.times) > VERIFY_MAX_IMPACTS:
             self.decide(UNRESOLVED)
 
     def decide(self, code):
@@ -246,7 +252,9 @@ class _Slices:
     def __init__(self, atlas, phases, e_values, parameters, params, settings, orbits):
         self.atlas, self.phases, self.e_values, self.parameters = atlas, phases, np.asarray(e_values), parameters
         self.params, self.settings, self.orbits = params, settings, orbits
-        self.switches = [SwitchPoint(params, settings, p) for p in phases]
+        # Outcomes are simulated up to VERIFY_MAX_IMPACTS, the budget the truth re-simulation gives a ball.
+        long_settings = settings.replace(max_impacts=max(settings.max_impacts, VERIFY_MAX_IMPACTS))
+        self.switches = [SwitchPoint(params, long_settings, p) for p in phases]
         self.caps = np.array([MARGIN_CAP.get(o, DEFAULT_MARGIN_CAP) for o in orbits], dtype=float)[:, None]
         self._margins = {}
         self._legacy = None
@@ -403,6 +411,7 @@ class OnlinePlanner:
         self.decided_until = -math.inf
         self.attempts, self.verifiers, self._command = [], None, None
         self.decisions = 0
+        self._plan = None  # the screen's slice weights, see _screen_plan
         period = self.design.period
         self._go_chaos(math.ceil(config.chaos_start / period - 1e-9) * period)
 
@@ -451,6 +460,7 @@ class OnlinePlanner:
                                    f"paddle, which is at {x_paddle!r} m then (tolerance {POSITION_TOLERANCE} m)")
         self.last_impact[ball] = time
         self.estimators[ball].observe(time, x_paddle, u, a)
+        self._plan = None  # the screen's slices follow the estimate
         if self.status == "verifying" and time > self.commands[-1][1]:  # impacts after the switch only
             self.verifiers[ball].add(time, x_paddle)
             self._check_verdicts(time)
@@ -565,6 +575,10 @@ class OnlinePlanner:
     # --- decisions --------------------------------------------------------------------------------
 
     def _checked_decision(self, times, phase_index, x, v):
+        if isinstance(times, (float, np.floating)) and isinstance(phase_index, (int, np.integer)):
+            checked = self._checked_one(float(times), int(phase_index), x, v)
+            if checked is not None:
+                return checked
         try:
             times = np.atleast_1d(np.asarray(times, dtype=float))
             phase_index = np.atleast_1d(np.asarray(phase_index, dtype=np.int64))
@@ -588,6 +602,20 @@ class OnlinePlanner:
         if np.any((phase_index < 0) | (phase_index >= len(self.config.phases))):
             raise ObservationError(f"decision refused: phase_index must index the planner's {len(self.config.phases)} phases")
         return times, phase_index, x, v
+
+    def _checked_one(self, t, p, x, v):
+        """The common case of one candidate (a control loop's call), checked without numpy's per-call
+        overhead; None where it is not plainly valid (the general check then names the fault)."""
+        n = len(self.config.pattern)
+        try:
+            x, v = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            return None
+        if (x.shape != (n,) or v.shape != (n,) or self.status != "chaos" or not math.isfinite(t)
+                or t <= self.decided_until or not 0 <= p < len(self.config.phases)
+                or not (np.isfinite(x).all() and np.isfinite(v).all())):
+            return None
+        return np.array([t]), np.array([p], dtype=np.int64), x[:, None], v[:, None]
 
     def _decide(self, times, phase_index, x, v):
         """``(candidate index, assignment, score)`` of the first accepted candidate, or None."""
@@ -615,19 +643,17 @@ class OnlinePlanner:
         elapsed = 0.0 if self.first_chaos is None else max(0.0, t - self.first_chaos)
         return start + (end - start) * min(1.0, elapsed / self.config.give_up)
 
-    def screen(self, times, phase_index, x, v):
-        """(balls, orbits, n) screen scores from the restitution slices each ball's estimate spans.
-
-        Where the estimate's mean +- 2 sd spans more than the two slices around the mean (a fresh
-        estimate), the score is the least over the spanned slices (they must agree); otherwise it
-        is the linear interpolation in e between the two slices around the mean (they are weighed).
-        """
+    def _screen_plan(self):
+        """Per consulted slice ``(s, balls, weights)`` (weight NaN: the least over the spanned slices),
+        and which balls take the least; kept until an estimate changes (:meth:`observe_impact`)."""
+        if self._plan is not None:
+            return self._plan
         e_values = self.slices.e_values
-        weights = []  # per ball: {slice: weight} (weight None: take the least)
+        weights = []  # per ball: {slice: weight} (weight NaN: take the least)
         for est in self.estimates():
             span = np.flatnonzero(np.abs(e_values - est.mean) <= SLICE_SPAN_SIGMAS * est.std + 1e-12)
             if span.size > 2:
-                weights.append(dict.fromkeys(span.tolist()))
+                weights.append(dict.fromkeys(span.tolist(), math.nan))
                 continue
             hi = int(np.searchsorted(e_values, est.mean))
             if hi == 0 or hi == e_values.size:
@@ -635,31 +661,49 @@ class OnlinePlanner:
                 continue
             w = (est.mean - e_values[hi - 1]) / (e_values[hi] - e_values[hi - 1])
             weights.append({hi - 1: 1.0 - w, hi: w})
-        scores = np.zeros((self.n_balls, len(self.distinct), times.size))
-        least = np.full_like(scores, np.inf)
+        plan = []
         for s in sorted(set().union(*weights)):
             balls = [b for b in range(self.n_balls) if s in weights[b]]
-            f = self.slices.screen(s, np.tile(phase_index, len(balls)), x[balls].ravel(), v[balls].ravel())
-            f = f.reshape(len(self.distinct), len(balls), -1).transpose(1, 0, 2)
-            for row, b in enumerate(balls):
-                if weights[b][s] is None:
-                    least[b] = np.minimum(least[b], f[row])
-                else:
-                    scores[b] += weights[b][s] * f[row]
-        agree = [b for b in range(self.n_balls) if None in weights[b].values()]
+            plan.append((s, np.array(balls, dtype=np.int64), np.array([weights[b][s] for b in balls])))
+        agree = np.array([any(math.isnan(w) for w in weights[b].values()) for b in range(self.n_balls)])
+        self._plan = (plan, agree)
+        return self._plan
+
+    def screen(self, times, phase_index, x, v):
+        """(balls, orbits, n) screen scores from the restitution slices each ball's estimate spans.
+
+        Where the estimate's mean +- 2 sd spans more than the two slices around the mean (a fresh
+        estimate), the score is the least over the spanned slices (they must agree); otherwise it
+        is the linear interpolation in e between the two slices around the mean (they are weighed).
+        Compiled (:func:`kernels.screen.accumulate_screen`): one candidate per call stays in the
+        real-time budget.
+        """
+        plan, agree = self._screen_plan()
+        phase_index = np.ascontiguousarray(phase_index, dtype=np.int64)
+        x, v = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(v, dtype=float)
+        shape = (self.n_balls, len(self.distinct), phase_index.size)
+        scores, least = np.zeros(shape), np.full(shape, np.inf)
+        caps = self.slices.caps[:, 0]
+        for s, balls, weights in plan:
+            stack, (x0, dx, v0, dv) = self.slices.margins(s)
+            accumulate_screen(stack, float(x0), float(dx), float(v0), float(dv), caps, phase_index, x, v, balls,
+                              weights, scores, least)
         scores[agree] = least[agree]
         return scores
 
     def screen_passes(self, times, phase_index, x, v):
         """(n,) bool: the candidates whose best assignment has every ball's screen score >= :data:`SCREEN_LEVEL`."""
         scores = self.screen(times, phase_index, x, v)  # (balls, orbits, n)
-        per_assignment = scores[np.arange(self.n_balls)[None, :], self._assignment_index, :]  # (assignments, balls, n)
-        return per_assignment.min(axis=1).max(axis=0) >= SCREEN_LEVEL
+        best = np.empty(scores.shape[2])
+        best_assignment_scores(scores, self._assignment_index, best)
+        return best >= SCREEN_LEVEL
 
     def _predicted(self, times, phase_index, x, v):
         balls = np.arange(self.n_balls)[None, :]
-        e = np.array([est.mean for est in self.estimates()])
+        e = None
         for k in np.flatnonzero(self.screen_passes(times, phase_index, x, v)):
+            if e is None:
+                e = np.array([est.mean for est in self.estimates()])
             # The measured state itself, simulated with the estimated e, must realise the pattern first.
             labels, _ = self.slices.switches[int(phase_index[k])].outcome(x[:, k], v[:, k], restitution=e)
             if not self._member[self._assignment_index, labels[balls] + 1].all(axis=1).any():
@@ -731,6 +775,7 @@ class OnlinePlanner:
             planner.last_impact = [float(t) for t in state["last_impact"]]
             for est, saved in zip(planner.estimators, state["estimators"], strict=True):
                 est.restore(saved)
+            planner._plan = None
             planner.verifiers = None
             if state["verifiers"] is not None:
                 last = planner.attempts[-1]

@@ -9,7 +9,8 @@ side is an :class:`atlas.online.OnlinePlanner`, driven as a control loop drives 
 impact is fed (with impact-time noise), the candidate switching instants of the chaos run are
 measured (true state plus measurement noise) and decided, and its commands (leave for chaos at a
 stabilizing bottom, switch at an instant) are executed on the truth.  Every switch is verified by
-simulating each ball's *true* state with its *true* restitution; the planner itself sees only its
+simulating each ball's *true* state with its *true* restitution for up to ``VERIFY_MAX_IMPACTS`` (1000)
+impacts, so a slowly converging P21 ball is judged by where it goes; the planner itself sees only its
 observations, estimates each ball's restitution from them, detects a failed try from the impacts
 and retries ("trial and error", 3.4.1) until ``give_up`` seconds of chaos have passed.
 """
@@ -32,6 +33,7 @@ from .online import (
     DEFAULT_THRESHOLD,
     PLANNER_METHODS,
     SWITCH,
+    VERIFY_MAX_IMPACTS,
     OnlinePlanner,
 )
 from .options import query_options
@@ -203,7 +205,7 @@ def plan(
     as a control loop would: it feeds every ball's impacts (times with ``impact_time_noise``), asks
     for the candidate instants, gives the balls' measured states there (true plus
     ``measurement_noise``) and executes the planner's commands.  Every switch is verified by
-    simulating each ball's true state with its true restitution; the run succeeds when the
+    simulating each ball's true state with its true restitution (up to 1000 impacts); the run succeeds when the
     planner holds the pattern and the last switch verified.
 
     Args:
@@ -371,7 +373,7 @@ class _Run:
         chaos = kind == "chaos"
         horizon = (self.planner.deadline if self.planner.deadline is not None else t + self.request.give_up)
         budget = (int(100 * max(0.0, horizon - t)) + 200 if chaos
-                  else self.settings.max_impacts + 5 if self.segment > 0
+                  else VERIFY_MAX_IMPACTS + 5 if self.segment > 0
                   else int(self.request.chaos_start / self.planner.design.period) + 10)
         merged = []
         for b in range(len(x)):
@@ -455,7 +457,7 @@ class _Run:
             # No impact comes any more (a ball rests): the clock runs on, and the planner sees the silence.
             planner.observe_time(max(planner.last_impact) + planner.silence + 1e-6)
         if planner.status == "verifying":
-            # Every impact fed and still undecided (cannot happen past max_impacts + 1 impacts per ball).
+            # Every impact fed and still undecided (cannot happen past VERIFY_MAX_IMPACTS + 1 impacts per ball).
             logger.warning("plan %s: verification ran out of impacts", ",".join(planner.config.pattern))
             planner.attempts[-1]["observed"] = [None] * planner.n_balls
             planner.status = "gave_up"

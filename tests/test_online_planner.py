@@ -171,3 +171,81 @@ def test_planner_study_benchmark_runs(small_atlas, tmp_path):
     study = json.loads(out.read_text())
     assert {row["planner"] for row in study["summary"]} == {"planner", "ideal"}
     assert all(len(row["estimate_errors"]) in (0, 2) for row in study["rows"])
+
+
+def _numpy_screen(stack, grid, caps, p, x, v):
+    """The planner's numpy form of one slice's screen (issue 20): (orbits, n) scores in 0..1."""
+    x0, dx, v0, dv = grid
+    fx, fv = (x - x0) / dx, (v - v0) / dv
+    inside = (fx >= 0) & (fv >= 0) & (fx < stack.shape[2] - 1) & (fv < stack.shape[3] - 1)
+    i = np.where(inside, np.floor(np.where(inside, fx, 0)), 0).astype(np.int64)
+    j = np.where(inside, np.floor(np.where(inside, fv, 0)), 0).astype(np.int64)
+    wx, wv = fx - i, fv - j
+    m = stack[p, :, i, j] * ((1 - wx) * (1 - wv))[:, None]
+    m += stack[p, :, i + 1, j] * (wx * (1 - wv))[:, None]
+    m += stack[p, :, i, j + 1] * ((1 - wx) * wv)[:, None]
+    m += stack[p, :, i + 1, j + 1] * (wx * wv)[:, None]
+    return np.where(inside[None, :], m.T / caps[:, None], 0.0)
+
+
+def test_compiled_screen_equals_the_numpy_form_bit_for_bit():
+    from basin_atlas.kernels.screen import accumulate_screen, best_assignment_scores
+
+    rng = np.random.default_rng(5)
+    caps = np.array([2.0, 1.0, 2.0])
+    stacks = [rng.integers(0, 3, size=(4, 3, 20, 30)).astype(np.int8) for _ in range(2)]
+    grid = (-0.03, 0.01, -1.0, 0.07)
+    n = 200
+    x = rng.uniform(-0.1, 0.3, (3, n))
+    v = rng.uniform(-1.5, 1.5, (3, n))
+    x[0, :3] = [1e300, -1e300, 0.16]  # far off the grid: 0, never an index overflow
+    p = rng.integers(0, 4, n)
+    scores, least = np.zeros((3, 3, n)), np.full((3, 3, n), np.inf)
+    # Balls 0 and 1 weigh the two slices; ball 2 takes the least of both.
+    for s, stack in enumerate(stacks):
+        accumulate_screen(stack, *grid, caps, p, x, v, np.array([0, 1, 2]),
+                          np.array([0.3, 0.6, math.nan]) if s == 0 else np.array([0.7, 0.4, math.nan]), scores, least)
+    f = [_numpy_screen(stack, grid, caps, p, x[b], v[b]) for stack in stacks for b in range(3)]
+    np.testing.assert_array_equal(scores[0], 0.3 * f[0] + 0.7 * f[3])
+    np.testing.assert_array_equal(scores[1], 0.6 * f[1] + 0.4 * f[4])
+    np.testing.assert_array_equal(least[2], np.minimum(f[2], f[5]))
+    assert np.all(scores[0, :, :2] == 0.0) and np.any(scores > 0.5)
+    scores[2] = least[2]
+    index = np.array([[0, 1, 2], [2, 0, 1], [1, 1, 0]])
+    best = np.empty(n)
+    best_assignment_scores(scores, index, best)
+    expected = scores[np.arange(3)[None, :], index, :].min(axis=1).max(axis=0)
+    np.testing.assert_array_equal(best, expected)
+
+
+def test_planner_screen_and_one_candidate_decisions_match_the_batch(small_atlas):
+    planner = OnlinePlanner(small_atlas, "P11,P12A")
+    times, index = planner.candidates(planner.deadline)
+    times, index = times[:60], index[:60]
+    rng = np.random.default_rng(2)
+    x, v = rng.uniform(-0.03, 0.4, (2, 60)), rng.uniform(-3.0, 3.0, (2, 60))
+    stack, grid = planner.slices.margins(0)
+    scores = planner.screen(times, index, x, v)
+    for b in range(2):
+        np.testing.assert_array_equal(scores[b], _numpy_screen(stack, grid, planner.slices.caps[:, 0], index, x[b], v[b]))
+    # One candidate per call (the checked fast path) decides as the batch does: the same switch, or none.
+    one, batch = OnlinePlanner(small_atlas, "P11,P12A"), OnlinePlanner(small_atlas, "P11,P12A")
+    with pytest.raises(ObservationError, match="finite"):
+        one.decide(times[0], index[0], np.array([math.nan, 0.1]), v[:, 0])
+    for k in range(60):
+        command = one.decide(times[k], index[k], x[:, k], v[:, k])
+        if command.action != "chaos":
+            break
+        with pytest.raises(ObservationError, match="ascending"):
+            one.decide(times[k], index[k], x[:, k], v[:, k])
+    assert batch.decide(times, index, x, v) == command  # (a batch counts all its candidates as decided)
+    assert one.decisions == (60 if command.action == "chaos" else k + 1)
+
+
+def test_outcomes_and_truth_run_to_the_long_verification_budget(small_atlas):
+    from basin_atlas.atlas.online import VERIFY_MAX_IMPACTS
+
+    planner = OnlinePlanner(small_atlas, "P11")
+    # The atlas decides at 100 impacts; the simulated outcomes and the truth re-simulation run to 1000.
+    assert VERIFY_MAX_IMPACTS == 1000 and planner.settings.max_impacts == 100
+    assert all(sw.settings.max_impacts == VERIFY_MAX_IMPACTS for sw in planner.slices.switches)
