@@ -97,6 +97,8 @@ SLICE_SPAN_SIGMAS = 2.0
 #: observed impacts, the simulated outcomes it decides by, and the truth re-simulation that confirms a
 #: success): a P21 ball still converging at the atlas's 100 impacts is not yet a failure.
 VERIFY_MAX_IMPACTS = 1000
+#: Label codes the screen counts as P21's basin: P21 and the points undecided at the atlas's budget.
+P21_SCREEN_MEMBERS = kernels.membership_table(np.array([P21, UNRESOLVED]))
 
 STABILIZE, CHAOS, SWITCH = "stabilize", "chaos", "switch"
 #: Capped margins kept per atlas: (orbit, restitution slice) entries of (phases, nx, nv) int8 (4 MiB each
@@ -282,7 +284,14 @@ class _Slices:
             for p in range(len(self.phases)):
                 atlas_slice = self.slice(p, s)
                 grid = atlas_slice.grid  # one (x, v) grid for every phase of the atlas
-                stacks.append(np.minimum(atlas_slice.margin(orbit, radius=cap), cap).astype(np.int8))
+                if orbit == "P21":
+                    # Near P21's threshold (e ~ 0.795-0.8) most of its basin converges too slowly to be
+                    # decided in the atlas's 100 impacts (UNRESOLVED even when certified), so the screen
+                    # counts those points too; the simulated score, run to VERIFY_MAX_IMPACTS, judges them.
+                    margin = kernels.basin_margin(atlas_slice.labels, P21_SCREEN_MEMBERS, cap + 1)
+                else:
+                    margin = atlas_slice.margin(orbit, radius=cap)
+                stacks.append(np.minimum(margin, cap).astype(np.int8))
             found = cache[key] = (np.stack(stacks), grid)
             while len(cache) > MARGIN_CACHE_SIZE:
                 cache.popitem(last=False)

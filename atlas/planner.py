@@ -393,6 +393,12 @@ class _Run:
         ``while_verifying``, only until the planner's verdict: success, or an early failure)."""
         impacts = self.impacts
         while impacts and impacts[0][0] < until:
+            if while_verifying:
+                # The clock runs between impacts, as a control loop's does: a ball silent for longer than
+                # any flight (resting) fails the try while the others still bounce.
+                self.planner.observe_time(impacts[0][0])
+                if self.planner.status != "verifying":
+                    return
             t, b = impacts.popleft()
             self.planner.observe_impact(b, t)
             if while_verifying and self.planner.status != "verifying":

@@ -12,6 +12,8 @@ candidate per ``decide`` call as a control loop would, and times:
   (each ball's e known, as after the P11 impacts before chaos, which leave an sd of about 5e-5);
 * the screen alone (``OnlinePlanner.screen``), and one simulated score (``success_chances``);
 * ``observe_impact`` (the restitution estimate and bookkeeping) per impact;
+* ``decide`` is timed over its calls alone: the planner is built and its slices' margins loaded
+  before the clock starts, as a controller does before chaos;
 * the baseline in the same rounds: the thesis's RA look-up of the same four states
   (``AtlasSlice.classify_one`` per ball and orbit), what the old planner did per candidate.
 
@@ -63,16 +65,25 @@ def main(argv=None):
     ra_slices = [opened.slice(phase=p, restitution=probe.nominal) for p in probe.config.phases]
     orbits = sorted(set(PATTERN.split(",")))
 
-    def decide_all():
+    def fresh():
+        # A planner with its slices' margins stacked (a controller builds it before chaos starts).
         planner = OnlinePlanner(opened, PATTERN, **settled)
-        for k in range(times.size):
-            planner.decide(times[k], index[k], x[:, k], v[:, k])
+        planner.screen(times[:1], index[:1], x[:, :1], v[:, :1])  # decides nothing; loads what the screen reads
         return planner
 
+    def decide_all():
+        planner = fresh()
+        start = time.perf_counter()
+        for k in range(times.size):
+            planner.decide(times[k], index[k], x[:, k], v[:, k])
+        return time.perf_counter() - start
+
     def decide_batches():
-        planner = OnlinePlanner(opened, PATTERN, **settled)
+        planner = fresh()
+        start = time.perf_counter()
         for k in range(0, times.size, 64):
             planner.decide(times[k:k + 64], index[k:k + 64], x[:, k:k + 64], v[:, k:k + 64])
+        return time.perf_counter() - start
 
     def screen_all():
         for k in range(times.size):
@@ -106,10 +117,13 @@ def main(argv=None):
     for r in range(args.rounds):
         for name in names if r % 2 == 0 else names[::-1]:
             start = time.perf_counter()
-            measurements[name]()
-            seconds[name].append(time.perf_counter() - start)
+            inner = measurements[name]()  # a float: the function timed its own loop (planner set-up excluded)
+            seconds[name].append(inner if isinstance(inner, float) else time.perf_counter() - start)
     median = {name: statistics.median(values) for name, values in seconds.items()}
-    passing = decide_all().decisions
+    counted = fresh()
+    for k in range(times.size):
+        counted.decide(times[k], index[k], x[:, k], v[:, k])
+    passing = counted.decisions
     scored = int(probe.screen_passes(times, index, x, v).sum())
     per = {"decide": median["decide"] / times.size,
            "decide, batches of 64": median["decide, batches of 64"] / times.size, "screen": median["screen"] / times.size,

@@ -34,9 +34,10 @@ def _init(path):
 def _one(job):
     from basin_atlas.atlas.planner import plan
 
-    pattern, seed, ideal, noise, give_up = job
+    pattern, seed, ideal, noise, give_up, threshold = job
     started = time.perf_counter()
-    result = plan(_ATLAS, pattern, seed=seed, give_up=give_up, ideal=ideal, measurement_noise=noise)
+    extra = {} if threshold is None or ideal else {"threshold": threshold}
+    result = plan(_ATLAS, pattern, seed=seed, give_up=give_up, ideal=ideal, measurement_noise=noise, **extra)
     return {"pattern": pattern, "seed": seed, "planner": "ideal" if ideal else "planner", "noise": noise,
             "success": result.success, "time_to_pattern": result.time_to_pattern if result.success else None,
             "retries": result.retries, "decisions": result.decisions, "wall_s": time.perf_counter() - started,
@@ -71,12 +72,15 @@ def main():
     parser.add_argument("--noise", type=float, default=1e-3)
     parser.add_argument("--give-up", type=float, default=300.0)
     parser.add_argument("--no-ideal", action="store_true")
+    parser.add_argument("--threshold", default=None,
+                        help="the planner's predicted-success threshold START,END (default: plan's)")
     parser.add_argument("--patterns", default=";".join(FOUR_ORBIT_PATTERNS),
                         help="patterns separated by ';', or 'all' for the 125 patterns of 1-4 balls")
     parser.add_argument("--out", default="planner_study.json")
     args = parser.parse_args()
     patterns = ([",".join(p) for p in all_patterns()] if args.patterns == "all" else args.patterns.split(";"))
-    jobs = [(p, s, ideal, args.noise, args.give_up) for p in patterns for s in range(args.seeds)
+    threshold = None if args.threshold is None else tuple(float(t) for t in args.threshold.split(","))
+    jobs = [(p, s, ideal, args.noise, args.give_up, threshold) for p in patterns for s in range(args.seeds)
             for ideal in ((False,) if args.no_ideal else (False, True))]
     started = time.perf_counter()
     with multiprocessing.Pool(args.processes, initializer=_init, initargs=(args.atlas,)) as pool:
@@ -86,6 +90,7 @@ def main():
             print(json.dumps({k: row[k] for k in ("pattern", "seed", "planner", "success", "time_to_pattern")}),
                   flush=True)
     result = {"atlas": args.atlas, "seeds": args.seeds, "processes": args.processes, "noise": args.noise,
+              "threshold": threshold,
               "wall_s": time.perf_counter() - started, "summary": summary(rows), "rows": rows}
     with open(args.out, "w") as handle:
         json.dump(result, handle, indent=1)

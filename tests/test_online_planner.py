@@ -249,3 +249,19 @@ def test_outcomes_and_truth_run_to_the_long_verification_budget(small_atlas):
     # The atlas decides at 100 impacts; the simulated outcomes and the truth re-simulation run to 1000.
     assert VERIFY_MAX_IMPACTS == 1000 and planner.settings.max_impacts == 100
     assert all(sw.settings.max_impacts == VERIFY_MAX_IMPACTS for sw in planner.slices.switches)
+
+
+def test_p21_screen_counts_the_points_undecided_at_the_atlas_budget(small_atlas):
+    from basin_atlas.atlas.online import P21_SCREEN_MEMBERS
+    from basin_atlas.kernels.labels import P21, UNRESOLVED
+
+    planner = OnlinePlanner(small_atlas, "P11,P21")
+    stack, _ = planner.slices.margins(0)
+    p21 = planner.distinct.index("P21")
+    for p in range(len(planner.config.phases)):
+        labels = planner.slices.slice(p, 0).labels
+        union = np.minimum(kernels.basin_margin(labels, P21_SCREEN_MEMBERS, 2), 1)
+        np.testing.assert_array_equal(stack[p, p21], union)
+        only = np.minimum(kernels.basin_margin(labels, kernels.membership_table([P21]), 2), 1)
+        assert np.all(union >= only) and np.all(union[(labels != P21) & (labels != UNRESOLVED)] == 0)
+    assert P21_SCREEN_MEMBERS[UNRESOLVED + 1] and P21_SCREEN_MEMBERS[P21 + 1] and P21_SCREEN_MEMBERS.sum() == 2
