@@ -80,7 +80,7 @@ class Trajectory:
             if not (math.isfinite(duration) and duration > 0):
                 raise BasinAtlasError(f"{name}: piece {i} has duration={duration!r}; durations must be finite and > 0 s")
             if not math.isfinite(acceleration):
-                raise BasinAtlasError(f"{name}: piece {i} has acceleration={acceleration!r}; it must be finite")
+                raise BasinAtlasError(f"{name}: piece {i} has acceleration={acceleration!r}; accelerations must be finite")
             if acceleration_limit is not None and abs(acceleration) > acceleration_limit * (1 + 1e-12):
                 raise BasinAtlasError(
                     f"{name}: piece {i} has acceleration={acceleration!r} m/s^2, beyond the limit "
