@@ -35,6 +35,8 @@ MAX_PERIODS_PER_FLIGHT = 10**4
 
 def human_bytes(size: float) -> str:
     """``size`` bytes in decimal units (``"1.1 GB"``)."""
+    if abs(size) >= 10**18:  # an integer beyond the float range (nx=10**400) cannot be divided as a float
+        return "more than 1000 PB"
     for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
         if abs(size) < 1000 or unit == "PB":
             return f"{int(size)} B" if unit == "B" else f"{size:.1f} {unit}"
@@ -50,7 +52,8 @@ def check_allocation(name: str, value, *, items: int, item_bytes: int, hint: str
     total = int(items) * int(item_bytes)
     if total > MAX_ALLOCATION_BYTES:
         raise BasinAtlasError(
-            f"{name}={short_repr(value)} needs {human_bytes(total)} ({int(items):,} items of {item_bytes} B), over "
+            f"{name}={short_repr(value)} needs {human_bytes(total)} "
+            f"({f'{int(items):,}' if int(items) < 10**18 else 'over 10^18'} items of {item_bytes} B), over "
             f"the budget of one allocation ({human_bytes(MAX_ALLOCATION_BYTES)}); {hint or f'lower {name}'}"
         )
     return total

@@ -640,7 +640,10 @@ def basin_margin(labels, member, limit=MAX_MARGIN):
     array([1, 2, 3, 2, 1], dtype=int8)
     """
     labels = _margin_labels(labels)
-    member = np.asarray(member)
+    try:
+        member = np.asarray(member)
+    except (TypeError, ValueError):  # a ragged list
+        member = np.asarray(None)  # refused below, naming member
     if member.shape != (MEMBER_TABLE_SIZE,) or member.dtype != np.bool_:
         raise BasinAtlasError(
             f"member must be a bool table of length {MEMBER_TABLE_SIZE} (codes -1..10); "
