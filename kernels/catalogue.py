@@ -15,6 +15,7 @@ from . import labels as L
 from .arguments import check_instance
 from .balls import impact_sequence
 from .designs import StabilizingDesign
+from .errors import BasinAtlasError
 from .params import ModelParameters, SimulationSettings, check_finite, check_int
 from .simulate import bounce
 from .states import classify_states
@@ -68,6 +69,8 @@ def impact_map(design: StabilizingDesign, t, v_pre, impacts=1):
     """
     check_instance("design", design, StabilizingDesign, "a kernels.StabilizingDesign")
     t, v_pre = check_finite("t", t), check_finite("v_pre", v_pre)
+    if abs(t) > 1e7:  # as chaos_paddle's start_time: beyond it the periodic shift below loses t's precision or overflows
+        raise BasinAtlasError(f"t={t!r} is invalid: expected |t| <= 1e7 s")
     impacts = check_int("impacts", impacts, 1, 10**6)
     params = design.params
     trajectory = design.trajectory

@@ -241,7 +241,8 @@ def impact_step(trajectory, time, post_velocity, *, restitution=DEFAULT_RESTITUT
     gravity = check_range("gravity", gravity, 0.0)
     out = np.empty(6)
     if not impact_step_kernel(trajectory.kernel_args(), gravity, restitution, time, post_velocity, out):
-        raise BasinAtlasError(f"{trajectory.name} ends before the ball leaving at t={time!r} s comes back down")
+        raise BasinAtlasError(f"{trajectory.name} ends before the ball leaving at time={time!r} s with "
+                              f"post_velocity={post_velocity!r} m/s comes back down")
     return float(out[0]), float(out[1]), out[2:].reshape(2, 2).copy()
 
 

@@ -99,6 +99,8 @@ def drop_balls(heights, params=None, settings=None, *, start_time=None):
     check_impacts("heights", heights.shape, impacts=heights.size * settings.max_impacts)
     design = StabilizingDesign(params)
     t0 = design.trajectory.start_time if start_time is None else check_finite("start_time", start_time)
+    if abs(t0) > 1e7:  # as chaos_paddle's start_time: beyond it a phase is lost in float rounding (or overflows)
+        raise BasinAtlasError(f"start_time={t0!r} is invalid: expected |start_time| <= 1e7 s")
     paddle = float(design.trajectory.position(t0))
     if heights.size and not heights.min() > paddle:
         raise BasinAtlasError(f"heights={short_repr(heights)} is invalid: a drop height {float(heights.min())!r} m is not above "
