@@ -63,7 +63,8 @@ VALID = {
     "start_time": 0.0, "target_position": 0.0, "phase": 0.75, "orbit": "P11", "l": 1, "k": 1,
     "join_time": 0.0, "stabilizing_period": _DESIGN.period, "samples": 50, "burn_in": 5, "impacts": 200,
     "transient": 10, "max_impacts": 20, "codes": [1], "labels": np.zeros((4, 4), dtype=np.int8),
-    "durations": [0.1] * 4, "accelerations": [1.0, -1.0, -1.0, 1.0],  # a cycle that closes from rest "restitution": 0.8, "gravity": 9.81,
+    "durations": [0.1] * 4, "accelerations": [1.0, -1.0, -1.0, 1.0],  # a cycle that closes from rest
+    "restitution": 0.8, "gravity": 9.81,
     "nx": 8, "nv": 8,
 }
 
