@@ -16,7 +16,9 @@ KERNELS = Path(fingerprint.__file__).resolve().parent
 NOT_FINGERPRINTED = {"errors.py", "budget.py", "arguments.py", "chaos.py", "fingerprint.py", "__init__.py", "lazy.py",
                      "continuation.py", "feasibility.py", "impact_basin.py",  # studies, not stored in an atlas
                      # The vibrated ball (MODEL.md 10): its basins and diagrams are studies, not yet stored atlases.
-                     "excitation.py", "sinusoid.py", "orbit_search.py"}
+                     "excitation.py", "sinusoid.py", "orbit_search.py",
+                     # The online planner's decision screen: reads an atlas, writes none.
+                     "screen.py"}
 
 
 @pytest.fixture
