@@ -28,7 +28,6 @@ version = ".".join(release.split(".")[:2])
 extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
-    "sphinx.ext.mathjax",
     "myst_nb",
     "sphinx_click",
     "basin_atlas_docs",
@@ -84,6 +83,8 @@ nb_execution_timeout = 600
 nb_execution_in_temp = True
 nb_merge_streams = True
 
+# Math as MathML, rendered by the browser itself (_ext/basin_atlas_docs.py): MathJax would come from a CDN.
+html_math_renderer = "mathml"
 html_theme = "pydata_sphinx_theme"
 html_title = f"basin-atlas {release}"
 html_static_path = ["_static"]

@@ -313,7 +313,7 @@ def test_every_command_and_option_is_in_the_cli_reference(site):
             # sphinx-click gives each option an anchor: cmdoption-basin-atlas-<command>-<option>.
             for option in parameter.opts:
                 anchor = f'id="cmdoption-basin-atlas-{name}-{option.lstrip("-")}"' if option.startswith("-") else \
-                    f'id="cmdoption-basin-atlas-{name}-arg-{parameter.human_readable_name}"'
+                    f'id="cmdoption-basin-atlas-{name}-arg-{parameter.human_readable_name.strip("[].")}"'
                 assert anchor in page, f"basin-atlas {name} {option} is not in the CLI reference"
 
 

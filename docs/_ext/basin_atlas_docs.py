@@ -20,6 +20,7 @@ import re
 import types
 from pathlib import Path
 
+from docutils import nodes
 from sphinx.pycode import ModuleAnalyzer
 from sphinx.util import logging
 
@@ -312,7 +313,26 @@ def write_generated_tables(app) -> None:
     _write_if_changed(out / "labels.md", label_table() + "\n")
 
 
+def _mathml(latex: str, display: str) -> str:
+    """``latex`` as MathML (browsers render it natively: no MathJax from a CDN, nothing to fetch)."""
+    from latex2mathml.converter import convert
+
+    return convert(latex, display=display)
+
+
+def _visit_inline_math(self, node) -> None:
+    self.body.append(_mathml(node.astext(), "inline"))
+    raise nodes.SkipNode
+
+
+def _visit_block_math(self, node) -> None:
+    self.body.append(f'<div class="math notranslate nohighlight">{_mathml(node.astext(), "block")}</div>')
+    raise nodes.SkipNode
+
+
 def setup(app):
+    # Math as MathML: the site must load with no request leaving 127.0.0.1 (the browser test checks it).
+    app.add_html_math_renderer("mathml", (_visit_inline_math, None), (_visit_block_math, None))
     app.connect("builder-inited", write_api_pages)
     app.connect("builder-inited", write_generated_tables)
     app.connect("missing-reference", resolve_by_definition)
