@@ -47,7 +47,7 @@ import numpy as np
 
 from ._numba import jit
 from .arguments import check_instance
-from .balls import BallStates
+from .balls import MAX_SAMPLE_SPAN, BallStates
 from .budget import check_allocation, check_flight, check_impacts
 from .designs import CHAOS_BOTTOM_PHASE, chaos_trajectory
 from .errors import BasinAtlasError
@@ -316,7 +316,8 @@ def lyapunov_exponents(
     if trajectory.periodic:
         check_flight("trajectory", trajectory, period=trajectory.period, gravity=gravity,
                      height=max(position, 0.0) + velocity * velocity / (2.0 * gravity),
-                     hint="give a trajectory with a longer period or a lower ball")
+                     hint=f"give a trajectory with a longer period or a lower ball (position={position!r} m, "
+                          f"velocity={velocity!r} m/s)")
     rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
     if not trajectory.periodic:
         raise BasinAtlasError(f"{trajectory.name} is one-shot; Lyapunov exponents need a periodic trajectory")
@@ -402,6 +403,12 @@ def bottom_point_states(
     # The sample times, states and apexes: about 6 float64 arrays of burn_in + samples, made before any check below.
     check_allocation("samples", samples, items=samples + burn_in, item_bytes=48, hint="lower samples or burn_in")
     check_impacts("samples", samples, impacts=samples + burn_in, hint="lower samples or burn_in")
+    span = (CHAOS_BOTTOM_PHASE + burn_in + samples) * trajectory.period
+    if span > MAX_SAMPLE_SPAN:  # checked here, where the stroke and acceleration that set the period can be named
+        raise BasinAtlasError(
+            f"stroke={stroke!r} m and acceleration={acceleration!r} m/s^2 give a chaos period of "
+            f"{trajectory.period:.3g} s, so {burn_in + samples:,} bottom points (samples + burn_in) span {span:.3g} s, "
+            f"over the {MAX_SAMPLE_SPAN:g} s one call simulates; lower samples or burn_in, or give a shorter period")
     balls = BallStates(0.0, [position], [velocity], restitution)
     bottoms = (CHAOS_BOTTOM_PHASE + np.arange(burn_in + samples)) * trajectory.period
     if burn_in:

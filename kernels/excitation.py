@@ -137,7 +137,7 @@ class Harmonics:
         phases = np.atleast_1d(real_array("phases", phases)).tolist()
         if len(phases) != n_terms:
             raise BasinAtlasError(f"phases={phases!r} has {len(phases)} entries; give one per amplitude ({n_terms})")
-        phases = [check_range(f"phases[{j}]" if n_terms > 1 else "phase", p) for j, p in enumerate(phases)]
+        phases = [check_range(f"phases[{j}]" if n_terms > 1 else "phases", p) for j, p in enumerate(phases)]
         self.amplitudes = amplitudes.copy()
         self.harmonics = tuple(harmonics)
         self.phases = tuple(phases)
@@ -260,6 +260,7 @@ def sinusoid(*, frequency, amplitude=None, gamma=None, phase=0.0, gravity=GRAVIT
         gamma = check_range("gamma", gamma, 0.0, hint="; Gamma = A omega^2 / g must be finite and > 0")
         amplitude = gamma / gamma_of(1.0, frequency, gravity)
     amplitude = check_range("amplitude", amplitude, 0.0, hint=" m; the amplitude must be finite and > 0")
+    phase = check_range("phase", phase)  # named as the caller named it, before Harmonics calls it phases
     excitation = Harmonics([amplitude], frequency, [1], [phase], gravity=gravity)
     if gamma is not None:
         excitation.gamma = gamma  # the value asked for, not its round trip through A (which may differ by an ulp)

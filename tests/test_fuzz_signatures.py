@@ -92,6 +92,15 @@ def _parameters(name: str) -> list[inspect.Parameter]:
             if parameter.kind not in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD) and parameter.name != "mapper"]
 
 
+def _answer(function, args, kwargs):
+    """``function(*args, **kwargs)``, with ``OrbitNotFound`` taken as an answer: Newton's documented result
+    "no orbit from this guess" (for a valid guess that does not converge), not a refusal of an argument."""
+    try:
+        return function(*args, **kwargs)
+    except kernels.OrbitNotFound as not_found:
+        return not_found
+
+
 def _call(name: str, data) -> None:
     function = getattr(kernels, name)
     parameters = _parameters(name)
@@ -114,7 +123,7 @@ def _call(name: str, data) -> None:
             args.append(value)
         else:
             kwargs[parameter.name] = value
-    result, error = contract(lambda: function(*args, **kwargs), names=sorted(fuzzed))
+    result, error = contract(lambda: _answer(function, args, kwargs), names=sorted(fuzzed))
     if error is None and isinstance(result, float):
         assert not math.isnan(result) or any(isinstance(kwargs.get(n), float) and math.isnan(kwargs[n])
                                              for n in fuzzed), f"{name} returned NaN for {kwargs}"
