@@ -317,7 +317,7 @@ def lyapunov_exponents(
         check_flight("trajectory", trajectory, period=trajectory.period, gravity=gravity,
                      height=max(position, 0.0) + velocity * velocity / (2.0 * gravity),
                      hint=f"give a trajectory with a longer period or a lower ball (position={position!r} m, "
-                          f"velocity={velocity!r} m/s)")
+                          f"velocity={velocity!r} m/s, gravity={gravity!r} m/s^2)")
     rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
     if not trajectory.periodic:
         raise BasinAtlasError(f"{trajectory.name} is one-shot; Lyapunov exponents need a periodic trajectory")
@@ -397,9 +397,14 @@ def bottom_point_states(
     gravity = check_range("gravity", gravity, 0.0)
     start_apex = position + velocity * velocity / (2.0 * gravity)
     bound = height_bound(stroke, acceleration, restitution, gravity)
-    name, value = ("velocity", velocity) if start_apex > bound else ("stroke", stroke)
+    if start_apex > bound:  # the ball starts too high: name the part of the state that lifts it most
+        lift = velocity * velocity / (2.0 * gravity)
+        name, value = ("position", position) if position >= lift else ("velocity", velocity)
+    else:
+        name, value = ("stroke", stroke)
     check_flight(name, value, period=trajectory.period, gravity=gravity, height=max(start_apex, bound),
-                 hint="give a longer chaos period (a larger stroke or a smaller acceleration) or a lower ball")
+                 hint=f"give a longer chaos period (a larger stroke or a smaller acceleration) or a lower ball "
+                      f"(gravity={gravity!r} m/s^2)")
     # The sample times, states and apexes: about 6 float64 arrays of burn_in + samples, made before any check below.
     check_allocation("samples", samples, items=samples + burn_in, item_bytes=48, hint="lower samples or burn_in")
     check_impacts("samples", samples, impacts=samples + burn_in, hint="lower samples or burn_in")
