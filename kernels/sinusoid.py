@@ -258,6 +258,14 @@ def release_after(exc, gravity, t):
     return (cycles + 1.0) * period + releases[0]
 
 
+@jit(inline="always")
+def _release_state(terms, t_release):
+    """A released ball's flight start (t0 [s], x0 [m], v0 [m/s], the paddle's x, v, a, start=RELEASE):
+    at the release instant the ball leaves with the paddle's own position and velocity."""
+    x, v, a = harmonic_state(terms, t_release)
+    return t_release, x, v, x, v, a, RELEASE
+
+
 @jit
 def harmonic_impact_step(exc, gravity, restitution, t, v_post, out):
     """One step of the exact impact map from a ball leaving the paddle at ``t`` [s] with ``v_post`` [m/s].
@@ -355,10 +363,7 @@ def classify_harmonic_ball(exc, rules, gravity, restitution, catalogue, t0, x0, 
             t_release = release_after(exc, gravity, t_hit)
             if rests >= 2 or t_release == math.inf:
                 return L.REST, n
-            t0 = t_release
-            x0, v0, ap = harmonic_state(terms, t_release)
-            xp, vp = x0, v0
-            start = RELEASE
+            t0, x0, v0, xp, vp, ap, start = _release_state(terms, t_release)
             seen = 0
             streak1 = streak2 = k1 = k2 = 0
             continue
@@ -432,10 +437,7 @@ def harmonic_impact_sequence_kernel(exc, gravity, restitution, t0, x0, v0, rest_
             t_release = release_after(exc, gravity, t_hit)
             if t_release == math.inf:
                 break
-            t0 = t_release
-            x0, v0, ap = harmonic_state(terms, t_release)
-            xp, vp = x0, v0
-            start = RELEASE
+            t0, x0, v0, xp, vp, ap, start = _release_state(terms, t_release)
             last = -math.inf
         else:
             t0, x0, v0 = t_hit, paddle_x, after
@@ -490,10 +492,7 @@ def bifurcation_kernel(terms, scales, restitutions, releases, release_counts, pe
                     t_release = release_after(exc, gravity, t_hit)
                     if t_release == math.inf:
                         break
-                    t0 = t_release
-                    x0, v0, ap = harmonic_state(scaled, t_release)
-                    xp, vp = x0, v0
-                    start = RELEASE
+                    t0, x0, v0, xp, vp, ap, start = _release_state(scaled, t_release)
                     last = -math.inf
                 else:
                     t0, x0, v0 = t_hit, paddle_x, after
