@@ -143,7 +143,9 @@ def _phase_list(phases, available):
     return values
 
 
-def _standard_deviation(name, value):
+def checked_standard_deviation(name, value):
+    """``value`` itself once it is checked to be a standard deviation (finite, >= 0), else a
+    ``BasinAtlasError`` naming ``name``."""
     check_range(name, value, 0.0, low_open=False, hint="; it is a standard deviation")
     return value
 
@@ -360,7 +362,7 @@ class OnlinePlanner:
                 raise BasinAtlasError(f"known_restitution={known_restitution!r} must give one e per ball ({len(pattern)})")
         config = _Config(
             pattern=pattern, method=method, phases=(),
-            measurement_noise=_standard_deviation("measurement_noise", measurement_noise),
+            measurement_noise=checked_standard_deviation("measurement_noise", measurement_noise),
             restitution_spread=check_range("restitution_spread", restitution_spread, 0.0,
                                            hint="; it is the standard deviation of the prior on e (> 0)"),
             impact_time_noise=check_range("impact_time_noise", impact_time_noise, 0.0,

@@ -35,6 +35,7 @@ from .online import (
     SWITCH,
     VERIFY_MAX_IMPACTS,
     OnlinePlanner,
+    checked_standard_deviation,
 )
 from .options import query_options
 from .pattern_names import MAX_BALLS, PATTERN_ORBITS, assignments, find_assignment, orbit_name, parse_pattern
@@ -239,9 +240,9 @@ def plan(
     request = _Request(
         pattern=_checked_pattern(pattern, balls),
         method=_checked_method(method),
-        restitution_noise=_standard_deviation("restitution_noise", restitution_noise),
-        measurement_noise=_standard_deviation("measurement_noise", measurement_noise),
-        start_perturbation=_standard_deviation("start_perturbation", start_perturbation),
+        restitution_noise=checked_standard_deviation("restitution_noise", restitution_noise),
+        measurement_noise=checked_standard_deviation("measurement_noise", measurement_noise),
+        start_perturbation=checked_standard_deviation("start_perturbation", start_perturbation),
         chaos_start=check_range("chaos_start", chaos_start, 0.0, MAX_PLAN_TIME, low_open=False, high_open=False),
         give_up=check_range("give_up", give_up, 0.0, MAX_PLAN_TIME, high_open=False),
         retries=check_int("retries", retries, 0),
@@ -302,12 +303,6 @@ def _checked_pattern(pattern, balls):
     if n_balls != len(pattern):
         raise BasinAtlasError(f"balls={balls!r} must equal the pattern's length {len(pattern)} (one orbit per ball)")
     return pattern
-
-
-def _standard_deviation(name, value):
-    """``value`` itself once it is checked to be a standard deviation (finite, >= 0)."""
-    check_range(name, value, 0.0, low_open=False, hint="; it is a standard deviation")
-    return value
 
 
 @dataclasses.dataclass(frozen=True)
