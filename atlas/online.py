@@ -52,6 +52,7 @@ from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import OTHER, P11, P12A, P12B, P13A, P21, REST, TOO_HIGH, UNRESOLVED
 from ..kernels.params import check_finite, check_int, check_range
 from ..kernels.screen import accumulate_screen, best_assignment_scores
+from .ball_state import BallStateEstimator, cholesky_covariance
 from .model import atlas_model
 from .options import query_options
 from .pattern_names import assignments, find_assignment, orbit_name, parse_pattern
@@ -143,6 +144,13 @@ def _phase_list(phases, available):
     return values
 
 
+def checked_flag(name, value):
+    """``value`` as a bool once it is checked to be True or False, else a ``BasinAtlasError`` naming ``name``."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise BasinAtlasError(f"{name}={value!r} must be True or False")
+    return bool(value)
+
+
 def checked_standard_deviation(name, value):
     """``value`` itself once it is checked to be a standard deviation (finite, >= 0), else a
     ``BasinAtlasError`` naming ``name``."""
@@ -169,6 +177,7 @@ class _Config:
     known_restitution: tuple | None
     parameters: dict
     options: object = None
+    fuse_impacts: bool = True
 
 
 class _Verifier:
@@ -260,6 +269,7 @@ class _Slices:
         long_settings = settings.replace(max_impacts=max(settings.max_impacts, VERIFY_MAX_IMPACTS))
         self.switches = [SwitchPoint(params, long_settings, p) for p in phases]
         self.caps = np.array([MARGIN_CAP.get(o, DEFAULT_MARGIN_CAP) for o in orbits], dtype=float)[:, None]
+        self.flat_caps = np.ascontiguousarray(self.caps[:, 0])
         self._margins = {}
         self._legacy = None
         self.nominal_index = 0
@@ -340,6 +350,9 @@ class OnlinePlanner:
         samples: simulated draws per ball of the predicted-success score.
         seed: seeds the score's draws.
         known_restitution: each ball's e, known exactly (the ideal planner); None: estimated.
+        fuse_impacts: the "predicted" and "direct" methods judge each ball by its state estimated
+            from its last observed flight (impact times and the paddle's motion,
+            :mod:`atlas.ball_state`) fused with the measured state; False: the measured state alone.
         options: classifier options of the atlas methods (:class:`atlas.query.QueryOptions`).
         **parameters: exact parameter coordinates of the atlas slice when swept (a given
             ``restitution`` pins every look-up to that slice).
@@ -348,7 +361,7 @@ class OnlinePlanner:
     def __init__(self, atlas, pattern, *, method=DEFAULT_METHOD, phases=None, measurement_noise=DEFAULT_MEASUREMENT_NOISE,
                  restitution_spread=DEFAULT_RESTITUTION_SPREAD, impact_time_noise=DEFAULT_IMPACT_TIME_NOISE,
                  chaos_start=3.0, give_up=300.0, retries=1000, threshold=DEFAULT_THRESHOLD, samples=DEFAULT_SAMPLES,
-                 seed=0, known_restitution=None, options=None, **parameters):
+                 seed=0, known_restitution=None, options=None, fuse_impacts=True, **parameters):
         pattern = parse_pattern(pattern)
         method = _method(method)
         threshold = tuple(check_range("threshold", t, 0.0, 1.0, low_open=False, high_open=False)
@@ -372,6 +385,7 @@ class OnlinePlanner:
             retries=check_int("retries", retries, 0), threshold=threshold,
             samples=check_int("samples", samples, 1, 4096), seed=check_int("seed", seed, 0),
             known_restitution=known, parameters=dict(parameters), options=query_options(options),
+            fuse_impacts=checked_flag("fuse_impacts", fuse_impacts),
         )
         self._setup(atlas, config, phases)
 
@@ -410,6 +424,9 @@ class OnlinePlanner:
         self.estimators = [RestitutionEstimator(self.nominal, config.restitution_spread, time_noise,
                                                 gravity=params.gravity, rest_interval=settings.rest_interval)
                            for _ in range(n)]
+        self.ball_states = BallStateEstimator(n, time_noise, gravity=params.gravity,
+                                              rest_interval=settings.rest_interval)
+        self._estimates = None  # estimates() until the next impact
         # Longest flight under the height limit (apex height_limit above the paddle), and a half second more.
         self.silence = 2.0 * math.sqrt(2.0 * settings.height_limit / params.gravity) + 0.5
         self._tol_t = max(settings.orbit_tolerance, OBSERVED_TOLERANCE_SIGMAS * time_noise / self.design.period)
@@ -423,6 +440,7 @@ class OnlinePlanner:
         self.attempts, self.verifiers, self._command = [], None, None
         self.decisions = 0
         self._plan = None  # the screen's slice weights, see _screen_plan
+        self._ball_weights = [None] * n  # each ball's {slice: weight}, kept until its estimate changes
         period = self.design.period
         self._go_chaos(math.ceil(config.chaos_start / period - 1e-9) * period)
 
@@ -439,9 +457,11 @@ class OnlinePlanner:
 
     def estimates(self):
         """Each ball's current :class:`atlas.restitution.RestitutionEstimate` (exact when known)."""
-        if self.config.known_restitution is not None:
-            return [RestitutionEstimate(e, 0.0, 0) for e in self.config.known_restitution]
-        return [est.estimate() for est in self.estimators]
+        known = self.config.known_restitution
+        if self._estimates is None or self._estimates[0] != known:
+            self._estimates = (known, [RestitutionEstimate(e, 0.0, 0) for e in known] if known is not None
+                               else [est.estimate() for est in self.estimators])
+        return list(self._estimates[1])
 
     def paddle_state(self, t):
         """The commanded paddle's position [m], velocity [m/s] and acceleration [m/s^2] at ``t`` [s]."""
@@ -471,7 +491,9 @@ class OnlinePlanner:
                                    f"paddle, which is at {x_paddle!r} m then (tolerance {POSITION_TOLERANCE} m)")
         self.last_impact[ball] = time
         self.estimators[ball].observe(time, x_paddle, u, a)
-        self._plan = None  # the screen's slices follow the estimate
+        self.ball_states.observe(ball, time, x_paddle, u, a)
+        # The screen's slices follow the estimate (only this ball's changed).
+        self._plan, self._estimates, self._ball_weights[ball] = None, None, None
         if self.status == "verifying" and time > self.commands[-1][1]:  # impacts after the switch only
             self.verifiers[ball].add(time, x_paddle)
             self._check_verdicts(time)
@@ -632,14 +654,15 @@ class OnlinePlanner:
         """``(candidate index, assignment, score)`` of the first accepted candidate, or None."""
         method = self.config.method
         if method == "predicted":
-            return self._predicted(times, phase_index, x, v)
+            return self._predicted(times, phase_index, *self.state_estimates(times, x, v, covariance=False))
         if method == "direct":
-            e = np.array([est.mean for est in self.estimates()])
+            mean, _, _ = self.state_estimates(times, x, v, covariance=False)
+            x, v, e = mean[..., 0], mean[..., 1], mean[..., 2]
             member = {o: np.zeros(x.shape, dtype=bool) for o in self.distinct}
             for p, switch in enumerate(self.slices.switches):
                 cols = np.flatnonzero(phase_index == p)
                 if cols.size:
-                    labels, _ = switch.outcome(x[:, cols], v[:, cols], restitution=np.repeat(e[:, None], cols.size, 1))
+                    labels, _ = switch.outcome(x[:, cols], v[:, cols], restitution=e[:, cols])
                     for o, table in zip(self.distinct, self._member):
                         member[o][:, cols] = table[labels + 1]
         else:
@@ -660,24 +683,28 @@ class OnlinePlanner:
         if self._plan is not None:
             return self._plan
         e_values = self.slices.e_values
-        weights = []  # per ball: {slice: weight} (weight NaN: take the least)
-        for est in self.estimates():
+        weights = self._ball_weights  # per ball: {slice: weight} (weight NaN: take the least)
+        for b, est in enumerate(self.estimates()):
+            if weights[b] is not None:
+                continue
             span = np.flatnonzero(np.abs(e_values - est.mean) <= SLICE_SPAN_SIGMAS * est.std + 1e-12)
             if span.size > 2:
-                weights.append(dict.fromkeys(span.tolist(), math.nan))
+                weights[b] = dict.fromkeys(span.tolist(), math.nan)
                 continue
             hi = int(np.searchsorted(e_values, est.mean))
             if hi == 0 or hi == e_values.size:
-                weights.append({min(hi, e_values.size - 1): 1.0})
+                weights[b] = {min(hi, e_values.size - 1): 1.0}
                 continue
             w = (est.mean - e_values[hi - 1]) / (e_values[hi] - e_values[hi - 1])
-            weights.append({hi - 1: 1.0 - w, hi: w})
+            weights[b] = {hi - 1: 1.0 - w, hi: w}
         plan = []
         for s in sorted(set().union(*weights)):
             balls = [b for b in range(self.n_balls) if s in weights[b]]
-            plan.append((s, np.array(balls, dtype=np.int64), np.array([weights[b][s] for b in balls])))
+            stack, (x0, dx, v0, dv) = self.slices.margins(s)
+            plan.append((stack, float(x0), float(dx), float(v0), float(dv), np.array(balls, dtype=np.int64),
+                         np.array([weights[b][s] for b in balls])))
         agree = np.array([any(math.isnan(w) for w in weights[b].values()) for b in range(self.n_balls)])
-        self._plan = (plan, agree)
+        self._plan = (plan, agree, bool(agree.any()))
         return self._plan
 
     def screen(self, times, phase_index, x, v):
@@ -689,17 +716,16 @@ class OnlinePlanner:
         Compiled (:func:`kernels.screen.accumulate_screen`): one candidate per call stays in the
         real-time budget.
         """
-        plan, agree = self._screen_plan()
+        plan, agree, any_agree = self._screen_plan()
         phase_index = np.ascontiguousarray(phase_index, dtype=np.int64)
         x, v = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(v, dtype=float)
         shape = (self.n_balls, len(self.distinct), phase_index.size)
         scores, least = np.zeros(shape), np.full(shape, np.inf)
-        caps = self.slices.caps[:, 0]
-        for s, balls, weights in plan:
-            stack, (x0, dx, v0, dv) = self.slices.margins(s)
-            accumulate_screen(stack, float(x0), float(dx), float(v0), float(dv), caps, phase_index, x, v, balls,
-                              weights, scores, least)
-        scores[agree] = least[agree]
+        caps = self.slices.flat_caps
+        for stack, x0, dx, v0, dv, balls, weights in plan:
+            accumulate_screen(stack, x0, dx, v0, dv, caps, phase_index, x, v, balls, weights, scores, least)
+        if any_agree:
+            scores[agree] = least[agree]
         return scores
 
     def screen_passes(self, times, phase_index, x, v):
@@ -709,37 +735,60 @@ class OnlinePlanner:
         best_assignment_scores(scores, self._assignment_index, best)
         return best >= SCREEN_LEVEL
 
-    def _predicted(self, times, phase_index, x, v):
+    def state_estimates(self, times, x, v, *, covariance=True):
+        """Each ball's state (x [m], v [m/s], e) at ``times`` (n,) given its measured ``x``, ``v`` (balls, n).
+
+        With ``fuse_impacts`` (default) the state follows from the ball's last observed flight
+        (:mod:`atlas.ball_state`) fused with the measurement; otherwise, and where the flight does
+        not apply, it is the measurement (variance ``measurement_noise``^2) and e's estimate.
+
+        Returns:
+            ``(mean (balls, n, 3), covariance (balls, n, 3, 3), used (balls, n) bool)``; with
+            ``covariance=False`` the covariance's lower Cholesky factor (balls, n, 6) instead.
+        """
+        times = np.ascontiguousarray(times, dtype=float)
+        x, v = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(v, dtype=float)
+        mean, chol, used = self.ball_states.fused(self.segments, self.estimates(), times, x, v,
+                                                  self.config.measurement_noise**2,
+                                                  use_impacts=self.config.fuse_impacts)
+        return (mean, cholesky_covariance(chol) if covariance else chol, used)
+
+    def _predicted(self, times, phase_index, mean, chol, used):
         balls = np.arange(self.n_balls)[None, :]
-        e = None
+        x, v = np.ascontiguousarray(mean[..., 0]), np.ascontiguousarray(mean[..., 1])
         for k in np.flatnonzero(self.screen_passes(times, phase_index, x, v)):
-            if e is None:
-                e = np.array([est.mean for est in self.estimates()])
-            # The measured state itself, simulated with the estimated e, must realise the pattern first.
-            labels, _ = self.slices.switches[int(phase_index[k])].outcome(x[:, k], v[:, k], restitution=e)
+            # The estimated state itself, simulated with the estimated e, must realise the pattern first.
+            labels, _ = self.slices.switches[int(phase_index[k])].outcome(x[:, k], v[:, k], restitution=mean[:, k, 2])
             if not self._member[self._assignment_index, labels[balls] + 1].all(axis=1).any():
                 continue
-            chances = self.success_chances(int(phase_index[k]), x[:, k], v[:, k])
+            chances = self.success_chances(int(phase_index[k]), x[:, k], v[:, k], mean[:, k, 2], chol[:, k])
             joint = np.prod(chances[balls, self._assignment_index], axis=1)  # (assignments,)
             best = int(np.argmax(joint))
             if joint[best] >= self.threshold(float(times[k])):
                 return int(k), self._assignments[best], float(joint[best])
         return None
 
-    def success_chances(self, p, x, v):
+    def success_chances(self, p, x, v, e=None, chol=None):
         """(balls, orbits): each ball's simulated chance of each of the pattern's orbits if switched now.
 
-        ``samples`` draws per ball of its true state (the measured ``x``, ``v`` [m, m/s] plus the
-        measurement noise) and of its e (estimate and sd) are simulated through the switch at phase ``p``.
+        ``samples`` draws per ball of its true state and e are simulated through the switch at phase
+        ``p``: Gaussian around ``x``, ``v`` [m, m/s] and ``e`` (balls,) with the covariance whose lower
+        Cholesky factor is ``chol`` (balls, 6) (:meth:`state_estimates`); without them, the measured
+        state with the measurement noise and e's estimate with its sd.
         """
         n, k = self.n_balls, self.config.samples
-        noise = self.config.measurement_noise
-        xs = x[:, None] + noise * self.rng.standard_normal((n, k))
-        vs = v[:, None] + noise * self.rng.standard_normal((n, k))
-        estimates = self.estimates()
-        mean = np.array([est.mean for est in estimates])[:, None]
-        std = np.array([est.std for est in estimates])[:, None]
-        es = np.clip(mean + std * self.rng.standard_normal((n, k)), 1e-6, 1 - 1e-6)
+        if chol is None:
+            noise = self.config.measurement_noise
+            estimates = self.estimates()
+            e = np.array([est.mean for est in estimates])
+            chol = np.zeros((n, 6))
+            chol[:, 0] = chol[:, 2] = noise
+            chol[:, 5] = [est.std for est in estimates]
+        z = self.rng.standard_normal((3, n, k))
+        c = np.asarray(chol)[:, :, None]
+        xs = x[:, None] + c[:, 0] * z[0]
+        vs = v[:, None] + c[:, 1] * z[0] + c[:, 2] * z[1]
+        es = np.clip(np.asarray(e)[:, None] + c[:, 3] * z[0] + c[:, 4] * z[1] + c[:, 5] * z[2], 1e-6, 1 - 1e-6)
         labels, _ = self.slices.switches[p].outcome(xs, vs, restitution=es)
         return self._member[:, labels + 1].mean(axis=2).T
 
@@ -756,6 +805,7 @@ class OnlinePlanner:
             "deadline": self.deadline, "decided_until": self.decided_until, "decisions": self.decisions,
             "attempts": self.attempts, "last_impact": self.last_impact,
             "estimators": [est.state() for est in self.estimators],
+            "ball_states": self.ball_states.state(),
             "verifiers": None if self.verifiers is None else [vf.state() for vf in self.verifiers],
             "command": dataclasses.asdict(self._command),
             "rng": self.rng.bit_generator.state,
@@ -786,7 +836,9 @@ class OnlinePlanner:
             planner.last_impact = [float(t) for t in state["last_impact"]]
             for est, saved in zip(planner.estimators, state["estimators"], strict=True):
                 est.restore(saved)
+            planner.ball_states.restore(state["ball_states"])
             planner._plan = None
+            planner._ball_weights = [None] * planner.n_balls
             planner.verifiers = None
             if state["verifiers"] is not None:
                 last = planner.attempts[-1]

@@ -22,7 +22,6 @@ import math
 
 import numpy as np
 
-from .. import kernels
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import check_int, check_range
 from .online import (
@@ -35,11 +34,13 @@ from .online import (
     SWITCH,
     VERIFY_MAX_IMPACTS,
     OnlinePlanner,
+    checked_flag,
     checked_standard_deviation,
 )
 from .options import query_options
 from .pattern_names import MAX_BALLS, PATTERN_ORBITS, assignments, find_assignment, orbit_name, parse_pattern
 from .restitution import DEFAULT_IMPACT_TIME_NOISE
+from .truth import SegmentTruth
 
 __all__ = ["Attempt", "BallOutcome", "MAX_BALLS", "PATTERN_ORBITS", "PlanResult", "assignments", "find_assignment",
            "initial_balls", "orbit_name", "parse_pattern", "plan", "replay"]
@@ -52,7 +53,8 @@ DEFAULT_RESTITUTION_NOISE = 0.005
 #: Largest ``chaos_start`` and ``give_up`` [s]: an hour of simulated juggling (about 12,600
 #: stabilizing periods) keeps a plan's run time and its candidate arrays bounded (seconds, MBs).
 MAX_PLAN_TIME = 3600.0
-#: Candidate instants simulated and decided per batch (the planner's estimates are those of the batch's start).
+#: Most candidate instants simulated and decided per batch; a batch also ends at the next observed impact, so
+#: every instant is decided with the impacts observed before it.
 BATCH = 64
 
 
@@ -198,6 +200,7 @@ def plan(
     threshold=DEFAULT_THRESHOLD,
     samples=DEFAULT_SAMPLES,
     ideal=False,
+    fuse_impacts=True,
     **parameters,
 ):
     """Simulate a juggling pattern planned online: the robot's side is an :class:`atlas.online.OnlinePlanner`.
@@ -230,6 +233,8 @@ def plan(
         threshold, samples: the "predicted" method's threshold (start, end) and draws per ball.
         ideal: the ideal planner: "direct" on the true states with the true restitutions (no noise), so
             it switches at the first instant whose true outcome matches.
+        fuse_impacts: the planner estimates each ball's state from its observed impact times and fuses
+            it with the measured state (:mod:`atlas.ball_state`); False: the measured state alone.
         **parameters: exact parameter coordinates selecting the atlas slice when swept.
 
     Returns:
@@ -250,25 +255,20 @@ def plan(
         options=query_options(options),
         impact_time_noise=check_range("impact_time_noise", impact_time_noise, 0.0,
                                       hint="; it is a standard deviation (> 0)"),
-        ideal=_flag("ideal", ideal),
+        ideal=checked_flag("ideal", ideal),
+        fuse_impacts=checked_flag("fuse_impacts", fuse_impacts),
     )
     planner = OnlinePlanner(
         atlas, request.pattern, method="direct" if request.ideal else request.method, phases=phases,
         measurement_noise=0.0 if request.ideal else request.measurement_noise,
         restitution_spread=max(request.restitution_noise, 1e-6), impact_time_noise=request.impact_time_noise,
         chaos_start=request.chaos_start, give_up=request.give_up, retries=request.retries, threshold=threshold,
-        samples=samples, seed=request.seed, options=request.options, **parameters,
+        samples=samples, seed=request.seed, options=request.options, fuse_impacts=request.fuse_impacts, **parameters,
     )  # fmt: skip
     run = _Run(planner, request)
     if request.ideal:  # the ideal planner knows every ball's true e
         planner.config = dataclasses.replace(planner.config, known_restitution=tuple(float(e) for e in run.restitution))
     return _result(request, run, run.drive())
-
-
-def _flag(name, value):
-    if not isinstance(value, (bool, np.bool_)):
-        raise BasinAtlasError(f"{name}={value!r} must be True or False")
-    return bool(value)
 
 
 def _checked_method(method):
@@ -294,6 +294,7 @@ class _Request:
     options: object
     impact_time_noise: float
     ideal: bool
+    fuse_impacts: bool
 
 
 def _checked_pattern(pattern, balls):
@@ -341,7 +342,6 @@ class _Run:
         self.initial_state = (x0, v0, self.restitution)
         self.noise_rng = np.random.default_rng([request.seed, 1])
         self.time_rng = np.random.default_rng([request.seed, 3])
-        self.balls = kernels.BallStates(0.0, x0, v0, self.restitution)
         self.segment = 0  # index into planner.segments the balls follow
         self.impacts = self._impacts(0.0, x0, v0)
         self.switches = []
@@ -351,9 +351,8 @@ class _Run:
         return self.planner.segments[self.segment][2]
 
     def sample(self, times):
-        x, v, _ = self.balls.sample(self.paddle, times, gravity=self.params.gravity,
-                                    rest_interval=self.settings.rest_interval)
-        return x, v
+        """The balls' true states [m, m/s] at ascending ``times`` [s] on the current segment."""
+        return self.truth.states(times)
 
     def measure(self, x, v):
         """The states the planner sees: the true ones plus the measurement noise (none for the ideal planner)."""
@@ -362,20 +361,22 @@ class _Run:
                 v + noise * self.noise_rng.standard_normal(v.shape))
 
     def _impacts(self, t, x, v):
-        """Every ball's observed impacts on the current segment from its state (x, v) at ``t``: a merged,
-        time-ordered list of (time [s], ball), the times with the impact-time noise (kept in order per ball)."""
+        """The balls' truth on the current segment from their states (x, v) at ``t`` (``self.truth``), and
+        their observed impacts: a merged, time-ordered list of (time [s], ball), the times with the
+        impact-time noise (kept in order per ball)."""
         start, kind, trajectory = self.planner.segments[self.segment]
         chaos = kind == "chaos"
         horizon = (self.planner.deadline if self.planner.deadline is not None else t + self.request.give_up)
+        # Impacts per ball: chaos makes a few per second, plus chatter at its rests; a verification lasts at
+        # most VERIFY_MAX_IMPACTS impacts of its slowest ball, during which a P21 ball makes up to 6 per P13 one.
         budget = (int(100 * max(0.0, horizon - t)) + 200 if chaos
-                  else VERIFY_MAX_IMPACTS + 5 if self.segment > 0
+                  else 6 * (VERIFY_MAX_IMPACTS + 5) if self.segment > 0
                   else int(self.request.chaos_start / self.planner.design.period) + 10)
+        self.truth = SegmentTruth(trajectory, t, x, v, self.restitution, gravity=self.params.gravity,
+                                  rest_interval=self.settings.rest_interval, release_at_rest=chaos,
+                                  max_impacts=min(budget, 2**22))
         merged = []
-        for b in range(len(x)):
-            seq = kernels.impact_sequence(trajectory, float(x[b]), float(v[b]), t0=t,
-                                          restitution=float(self.restitution[b]), gravity=self.params.gravity,
-                                          max_impacts=min(budget, 2**22), rest_interval=self.settings.rest_interval,
-                                          release_at_rest=chaos)  # fmt: skip
+        for b, seq in enumerate(self.truth.sequences):
             seen = seq.times + self.request.impact_time_noise * self.time_rng.standard_normal(seq.times.size)
             seen = np.maximum.accumulate(np.maximum(seen, t + 1e-9))
             seen = seen[np.concatenate([[True], np.diff(seen) > 0])] if seen.size else seen
@@ -403,10 +404,7 @@ class _Run:
         """Restart the balls on the planner's newest segment, at its start."""
         self.segment = len(self.planner.segments) - 1
         t = self.planner.segments[self.segment][0]
-        previous = self.planner.segments[self.segment - 1][2]
-        x, v, _ = self.balls.sample(previous, np.array([t]), gravity=self.params.gravity,
-                                    rest_interval=self.settings.rest_interval)
-        self.balls = kernels.BallStates(t, x[:, 0], v[:, 0], self.restitution)
+        x, v = self.truth.states(np.array([t]))  # the previous segment's truth
         self.impacts = self._impacts(t, x[:, 0], v[:, 0])
         return x[:, 0], v[:, 0]
 
@@ -431,13 +429,16 @@ class _Run:
             if times.size == 0:
                 return
             self.feed(times[0])
-            snapshot = self.balls.copy()
+            if self.impacts:
+                # Decide only the instants before the next impact: each is decided with every impact
+                # observed before it, as a control loop decides (the impact-time state estimate needs it).
+                keep = max(1, int(np.searchsorted(times, self.impacts[0][0])))
+                times, phase_index = times[:keep], phase_index[:keep]
             true_x, true_v = self.sample(times)
             seen_x, seen_v = self.measure(true_x, true_v)
             command = planner.decide(times, phase_index, seen_x, seen_v)
             if command.action == SWITCH:
                 k = int(np.flatnonzero(times == command.time)[0])
-                self.balls = snapshot
                 self.feed(command.time)
                 switch = planner.slices.switches[int(phase_index[k])]
                 verified, _ = switch.outcome(true_x[:, k], true_v[:, k], restitution=self.restitution)
@@ -520,16 +521,25 @@ def replay(result, times):
     times = np.asarray(times, dtype=float)
     heights = np.full((len(x0), times.size), np.nan)
     paddle = np.full(times.size, np.nan)
-    balls = kernels.BallStates(0.0, x0, v0, restitution)
+    if times.size == 0:
+        return heights, paddle
+    last_time = float(times.max())
+    x, v = np.asarray(x0, dtype=float), np.asarray(v0, dtype=float)
     bounds = [s[0] for s in result.segments[1:]] + [math.inf]
-    for (start, _, trajectory), end in zip(result.segments, bounds):
+    for (start, kind, trajectory), end in zip(result.segments, bounds):
+        if start > last_time:
+            break
+        span = min(end, last_time) - start
+        # The truth of the segment as plan() simulated it (its impact budget only truncates, never changes it).
+        truth = SegmentTruth(trajectory, start, x, v, restitution, gravity=result.params.gravity,
+                             rest_interval=result.settings.rest_interval, release_at_rest=kind == "chaos",
+                             max_impacts=int(100 * span) + 6 * (VERIFY_MAX_IMPACTS + 5))
         inside = np.flatnonzero((times >= start) & (times < end))
-        sample_times = np.concatenate([times[inside], [end]]) if math.isfinite(end) else times[inside]
-        if sample_times.size == 0:
-            continue
-        x, v, _ = balls.sample(trajectory, sample_times, gravity=result.params.gravity, rest_interval=result.settings.rest_interval)
-        heights[:, inside] = x[:, : inside.size]
-        paddle[inside] = trajectory.position(times[inside])
-        if math.isfinite(end):
-            balls = kernels.BallStates(end, x[:, -1], v[:, -1], restitution)
+        if inside.size:
+            order = inside[np.argsort(times[inside], kind="stable")]
+            heights[:, order] = truth.states(times[order])[0]
+            paddle[order] = trajectory.position(times[order])
+        if math.isfinite(end) and end <= last_time:
+            state = truth.states(np.array([end]))
+            x, v = state[0][:, 0], state[1][:, 0]
     return heights, paddle

@@ -1,4 +1,5 @@
-"""The online planner's decision screen, compiled: interpolated saturated basin margins (issue 20).
+"""The online planner's decision screen, compiled: interpolated saturated basin margins, and the
+balls' state estimates fused from their impact times and the measured states (issue 20).
 
 For each ball the planner consults the restitution slices its estimate spans; per slice the
 stacked margins ``(phases, orbits, nx, nv)`` (int8 cells, capped) are bilinearly interpolated at
@@ -6,6 +7,11 @@ the ball's measured state and divided by the cap, giving a score in 0..1 per orb
 are either weighed (linear in e) or must agree (the least is kept).  One candidate decided per
 call must cost well under the 0.1 ms real-time budget, which numpy's per-call overhead does not
 allow; these kernels give the same numbers as the planner's numpy form, operation for operation.
+
+:func:`fuse_impact_states` runs per candidate too, so it is compiled for the same reason: from the
+precomputed terms of each ball's last observed flight (:mod:`atlas.ball_state`) it propagates the
+flight to the candidate instant, linearises its covariance in the two impact times and e, and
+fuses it with the measured state (a Kalman update of the state (x, v, e)).
 """
 
 import math
@@ -14,7 +20,11 @@ import numpy as np
 
 from ._numba import jit
 
-__all__ = ["accumulate_screen", "best_assignment_scores"]
+__all__ = ["FLIGHT_COLUMNS", "accumulate_screen", "best_assignment_scores", "fuse_impact_states"]
+
+#: Columns of a ball's flight row (see :func:`fuse_impact_states`).
+FLIGHT_COLUMNS = ("valid", "t1", "x1", "u1", "a1", "v_minus", "dv_minus_dt0", "dv_minus_dt1", "t_next", "e_mean",
+                  "e_var")
 
 
 @jit
@@ -75,3 +85,96 @@ def best_assignment_scores(scores, assignment_index, out):
                 low = min(low, scores[b, assignment_index[a, b], k])
             best = max(best, low)
         out[k] = best
+
+
+@jit
+def fuse_impact_states(flights, times, x, v, measurement_var, time_var, guard_after, guard_before, gravity,
+                       mean_out, chol_out, used_out):
+    """Each ball's state (x [m], v [m/s], e) at each candidate: its last flight fused with the measured state.
+
+    Args:
+        flights: (balls, 11) rows of :data:`FLIGHT_COLUMNS`: ``valid`` (1.0 when the flight into
+            the last impact t1 started at the impact before it, t0, so both are free-flight ends),
+            t1 [s] and the paddle's position, velocity and acceleration there [m, m/s, m/s^2], the
+            arrival velocity v- at t1 [m/s] and its derivatives in t0 and t1 [m/s^2], the predicted
+            next impact [s] and the restitution estimate (mean, variance).
+        times: (n,) candidate instants [s]; x, v: (balls, n) measured states [m, m/s].
+        measurement_var: variance of a measured position [m^2] and velocity [m^2/s^2]; 0: exact
+            (the measurement is kept), inf: none (the impact estimate alone, where it applies).
+        time_var: variance [s^2] of an observed impact time.
+        guard_after, guard_before: the flight estimate is used only from ``guard_after`` [s] after
+            t1 to ``guard_before`` [s] before the predicted next impact (an impact not observed yet).
+        mean_out: (balls, n, 3) written: the mean of (x, v, e).
+        chol_out: (balls, n, 6) written: its covariance's lower Cholesky factor (L00, L10, L11, L20, L21, L22).
+        used_out: (balls, n) bool written: whether the flight estimate entered.
+
+    The flight: v+ = -e v- + (1 + e) u1 (MODEL.md 1), x(t) = x1 + v+ s - g s^2 / 2, v(t) = v+ - g s,
+    s = t - t1; its covariance is J diag(time_var, time_var, e_var) J^T with J the exact Jacobian
+    in (t0, t1, e).  Without a usable flight the state is the measurement (covariance
+    ``measurement_var``) and e its estimate.
+    """
+    g = gravity
+    for b in range(flights.shape[0]):
+        valid = flights[b, 0] != 0.0
+        t1, x1, u1, a1 = flights[b, 1], flights[b, 2], flights[b, 3], flights[b, 4]
+        v_minus, dvm0, dvm1 = flights[b, 5], flights[b, 6], flights[b, 7]
+        t_next, e, e_var = flights[b, 8], flights[b, 9], flights[b, 10]
+        for k in range(times.shape[0]):
+            t = times[k]
+            zx, zv = x[b, k], v[b, k]
+            used = valid and t >= t1 + guard_after and t <= t_next - guard_before
+            if used:
+                v_plus = -e * v_minus + (1.0 + e) * u1
+                s = t - t1
+                mx = x1 + v_plus * s - 0.5 * g * s * s
+                mv = v_plus - g * s
+                me = e
+                dvp0 = -e * dvm0
+                dvp1 = -e * dvm1 + (1.0 + e) * a1
+                dvpe = u1 - v_minus
+                j0x, j0v = s * dvp0, dvp0
+                j1x, j1v = u1 - mv + s * dvp1, dvp1 + g
+                jex, jev = s * dvpe, dvpe
+                p00 = time_var * (j0x * j0x + j1x * j1x) + e_var * jex * jex
+                p01 = time_var * (j0x * j0v + j1x * j1v) + e_var * jex * jev
+                p11 = time_var * (j0v * j0v + j1v * j1v) + e_var * jev * jev
+                p02, p12, p22 = e_var * jex, e_var * jev, e_var
+                if measurement_var == 0.0:
+                    # An exact measurement: the state is the measurement; e keeps its estimate.
+                    mx, mv = zx, zv
+                    p00, p01, p11, p02, p12 = 0.0, 0.0, 0.0, 0.0, 0.0
+                elif math.isfinite(measurement_var):
+                    # Kalman update of (x, v, e) with the measured (x, v): S = P_xv + R, K = P[:, xv] S^-1.
+                    s00, s01, s11 = p00 + measurement_var, p01, p11 + measurement_var
+                    det = s00 * s11 - s01 * s01
+                    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+                    k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
+                    k10, k11 = p01 * i00 + p11 * i01, p01 * i01 + p11 * i11
+                    k20, k21 = p02 * i00 + p12 * i01, p02 * i01 + p12 * i11
+                    rx, rv = zx - mx, zv - mv
+                    mx, mv, me = mx + k00 * rx + k01 * rv, mv + k10 * rx + k11 * rv, me + k20 * rx + k21 * rv
+                    # P' = P - K P[xv, :]
+                    q00 = p00 - (k00 * p00 + k01 * p01)
+                    q01 = p01 - (k00 * p01 + k01 * p11)
+                    q11 = p11 - (k10 * p01 + k11 * p11)
+                    q02 = p02 - (k00 * p02 + k01 * p12)
+                    q12 = p12 - (k10 * p02 + k11 * p12)
+                    q22 = p22 - (k20 * p02 + k21 * p12)
+                    p00, p01, p11, p02, p12, p22 = q00, q01, q11, q02, q12, q22
+            else:
+                mx, mv, me = zx, zv, e
+                var = measurement_var if math.isfinite(measurement_var) else 0.0
+                p00, p01, p11, p02, p12, p22 = var, 0.0, var, 0.0, 0.0, e_var
+            mean_out[b, k, 0], mean_out[b, k, 1], mean_out[b, k, 2] = mx, mv, me
+            used_out[b, k] = used
+            # Cholesky of the 3x3 covariance; a non-positive pivot (a variance of 0) gives a zero column.
+            l00 = math.sqrt(p00) if p00 > 0.0 else 0.0
+            l10 = p01 / l00 if l00 > 0.0 else 0.0
+            l20 = p02 / l00 if l00 > 0.0 else 0.0
+            d = p11 - l10 * l10
+            l11 = math.sqrt(d) if d > 0.0 else 0.0
+            l21 = (p12 - l20 * l10) / l11 if l11 > 0.0 else 0.0
+            d = p22 - l20 * l20 - l21 * l21
+            l22 = math.sqrt(d) if d > 0.0 else 0.0
+            chol_out[b, k, 0], chol_out[b, k, 1], chol_out[b, k, 2] = l00, l10, l11
+            chol_out[b, k, 3], chol_out[b, k, 4], chol_out[b, k, 5] = l20, l21, l22
