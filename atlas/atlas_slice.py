@@ -81,8 +81,10 @@ class AtlasSlice:
     :meth:`classify_one` and :meth:`predict_one` are the scalar fast paths, for a controller's loop.
     """
 
-    def __init__(self, labels, x, v, selection, stored_margin=None):
+    def __init__(self, labels, x, v, selection, stored_margin=None, orbits=None):
         self.labels = labels
+        # name -> label code of an [excitation] atlas's own orbits (MODEL.md 10); None: the thesis's (and P13).
+        self.orbits = None if orbits is None else dict(orbits)
         self.x, self.x0, self.dx = x
         self.v, self.v0, self.dv = v
         self.grid = (float(self.x0), float(self.dx), float(self.v0), float(self.dv))  # the kernels' grid tuple
@@ -132,9 +134,9 @@ class AtlasSlice:
         high enough); otherwise computed with ``kernels.interpolate.basin_margin`` (saturating at
         127) and cached.  "P13" (the union) is always computed from the labels.
         """
-        codes = orbit_codes(orbit)
+        codes = self._codes(orbit)
         radius = check_int("radius", radius, 0, MAX_RADIUS)
-        if self._stored_margin is not None and orbit in ORBIT_NAMES:
+        if self._stored_margin is not None and orbit in self.orbit_names:
             stored = self._margins.get(("stored", orbit))
             if stored is None:
                 array = self._stored_margin(orbit)
@@ -148,13 +150,26 @@ class AtlasSlice:
             computed = self._margins[orbit] = basin_margin(self.labels, membership_table(codes), MAX_MARGIN)
         return computed
 
+    @property
+    def orbit_names(self) -> tuple[str, ...]:
+        """The atlas's orbits, in storage order: MODEL.md 4's seven, or an [excitation] atlas's own."""
+        return ORBIT_NAMES if self.orbits is None else tuple(self.orbits)
+
+    def _codes(self, orbit):
+        """The label codes that count as membership of query orbit ``orbit``."""
+        if self.orbits is None:
+            return orbit_codes(orbit)
+        if not isinstance(orbit, str) or orbit not in self.orbits:
+            raise BasinAtlasError(f"orbit={orbit!r} is not an orbit of this atlas; valid orbits are {list(self.orbits)}")
+        return (self.orbits[orbit],)
+
     def _orbit_label_margin(self, radius):
         """int8 (nx, nv): at a point labelled with an orbit code, its margin in that orbit's basin."""
-        parts = [self.margin(orbit, radius) for orbit in ORBIT_NAMES]
+        parts = [self.margin(orbit, radius) for orbit in self.orbit_names]
         key = tuple(id(part) for part in parts)  # the parts live in self._margins, so ids are stable
         total = self._label_margins.get(key)
         if total is None:
-            # The seven margins are nonzero on disjoint sets of points, so the int8 sum is exact.
+            # The orbits' margins are nonzero on disjoint sets of points, so the int8 sum is exact.
             total = self._label_margins[key] = np.sum(parts, axis=0, dtype=np.int8)
         return total
 
@@ -163,7 +178,7 @@ class AtlasSlice:
     def _classify_arguments(self, orbit, method, options):
         """(member table, margin, method id, alpha, thickness, radius) for the kernels."""
         method_id = check_method(method)
-        member = membership_table(orbit_codes(orbit))
+        member = membership_table(self._codes(orbit))
         options = query_options(options)
         margin = self.margin(orbit, options.radius) if method_id == MARGIN else self._no_margin
         return member, margin, method_id, options.alpha, options.thickness(self._cell_diagonal), options.radius

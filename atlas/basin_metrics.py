@@ -33,18 +33,21 @@ from ..kernels.labels import (
     P13_UNION,
     P13_UNION_NAME,
 )
-from .schema import LABEL_FILL, MARGIN_LIMIT
+from .schema import LABEL_FILL, MARGIN_LIMIT, label_names
 
 __all__ = [
     "CORE_ORBITS",
     "DEFAULT_BOX",
     "METRIC_OUTCOMES",
+    "MetricAxes",
     "OFFSETS",
     "P13_UNION_NAME",
     "PARTITIONS",
     "RADII",
     "SliceMetrics",
     "box_entropy",
+    "dense_labels",
+    "metric_axes",
     "slice_metrics",
     "uncertain_fractions",
     "uncertainty_exponent",
@@ -68,6 +71,49 @@ _CODE_COUNT = len(LABEL_NAMES)  # codes -1..10 -> bins 0..11
 #: label code + 1 -> the code in the "p13_union" partition (every P13 phase becomes the first).
 _UNION_REMAP = np.array([code if code not in P13_UNION else P13_UNION[0] for code in sorted(LABEL_NAMES)],
                         dtype=np.int8)
+
+
+@dataclasses.dataclass(frozen=True)
+class MetricAxes:
+    """What the per-outcome, robust-core and partition metrics of an atlas run over.
+
+    ``outcomes`` and ``core``: (name, its label codes) each; ``partitions``: the partition names. The
+    thesis's (:data:`METRIC_OUTCOMES`, :data:`CORE_ORBITS`, :data:`PARTITIONS`, with the P13 union) or an
+    [excitation] atlas's own orbits (MODEL.md 10; one code each, no union): :func:`metric_axes`.
+    """
+
+    outcomes: tuple[tuple[str, tuple[int, ...]], ...]
+    core: tuple[tuple[str, tuple[int, ...]], ...]
+    partitions: tuple[str, ...]
+    #: the stored ``margin``'s orbits, in storage order (its first axis)
+    margin_orbits: tuple[str, ...]
+
+    @property
+    def highest_code(self) -> int:
+        return max(code for _, codes in self.outcomes for code in codes)
+
+
+def metric_axes(orbits=None) -> MetricAxes:
+    """The :class:`MetricAxes` of an atlas whose ``orbit`` dimension holds ``orbits`` ((name, code) pairs,
+    ``atlas.schema.atlas_orbits``); None: the thesis designs' (MODEL.md 4, with the P13 union)."""
+    if orbits is None:
+        return MetricAxes(tuple((LABEL_NAMES[code], (code,)) for code in OUTCOME_CODES) + ((P13_UNION_NAME, P13_UNION),),
+                          tuple((name, (LABEL_CODES[name],)) for name in ORBIT_NAMES) + ((P13_UNION_NAME, P13_UNION),),
+                          PARTITIONS, ORBIT_NAMES)
+    names = label_names(orbits)
+    return MetricAxes(tuple((name, (code,)) for code, name in names.items() if code != OUTSIDE),
+                      tuple((name, (code,)) for name, code in orbits), ("outcomes",),
+                      tuple(name for name, _ in orbits))
+
+
+def dense_labels(labels) -> np.ndarray:
+    """Labels renumbered 0, 1, ... by code order (OUTSIDE stays -1): the same partition, with codes
+    :func:`box_entropy` bins (an [excitation] atlas's own codes reach 127)."""
+    codes = np.unique(labels[labels != OUTSIDE])
+    dense = np.full(labels.shape, OUTSIDE, dtype=np.int8)
+    for index, code in enumerate(codes.tolist()):
+        dense[labels == code] = index
+    return dense
 
 
 
@@ -97,16 +143,17 @@ class SliceMetrics:
     boundary_dimension: np.ndarray
 
 
-def _check_labels(labels) -> np.ndarray:
+def _check_labels(labels, highest=None) -> np.ndarray:
+    highest = max(LABEL_NAMES) if highest is None else highest
     labels = np.asarray(labels)
     if labels.ndim != 2 or labels.dtype.kind not in "iu":
         raise BasinAtlasError(f"labels must be a 2-D integer (x, v) array; got dtype {labels.dtype} and shape "
                               f"{labels.shape}")
-    if labels.size and (labels.min() < OUTSIDE or labels.max() > max(LABEL_NAMES)):
+    if labels.size and (labels.min() < OUTSIDE or labels.max() > highest):
         unwritten = int(np.count_nonzero(labels == LABEL_FILL))
         hint = f" ({unwritten} points never written: the atlas is incomplete)" if unwritten else ""
         raise BasinAtlasError(f"labels hold codes in [{labels.min()}, {labels.max()}]{hint}; valid label codes "
-                              f"are {OUTSIDE}..{max(LABEL_NAMES)} (MODEL.md section 4)")
+                              f"are {OUTSIDE}..{highest} (MODEL.md section 4)")
     return labels.astype(np.int8, copy=False)
 
 
@@ -183,28 +230,27 @@ def _union_margin(labels) -> np.ndarray:
     return basin_margin(np.ascontiguousarray(labels), membership_table(P13_UNION), MARGIN_LIMIT)
 
 
-def _robust_core(labels, margin) -> np.ndarray:
-    """(len(CORE_ORBITS), len(RADII)) share of each orbit's basin points with margin >= r."""
-    core = np.full((len(CORE_ORBITS), len(RADII)), np.nan)
-    for position, orbit in enumerate(CORE_ORBITS):
-        codes = P13_UNION if orbit == P13_UNION_NAME else (LABEL_CODES[orbit],)
+def _robust_core(labels, margin, axes) -> np.ndarray:
+    """(len(axes.core), len(RADII)) share of each orbit's basin points with margin >= r."""
+    core = np.full((len(axes.core), len(RADII)), np.nan)
+    for position, (orbit, codes) in enumerate(axes.core):
         basin = np.isin(labels, codes)
         size = int(basin.sum())
         if size == 0:
             continue
-        if orbit == P13_UNION_NAME:
+        if orbit not in axes.margin_orbits:  # the P13 union
             orbit_margin = _union_margin(labels)
         elif margin is None:
             orbit_margin = basin_margin(np.ascontiguousarray(labels), membership_table(codes), MARGIN_LIMIT)
         else:
-            orbit_margin = margin[ORBIT_NAMES.index(orbit)]
+            orbit_margin = margin[axes.margin_orbits.index(orbit)]
         histogram = np.bincount(np.clip(orbit_margin[basin].astype(np.int64), 0, max(RADII)), minlength=max(RADII) + 1)
         at_least = np.cumsum(histogram[::-1])[::-1]  # at_least[r] = points with margin >= r
         core[position] = at_least[list(RADII)] / size
     return core
 
 
-def slice_metrics(labels, steps=None, margin=None, *, box=DEFAULT_BOX) -> SliceMetrics:
+def slice_metrics(labels, steps=None, margin=None, *, box=DEFAULT_BOX, orbits=None) -> SliceMetrics:
     """The MODEL.md section 8 metrics of one (x, v) slice, eagerly.
 
     Args:
@@ -214,6 +260,9 @@ def slice_metrics(labels, steps=None, margin=None, *, box=DEFAULT_BOX) -> SliceM
             compute it from the labels (``kernels.basin_margin``, the kernel that made the stored one). The P13
             union's margin is always computed from the labels.
         box: the box edge b of the basin entropy, an integer >= 1.
+        orbits: an [excitation] atlas's (name, code) orbits (MODEL.md 10; ``atlas.schema.atlas_orbits``):
+            the metrics then run over :func:`metric_axes` of them (its own orbits, no P13 union); the
+            margin holds one per orbit. None: the thesis designs'.
 
     Raises:
         BasinAtlasError: bad shapes, codes outside MODEL.md section 4 (an unwritten, incomplete slice), or a bad box.
@@ -221,38 +270,42 @@ def slice_metrics(labels, steps=None, margin=None, *, box=DEFAULT_BOX) -> SliceM
     if isinstance(box, bool) or not isinstance(box, (int, np.integer)) or box < 1:
         raise BasinAtlasError(f"box={box!r} is not a box edge; give an integer number of grid points >= 1")
     box = int(box)
-    labels = _check_labels(labels)
+    axes = metric_axes(orbits)
+    labels = _check_labels(labels, axes.highest_code)
     if steps is not None:
         steps = np.asarray(steps)
         if steps.shape != labels.shape:
             raise BasinAtlasError(f"steps has shape {steps.shape}; the labels have {labels.shape}")
     if margin is not None:
         margin = np.asarray(margin)
-        if margin.shape != (len(ORBIT_NAMES), *labels.shape):
-            raise BasinAtlasError(f"margin has shape {margin.shape}; expected {(len(ORBIT_NAMES), *labels.shape)} "
-                                  f"(one per orbit {ORBIT_NAMES})")
+        expected = (len(axes.margin_orbits), *labels.shape)
+        if margin.shape != expected:
+            raise BasinAtlasError(f"margin has shape {margin.shape}; expected {expected} "
+                                  f"(one per orbit {axes.margin_orbits})")
         if margin.size and margin.min() < 0:
             raise BasinAtlasError("margin holds negative values (never written); finalize the atlas first")
 
     bins = labels.ravel().astype(np.int64) - OUTSIDE
-    counts = np.bincount(bins, minlength=_CODE_COUNT)
-    per_code = counts[[code - OUTSIDE for code in OUTCOME_CODES]]
-    p13 = per_code[[OUTCOME_CODES.index(code) for code in P13_UNION]].sum()
-    points = np.append(per_code, p13)
-    in_region = int(per_code.sum())
+    size = max(_CODE_COUNT, axes.highest_code - OUTSIDE + 1)
+    counts = np.bincount(bins, minlength=size)
+    # Each outcome sums its codes' counts (one code, or the P13 union's three).
+    points = np.array([counts[[code - OUTSIDE for code in codes]].sum() for _, codes in axes.outcomes])
+    in_region = int(counts[1:].sum())
     with np.errstate(divide="ignore", invalid="ignore"):
         fraction = points / in_region if in_region else np.full(points.shape, np.nan)
         if steps is None:
             mean_steps = np.full(points.shape, np.nan)
         else:
-            sums = np.bincount(bins, weights=steps.ravel().astype(np.float64), minlength=_CODE_COUNT)
-            per_code_sums = sums[[code - OUTSIDE for code in OUTCOME_CODES]]
-            step_sums = np.append(per_code_sums, per_code_sums[[OUTCOME_CODES.index(c) for c in P13_UNION]].sum())
+            sums = np.bincount(bins, weights=steps.ravel().astype(np.float64), minlength=size)
+            step_sums = np.array([sums[[code - OUTSIDE for code in codes]].sum() for _, codes in axes.outcomes])
             mean_steps = np.where(points > 0, step_sums / np.where(points > 0, points, 1), np.nan)
 
-    partitions = {"outcomes": labels, "p13_union": _UNION_REMAP[labels.astype(np.int64) - OUTSIDE]}
-    entropies = [box_entropy(partitions[name], box) for name in PARTITIONS]
-    uncertainty = [uncertain_fractions(partitions[name]) for name in PARTITIONS]
+    if orbits is None:
+        partitions = {"outcomes": labels, "p13_union": _UNION_REMAP[labels.astype(np.int64) - OUTSIDE]}
+    else:
+        partitions = {"outcomes": dense_labels(labels)}
+    entropies = [box_entropy(partitions[name], box) for name in axes.partitions]
+    uncertainty = [uncertain_fractions(partitions[name]) for name in axes.partitions]
     alpha = np.array([uncertainty_exponent(fractions) for _, fractions in uncertainty])
     return SliceMetrics(
         box=box,
@@ -260,7 +313,7 @@ def slice_metrics(labels, steps=None, margin=None, *, box=DEFAULT_BOX) -> SliceM
         points=points.astype(np.int64),
         fraction=np.asarray(fraction, dtype=np.float64),
         mean_steps=np.asarray(mean_steps, dtype=np.float64),
-        robust_core_fraction=_robust_core(labels, margin),
+        robust_core_fraction=_robust_core(labels, margin, axes),
         boxes=np.array([entry[0] for entry in entropies], dtype=np.int64),
         boundary_boxes=np.array([entry[1] for entry in entropies], dtype=np.int64),
         basin_entropy=np.array([entry[2] for entry in entropies]),

@@ -31,7 +31,7 @@ from ..kernels.excitation import Harmonics, excitation_from_mapping
 from ..kernels.orbit_search import OrbitSearchError, catalogue_rows, flip_parameter, solve_orbit, sweep_branches
 from ..kernels.params import GRAVITY, SimulationSettings, check_int, check_range
 from ..kernels.sinusoid import bifurcation_kernel, harmonic_tile_kernel
-from .basin_metrics import box_entropy, uncertain_fractions, uncertainty_exponent
+from .basin_metrics import box_entropy, dense_labels, uncertain_fractions, uncertainty_exponent
 
 __all__ = [
     "BIFURCATION_AXES",
@@ -326,17 +326,6 @@ def outcome_names(orbits):
     return names
 
 
-def _dense(labels):
-    """Labels renumbered densely (OUTSIDE stays -1) so that box_entropy's bins hold any catalogue's codes."""
-    codes = [c for c in np.unique(labels) if c != L.OUTSIDE]
-    if len(codes) > max(L.LABEL_NAMES) + 1:
-        raise BasinAtlasError(f"a slice holds {len(codes)} outcomes; the entropy handles at most {max(L.LABEL_NAMES) + 1}")
-    dense = np.full(labels.shape, L.OUTSIDE, dtype=np.int8)
-    for index, code in enumerate(codes):
-        dense[labels == code] = index
-    return dense
-
-
 def sweep_basins(excitation, gammas, restitutions, *, nx=128, nv=128, settings=None, l_max=2, k_max=4, workers=2):
     """Basins of every (Gamma, e) slice, labelled with the sweep's continued catalogue (module docstring).
 
@@ -381,7 +370,7 @@ def sweep_basins(excitation, gammas, restitutions, *, nx=128, nv=128, settings=N
         total = int(inside.sum())
         codes, counts = np.unique(labels[inside], return_counts=True)
         fractions[(i, j)] = {names.get(int(c), str(int(c))): n / total for c, n in zip(codes, counts)} if total else {}
-        _, _, s_b, s_bb = box_entropy(_dense(labels))
+        _, _, s_b, s_bb = box_entropy(dense_labels(labels))
         entropy[i, j] = (s_b, s_bb)
         exponent[i, j] = uncertainty_exponent(uncertain_fractions(labels)[1])
     return SweepBasins(gammas, restitutions, x, v, label, steps, orbits, branches, fractions, entropy, exponent)

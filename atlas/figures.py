@@ -19,7 +19,7 @@ from matplotlib.patches import Patch
 
 from ..kernels.chaos import stability_limit
 from ..kernels.labels import LABEL_NAMES, ORBIT_FAMILIES, P13_UNION, P13_UNION_NAME
-from .metrics import CORE_ORBITS, SELECTION_DIMS, swept_dims
+from .metrics import CORE_ORBITS, metrics_dims, swept_dims
 from .planner import PATTERN_ORBITS, replay
 from .plots import LABEL_COLOURS, basin_figure, inline_figure
 
@@ -263,19 +263,22 @@ def basin_continuation_figure(metrics, *, radius=2) -> Figure:
         metrics: the Dataset of :func:`atlas.metrics.atlas_metrics`.
         radius: the robust-core radius r shown, one of :data:`atlas.metrics.RADII`.
     """
-    dims = swept_dims(metrics) or [SELECTION_DIMS[-1]]
+    selection = metrics_dims(metrics)  # the thesis's, or an [excitation] atlas's (MODEL.md 10)
+    dims = swept_dims(metrics) or [selection[-1]]
     figure = inline_figure(figsize=(4.5 * len(dims), 9.5), layout="constrained")
     axes_grid = figure.subplots(3, len(dims), squeeze=False, sharey="row")
     for column, dim in enumerate(dims):
-        held = {other: 0 for other in SELECTION_DIMS if other != dim}
+        held = {other: 0 for other in selection if other != dim}
         line = metrics.isel(held)
         values = line[dim].values
-        for orbit in CORE_ORBITS:
+        for orbit in (str(name) for name in metrics["orbit"].values):
             style = dict(color=METRIC_ORBIT_COLOURS.get(orbit, OTHER_COLOUR), marker="o", markersize=3,
                          linestyle="--" if orbit == P13_UNION_NAME else "-", label=orbit)
             axes_grid[0, column].plot(values, line.fraction.sel(outcome=orbit).values, **style)
             axes_grid[1, column].plot(values, line.robust_core_fraction.sel(orbit=orbit, radius=radius).values, **style)
         for partition, style in (("outcomes", "-"), ("p13_union", "--")):
+            if partition not in metrics["partition"].values:
+                continue
             axes_grid[2, column].plot(values, line.boundary_basin_entropy.sel(partition=partition).values, color="black",
                                       linestyle=style, marker="o", markersize=3,
                                       label="S_bb" + (" (P13 merged)" if partition == "p13_union" else ""))

@@ -17,7 +17,7 @@ import numpy as np
 from ..kernels.certificate import CLASSIFICATION_MEANINGS
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES
-from .schema import DIMS, LABEL_FILL
+from .schema import LABEL_FILL, atlas_dims, stored_label_names
 from .stores import METADATA_ADVICE, check_label_dtype, decoded_or_named, open_store_dataset, reading_store
 
 __all__ = ["StoreSummary", "label_fractions", "open_summary_dataset", "store_summary"]
@@ -25,13 +25,14 @@ __all__ = ["StoreSummary", "label_fractions", "open_summary_dataset", "store_sum
 logger = logging.getLogger(__name__)
 
 
-def label_fractions(label, store: str | None = None) -> tuple[dict[str, float], int]:
+def label_fractions(label, store: str | None = None, names: dict[int, str] | None = None) -> tuple[dict[str, float], int]:
     """Fraction of each label among the written grid points, and how many points are unwritten.
 
     Unwritten points (tiles not built yet) hold the fill value and are left out of the fractions.
     ``label`` is read one (x, v) slice at a time, so memory stays at one slice; with a lazily
     indexed (non-dask) variable this also keeps dask, and with it distributed, unimported.
     With ``store`` (its location), a slice that cannot be decoded is named in one clear line.
+    ``names``: code -> name of the atlas's labels (``atlas.schema.stored_label_names``); None: MODEL.md 4's.
     """
     counts = np.zeros(256, dtype=np.int64)
     outer = [dim for dim in label.dims if dim not in ("x", "v")]
@@ -45,7 +46,8 @@ def label_fractions(label, store: str | None = None) -> tuple[dict[str, float], 
         counts += np.bincount(block.ravel().astype(np.int16) - LABEL_FILL, minlength=256)
     unwritten = int(counts[0])
     written = counts.sum() - unwritten
-    fractions = {name: float(counts[code - LABEL_FILL]) / written if written else 0.0 for code, name in LABEL_NAMES.items()}
+    names = LABEL_NAMES if names is None else names
+    fractions = {name: float(counts[code - LABEL_FILL]) / written if written else 0.0 for code, name in names.items()}
     return fractions, unwritten
 
 
@@ -64,7 +66,7 @@ def open_summary_dataset(store: str, finalized: bool):
         raise BasinAtlasError(f"store={store!r} has no 'label' variable; it is not a complete atlas: "
                               + METADATA_ADVICE.format(store=store))
     check_label_dtype(dataset["label"].dtype, store)
-    for dim in DIMS:
+    for dim in atlas_dims(dataset):
         with reading_store(store, f"the {dim!r} coordinate"):
             values = dataset[dim].values
         if not np.all(np.isfinite(values)):
@@ -134,7 +136,7 @@ def store_summary(store: str, *, tiles_total: int, tiles_present: int, finalized
         BasinAtlasError: the store's metadata, a coordinate or a label slice is missing or damaged.
     """
     dataset = open_summary_dataset(store, finalized)
-    fractions, unwritten = label_fractions(dataset.label, store)
+    fractions, unwritten = label_fractions(dataset.label, store, stored_label_names(dataset))
     return StoreSummary(
         store=str(store),
         title=dataset.attrs.get("title"),
@@ -142,7 +144,7 @@ def store_summary(store: str, *, tiles_total: int, tiles_present: int, finalized
         basin_atlas_version=dataset.attrs.get("basin_atlas_version"),
         dimensions=dict(dataset.sizes),
         coordinates={dim: {"units": dataset[dim].attrs.get("units", ""), "values": dataset[dim].values.tolist()}
-                     for dim in DIMS},
+                     for dim in atlas_dims(dataset)},
         tiles_total=tiles_total,
         tiles_present=tiles_present,
         finalized=finalized,

@@ -32,13 +32,14 @@ from .basin_metrics import (
     RADII,
     SliceMetrics,
     box_entropy,
+    metric_axes,
     slice_metrics,
     uncertain_fractions,
     uncertainty_exponent,
 )
 from .query import open_atlas
 from .results import DataFile, FigureFile, Table
-from .schema import LABEL_FILL, ORBIT_CODES, PARAMETER_DIMS, package_version
+from .schema import LABEL_FILL, ORBIT_CODES, PARAMETER_DIMS, atlas_orbits, package_version, selection_dims
 from .switching import progress_bar
 
 logger = logging.getLogger(__name__)
@@ -63,6 +64,7 @@ __all__ = [
     "contraction_impacts",
     "box_entropy",
     "check_radius",
+    "metrics_dims",
     "metrics_markdown",
     "metrics_rows",
     "metrics_study",
@@ -171,15 +173,18 @@ def _budget(attrs) -> tuple[int, float, str]:
             str(simulation.get("classification", attrs.get("classification", "model"))))
 
 
-def _slice_contraction(reader, shape, tolerance) -> np.ndarray:
-    """Per (parameters, phase) slice, :func:`contraction_impacts` of its slowest stable orbit (the stored catalogue)."""
+def _slice_contraction(reader, shape, tolerance, dims=SELECTION_DIMS) -> np.ndarray:
+    """Per (parameters, phase) slice, :func:`contraction_impacts` of its slowest stable orbit (the stored catalogue).
+
+    ``dims``: the atlas's selection dims (its parameters, then phase)."""
     needed = np.full(shape, np.nan)
     names = ("orbit_eigenvalue_modulus", "orbit_l", "orbit_stable")
     if not all(name in reader.data_vars for name in names):
         return needed
     variables = [reader[name].load() for name in names]  # small: (orbit,) or (orbit, parameters)
-    for index in itertools.product(*(range(n) for n in shape[:len(PARAMETER_DIMS)])):
-        at = dict(zip(PARAMETER_DIMS, index))
+    parameter_dims = dims[:-1]
+    for index in itertools.product(*(range(n) for n in shape[:len(parameter_dims)])):
+        at = dict(zip(parameter_dims, index))
         modulus, cycle, stable = (np.asarray(variable.isel({dim: at[dim] for dim in variable.dims if dim in at})
                                              .transpose("orbit").values) for variable in variables)
         values = [contraction_impacts(float(m), int(l), tolerance) for m, l, ok in zip(modulus, cycle, stable) if ok]
@@ -197,9 +202,9 @@ def unranked_slices(metrics) -> list[dict]:
     if "ranked" not in metrics:
         return []
     ranked = _arrays(metrics, "ranked")
-    unresolved = _arrays(metrics, "fraction", "outcome")[..., METRIC_OUTCOMES.index(LABEL_NAMES[UNRESOLVED])]
+    unresolved = _arrays(metrics, "fraction", "outcome")[..., _outcomes(metrics).index(LABEL_NAMES[UNRESOLVED])]
     needed = _arrays(metrics, "contraction_impacts")
-    return [dict(selection=_selection(metrics, dict(zip(SELECTION_DIMS, index))), unresolved=float(unresolved[index]),
+    return [dict(selection=_selection(metrics, dict(zip(metrics_dims(metrics), index))), unresolved=float(unresolved[index]),
                  contraction_impacts=float(needed[index]), budget=int(metrics.attrs.get("impact_budget", 0)))
             for index in zip(*np.nonzero(~ranked))]
 
@@ -240,18 +245,23 @@ def atlas_metrics(store, *, box=DEFAULT_BOX, progress=False, storage_options=Non
     import xarray as xr
 
     reader = open_atlas(store, cache_size=1, storage_options=storage_options).reader
-    shape = tuple(reader.sizes[dim] for dim in SELECTION_DIMS)
+    # The selection dims and orbits come from the store: the thesis's, or an [excitation] atlas's own (MODEL.md 10).
+    dims = selection_dims(reader) if tuple(reader["label"].dims[:-2]) != SELECTION_DIMS else SELECTION_DIMS
+    orbits = None if dims == SELECTION_DIMS else atlas_orbits(reader)
+    axes = metric_axes(orbits)
+    shape = tuple(reader.sizes[dim] for dim in dims)
     has_margin = "margin" in reader.data_vars
     stored_orbits = reader["orbit"].values.tolist() if has_margin else []
     # the orbit axis holds label codes (atlas.schema.ORBIT_CODES); stores built before held the names
-    if has_margin and stored_orbits != list(ORBIT_CODES) and tuple(map(str, stored_orbits)) != ORBIT_NAMES:
+    if orbits is None and has_margin and stored_orbits != list(ORBIT_CODES) and \
+            tuple(map(str, stored_orbits)) != ORBIT_NAMES:
         raise BasinAtlasError(f"the atlas's orbit axis is {reader['orbit'].values.tolist()}; expected {ORBIT_NAMES}")
     if not has_margin:
         logger.info("%s has no stored margin (not finalized); the robust core is computed from the labels", store)
     arrays: dict[str, np.ndarray] = {}
     indices = list(itertools.product(*(range(n) for n in shape)))
     for index in progress_bar(indices, progress=progress, description="metrics", unit="slice"):
-        positions = dict(zip(SELECTION_DIMS, index))
+        positions = dict(zip(dims, index))
         labels = reader["label"].isel(positions).transpose("x", "v").values
         if np.any(labels == LABEL_FILL):
             selection = {dim: float(reader[dim].values[i]) for dim, i in positions.items()}
@@ -259,35 +269,38 @@ def atlas_metrics(store, *, box=DEFAULT_BOX, progress=False, storage_options=Non
                                   "incomplete; resume its build, then `basin-atlas verify` it")
         steps = reader["steps"].isel(positions).transpose("x", "v").values
         margin = reader["margin"].isel(positions).transpose("orbit", "x", "v").values if has_margin else None
-        metrics = slice_metrics(labels, steps, margin, box=box)
+        metrics = slice_metrics(labels, steps, margin, box=box, orbits=orbits)
         for name in METRIC_VARIABLES:
             value = np.asarray(getattr(metrics, name))
             if name not in arrays:
                 arrays[name] = np.empty(shape + value.shape, dtype=value.dtype)
             arrays[name][index] = value
     coords = {dim: (dim, np.asarray(reader[dim].values, dtype=np.float64), dict(reader[dim].attrs))
-              for dim in SELECTION_DIMS}
+              for dim in dims}
+    extra = {**_EXTRA_COORDS, "outcome": tuple(name for name, _ in axes.outcomes),
+             "orbit": tuple(name for name, _ in axes.core), "partition": axes.partitions}
     coords.update({name: (name, np.array(values, dtype=object if isinstance(values[0], str) else np.int64))
-                   for name, values in _EXTRA_COORDS.items()})
+                   for name, values in extra.items()})
     coords["radius"] = ("radius", np.array(RADII, dtype=np.int64), {"long_name": "erosion radius r", "units": "1"})
     coords["offset"] = ("offset", np.array(OFFSETS, dtype=np.int64), {"long_name": "offset k", "units": "1"})
-    data = {name: ((*SELECTION_DIMS, *extra), arrays[name], {"long_name": long_name, "units": units})
+    data = {name: ((*dims, *extra), arrays[name], {"long_name": long_name, "units": units})
             for name, (extra, long_name, units) in METRIC_VARIABLES.items()}
     for name, reason in UNDEFINED_REASONS.items():
         data[name][2]["comment"] = f"NaN: {reason}"
     budget, tolerance, classification = _budget(reader.attrs)
-    needed = _slice_contraction(reader, shape, tolerance)
-    unresolved = arrays["fraction"][..., METRIC_OUTCOMES.index(LABEL_NAMES[UNRESOLVED])]
-    data["contraction_impacts"] = (SELECTION_DIMS, needed, {"long_name": _SLICE_VARIABLES["contraction_impacts"],
-                                                             "units": "1"})
-    data["ranked"] = (SELECTION_DIMS, ~(unresolved > UNRESOLVED_LIMIT), {"long_name": _SLICE_VARIABLES["ranked"]})
+    needed = _slice_contraction(reader, shape, tolerance, dims)
+    unresolved = arrays["fraction"][..., [name for name, _ in axes.outcomes].index(LABEL_NAMES[UNRESOLVED])]
+    data["contraction_impacts"] = (dims, needed, {"long_name": _SLICE_VARIABLES["contraction_impacts"], "units": "1"})
+    data["ranked"] = (dims, ~(unresolved > UNRESOLVED_LIMIT), {"long_name": _SLICE_VARIABLES["ranked"]})
     attrs = {
         "title": f"Basin metrics (MODEL.md section 8) of {reader.attrs.get('title', 'an atlas')}",
         "source_store": str(store),
         "source_spec_hash": reader.attrs.get("spec_hash", ""),
         "box_size": box,
-        "outcomes": "each label code other than OUTSIDE is its own outcome; P13 is the union of P13A, P13B, P13C",
-        "partitions": "outcomes: the label codes; p13_union: P13A, P13B and P13C merged",
+        "outcomes": "each label code other than OUTSIDE is its own outcome" + (
+            "; P13 is the union of P13A, P13B, P13C" if orbits is None else
+            " (an [excitation] atlas's own orbit branches, MODEL.md 10)"),
+        "partitions": "outcomes: the label codes" + ("; p13_union: P13A, P13B and P13C merged" if orbits is None else ""),
         "margin_source": "stored margin" if has_margin else "computed from the labels",
         "impact_budget": budget,
         "orbit_tolerance": tolerance,
@@ -309,7 +322,24 @@ def check_radius(radius) -> int:
 
 def swept_dims(metrics) -> list[str]:
     """The selection dims (parameters, phase) with more than one value."""
-    return [dim for dim in SELECTION_DIMS if metrics.sizes[dim] > 1]
+    return [dim for dim in metrics_dims(metrics) if metrics.sizes[dim] > 1]
+
+
+def metrics_dims(metrics) -> tuple[str, ...]:
+    """The metrics cube's selection dims: :data:`SELECTION_DIMS`, or an [excitation] atlas's (MODEL.md 10)."""
+    return tuple(metrics["points_in_region"].dims)
+
+
+def _outcomes(metrics) -> list[str]:
+    return [str(name) for name in metrics["outcome"].values]
+
+
+def _cores(metrics) -> list[str]:
+    return [str(name) for name in metrics["orbit"].values]
+
+
+def _partitions(metrics) -> list[str]:
+    return [str(name) for name in metrics["partition"].values]
 
 
 def _selection(metrics, index: Mapping[str, int]) -> dict[str, float]:
@@ -328,17 +358,18 @@ def best_designs(metrics, radius=2) -> list[dict]:
     check_radius(radius)
     rows = []
     ranked = _arrays(metrics, "ranked") if "ranked" in metrics else True
-    for orbit in CORE_ORBITS:
-        core = metrics["robust_core_fraction"].sel(orbit=orbit, radius=radius).transpose(*SELECTION_DIMS).values
+    dims = metrics_dims(metrics)
+    for orbit in _cores(metrics):
+        core = metrics["robust_core_fraction"].sel(orbit=orbit, radius=radius).transpose(*dims).values
         core = np.where(ranked, core, np.nan)  # an UNRESOLVED-dominated slice is not a design to pick
-        fraction = metrics["fraction"].sel(outcome=orbit).transpose(*SELECTION_DIMS).values
+        fraction = metrics["fraction"].sel(outcome=orbit).transpose(*dims).values
         if not np.isfinite(core).any():
             rows.append(dict(orbit=orbit, selection=None, robust_core_fraction=math.nan, fraction=0.0,
                              robust_share=0.0))
             continue
         flat = int(np.nanargmax(core))
         index = np.unravel_index(flat, core.shape)
-        rows.append(dict(orbit=orbit, selection=_selection(metrics, dict(zip(SELECTION_DIMS, index))),
+        rows.append(dict(orbit=orbit, selection=_selection(metrics, dict(zip(dims, index))),
                          robust_core_fraction=float(core[index]), fraction=float(fraction[index]),
                          robust_share=float(core[index] * fraction[index])))
     return rows
@@ -354,26 +385,27 @@ def metrics_rows(metrics) -> list[dict]:
     (:data:`UNRESOLVED_LIMIT`). In ``metrics.csv`` a NaN is written ``undefined`` (:data:`UNDEFINED_REASONS`).
     """
     records = []
-    shape = tuple(metrics.sizes[dim] for dim in SELECTION_DIMS)
-    core = metrics["robust_core_fraction"].transpose(*SELECTION_DIMS, "orbit", "radius").values
-    per_outcome = {name: metrics[name].transpose(*SELECTION_DIMS, "outcome").values
+    dims, outcomes, cores, partitions = metrics_dims(metrics), _outcomes(metrics), _cores(metrics), _partitions(metrics)
+    shape = tuple(metrics.sizes[dim] for dim in dims)
+    core = metrics["robust_core_fraction"].transpose(*dims, "orbit", "radius").values
+    per_outcome = {name: metrics[name].transpose(*dims, "outcome").values
                    for name in ("points", "fraction", "mean_steps")}
-    partition = {name: metrics[name].transpose(*SELECTION_DIMS, "partition").values
+    partition = {name: metrics[name].transpose(*dims, "partition").values
                  for name in ("basin_entropy", "boundary_basin_entropy", "uncertainty_exponent", "boundary_dimension",
                               "boxes", "boundary_boxes")}
     per_slice = {name: _arrays(metrics, name) for name in _SLICE_VARIABLES if name in metrics}
     for index in itertools.product(*(range(n) for n in shape)):
-        selection = _selection(metrics, dict(zip(SELECTION_DIMS, index)))
+        selection = _selection(metrics, dict(zip(dims, index)))
         slice_columns = {}
         for name, values in partition.items():
-            for position, label in enumerate(PARTITIONS):
+            for position, label in enumerate(partitions):
                 slice_columns[name if label == "outcomes" else f"{name}_{label}"] = values[index][position].item()
         for name, values in per_slice.items():
             slice_columns[name] = values[index].item()
-        for position, outcome in enumerate(METRIC_OUTCOMES):
+        for position, outcome in enumerate(outcomes):
             record = {**selection, "outcome": outcome,
                       **{name: values[index][position].item() for name, values in per_outcome.items()}}
-            orbit = CORE_ORBITS.index(outcome) if outcome in CORE_ORBITS else None
+            orbit = cores.index(outcome) if outcome in cores else None
             for r_position, r in enumerate(RADII):
                 record[f"robust_core_r{r}"] = core[index][orbit, r_position].item() if orbit is not None else math.nan
             records.append({**record, **slice_columns})
@@ -393,16 +425,17 @@ def _number(value, digits=4) -> str:
 
 def _arrays(metrics, name, *extra) -> np.ndarray:
     """``metrics[name]`` as numpy, selection dims first (indexing numpy is far cheaper than xarray per slice)."""
-    return metrics[name].transpose(*SELECTION_DIMS, *extra).values
+    return metrics[name].transpose(*metrics_dims(metrics), *extra).values
 
 
 def metrics_markdown(metrics, radius=2) -> str:
     """The ``metrics.md`` report: per-slice partition metrics, orbit fractions, and the best-design table."""
     check_radius(radius)
-    dims = list(SELECTION_DIMS)
+    dims, outcomes, cores, partitions = list(metrics_dims(metrics)), _outcomes(metrics), _cores(metrics), _partitions(metrics)
     coordinates = [metrics[dim].values for dim in dims]
     shape = tuple(len(values) for values in coordinates)
-    first, union = PARTITIONS.index("outcomes"), PARTITIONS.index("p13_union")
+    # An [excitation] atlas (MODEL.md 10) has no P13 union: its columns are left out.
+    first, union = partitions.index("outcomes"), (partitions.index("p13_union") if "p13_union" in partitions else None)
     partition = {name: _arrays(metrics, name, "partition") for name in
                  ("basin_entropy", "boundary_basin_entropy", "boxes", "boundary_boxes", "uncertainty_exponent",
                   "boundary_dimension")}
@@ -412,7 +445,7 @@ def metrics_markdown(metrics, radius=2) -> str:
     lines = [f"# {metrics.attrs.get('title', 'Basin metrics')}", "",
              f"Source: `{metrics.attrs.get('source_store', '')}`; box b = {metrics.attrs.get('box_size')}; "
              "definitions: MODEL.md section 8 (natural log; alpha fitted over k = 1, 2, 4, 8, 16; D = 2 - alpha). "
-             "The `p13_union` columns merge P13A, P13B and P13C. " + "; ".join(
+             + ("The `p13_union` columns merge P13A, P13B and P13C. " if union is not None else "") + "; ".join(
                  f"{symbol} {UNDEFINED_REASONS[name].replace(UNDEFINED + ':', 'is ' + UNDEFINED + ' where')}"
                  for symbol, name in (("S_bb", "boundary_basin_entropy"), ("alpha", "uncertainty_exponent"))) + ".",
              ""]
@@ -436,8 +469,8 @@ def metrics_markdown(metrics, radius=2) -> str:
                                             _number(row["contraction_impacts"])]) + " |")
         lines.append("")
     lines += ["## Per slice", ""]
-    header = [*dims, "S_b", "S_bb", "N_b / N", "alpha", "D", "S_bb (P13 union)", "D (P13 union)", "UNRESOLVED",
-              "ranked"]
+    header = [*dims, "S_b", "S_bb", "N_b / N", "alpha", "D",
+              *(("S_bb (P13 union)", "D (P13 union)") if union is not None else ()), "UNRESOLVED", "ranked"]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     indices = list(itertools.product(*(range(n) for n in shape)))
     for index in indices:
@@ -447,18 +480,18 @@ def metrics_markdown(metrics, radius=2) -> str:
                   f"{int(partition['boundary_boxes'][index][first])} / {int(partition['boxes'][index][first])}",
                   _number(float(partition["uncertainty_exponent"][index][first])),
                   _number(float(partition["boundary_dimension"][index][first])),
-                  _number(float(partition["boundary_basin_entropy"][index][union])),
-                  _number(float(partition["boundary_dimension"][index][union])),
-                  _number(float(fraction[index][METRIC_OUTCOMES.index(LABEL_NAMES[UNRESOLVED])]), 3),
+                  *((_number(float(partition["boundary_basin_entropy"][index][union])),
+                     _number(float(partition["boundary_dimension"][index][union]))) if union is not None else ()),
+                  _number(float(fraction[index][outcomes.index(LABEL_NAMES[UNRESOLVED])]), 3),
                   ("yes" if bool(ranked[index]) else "no")]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"## Orbit fractions and robust-core fractions (r = {radius})", ""]
-    header = [*dims, *(f"{orbit} f / core" for orbit in CORE_ORBITS)]
+    header = [*dims, *(f"{orbit} f / core" for orbit in cores)]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for index in indices:
         cells = [f"{values[i]:g}" for values, i in zip(coordinates, index)]
-        cells += [f"{_number(float(fraction[index][METRIC_OUTCOMES.index(orbit)]), 3)} / "
-                  f"{_number(float(core[index][position]), 3)}" for position, orbit in enumerate(CORE_ORBITS)]
+        cells += [f"{_number(float(fraction[index][outcomes.index(orbit)]), 3)} / "
+                  f"{_number(float(core[index][position]), 3)}" for position, orbit in enumerate(cores)]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"## Best design: the sweep point maximising each orbit's robust-core fraction at r = {radius}", "",
               f"Only ranked slices (UNRESOLVED share at most {100 * UNRESOLVED_LIMIT:g} %) compete.", "",

@@ -27,7 +27,7 @@ from ..kernels import ModelParameters, SimulationSettings
 from ..kernels.errors import BasinAtlasError
 from .schema import PARAMETER_DIMS, selection_index
 
-__all__ = ["MODEL_KEYS", "OPTIONAL_MODEL_KEYS", "SIMULATION_KEYS", "atlas_model"]
+__all__ = ["MODEL_KEYS", "OPTIONAL_MODEL_KEYS", "SIMULATION_KEYS", "atlas_model", "require_switching"]
 
 #: Spec key (section, key) -> field of :class:`kernels.ModelParameters` (the spec format's names).
 MODEL_KEYS: dict[tuple[str, str], str] = {
@@ -49,6 +49,22 @@ SIMULATION_KEYS: tuple[str, ...] = ("max_impacts", "rest_interval", "height_limi
 
 _SPEC_ATTRIBUTE = "spec_toml"
 _SELECTABLE = (*PARAMETER_DIMS, "phase")
+
+
+def require_switching(atlas) -> None:
+    """Refuse an atlas without the thesis's switched paddle: an [excitation] atlas (MODEL.md 10) has no
+    chaos trajectory, no switching phase and no stabilizing design, so nothing can be planned on it.
+
+    Raises:
+        BasinAtlasError: "this atlas has no switching: ...", naming the atlas's excitation and dimensions.
+    """
+    dataset = getattr(atlas, "dataset", atlas)
+    if "label" in getattr(dataset, "data_vars", {}) and "stroke" not in dataset["label"].dims:
+        kind = dataset.attrs.get("excitation_kind", "an excitation")
+        raise BasinAtlasError(
+            f"this atlas has no switching: its paddle is the [excitation] {kind!r} (MODEL.md 10) over "
+            f"{tuple(dataset['label'].dims)}, not the thesis's chaos and stabilizing trajectories; the switching "
+            "planner needs an atlas of a thesis design (e.g. the built-in spec 'planner')")
 
 
 def atlas_model(atlas, selection: Mapping[str, float] | None = None) -> tuple[ModelParameters, SimulationSettings]:
@@ -74,6 +90,7 @@ def atlas_model(atlas, selection: Mapping[str, float] | None = None) -> tuple[Mo
     attrs = getattr(dataset, "attrs", None)
     if attrs is None:
         raise BasinAtlasError(f"atlas={atlas!r} is not an opened atlas; pass basin_atlas.open(store) or its Dataset")
+    require_switching(dataset)  # ModelParameters describe the thesis's paddle only
     tables = _stored_spec(attrs)
     selection = dict(selection or {})
     unknown = sorted(set(selection) - set(_SELECTABLE))

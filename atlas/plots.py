@@ -56,6 +56,10 @@ _BASIN, _REST, _OUTSIDE = "#d62728", "#98df8a", "#ffffff"
 _SIZES = {"map": (8, 6), "panels": (4 * len(THESIS_PANELS), 4.5)}
 #: Resolution [dots per inch] of a figure shown in a notebook.
 _NOTEBOOK_DPI = 100
+#: Colours of an [excitation] atlas's own orbit codes 11..127 (MODEL.md 10), cycled.
+_EXTRA_COLOURS = ("#17becf", "#bcbd22", "#aec7e8", "#c5b0d5", "#c49c94", "#f7b6d2", "#dbdb8d", "#9edae5")
+#: The non-orbit label names (MODEL.md 4): never a panel.
+_NON_ORBITS = frozenset(LABEL_NAMES[code] for code in (L.OUTSIDE, L.UNRESOLVED, L.OTHER, L.REST, L.TOO_HIGH))
 
 
 @functools.cache
@@ -98,8 +102,30 @@ def _check_basin(basin, layout) -> xr.DataArray:
     return basin.transpose("x", "v")
 
 
-def _axes_for(layout, figure):
-    return figure.subplots() if layout == "map" else figure.subplots(1, len(THESIS_PANELS), sharey=True)
+def _label_names(basin) -> dict[int, str]:
+    """Code -> name of the labels ``basin`` may hold: its CF flags when they name an [excitation] atlas's
+    own orbits (MODEL.md 10), else MODEL.md 4's."""
+    values, meanings = basin.attrs.get("flag_values"), str(basin.attrs.get("flag_meanings", "")).split()
+    if values is None or len(meanings) != len(values):
+        return dict(LABEL_NAMES)
+    return {int(code): name for code, name in zip(values, meanings)}
+
+
+def _panels(basin) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    """(orbit, its codes) of each panel: the thesis's Fig. 3.3 five, or an [excitation] atlas's own orbits."""
+    names = _label_names(basin)
+    if names == LABEL_NAMES:
+        return tuple((orbit, orbit_codes(orbit)) for orbit in THESIS_PANELS)
+    return tuple((name, (code,)) for code, name in names.items() if name not in _NON_ORBITS)
+
+
+def _colour(code: int) -> str:
+    """The colour of a label code: :data:`LABEL_COLOURS`, or one of a cycle for an atlas's own codes 11..127."""
+    return LABEL_COLOURS.get(code) or _EXTRA_COLOURS[code % len(_EXTRA_COLOURS)]
+
+
+def _axes_for(layout, figure, panels):
+    return figure.subplots() if layout == "map" else figure.subplots(1, panels, sharey=True, squeeze=False)[0]
 
 
 def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None = None, ax=None):
@@ -119,24 +145,25 @@ def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None =
         ``axes.figure`` (``axes[0].figure``). It used to return the Figure; :func:`basin_figure` still does.
     """
     basin = _check_basin(basin, layout)
+    panels = _panels(basin)
     if ax is None:
         import matplotlib.pyplot as plt
 
-        ax = _axes_for(layout, plt.figure(figsize=_SIZES[layout], layout="constrained"))
+        ax = _axes_for(layout, plt.figure(figsize=_size(layout, panels), layout="constrained"), len(panels))
     labels = np.asarray(basin.values)
     extent = (float(basin.x[0]), float(basin.x[-1]), float(basin.v[0]), float(basin.v[-1]))
     title = title or _describe(basin)
     if layout == "map":
         if isinstance(ax, (list, tuple, np.ndarray)):
             raise BasinAtlasError("layout='map' draws into one Axes; ax= is a sequence (that is for layout='panels')")
-        _categorical_map(ax, labels, extent)
+        _categorical_map(ax, labels, extent, _label_names(basin))
         ax.set_title(title, fontsize="medium")
         return ax
     axes_row = np.asarray(ax, dtype=object).ravel()
-    if axes_row.size != len(THESIS_PANELS):
-        raise BasinAtlasError(f"layout='panels' draws {len(THESIS_PANELS)} panels ({', '.join(THESIS_PANELS)}); "
+    if axes_row.size != len(panels):
+        raise BasinAtlasError(f"layout='panels' draws {len(panels)} panels ({', '.join(name for name, _ in panels)}); "
                               f"ax= holds {axes_row.size} Axes")
-    _orbit_panels(axes_row, labels, extent)
+    _orbit_panels(axes_row, labels, extent, panels)
     axes_row[0].figure.suptitle(title, fontsize="medium")
     return axes_row
 
@@ -144,9 +171,14 @@ def plot_basins(basin: xr.DataArray, *, layout: str = "map", title: str | None =
 def basin_figure(basin: xr.DataArray, *, layout: str = "map", title: str | None = None):
     """:func:`plot_basins` into a new :func:`inline_figure` (no pyplot): the Figure, for ``figure.savefig(path)``."""
     basin = _check_basin(basin, layout)
-    figure = inline_figure(figsize=_SIZES[layout], layout="constrained")
-    plot_basins(basin, layout=layout, title=title, ax=_axes_for(layout, figure))
+    panels = _panels(basin)
+    figure = inline_figure(figsize=_size(layout, panels), layout="constrained")
+    plot_basins(basin, layout=layout, title=title, ax=_axes_for(layout, figure, len(panels)))
     return figure
+
+
+def _size(layout, panels) -> tuple[float, float]:
+    return _SIZES["map"] if layout == "map" else (4 * max(len(panels), 1), 4.5)
 
 
 def _draw(axes, image, extent, **options) -> None:
@@ -156,27 +188,27 @@ def _draw(axes, image, extent, **options) -> None:
     axes.set_ylabel("ball velocity v [m/s]")
 
 
-def _categorical_map(axes, labels: np.ndarray, extent) -> None:
+def _categorical_map(axes, labels: np.ndarray, extent, names=LABEL_NAMES) -> None:
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
 
-    codes = sorted(LABEL_COLOURS)
-    colours = ListedColormap([LABEL_COLOURS[code] for code in codes])
+    codes = list(range(min(LABEL_COLOURS), max(max(LABEL_COLOURS), *names) + 1))
+    colours = ListedColormap([_colour(code) for code in codes])
     norm = BoundaryNorm(np.arange(codes[0] - 0.5, codes[-1] + 1.5), colours.N)
     _draw(axes, labels, extent, cmap=colours, norm=norm)
     present = np.unique(labels)
-    handles = [Patch(facecolor=LABEL_COLOURS[code], edgecolor="black", label=LABEL_NAMES[code])
+    handles = [Patch(facecolor=_colour(code), edgecolor="black", label=names.get(code, str(code)))
                for code in codes if code in present]
     axes.legend(handles=handles, title="orbit / label", loc="center left", bbox_to_anchor=(1.01, 0.5))
 
 
-def _orbit_panels(axes_row, labels: np.ndarray, extent) -> None:
+def _orbit_panels(axes_row, labels: np.ndarray, extent, panels) -> None:
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
     colours = ListedColormap([_OUTSIDE, _REST, _BASIN])
-    for letter, (axes, orbit) in zip("abcde", zip(axes_row, THESIS_PANELS)):
-        image = np.where(labels == -1, 0, np.where(np.isin(labels, orbit_codes(orbit)), 2, 1))
+    for letter, (axes, (orbit, codes)) in zip("abcdefghijklmnopqrstuvwxyz", zip(axes_row, panels)):
+        image = np.where(labels == -1, 0, np.where(np.isin(labels, codes), 2, 1))
         _draw(axes, image, extent, cmap=colours, vmin=0, vmax=2)
         axes.set_title(f"({letter}) basin of {orbit}")
     handles = [Patch(facecolor=_BASIN, label="in the basin"), Patch(facecolor=_REST, label="elsewhere in R"),

@@ -34,7 +34,7 @@ from ..kernels.params import check_int
 from .atlas_slice import AtlasSlice
 from .options import CA_THICKNESS_FRACTION, DEFAULT_OPTIONS, QueryOptions, query_options
 from .schema import DIMS as ATLAS_DIMS
-from .schema import LABEL_FILL, PARAMETER_DIMS, selection_index
+from .schema import LABEL_FILL, atlas_dims, atlas_orbits, selection_index, stored_label_names
 from .stores import (
     METADATA_ADVICE,
     check_label_dtype,
@@ -147,18 +147,29 @@ class Atlas:
         if "label" not in dataset.data_vars:
             raise BasinAtlasError(f"the store has no 'label' variable (it has {sorted(dataset.data_vars)}); is it an atlas?")
         dims = tuple(dataset["label"].dims)
+        # The thesis's eight dimensions in any order, or an [excitation] atlas's own (MODEL.md 10),
+        # read from the store: (parameters..., phase, x, v).
         if sorted(dims) != sorted(ATLAS_DIMS):
-            raise BasinAtlasError(f"'label' has dimensions {dims}; an atlas has {ATLAS_DIMS}")
+            try:
+                dims = atlas_dims(dataset)
+            except BasinAtlasError:
+                raise BasinAtlasError(f"'label' has dimensions {dims}; an atlas has {ATLAS_DIMS}") from None
+            self._selection_dims = dims[:-2]
+            self._orbits = dict(atlas_orbits(dataset))
+        else:
+            self._selection_dims, self._orbits = SELECTION_DIMS, None
+        self._label_names = stored_label_names(dataset) if self._orbits is not None else LABEL_NAMES
         check_label_dtype(dataset["label"].dtype, self._location)
+        atlas_dimensions = ATLAS_DIMS if self._orbits is None else dims
         if "margin" in dataset.data_vars:
             margin_dims = tuple(dataset["margin"].dims)
-            if sorted(margin_dims) != sorted(("orbit",) + ATLAS_DIMS) or dataset["margin"].dtype != np.int8:
+            if sorted(margin_dims) != sorted(("orbit",) + atlas_dimensions) or dataset["margin"].dtype != np.int8:
                 raise BasinAtlasError(
                     f"'margin' has dimensions {margin_dims} and dtype {dataset['margin'].dtype}; "
-                    f"expected int8 over {('orbit',) + ATLAS_DIMS}"
+                    f"expected int8 over {('orbit',) + atlas_dimensions}"
                 )
         with reading_store(self._location, "the selection coordinates"):
-            self._selection_values = {name: np.asarray(dataset[name].values) for name in SELECTION_DIMS}
+            self._selection_values = {name: np.asarray(dataset[name].values) for name in self._selection_dims}
         for name, values in self._selection_values.items():
             if not np.all(np.isfinite(values)):
                 raise BasinAtlasError(f"store={self._location!r}: the {name!r} coordinate has non-finite values: its "
@@ -195,21 +206,32 @@ class Atlas:
         sizes = ", ".join(f"{name}={size}" for name, size in self._reader["label"].sizes.items())
         return f"Atlas({sizes})"
 
+    @property
+    def selection_dims(self) -> tuple[str, ...]:
+        """The selection axes, in storage order: the parameter dimensions, then ``phase`` (read from the store)."""
+        return self._selection_dims
+
+    @property
+    def orbits(self) -> dict[str, int] | None:
+        """name -> label code of an [excitation] atlas's own orbits (MODEL.md 10); None for the thesis's."""
+        return None if self._orbits is None else dict(self._orbits)
+
     def _index(self, phase, parameters):
         """Integer position along each selection axis (:func:`atlas.schema.selection_index`, the one rule)."""
-        unknown = sorted(set(parameters) - set(PARAMETER_DIMS))
+        parameter_dims = self._selection_dims[:-1]
+        unknown = sorted(set(parameters) - set(parameter_dims))
         if unknown:
             raise BasinAtlasError(
-                f"unknown parameter keyword(s) {unknown}; valid ones are {list(PARAMETER_DIMS)} and phase"
+                f"unknown parameter keyword(s) {unknown}; valid ones are {list(parameter_dims)} and phase"
             )
         requested = dict(parameters, phase=phase)
         return tuple(selection_index(name, self._selection_values[name], requested.get(name))
-                     for name in SELECTION_DIMS)
+                     for name in self._selection_dims)
 
     def selection_values(self, name):
         """The coordinate values (floats) of selection axis ``name`` (a parameter or ``"phase"``)."""
         if name not in self._selection_values:
-            raise BasinAtlasError(f"name={name!r} is not a selection axis; valid axes are {list(SELECTION_DIMS)}")
+            raise BasinAtlasError(f"name={name!r} is not a selection axis; valid axes are {list(self._selection_dims)}")
         return [float(value) for value in self._selection_values[name]]
 
     def slice(self, *, phase=None, **parameters):
@@ -229,7 +251,7 @@ class Atlas:
         return loaded
 
     def _load(self, index):
-        positions = dict(zip(SELECTION_DIMS, index))
+        positions = dict(zip(self._selection_dims, index))
         selection = {name: self._selection_values[name][i].item() for name, i in positions.items()}
         logger.debug("loading the label slice at %s", selection)
         raw = self._read("label", positions, f"the label slice at {selection}")
@@ -239,7 +261,7 @@ class Atlas:
                 f"store={self._location!r}: the label slice at {selection} has {unwritten} points never written (fill value "
                 f"{LABEL_FILL} or NaN): the atlas is incomplete; resume its build, then `basin-atlas verify` it"
             )
-        low, high = min(LABEL_NAMES), max(LABEL_NAMES)
+        low, high = min(self._label_names), max(self._label_names)
         if raw.min() < low or raw.max() > high:
             raise BasinAtlasError(
                 f"store={self._location!r}: the label slice at {selection} holds codes in [{raw.min()}, {raw.max()}]; "
@@ -249,10 +271,11 @@ class Atlas:
         stored_margin = None
         if "margin" in self._reader.data_vars:
             margin_variable = self._reader["margin"]
+            orbit_names = ORBIT_NAMES if self._orbits is None else tuple(self._orbits)
 
             def stored_margin(orbit):
                 with reading_store(self._location, f"the stored {orbit} margin at {selection}"):
-                    array = margin_variable.isel(orbit=ORBIT_NAMES.index(orbit), **positions).transpose("x", "v").values
+                    array = margin_variable.isel(orbit=orbit_names.index(orbit), **positions).transpose("x", "v").values
                 if array.min() < 0:
                     raise BasinAtlasError(
                         f"store={self._location!r}: the stored {orbit} margin at {selection} has negative values (never written); "
@@ -260,7 +283,7 @@ class Atlas:
                     )
                 return np.ascontiguousarray(array, dtype=np.int8)
 
-        return AtlasSlice(labels, self._x, self._v, selection, stored_margin)
+        return AtlasSlice(labels, self._x, self._v, selection, stored_margin, self._orbits)
 
     def _read(self, name, positions, what):
         """The (x, v) slice of variable ``name`` at ``positions``; a damaged chunk is named in one clear line."""

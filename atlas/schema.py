@@ -33,7 +33,7 @@ from .. import __version__
 from ..kernels.certificate import PROVEN, STATUS_NAMES, Certificate
 from ..kernels.errors import BasinAtlasError
 from ..kernels.fingerprint import kernels_fingerprint as _kernels_fingerprint
-from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, LABEL_CODES, ORBIT_NAMES, orbit_family
+from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, LABEL_CODES, LABEL_NAMES, ORBIT_NAMES, orbit_family
 
 __all__ = [
     "CATALOGUE_VARIABLES",
@@ -45,6 +45,12 @@ __all__ = [
     "PARAMETER_DIMS",
     "STEPS_FILL",
     "TemplateArray",
+    "atlas_dims",
+    "atlas_orbits",
+    "label_names",
+    "stored_label_names",
+    "orbit_attributes",
+    "selection_dims",
     "catalogue_variables",
     "append_history",
     "creator_attributes",
@@ -74,9 +80,19 @@ COORDINATE_ATTRS: dict[str, dict[str, str]] = {
     "x": {"long_name": "ball position at the switching instant, paddle frame", "units": "m"},
     "v": {"long_name": "ball velocity at the switching instant", "units": "m s-1"},
     "orbit": {"long_name": "periodic orbit of the stabilizing trajectory (MODEL.md section 4)"},
+    # An [excitation] atlas's own axes (MODEL.md 10).
+    "gamma": {"long_name": "peak paddle acceleration Gamma = A omega^2 / g of the excitation", "units": "1"},
+}
+#: The coordinate attributes an [excitation] atlas stores in place of the thesis's (MODEL.md 10).
+EXCITATION_COORDINATE_ATTRS: dict[str, dict[str, str]] = {
+    "restitution": {"long_name": "coefficient of restitution e", "units": "1"},
+    "phase": {"long_name": "paddle phase of the initial state, fraction of the excitation period T", "units": "1"},
+    "x": {"long_name": "ball position at the initial instant t0 = phase T", "units": "m"},
+    "v": {"long_name": "ball velocity at the initial instant t0 = phase T", "units": "m s-1"},
+    "orbit": {"long_name": "periodic orbit branch of the excitation's own catalogue (MODEL.md section 10)"},
 }
 # ACDD: every coordinate is a coordinate. (No CF standard names exist for these quantities.)
-for _attrs in COORDINATE_ATTRS.values():
+for _attrs in (*COORDINATE_ATTRS.values(), *EXCITATION_COORDINATE_ATTRS.values()):
     _attrs["coverage_content_type"] = "coordinate"
 
 #: The ``orbit`` coordinate's values: each orbit's label code (MODEL.md section 4), int8, in
@@ -85,6 +101,60 @@ for _attrs in COORDINATE_ATTRS.values():
 ORBIT_CODES = tuple(LABEL_CODES[name] for name in ORBIT_NAMES)
 ORBIT_ATTRS = {**COORDINATE_ATTRS["orbit"], "flag_values": list(ORBIT_CODES), "flag_meanings": " ".join(ORBIT_NAMES),
                "comment": "label code of the orbit; flag_meanings names it (select by position in ORBIT_NAMES or by code)"}
+
+
+def orbit_attributes(orbits: Sequence[tuple[str, int]] | None = None) -> dict[str, Any]:
+    """The ``orbit`` coordinate's attributes for (name, code) pairs; None: the thesis's :data:`ORBIT_ATTRS`."""
+    if orbits is None:
+        return dict(ORBIT_ATTRS)
+    return {**EXCITATION_COORDINATE_ATTRS["orbit"], "flag_values": [code for _, code in orbits],
+            "flag_meanings": " ".join(name for name, _ in orbits),
+            "comment": "label code of the orbit branch; flag_meanings names it (one code = one branch in every slice)"}
+
+
+def label_names(orbits: Sequence[tuple[str, int]] | None = None) -> dict[int, str]:
+    """Label code -> name of every code an atlas may hold, in code order: MODEL.md 4's, with an
+    [excitation] atlas's own orbits (``orbits``, (name, code) pairs) in place of the thesis's."""
+    if orbits is None:
+        return dict(LABEL_NAMES)
+    names = {code: name for code, name in LABEL_NAMES.items() if code not in ORBIT_CODES}
+    names.update((code, name) for name, code in orbits)
+    return dict(sorted(names.items()))
+
+
+def stored_label_names(dataset) -> dict[int, str]:
+    """:func:`label_names` of a stored atlas: the thesis's for its eight dimensions, else its own ``orbit`` flags."""
+    if tuple(dataset["label"].dims) == DIMS:
+        return dict(LABEL_NAMES)
+    return label_names(atlas_orbits(dataset))
+
+
+def atlas_dims(dataset) -> tuple[str, ...]:
+    """The dimensions of a stored atlas's ``label``, in storage order (:data:`DIMS` for the thesis designs).
+
+    Readers take them from the store, not from :data:`DIMS`: an [excitation] atlas (MODEL.md 10)
+    has its own parameter dimensions, e.g. ``("restitution", "gamma", "phase", "x", "v")``.
+    """
+    dims = tuple(dataset["label"].dims)
+    if dims[-3:] != ("phase", "x", "v"):
+        raise BasinAtlasError(f"'label' has dimensions {dims}; an atlas's end with ('phase', 'x', 'v')")
+    return dims
+
+
+def selection_dims(dataset) -> tuple[str, ...]:
+    """The selection axes of a stored atlas: its parameter dimensions, then ``phase``."""
+    return atlas_dims(dataset)[:-2]
+
+
+def atlas_orbits(dataset) -> tuple[tuple[str, int], ...]:
+    """(name, label code) of every entry of a stored atlas's ``orbit`` dimension, from its CF flags."""
+    orbit = dataset["orbit"]
+    codes = [int(code) for code in np.asarray(orbit.values).tolist()]
+    names = str(orbit.attrs.get("flag_meanings", "")).split()
+    if len(names) != len(codes):
+        raise BasinAtlasError(f"the 'orbit' coordinate holds {len(codes)} codes but its flag_meanings names "
+                              f"{len(names)} orbits ({names}); run basin-atlas verify on the store")
+    return tuple(zip(names, codes, strict=True))
 
 
 LABEL_FILL = -128
@@ -221,12 +291,15 @@ def select_slice(variable, selection: Mapping[str, float | None]):
     """The 2-D (x, v) slice of an atlas variable (``label``, ``steps``, ...) at the given values.
 
     ``selection`` maps parameter names and ``phase`` to values; an axis of length 1 needs none.
-    Every axis is matched by :func:`selection_index`, the rule of every query.
+    Every axis is matched by :func:`selection_index`, the rule of every query. The axes are the
+    variable's own (the thesis's :data:`DIMS`, or an [excitation] atlas's); a key given None is
+    "not given" and may name an axis the atlas does not have.
     """
-    unknown = sorted(set(selection) - set(DIMS[:6]))
+    axes = [dim for dim in variable.dims if dim not in ("x", "v", "orbit", "impact")]
+    unknown = sorted(key for key, value in selection.items() if key not in axes and value is not None)
     if unknown:
-        raise BasinAtlasError(f"selection has unknown key(s) {unknown}; valid keys are {list(DIMS[:6])}")
-    return variable.isel({dim: selection_index(dim, variable[dim].values, selection.get(dim)) for dim in DIMS[:6]})
+        raise BasinAtlasError(f"selection has unknown key(s) {unknown}; valid keys are {axes}")
+    return variable.isel({dim: selection_index(dim, variable[dim].values, selection.get(dim)) for dim in axes})
 
 
 def catalogue_variables(
@@ -468,6 +541,7 @@ def template_arrays(
     coords: Mapping[str, np.ndarray],
     chunks: Sequence[int],
     catalogue: Mapping[str, tuple[tuple[str, ...], np.ndarray, dict]],
+    orbits: Sequence[tuple[str, int]] | None = None,
 ) -> list[TemplateArray]:
     """Every array of the atlas template: ``label``/``steps`` (no data), coordinates, catalogue.
 
@@ -478,30 +552,43 @@ def template_arrays(
         coords: the eight dimension coordinates (:data:`DIMS`), 1-D float64 each.
         chunks: chunk shape over the eight dims (one chunk = one tile).
         catalogue: output of :func:`catalogue_variables`.
+        orbits: (name, code) of the ``orbit`` dimension of an [excitation] atlas (MODEL.md 10), whose
+            ``coords`` are its own dimensions (e.g. restitution, gamma, phase, x, v); None: the
+            thesis's :data:`DIMS` and :data:`ORBIT_NAMES`.
     """
     from zarr.codecs import ZstdCodec
 
-    missing = [dim for dim in DIMS if dim not in coords]
+    dims = DIMS if orbits is None else tuple(coords)
+    missing = [dim for dim in dims if dim not in coords]
     if missing:
-        raise BasinAtlasError(f"coords lacks dimensions {missing}; an atlas has all of {DIMS}")
-    shape = tuple(len(coords[dim]) for dim in DIMS)
+        raise BasinAtlasError(f"coords lacks dimensions {missing}; an atlas has all of {dims}")
+    shape = tuple(len(coords[dim]) for dim in dims)
     chunks = tuple(chunks)
     compressors = (ZstdCodec(level=3),)
+    label_attrs = dict(LABEL_ATTRS)
+    if orbits is not None:  # the flags name the atlas's own orbits (MODEL.md 10)
+        names = label_names(orbits)
+        label_attrs.update(long_name="orbit reached from the initial state (MODEL.md sections 4 and 10)",
+                           flag_values=list(names), valid_min=min(names), valid_max=max(names),
+                           flag_meanings=" ".join(names.values()))
     arrays = [
-        TemplateArray("label", DIMS, shape, np.dtype(np.int8), chunks, LABEL_FILL, dict(LABEL_ATTRS), compressors),
-        TemplateArray("steps", DIMS, shape, np.dtype(np.int16), chunks, STEPS_FILL, dict(STEPS_ATTRS), compressors),
+        TemplateArray("label", dims, shape, np.dtype(np.int8), chunks, LABEL_FILL, label_attrs, compressors),
+        TemplateArray("steps", dims, shape, np.dtype(np.int16), chunks, STEPS_FILL, dict(STEPS_ATTRS), compressors),
     ]
+    attributes = COORDINATE_ATTRS if orbits is None else {**COORDINATE_ATTRS, **EXCITATION_COORDINATE_ATTRS}
     # CF: no _FillValue on coordinate variables.
-    arrays += [_stored_array(dim, (dim,), np.asarray(coords[dim], dtype=np.float64), COORDINATE_ATTRS[dim],
-                             coordinate=True) for dim in DIMS]
-    arrays.append(_stored_array("orbit", ("orbit",), np.array(ORBIT_CODES, dtype=np.int8), ORBIT_ATTRS,
+    arrays += [_stored_array(dim, (dim,), np.asarray(coords[dim], dtype=np.float64), attributes[dim],
+                             coordinate=True) for dim in dims]
+    codes = ORBIT_CODES if orbits is None else tuple(code for _, code in orbits)
+    arrays.append(_stored_array("orbit", ("orbit",), np.array(codes, dtype=np.int8), orbit_attributes(orbits),
                                 coordinate=True))
     arrays += [_stored_array(name, dims, values, attrs) for name, (dims, values, attrs) in catalogue.items()]
     return arrays
 
 
-def margin_array(shape: Sequence[int], chunks: Sequence[int]) -> dict[str, Any]:
-    """Arguments of ``zarr.Group.create_array`` for the derived ``margin`` variable (orbit + :data:`DIMS`).
+def margin_array(shape: Sequence[int], chunks: Sequence[int], orbits: int = len(ORBIT_NAMES),
+                 dims: Sequence[str] = DIMS) -> dict[str, Any]:
+    """Arguments of ``zarr.Group.create_array`` for the derived ``margin`` variable (orbit + the atlas's ``dims``).
 
     Args:
         shape: the atlas shape over :data:`DIMS`.
@@ -509,16 +596,18 @@ def margin_array(shape: Sequence[int], chunks: Sequence[int]) -> dict[str, Any]:
             (parameters, phase) slice, up to :data:`MARGIN_CHUNK_EDGE` points per grid axis: a query
             reads one orbit's slice, and the one task per slice is the only writer of its chunks;
             a few large chunks cost finalize far fewer zarr calls than tile-sized ones.
+        orbits, dims: the length of the ``orbit`` dimension and the atlas's dimensions (an
+            [excitation] atlas's own; the thesis's by default).
     """
     from zarr.codecs import ZstdCodec
     spatial = tuple(min(int(n), MARGIN_CHUNK_EDGE) for n in shape[-2:])
     return {
         "name": "margin",
-        "shape": (len(ORBIT_NAMES), *shape),
+        "shape": (orbits, *shape),
         "chunks": (1, *(1 for _ in shape[:-2]), *spatial),
         "dtype": "int8",
         "fill_value": MARGIN_FILL,
         "compressors": (ZstdCodec(level=3),),
-        "dimension_names": ("orbit", *DIMS),
+        "dimension_names": ("orbit", *dims),
         "attributes": MARGIN_ATTRS,
     }

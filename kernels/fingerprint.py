@@ -28,7 +28,8 @@ from pathlib import Path
 #: variables (``catalogue``, which also runs ``balls.impact_sequence`` and
 #: ``states.classify_states``), and the certified regions of classification "certified"
 #: (``certify`` with ``interval``, ``interval_map`` and ``certificate``: labels, steps and the
-#: certificate variables).  Not listed,
+#: certificate variables), and an [excitation] atlas's labels, steps and catalogue (MODEL.md 10:
+#: ``sinusoid``'s solver and tile kernel, ``excitation``'s paddle, ``orbit_search``'s branches).  Not listed,
 #: because no stored value depends on them: ``errors`` (the exception class), ``budget`` and
 #: ``arguments`` (refusals of input before any work), ``chaos``
 #: (attractor studies, not stored in an atlas), ``continuation``, ``feasibility`` and
@@ -51,6 +52,9 @@ FINGERPRINT_MODULES = (
     "interval_map.py",
     "certificate.py",
     "certify.py",
+    "excitation.py",
+    "sinusoid.py",
+    "orbit_search.py",
 )
 
 #: Length of the fingerprint in hex characters (64 bits of SHA-256).

@@ -6,7 +6,7 @@ membership conventions below (RA membership is a margin radius of 1; MARGIN read
 Every kernel works on one int8 slice ``labels[ix, iv]`` (codes of MODEL.md section 4) on the
 uniform grid ``x = x0 + ix*dx`` [m], ``v = v0 + iv*dv`` [m/s], passed as one tuple
 ``grid = (x0, dx, v0, dv)`` (floats, spacings > 0), and a boolean lookup table
-``member[code + 1]`` (length 12, codes -1..10; see :func:`membership_table`) that says which
+``member[code + 1]`` (length 129, codes -1..127; see :func:`membership_table`) that says which
 codes count as the orbit being asked about.  They import numpy, numba and math only; names
 and units become arrays at the boundary (``atlas/query.py``).
 
@@ -86,12 +86,15 @@ MEMBER = 1
 #: A state closer than this fraction of a cell width (in both axes) to a grid point is on it.
 SNAP_TOLERANCE = 1e-9
 
-#: Length of a membership table: codes -1 (OUTSIDE) .. 10 (TOO_HIGH), indexed by code + 1.
-MEMBER_TABLE_SIZE = 12
+#: Length of a membership table: codes -1 (OUTSIDE) .. 127 (every int8 code), indexed by code + 1.
+#: MODEL.md 4's codes end at 10 (TOO_HIGH); an [excitation] atlas's own orbits also use 11..127 (MODEL.md 10).
+MEMBER_TABLE_SIZE = 129
 
-#: The orbit codes ``predict`` chooses from (P11 .. P21, MODEL.md section 4).
+#: The orbit codes ``predict`` chooses from: P11 .. P21 (MODEL.md section 4), and an [excitation]
+#: atlas's catalogue codes 1..7 and FIRST_CATALOGUE_CODE..127 (MODEL.md 10; 8, 9, 10 keep their meaning).
 FIRST_ORBIT_CODE = 1
 LAST_ORBIT_CODE = 7
+FIRST_CATALOGUE_CODE = 11
 
 #: Largest margin an int8 array can hold; :func:`basin_margin` saturates at or below it.
 MAX_MARGIN = 127
@@ -100,7 +103,7 @@ _OUTSIDE = -1
 
 
 def membership_table(codes):
-    """The boolean table ``member[code + 1]`` (length 12) that is True exactly for ``codes``.
+    """The boolean table ``member[code + 1]`` (length 129) that is True exactly for ``codes``.
 
     >>> membership_table((4, 5, 6)).nonzero()[0] - 1
     array([4, 5, 6])
@@ -112,7 +115,7 @@ def membership_table(codes):
     for code in np.asarray(list(codes), dtype=object).ravel():
         if isinstance(code, (bool, np.bool_)) or not isinstance(code, (int, np.integer)) or \
                 not FIRST_ORBIT_CODE - 1 <= code <= MEMBER_TABLE_SIZE - 2:
-            raise BasinAtlasError(f"codes contains {code!r}; valid member codes are 0..10 (OUTSIDE, -1, never counts)")
+            raise BasinAtlasError(f"codes contains {code!r}; valid member codes are 0..127 (OUTSIDE, -1, never counts)")
         table[code + 1] = True
     return table
 
@@ -314,7 +317,7 @@ def classify_one(labels, member, margin, grid, x, v, method_id, alpha, thickness
 
     Args:
         labels: int8 (nx, nv) label slice, nx, nv >= 2.
-        member: bool (12,) table ``member[code + 1]``; ``member[0]`` (OUTSIDE) must be False.
+        member: bool (129,) table ``member[code + 1]``; ``member[0]`` (OUTSIDE) must be False.
         margin: int8 (nx, nv) :func:`basin_margin` of ``member``, read by MARGIN only (any 2-D
             int8 array otherwise).
         grid: ``(x0 [m], dx [m], v0 [m/s], dv [m/s])``, the grid origin and spacings (> 0).
@@ -341,7 +344,7 @@ def classify_batch(labels, member, margin, grid, xs, vs, method_id, alpha, thick
 
 @jit
 def _is_orbit(code):
-    return code >= FIRST_ORBIT_CODE and code <= LAST_ORBIT_CODE
+    return (code >= FIRST_ORBIT_CODE and code <= LAST_ORBIT_CODE) or code >= FIRST_CATALOGUE_CODE
 
 
 @jit
@@ -632,7 +635,7 @@ def basin_margin(labels, member, limit=MAX_MARGIN):
 
     Args:
         labels: int8 (nx, nv) label slice.
-        member: bool (12,) table ``member[code + 1]``, see :func:`membership_table`.
+        member: bool (129,) table ``member[code + 1]``, see :func:`membership_table`.
         limit: saturation, an integer in [1, 127].
 
     >>> labels = np.ones((5, 5), dtype=np.int8)
@@ -646,7 +649,7 @@ def basin_margin(labels, member, limit=MAX_MARGIN):
         member = np.asarray(None)  # refused below, naming member
     if member.shape != (MEMBER_TABLE_SIZE,) or member.dtype != np.bool_:
         raise BasinAtlasError(
-            f"member must be a bool table of length {MEMBER_TABLE_SIZE} (codes -1..10); "
+            f"member must be a bool table of length {MEMBER_TABLE_SIZE} (codes -1..127); "
             f"got dtype {member.dtype} and shape {member.shape}; build one with membership_table(codes)"
         )
     limit = _margin_limit(limit)

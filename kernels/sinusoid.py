@@ -43,6 +43,7 @@ __all__ = [
     "classify_harmonic_ball",
     "harmonic_impact_sequence_kernel",
     "harmonic_impact_step",
+    "harmonic_phase_tile_kernel",
     "harmonic_state",
     "harmonic_tile_kernel",
     "next_harmonic_impact",
@@ -396,8 +397,17 @@ def harmonic_tile_kernel(xs, vs, exc, rules, gravity, restitution, catalogue, la
 
     R is MODEL.md section 5's set with the paddle's position x_p(0) as its floor.
     """
+    harmonic_phase_tile_kernel(xs, vs, exc, rules, gravity, restitution, catalogue, 0.0, label_out, steps_out)
+
+
+@jit
+def harmonic_phase_tile_kernel(xs, vs, exc, rules, gravity, restitution, catalogue, t0, label_out, steps_out):
+    """:func:`harmonic_tile_kernel` for balls at (xs[i], vs[j]) at ``t0`` [s] (an atlas's phase times T).
+
+    R's floor is the paddle's position x_p(t0); the ball starts in flight above it.
+    """
     height_limit = rules[2]
-    floor_position, _, _ = harmonic_state(exc[0], 0.0)
+    floor_position, _, _ = harmonic_state(exc[0], t0)
     for i in range(xs.shape[0]):
         for j in range(vs.shape[0]):
             if not in_region(xs[i], vs[j], floor_position, height_limit, gravity):
@@ -405,7 +415,7 @@ def harmonic_tile_kernel(xs, vs, exc, rules, gravity, restitution, catalogue, la
                 steps_out[i, j] = 0
                 continue
             label_out[i, j], steps_out[i, j] = classify_harmonic_ball(
-                exc, rules, gravity, restitution, catalogue, 0.0, xs[i], vs[j]
+                exc, rules, gravity, restitution, catalogue, t0, xs[i], vs[j]
             )
 
 

@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..kernels.orbit_search import catalogue_rows
 from .plan import Tile
 from .spec import AtlasSpec
 
@@ -22,7 +23,16 @@ def tile_inputs(spec: AtlasSpec, tile: Tile) -> tuple[np.ndarray, np.ndarray, di
     """A tile's ``simulate_tile`` inputs: x [m], v [m/s], parameters (as a dict), phase, settings (as a dict).
 
     The parameter bundles travel as plain dicts: they are rebuilt (and re-validated) in the task.
+    An [excitation] atlas's (MODEL.md 10) parameters are ``{"excitation": Harmonics, "restitution":
+    e, "catalogue": rows}``: the slice's paddle and its stable orbits' rows (``kernels.orbit_search.catalogue_rows``).
     """
+    if spec.excitation is not None:
+        position = spec.branch_path().index(tile.parameter_index)
+        parameters = {"excitation": spec.excitation_at(tile.parameter_index),
+                      "restitution": spec.parameters_at(tile.parameter_index).restitution,
+                      "catalogue": catalogue_rows(spec.branches, position)}
+        return (spec.x()[tile.x_start:tile.x_stop], spec.v()[tile.v_start:tile.v_stop], parameters,
+                spec.phases[tile.phase_index], spec.settings.as_dict())
     return (
         spec.x()[tile.x_start:tile.x_stop],
         spec.v()[tile.v_start:tile.v_stop],

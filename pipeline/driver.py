@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..atlas.schema import label_names
 from ..atlas.stores import StoreLocation
-from ..kernels import LABEL_NAMES
 from ..kernels.errors import BasinAtlasError
 from . import store as atlas_store
 from .cluster import bounded_call
@@ -251,7 +251,8 @@ def _build_under_lock(setup: _Setup, ledger: BuildLedger, created: bool) -> _Out
 
 def _report(spec: AtlasSpec, plan: TilePlan, outcome: _Outcome, started: float) -> BuildReport:
     counts = outcome.state.total_counts()
-    fractions = {LABEL_NAMES[code]: float(count) / float(counts.sum()) for code, count in zip(LABEL_NAMES, counts)}
+    names = label_names(plan.orbits if spec.excitation is not None else None)  # an excitation's own orbits
+    fractions = {names[code]: float(counts[code + 1]) / float(counts.sum()) for code in names}
     report = BuildReport(outcome.url, spec.spec_hash, len(plan.tiles), outcome.computed, outcome.resumed, fractions,
                          True, time.perf_counter() - started)
     logger.info("atlas %s complete: %d tiles (%d computed, %d resumed) in %.1f s",

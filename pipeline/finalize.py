@@ -187,7 +187,7 @@ class _FollowingChecks:
             self.calls.push(REHASH, (tasks.rehash_task, (self.run.location, self.rows[row]), self.digests.tiles.update))
 
     def _margin(self, grid_slice: GridSlice) -> None:
-        arguments = (self.run.location, grid_slice, self.shape, self.run.kept)
+        arguments = (self.run.location, grid_slice, self.shape, self.run.kept, self.run.plan.orbits)
         self.calls.push(MARGIN, (tasks.margin_task, arguments, self.digests.margin.update))
 
 

@@ -97,7 +97,10 @@ def template_catalogues(spec: AtlasSpec, pool=None) -> tuple[dict, dict | None]:
     """The orbit catalogue of every parameter combination, and (classification "certified") its certificates.
 
     ``pool``: the build's client; a sweep's uncached certificates are proven on it, one task a point.
+    An [excitation] spec's catalogue is its orbit branches (``spec.branches``, MODEL.md 10), without certificates.
     """
+    if spec.excitation is not None:
+        return spec.branches, None
     catalogues = {index: orbit_catalogue(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()}
     certificates = None
     if spec.settings.classification == "certified":

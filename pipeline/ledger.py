@@ -201,7 +201,9 @@ class LedgerState:
         n = len(plan.tiles)
         self.done = np.zeros(n, dtype=bool)
         self.hashes = np.zeros((n, 32), dtype=np.uint8)
-        self.counts = np.zeros((n, 12), dtype=np.int64)
+        # Counts of label codes -1..10, or up to the highest orbit code of an [excitation] atlas (MODEL.md 10).
+        width = max(12, max((code for _, code in getattr(plan, "orbits", ())), default=0) + 2)
+        self.counts = np.zeros((n, width), dtype=np.int64)
         #: An object-store tile's chunk MD5s (label, steps) as its writer recorded them, for the
         #: ETag check at finalize (pipeline.finalize); zero where none was recorded.
         self.chunk_md5 = np.zeros((n, 2, 16), dtype=np.uint8)
@@ -235,7 +237,7 @@ class LedgerState:
             if index is not None:
                 self.done[index] = True
                 self.hashes[index] = np.frombuffer(bytes.fromhex(record["hash"]), dtype=np.uint8)
-                self.counts[index] = record["counts"]
+                self.counts[index, :len(record["counts"])] = record["counts"]
                 md5 = record.get("chunk_md5")
                 self.chunk_md5[index] = 0
                 if isinstance(md5, dict) and all(isinstance(md5.get(name), str) for name in ("label", "steps")):

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import zarr
 
+from ..atlas.excitation_schema import branch_catalogue_variables, excitation_attributes
 from ..atlas.schema import append_history as history_line
 from ..atlas.schema import catalogue_variables, global_attributes, margin_array, template_arrays
 from ..atlas.stores import StoreLocation, ignoring_build_files
@@ -46,6 +47,7 @@ __all__ = [
     "TemplateContents",
     "add_margin_array",
     "append_history",
+    "atlas_catalogue",
     "consolidate",
     "consolidate_through_zarr",
     "create_template",
@@ -104,12 +106,27 @@ def template_contents(spec: AtlasSpec, plan: TilePlan, catalogues: dict, certifi
     attrs = global_attributes(title=spec.title, spec_toml=spec.to_toml(), spec_hash=spec.spec_hash,
                               classification=spec.settings.classification,
                               design_restitution=spec.parameters.design_restitution)
-    catalogue = catalogue_variables(catalogues, plan.shape[:5], certificates)
-    template = template_arrays(coords, plan.chunks, catalogue)
+    catalogue = atlas_catalogue(spec, catalogues, certificates)
+    excitation = spec.excitation is not None
+    if excitation:
+        attrs.update(excitation_attributes(spec.excitation, spec.paddle))
+    template = template_arrays(coords, plan.chunks, catalogue, plan.orbits if excitation else None)
     arrays = [array.create_arguments() for array in template]
     if margin:
-        arrays.append(margin_array(plan.shape, plan.chunks))
+        arrays.append(margin_array(plan.shape, plan.chunks, len(plan.orbits), plan.dims))
     return TemplateContents(attrs, arrays, {array.name: array.data for array in template if array.data is not None})
+
+
+def atlas_catalogue(spec: AtlasSpec, catalogues, certificates: dict | None = None) -> dict:
+    """The catalogue variables of ``spec``'s atlas from :func:`.initialize.template_catalogues`'s result.
+
+    The thesis designs: ``atlas.schema.catalogue_variables``; an [excitation] atlas (MODEL.md 10):
+    its branches' (``catalogues`` is ``spec.branches``), ``atlas.excitation_schema.branch_catalogue_variables``.
+    """
+    lengths = [len(values) for values in spec.parameter_axes().values()]
+    if spec.excitation is not None:
+        return branch_catalogue_variables(catalogues, spec.branch_path(), spec.parameter_dims, lengths)
+    return catalogue_variables(catalogues, lengths, certificates)
 
 
 def write_template(store, contents: TemplateContents) -> dict[str, dict]:
@@ -203,7 +220,7 @@ def add_margin_array(store, plan: TilePlan) -> None:
     """Add the (empty) derived ``margin`` array to an initialized store, unless it is there already."""
     group = zarr.open_group(StoreLocation.of(store).zarr_store(), mode="r+", use_consolidated=False)
     if "margin" not in group:
-        group.create_array(**margin_array(plan.shape, plan.chunks))
+        group.create_array(**margin_array(plan.shape, plan.chunks, len(plan.orbits), plan.dims))
 
 
 def open_group(store):

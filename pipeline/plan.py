@@ -15,8 +15,9 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 
-from ..atlas.schema import slice_id
-from .spec import PARAMETER_DIMS, AtlasSpec
+from ..atlas.schema import DIMS, slice_id
+from ..kernels.labels import LABEL_CODES, ORBIT_NAMES
+from .spec import AtlasSpec
 
 __all__ = ["GridSlice", "Tile", "TilePlan"]
 
@@ -26,7 +27,7 @@ class Tile:
     """One tile: a chunk of the atlas.
 
     Attributes:
-        parameter_index: index into the five parameter axes (atlas order).
+        parameter_index: index into the parameter axes (atlas order: five for the thesis designs).
         phase_index: index into the phase axis.
         x_block, v_block: chunk index along x and v.
         x_start, x_stop, v_start, v_stop: the grid-point slice the tile covers (stop exclusive).
@@ -43,7 +44,7 @@ class Tile:
 
     @property
     def chunk_coords(self) -> tuple[int, ...]:
-        """The tile's chunk-grid coordinates over the eight atlas dimensions."""
+        """The tile's chunk-grid coordinates over the atlas dimensions (parameters, phase, x, v)."""
         return (*self.parameter_index, self.phase_index, self.x_block, self.v_block)
 
     @property
@@ -63,7 +64,7 @@ class Tile:
 
     @property
     def region(self) -> tuple[slice, ...]:
-        """The tile's region of an eight-dimensional atlas array."""
+        """The tile's region of an atlas array (parameters, phase, x, v)."""
         scalar = tuple(slice(i, i + 1) for i in (*self.parameter_index, self.phase_index))
         return (*scalar, slice(self.x_start, self.x_stop), slice(self.v_start, self.v_stop))
 
@@ -101,19 +102,24 @@ class TilePlan:
     """Every tile of an atlas, in a fixed order, with the array shape and chunk shape they imply.
 
     Attributes:
-        shape: the ``label`` array's shape, the eight dimensions of the schema.
+        shape: the ``label`` array's shape over ``dims``.
         chunks: its chunk shape: one tile of one (parameters, phase) slice.
         tiles: every :class:`Tile`, in plan order.
+        dims: the atlas's dimensions (the schema's eight for the thesis designs; an [excitation]
+            atlas's own, MODEL.md 10).
+        orbits: (name, label code) of the ``orbit`` dimension, in storage order.
     """
 
     shape: tuple[int, ...]
     chunks: tuple[int, ...]
     tiles: tuple[Tile, ...]
+    dims: tuple[str, ...] = DIMS
+    orbits: tuple[tuple[str, int], ...] = tuple((name, LABEL_CODES[name]) for name in ORBIT_NAMES)
 
     @classmethod
     def from_spec(cls, spec: AtlasSpec) -> TilePlan:
         """Cut the spec's atlas into tiles of ``spec.tile_x`` x ``spec.tile_v`` grid points."""
-        axis_lengths = [len(spec.axis_values(dim)) for dim in PARAMETER_DIMS]
+        axis_lengths = [len(spec.axis_values(dim)) for dim in spec.parameter_dims]
         nx, nv = spec.grid_x.n, spec.grid_v.n
         tile_x, tile_v = min(spec.tile_x, nx), min(spec.tile_v, nv)
         tiles = []
@@ -129,7 +135,7 @@ class TilePlan:
                         )
         shape = (*axis_lengths, len(spec.phases), nx, nv)
         chunks = (*(1,) * len(axis_lengths), 1, tile_x, tile_v)
-        return cls(shape, chunks, tuple(tiles))
+        return cls(shape, chunks, tuple(tiles), spec.dims, spec.orbits)
 
     def by_id(self) -> dict[str, Tile]:
         """The tiles keyed by :attr:`Tile.tile_id`."""

@@ -39,6 +39,8 @@ from ..kernels.budget import MAX_ALLOCATION_BYTES
 
 __all__ = [
     "CLUSTER_KINDS",
+    "EXCITATION_GAMMA_KEY",
+    "EXCITATION_SPEC_KEYS",
     "MAX_AXIS_POINTS",
     "MAX_COORDINATE",
     "MAX_GRID_POINTS",
@@ -104,6 +106,9 @@ SWEEPABLE_KEYS: dict[str, str] = {
     for (section, key), field in MODEL_KEYS.items()
     if field == dim
 }
+
+#: The sweep key of an [excitation] spec's Gamma (MODEL.md 10); its atlas dimension is ``gamma``.
+EXCITATION_GAMMA_KEY = "excitation.gamma"
 
 #: A dask scheduler's address, as distributed.Client takes it (checked before connecting: a malformed
 #: one would make the client retry a name lookup for its whole timeout).
@@ -171,6 +176,16 @@ SPEC_KEYS: tuple[Key, ...] = (
     Key("cluster.slurm", "local_directory", _SLURM_TEXT, None, "path", "worker scratch directory", hashed=False),
     Key("cluster.slurm", "log_directory", _SLURM_TEXT, None, "path", "SLURM log directory", hashed=False),
 )
+
+#: Keys only an [excitation] spec (MODEL.md 10) has besides :data:`SPEC_KEYS` (its [excitation] section
+#: itself is checked by ``kernels.excitation.excitation_from_mapping``).
+EXCITATION_SPEC_KEYS: tuple[Key, ...] = (
+    Key("sweep", f'"{EXCITATION_GAMMA_KEY}"', Optional(RealList(Real(0.0, 1e6, low_open=True), 1, MAX_SWEEP_VALUES,
+                                                                increasing=True)),
+        None, "1", "values of the excitation's Gamma = A omega^2 / g as an atlas axis (strictly increasing); "
+        "absent: not swept"),
+)
+
 
 def spec_reference() -> str:
     """The Markdown reference page of every spec key: the atlas spec's table, then the study specs'."""

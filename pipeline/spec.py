@@ -42,9 +42,14 @@ from ..kernels.budget import check_flight
 from ..kernels.catalogue import orbit_catalogue
 from ..kernels.designs import SwitchedPaddle, chaos_trajectory, transfer_trajectory
 from ..kernels.errors import BasinAtlasError
+from ..kernels.excitation import Harmonics, excitation_from_mapping
+from ..kernels.labels import LABEL_CODES, ORBIT_NAMES
+from ..kernels.orbit_search import sweep_branches
 from ..kernels.params import short_repr
 from .cluster import ClusterSpec, SlurmSpec
 from .schema_spec import (
+    EXCITATION_GAMMA_KEY,
+    EXCITATION_SPEC_KEYS,
     MAX_AXIS_POINTS,
     MAX_COORDINATE,
     MAX_GRID_POINTS,
@@ -82,13 +87,25 @@ __all__ = [
 
 #: The five parameter dimensions of the atlas, in order (the atlas adds phase, x, v after them).
 PARAMETER_DIMS: tuple[str, ...] = SCHEMA_PARAMETER_DIMS
+#: The parameter dimensions of an [excitation] atlas (MODEL.md 10): the restitution e and Gamma.
+EXCITATION_PARAMETER_DIMS: tuple[str, ...] = ("restitution", "gamma")
+#: An [excitation] spec's sweep keys -> its parameter dimensions, in atlas dimension order.
+EXCITATION_SWEEP_KEYS: dict[str, str] = {"model.restitution": "restitution", EXCITATION_GAMMA_KEY: "gamma"}
+#: The sections (and, where restricted, keys) an [excitation] spec may hold besides [excitation]: the
+#: thesis paddle's sections ([stabilizing], [chaos], [transition]) mean nothing for it.
+EXCITATION_SECTIONS: dict[str, tuple[str, ...] | None] = {
+    "title": None, "model": ("gravity", "restitution"), "simulation": None, "switch": ("phase",), "grid": None,
+    "sweep": tuple(EXCITATION_SWEEP_KEYS), "tiles": None, "cluster": None,
+}
+#: The phase of an [excitation] atlas's initial states when [switch] phase is not given (t0 = 0).
+EXCITATION_DEFAULT_PHASES = (0.0,)
 
 GRID_AXIS_KEYS = ("min", "max", "n")
 
 #: Section -> its hashed keys (a grid axis is one inline table), in canonical (spec file) order:
 #: the schema's, pipeline.schema_spec.SPEC_KEYS.
 _SECTIONS: dict[str, tuple[str, ...]] = {}
-for _key in SPEC_KEYS:
+for _key in (*SPEC_KEYS, *EXCITATION_SPEC_KEYS):  # an excitation's keys are written only when set
     if _key.section and _key.hashed:
         _name = _key.path[len(_key.section.split("."))]
         _SECTIONS.setdefault(_key.section, ())
@@ -96,6 +113,8 @@ for _key in SPEC_KEYS:
             _SECTIONS[_key.section] += (_name,)
 _SECTIONS["cluster"] = tuple(field.name for field in dataclasses.fields(ClusterSpec))
 _SLURM_KEYS = tuple(field.name for field in dataclasses.fields(SlurmSpec))
+#: Every sweep key -> its atlas dimension (the thesis's and an excitation's Gamma).
+_SWEEP_DIMS: dict[str, str] = {**SWEEPABLE_KEYS, **EXCITATION_SWEEP_KEYS}
 
 
 class SpecError(BasinAtlasError):
@@ -129,6 +148,10 @@ class AtlasSpec:
         sweep: (dotted key, values) pairs, in atlas dimension order; values increasing.
         tile_x, tile_v: tile size in grid points (a tile is one zarr chunk and one write task).
         cluster: execution settings, excluded from :attr:`spec_hash`.
+        excitation: the ``[excitation]`` section as canonical (key, value) pairs (MODEL.md 10), or
+            None for the thesis designs. An excitation atlas's parameter dimensions are
+            :data:`EXCITATION_PARAMETER_DIMS`, its phase is the paddle's phase of the initial state
+            (t0 = phase T) and its orbits are the sweep's own catalogue (:attr:`branches`).
     """
 
     title: str
@@ -141,28 +164,83 @@ class AtlasSpec:
     tile_x: int
     tile_v: int
     cluster: ClusterSpec = field(default_factory=ClusterSpec, compare=False)
+    excitation: tuple[tuple[str, Any], ...] | None = None
+
+    @property
+    def parameter_dims(self) -> tuple[str, ...]:
+        """The atlas's parameter dimensions, in order: :data:`PARAMETER_DIMS`, or an excitation's (e, Gamma)."""
+        return PARAMETER_DIMS if self.excitation is None else EXCITATION_PARAMETER_DIMS
+
+    @property
+    def dims(self) -> tuple[str, ...]:
+        """Every dimension of the atlas's ``label``, in storage order: the parameters, phase, x, v."""
+        return (*self.parameter_dims, "phase", "x", "v")
+
+    @cached_property
+    def paddle(self) -> Harmonics | None:
+        """The excitation's paddle at the spec's base values (a ``kernels.excitation.Harmonics``), or None."""
+        if self.excitation is None:
+            return None
+        return excitation_from_mapping(dict(self.excitation), self.parameters.gravity)
 
     def axis_values(self, dim: str) -> tuple[float, ...]:
         """Values of a parameter dimension or of ``"phase"``; an unswept parameter has its base value."""
         if dim == "phase":
             return self.phases
-        if dim not in PARAMETER_DIMS:
-            raise BasinAtlasError(f"dim={dim!r} is not an atlas parameter axis; valid axes are {[*PARAMETER_DIMS, 'phase']}")
-        swept = {SWEEPABLE_KEYS[key]: values for key, values in self.sweep}
+        if dim not in self.parameter_dims:
+            raise BasinAtlasError(f"dim={dim!r} is not an atlas parameter axis; valid axes are "
+                                  f"{[*self.parameter_dims, 'phase']}")  # fmt: skip
+        swept = {_SWEEP_DIMS[key]: values for key, values in self.sweep}
+        if dim == "gamma":
+            return swept.get(dim, (self.paddle.gamma,))
         return swept.get(dim, (getattr(self.parameters, dim),))
 
     def parameter_axes(self) -> dict[str, tuple[float, ...]]:
-        """The five parameter dimensions and their values, in atlas order."""
-        return {dim: self.axis_values(dim) for dim in PARAMETER_DIMS}
+        """The parameter dimensions and their values, in atlas order."""
+        return {dim: self.axis_values(dim) for dim in self.parameter_dims}
 
     def coordinates(self) -> dict[str, Any]:
         """The values of every atlas dimension, in atlas order: the five parameters, phase, x [m], v [m/s]."""
         return {**self.parameter_axes(), "phase": self.phases, "x": self.x(), "v": self.v()}
 
     def parameters_at(self, index: tuple[int, ...]) -> ModelParameters:
-        """The model parameters at an index into the five parameter axes (atlas order)."""
-        values = {dim: self.axis_values(dim)[i] for dim, i in zip(PARAMETER_DIMS, index, strict=True)}
+        """The model parameters at an index into the parameter axes (atlas order; an excitation's Gamma aside)."""
+        values = {dim: self.axis_values(dim)[i] for dim, i in zip(self.parameter_dims, index, strict=True)
+                  if dim != "gamma"}
         return self.parameters.replace(**values)
+
+    def excitation_at(self, index: tuple[int, ...]) -> Harmonics:
+        """An excitation atlas's paddle at an index into its parameter axes (Gamma replaced when swept)."""
+        if self.excitation is None:
+            raise BasinAtlasError("this spec has no [excitation] section: its paddle is the thesis's switched design")
+        gamma = dict(zip(self.parameter_dims, index, strict=True))["gamma"]
+        swept = dict(self.sweep).get(EXCITATION_GAMMA_KEY)
+        return self.paddle if swept is None else self.paddle.replace(gamma=swept[gamma])
+
+    def branch_path(self) -> list[tuple[int, ...]]:
+        """An excitation atlas's parameter indices in the order its orbit branches are continued.
+
+        Consecutive entries are neighbours (rows of Gamma run alternately up and down), so each
+        continuation step is short (MODEL.md 10: orbits matched across the sweep by continuation).
+        """
+        n_e, n_gamma = (len(self.axis_values(dim)) for dim in EXCITATION_PARAMETER_DIMS)
+        return [(i, j) for i in range(n_e) for j in (range(n_gamma) if i % 2 == 0 else range(n_gamma - 1, -1, -1))]
+
+    @cached_property
+    def branches(self) -> list | None:
+        """An excitation atlas's orbit branches (``kernels.orbit_search.sweep_branches`` along
+        :meth:`branch_path`), or None for the thesis designs. Deterministic: verify recomputes them."""
+        if self.excitation is None:
+            return None
+        slices = [(self.excitation_at(index), self.parameters_at(index).restitution) for index in self.branch_path()]
+        return sweep_branches(slices)
+
+    @cached_property
+    def orbits(self) -> tuple[tuple[str, int], ...]:
+        """(name, label code) of every orbit of the atlas's ``orbit`` dimension, in storage order."""
+        if self.excitation is None:
+            return tuple((name, LABEL_CODES[name]) for name in ORBIT_NAMES)
+        return tuple((name, code) for branch in self.branches for code, name in zip(branch.codes, branch.names))
 
     def parameter_indices(self) -> list[tuple[int, ...]]:
         """Every index into the five parameter axes, in C order."""
@@ -182,11 +260,18 @@ class AtlasSpec:
         ``parse_spec(spec.to_toml()) == spec``. Without ``include_cluster`` it is the hashed content.
         """
         lines = [f"title = {toml_value(self.title)}"]
+        if self.excitation is not None:
+            lines += ["", "[excitation]", *(f"{toml_key(key)} = {toml_value(value)}" for key, value in self.excitation)]
         for section, keys in _SECTIONS.items():
             if section == "cluster":
                 continue
+            if self.excitation is not None and section not in EXCITATION_SECTIONS:
+                continue
             lines += ["", f"[{section}]"]
             for key in keys:
+                if self.excitation is not None and EXCITATION_SECTIONS[section] not in (None, ()) and \
+                        key not in EXCITATION_SECTIONS[section]:
+                    continue
                 value = self._content_value(section, key)
                 if value is not None:
                     lines.append(f"{toml_key(key)} = {toml_value(value)}")
@@ -223,6 +308,8 @@ BUILTIN_SPEC_FOLDER = Path(__file__).parent.parent / "workflows" / "specs"
 #: Built-in specs of the atlas-free studies (``basin-atlas feasibility``, ``stability``; format
 #: :mod:`atlas.study_spec`): they live in the same folder but are not atlas specs.
 STUDY_SPEC_NAMES = ("feasibility", "stability", "vibrated")
+#: Study specs that are atlas specs too: the five-line vibrated ball builds a (Gamma, e) atlas (MODEL.md 10).
+ATLAS_STUDY_SPEC_NAMES = ("vibrated",)
 
 
 def builtin_spec_names() -> list[str]:
@@ -232,7 +319,7 @@ def builtin_spec_names() -> list[str]:
     True
     """
     names = (path.stem for path in BUILTIN_SPEC_FOLDER.glob("*.toml"))
-    return sorted(name for name in names if name not in STUDY_SPEC_NAMES)
+    return sorted(name for name in names if name not in STUDY_SPEC_NAMES or name in ATLAS_STUDY_SPEC_NAMES)
 
 
 def builtin_spec_text(name: str) -> str:
@@ -291,10 +378,8 @@ def spec_from_mapping(data: Mapping[str, Any], source: str = "<spec>") -> AtlasS
     check = _Checker(source)
     if not isinstance(data, Mapping):
         raise check.fail("the spec", data, "expected a table of sections")
-    if "excitation" in data:  # MODEL.md 10: read by the vibrated-ball studies, not (yet) stored as an atlas
-        raise SpecError(f"{source}: an [excitation] spec (MODEL.md 10) is run by `basin-atlas bifurcation SPEC` "
-                        "(the bifurcation diagram, and --basins for its (Gamma, e) sweep); `basin-atlas build` "
-                        "does not store excitation atlases yet")  # fmt: skip
+    if "excitation" in data:  # MODEL.md 10: the paddle is the spec's own periodic excitation
+        return _excitation_spec(check, data)
     values = read_tables(SPEC_KEYS, data, source, error=SpecError)
     title = values["", "title"]
     parameters = _parameters(check, values)
@@ -310,6 +395,93 @@ def spec_from_mapping(data: Mapping[str, Any], source: str = "<spec>") -> AtlasS
     _check_designs(check, parameters, sweep)
     _check_buildable(check, spec)
     return spec
+
+
+def _excitation_spec(check: _Checker, data: Mapping[str, Any]) -> AtlasSpec:
+    """An [excitation] spec (MODEL.md 10): the paddle, e and Gamma axes, the phase of the initial states.
+
+    Only :data:`EXCITATION_SECTIONS` may appear beside [excitation]; each key is checked by its
+    schema entry, the excitation by ``kernels.excitation.excitation_from_mapping`` at every Gamma.
+    """
+    source = check.source
+    for section, table in data.items():
+        if section == "excitation":
+            continue
+        if section not in EXCITATION_SECTIONS:
+            raise SpecError(f"{source}: section [{section}] is not valid beside [excitation] (it describes the "
+                            f"thesis's switched paddle); valid sections are {['excitation', *EXCITATION_SECTIONS]}")
+        allowed = EXCITATION_SECTIONS[section]
+        if allowed is not None and isinstance(table, Mapping):
+            extra = sorted(set(table) - set(allowed))
+            if extra:
+                raise SpecError(f"{source}: unknown key(s) {extra} in [{section}] of an [excitation] spec; valid keys "
+                                f"there are {list(allowed)}")
+    section = data["excitation"]
+    if not isinstance(section, Mapping):
+        raise check.fail("[excitation]", section, "expected a table (kind, gamma or amplitude, frequency, phase)")
+    values = read_tables((*SPEC_KEYS, *EXCITATION_SPEC_KEYS),
+                         {key: value for key, value in data.items() if key != "excitation"}, source, error=SpecError)
+    parameters = check.build(ModelParameters, {"gravity": values["model", "gravity"],
+                                               "restitution": values["model", "restitution"]},
+                             {"gravity": "[model] gravity", "restitution": "[model] restitution"})
+    table = _excitation_table(check, section)
+    try:
+        paddle = excitation_from_mapping(dict(table), parameters.gravity, source=f"{source}: [excitation]")
+    except BasinAtlasError as error:
+        raise SpecError(str(error)) from None
+    if not isinstance(paddle, Harmonics):
+        raise SpecError(f"{source}: [excitation] kind = {section.get('kind')!r} is not simulated by basin-atlas build; "
+                        "valid kinds there are ['sinusoid', 'harmonics']")
+    simulation = {key: values["simulation", key] for key in SIMULATION_KEYS}
+    if "classification" not in data.get("simulation", {}):
+        simulation["classification"] = "model"  # the certified default needs the thesis's certificates
+    settings = check.build(SimulationSettings, simulation, {key: f"[simulation] {key}" for key in SIMULATION_KEYS})
+    if settings.classification != "model":
+        raise check.fail("[simulation] classification", settings.classification,
+                         "an [excitation] atlas classifies by MODEL.md 4's test only: 'model'")
+    phases = values["switch", "phase"] if "phase" in data.get("switch", {}) else EXCITATION_DEFAULT_PHASES
+    sweep = []
+    for key, dim in EXCITATION_SWEEP_KEYS.items():
+        axis = values["sweep", f'"{key}"']
+        if axis is None:
+            continue
+        for position, value in enumerate(axis):
+            label = f'[sweep] "{key}"[{position}]'
+            if dim == "gamma":
+                try:
+                    paddle.replace(gamma=value)
+                except BasinAtlasError as error:
+                    raise SpecError(f"{source}: {label} = {value!r} is invalid: {error}") from None
+            else:
+                check.build(ModelParameters, {**parameters.as_dict(), dim: value}, {dim: label})
+        sweep.append((key, tuple(axis)))
+    sweep = tuple(sweep)
+    gammas = dict(sweep).get(EXCITATION_GAMMA_KEY, (paddle.gamma,))
+    # MODEL.md 5 with the paddle's lowest position over the sweep as the floor: x in [-max A, h_max].
+    lowest = -max(paddle.replace(gamma=gamma).max_position for gamma in gammas) if EXCITATION_GAMMA_KEY in dict(sweep) \
+        else -paddle.max_position
+    grid_x, grid_v = _grid(check, values, parameters, settings, sweep, lowest=lowest)
+    spec = AtlasSpec(values["", "title"], parameters, settings, tuple(phases), grid_x, grid_v, sweep,
+                     values["tiles", "x"], values["tiles", "v"], _cluster(values), table)
+    _check_size(check, spec)
+    return spec
+
+
+def _excitation_table(check: _Checker, section: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
+    """The [excitation] section in canonical order, every default written (its hashed form)."""
+    kind = section.get("kind", "sinusoid")
+    defaults = {"sinusoid": (("kind", "sinusoid"), ("gamma", None), ("amplitude", None), ("frequency", None),
+                             ("phase", 0.0)),
+                "harmonics": (("kind", "harmonics"), ("amplitudes", None), ("harmonics", None), ("phases", None),
+                              ("frequency", None))}
+    if kind not in defaults:  # excitation_from_mapping names the kinds (and refuses unknown keys) first
+        return tuple(section.items())
+    table = []
+    for key, default in defaults[kind]:
+        value = section.get(key, default)
+        if value is not None:
+            table.append((key, list(value) if isinstance(value, (list, tuple)) else value))
+    return tuple(table) + tuple((key, value) for key, value in section.items() if key not in dict(defaults[kind]))
 
 
 def _parameters(check: _Checker, values: Mapping[tuple[str, str], Any]) -> ModelParameters:
@@ -332,10 +504,11 @@ def _sweep(check: _Checker, values: Mapping[tuple[str, str], Any], parameters: M
     return tuple(sweep)
 
 
-def _grid(check, values, parameters, settings, sweep) -> tuple[GridAxis, GridAxis]:
+def _grid(check, values, parameters, settings, sweep, lowest=None) -> tuple[GridAxis, GridAxis]:
     # MODEL.md section 5: x in [-A, h_max], |v| <= sqrt(2 g (h_max + A)). A swept stroke takes the
-    # largest A, so the one (x, v) grid of the atlas covers the set R of every slice.
-    stroke = max(dict(sweep).get("chaos.stroke", (parameters.stroke,)))
+    # largest A, so the one (x, v) grid of the atlas covers the set R of every slice. ``lowest``: an
+    # excitation's lowest paddle position [m] in place of -A.
+    stroke = max(dict(sweep).get("chaos.stroke", (parameters.stroke,))) if lowest is None else -lowest
     speed = math.sqrt(2 * parameters.gravity * (settings.height_limit + stroke))
     defaults = {"x": (-stroke, settings.height_limit), "v": (-speed, speed)}
     axes = []

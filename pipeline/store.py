@@ -161,12 +161,14 @@ def tile_hashes_document(spec_hash: str, tiles: dict[str, str], margin: dict[str
 
 
 def label_counts(label: np.ndarray) -> list[int]:
-    """How many points carry each label code -1..10 (12 counts, code order)."""
-    # Codes -1..10 viewed as uint8 (-1 is 255): no int64 copy of the tile.
+    """How many points carry each label code -1..10 (12 counts, code order), or -1..c for the
+    highest code c > 10 present (an [excitation] atlas's own orbit codes 11..127, MODEL.md 10)."""
+    # Codes viewed as uint8 (-1 is 255): no int64 copy of the tile.
     counts = np.bincount(np.ascontiguousarray(label, dtype=np.int8).reshape(-1).view(np.uint8), minlength=256)
-    if counts[11:255].any():
-        raise BasinAtlasError(f"labels outside the codes -1..10: {sorted(set(np.unique(label).tolist()) - set(range(-1, 11)))}")
-    return [int(counts[255]), *map(int, counts[:11])]
+    if counts[128:255].any():
+        raise BasinAtlasError(f"labels outside the codes -1..127: {sorted(set(np.unique(label).tolist()) - set(range(-1, 128)))}")
+    highest = max(10, int(np.flatnonzero(counts[:128]).max(initial=0)))
+    return [int(counts[255]), *map(int, counts[:highest + 1])]
 
 
 def stored_chunk_keys(store: str | Path, name: str) -> set[str]:

@@ -32,6 +32,7 @@ from ..kernels import (
 )
 from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import orbit_margin_into, own_basin_margin_in_bands
+from ..kernels.sinusoid import harmonic_phase_tile_kernel
 from . import store as atlas_store
 from .certificates import cached_certificates, tile_certificates
 from .chunks import TILE_VARIABLES, read_plane, write_plane, write_tile
@@ -42,6 +43,7 @@ from .plan import GridSlice, Tile
 from .spec import AtlasSpec
 
 __all__ = ["MARGIN_THREADS", "KeptLabels", "compute_tile_eagerly", "margin_task", "rehash_task", "simulate",
+           "simulate_excitation",
            "tile_task"]
 
 logger = logging.getLogger(__name__)
@@ -54,11 +56,27 @@ def simulate(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.n
     """``kernels.simulate_tile`` on a tile's inputs as :func:`.costs.tile_inputs` gives them (bundles as dicts).
 
     A certified tile takes its certificates through the caches (:func:`.certificates.cached_certificates`).
+    An [excitation] tile (``parameters`` holds its paddle, MODEL.md 10) runs
+    ``kernels.sinusoid.harmonic_phase_tile_kernel`` from t0 = phase T.
     """
+    if "excitation" in parameters:
+        return simulate_excitation(x, v, parameters, phase, settings)
     params, simulation = ModelParameters(**parameters), SimulationSettings(**settings)
     if simulation.classification == "certified":
         cached_certificates(params, simulation)
     return simulate_tile(x, v, params, phase, simulation)
+
+
+def simulate_excitation(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.ndarray, np.ndarray]:
+    """An [excitation] tile's ``label`` (int8) and ``steps`` (int16): balls at (x [m], v [m/s]) at t0 = phase T."""
+    paddle, simulation = parameters["excitation"], SimulationSettings(**settings)
+    x, v = np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64)
+    label = np.empty((x.size, v.size), dtype=np.int8)
+    steps = np.empty((x.size, v.size), dtype=np.int16)
+    harmonic_phase_tile_kernel(x, v, paddle.kernel_args(), simulation.kernel_args(), paddle.gravity,
+                               float(parameters["restitution"]), np.ascontiguousarray(parameters["catalogue"]),
+                               float(phase) * paddle.period, label, steps)  # fmt: skip
+    return label, steps
 
 
 def compute_tile_eagerly(spec: AtlasSpec, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
@@ -164,8 +182,11 @@ def rehash_task(store: str, tiles: list[Tile]) -> list[tuple[str, str]]:
 
 
 def margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int],
-                kept: KeptLabels | None = None) -> list[tuple[str, str]]:
+                kept: KeptLabels | None = None, orbits: tuple[tuple[str, int], ...] | None = None
+                ) -> list[tuple[str, str]]:
     """The ``margin`` of every orbit over one (parameters, phase) slice; returns (id, digest) per orbit.
+
+    ``orbits``: (name, code) of the atlas's ``orbit`` dimension (``TilePlan.orbits``); None: the thesis's.
 
     One task per slice reads the labels once (from ``kept`` when its tiles left them there); it is
     the only writer of that slice's margin chunks. A label chunk that does not decode gives every
@@ -173,21 +194,22 @@ def margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int],
     it and this slice's margin again.
     """
     leading = grid_slice.index
+    orbits = orbits if orbits is not None else tuple((name, LABEL_CODES[name]) for name in ORBIT_NAMES)
     try:
         labels = kept.take(grid_slice, shape) if kept is not None else None
         if labels is None:
             labels = read_plane(store, "label", leading, shape)
     except BasinAtlasError as error:
         logger.warning("margin of slice %s not computed: %s", grid_slice.slice_id, error)
-        return [(margin_id(orbit, grid_slice.slice_id), atlas_store.UNDECODABLE) for orbit in ORBIT_NAMES]
+        return [(margin_id(orbit, grid_slice.slice_id), atlas_store.UNDECODABLE) for orbit, _ in orbits]
     own = None  # set below, before any write runs
 
     def write(position: int) -> tuple[str, str]:
         # Orbit codes are single label codes: its margin is the own-label margin where the label is its code.
         margin = np.empty_like(own)
-        orbit_margin_into(labels, own, np.int8(LABEL_CODES[ORBIT_NAMES[position]]), margin)
+        orbit_margin_into(labels, own, np.int8(orbits[position][1]), margin)
         write_plane(store, "margin", (position, *leading), margin)
-        return margin_id(ORBIT_NAMES[position], grid_slice.slice_id), atlas_store.digest(margin)
+        return margin_id(orbits[position][0], grid_slice.slice_id), atlas_store.digest(margin)
 
     # The kernels, zstd and sha256 release the GIL: the seven orbits' margins are expanded, encoded
     # and hashed on MARGIN_THREADS threads. A slice's margin waits for its last tile, so at the end
@@ -196,4 +218,4 @@ def margin_task(store: str, grid_slice: GridSlice, shape: tuple[int, int],
         # The one raster pass in row bands on the same threads (a band per thread, for slices of
         # at least 2 x MARGIN_LIMIT rows a band).
         own = own_basin_margin_in_bands(labels, MARGIN_LIMIT, MARGIN_THREADS, pool.map)
-        return list(pool.map(write, range(len(ORBIT_NAMES))))
+        return list(pool.map(write, range(len(orbits))))

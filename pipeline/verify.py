@@ -21,7 +21,8 @@ from typing import ClassVar
 import numpy as np
 import zarr
 
-from ..atlas.schema import DIMS, catalogue_variables, margin_id
+from ..atlas.excitation_schema import excitation_attributes
+from ..atlas.schema import margin_id
 from ..atlas.stores import (
     StoreLocation,
     broken_metadata_file,
@@ -31,13 +32,12 @@ from ..atlas.stores import (
     reading_store,
 )
 from ..kernels.errors import BasinAtlasError
-from ..kernels.labels import ORBIT_NAMES
 from . import store as atlas_store
 from .chunks import read_plane, read_tile
 from .cluster import available_cores
 from .initialize import template_catalogues
 from .ledger import open_ledger
-from .metadata import open_group, read_root_attrs
+from .metadata import atlas_catalogue, open_group, read_root_attrs
 from .objects import read_store_file
 from .plan import Tile, TilePlan
 from .spec import AtlasSpec, parse_spec
@@ -262,7 +262,7 @@ def _check_margin(store: str | Path, status: StoreStatus, recorded: dict[str, st
     problems = []
     shape = (status.spec.grid_x.n, status.spec.grid_v.n)
     for grid_slice in status.plan.slices():
-        for position, orbit in enumerate(ORBIT_NAMES):
+        for position, (orbit, _) in enumerate(status.plan.orbits):
             margin_key = margin_id(orbit, grid_slice.slice_id)
             try:
                 leading = (position, *grid_slice.index)
@@ -301,7 +301,7 @@ def check_metadata(store: str | Path, status: StoreStatus) -> list[str]:
                     problems.append(f"the {name!r} array is missing ({name}/zarr.json)")
                 continue
             array = group[name]
-            lead = (len(ORBIT_NAMES),) if name == "margin" else ()
+            lead = (len(status.plan.orbits),) if name == "margin" else ()
             shape, chunks = (*lead, *status.plan.shape), (*(1,) * len(lead), *status.plan.chunks)
             if array.dtype != dtype:
                 problems.append(f"{name}/zarr.json has data type {array.dtype}; an atlas stores {np.dtype(dtype)}")
@@ -310,7 +310,7 @@ def check_metadata(store: str | Path, status: StoreStatus) -> list[str]:
                 problems.append(f"{name}/zarr.json has shape {array.shape} and chunks {array.chunks}; the stored "
                                 f"spec plans {shape} in chunks {chunks}")
         expected = status.spec.coordinates()
-        for dim in DIMS:
+        for dim in status.plan.dims:
             if dim not in group:
                 problems.append(f"the {dim!r} coordinate is missing ({dim}/zarr.json)")
                 continue
@@ -371,10 +371,8 @@ def check_contents(where: StoreLocation, group, spec: AtlasSpec, attrs: dict, *,
 
 
 def _check_catalogue(group, spec: AtlasSpec) -> list[str]:
-    axis_lengths = [len(values) for values in spec.parameter_axes().values()]
     try:
-        catalogues, certificates = _catalogues(spec)
-        expected = catalogue_variables(catalogues, axis_lengths, certificates)
+        expected = atlas_catalogue(spec, *_catalogues(spec))
     except Exception as error:  # noqa: BLE001 - the spec itself is checked elsewhere; this must not stop verify
         return [f"the orbit catalogue of the stored spec cannot be recomputed ({type(error).__name__}: {error})"]
     problems = []
@@ -405,6 +403,8 @@ def _catalogues(spec: AtlasSpec):
 def _check_attributes(attrs: dict, spec: AtlasSpec) -> list[str]:
     expected = {"title": spec.title, "spec_hash": spec.spec_hash, "classification": spec.settings.classification,
                 "id": f"basin-atlas-{spec.spec_hash[:16]}"}
+    if spec.excitation is not None:  # what the labels' paddle is (MODEL.md 10)
+        expected.update(excitation_attributes(spec.excitation, spec.paddle))
     design = spec.parameters.design_restitution
     problems = []
     for name, value in expected.items():

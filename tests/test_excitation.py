@@ -161,9 +161,9 @@ def test_the_five_line_vibrated_spec_and_its_checks():
         parse_vibrated_spec("title = 'x'\n")
 
 
-def test_an_atlas_spec_with_an_excitation_points_to_the_bifurcation_command():
+def test_the_five_line_spec_is_also_an_atlas_spec_over_e_and_gamma():
     from basin_atlas.pipeline import parse_spec
-    from basin_atlas.pipeline.spec import SpecError
 
-    with pytest.raises(SpecError, match="basin-atlas bifurcation SPEC"):
-        parse_spec('[excitation]\nkind = "sinusoid"\ngamma = 1.2\nfrequency = 10.0\n')
+    spec = parse_spec('[excitation]\nkind = "sinusoid"\ngamma = 1.2\nfrequency = 10.0\n')
+    assert spec.dims == ("restitution", "gamma", "phase", "x", "v")
+    assert spec.parameter_axes() == {"restitution": (0.8,), "gamma": (1.2,)}

@@ -15,8 +15,6 @@ KERNELS = Path(fingerprint.__file__).resolve().parent
 # errors, budget and arguments only refuse input before any work: no stored value depends on them.
 NOT_FINGERPRINTED = {"errors.py", "budget.py", "arguments.py", "chaos.py", "fingerprint.py", "__init__.py", "lazy.py",
                      "continuation.py", "feasibility.py", "impact_basin.py",  # studies, not stored in an atlas
-                     # The vibrated ball (MODEL.md 10): its basins and diagrams are studies, not yet stored atlases.
-                     "excitation.py", "sinusoid.py", "orbit_search.py",
                      # The online planner's decision screen: reads an atlas, writes none.
                      "screen.py"}
 
@@ -104,7 +102,8 @@ def test_the_list_covers_every_module_a_stored_value_imports():
         return modules
 
     # tile.simulate_tile -> label, steps; interpolate.basin_margin -> margin; catalogue -> orbit variables.
-    closure, frontier = set(), ["tile.py", "interpolate.py", "catalogue.py"]
+    # An [excitation] atlas (MODEL.md 10): sinusoid's tile kernel -> label, steps; orbit_search -> its catalogue.
+    closure, frontier = set(), ["tile.py", "interpolate.py", "catalogue.py", "sinusoid.py", "orbit_search.py"]
     while frontier:
         name = frontier.pop()
         if name not in closure:

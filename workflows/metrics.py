@@ -94,11 +94,18 @@ def _contraction_budget(spec):
     """
     import dataclasses
 
-    from ..atlas.metrics import BUDGET_FACTOR, contraction_budget
+    from ..atlas.metrics import BUDGET_FACTOR, contraction_budget, contraction_impacts
 
     if spec.settings.classification != "model":
         return spec
-    budgets = [contraction_budget(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()]
+    if spec.excitation is not None:  # MODEL.md 10: the sweep's own stable orbits (spec.branches)
+        needed = [(contraction_impacts(orbit.eigenvalue_modulus, orbit.l, spec.settings.orbit_tolerance), name)
+                  for branch in spec.branches if branch.codes for orbit in branch.orbits
+                  if orbit is not None and orbit.stable for name in branch.names[:1]]
+        budgets = [(math.ceil(BUDGET_FACTOR * impacts), name, impacts) for impacts, name in needed
+                   if math.isfinite(impacts)]
+    else:
+        budgets = [contraction_budget(spec.parameters_at(index), spec.settings) for index in spec.parameter_indices()]
     budget, orbit, impacts = max((entry for entry in budgets if entry[0] is not None), default=(None, None, 0.0))
     if budget is None or budget <= spec.settings.max_impacts:
         return spec

@@ -56,14 +56,17 @@ planner_method_option = click.option(
 def command(store, pattern, method, seed, measurement_noise, impact_time_noise, ideal, restitution_noise, give_up,
             figure, json_path, overwrite, **parameters):
     """Excite the balls with chaos and switch back when every ball lies in the basin of its wanted orbit."""
+    from ..atlas.model import require_switching
     from ..atlas.planner import DEFAULT_RESTITUTION_NOISE, plan
 
     check_output_file(json_path, "--json", suffixes=(".json",), overwrite=overwrite, what="JSON")
     check_output_file(figure, "--out", suffixes=(".png", ".pdf", ".svg"), overwrite=overwrite, what="image")
     if json_path is not None and figure is not None and Path(json_path).absolute() == Path(figure).absolute():
         raise BasinAtlasError(f"--json and --out are the same file {json_path!r}; give two paths")
+    atlas = open_store(store)
+    require_switching(atlas)  # an [excitation] atlas (MODEL.md 10): one clear line before any argument of the planner
     result = plan(
-        open_store(store), pattern, method=method, seed=seed, measurement_noise=measurement_noise,
+        atlas, pattern, method=method, seed=seed, measurement_noise=measurement_noise,
         restitution_noise=DEFAULT_RESTITUTION_NOISE if restitution_noise is None else restitution_noise,
         give_up=give_up, impact_time_noise=impact_time_noise, ideal=ideal, **selected(parameters),
     )  # fmt: skip

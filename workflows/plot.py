@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from ..kernels.errors import BasinAtlasError
-from ._options import check_output_file, open_store, overwrite_option, parameter_options, store_argument
+from ._options import check_output_file, open_store, overwrite_option, parameter_options, selected, store_argument
 from .outputs import IMAGE_SUFFIXES, file_description
 
 __all__ = ["command", "echo_figure"]
@@ -22,7 +22,8 @@ __all__ = ["command", "echo_figure"]
               help="One categorical map, or one panel per orbit as in thesis Fig. 3.3.")
 @click.option("--show", is_flag=True, default=False,
               help="Also open the figure in a window (needs a display and an interactive matplotlib backend).")
-@click.option("--phase", type=float, help="Switching phase (fraction of the chaos period).")
+@click.option("--phase", type=float, help="Switching phase (fraction of the chaos period; an [excitation] atlas's: "
+                                         "the paddle phase of the initial state).")
 @overwrite_option
 @parameter_options
 def command(store: str, out: str, layout: str, show: bool, overwrite: bool, **selection: float | None) -> None:
@@ -35,7 +36,7 @@ def command(store: str, out: str, layout: str, show: bool, overwrite: bool, **se
 
     check_output_file(out, "--out", suffixes=IMAGE_SUFFIXES, overwrite=overwrite, what="image")
     dataset = open_store(store).dataset
-    basin = select_slice(dataset.label, selection).load()
+    basin = select_slice(dataset.label, selected(selection)).load()
     unwritten = int((basin.values == LABEL_FILL).sum())
     if unwritten:
         raise BasinAtlasError(f"the selected slice of {store!r} has {unwritten} points never written (the build is "
