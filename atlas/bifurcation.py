@@ -85,10 +85,12 @@ class BifurcationDiagram:
 #: Sections and keys of a vibrated-ball spec (``[excitation]``'s keys: kernels.excitation.EXCITATION_KEYS).
 VIBRATED_SECTIONS = {
     "model": ("gravity", "restitution"),
-    "simulation": ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance"),
-    "grid": ("nx", "nv"),
+    "simulation": ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance", "classification"),
+    "grid": ("nx", "nv", "x", "v"),
     "sweep": ("excitation.gamma", "model.restitution"),
 }
+#: Sections of the same spec that only ``basin-atlas build`` reads (an [excitation] atlas spec, pipeline.spec).
+ATLAS_ONLY_SECTIONS = ("switch", "tiles", "cluster")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,7 +122,7 @@ def parse_vibrated_spec(text, source="<spec>"):
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise BasinAtlasError(f"{source} is not valid TOML: {error}") from None
-    unknown = sorted(set(data) - {"title", "excitation", *VIBRATED_SECTIONS})
+    unknown = sorted(set(data) - {"title", "excitation", *VIBRATED_SECTIONS, *ATLAS_ONLY_SECTIONS})
     if unknown:
         raise BasinAtlasError(f"{source}: unknown section(s) or key(s) {unknown}; valid are "
                               f"{['title', 'excitation', *VIBRATED_SECTIONS]}")  # fmt: skip
@@ -134,10 +136,13 @@ def parse_vibrated_spec(text, source="<spec>"):
     gravity = check_range("[model] gravity", model.get("gravity", GRAVITY), 0.0)
     restitution = check_range("[model] restitution", model.get("restitution", 0.8), 0.0, 1.0)
     excitation = excitation_from_mapping(data["excitation"], gravity, source=f"{source} [excitation]")
-    settings = SimulationSettings(**data.get("simulation", {}))
+    settings = SimulationSettings(**{"classification": "model", **data.get("simulation", {})})
     grid = data.get("grid", {})
-    nx = check_int("[grid] nx", grid.get("nx", 128), 2, 8192)
-    nv = check_int("[grid] nv", grid.get("nv", 128), 2, 8192)
+    # The atlas spec's form (x = { n = 256 }) or the short one (nx = 256); min and max are the atlas's own.
+    sizes = {axis: (grid[axis].get("n", 128) if isinstance(grid.get(axis), dict) else grid.get(f"n{axis}", 128))
+             for axis in ("x", "v")}
+    nx = check_int("[grid] nx", sizes["x"], 2, 8192)
+    nv = check_int("[grid] nv", sizes["v"], 2, 8192)
     sweep = data.get("sweep", {})
     gamma = getattr(excitation, "gamma", math.nan)
     gammas = tuple(check_range("[sweep] excitation.gamma", g, 0.0) for g in sweep.get("excitation.gamma", [gamma]))

@@ -21,7 +21,19 @@ import numpy as np
 
 from ..kernels.errors import BasinAtlasError
 
-__all__ = ["BRANCH_CATALOGUE_VARIABLES", "branch_catalogue_variables", "excitation_attributes", "stored_excitation"]
+__all__ = ["BRANCH_CATALOGUE_VARIABLES", "EXCITATION_STATE_FRAME", "branch_catalogue_variables", "excitation_attributes",
+           "orbit_meaning", "stored_excitation"]
+
+#: Where an [excitation] atlas's state (x, v) is measured from (the data card's and the C header's words).
+EXCITATION_STATE_FRAME = ("x [m] is the ball's position in the lab frame, the paddle's mean position being x = 0 (the "
+                          "paddle moves as x_p(t) = sum_j A_j sin(n_j 2 pi f t + phi_j)); v [m/s] is the ball's "
+                          "velocity, positive upward. Both are taken at the initial instant t0 = phase T.")
+
+
+def orbit_meaning(name: str) -> str:
+    """What an [excitation] atlas's orbit label means, in words (for a data card or a C header)."""
+    return (f"{name}: the orbit branch {name} of the excitation's own catalogue (found by Newton on the exact "
+            "impact map, one code = one branch in every slice of the sweep; MODEL.md 10)")
 
 #: Catalogue variables of an [excitation] atlas: name -> (dims before the parameter dims, long_name, units).
 BRANCH_CATALOGUE_VARIABLES: dict[str, tuple[tuple[str, ...], str, str | None]] = {
@@ -97,6 +109,10 @@ def excitation_attributes(table: Sequence[tuple[str, Any]], paddle: Any) -> dict
     """
     attrs: dict[str, Any] = {f"excitation_{key}": (list(value) if isinstance(value, (list, tuple)) else value)
                              for key, value in table}
+    attrs["summary"] = ("Basins of attraction of the periodic orbits of a ball bouncing on a periodically vibrated "
+                        "paddle (the classical vibrated ball, MODEL.md section 10), on a grid of ball states (x, v) at "
+                        "the initial instant, per paddle phase, restitution and peak paddle acceleration Gamma; the "
+                        "orbits are the excitation's own branches, found by Newton and matched by continuation.")
     attrs.update(excitation_period_s=float(paddle.period), excitation_amplitudes_m=paddle.amplitudes.tolist(),
                  excitation_harmonics=list(paddle.harmonics), excitation_phases_rad=list(paddle.phases),
                  excitation_frequency_hz=float(paddle.frequency),

@@ -25,6 +25,7 @@ from ..kernels.errors import BasinAtlasError
 from ..kernels.interpolate import NNA, RA, SNAP_TOLERANCE
 from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES, QUERY_ORBITS
 from . import schema
+from .excitation_schema import EXCITATION_STATE_FRAME, orbit_meaning
 from .glossary import LABEL_MEANINGS, STATE_FRAME, UNITS, VARIABLE_MEANINGS
 from .query import open_atlas
 
@@ -44,10 +45,21 @@ def _slice_data(store, phase, parameters):
     atlas = open_atlas(store)
     atlas_slice = atlas.slice(phase=phase, **parameters)
     dataset = atlas.dataset
-    selection = {dim: atlas_slice.selection.get(dim) for dim in schema.DIMS[:6]}
+    # The selection axes and orbits are the store's (an [excitation] atlas has its own, MODEL.md 10).
+    selection = {dim: atlas_slice.selection.get(dim) for dim in atlas.selection_dims}
     steps = schema.select_slice(dataset.steps, selection).transpose("x", "v").values
-    margin = np.stack([atlas_slice.margin(orbit, 1) for orbit in ORBIT_NAMES]).astype(np.int8)
+    margin = np.stack([atlas_slice.margin(orbit, 1) for orbit in atlas_slice.orbit_names]).astype(np.int8)
     return atlas_slice, dataset, selection, steps, margin
+
+
+def _labels_of(atlas_slice) -> tuple[dict, dict, dict]:
+    """(code -> name, code -> meaning, query orbit -> codes) of a slice: MODEL.md 4's, or an [excitation] atlas's."""
+    if atlas_slice.orbits is None:
+        return dict(LABEL_NAMES), dict(LABEL_MEANINGS), dict(QUERY_ORBITS)
+    names = schema.label_names(tuple(atlas_slice.orbits.items()))
+    meanings = {code: LABEL_MEANINGS[code] if code not in atlas_slice.orbits.values() else orbit_meaning(name)
+                for code, name in names.items()}
+    return names, meanings, {name: (code,) for name, code in atlas_slice.orbits.items()}
 
 
 def export_slice(store, out, *, format: str, phase: float | None = None, c_storage: str = "static",
@@ -70,12 +82,14 @@ def export_slice(store, out, *, format: str, phase: float | None = None, c_stora
     if format == "netcdf":
         _write_netcdf(out, atlas_slice, dataset, selection, steps, margin)
     elif format == "npz":
+        names = _labels_of(atlas_slice)[0]
+        codes = {name: code for code, name in names.items()}
         np.savez_compressed(out, label=atlas_slice.labels, steps=steps, margin=margin,
                             x=np.asarray(dataset.x.values), v=np.asarray(dataset.v.values),
-                            grid=np.array(atlas_slice.grid), orbit_names=np.array(ORBIT_NAMES),
-                            orbit_codes=np.array(schema.ORBIT_CODES, dtype=np.int8),
-                            label_codes=np.array(sorted(LABEL_NAMES), dtype=np.int8),
-                            label_names=np.array([LABEL_NAMES[c] for c in sorted(LABEL_NAMES)]),
+                            grid=np.array(atlas_slice.grid), orbit_names=np.array(atlas_slice.orbit_names),
+                            orbit_codes=np.array([codes[name] for name in atlas_slice.orbit_names], dtype=np.int8),
+                            label_codes=np.array(sorted(names), dtype=np.int8),
+                            label_names=np.array([names[c] for c in sorted(names)]),
                             selection=json.dumps(atlas_slice.selection), spec_hash=str(dataset.attrs.get("spec_hash")))
     else:
         out.write_text(c_header(atlas_slice, dataset.attrs, guard=_guard(out), steps=steps, margin=margin,
@@ -98,16 +112,23 @@ def _write_netcdf(out, atlas_slice, dataset, selection, steps, margin) -> None:
     import xarray as xr
 
     # No axis="X"/"Y": CF would take the state axes for longitude and latitude.
-    coords = {"x": ("x", np.asarray(dataset.x.values), schema.COORDINATE_ATTRS["x"]),
-              "v": ("v", np.asarray(dataset.v.values), schema.COORDINATE_ATTRS["v"]),
-              "orbit": ("orbit", np.array(schema.ORBIT_CODES, dtype=np.int8), _typed(schema.ORBIT_ATTRS, np.int8))}
-    for dim in schema.DIMS[:6]:
+    thesis = atlas_slice.orbits is None  # else an [excitation] atlas: its attributes are the store's (MODEL.md 10)
+
+    def attributes(name):
+        return schema.COORDINATE_ATTRS[name] if thesis else dict(dataset[name].attrs)
+
+    orbit_codes = schema.ORBIT_CODES if thesis else tuple(atlas_slice.orbits.values())
+    coords = {"x": ("x", np.asarray(dataset.x.values), attributes("x")),
+              "v": ("v", np.asarray(dataset.v.values), attributes("v")),
+              "orbit": ("orbit", np.array(orbit_codes, dtype=np.int8),
+                        _typed(schema.ORBIT_ATTRS if thesis else dict(dataset.orbit.attrs), np.int8))}
+    for dim in selection:
         coords[dim] = ((), float(dataset[dim].values[schema.selection_index(dim, dataset[dim].values,
                                                                              selection.get(dim))]),
-                       schema.COORDINATE_ATTRS[dim])
+                       attributes(dim))
     label = np.asarray(atlas_slice.labels, dtype=np.int8)
     data = {
-        "label": (("x", "v"), label, _typed(schema.LABEL_ATTRS, np.int8)),
+        "label": (("x", "v"), label, _typed(schema.LABEL_ATTRS if thesis else dict(dataset.label.attrs), np.int8)),
         "steps": (("x", "v"), np.asarray(steps, dtype=np.int16), _typed(schema.STEPS_ATTRS, np.int16)),
         "margin": (("orbit", "x", "v"), margin, _typed({k: v for k, v in schema.MARGIN_ATTRS.items()
                                                          if k != "margin_limit_cells"}, np.int8)),
@@ -144,16 +165,20 @@ def c_header(atlas_slice, attrs, *, guard: str = "BASIN_ATLAS_SLICE_H", steps=No
         guard: the include-guard macro.
         steps: the int16 (nx, nv) ``steps`` of the slice, or None (then the header has no steps table and
             ``BASIN_ATLAS_HAS_STEPS`` is 0).
-        margin: the int8 (7, nx, nv) margin, one per :data:`kernels.labels.ORBIT_NAMES`; None computes it from
-            the labels (:meth:`AtlasSlice.margin`).
+        margin: the int8 (orbits, nx, nv) margin, one per orbit of the slice (:data:`kernels.labels.ORBIT_NAMES`,
+            or an [excitation] atlas's own); None computes it from the labels (:meth:`AtlasSlice.margin`).
         storage: ``"static"`` tables, or ``"extern"`` declarations with the definitions behind
             ``BASIN_ATLAS_DEFINE_TABLES`` (:data:`C_STORAGES`).
     """
     _check_storage(storage)
     labels = np.asarray(atlas_slice.labels, dtype=np.int8)
     if margin is None:
-        margin = np.stack([atlas_slice.margin(orbit, 1) for orbit in ORBIT_NAMES])
+        margin = np.stack([atlas_slice.margin(orbit, 1) for orbit in atlas_slice.orbit_names])
     margin = np.asarray(margin, dtype=np.int8)
+    names, _, query = _labels_of(atlas_slice)
+    # Membership tables cover codes -1..10 (MODEL.md 4), or up to an [excitation] atlas's highest orbit code.
+    size = max(12, max(names) + 2)
+    lookups = C_LOOKUPS if size == 12 else C_LOOKUPS.replace("member[12]", f"member[{size}]")
     tables = [("int8_t", "basin_atlas_label", "[BASIN_ATLAS_NX][BASIN_ATLAS_NV]", labels)]
     if steps is not None:
         tables.append(("int16_t", "basin_atlas_steps", "[BASIN_ATLAS_NX][BASIN_ATLAS_NV]", np.asarray(steps)))
@@ -161,9 +186,10 @@ def c_header(atlas_slice, attrs, *, guard: str = "BASIN_ATLAS_SLICE_H", steps=No
                    margin))
     sections = [
         f"#ifndef {guard}\n#define {guard}\n#include <stdint.h>\n",
-        _c_grid(labels.shape, atlas_slice.grid) + _c_label_codes() + _c_orbits_and_methods(steps is not None),
+        _c_grid(labels.shape, atlas_slice.grid) + _c_label_codes(names, query, size)
+        + _c_orbits_and_methods(steps is not None, atlas_slice.orbit_names),
         _c_tables(tables, storage),
-        C_LOOKUPS,
+        lookups,
         f"#endif /* {guard} */\n",
     ]
     return _c_preamble(atlas_slice, attrs, storage) + "\n".join(sections)  # the sections a blank line apart
@@ -177,10 +203,12 @@ def _comment(text: str, width: int = 100) -> str:
 def _c_preamble(atlas_slice, attrs, storage) -> str:
     """The header's opening comment: which atlas and slice, the state's units and frame, and how to read the tables."""
     selection = ", ".join(f"{key}={value!r}" for key, value in atlas_slice.selection.items())
+    names, meanings, _ = _labels_of(atlas_slice)
+    frame = STATE_FRAME if atlas_slice.orbits is None else EXCITATION_STATE_FRAME
     codes = "".join(
-        "\n".join(textwrap.wrap(LABEL_MEANINGS[code], 97, initial_indent=f" *   {code:>3}  {LABEL_NAMES[code]:<10} ",
+        "\n".join(textwrap.wrap(meanings[code], 97, initial_indent=f" *   {code:>3}  {names[code]:<10} ",
                                 subsequent_indent=" *" + " " * 19)) + "\n"
-        for code in sorted(LABEL_NAMES))
+        for code in sorted(names))
     if storage == "extern":
         use = ("The tables are extern: include this header anywhere, and in exactly one .c file write "
                "#define BASIN_ATLAS_DEFINE_TABLES before the #include; that file holds the one copy.")
@@ -192,7 +220,7 @@ def _c_preamble(atlas_slice, attrs, storage) -> str:
  * Slice: {selection}
  *
  * Units: x in {UNITS['x']}, v in {UNITS['v']} (BASIN_ATLAS_X_UNITS, BASIN_ATLAS_V_UNITS); SI throughout.
-{_comment(STATE_FRAME)} * Grid: point (i, j) is x = BASIN_ATLAS_X0 + i*BASIN_ATLAS_DX, v = BASIN_ATLAS_V0 + j*BASIN_ATLAS_DV,
+{_comment(frame)} * Grid: point (i, j) is x = BASIN_ATLAS_X0 + i*BASIN_ATLAS_DX, v = BASIN_ATLAS_V0 + j*BASIN_ATLAS_DV,
  * i < BASIN_ATLAS_NX, j < BASIN_ATLAS_NV; basin_atlas_nearest() gives the nearest point of a state.
  *
 {_comment("basin_atlas_label[i][j]: " + VARIABLE_MEANINGS['label'] + " (int8; BASIN_ATLAS_CODE_<NAME>):")}{codes}{_comment("basin_atlas_steps[i][j]: " + VARIABLE_MEANINGS['steps'] + " (int16; present when BASIN_ATLAS_HAS_STEPS is 1).")}{_comment("basin_atlas_margin[BASIN_ATLAS_ORBIT_<NAME>][i][j]: " + VARIABLE_MEANINGS['margin'] + " (int8).")} *
@@ -219,22 +247,22 @@ static const double BASIN_ATLAS_SNAP = {SNAP_TOLERANCE!r};  /* [cells] a state t
 """
 
 
-def _c_label_codes() -> str:
-    """A ``#define`` per label code, and per query orbit its membership table over the codes -1..10."""
-    defines = "\n".join(f"#define BASIN_ATLAS_CODE_{name} {code}" for code, name in sorted(LABEL_NAMES.items()))
+def _c_label_codes(names=LABEL_NAMES, query=QUERY_ORBITS, size=12) -> str:
+    """A ``#define`` per label code, and per query orbit its membership table over the codes -1..size-2."""
+    defines = "\n".join(f"#define BASIN_ATLAS_CODE_{name} {code}" for code, name in sorted(names.items()))
     member_tables = "\n".join(
         f"/* {name}: codes {', '.join(map(str, codes))} */\n"
-        f"static const unsigned char basin_atlas_member_{name}[12] = "
-        "{" + ",".join("1" if code - 1 in codes else "0" for code in range(12)) + "};"
-        for name, codes in sorted(QUERY_ORBITS.items()))
+        f"static const unsigned char basin_atlas_member_{name}[{size}] = "
+        "{" + ",".join("1" if code - 1 in codes else "0" for code in range(size)) + "};"
+        for name, codes in sorted(query.items()))
     return f"{defines}\n{member_tables}\n"
 
 
-def _c_orbits_and_methods(has_steps: bool) -> str:
+def _c_orbits_and_methods(has_steps: bool, orbit_names=ORBIT_NAMES) -> str:
     """The margin table's orbit indices, the look-up method ids, and whether a steps table is present."""
-    orbits = "\n".join(f"#define BASIN_ATLAS_ORBIT_{name} {position}" for position, name in enumerate(ORBIT_NAMES))
+    orbits = "\n".join(f"#define BASIN_ATLAS_ORBIT_{name} {position}" for position, name in enumerate(orbit_names))
     methods = "\n".join(f"#define BASIN_ATLAS_METHOD_{name} {method}" for name, method in C_METHODS.items())
-    return (f"#define BASIN_ATLAS_ORBIT_COUNT {len(ORBIT_NAMES)}\n{orbits}\n{methods}\n"
+    return (f"#define BASIN_ATLAS_ORBIT_COUNT {len(orbit_names)}\n{orbits}\n{methods}\n"
             f"#define BASIN_ATLAS_HAS_STEPS {int(has_steps)}\n")
 
 

@@ -38,6 +38,7 @@ from ..kernels.labels import FLAG_MEANINGS, FLAG_VALUES, LABEL_CODES, LABEL_NAME
 __all__ = [
     "CATALOGUE_VARIABLES",
     "DIMS",
+    "EXCITATION_COORDINATE_ATTRS",
     "LABEL_FILL",
     "MARGIN_FILL",
     "MARGIN_LIMIT",

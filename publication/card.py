@@ -13,6 +13,7 @@ import numpy as np
 import xarray as xr
 
 from ..atlas import schema
+from ..atlas.excitation_schema import EXCITATION_STATE_FRAME, orbit_meaning
 from ..atlas.glossary import LABEL_MEANINGS, STATE_FRAME, UNITS, VARIABLE_MEANINGS
 from ..atlas.plots import basin_figure
 from ..kernels.certificate import CLASSIFICATION_MEANINGS
@@ -38,7 +39,7 @@ def basin_figures(zarr_root: Path, plan: TilePlan, figures_dir: Path) -> list[tu
     dataset = xr.open_zarr(str(zarr_root), consolidated=True, chunks=None)
     written = []
     for grid_slice in plan.slices()[:MAX_FIGURES]:
-        basin = dataset.label.isel(dict(zip(schema.DIMS[:6], grid_slice.index)))
+        basin = dataset.label.isel(dict(zip(plan.dims[:-2], grid_slice.index)))
         figure = basin_figure(basin.load())
         name = f"{FIGURES_DIR}/basins-{grid_slice.slice_id}.png"
         figure.savefig(figures_dir.parent / name, dpi=110)
@@ -50,16 +51,28 @@ def _slice_description(spec: AtlasSpec, slice_id: str) -> str:
     """The values that tell one slice from the others (``restitution=0.8, phase=0.75``); for an atlas of one
     slice, its phase and the five parameter values, so that no reader meets a bare ``0.0.0.0.0.0``."""
     index = [int(part) for part in slice_id.split(".")]
+    selection = spec.dims[:-2]  # the thesis's six, or an [excitation] atlas's (MODEL.md 10)
     values = {dim: (spec.phases if dim == "phase" else spec.axis_values(dim))[position]
-              for dim, position in zip(schema.DIMS[:6], index)}
-    swept = [dim for dim in schema.DIMS[:6] if len(spec.phases if dim == "phase" else spec.axis_values(dim)) > 1]
-    return ", ".join(f"{dim}={values[dim]:g}" for dim in (swept or schema.DIMS[:6]))
+              for dim, position in zip(selection, index)}
+    swept = [dim for dim in selection if len(spec.phases if dim == "phase" else spec.axis_values(dim)) > 1]
+    return ", ".join(f"{dim}={values[dim]:g}" for dim in (swept or selection))
 
 
-def _label_table() -> list[str]:
+def _labels(spec: AtlasSpec) -> tuple[dict[int, str], dict[int, str]]:
+    """(code -> name, code -> meaning) of the atlas's labels: MODEL.md 4's, or an [excitation] atlas's own orbits."""
+    if spec.excitation is None:
+        return dict(LABEL_NAMES), dict(LABEL_MEANINGS)
+    names = schema.label_names(spec.orbits)
+    orbit_codes = {code for _, code in spec.orbits}
+    return names, {code: orbit_meaning(name) if code in orbit_codes else LABEL_MEANINGS[code]
+                   for code, name in names.items()}
+
+
+def _label_table(spec: AtlasSpec) -> list[str]:
     """The label codes, their names and meanings, as a Markdown table (MODEL.md section 4, in the card itself)."""
+    names, meanings = _labels(spec)
     return (["| code | name | meaning |", "|---|---|---|"]
-            + [f"| {code} | {LABEL_NAMES[code]} | {LABEL_MEANINGS[code]} |" for code in sorted(LABEL_NAMES)])
+            + [f"| {code} | {names[code]} | {meanings[code]} |" for code in sorted(names)])
 
 
 def _variable_table() -> list[str]:
@@ -83,16 +96,17 @@ def data_card(info: PublicationInfo, spec: AtlasSpec, plan: TilePlan, *, coords:
         has_zip: whether the publication holds ``atlas.zarr.zip``.
     """
     attrs, version, creators = info.attrs, info.version, info.creators
-    codes = sorted(LABEL_NAMES)
+    names, _ = _labels(spec)
+    codes = sorted(names)
     lines = [f"# {attrs.get('title')} (version {version})", "", str(attrs.get("summary", "")), "",
              "## What it is", "",
              f"A zarr v3 atlas ({ZARR_NAME}{' and ' + ZIP_NAME if has_zip else ''}) of the orbit reached from every "
              "grid state (x, v) at the switching instant, per switching phase and model parameters, and the orbit "
              "catalogue (`orbit_*`, over the `orbit` dimension, whose coordinate holds the orbits' int8 label codes).",
-             "", STATE_FRAME, "", *_variable_table(), "",
-             "Label codes (`label`; also the CF attributes `flag_values` and `flag_meanings`):", "", *_label_table(),
+             "", STATE_FRAME if spec.excitation is None else EXCITATION_STATE_FRAME, "", *_variable_table(), "",
+             "Label codes (`label`; also the CF attributes `flag_values` and `flag_meanings`):", "", *_label_table(spec),
              "", "| axis | points | first | last | units |", "|---|---|---|---|---|"]
-    for dim in schema.DIMS:
+    for dim in plan.dims:
         values = np.asarray(coords[dim], dtype=np.float64)
         lines.append(f"| {dim} | {values.size} | {values[0]:.6g} | {values[-1]:.6g} | "
                      f"{schema.COORDINATE_ATTRS[dim].get('units', '1')} |")
@@ -112,13 +126,14 @@ def data_card(info: PublicationInfo, spec: AtlasSpec, plan: TilePlan, *, coords:
     lines += [f"- {check}" for check in checks]
     lines += ["", "## Label fractions per slice", "",
               "Each slice is one (x, v) grid at fixed parameters and phase; the figures' files are named by the "
-              "slice's index along restitution, apex_height, impact_acceleration, stroke, chaos_acceleration, phase.",
-              "", "| slice | " + " | ".join(LABEL_NAMES[code] for code in codes) + " |",
+              f"slice's index along {', '.join(plan.dims[:-2])}.",
+              "", "| slice | " + " | ".join(names[code] for code in codes) + " |",
               "|---|" + "---|" * len(codes)]
     for slice_id, slice_counts in sorted(counts.items()):
         total = max(sum(slice_counts), 1)
         lines.append(f"| {_slice_description(spec, slice_id)} | "
-                     + " | ".join(f"{slice_counts[code + 1] / total:.4f}" for code in codes) + " |")
+                     + " | ".join(f"{(slice_counts[code + 1] if code + 1 < len(slice_counts) else 0) / total:.4f}"
+                                  for code in codes) + " |")
     if figures:
         lines += ["", "## Basins", ""]
         lines += [f"![basins at {_slice_description(spec, slice_id)}]({path})" for slice_id, path in figures]
@@ -126,7 +141,8 @@ def data_card(info: PublicationInfo, spec: AtlasSpec, plan: TilePlan, *, coords:
     lines += ["", "## Open it", "", "The directory with plain xarray (any zarr v3 reader works):", "", "```python",
               "import xarray as xr",
               f'atlas = xr.open_zarr("{ZARR_NAME}")   # or an https:// or s3:// URL of it',
-              "basin = atlas.label[0, 0, 0, 0, 0, 0].load()  # first (x, v) slice; .sel(phase=..., restitution=...)",
+              f"basin = atlas.label[{', '.join('0' for _ in plan.dims[:-2])}].load()  # first (x, v) slice; "
+              ".sel(phase=..., restitution=...)",
               "```", ""]
     if has_zip:
         lines += [f"The zip ({ZIP_NAME}) opens without unpacking:", "", "```python", "import xarray as xr, zarr",

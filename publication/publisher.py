@@ -184,7 +184,7 @@ def _stage(store, staging: Path, status: StoreStatus, info: PublicationInfo, *, 
     validate_datacite(record)
     (staging / DATACITE_NAME).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     coords = spec.coordinates()
-    collection = stac_collection(info, coords, has_zip=zip_copy)
+    collection = stac_collection(info, coords, has_zip=zip_copy, orbits=None if spec.excitation is None else plan.orbits)
     validate_stac(collection)
     (staging / STAC_NAME).parent.mkdir()
     (staging / STAC_NAME).write_text(json.dumps(collection, indent=2) + "\n", encoding="utf-8")

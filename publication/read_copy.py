@@ -50,16 +50,19 @@ def _tile_digests(label: np.ndarray, steps: np.ndarray, tiles: Sequence[Tile]) -
             for tile in tiles}
 
 
-def _margin_digests(margin: np.ndarray, slice_name: str) -> dict[str, str]:
-    """Margin id (``schema.margin_id``) -> digest, from one slice's (orbit, x, v) margin block."""
+def _margin_digests(margin: np.ndarray, slice_name: str, orbits: Sequence[str] = ORBIT_NAMES) -> dict[str, str]:
+    """Margin id (``schema.margin_id``) -> digest, from one slice's (orbit, x, v) margin block.
+
+    ``orbits``: the names of the atlas's ``orbit`` dimension (``TilePlan.orbits``; an [excitation] atlas's own).
+    """
     return {schema.margin_id(orbit, slice_name): atlas_store.digest(margin[position])
-            for position, orbit in enumerate(ORBIT_NAMES)}
+            for position, orbit in enumerate(orbits)}
 
 
-def _copy_array_attrs(array: zarr.Array) -> dict[str, Any]:
+def _copy_array_attrs(array: zarr.Array, dims: Sequence[str] = schema.DIMS) -> dict[str, Any]:
     attrs = dict(array.attrs)
     # The builder's xarray encoding leaves a _FillValue attribute on coordinates; CF forbids it there.
-    if array.metadata.dimension_names in ((name,) for name in (*schema.DIMS, "orbit")):
+    if array.metadata.dimension_names in ((name,) for name in (*dims, "orbit")):
         attrs.pop("_FillValue", None)
     return attrs
 
@@ -90,6 +93,7 @@ def write_read_copy(store: str | Path, target: Path, plan: TilePlan, attrs: dict
         names = sorted(source.array_keys())
     group = zarr.open_group(str(target), mode="w-", zarr_format=3, attributes=attrs)
     inner = plan.chunks[-2:]
+    orbit_names = [name for name, _ in plan.orbits]
     created = {}
     for name in names:
         array = source[name]
@@ -99,10 +103,10 @@ def write_read_copy(store: str | Path, target: Path, plan: TilePlan, attrs: dict
             created[name] = group.create_array(
                 name, shape=array.shape, dtype=array.dtype, fill_value=array.fill_value,
                 shards=(1,) * lead + array.shape[-2:], chunks=(1,) * lead + tuple(inner),
-                compressors=_codecs(), dimension_names=dims, attributes=_copy_array_attrs(array))
+                compressors=_codecs(), dimension_names=dims, attributes=_copy_array_attrs(array, plan.dims))
             continue
-        data, attributes, fill = array[...], _copy_array_attrs(array), array.fill_value
-        if name == "orbit":  # integer codes with flags, also for a store built with the orbit names as strings
+        data, attributes, fill = array[...], _copy_array_attrs(array, plan.dims), array.fill_value
+        if name == "orbit" and plan.dims == schema.DIMS:  # integer codes with flags, also for a store built with the orbit names as strings
             data, attributes, fill = np.array(schema.ORBIT_CODES, dtype=np.int8), dict(schema.ORBIT_ATTRS), 0
         copy = group.create_array(name, shape=array.shape, dtype=data.dtype, fill_value=fill, chunks=array.shape,
                                   compressors=_codecs(), dimension_names=dims, attributes=attributes)
@@ -120,7 +124,7 @@ def write_read_copy(store: str | Path, target: Path, plan: TilePlan, attrs: dict
             created[name].with_config({"write_empty_chunks": True})[key] = block
             blocks[name] = block
         label, steps = blocks["label"], blocks["steps"]
-        margins = _margin_digests(blocks["margin"], slice_id) if "margin" in blocks else {}
+        margins = _margin_digests(blocks["margin"], slice_id, orbit_names) if "margin" in blocks else {}
         if (label == schema.LABEL_FILL).any() or (steps == schema.STEPS_FILL).any():
             raise BasinAtlasError(f"slice {slice_id} of {str(store)!r} holds never-written fill values; nothing was "
                                   "published")
@@ -150,6 +154,7 @@ def stored_digests(zarr_root: str, plan: TilePlan, storage_options: dict | None 
     """
     group = zarr.open_group(zarr_root, mode="r", storage_options=storage_options)
     by_slice = plan.tiles_by_slice()
+    orbit_names = [name for name, _ in plan.orbits]
 
     def one(grid_slice: GridSlice):
         index, slice_id = grid_slice.index, grid_slice.slice_id
@@ -160,9 +165,9 @@ def stored_digests(zarr_root: str, plan: TilePlan, storage_options: dict | None 
             tiles = {tile.tile_id: f"{atlas_store.UNDECODABLE}: {type(error).__name__}: {error}" for tile in by_slice[grid_slice]}
         if "margin" in group:
             try:
-                margins = _margin_digests(group["margin"][(slice(None), *index)], slice_id)
+                margins = _margin_digests(group["margin"][(slice(None), *index)], slice_id, orbit_names)
             except Exception as error:  # noqa: BLE001
-                margins = {schema.margin_id(orbit, slice_id): f"{atlas_store.UNDECODABLE}: {error}" for orbit in ORBIT_NAMES}
+                margins = {schema.margin_id(orbit, slice_id): f"{atlas_store.UNDECODABLE}: {error}" for orbit in orbit_names}
         return tiles, margins
 
     tiles, margins = {}, {}

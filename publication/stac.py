@@ -9,15 +9,16 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from ..atlas import schema
+from ..atlas.excitation_schema import EXCITATION_STATE_FRAME
 from ..atlas.glossary import STATE_FRAME
 from ..kernels.errors import BasinAtlasError
-from ..kernels.labels import LABEL_NAMES, ORBIT_NAMES
+from ..kernels.labels import ORBIT_NAMES
 from .layout import CARD_NAME, DATACITE_NAME, STAC_NAME, ZARR_NAME, ZIP_NAME
 from .metadata import PublicationInfo, keywords
 
@@ -31,18 +32,27 @@ SPATIAL_EXTENT_NOTE = ("This dataset is not geospatial: its spatial extent (the 
 MAX_LISTED_VALUES = 16
 
 
-def _dimension_type(dim: str) -> str:
-    return "parameter" if dim in schema.PARAMETER_DIMS else {"phase": "switching-phase", "x": "state", "v": "state"}[dim]
+def _dimension_type(dim: str, excitation: bool = False) -> str:
+    if dim not in ("phase", "x", "v"):
+        return "parameter"
+    return {"phase": "initial-phase" if excitation else "switching-phase", "x": "state", "v": "state"}[dim]
 
 
-def stac_collection(info: PublicationInfo, coords: Mapping[str, np.ndarray], *, has_zip: bool) -> dict[str, Any]:
+def stac_collection(info: PublicationInfo, coords: Mapping[str, np.ndarray], *, has_zip: bool,
+                    orbits: Sequence[tuple[str, int]] | None = None) -> dict[str, Any]:
     """The STAC Collection of the publication ``info`` describes, built with pystac, as a dict.
 
     Args:
         info: the publication's checked metadata.
-        coords: the values of every dimension of :data:`atlas.schema.DIMS`.
+        coords: the values of every dimension of the atlas, in storage order (:data:`atlas.schema.DIMS`,
+            or an [excitation] atlas's own, MODEL.md 10).
         has_zip: whether the publication holds ``atlas.zarr.zip`` (then an asset too).
+        orbits: an [excitation] atlas's (name, code) orbits; None: the thesis's.
     """
+    excitation = orbits is not None
+    dims = tuple(coords) if excitation else schema.DIMS
+    attributes = {**schema.COORDINATE_ATTRS, **(schema.EXCITATION_COORDINATE_ATTRS if excitation else {})}
+    orbits = tuple(orbits) if excitation else tuple(zip(ORBIT_NAMES, schema.ORBIT_CODES))
     import pystac
     from pystac.extensions.datacube import DatacubeExtension, Dimension, Variable
 
@@ -50,7 +60,8 @@ def stac_collection(info: PublicationInfo, coords: Mapping[str, np.ndarray], *, 
     collection = pystac.Collection(
         id=str(attrs.get("id", "basin-atlas")),
         title=str(attrs.get("title", "")),
-        description=f"{attrs.get('summary', '')}\n\n{SPATIAL_EXTENT_NOTE} {STATE_FRAME}".strip(),
+        description=f"{attrs.get('summary', '')}\n\n{SPATIAL_EXTENT_NOTE} "
+                    f"{EXCITATION_STATE_FRAME if excitation else STATE_FRAME}".strip(),
         extent=pystac.Extent(pystac.SpatialExtent([[-180.0, -90.0, 180.0, 90.0]]),
                              pystac.TemporalExtent([[issued, issued]])),
         license=info.license_id,
@@ -59,10 +70,10 @@ def stac_collection(info: PublicationInfo, coords: Mapping[str, np.ndarray], *, 
     )
     cube = DatacubeExtension.ext(collection, add_if_missing=True)
     dimensions = {}
-    for dim in schema.DIMS:
+    for dim in dims:
         values = np.asarray(coords[dim], dtype=np.float64)
-        entry = {"type": _dimension_type(dim), "description": schema.COORDINATE_ATTRS[dim]["long_name"],
-                 "unit": schema.COORDINATE_ATTRS[dim].get("units", "1")}
+        entry = {"type": _dimension_type(dim, excitation), "description": attributes[dim]["long_name"],
+                 "unit": attributes[dim].get("units", "1")}
         if values.size > MAX_LISTED_VALUES:
             entry.update(extent=[float(values[0]), float(values[-1])],
                          step=float((values[-1] - values[0]) / (values.size - 1)))
@@ -70,17 +81,18 @@ def stac_collection(info: PublicationInfo, coords: Mapping[str, np.ndarray], *, 
             entry["values"] = [float(value) for value in values]
         dimensions[dim] = Dimension(entry)
     # The values the store's orbit coordinate holds (int8 label codes), their names in the description.
-    names = ", ".join(f"{code} {name}" for code, name in zip(schema.ORBIT_CODES, ORBIT_NAMES))
-    dimensions["orbit"] = Dimension({"type": "orbit", "description": f"{schema.COORDINATE_ATTRS['orbit']['long_name']}: "
+    names = ", ".join(f"{code} {name}" for name, code in orbits)
+    dimensions["orbit"] = Dimension({"type": "orbit", "description": f"{attributes['orbit']['long_name']}: "
                                                                      f"label codes ({names})",
-                                     "values": [int(code) for code in schema.ORBIT_CODES]})
+                                     "values": [int(code) for _, code in orbits]})
     cube.dimensions = dimensions
+    codes = sorted(schema.label_names(orbits if excitation else None))
     cube.variables = {
-        "label": Variable({"type": "data", "dimensions": list(schema.DIMS), "description": schema.LABEL_ATTRS["long_name"],
-                           "values": sorted(LABEL_NAMES)}),
-        "steps": Variable({"type": "data", "dimensions": list(schema.DIMS), "unit": "1",
+        "label": Variable({"type": "data", "dimensions": list(dims), "description": schema.LABEL_ATTRS["long_name"],
+                           "values": codes}),
+        "steps": Variable({"type": "data", "dimensions": list(dims), "unit": "1",
                            "description": schema.STEPS_ATTRS["long_name"]}),
-        "margin": Variable({"type": "data", "dimensions": ["orbit", *schema.DIMS], "unit": "1",
+        "margin": Variable({"type": "data", "dimensions": ["orbit", *dims], "unit": "1",
                             "description": schema.MARGIN_ATTRS["long_name"]}),
     }
     collection.add_asset("zarr", pystac.Asset(f"../{ZARR_NAME}", title="read copy (zarr v3, consolidated)",

@@ -274,3 +274,77 @@ def test_metrics_run_over_the_sweep_with_the_atlas_orbits(spec, store):
     assert {row["orbit"] for row in best_designs(metrics)} == set(names)
     assert len(metrics_rows(metrics)) == 4 * metrics.sizes["outcome"]
     assert "P13 union" not in metrics_markdown(metrics) and "| restitution | gamma | phase |" in metrics_markdown(metrics)
+
+
+def test_export_c_header_npz_and_netcdf_of_an_excitation_slice(spec, store, tmp_path):
+    from basin_atlas import open_atlas
+    from basin_atlas.atlas.export import export_slice
+
+    compiler = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if compiler is None:
+        pytest.skip("no C compiler (cc, gcc or clang) on PATH: the header cannot be compiled here")
+    names = [name for name, _ in spec.orbits]
+    header = export_slice(store, tmp_path / "slice.h", format="c-header", restitution=0.5, gamma=1.6)
+    text = header.read_text()
+    assert "gamma=1.6" in text and "BASIN_ATLAS_CODE_P22A" in text and "P13" not in text
+    program = tmp_path / "lookup.c"
+    program.write_text('#include <stdio.h>\n#include <stdlib.h>\n#include <string.h>\n#include "slice.h"\n'
+                       "int main(int argc, char **argv) {\n  const unsigned char *member = 0;\n  char a[64], b[64];\n"
+                       + "".join(f'  if (!strcmp(argv[1], "{name}")) member = basin_atlas_member_{name};\n'
+                                 for name in names)
+                       + '  while (scanf("%63s %63s", a, b) == 2) printf("%d\\n", basin_atlas_classify(strtod(a, 0), '
+                         "strtod(b, 0), member, atoi(argv[2])));\n  return 0;\n}\n")
+    binary = tmp_path / "lookup"
+    subprocess.run([compiler, "-std=c99", "-O2", "-Wall", "-Werror", "-o", str(binary), str(program)], check=True,
+                   cwd=tmp_path, capture_output=True)
+    atlas_slice = open_atlas(store).slice(restitution=0.5, gamma=1.6)
+    rng = np.random.default_rng(1)
+    x = rng.uniform(spec.grid_x.minimum, spec.grid_x.maximum, 500)
+    v = rng.uniform(spec.grid_v.minimum, spec.grid_v.maximum, 500)
+    np.savetxt(tmp_path / "states.txt", np.column_stack([x, v]), fmt="%.17g")
+    seen = set()
+    for name in names:
+        for method, method_id in (("nna", 0), ("ra", 3)):
+            with open(tmp_path / "states.txt") as states:
+                result = subprocess.run([str(binary), name, str(method_id)], stdin=states, capture_output=True,
+                                        text=True, check=True)
+            member, unknown = atlas_slice.classify(x, v, orbit=name, method=method)
+            np.testing.assert_array_equal(np.array(result.stdout.split(), dtype=int),
+                                          np.where(unknown, -1, member.astype(int)), err_msg=f"{name} {method}")
+            seen |= set(np.where(unknown, -1, member.astype(int)).tolist())
+    assert seen == {-1, 0, 1}
+    npz = np.load(export_slice(store, tmp_path / "slice.npz", format="npz", restitution=0.5, gamma=1.6))
+    assert npz["orbit_names"].tolist() == names and npz["margin"].shape == (len(names), 24, 24)
+    exported = xr.open_dataset(export_slice(store, tmp_path / "slice.nc", format="netcdf", restitution=0.5, gamma=1.6))
+    assert float(exported.gamma) == 1.6 and exported.orbit.values.tolist() == [code for _, code in spec.orbits]
+    np.testing.assert_array_equal(exported.label.values, atlas_slice.labels)
+
+
+def test_publish_and_verify_a_publication_of_an_excitation_atlas(spec, store, tmp_path):
+    from basin_atlas import open_atlas
+    from basin_atlas.publication import verify_publication
+
+    out = tmp_path / "published"
+    result = CliRunner().invoke(main, ["publish", str(store), "--out", str(out), "--creator",
+                                       "Ada Lovelace <ada@example.org>", "--no-figures"])
+    assert result.exit_code == 0, result.output
+    assert verify_publication(out).ok
+    card = (out / "README.md").read_text()
+    assert "| gamma | 2 | 1.2 | 1.6 | 1 |" in card and "P22A" in card and "P13A" not in card
+    stac = json.loads((out / "stac" / "collection.json").read_text())
+    assert list(stac["cube:dimensions"])[:5] == ["restitution", "gamma", "phase", "x", "v"]
+    published = open_atlas(out / "atlas.zarr").slice(restitution=0.6, gamma=1.2)
+    np.testing.assert_array_equal(published.labels, open_atlas(store).slice(restitution=0.6, gamma=1.2).labels)
+    # a tampered label shard is found
+    shard = next((out / "atlas.zarr" / "label").rglob("c/1/0/0/0/0"))
+    shard.write_bytes(shard.read_bytes()[:-8] + b"\0" * 8)
+    assert not verify_publication(out).ok
+
+
+def test_the_build_benchmark_runs_and_prints_its_ratio_and_branches():
+    result = subprocess.run([sys.executable, "-m", "benchmarks.excitation_atlas", "--n", "48", "--sweep-n", "24",
+                             "--repeats", "1"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    row = next(line for line in result.stdout.splitlines() if line.startswith("| vibrated-ball atlas build"))
+    assert float(row.rsplit("|", 2)[1]) > 0
+    assert "| 1 | P11 |" in result.stdout
