@@ -31,6 +31,7 @@ from . import store as atlas_store
 from .cluster import bounded_call
 from .estimate import check_limits, estimate_build, parse_size
 from .finalize import compute_and_finalize
+from .head_start import HeadStart
 from .initialize import (
     check_resumable,
     check_store_before_writing,
@@ -44,7 +45,15 @@ from .locks import builder_lock
 from .objects import read_store_file
 from .plan import TilePlan
 from .run import BuildOptions, BuildRun
-from .schedule import BuildExecutor, cluster_watch, local_threads, prefetch_first_tiles, start_executor, window_size
+from .schedule import (
+    BuildExecutor,
+    cluster_watch,
+    local_threads,
+    prefetch_first_tiles,
+    runs_in_process,
+    start_executor,
+    window_size,
+)
 from .spec import AtlasSpec
 from .tasks import KeptLabels
 
@@ -86,7 +95,8 @@ class BuildReport:
 def build(spec: AtlasSpec, store: str | Path, *, workers: int | None = None, scheduler: str | None = None,
           client: Client | None = None, progress: bool = True, storage_options: dict | None = None,
           break_lock: bool = False, simulate: Callable | None = None, max_store_size: int | str | None = None,
-          max_memory: int | str | None = None, confirmed: bool = False, executor: str = "auto") -> BuildReport:
+          max_memory: int | str | None = None, confirmed: bool = False, executor: str = "auto",
+          head_start: HeadStart | None = None) -> BuildReport:
     """Build (or resume) the atlas of ``spec`` in ``store``: a local directory or an object-store URL.
 
     Args:
@@ -112,6 +122,9 @@ def build(spec: AtlasSpec, store: str | Path, *, workers: int | None = None, sch
             this machine runs on an in-process thread pool, same task functions, same atlas) or
             "dask" (always a dask cluster: the embedded LocalCluster of ``workers`` threads when no
             scheduler is given). A scheduler, SLURM or a given ``client`` always use dask.
+        head_start: the pool and first tiles of :func:`.head_start.head_start`, started before this
+            module was imported; adopted (and closed by the build) when this build runs on the
+            in-process pool of that many threads, else closed here.
 
     Raises:
         SpecMismatchError: the store holds an atlas of a different spec.
@@ -130,10 +143,13 @@ def build(spec: AtlasSpec, store: str | Path, *, workers: int | None = None, sch
     check_store_before_writing(location)
     # The executor starts first (a cluster on a thread of its own) and comes up while the template is written;
     # an atlas already finalized for this spec is only re-checked, which needs no cluster.
-    tasks_executor = _finished_atlas_executor(spec, plan, location, options) or start_executor(spec, plan, options)
+    tasks_executor = (_finished_atlas_executor(spec, plan, location, options)
+                      or _head_start_executor(head_start, spec, plan, location, options)
+                      or start_executor(spec, plan, options))
     try:
-        setup = _Setup(spec, plan, location, options, tasks_executor,
-                       _prefetch(spec, plan, location, tasks_executor, options.simulate))
+        prefetched = (dict(head_start.futures) if head_start is not None and head_start.adopted
+                      else _prefetch(spec, plan, location, tasks_executor, options.simulate))
+        setup = _Setup(spec, plan, location, options, tasks_executor, prefetched)
         outcome = _build_locked(setup)
     finally:
         tasks_executor.close()
@@ -159,6 +175,24 @@ def _finished_atlas_executor(spec: AtlasSpec, plan: TilePlan, location: StoreLoc
                 "no dask cluster", location.url, threads)
     pool = InProcessClient(threads)
     return BuildExecutor(pool, close=pool.close)
+
+
+def _head_start_executor(head: HeadStart | None, spec: AtlasSpec, plan: TilePlan, location: StoreLocation,
+                         options: BuildOptions) -> BuildExecutor | None:
+    """The head start's pool when this is the fresh in-process build it was made for (same thread count, real
+    kernels, no template yet); else None, and a head start that does not fit is closed (its results dropped)."""
+    if head is None:
+        return None
+    if (options.simulate is None and not location.remote and not has_template(location)
+            and runs_in_process(spec, plan, workers=options.workers, scheduler=options.scheduler,
+                                client=options.client, executor=options.executor)
+            and head.threads == local_threads(spec, options.workers) and set(head.futures) <= set(plan.by_id())):
+        head.adopted = True
+        logger.info("in-process thread pool: %d thread(s) computing tiles, %d started ahead", head.threads,
+                    len(head.futures))
+        return BuildExecutor(head.pool, close=head.pool.close)
+    head.close()
+    return None
 
 
 def _check_limits(spec: AtlasSpec, plan: TilePlan, max_store_size, max_memory, confirmed: bool) -> None:

@@ -92,11 +92,19 @@ def _build(spec_name: str, store: str, storage_options: tuple[str, ...], workers
     if dry_run:
         _dry_run(spec, store, max_store_size, max_memory, confirmed, as_json)
         return
-    from ..pipeline import build
+    # The first tiles compute (the kernel releases the GIL) while the driver's modules are imported.
+    from ..pipeline.head_start import head_start
 
-    report = build(spec, store, workers=workers, scheduler=scheduler, progress=progress and not as_json,
-                   storage_options=options or None, break_lock=break_lock, max_store_size=max_store_size,
-                   max_memory=max_memory, confirmed=confirmed, executor=executor)
+    head = head_start(spec, store, workers=workers, scheduler=scheduler, executor=executor)
+    try:
+        from ..pipeline import build
+
+        report = build(spec, store, workers=workers, scheduler=scheduler, progress=progress and not as_json,
+                       storage_options=options or None, break_lock=break_lock, max_store_size=max_store_size,
+                       max_memory=max_memory, confirmed=confirmed, executor=executor, head_start=head)
+    finally:
+        if head is not None:
+            head.close()  # the build closed it if it adopted it; closing again is harmless
     if as_json:
         echo_json(dataclasses.asdict(report))
         return
