@@ -17,6 +17,7 @@ import numpy as np
 from ..kernels.certificate import CLASSIFICATION_MEANINGS
 from ..kernels.errors import BasinAtlasError
 from ..kernels.labels import LABEL_NAMES
+from .excitation_schema import stored_excitation
 from .schema import LABEL_FILL, atlas_dims, stored_label_names
 from .stores import METADATA_ADVICE, check_label_dtype, decoded_or_named, open_store_dataset, reading_store
 
@@ -96,6 +97,8 @@ class StoreSummary:
     label_fractions: dict[str, float]
     classification: str = "model"  # the atlas's attribute; an atlas from before the attribute was built so
     report_name: str = ""
+    #: an [excitation] atlas's paddle (MODEL.md 10), from its excitation_* attributes; "" for the thesis designs
+    excitation: str = ""
 
     def outputs(self) -> list:
         return []
@@ -105,6 +108,7 @@ class StoreSummary:
         lines = [f"store: {self.store}", f"title: {self.title}",
                  f"spec hash: {self.spec_hash}  (basin-atlas {self.basin_atlas_version})",
                  f"classification: {self.classification} ({CLASSIFICATION_MEANINGS.get(self.classification, 'unknown')})",
+                 *([f"excitation: {self.excitation}"] if self.excitation else []),
                  "dimensions: " + ", ".join(f"{dim}={size}" for dim, size in self.dimensions.items()), "parameters:"]
         for dim, coordinate in self.coordinates.items():
             values = coordinate["values"]
@@ -151,4 +155,5 @@ def store_summary(store: str, *, tiles_total: int, tiles_present: int, finalized
         unwritten_points=unwritten,
         label_fractions=fractions,
         classification=str(dataset.attrs.get("classification", "model")),
+        excitation=", ".join(f"{key} = {value}" for key, value in (stored_excitation(dataset.attrs) or {}).items()),
     )

@@ -5,19 +5,26 @@ Run ``python -m benchmarks.excitation_atlas`` (``--repeats N``, ``--n 512``, ``-
 hits both alike, the whole ``basin-atlas build`` (spec check, orbit search, template, tiles,
 margins, finalize) of
 
-* the reference atlas (``workflows/specs/reference.toml``: one 512 x 512 slice of the thesis design),
+* the reference atlas (``workflows/specs/reference.toml``: one 512 x 512 slice of the thesis design,
+  classification "model", MODEL.md 4's test, the one an excitation atlas uses too),
 * the five-line classical vibrated ball (``workflows/specs/vibrated.toml``: Gamma 1.2, e 0.8) on the
-  same n x n grid, one slice,
+  same n x n grid, one slice, and the same at e 0.5,
 
 and once a small (Gamma, e) sweep (Gamma 1.1, 1.3, 1.5, 1.7 x e 0.5, 0.6 on a sweep-n grid), whose
 orbit branches (codes, names, the slices where each is stable) it prints with the build time.
-Medians over the repeats are printed as a Markdown table, with the ratio.
+Medians over the repeats are printed as a Markdown table, with the ratios to the reference, and each
+atlas's mean deciding impact over R (its ``steps``): an atlas whose balls need more impacts costs more,
+whatever the solver, so the time per deciding impact is printed too.
 """
 
 import argparse
+import dataclasses
 import statistics
 import tempfile
 from pathlib import Path
+
+import numpy as np
+import zarr
 
 from basin_atlas.pipeline import build, load_spec, parse_spec
 
@@ -51,27 +58,41 @@ def main(argv=None):
     vibrated = load_spec("vibrated")
     if n != 512:
         reference, vibrated = _regrid(reference, n), _regrid(vibrated, n)
+    specs = {
+        "reference atlas": reference,
+        "vibrated ball (Gamma 1.2, e 0.8; the five-line spec)": vibrated,
+        "vibrated ball (Gamma 1.2, e 0.5)": dataclasses.replace(
+            vibrated, parameters=vibrated.parameters.replace(restitution=0.5)),
+    }
     with tempfile.TemporaryDirectory() as folder:
         counter = iter(range(10**6))
+        steps = {}
 
         def builder(spec):
             return lambda: build(spec, Path(folder) / f"atlas{next(counter)}.zarr", workers=arguments.workers,
                                  progress=False)
 
-        build(vibrated, Path(folder) / "warm-v.zarr", workers=arguments.workers, progress=False)  # compile, caches
-        build(reference, Path(folder) / "warm-r.zarr", workers=arguments.workers, progress=False)
-        times = interleaved({"reference": builder(reference), "vibrated": builder(vibrated)}, arguments.repeats)
+        for name, spec in specs.items():  # compile, fill the caches, and count the deciding impacts once
+            store = Path(folder) / f"warm{next(counter)}.zarr"
+            build(spec, store, workers=arguments.workers, progress=False)
+            group = zarr.open_group(str(store), mode="r")
+            label, deciding = group["label"][...], group["steps"][...]
+            steps[name] = float(np.mean(deciding[label != -1]))
+        times = interleaved({name: builder(spec) for name, spec in specs.items()}, arguments.repeats)
         sweep = parse_spec(SWEEP.format(n=arguments.sweep_n))
         sweep_seconds = min(interleaved({"sweep": builder(sweep)}, 1)["sweep"])
     medians = {name: statistics.median(values) for name, values in times.items()}
+    base = medians[next(iter(specs))]
+    base_per_impact = base / steps[next(iter(specs))]
     print(f"# [excitation] atlas builds against the reference atlas ({arguments.workers} workers, "
           f"medians of {arguments.repeats} interleaved rounds)\n")
-    print("| measurement | seconds | ratio |")
-    print("|---|---|---|")
-    print(f"| reference atlas build, {n} x {n}, one slice | {medians['reference']:.2f} | 1 |")
-    print(f"| vibrated-ball atlas build (Gamma 1.2, e 0.8), {n} x {n}, one slice | {medians['vibrated']:.2f} | "
-          f"{medians['vibrated'] / medians['reference']:.2f} |")
-    print(f"| (Gamma, e) sweep 4 x 2 slices, {arguments.sweep_n} x {arguments.sweep_n} | {sweep_seconds:.2f} | - |")
+    print("| whole build, one slice | seconds | ratio | mean deciding impact | ratio per deciding impact |")
+    print("|---|---|---|---|---|")
+    for name in specs:
+        per_impact = medians[name] / steps[name]
+        print(f"| {name}, {n} x {n} | {medians[name]:.2f} | {medians[name] / base:.2f} | {steps[name]:.1f} | "
+              f"{per_impact / base_per_impact:.2f} |")
+    print(f"\n(Gamma, e) sweep, 4 x 2 slices of {arguments.sweep_n} x {arguments.sweep_n}: {sweep_seconds:.2f} s")
     print("\n## Orbit branches of the sweep (continued along the path e = 0.5 up in Gamma, then e = 0.6 down)\n")
     print("| code | orbit | stable at (Gamma, e) |")
     print("|---|---|---|")
@@ -85,8 +106,6 @@ def main(argv=None):
 
 def _regrid(spec, n):
     """``spec`` on an n x n grid over the same bounds."""
-    import dataclasses
-
     return dataclasses.replace(spec, grid_x=dataclasses.replace(spec.grid_x, n=n),
                                grid_v=dataclasses.replace(spec.grid_v, n=n))
 

@@ -202,6 +202,15 @@ def spec_reference() -> str:
         "switched paddle and the orbit catalogue must be constructible at every sweep point and phase; "
         f"at most {MAX_GRID_POINTS:,} grid points, {MAX_TILES:,} tiles, {MAX_TILE_POINTS:,} points per tile "
         f"and {MAX_SLICES:,} (parameter point, phase) slices.\n",
+        "## Excitation atlas spec (`basin-atlas build SPEC` with an `[excitation]` section, MODEL.md 10)\n",
+        "A spec with an `[excitation]` section drives the paddle with x_p(t) = sum_j A_j sin(n_j 2 pi f t + phi_j): "
+        "`kind = \"sinusoid\"` with `frequency` [Hz], `gamma` (A omega^2 / g) or `amplitude` [m], and `phase` [rad] "
+        "(default 0); `kind = \"harmonics\"` with `amplitudes` [m], `harmonics` (integers >= 1), `phases` [rad] and "
+        "`frequency`. Every amplitude and the frequency must be finite and > 0 (Gamma < 1 is valid: a resting ball "
+        "never leaves, REST). Beside it only `[model]` `gravity` and `restitution`, `[simulation]` (classification "
+        "`model` only), `[switch] phase` (here the paddle phase t0 / T of the initial states, default [0.0]), "
+        "`[grid]`, `[tiles]`, `[cluster]` and these `[sweep]` keys are valid (`\"model.restitution\"` as above):\n",
+        reference_table(EXCITATION_SPEC_KEYS),
         "## Study specs (`basin-atlas feasibility`, `basin-atlas stability`)\n",
         "A study spec holds the model sections above (`[model]`, `[stabilizing]`, `[chaos]`, "
         "`[transition]`, `[simulation]`) and its study's sections:\n",

@@ -247,6 +247,7 @@ def test_info_plot_and_plan_on_an_excitation_atlas(spec, store, tmp_path):
     info = runner.invoke(main, ["info", str(store)])
     assert info.exit_code == 0, info.output
     assert "gamma [1]: 1.2, 1.6" in info.output and "P22A" in info.output and "P13A" not in info.output
+    assert "excitation: kind = sinusoid, gamma = 1.2, frequency = 10.0" in info.output
     figure = tmp_path / "basins.png"
     plot = runner.invoke(main, ["plot", str(store), "--out", str(figure), "--restitution", "0.5", "--gamma", "1.6"])
     assert plot.exit_code == 0, plot.output
@@ -345,6 +346,6 @@ def test_the_build_benchmark_runs_and_prints_its_ratio_and_branches():
     result = subprocess.run([sys.executable, "-m", "benchmarks.excitation_atlas", "--n", "48", "--sweep-n", "24",
                              "--repeats", "1"], cwd=REPO, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr
-    row = next(line for line in result.stdout.splitlines() if line.startswith("| vibrated-ball atlas build"))
-    assert float(row.rsplit("|", 2)[1]) > 0
+    row = next(line for line in result.stdout.splitlines() if line.startswith("| vibrated ball (Gamma 1.2, e 0.8"))
+    assert float(row.split("|")[3]) > 0 and float(row.split("|")[4]) > 1
     assert "| 1 | P11 |" in result.stdout
