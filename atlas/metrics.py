@@ -216,9 +216,11 @@ def _warn_unranked(metrics, store) -> None:
     worst = max(unranked, key=lambda row: row["unresolved"])
     needed = max((row["contraction_impacts"] for row in unranked if math.isfinite(row["contraction_impacts"])),
                  default=math.nan)
+    # Certified early decisions (MODEL.md 9) exist for the thesis designs only, not for an [excitation] atlas.
+    certified = " or use classification = \"certified\"" if metrics_dims(metrics) == SELECTION_DIMS else ""
     advice = (f"raise [simulation] max_impacts to {math.ceil(BUDGET_FACTOR * needed)} ({BUDGET_FACTOR:g} x the "
-              f"{needed:.0f} impacts of the slowest contraction) or use "
-              "classification = \"certified\"" if math.isfinite(needed) else "use classification = \"certified\"")
+              f"{needed:.0f} impacts of the slowest contraction){certified}" if math.isfinite(needed)
+              else ("use classification = \"certified\"" if certified else "raise [simulation] max_impacts"))
     logger.warning("%s: %d of %d slice(s) are more than %.0f %% UNRESOLVED (worst %.0f %% at %s, impact budget %d): "
                    "their metrics trace slow convergence, not basins, and the best-design table leaves them out; %s",
                    store, len(unranked), int(metrics["ranked"].size), 100 * UNRESOLVED_LIMIT, 100 * worst["unresolved"],
@@ -436,6 +438,7 @@ def metrics_markdown(metrics, radius=2) -> str:
     shape = tuple(len(values) for values in coordinates)
     # An [excitation] atlas (MODEL.md 10) has no P13 union: its columns are left out.
     first, union = partitions.index("outcomes"), (partitions.index("p13_union") if "p13_union" in partitions else None)
+    thesis = tuple(dims) == SELECTION_DIMS  # certified decisions (MODEL.md 9) exist for the thesis designs only
     partition = {name: _arrays(metrics, name, "partition") for name in
                  ("basin_entropy", "boundary_basin_entropy", "boxes", "boundary_boxes", "uncertainty_exponent",
                   "boundary_dimension")}
@@ -461,8 +464,10 @@ def metrics_markdown(metrics, radius=2) -> str:
                   "table below does not rank them. "
                   + (f"The slowest stable orbit there needs about {needed:.0f} impacts to pass the orbit test once "
                      f"near it: raise `[simulation] max_impacts` to {math.ceil(BUDGET_FACTOR * needed)} "
-                     f"({BUDGET_FACTOR:g} x, for the transient), or use `classification = \"certified\"`."
-                     if math.isfinite(needed) else "Use `classification = \"certified\"`."), "",
+                     f"({BUDGET_FACTOR:g} x, for the transient)"
+                     + (", or use `classification = \"certified\"`." if thesis else ".")
+                     if math.isfinite(needed) else
+                     ("Use `classification = \"certified\"`." if thesis else "Raise `[simulation] max_impacts`.")), "",
                   "| " + " | ".join([*dims, "UNRESOLVED share", "impacts needed"]) + " |", "|" + "---|" * (len(dims) + 2)]
         for row in unranked:
             lines.append("| " + " | ".join([*(f"{row['selection'][dim]:g}" for dim in dims), f"{row['unresolved']:.3f}",
