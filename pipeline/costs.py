@@ -27,7 +27,7 @@ def tile_inputs(spec: AtlasSpec, tile: Tile) -> tuple[np.ndarray, np.ndarray, di
     e, "catalogue": rows}``: the slice's paddle and its stable orbits' rows (``kernels.orbit_search.catalogue_rows``).
     """
     if spec.excitation is not None:
-        position = spec.branch_path().index(tile.parameter_index)
+        position = spec.branch_positions[tile.parameter_index]
         parameters = {"excitation": spec.excitation_at(tile.parameter_index),
                       "restitution": spec.parameters_at(tile.parameter_index).restitution,
                       "catalogue": catalogue_rows(spec.branches, position)}

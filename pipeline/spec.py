@@ -97,6 +97,8 @@ EXCITATION_SECTIONS: dict[str, tuple[str, ...] | None] = {
     "title": None, "model": ("gravity", "restitution"), "simulation": None, "switch": ("phase",), "grid": None,
     "sweep": tuple(EXCITATION_SWEEP_KEYS), "tiles": None, "cluster": None,
 }
+#: The title of an [excitation] atlas whose spec gives none.
+EXCITATION_DEFAULT_TITLE = "Vibrated-ball basin atlas"
 #: The phase of an [excitation] atlas's initial states when [switch] phase is not given (t0 = 0).
 EXCITATION_DEFAULT_PHASES = (0.0,)
 
@@ -225,6 +227,11 @@ class AtlasSpec:
         """
         n_e, n_gamma = (len(self.axis_values(dim)) for dim in EXCITATION_PARAMETER_DIMS)
         return [(i, j) for i in range(n_e) for j in (range(n_gamma) if i % 2 == 0 else range(n_gamma - 1, -1, -1))]
+
+    @cached_property
+    def branch_positions(self) -> dict[tuple[int, ...], int]:
+        """Parameter index -> its position on :meth:`branch_path` (the slice index of ``branches``' lists)."""
+        return {index: position for position, index in enumerate(self.branch_path())}
 
     @cached_property
     def branches(self) -> list | None:
@@ -461,7 +468,8 @@ def _excitation_spec(check: _Checker, data: Mapping[str, Any]) -> AtlasSpec:
     lowest = -max(paddle.replace(gamma=gamma).max_position for gamma in gammas) if EXCITATION_GAMMA_KEY in dict(sweep) \
         else -paddle.max_position
     grid_x, grid_v = _grid(check, values, parameters, settings, sweep, lowest=lowest)
-    spec = AtlasSpec(values["", "title"], parameters, settings, tuple(phases), grid_x, grid_v, sweep,
+    title = values["", "title"] if "title" in data else EXCITATION_DEFAULT_TITLE
+    spec = AtlasSpec(title, parameters, settings, tuple(phases), grid_x, grid_v, sweep,
                      values["tiles", "x"], values["tiles", "v"], _cluster(values), table)
     _check_size(check, spec)
     return spec
@@ -480,7 +488,7 @@ def _excitation_table(check: _Checker, section: Mapping[str, Any]) -> tuple[tupl
     for key, default in defaults[kind]:
         value = section.get(key, default)
         if value is not None:
-            table.append((key, list(value) if isinstance(value, (list, tuple)) else value))
+            table.append((key, tuple(value) if isinstance(value, (list, tuple)) else value))  # hashable
     return tuple(table) + tuple((key, value) for key, value in section.items() if key not in dict(defaults[kind]))
 
 

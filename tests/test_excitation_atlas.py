@@ -349,3 +349,16 @@ def test_the_build_benchmark_runs_and_prints_its_ratio_and_branches():
     row = next(line for line in result.stdout.splitlines() if line.startswith("| vibrated ball (Gamma 1.2, e 0.8"))
     assert float(row.split("|")[3]) > 0 and float(row.split("|")[4]) > 1
     assert "| 1 | P11 |" in result.stdout
+
+
+def test_a_sum_of_harmonics_at_two_phases_builds_and_verifies(tmp_path):
+    spec = parse_spec('[excitation]\nkind = "harmonics"\namplitudes = [0.002, 0.0005]\nharmonics = [1, 2]\n'
+                      'phases = [0.0, 0.5]\nfrequency = 10.0\n[switch]\nphase = [0.0, 0.25]\n'
+                      "[grid]\nx = { n = 12 }\nv = { n = 12 }\n")
+    assert spec.title == "Vibrated-ball basin atlas" and spec.dims[2] == "phase" and spec.phases == (0.0, 0.25)
+    report = build(spec, tmp_path / "harmonics.zarr", workers=1, progress=False)
+    assert report.tiles_total == 2 and verify_store(tmp_path / "harmonics.zarr").ok
+    ds = xr.open_zarr(tmp_path / "harmonics.zarr")
+    assert ds.attrs["excitation_harmonics"] == [1, 2] and ds.label.dims == spec.dims
+    # the two phases start the balls at different instants: different basins
+    assert (ds.label.isel(phase=0).values != ds.label.isel(phase=1).values).any()
