@@ -81,8 +81,8 @@ DEFAULT_MEASUREMENT_NOISE = 1e-3
 DEFAULT_RESTITUTION_SPREAD = 0.005
 #: Predicted-success threshold at the first chaos start and at ``give_up`` (linear in between).
 DEFAULT_THRESHOLD = (0.5, 0.25)
-#: Simulated draws per ball of the predicted-success score.
-DEFAULT_SAMPLES = 24
+#: Simulated draws per ball of the predicted-success score (24 left the hardest pattern's scores optimistic: the best of many noisy candidates).
+DEFAULT_SAMPLES = 48
 #: Screen: every ball's interpolated saturated margin (0..1) at least this under the best assignment.
 SCREEN_LEVEL = 0.01
 #: Margin cap [cells] of the screen per orbit: P21 holds no 4x4 block of cells, so RA's 2 cannot serve it.
