@@ -24,6 +24,7 @@ import numpy as np
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import check_int, check_range
+from .model import require_switching
 from .online import (
     CHAOS,
     DEFAULT_MEASUREMENT_NOISE,
@@ -242,6 +243,7 @@ def plan(
     """
     # Checked in this order (the first bad argument is the one reported), all before any simulation;
     # the phases and the slice parameters are checked against the atlas by the planner.
+    require_switching(atlas)  # an [excitation] atlas (MODEL.md 10) has nothing to switch
     request = _Request(
         pattern=_checked_pattern(pattern, balls),
         method=_checked_method(method),

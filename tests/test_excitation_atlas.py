@@ -362,3 +362,10 @@ def test_a_sum_of_harmonics_at_two_phases_builds_and_verifies(tmp_path):
     assert ds.attrs["excitation_harmonics"] == [1, 2] and ds.label.dims == spec.dims
     # the two phases start the balls at different instants: different basins
     assert (ds.label.isel(phase=0).values != ds.label.isel(phase=1).values).any()
+
+
+def test_the_planner_api_refuses_an_excitation_atlas_first(store):
+    from basin_atlas import BasinAtlasError, open_atlas, plan
+
+    with pytest.raises(BasinAtlasError, match="^this atlas has no switching: "):
+        plan(open_atlas(store), "P11,P12A", method="ra", seed=0)
