@@ -86,12 +86,13 @@ def head_start(spec: AtlasSpec, store: str | Path, *, workers: int | None = None
         workers, scheduler, executor: the build's options of the same names.
 
     None for: a scheduler or a non-local cluster, ``executor`` other than "auto", an [excitation]
-    spec, an object store, a store that already holds a template (a resume), or a plan over the
-    in-process pool's size.  The caller closes a head start the driver did not adopt.
+    spec, an object store, a store path that exists and is not an empty directory (a resume, or
+    something the driver refuses: it need not wait for a tile first), or a plan over the in-process
+    pool's size.  The caller closes a head start the driver did not adopt.
     """
     if executor != "auto" or scheduler or spec.cluster.scheduler or spec.cluster.kind != "local":
         return None
-    if spec.excitation is not None or "://" in str(store) or (Path(store) / "zarr.json").exists():
+    if spec.excitation is not None or "://" in str(store) or not _fresh(Path(store)):
         return None
     threads = workers or spec.cluster.workers or available_cores()
     plan = TilePlan.from_spec(spec)
@@ -102,3 +103,11 @@ def head_start(spec: AtlasSpec, store: str | Path, *, workers: int | None = None
     futures = {tile.tile_id: pool.submit(simulate_plain_tile, *tile_inputs(spec, tile)) for tile in first}
     logger.debug("head start: %d tile(s) computing on %d thread(s) before the driver starts", len(futures), threads)
     return HeadStart(pool, threads, futures)
+
+
+def _fresh(store: Path) -> bool:
+    """Whether ``store`` does not exist yet or is an empty directory: a build that starts from nothing."""
+    try:
+        return not store.exists() or (store.is_dir() and not any(store.iterdir()))
+    except OSError:
+        return False

@@ -55,6 +55,13 @@ def test_it_starts_the_tiles_the_driver_would_prefetch_and_computes_what_a_task_
 
 def test_none_where_the_build_would_not_be_a_fresh_in_process_one(small_store, small_spec, tmp_path):
     assert head_start(small_spec, small_store, workers=1) is None  # a resume: the template exists
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("not an atlas", encoding="utf-8")
+    assert head_start(small_spec, tmp_path / "other", workers=1) is None  # the driver refuses it
+    (tmp_path / "empty").mkdir()
+    empty = head_start(small_spec, tmp_path / "empty", workers=1)
+    assert empty is not None
+    empty.close()
     assert head_start(small_spec, "s3://bucket/atlas.zarr", workers=1) is None
     assert head_start(small_spec, tmp_path / "a.zarr", workers=1, executor="dask") is None
     assert head_start(small_spec, tmp_path / "a.zarr", workers=1, scheduler="tcp://127.0.0.1:8786") is None
@@ -103,3 +110,22 @@ def test_the_cli_build_adopts_it(small_store, tmp_path, monkeypatch):
     built, expected = read_arrays(tmp_path / "a.zarr"), read_arrays(small_store)
     for name in expected:
         np.testing.assert_array_equal(built[name], expected[name])
+
+
+def test_a_refused_build_closes_its_head_start_and_writes_nothing(tmp_path, monkeypatch):
+    made = []
+
+    def recorded(*arguments, **options):
+        made.append(head_start(*arguments, **options))
+        return made[-1]
+
+    monkeypatch.setattr(head_start_module, "head_start", recorded)
+    spec_file = tmp_path / "small.toml"
+    spec_file.write_text(SMALL_SPEC, encoding="utf-8")
+    result = CliRunner().invoke(main, ["build", str(spec_file), "--store", str(tmp_path / "a.zarr"), "--workers", "1",
+                                       "--no-progress", "--max-store-size", "1KB"])
+    assert result.exit_code == 1 and "Error:" in result.output
+    assert len(made) == 1 and not made[0].adopted
+    with pytest.raises(RuntimeError):
+        made[0].pool.submit(len, ())
+    assert not (tmp_path / "a.zarr").exists()
