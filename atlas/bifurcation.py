@@ -87,7 +87,9 @@ VIBRATED_SECTIONS = {
     "model": ("gravity", "restitution"),
     "simulation": ("max_impacts", "rest_interval", "height_limit", "orbit_tolerance", "classification"),
     "grid": ("nx", "nv", "x", "v"),
-    "sweep": ("excitation.gamma", "model.restitution"),
+    # "excitation.frequency" is the atlas's axis only: at a fixed Gamma and e the impact phases do not
+    # depend on f (time scales as 1/f), so the diagram is drawn at the [excitation] frequency.
+    "sweep": ("excitation.gamma", "model.restitution", "excitation.frequency"),
 }
 #: Sections of the same spec that only ``basin-atlas build`` reads (an [excitation] atlas spec, pipeline.spec).
 ATLAS_ONLY_SECTIONS = ("switch", "tiles", "cluster")

@@ -83,6 +83,7 @@ COORDINATE_ATTRS: dict[str, dict[str, str]] = {
     "orbit": {"long_name": "periodic orbit of the stabilizing trajectory (MODEL.md section 4)"},
     # An [excitation] atlas's own axes (MODEL.md 10).
     "gamma": {"long_name": "peak paddle acceleration Gamma = A omega^2 / g of the excitation", "units": "1"},
+    "frequency": {"long_name": "frequency f of the excitation's fundamental (at the slice's Gamma)", "units": "Hz"},
 }
 #: The coordinate attributes an [excitation] atlas stores in place of the thesis's (MODEL.md 10).
 EXCITATION_COORDINATE_ATTRS: dict[str, dict[str, str]] = {

@@ -98,7 +98,7 @@ def main(argv=None):
     print("|---|---|---|")
     gammas, restitutions = sweep.axis_values("gamma"), sweep.axis_values("restitution")
     for branch in sweep.branches:
-        where = [f"({gammas[j]:g}, {restitutions[i]:g})" for position, (i, j) in enumerate(sweep.branch_path())
+        where = [f"({gammas[j]:g}, {restitutions[i]:g})" for position, (i, j, _) in enumerate(sweep.branch_path())
                  if branch.orbits[position] is not None and branch.orbits[position].stable]
         for code, name in zip(branch.codes, branch.names):
             print(f"| {code} | {name} | {', '.join(where)} |")

@@ -388,9 +388,20 @@ class SweepBranch(NamedTuple):
 
 
 def _between(a, b, s):
-    """The excitation a fraction ``s`` of the way from ``a`` to ``b`` (same harmonics and phases)."""
-    return Harmonics(a.amplitudes + s * (b.amplitudes - a.amplitudes), a.frequency + s * (b.frequency - a.frequency),
-                     list(a.harmonics), list(a.phases), gravity=a.gravity)  # fmt: skip
+    """The excitation a fraction ``s`` of the way from ``a`` to ``b`` (same harmonics and phases).
+
+    Across frequencies the peak accelerations A_j (n_j omega)^2 are interpolated, not the amplitudes:
+    from (Gamma, f) to (Gamma, 2f) every step then keeps Gamma, where interpolated amplitudes would
+    raise it by 40 % midway and could cross a bifurcation that neither end has.
+    """
+    if a.frequency == b.frequency:
+        return Harmonics(a.amplitudes + s * (b.amplitudes - a.amplitudes), a.frequency,
+                         list(a.harmonics), list(a.phases), gravity=a.gravity)  # fmt: skip
+    frequency = a.frequency + s * (b.frequency - a.frequency)
+    squares = np.asarray(a.harmonics, dtype=np.float64) ** 2
+    accelerations = (1.0 - s) * a.amplitudes * squares * a.frequency**2 + s * b.amplitudes * squares * b.frequency**2
+    return Harmonics(accelerations / (squares * frequency**2), frequency, list(a.harmonics), list(a.phases),
+                     gravity=a.gravity)
 
 
 def continue_orbit(orbit, start, end, *, max_substeps=64):
@@ -398,12 +409,15 @@ def continue_orbit(orbit, start, end, *, max_substeps=64):
     (exc_a, e_a), (exc_b, e_b) = start, end
     substeps = 4
     while substeps <= max_substeps:
-        current, ok = orbit, True
+        current, ok, frequency = orbit, True, exc_a.frequency
         for j in range(1, substeps + 1):
             s = j / substeps
+            step = _between(exc_a, exc_b, s)
+            # Times and velocities of an orbit scale as 1/f at a fixed Gamma: the guess follows them.
+            scale, frequency = frequency / step.frequency, step.frequency
             try:
-                current = solve_orbit(_between(exc_a, exc_b, s), e_a + s * (e_b - e_a), orbit.l, orbit.k,
-                                      current.impact_times[0], current.v_post[0])  # fmt: skip
+                current = solve_orbit(step, e_a + s * (e_b - e_a), orbit.l, orbit.k,
+                                      current.impact_times[0] * scale, current.v_post[0] * scale)  # fmt: skip
             except OrbitSearchError:
                 ok = False
                 break

@@ -39,6 +39,7 @@ from ..kernels.budget import MAX_ALLOCATION_BYTES
 
 __all__ = [
     "CLUSTER_KINDS",
+    "EXCITATION_FREQUENCY_KEY",
     "EXCITATION_GAMMA_KEY",
     "EXCITATION_SPEC_KEYS",
     "MAX_AXIS_POINTS",
@@ -109,6 +110,8 @@ SWEEPABLE_KEYS: dict[str, str] = {
 
 #: The sweep key of an [excitation] spec's Gamma (MODEL.md 10); its atlas dimension is ``gamma``.
 EXCITATION_GAMMA_KEY = "excitation.gamma"
+#: The sweep key of an [excitation] spec's frequency f [Hz]; its atlas dimension is ``frequency`` (Gamma held).
+EXCITATION_FREQUENCY_KEY = "excitation.frequency"
 
 #: A dask scheduler's address, as distributed.Client takes it (checked before connecting: a malformed
 #: one would make the client retry a name lookup for its whole timeout).
@@ -184,6 +187,11 @@ EXCITATION_SPEC_KEYS: tuple[Key, ...] = (
                                                                 increasing=True)),
         None, "1", "values of the excitation's Gamma = A omega^2 / g as an atlas axis (strictly increasing); "
         "absent: not swept"),
+    Key("sweep", f'"{EXCITATION_FREQUENCY_KEY}"', Optional(RealList(Real(0.0, 1e6, low_open=True), 1, MAX_SWEEP_VALUES,
+                                                                    increasing=True)),
+        None, "Hz", "values of the excitation's frequency f as an atlas axis (strictly increasing), at each slice's "
+        "Gamma (the amplitudes scale as 1/f^2); refused with `amplitude =`, whose Gamma a frequency would change; "
+        "absent: the one [excitation] frequency"),
 )
 
 

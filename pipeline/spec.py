@@ -23,7 +23,7 @@ import hashlib
 import itertools
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -48,6 +48,7 @@ from ..kernels.orbit_search import sweep_branches
 from ..kernels.params import short_repr
 from .cluster import ClusterSpec, SlurmSpec
 from .schema_spec import (
+    EXCITATION_FREQUENCY_KEY,
     EXCITATION_GAMMA_KEY,
     EXCITATION_SPEC_KEYS,
     MAX_AXIS_POINTS,
@@ -87,10 +88,12 @@ __all__ = [
 
 #: The five parameter dimensions of the atlas, in order (the atlas adds phase, x, v after them).
 PARAMETER_DIMS: tuple[str, ...] = SCHEMA_PARAMETER_DIMS
-#: The parameter dimensions of an [excitation] atlas (MODEL.md 10): the restitution e and Gamma.
-EXCITATION_PARAMETER_DIMS: tuple[str, ...] = ("restitution", "gamma")
+#: The parameter dimensions of an [excitation] atlas (MODEL.md 10): the restitution e, Gamma and the
+#: frequency f [Hz]; each is an axis of length 1 when not swept, so a reader can always select by it.
+EXCITATION_PARAMETER_DIMS: tuple[str, ...] = ("restitution", "gamma", "frequency")
 #: An [excitation] spec's sweep keys -> its parameter dimensions, in atlas dimension order.
-EXCITATION_SWEEP_KEYS: dict[str, str] = {"model.restitution": "restitution", EXCITATION_GAMMA_KEY: "gamma"}
+EXCITATION_SWEEP_KEYS: dict[str, str] = {"model.restitution": "restitution", EXCITATION_GAMMA_KEY: "gamma",
+                                         EXCITATION_FREQUENCY_KEY: "frequency"}
 #: The sections (and, where restricted, keys) an [excitation] spec may hold besides [excitation]: the
 #: thesis paddle's sections ([stabilizing], [chaos], [transition]) mean nothing for it.
 EXCITATION_SECTIONS: dict[str, tuple[str, ...] | None] = {
@@ -193,8 +196,8 @@ class AtlasSpec:
             raise BasinAtlasError(f"dim={dim!r} is not an atlas parameter axis; valid axes are "
                                   f"{[*self.parameter_dims, 'phase']}")  # fmt: skip
         swept = {_SWEEP_DIMS[key]: values for key, values in self.sweep}
-        if dim == "gamma":
-            return swept.get(dim, (self.paddle.gamma,))
+        if dim in ("gamma", "frequency"):
+            return swept.get(dim, (getattr(self.paddle, dim),))
         return swept.get(dim, (getattr(self.parameters, dim),))
 
     def parameter_axes(self) -> dict[str, tuple[float, ...]]:
@@ -206,18 +209,20 @@ class AtlasSpec:
         return {**self.parameter_axes(), "phase": self.phases, "x": self.x(), "v": self.v()}
 
     def parameters_at(self, index: tuple[int, ...]) -> ModelParameters:
-        """The model parameters at an index into the parameter axes (atlas order; an excitation's Gamma aside)."""
+        """The model parameters at an index into the parameter axes (atlas order; an excitation's Gamma and f aside)."""
         values = {dim: self.axis_values(dim)[i] for dim, i in zip(self.parameter_dims, index, strict=True)
-                  if dim != "gamma"}
+                  if dim not in ("gamma", "frequency")}
         return self.parameters.replace(**values)
 
     def excitation_at(self, index: tuple[int, ...]) -> Harmonics:
-        """An excitation atlas's paddle at an index into its parameter axes (Gamma replaced when swept)."""
+        """An excitation atlas's paddle at an index into its parameter axes (Gamma and f replaced when swept).
+
+        A swept frequency keeps the slice's Gamma: the amplitudes scale as 1/f^2 (MODEL.md 10).
+        """
         if self.excitation is None:
             raise BasinAtlasError("this spec has no [excitation] section: its paddle is the thesis's switched design")
-        gamma = dict(zip(self.parameter_dims, index, strict=True))["gamma"]
-        swept = dict(self.sweep).get(EXCITATION_GAMMA_KEY)
-        return self.paddle if swept is None else self.paddle.replace(gamma=swept[gamma])
+        where = dict(zip(self.parameter_dims, index, strict=True))
+        return _excitation_slice(self.paddle, dict(self.sweep), where["gamma"], where["frequency"])
 
     def branch_path(self) -> list[tuple[int, ...]]:
         """An excitation atlas's parameter indices in the order its orbit branches are continued.
@@ -225,8 +230,7 @@ class AtlasSpec:
         Consecutive entries are neighbours (rows of Gamma run alternately up and down), so each
         continuation step is short (MODEL.md 10: orbits matched across the sweep by continuation).
         """
-        n_e, n_gamma = (len(self.axis_values(dim)) for dim in EXCITATION_PARAMETER_DIMS)
-        return [(i, j) for i in range(n_e) for j in (range(n_gamma) if i % 2 == 0 else range(n_gamma - 1, -1, -1))]
+        return _snake([len(self.axis_values(dim)) for dim in EXCITATION_PARAMETER_DIMS])
 
     @cached_property
     def branch_positions(self) -> dict[tuple[int, ...], int]:
@@ -454,25 +458,60 @@ def _excitation_spec(check: _Checker, data: Mapping[str, Any]) -> AtlasSpec:
             continue
         for position, value in enumerate(axis):
             label = f'[sweep] "{key}"[{position}]'
-            if dim == "gamma":
+            if dim in ("gamma", "frequency"):
                 try:
-                    paddle.replace(gamma=value)
+                    paddle.replace(**{dim: value})
                 except BasinAtlasError as error:
                     raise SpecError(f"{source}: {label} = {value!r} is invalid: {error}") from None
             else:
                 check.build(ModelParameters, {**parameters.as_dict(), dim: value}, {dim: label})
         sweep.append((key, tuple(axis)))
     sweep = tuple(sweep)
+    if EXCITATION_FREQUENCY_KEY in dict(sweep) and dict(table).get("amplitude") is not None:
+        raise SpecError(f'{source}: [sweep] "{EXCITATION_FREQUENCY_KEY}" with [excitation] amplitude = '
+                        f"{dict(table)['amplitude']!r}: at a fixed amplitude each frequency has its own Gamma, and Gamma is "
+                        "an atlas axis; give [excitation] gamma instead (a frequency sweep keeps each slice's Gamma)")
     gammas = dict(sweep).get(EXCITATION_GAMMA_KEY, (paddle.gamma,))
     # MODEL.md 5 with the paddle's lowest position over the sweep as the floor: x in [-max A, h_max].
-    lowest = -max(paddle.replace(gamma=gamma).max_position for gamma in gammas) if EXCITATION_GAMMA_KEY in dict(sweep) \
-        else -paddle.max_position
+    # One (x, v) grid serves every slice, so with a swept f it covers the largest stroke (the lowest f).
+    if EXCITATION_FREQUENCY_KEY in dict(sweep):
+        lowest = -max(_excitation_slice(paddle, dict(sweep), j, i).max_position
+                      for j in range(len(gammas)) for i in range(len(dict(sweep)[EXCITATION_FREQUENCY_KEY])))
+    elif EXCITATION_GAMMA_KEY in dict(sweep):
+        lowest = -max(paddle.replace(gamma=gamma).max_position for gamma in gammas)
+    else:
+        lowest = -paddle.max_position
     grid_x, grid_v = _grid(check, values, parameters, settings, sweep, lowest=lowest)
     title = values["", "title"] if "title" in data else EXCITATION_DEFAULT_TITLE
     spec = AtlasSpec(title, parameters, settings, tuple(phases), grid_x, grid_v, sweep,
                      values["tiles", "x"], values["tiles", "v"], _cluster(values), table)
     _check_size(check, spec)
     return spec
+
+
+def _excitation_slice(paddle: Harmonics, sweep: Mapping[str, tuple[float, ...]], gamma: int, frequency: int) -> Harmonics:
+    """The paddle at Gamma index ``gamma`` and frequency index ``frequency`` of ``sweep`` (unswept: the base).
+
+    A swept frequency is set first and Gamma after it, so the slice keeps its Gamma (the amplitudes
+    scale as 1/f^2); without one the paddle is built as before frequencies were sweepable.
+    """
+    gammas, frequencies = sweep.get(EXCITATION_GAMMA_KEY), sweep.get(EXCITATION_FREQUENCY_KEY)
+    if frequencies is None:
+        return paddle if gammas is None else paddle.replace(gamma=gammas[gamma])
+    return paddle.replace(frequency=frequencies[frequency]).replace(
+        gamma=paddle.gamma if gammas is None else gammas[gamma])
+
+
+def _snake(lengths: Sequence[int]) -> list[tuple[int, ...]]:
+    """Every index of a grid of ``lengths``, each a neighbour of the one before (a boustrophedon path).
+
+    >>> _snake([2, 3])
+    [(0, 0), (0, 1), (0, 2), (1, 2), (1, 1), (1, 0)]
+    """
+    path: list[tuple[int, ...]] = [()]
+    for n in lengths:
+        path = [(*head, j) for i, head in enumerate(path) for j in (range(n) if i % 2 == 0 else range(n - 1, -1, -1))]
+    return path
 
 
 def _excitation_table(check: _Checker, section: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:

@@ -165,5 +165,5 @@ def test_the_five_line_spec_is_also_an_atlas_spec_over_e_and_gamma():
     from basin_atlas.pipeline import parse_spec
 
     spec = parse_spec('[excitation]\nkind = "sinusoid"\ngamma = 1.2\nfrequency = 10.0\n')
-    assert spec.dims == ("restitution", "gamma", "phase", "x", "v")
-    assert spec.parameter_axes() == {"restitution": (0.8,), "gamma": (1.2,)}
+    assert spec.dims == ("restitution", "gamma", "frequency", "phase", "x", "v")
+    assert spec.parameter_axes() == {"restitution": (0.8,), "gamma": (1.2,), "frequency": (10.0,)}

@@ -78,8 +78,9 @@ def assert_same_atlas(store_a, store_b) -> None:
 
 # ------------------------------------------------------------------------------------------ the spec
 def test_the_spec_has_the_excitations_dimensions_and_a_thesis_spec_is_unchanged(spec):
-    assert spec.dims == ("restitution", "gamma", "phase", "x", "v")
-    assert spec.parameter_axes() == {"restitution": (0.5, 0.6), "gamma": (1.2, 1.6)}
+    # an unswept frequency is an axis of length 1, so a reader can always select by it
+    assert spec.dims == ("restitution", "gamma", "frequency", "phase", "x", "v")
+    assert spec.parameter_axes() == {"restitution": (0.5, 0.6), "gamma": (1.2, 1.6), "frequency": (10.0,)}
     assert spec.phases == (0.0,) and spec.settings.classification == "model"
     assert parse_spec(spec.to_toml()) == spec and parse_spec(spec.to_toml()).spec_hash == spec.spec_hash
     assert "[excitation]" in spec.to_toml() and "[stabilizing]" not in spec.to_toml()
@@ -142,9 +143,9 @@ def test_a_stored_slice_equals_the_kernel_run_directly(spec, store):
         steps = np.empty(label.shape, dtype=np.int16)
         harmonic_phase_tile_kernel(spec.x(), spec.v(), paddle.kernel_args(), settings.kernel_args(), paddle.gravity, e,
                                    catalogue_rows(spec.branches, position), 0.0, label, steps)
-        stored = ds.label.isel(restitution=index[0], gamma=index[1], phase=0).values
-        np.testing.assert_array_equal(stored, label)
-        np.testing.assert_array_equal(ds.steps.isel(restitution=index[0], gamma=index[1], phase=0).values, steps)
+        where = dict(restitution=index[0], gamma=index[1], frequency=index[2], phase=0)
+        np.testing.assert_array_equal(ds.label.isel(where).values, label)
+        np.testing.assert_array_equal(ds.steps.isel(where).values, steps)
     assert (ds.label.values == LABEL_CODES["P11"]).any()
 
 
@@ -163,7 +164,7 @@ def test_verify_passes_and_finds_an_altered_catalogue_value(store, tmp_path):
 
 def test_a_failed_build_resumes_to_the_same_atlas(spec, store, tmp_path):
     faults = tmp_path / "faults.json"
-    faults.write_text(json.dumps({"raise": {"1.0.0.1.0": 99}}))
+    faults.write_text(json.dumps({"raise": {"1.0.0.0.1.0": 99}}))
     interrupted = tmp_path / "interrupted.zarr"
     spec_path = tmp_path / "spec.toml"
     spec_path.write_text(SPEC + "\n[cluster]\nretries = 0\n")
@@ -221,11 +222,11 @@ def test_open_atlas_selects_by_gamma_and_classifies_with_the_atlas_orbits(spec, 
     from basin_atlas import BasinAtlasError, open_atlas
 
     atlas = open_atlas(store)
-    assert atlas.selection_dims == ("restitution", "gamma", "phase")
+    assert atlas.selection_dims == ("restitution", "gamma", "frequency", "phase")
     assert atlas.orbits == dict(spec.orbits)
     ds = xr.open_zarr(store)
     atlas_slice = atlas.slice(restitution=0.5, gamma=1.2)
-    np.testing.assert_array_equal(atlas_slice.labels, ds.label.isel(restitution=0, gamma=0, phase=0).values)
+    np.testing.assert_array_equal(atlas_slice.labels, ds.label.isel(restitution=0, gamma=0, frequency=0, phase=0).values)
     # a grid point of P11's basin: every method on the point itself gives its label
     i, j = np.argwhere(atlas_slice.labels == LABEL_CODES["P11"])[0]
     x, v = float(spec.x()[i]), float(spec.v()[j])
@@ -233,12 +234,12 @@ def test_open_atlas_selects_by_gamma_and_classifies_with_the_atlas_orbits(spec, 
     member, unknown = atlas_slice.classify(np.array([x]), np.array([v]), orbit="P11", method="nna")
     assert member[0] and not unknown[0]
     np.testing.assert_array_equal(atlas_slice.margin("P11", radius=4),
-                                  ds.margin.isel(orbit=0, restitution=0, gamma=0, phase=0).values)
+                                  ds.margin.isel(orbit=0, restitution=0, gamma=0, frequency=0, phase=0).values)
     with pytest.raises(BasinAtlasError, match="valid orbits are"):
         atlas_slice.classify(x, v, orbit="P13", method="nna")
     with pytest.raises(BasinAtlasError, match="gamma=1.3 is not in the atlas"):
         atlas.slice(restitution=0.5, gamma=1.3)
-    with pytest.raises(BasinAtlasError, match="valid ones are \\['restitution', 'gamma'\\]"):
+    with pytest.raises(BasinAtlasError, match="valid ones are \\['restitution', 'gamma', 'frequency'\\]"):
         atlas.slice(restitution=0.5, gamma=1.2, stroke=0.1)
 
 
@@ -264,17 +265,17 @@ def test_metrics_run_over_the_sweep_with_the_atlas_orbits(spec, store):
     from basin_atlas.atlas.metrics import atlas_metrics, best_designs, metrics_markdown, metrics_rows
 
     metrics = atlas_metrics(store)
-    assert metrics["fraction"].dims == ("restitution", "gamma", "phase", "outcome")
+    assert metrics["fraction"].dims == ("restitution", "gamma", "frequency", "phase", "outcome")
     names = [name for name, _ in spec.orbits]
     assert metrics["orbit"].values.tolist() == names and list(metrics["partition"].values) == ["outcomes"]
-    labels = xr.open_zarr(store).label.isel(restitution=1, gamma=0, phase=0).values
+    labels = xr.open_zarr(store).label.isel(restitution=1, gamma=0, frequency=0, phase=0).values
     inside = labels != OUTSIDE
-    p11 = metrics["fraction"].sel(outcome="P11").isel(restitution=1, gamma=0, phase=0).item()
+    p11 = metrics["fraction"].sel(outcome="P11").isel(restitution=1, gamma=0, frequency=0, phase=0).item()
     assert p11 == np.count_nonzero(labels == LABEL_CODES["P11"]) / np.count_nonzero(inside) and p11 > 0
     assert np.isfinite(metrics["basin_entropy"].sel(partition="outcomes").values).all()
     assert {row["orbit"] for row in best_designs(metrics)} == set(names)
     assert len(metrics_rows(metrics)) == 4 * metrics.sizes["outcome"]
-    assert "P13 union" not in metrics_markdown(metrics) and "| restitution | gamma | phase |" in metrics_markdown(metrics)
+    assert "P13 union" not in metrics_markdown(metrics) and "| restitution | gamma | frequency | phase |" in metrics_markdown(metrics)
 
 
 def test_export_c_header_npz_and_netcdf_of_an_excitation_slice(spec, store, tmp_path):
@@ -333,11 +334,11 @@ def test_publish_and_verify_a_publication_of_an_excitation_atlas(spec, store, tm
     card = (out / "README.md").read_text()
     assert "| gamma | 2 | 1.2 | 1.6 | 1 |" in card and "P22A" in card and "P13A" not in card
     stac = json.loads((out / "stac" / "collection.json").read_text())
-    assert list(stac["cube:dimensions"])[:5] == ["restitution", "gamma", "phase", "x", "v"]
+    assert list(stac["cube:dimensions"])[:6] == ["restitution", "gamma", "frequency", "phase", "x", "v"]
     published = open_atlas(out / "atlas.zarr").slice(restitution=0.6, gamma=1.2)
     np.testing.assert_array_equal(published.labels, open_atlas(store).slice(restitution=0.6, gamma=1.2).labels)
     # a tampered label shard is found
-    shard = next((out / "atlas.zarr" / "label").rglob("c/1/0/0/0/0"))
+    shard = next((out / "atlas.zarr" / "label").rglob("c/1/0/0/0/0/0"))
     shard.write_bytes(shard.read_bytes()[:-8] + b"\0" * 8)
     assert not verify_publication(out).ok
 
@@ -355,7 +356,7 @@ def test_a_sum_of_harmonics_at_two_phases_builds_and_verifies(tmp_path):
     spec = parse_spec('[excitation]\nkind = "harmonics"\namplitudes = [0.002, 0.0005]\nharmonics = [1, 2]\n'
                       'phases = [0.0, 0.5]\nfrequency = 10.0\n[switch]\nphase = [0.0, 0.25]\n'
                       "[grid]\nx = { n = 12 }\nv = { n = 12 }\n")
-    assert spec.title == "Vibrated-ball basin atlas" and spec.dims[2] == "phase" and spec.phases == (0.0, 0.25)
+    assert spec.title == "Vibrated-ball basin atlas" and spec.dims[3] == "phase" and spec.phases == (0.0, 0.25)
     report = build(spec, tmp_path / "harmonics.zarr", workers=1, progress=False)
     assert report.tiles_total == 2 and verify_store(tmp_path / "harmonics.zarr").ok
     ds = xr.open_zarr(tmp_path / "harmonics.zarr")

@@ -83,6 +83,7 @@ _PARAMETER_OPTIONS = (
     ("--stroke", "Chaos stroke A [m] (needed when the atlas sweeps it)."),
     ("--chaos-acceleration", "Chaos paddle acceleration a_c [m/s^2] (needed when the atlas sweeps it)."),
     ("--gamma", "Peak paddle acceleration Gamma of an [excitation] atlas, MODEL.md 10 (needed when swept)."),
+    ("--frequency", "Excitation frequency f [Hz] of an [excitation] atlas, MODEL.md 10 (needed when swept)."),
 )
 
 
