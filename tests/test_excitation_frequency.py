@@ -173,3 +173,25 @@ def test_publish_and_verify_a_publication_of_a_frequency_sweep(store, tmp_path):
     assert "| frequency | 2 | 10 | 20 | Hz |" in (out / "README.md").read_text()
     stac = json.loads((out / "stac" / "collection.json").read_text())
     assert list(stac["cube:dimensions"])[:6] == ["restitution", "gamma", "frequency", "phase", "x", "v"]
+
+
+def test_the_branch_path_visits_every_slice_once_through_neighbours():
+    spec = parse_spec(SPEC.replace("[grid]", '"model.restitution" = [0.5, 0.6, 0.7]\n[grid]')
+                      .replace("[10.0, 20.0]", "[10.0, 15.0, 20.0]"))
+    path = spec.branch_path()
+    assert sorted(path) == spec.parameter_indices() and len(set(path)) == 3 * 2 * 3
+    assert all(sum(abs(a - b) for a, b in zip(p, q)) == 1 for p, q in zip(path, path[1:]))
+    # with one frequency it is the (e, Gamma) path of an atlas without a frequency sweep
+    single = parse_spec(SPEC.replace('"excitation.frequency" = [10.0, 20.0]\n', "")
+                        .replace("[grid]", '"model.restitution" = [0.5, 0.6]\n[grid]'))
+    assert single.branch_path() == [(0, 0, 0), (0, 1, 0), (1, 1, 0), (1, 0, 0)]
+
+
+def test_a_sum_of_harmonics_keeps_its_shape_and_gamma_across_the_frequency():
+    spec = parse_spec('[excitation]\nkind = "harmonics"\namplitudes = [0.002, 0.0005]\nharmonics = [1, 2]\n'
+                      'phases = [0.0, 0.5]\nfrequency = 10.0\n[sweep]\n"excitation.frequency" = [10.0, 30.0]\n'
+                      "[grid]\nx = { n = 12 }\nv = { n = 12 }\n")
+    low, high = spec.excitation_at((0, 0, 0)), spec.excitation_at((0, 0, 1))
+    assert low == spec.paddle and high.frequency == 30.0 and high.gamma == pytest.approx(low.gamma, rel=1e-14)
+    np.testing.assert_allclose(high.amplitudes, low.amplitudes / 9.0, rtol=1e-14)
+    assert spec.grid_x.minimum == -low.max_position
