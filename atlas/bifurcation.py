@@ -27,9 +27,10 @@ import numpy as np
 
 from ..kernels import labels as L
 from ..kernels.errors import BasinAtlasError
-from ..kernels.excitation import Harmonics, excitation_from_mapping
+from ..kernels.excitation import Harmonics, PiecewiseExcitation, excitation_from_mapping
 from ..kernels.orbit_search import OrbitSearchError, catalogue_rows, flip_parameter, solve_orbit, sweep_branches
 from ..kernels.params import GRAVITY, SimulationSettings, check_int, check_range
+from ..kernels.piecewise import piecewise_impact_sequence_kernel
 from ..kernels.sinusoid import bifurcation_kernel, harmonic_tile_kernel
 from .basin_metrics import box_entropy, dense_labels, uncertain_fractions, uncertainty_exponent
 
@@ -166,8 +167,9 @@ def _excitation_at(excitation, restitution, axis, value):
 
 
 def _check_study(excitation, restitution, axis, values):
-    if not isinstance(excitation, Harmonics):
-        raise BasinAtlasError(f"excitation={excitation!r} must be a kernels.excitation.Harmonics (a sinusoid or harmonics)")
+    if not isinstance(excitation, (Harmonics, PiecewiseExcitation)):
+        raise BasinAtlasError(f"excitation={excitation!r} must be a kernels.excitation.Harmonics (a sinusoid or "
+                              "harmonics) or a PiecewiseExcitation")  # fmt: skip
     if axis not in BIFURCATION_AXES:
         raise BasinAtlasError(f"axis={axis!r} is not a bifurcation axis; valid axes are {list(BIFURCATION_AXES)}")
     values = np.asarray(values, dtype=float)
@@ -207,6 +209,14 @@ def bifurcation_diagram(excitation, restitution, *, axis="gamma", values, states
     top = excitation.gravity * (k_max * excitation.period) ** 2 / 2
     heights = excitation.max_position + np.linspace(0.02, 1.0, states) * top
     slices = [_excitation_at(excitation, restitution, axis, float(v)) for v in values]
+    if isinstance(excitation, PiecewiseExcitation):
+        phase, velocity, seconds = _piecewise_diagram(slices, heights, transient, recorded, rest_interval, workers)
+        log.info("bifurcation diagram (pieces): %d values x %d states x %d impacts in %.2f s", values.size, states,
+                 transient + recorded, seconds)  # fmt: skip
+        branch_values, branch_list, flips = np.empty(0), (), ()
+        if branches:
+            branch_values, branch_list, flips = _branches(excitation, restitution, axis, values, l_max, k_max)
+        return BifurcationDiagram(axis, values, phase, velocity, heights, branch_values, branch_list, flips, seconds)
     scales = np.array([s[0].amplitudes[0] / excitation.amplitudes[0] for s in slices])
     restitutions = np.array([s[1] for s in slices], dtype=float)
     width = max(1, max(s[0].release_times.size for s in slices))
@@ -238,6 +248,36 @@ def bifurcation_diagram(excitation, restitution, *, axis="gamma", values, states
     if branches:
         branch_values, branch_list, flips = _branches(excitation, restitution, axis, values, l_max, k_max)
     return BifurcationDiagram(axis, values, phase, velocity, heights, branch_values, branch_list, flips, seconds)
+
+
+def _piecewise_diagram(slices, heights, transient, recorded, rest_interval, workers):
+    """Phases and v+ [m/s] of impacts ``transient + 1 ...`` per (slice, height) over explicit pieces.
+
+    Each ball runs ``kernels.piecewise.piecewise_impact_sequence_kernel`` (exact piece roots, MODEL.md 3's
+    ride and release); a ball that rests for good has NaN after its last impact. Returns (phase, velocity, s).
+    """
+    total = transient + recorded
+    phase = np.full((len(slices), heights.size, recorded), np.nan)
+    velocity = np.full_like(phase, np.nan)
+
+    def run(p):
+        pieces, e = slices[p]
+        paddle, period, g = pieces.kernel_args(), pieces.period, pieces.gravity
+        times, v_pre, v_post = np.empty(total), np.empty(total), np.empty(total)
+        for b, height in enumerate(heights):
+            count = piecewise_impact_sequence_kernel(paddle, g, e, 0.0, float(height), 0.0, rest_interval, times, v_pre,
+                                                     v_post)  # fmt: skip
+            kept = slice(transient, count)
+            if count > transient:
+                recorded_phase = times[kept] / period
+                phase[p, b, : count - transient] = recorded_phase - np.floor(recorded_phase)
+                velocity[p, b, : count - transient] = v_post[kept]
+
+    run(0)  # compile before the clock starts
+    start = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(min(workers, len(slices))) as pool:
+        list(pool.map(run, range(len(slices))))
+    return phase, velocity, time.perf_counter() - start
 
 
 def _branches(excitation, restitution, axis, values, l_max, k_max):
@@ -339,6 +379,9 @@ def sweep_basins(excitation, gammas, restitutions, *, nx=128, nv=128, settings=N
     The grid is MODEL.md section 5's, with the paddle's position x_p(0) as its floor: x in
     [x_p(0), h_max], |v| <= sqrt(2 g (h_max - x_p(0))); states at t = 0.
     """
+    if not isinstance(excitation, Harmonics):
+        raise BasinAtlasError(f"excitation={excitation!r}: the eager basin study takes a sinusoid or harmonics; "
+                              "build the atlas of explicit pieces with basin-atlas build")  # fmt: skip
     settings = settings if settings is not None else SimulationSettings()
     gammas = np.asarray(gammas, dtype=float)
     restitutions = np.asarray(restitutions, dtype=float)

@@ -113,6 +113,13 @@ def excitation_attributes(table: Sequence[tuple[str, Any]], paddle: Any) -> dict
                         "paddle (the classical vibrated ball, MODEL.md section 10), on a grid of ball states (x, v) at "
                         "the initial instant, per paddle phase, restitution and peak paddle acceleration Gamma; the "
                         "orbits are the excitation's own branches, found by Newton and matched by continuation.")
+    if dict(table).get("kind") == "piecewise":
+        attrs.update(excitation_period_s=float(paddle.period), excitation_frequency_hz=float(paddle.frequency),
+                     excitation_pieces=int(paddle.trajectory.n_pieces),
+                     excitation_model="x_p(t): the explicit periodic pieces, x_p = x_i + v_i (t - t_i) + a_i (t - t_i)^2 / 2 "
+                                      "on piece i (MODEL.md 10); Gamma = max |a_i| / g; the phase axis is the paddle "
+                                      "phase t0 / T of the initial state")
+        return attrs
     attrs.update(excitation_period_s=float(paddle.period), excitation_amplitudes_m=paddle.amplitudes.tolist(),
                  excitation_harmonics=list(paddle.harmonics), excitation_phases_rad=list(paddle.phases),
                  excitation_frequency_hz=float(paddle.frequency),
@@ -126,5 +133,7 @@ def stored_excitation(attrs: Mapping[str, Any]) -> dict[str, Any] | None:
     table = {key[len("excitation_"):]: value for key, value in attrs.items()
              if key.startswith("excitation_") and key[len("excitation_"):] in ("kind", "gamma", "amplitude",
                                                                             "frequency", "phase", "amplitudes",
-                                                                            "harmonics", "phases")}
+                                                                            "harmonics", "phases", "durations",
+                                                                            "accelerations", "start_position",
+                                                                            "start_velocity")}
     return table or None

@@ -155,5 +155,6 @@ def store_summary(store: str, *, tiles_total: int, tiles_present: int, finalized
         unwritten_points=unwritten,
         label_fractions=fractions,
         classification=str(dataset.attrs.get("classification", "model")),
-        excitation=", ".join(f"{key} = {value}" for key, value in (stored_excitation(dataset.attrs) or {}).items()),
+        excitation=", ".join(f"{key} = {f'[{len(value)} values]' if isinstance(value, list) and len(value) > 8 else value}"
+                             for key, value in (stored_excitation(dataset.attrs) or {}).items()),  # pieces: their count
     )

@@ -284,18 +284,45 @@ class PiecewiseExcitation:
     (periodic, starting at t = 0), ``period`` [s].
     """
 
-    def __init__(self, durations, accelerations, start_position=0.0, start_velocity=0.0):
+    def __init__(self, durations, accelerations, start_position=0.0, start_velocity=0.0, *, gravity=GRAVITY):
         self.trajectory = Trajectory(
             durations, accelerations, start_position, start_velocity, 0.0, periodic=True, name="excitation pieces"
         )
         self.period = self.trajectory.period
+        self.frequency = 1.0 / self.period
+        self.gravity = check_range("gravity", gravity, 0.0)
+        table = self.trajectory.table
+        self.max_position = self.trajectory.max_position  # [m], the highest point of the cycle
+        # |v_p| is piecewise linear: its largest value is at a piece end.
+        ends = table[:, 3] + table[:, 4] * table[:, 1]
+        self.velocity_bound = float(max(np.max(np.abs(table[:, 3])), np.max(np.abs(ends))))  # [m/s]
+        self.acceleration_bound = float(np.max(np.abs(table[:, 4])))  # [m/s^2]
+        self.min_position = float(min(_piece_min(row) for row in table))  # [m], the lowest point of the cycle
+        self.gamma = self.acceleration_bound / self.gravity  # the peak acceleration in g, as for a sinusoid
+
+    def kernel_args(self):
+        """``(table, n_prefix, period, max_position)`` for ``kernels.piecewise`` (``kernels.simulate``'s form)."""
+        return self.trajectory.kernel_args()
+
+    def replace(self, *, gamma):
+        """The same pieces scaled so that their peak acceleration is ``gamma`` g (the durations stay).
+
+        Accelerations, start position and start velocity scale together, so the cycle still closes.
+        """
+        gamma = check_range("gamma", gamma, 0.0, hint="; Gamma = max |a_i| / g must be finite and > 0")
+        scale = gamma / self.gamma
+        trajectory = self.trajectory
+        return PiecewiseExcitation(trajectory.durations, np.asarray(trajectory.accelerations) * scale,
+                                   trajectory.start_position * scale, trajectory.start_velocity * scale,
+                                   gravity=self.gravity)  # fmt: skip
 
     def state(self, t):
         """Paddle position [m], velocity [m/s] and acceleration [m/s^2] at ``t`` [s] (scalar)."""
         return self.trajectory.state(t)
 
     def __eq__(self, other):
-        return type(other) is PiecewiseExcitation and np.array_equal(self.trajectory.table, other.trajectory.table)
+        return (type(other) is PiecewiseExcitation and np.array_equal(self.trajectory.table, other.trajectory.table)
+                and self.gravity == other.gravity)
 
     def __hash__(self):
         return hash(self.trajectory.table.tobytes())
@@ -304,9 +331,18 @@ class PiecewiseExcitation:
         return f"PiecewiseExcitation(pieces={self.trajectory.n_pieces}, period={self.period!r})"
 
 
-def piecewise_excitation(durations, accelerations, start_position=0.0, start_velocity=0.0):
+def _piece_min(row):
+    """The lowest position [m] on one piece (T_START, DURATION, X_START, V_START, ACCEL): an end or the vertex."""
+    _, duration, x, v, a = row
+    low = min(x, x + v * duration + 0.5 * a * duration * duration)
+    if a > 0.0 and 0.0 < -v / a < duration:
+        low = min(low, x - 0.5 * v * v / a)
+    return low
+
+
+def piecewise_excitation(durations, accelerations, start_position=0.0, start_velocity=0.0, *, gravity=GRAVITY):
     """:class:`PiecewiseExcitation` (checked: finite pieces, durations > 0, a closing cycle)."""
-    return PiecewiseExcitation(durations, accelerations, start_position, start_velocity)
+    return PiecewiseExcitation(durations, accelerations, start_position, start_velocity, gravity=gravity)
 
 
 #: Keys of an ``[excitation]`` section, per kind (``kind`` itself is always allowed).
@@ -352,4 +388,4 @@ def excitation_from_mapping(section, gravity=GRAVITY, source="[excitation]"):
         if key not in section:
             raise BasinAtlasError(f"{source} kind='piecewise' needs {key} (a list, one per piece)")
     return piecewise_excitation(section["durations"], section["accelerations"], section.get("start_position", 0.0),
-                                section.get("start_velocity", 0.0))  # fmt: skip
+                                section.get("start_velocity", 0.0), gravity=gravity)  # fmt: skip

@@ -29,7 +29,8 @@ from pathlib import Path
 #: ``states.classify_states``), and the certified regions of classification "certified"
 #: (``certify`` with ``interval``, ``interval_map`` and ``certificate``: labels, steps and the
 #: certificate variables), and an [excitation] atlas's labels, steps and catalogue (MODEL.md 10:
-#: ``sinusoid``'s solver and tile kernel, ``excitation``'s paddle, ``orbit_search``'s branches).  Not listed,
+#: ``sinusoid``'s solver and tile kernel, ``piecewise``'s for explicit pieces, ``excitation``'s paddle,
+#: ``orbit_search``'s branches).  Not listed,
 #: because no stored value depends on them: ``errors`` (the exception class), ``budget`` and
 #: ``arguments`` (refusals of input before any work), ``chaos``
 #: (attractor studies, not stored in an atlas), ``continuation``, ``feasibility`` and
@@ -55,6 +56,7 @@ FINGERPRINT_MODULES = (
     "excitation.py",
     "sinusoid.py",
     "orbit_search.py",
+    "piecewise.py",
 )
 
 #: Length of the fingerprint in hex characters (64 bits of SHA-256).

@@ -24,8 +24,9 @@ import numpy as np
 
 from ._numba import jit
 from .errors import BasinAtlasError
-from .excitation import Harmonics, periodic_roots
+from .excitation import Harmonics, PiecewiseExcitation, periodic_roots
 from .params import check_int, check_range, short_repr
+from .piecewise import piecewise_cycle_kernel, piecewise_impact_sequence_kernel
 from .sinusoid import harmonic_impact_sequence_kernel, harmonic_impact_step, harmonic_state
 
 __all__ = [
@@ -103,14 +104,25 @@ def cycle_kernel(exc, gravity, restitution, t, v, impacts, out):
 
 def _cycle(excitation, restitution, t, v, l):
     out = np.empty(7)
-    ok = cycle_kernel(excitation.kernel_args(), excitation.gravity, restitution, float(t), float(v), l, out)
+    if isinstance(excitation, PiecewiseExcitation):
+        ok = piecewise_cycle_kernel(excitation.kernel_args(), excitation.gravity, restitution, float(t), float(v), l,
+                                    np.empty(6), out)  # fmt: skip
+    else:
+        ok = cycle_kernel(excitation.kernel_args(), excitation.gravity, restitution, float(t), float(v), l, out)
     return out if ok else None
 
 
 def _check_excitation(excitation, name="excitation"):
-    if not isinstance(excitation, Harmonics):
+    if not isinstance(excitation, (Harmonics, PiecewiseExcitation)):
         raise BasinAtlasError(f"{name}={short_repr(excitation)} must be a kernels.excitation.Harmonics "
-                              "(a sinusoid or a sum of harmonics)")  # fmt: skip
+                              "(a sinusoid or a sum of harmonics) or a PiecewiseExcitation")  # fmt: skip
+
+
+def _position(excitation, t):
+    """The paddle's position [m] at ``t`` [s]."""
+    if isinstance(excitation, PiecewiseExcitation):
+        return float(excitation.state(t)[0])
+    return harmonic_state(excitation.table, t)[0]
 
 
 def solve_orbit(excitation, restitution, l, k, t_guess, v_guess):
@@ -150,10 +162,9 @@ def solve_orbit(excitation, restitution, l, k, t_guess, v_guess):
 def _describe(excitation, restitution, l, k, t, v):
     period, g = excitation.period, excitation.gravity
     times, v_post = [t], [v]
-    out = np.empty(6)
-    exc = excitation.kernel_args()
     for _ in range(l):
-        if not harmonic_impact_step(exc, g, restitution, times[-1], v_post[-1], out):
+        out = _cycle(excitation, restitution, times[-1], v_post[-1], 1)
+        if out is None:
             raise OrbitSearchError(f"P{l}^{k} at t={t!r} s: a flight has no impact")
         times.append(out[0])
         v_post.append(out[1])
@@ -172,7 +183,7 @@ def _describe(excitation, restitution, l, k, t, v):
     times = np.array([times[i] + (k * period if i < first else 0.0) for i in order])
     times -= math.floor(times[0] / period) * period
     v_pre, v_post = v_pre[order], v_post[order]
-    positions = np.array([harmonic_state(excitation.table, s)[0] for s in times])
+    positions = np.array([_position(excitation, s) for s in times])
     apex = positions + np.where(v_post > 0, v_post**2 / (2 * g), 0.0)
     cycle = _cycle(excitation, restitution, times[0], v_post[0], l)
     jac = np.array([[cycle[2], cycle[3]], [cycle[4], cycle[5]]])
@@ -225,6 +236,15 @@ def _p1k_guesses(excitation, restitution, k):
     target = take_off * (1 - restitution) / (1 + restitution)
     if target > excitation.velocity_bound:
         return []
+    if isinstance(excitation, PiecewiseExcitation):
+        # v_p is linear on each piece: its crossings of u* are exact.
+        guesses = []
+        for t_start, duration, _, v_start, a in excitation.trajectory.table:
+            if a != 0.0:
+                s = (target - v_start) / a
+                if 0.0 <= s < duration:
+                    guesses.append((float(t_start + s), take_off))
+        return guesses
     if excitation.is_sinusoid:
         # u = A omega cos(omega t + phi0) = u*: theta = +-acos(u* / (A omega)), both roots in closed form.
         amplitude, omega, phase = excitation.table[0]
@@ -250,7 +270,12 @@ def _attractor_guesses(excitation, restitution, l_max, k_max, heights, transient
     n = transient + recorded
     times, v_pre, v_post = np.empty(n), np.empty(n), np.empty(n)
     for height in heights:
-        count, _ = harmonic_impact_sequence_kernel(exc, g, restitution, 0.0, float(height), 0.0, 1e-3, times, v_pre, v_post)
+        if isinstance(excitation, PiecewiseExcitation):
+            count = piecewise_impact_sequence_kernel(exc, g, restitution, 0.0, float(height), 0.0, 1e-3, times, v_pre,
+                                                     v_post)  # fmt: skip
+        else:
+            count, _ = harmonic_impact_sequence_kernel(exc, g, restitution, 0.0, float(height), 0.0, 1e-3, times,
+                                                       v_pre, v_post)  # fmt: skip
         if count < n:
             continue
         t, v = times[transient:], v_post[transient:]
@@ -390,10 +415,23 @@ class SweepBranch(NamedTuple):
 def _between(a, b, s):
     """The excitation a fraction ``s`` of the way from ``a`` to ``b`` (same harmonics and phases).
 
+    Two piecewise excitations must have the same durations (one scaled by ``replace(gamma=)``, say):
+    their accelerations and start state are interpolated, which keeps the cycle closed.
+
     Across frequencies the peak accelerations A_j (n_j omega)^2 are interpolated, not the amplitudes:
     from (Gamma, f) to (Gamma, 2f) every step then keeps Gamma, where interpolated amplitudes would
     raise it by 40 % midway and could cross a bifurcation that neither end has.
     """
+    if isinstance(a, PiecewiseExcitation) or isinstance(b, PiecewiseExcitation):
+        if a == b:
+            return a
+        ta, tb = a.trajectory, getattr(b, "trajectory", None)
+        if tb is None or not np.array_equal(ta.durations, tb.durations):
+            raise BasinAtlasError(f"no continuation from {a!r} to {b!r}: piecewise excitations must share their "
+                                  "durations (the pieces of one spec, scaled in Gamma)")
+        return PiecewiseExcitation(ta.durations, ta.accelerations + s * (tb.accelerations - ta.accelerations),
+                                   ta.start_position + s * (tb.start_position - ta.start_position),
+                                   ta.start_velocity + s * (tb.start_velocity - ta.start_velocity), gravity=a.gravity)
     if a.frequency == b.frequency:
         return Harmonics(a.amplitudes + s * (b.amplitudes - a.amplitudes), a.frequency,
                          list(a.harmonics), list(a.phases), gravity=a.gravity)  # fmt: skip

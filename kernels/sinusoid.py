@@ -40,6 +40,7 @@ __all__ = [
     "CATALOGUE_COLUMNS",
     "CONTACT_GAP",
     "bifurcation_kernel",
+    "catalogue_code",
     "classify_harmonic_ball",
     "harmonic_impact_sequence_kernel",
     "harmonic_impact_step",
@@ -316,7 +317,7 @@ def _catalogue_match(catalogue, lag, k, t_hit, v_pre, period, gravity):
 
 
 @jit
-def _catalogue_code(catalogue, lag, k, t_hit, v_pre, period, gravity):
+def catalogue_code(catalogue, lag, k, t_hit, v_pre, period, gravity):
     """The code of the catalogue orbit a ball declared P_lag^k at (t_hit, v_pre) is on, else OTHER."""
     code = _catalogue_match(catalogue, lag, k, t_hit, v_pre, period, gravity)
     if code < 0 and lag == 2 and k % 2 == 0:
@@ -373,13 +374,13 @@ def classify_harmonic_ball(exc, rules, gravity, restitution, catalogue, t0, x0, 
             streak1 = 0 if k == 0 else (streak1 + 1 if k == k1 else 1)
             k1 = k
             if streak1 >= 2:
-                return _catalogue_code(catalogue, 1, k, t_hit, v_pre, period, gravity), n
+                return catalogue_code(catalogue, 1, k, t_hit, v_pre, period, gravity), n
         if seen >= 3:
             k = periodic_pair(t_hit, v_pre, t2, v2, inverse_period, inverse_velocity_scale, tolerance)
             streak2 = 0 if k == 0 else (streak2 + 1 if k == k2 else 1)
             k2 = k
             if streak2 >= 4:
-                return _catalogue_code(catalogue, 2, k, t_hit, v_pre, period, gravity), n
+                return catalogue_code(catalogue, 2, k, t_hit, v_pre, period, gravity), n
         t2, v2 = t1, v1
         t1, v1 = t_hit, v_pre
         v_post = bounce(restitution, v_pre, paddle_v)

@@ -214,8 +214,10 @@ def spec_reference() -> str:
         "A spec with an `[excitation]` section drives the paddle with x_p(t) = sum_j A_j sin(n_j 2 pi f t + phi_j): "
         "`kind = \"sinusoid\"` with `frequency` [Hz], `gamma` (A omega^2 / g) or `amplitude` [m], and `phase` [rad] "
         "(default 0); `kind = \"harmonics\"` with `amplitudes` [m], `harmonics` (integers >= 1), `phases` [rad] and "
-        "`frequency`. Every amplitude and the frequency must be finite and > 0 (Gamma < 1 is valid: a resting ball "
-        "never leaves, REST). Beside it only `[model]` `gravity` and `restitution`, `[simulation]` (classification "
+        "`frequency`; or `kind = \"piecewise\"` with `durations` [s] (> 0), `accelerations` [m/s^2], `start_position` "
+        "[m] and `start_velocity` [m/s] (default 0), an explicit periodic parabola whose cycle must close (its Gamma "
+        "max |a_i| / g and frequency 1 / T are fixed: only `\"model.restitution\"` may be swept). Every amplitude and "
+        "the frequency must be finite and > 0 (Gamma < 1 is valid: a resting ball never leaves, REST). Beside it only `[model]` `gravity` and `restitution`, `[simulation]` (classification "
         "`model` only), `[switch] phase` (here the paddle phase t0 / T of the initial states, default [0.0]), "
         "`[grid]`, `[tiles]`, `[cluster]` and these `[sweep]` keys are valid (`\"model.restitution\"` as above):\n",
         reference_table(EXCITATION_SPEC_KEYS),

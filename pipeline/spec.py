@@ -440,9 +440,6 @@ def _excitation_spec(check: _Checker, data: Mapping[str, Any]) -> AtlasSpec:
         paddle = excitation_from_mapping(dict(table), parameters.gravity, source=f"{source}: [excitation]")
     except BasinAtlasError as error:
         raise SpecError(str(error)) from None
-    if not isinstance(paddle, Harmonics):
-        raise SpecError(f"{source}: [excitation] kind = {section.get('kind')!r} is not simulated by basin-atlas build; "
-                        "valid kinds there are ['sinusoid', 'harmonics']")
     simulation = {key: values["simulation", key] for key in SIMULATION_KEYS}
     if "classification" not in data.get("simulation", {}):
         simulation["classification"] = "model"  # the certified default needs the thesis's certificates
@@ -456,6 +453,9 @@ def _excitation_spec(check: _Checker, data: Mapping[str, Any]) -> AtlasSpec:
         axis = values["sweep", f'"{key}"']
         if axis is None:
             continue
+        if dim in ("gamma", "frequency") and not isinstance(paddle, Harmonics):
+            raise SpecError(f'{source}: [sweep] "{key}" with [excitation] kind = "piecewise": the pieces fix the '
+                            'paddle\'s Gamma and frequency; a piecewise atlas sweeps "model.restitution" only')
         for position, value in enumerate(axis):
             label = f'[sweep] "{key}"[{position}]'
             if dim in ("gamma", "frequency"):
@@ -479,8 +479,10 @@ def _excitation_spec(check: _Checker, data: Mapping[str, Any]) -> AtlasSpec:
                       for j in range(len(gammas)) for i in range(len(dict(sweep)[EXCITATION_FREQUENCY_KEY])))
     elif EXCITATION_GAMMA_KEY in dict(sweep):
         lowest = -max(paddle.replace(gamma=gamma).max_position for gamma in gammas)
-    else:
+    elif isinstance(paddle, Harmonics):
         lowest = -paddle.max_position
+    else:  # explicit pieces: their own lowest point
+        lowest = paddle.min_position
     grid_x, grid_v = _grid(check, values, parameters, settings, sweep, lowest=lowest)
     title = values["", "title"] if "title" in data else EXCITATION_DEFAULT_TITLE
     spec = AtlasSpec(title, parameters, settings, tuple(phases), grid_x, grid_v, sweep,
@@ -520,7 +522,9 @@ def _excitation_table(check: _Checker, section: Mapping[str, Any]) -> tuple[tupl
     defaults = {"sinusoid": (("kind", "sinusoid"), ("gamma", None), ("amplitude", None), ("frequency", None),
                              ("phase", 0.0)),
                 "harmonics": (("kind", "harmonics"), ("amplitudes", None), ("harmonics", None), ("phases", None),
-                              ("frequency", None))}
+                              ("frequency", None)),
+                "piecewise": (("kind", "piecewise"), ("durations", None), ("accelerations", None),
+                              ("start_position", 0.0), ("start_velocity", 0.0))}
     if kind not in defaults:  # excitation_from_mapping names the kinds (and refuses unknown keys) first
         return tuple(section.items())
     table = []

@@ -31,7 +31,9 @@ from ..kernels import (
     simulate_tile,
 )
 from ..kernels.errors import BasinAtlasError
+from ..kernels.excitation import PiecewiseExcitation
 from ..kernels.interpolate import orbit_margin_into, own_basin_margin_in_bands
+from ..kernels.piecewise import piecewise_phase_tile_kernel
 from ..kernels.sinusoid import harmonic_phase_tile_kernel
 from . import store as atlas_store
 from .certificates import cached_certificates, tile_certificates
@@ -57,7 +59,8 @@ def simulate(x, v, parameters: dict, phase: float, settings: dict) -> tuple[np.n
 
     A certified tile takes its certificates through the caches (:func:`.certificates.cached_certificates`).
     An [excitation] tile (``parameters`` holds its paddle, MODEL.md 10) runs
-    ``kernels.sinusoid.harmonic_phase_tile_kernel`` from t0 = phase T.
+    ``kernels.sinusoid.harmonic_phase_tile_kernel`` (explicit pieces: ``kernels.piecewise.piecewise_phase_tile_kernel``)
+    from t0 = phase T.
     """
     if "excitation" in parameters:
         return simulate_excitation(x, v, parameters, phase, settings)
@@ -73,9 +76,10 @@ def simulate_excitation(x, v, parameters: dict, phase: float, settings: dict) ->
     x, v = np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64)
     label = np.empty((x.size, v.size), dtype=np.int8)
     steps = np.empty((x.size, v.size), dtype=np.int16)
-    harmonic_phase_tile_kernel(x, v, paddle.kernel_args(), simulation.kernel_args(), paddle.gravity,
-                               float(parameters["restitution"]), np.ascontiguousarray(parameters["catalogue"]),
-                               float(phase) * paddle.period, label, steps)  # fmt: skip
+    # MODEL.md 10: an explicit piecewise parabola's impacts are the pieces' exact roots (kernels.piecewise)
+    kernel = piecewise_phase_tile_kernel if isinstance(paddle, PiecewiseExcitation) else harmonic_phase_tile_kernel
+    kernel(x, v, paddle.kernel_args(), simulation.kernel_args(), paddle.gravity, float(parameters["restitution"]),
+           np.ascontiguousarray(parameters["catalogue"]), float(phase) * paddle.period, label, steps)
     return label, steps
 
 

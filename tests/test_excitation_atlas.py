@@ -100,8 +100,8 @@ def test_the_spec_has_the_excitations_dimensions_and_a_thesis_spec_is_unchanged(
     ("[excitation]\ngamma = 1.2\nfrequency = 10.0\n[simulation]\nclassification = \"certified\"", "'model'"),
     ('[excitation]\ngamma = 1.2\nfrequency = 10.0\n[sweep]\n"excitation.gamma" = [1.6, 1.2]', "excitation.gamma"),
     ('[excitation]\ngamma = 1.2\nfrequency = 10.0\n[sweep]\n"excitation.gamma" = [0.0, 1.2]', "excitation.gamma"),
-    ("[excitation]\nkind = \"piecewise\"\ndurations = [0.05, 0.05, 0.05, 0.05]\naccelerations = [10.0, -10.0, -10.0, 10.0]",
-     "not simulated by basin-atlas build"),
+    ("[excitation]\nkind = \"piecewise\"\ndurations = [0.05, 0.06]\naccelerations = [-20.0, 20.0]\nstart_velocity = 0.5",
+     "does not close"),
     ('[sweep]\n"excitation.gamma" = [1.2, 1.6]', "unknown key 'excitation.gamma' in [sweep]"),
 ])
 def test_bad_excitation_specs_are_refused_naming_the_key(text, message):

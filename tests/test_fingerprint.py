@@ -103,7 +103,8 @@ def test_the_list_covers_every_module_a_stored_value_imports():
 
     # tile.simulate_tile -> label, steps; interpolate.basin_margin -> margin; catalogue -> orbit variables.
     # An [excitation] atlas (MODEL.md 10): sinusoid's tile kernel -> label, steps; orbit_search -> its catalogue.
-    closure, frontier = set(), ["tile.py", "interpolate.py", "catalogue.py", "sinusoid.py", "orbit_search.py"]
+    closure, frontier = set(), ["tile.py", "interpolate.py", "catalogue.py", "sinusoid.py", "orbit_search.py",
+                                "piecewise.py"]
     while frontier:
         name = frontier.pop()
         if name not in closure:

@@ -87,9 +87,9 @@ def command(spec: str, axis: str, value_range: str, values: int, states: int, tr
     low, high = parse_range(value_range)
     text, source = _spec_text(spec)
     vibrated = parse_vibrated_spec(text, source)
-    if not isinstance(vibrated.excitation, Harmonics):
-        raise BasinAtlasError(f"{source}: the bifurcation diagram needs kind 'sinusoid' or 'harmonics'; "
-                              f"got {vibrated.excitation!r}")  # fmt: skip
+    if basins and not isinstance(vibrated.excitation, Harmonics):
+        raise BasinAtlasError(f"{source}: --basins needs kind 'sinusoid' or 'harmonics'; got {vibrated.excitation!r} "
+                              "(build the atlas of explicit pieces with basin-atlas build)")  # fmt: skip
     check_output_folder(out, "--out", outputs=OUTPUTS, overwrite=overwrite)
     diagram = bifurcation_diagram(vibrated.excitation, vibrated.restitution, axis=axis,
                                   values=np.linspace(low, high, values), states=states, transient=transient,
