@@ -129,7 +129,9 @@ def reference_classify(grid, member, x, v, method, alpha, d, radius):
         return int(stable[distance.index(min(distance))])
     if method == WAA:
         weights = [1.0 / r for r in distance]
-        return int(all(stable) or sum(w for w, s in zip(weights, stable) if s) / sum(weights) > alpha)
+        # Strict, as MODEL.md 6 says: A(u) is exactly 1.0 when all four are members, so alpha = 1 accepts nothing.
+        average = 1.0 if all(stable) else sum(w for w, s in zip(weights, stable) if s) / sum(weights)
+        return int(average > alpha)
     if method == CA:
         if all(stable):
             return 1
