@@ -13,7 +13,9 @@ it never crosses a root, and next to a simple root the step is a Newton step fro
 (quadratic convergence).  The same bound with the local curvature, m_h = gap''(s) - J h over a
 window [s, s + h], is tried on doubling windows and taken when its root lies beyond the window;
 it is valid there, and it lets the solver cross grazing stretches (gap' ~ 0, gap'' > 0) in a few
-steps.  This is MODEL.md 10's bound (gap > M h^2 / 8 at both ends of an interval clears it; the
+steps.  While closing, a probe at the cubic Taylor root (one evaluation) brackets the root or
+proves its stretch root-free where gap'' keeps its sign, and Halley's step refines a bracket.
+This is MODEL.md 10's bound (gap > M h^2 / 8 at both ends of an interval clears it; the
 one-sided Taylor form used here is the same inequality anchored at one end, which is what an
 advancing solver needs).  A ball above the paddle's highest point jumps in closed form to where
 it comes back down to it.  The root is accepted when the gap is within :data:`CONTACT_GAP` of 0
@@ -82,6 +84,22 @@ def harmonic_state(terms, t):
     return x, v, a
 
 
+@jit(inline="always")
+def _paddle_state(terms, t):
+    """:func:`harmonic_state` and x_p'''(t) [m/s^3], from the same sines and cosines."""
+    x = v = a = jerk = 0.0
+    for j in range(terms.shape[0]):
+        amplitude, rate, phase = terms[j, 0], terms[j, 1], terms[j, 2]
+        angle = rate * t + phase
+        s = math.sin(angle)
+        c = math.cos(angle)
+        x += amplitude * s
+        v += amplitude * rate * c
+        a -= amplitude * rate * rate * s
+        jerk -= amplitude * rate * rate * rate * c
+    return x, v, a, jerk
+
+
 @jit
 def harmonic_jerk(terms, t):
     """x_p'''(t) [m/s^3]."""
@@ -134,6 +152,7 @@ def next_harmonic_impact_state(exc, gravity, t0, x0, v0, start, xp0, vp0, ap0):
     cached = False  # the paddle state at s is already in (xp, vp, ap)
     fresh = False  # on the paddle at t0 and leaving: the gap is exactly 0 there, not an impact
     xp, vp, ap = xp0, vp0, ap0
+    jp = 0.0  # x_p''' [m/s^3] at s once evaluated here (the caller's state at t0 has none: it starts no probe)
     if start != FLIGHT:
         d = v0 - vp
         c = -gravity - ap
@@ -158,6 +177,7 @@ def next_harmonic_impact_state(exc, gravity, t0, x0, v0, start, xp0, vp0, ap0):
             # No contact above the paddle's highest point: jump to where the ball comes back down to it.
             s = s + (ball_v + math.sqrt(ball_v * ball_v + 2.0 * gravity * (ball_x - max_position))) / gravity
             jumped = True
+            cached = False  # a probe's paddle state belongs to the old s
             continue
         if fresh:  # at t0 itself: the paddle state is known and the gap is exactly 0, the ball leaving
             fresh = False
@@ -165,35 +185,47 @@ def next_harmonic_impact_state(exc, gravity, t0, x0, v0, start, xp0, vp0, ap0):
             d = ball_v - vp
         else:
             if not cached:
-                xp, vp, ap = harmonic_state(terms, s)
+                xp, vp, ap, jp = _paddle_state(terms, s)
             cached = False
             gap = ball_x - xp
             d = ball_v - vp
             if gap <= 0.0 or (gap <= CONTACT_GAP and d <= 0.0):
                 return s, True, xp, vp, ap
         c = -gravity - ap
-        tau = _first_root(gap, d, -bound)  # the proven step with the global bound M
-        if d < 0.0:
+        if d < 0.0 and c > -bound:
             # Closing: try the Taylor root with the true curvature c first (before the windows: when it
             # decides, they are not needed). Where gap'' keeps the sign of c on [s, s + guess]
             # (|c| > J guess), one evaluation there either brackets the only root of that stretch
             # (beyond s + tau, which is root-free) or proves it root-free (concave, or convex and
-            # still closing at its end).
+            # still closing at its end).  Any guess with |c| > J guess is valid; c > -M puts it beyond
+            # the proven step tau, which is computed only when needed (it costs a square root).
             guess = _first_root(gap, d, c)
+            if guess < math.inf:
+                # One Newton step on the cubic Taylor polynomial (gap''' = -x_p''', from the same sines and
+                # cosines as the state) from the quadratic root moves the guess towards the root: fewer
+                # root-free probes and bracket steps.  It only moves the guess; the proof is unchanged.
+                jerk = -jp
+                slope = d + c * guess + 0.5 * jerk * guess * guess
+                if slope < 0.0:
+                    refined = guess - jerk * guess * guess * guess / (6.0 * slope)
+                    if refined > 0.0:
+                        guess = refined
             b = s + guess
             # b > s: a guess below the resolution of t would evaluate s again and never advance.
-            if tau < guess < math.inf and abs(c) > jerk_bound * guess and b > s:
-                xq, vq, aq = harmonic_state(terms, b)
+            if guess < math.inf and abs(c) > jerk_bound * guess and b > s:
+                xq, vq, aq, jq = _paddle_state(terms, b)
                 flown = b - t0
                 fb = x0 + v0 * flown - 0.5 * gravity * flown * flown - xq
                 db = v0 - gravity * flown - vq
                 if fb <= 0.0 or (fb <= CONTACT_GAP and db <= 0.0):
-                    t_root, xr, vr, ar = _bracketed_root(terms, gravity, t0, x0, v0, s + tau, b, fb, db, xq, vq, aq)
+                    low = min(s + _first_root(gap, d, -bound), b)
+                    t_root, xr, vr, ar = _bracketed_root(terms, gravity, t0, x0, v0, low, b, fb, db, xq, vq, aq)
                     return t_root, True, xr, vr, ar
                 if c < 0.0 or db < 0.0:
-                    s, xp, vp, ap = b, xq, vq, aq
+                    s, xp, vp, ap, jp = b, xq, vq, aq, jq
                     cached = True
                     continue
+        tau = _first_root(gap, d, -bound)  # the proven step with the global bound M
         h = 2.0 * tau
         for _ in range(WINDOW_DOUBLINGS):
             m = c - jerk_bound * h  # a lower bound of gap'' on [s, s + h]
@@ -224,7 +256,14 @@ def _bracketed_root(terms, gravity, t0, x0, v0, low, high, gap_high, closing_hig
     for _ in range(200):
         if abs(gap) <= CONTACT_GAP:
             return t, xt, vt, at
-        z = t - gap / closing if closing < 0.0 else 0.5 * (low + high)
+        if closing < 0.0:
+            # Halley's step (the Newton step corrected by the known curvature gap'' = -g - x_p''): cubic
+            # convergence, so the root is usually reached in one step from the probe.
+            newton = gap / closing
+            denominator = closing + 0.5 * (gravity + at) * newton
+            z = t - gap / denominator if denominator < 0.0 else t - newton
+        else:
+            z = 0.5 * (low + high)
         if not (low < z < high):
             z = 0.5 * (low + high)
         if z == low or z == high:

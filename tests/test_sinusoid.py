@@ -122,6 +122,22 @@ def test_a_root_closer_than_the_resolution_of_t_ends_the_flight():
     assert abs(gap) < 1e-14
 
 
+@pytest.mark.parametrize("gamma, start", [
+    (1.2, (0.09127042194133189, 0.0019932922327728685, 0.15502005301309665)),
+    (3.0, (0.018872359346025415, 0.0073603057961254045, 0.04460077620930522)),
+])  # fmt: skip
+def test_a_probe_beyond_the_paddles_top_does_not_pass_the_first_root(gamma, start):
+    # Found by random flights starting near the paddle's top: the Taylor probe at b proved [s, b] root-free
+    # and kept its paddle state, the ball was above the paddle's highest point at b and jumped; the stale
+    # state of b was then used at the landing point and the solver stepped over the first root (0.6 ms on
+    # the first case, 0.14 ms on the second).
+    excitation = sinusoid(gamma=gamma, frequency=10.0)
+    t0, x0, v0 = start
+    t, found = S.next_harmonic_impact(excitation.kernel_args(), G, t0, x0, v0, S.FLIGHT)
+    assert found
+    assert abs(t - reference_impact(excitation, t0, x0, v0, contact=False, step=1e-5, horizon=0.1)) < 1e-13
+
+
 def test_the_state_variant_hands_on_the_paddle_state_at_the_impact():
     # The simulation kernels pass each impact's paddle state to the next flight instead of evaluating it twice.
     excitation = sinusoid(gamma=3.0, frequency=10.0)
