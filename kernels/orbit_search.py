@@ -27,7 +27,7 @@ from .errors import BasinAtlasError
 from .excitation import Harmonics, PiecewiseExcitation, periodic_roots
 from .params import check_int, check_range, short_repr
 from .piecewise import piecewise_cycle_kernel, piecewise_impact_sequence_kernel
-from .sinusoid import harmonic_impact_sequence_kernel, harmonic_impact_step, harmonic_state
+from .sinusoid import compose_step, harmonic_impact_sequence_kernel, harmonic_impact_step, harmonic_state
 
 __all__ = [
     "SweepBranch",
@@ -92,11 +92,7 @@ def cycle_kernel(exc, gravity, restitution, t, v, impacts, out):
         if not harmonic_impact_step(exc, gravity, restitution, t, v, step):
             return False
         shortest = min(shortest, step[0] - t)
-        a11 = step[2] * j11 + step[3] * j21
-        a12 = step[2] * j12 + step[3] * j22
-        a21 = step[4] * j11 + step[5] * j21
-        a22 = step[4] * j12 + step[5] * j22
-        j11, j12, j21, j22 = a11, a12, a21, a22
+        j11, j12, j21, j22 = compose_step(step, j11, j12, j21, j22)
         t, v = step[0], step[1]
     out[0], out[1], out[2], out[3], out[4], out[5], out[6] = t, v, j11, j12, j21, j22, shortest
     return True

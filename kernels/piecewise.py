@@ -21,8 +21,8 @@ import math
 
 from . import labels as L
 from ._numba import jit
-from .simulate import bounce, in_region, locate_piece, next_impact, paddle_state, periodic_pair, release_time
-from .sinusoid import catalogue_code
+from .simulate import bounce, in_region, locate_piece, next_impact, paddle_state, release_time
+from .sinusoid import catalogue_code, compose_step, periodic_streaks
 
 __all__ = [
     "classify_piecewise_ball",
@@ -77,11 +77,7 @@ def piecewise_cycle_kernel(paddle, gravity, restitution, t, v, impacts, step, ou
         if not piecewise_impact_step(paddle, gravity, restitution, t, v, step):
             return False
         shortest = min(shortest, step[0] - t)
-        a11 = step[2] * j11 + step[3] * j21
-        a12 = step[2] * j12 + step[3] * j22
-        a21 = step[4] * j11 + step[5] * j21
-        a22 = step[4] * j12 + step[5] * j22
-        j11, j12, j21, j22 = a11, a12, a21, a22
+        j11, j12, j21, j22 = compose_step(step, j11, j12, j21, j22)
         t, v = step[0], step[1]
     out[0], out[1], out[2], out[3], out[4], out[5], out[6] = t, v, j11, j12, j21, j22, shortest
     return True
@@ -156,18 +152,10 @@ def classify_piecewise_ball(paddle, rules, gravity, restitution, catalogue, t0, 
             seen = 0
             streak1 = streak2 = k1 = k2 = 0
             continue
-        if seen >= 2:
-            k = periodic_pair(t_hit, v_pre, t1, v1, inverse_period, inverse_velocity_scale, tolerance)
-            streak1 = 0 if k == 0 else (streak1 + 1 if k == k1 else 1)
-            k1 = k
-            if streak1 >= 2:
-                return catalogue_code(catalogue, 1, k, t_hit, v_pre, period, gravity), n
-        if seen >= 3:
-            k = periodic_pair(t_hit, v_pre, t2, v2, inverse_period, inverse_velocity_scale, tolerance)
-            streak2 = 0 if k == 0 else (streak2 + 1 if k == k2 else 1)
-            k2 = k
-            if streak2 >= 4:
-                return catalogue_code(catalogue, 2, k, t_hit, v_pre, period, gravity), n
+        lag, k, streak1, streak2, k1, k2 = periodic_streaks(t_hit, v_pre, t1, v1, t2, v2, seen, streak1, streak2,
+                                                            k1, k2, inverse_period, inverse_velocity_scale, tolerance)
+        if lag > 0:
+            return catalogue_code(catalogue, lag, k, t_hit, v_pre, period, gravity), n
         t2, v2 = t1, v1
         t1, v1 = t_hit, v_pre
         paddle_x, paddle_v = paddle_state(paddle, i, offset, t_hit)

@@ -44,6 +44,7 @@ __all__ = [
     "bifurcation_kernel",
     "catalogue_code",
     "classify_harmonic_ball",
+    "compose_step",
     "harmonic_impact_sequence_kernel",
     "harmonic_impact_step",
     "harmonic_phase_tile_kernel",
@@ -51,6 +52,7 @@ __all__ = [
     "harmonic_tile_kernel",
     "next_harmonic_impact",
     "next_harmonic_impact_state",
+    "periodic_streaks",
     "release_after",
 ]
 
@@ -69,21 +71,6 @@ CATALOGUE_COLUMNS = 5
 MATCH_TOLERANCE = 1e-2
 
 
-@jit
-def harmonic_state(terms, t):
-    """Paddle position [m], velocity [m/s] and acceleration [m/s^2] of ``sum A sin(w t + phi)`` at ``t`` [s]."""
-    x = v = a = 0.0
-    for j in range(terms.shape[0]):
-        amplitude, rate, phase = terms[j, 0], terms[j, 1], terms[j, 2]
-        angle = rate * t + phase
-        s = math.sin(angle)
-        c = math.cos(angle)
-        x += amplitude * s
-        v += amplitude * rate * c
-        a -= amplitude * rate * rate * s
-    return x, v, a
-
-
 @jit(inline="always")
 def _paddle_state(terms, t):
     """:func:`harmonic_state` and x_p'''(t) [m/s^3], from the same sines and cosines."""
@@ -98,6 +85,13 @@ def _paddle_state(terms, t):
         a -= amplitude * rate * rate * s
         jerk -= amplitude * rate * rate * rate * c
     return x, v, a, jerk
+
+
+@jit
+def harmonic_state(terms, t):
+    """Paddle position [m], velocity [m/s] and acceleration [m/s^2] of ``sum A sin(w t + phi)`` at ``t`` [s]."""
+    x, v, a, _ = _paddle_state(terms, t)  # the jerk is dead code here, which the compiler drops
+    return x, v, a
 
 
 @jit
@@ -367,6 +361,40 @@ def catalogue_code(catalogue, lag, k, t_hit, v_pre, period, gravity):
 
 
 @jit
+def compose_step(step, j11, j12, j21, j22):
+    """The product Jacobian after one more impact-map step: ``[[step[2], step[3]], [step[4], step[5]]] @ J``.
+
+    ``step`` is an impact step's output (t1, v1, dt1/dt, dt1/dv, dv1/dt, dv1/dv); J = [[j11, j12], [j21, j22]].
+    """
+    return (step[2] * j11 + step[3] * j21, step[2] * j12 + step[3] * j22,
+            step[4] * j11 + step[5] * j21, step[4] * j12 + step[5] * j22)
+
+
+@jit
+def periodic_streaks(t_hit, v_pre, t1, v1, t2, v2, seen, streak1, streak2, k1, k2, inverse_period,
+                     inverse_velocity_scale, tolerance):
+    """MODEL.md section 4's two tests at one impact, in their order: lag 1 (against the previous impact, twice
+    in a row) and lag 2 (against the one before, four times in a row), with ``seen`` impacts since the start.
+
+    Returns ``(lag, k, streak1, streak2, k1, k2)``: ``lag`` 1 or 2 and its ``k`` when that test has passed
+    (the ball is declared P_lag^k), else 0; the streaks and their k carry on to the next impact.
+    """
+    if seen >= 2:
+        k = periodic_pair(t_hit, v_pre, t1, v1, inverse_period, inverse_velocity_scale, tolerance)
+        streak1 = 0 if k == 0 else (streak1 + 1 if k == k1 else 1)
+        k1 = k
+        if streak1 >= 2:
+            return 1, k, streak1, streak2, k1, k2
+    if seen >= 3:
+        k = periodic_pair(t_hit, v_pre, t2, v2, inverse_period, inverse_velocity_scale, tolerance)
+        streak2 = 0 if k == 0 else (streak2 + 1 if k == k2 else 1)
+        k2 = k
+        if streak2 >= 4:
+            return 2, k, streak1, streak2, k1, k2
+    return 0, 0, streak1, streak2, k1, k2
+
+
+@jit
 def classify_harmonic_ball(exc, rules, gravity, restitution, catalogue, t0, x0, v0):
     """Label code and deciding impact index of one ball in flight from (t0, x0, v0) over a harmonic paddle.
 
@@ -408,18 +436,10 @@ def classify_harmonic_ball(exc, rules, gravity, restitution, catalogue, t0, x0, 
             seen = 0
             streak1 = streak2 = k1 = k2 = 0
             continue
-        if seen >= 2:
-            k = periodic_pair(t_hit, v_pre, t1, v1, inverse_period, inverse_velocity_scale, tolerance)
-            streak1 = 0 if k == 0 else (streak1 + 1 if k == k1 else 1)
-            k1 = k
-            if streak1 >= 2:
-                return catalogue_code(catalogue, 1, k, t_hit, v_pre, period, gravity), n
-        if seen >= 3:
-            k = periodic_pair(t_hit, v_pre, t2, v2, inverse_period, inverse_velocity_scale, tolerance)
-            streak2 = 0 if k == 0 else (streak2 + 1 if k == k2 else 1)
-            k2 = k
-            if streak2 >= 4:
-                return catalogue_code(catalogue, 2, k, t_hit, v_pre, period, gravity), n
+        lag, k, streak1, streak2, k1, k2 = periodic_streaks(t_hit, v_pre, t1, v1, t2, v2, seen, streak1, streak2,
+                                                            k1, k2, inverse_period, inverse_velocity_scale, tolerance)
+        if lag > 0:
+            return catalogue_code(catalogue, lag, k, t_hit, v_pre, period, gravity), n
         t2, v2 = t1, v1
         t1, v1 = t_hit, v_pre
         v_post = bounce(restitution, v_pre, paddle_v)
