@@ -334,3 +334,19 @@ def test_pattern_study_bad_input(small_atlas):
         pattern_study(small_atlas, patterns=[])
     with pytest.raises(BasinAtlasError, match="max_balls=5 is outside the valid range"):
         all_patterns(5)
+
+
+def test_cli_plan_no_fusion_is_the_measured_state_planner(small_atlas, store, tmp_path):
+    # --no-fusion is plan(fuse_impacts=False): the same run to the last field; the default fuses the impact times.
+    runner = CliRunner()
+    args = ["plan", str(store), "--pattern", "P11,P12A", "--seed", "4", "--give-up", "60"]
+    runs = {}
+    for flag in ("--no-fusion", "--fuse-impacts"):
+        out = tmp_path / f"plan{flag}.json"
+        result = runner.invoke(main, [*args, flag, "--json", str(out)])
+        assert result.exit_code == 0, result.output
+        runs[flag] = json.loads(out.read_text())
+    for fuse, flag in ((False, "--no-fusion"), (True, "--fuse-impacts")):
+        direct = plan(small_atlas, "P11,P12A", seed=4, give_up=60.0, fuse_impacts=fuse).to_dict()
+        assert runs[flag] == json.loads(json.dumps(direct))
+    assert runs["--no-fusion"] != runs["--fuse-impacts"]

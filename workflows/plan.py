@@ -48,13 +48,16 @@ planner_method_option = click.option(
 @click.option("--restitution-noise", default=None, type=float,
               help="Std of each ball's restitution around the atlas's (default: the planner's 0.005).")
 @click.option("--give-up", default=300.0, show_default=True, type=float, help="Seconds of chaos before giving up.")
+@click.option("--fuse-impacts/--no-fusion", "fuse_impacts", default=True, show_default=True,
+              help="Fuse each ball's state from its observed impact times with the measured state (the default), "
+                   "or judge the measured states alone.")
 @click.option("--out", "figure", default=None, type=click.Path(dir_okay=False), help="Timeline figure (PNG).")
 @click.option("--json", "json_path", default=None, type=click.Path(dir_okay=False),
               help="Write every field of the result as JSON to this file.")
 @overwrite_option
 @parameter_options
 def command(store, pattern, method, seed, measurement_noise, impact_time_noise, ideal, restitution_noise, give_up,
-            figure, json_path, overwrite, **parameters):
+            fuse_impacts, figure, json_path, overwrite, **parameters):
     """Excite the balls with chaos and switch back when every ball lies in the basin of its wanted orbit."""
     from ..atlas.model import require_switching
     from ..atlas.planner import DEFAULT_RESTITUTION_NOISE, plan
@@ -68,7 +71,8 @@ def command(store, pattern, method, seed, measurement_noise, impact_time_noise, 
     result = plan(
         atlas, pattern, method=method, seed=seed, measurement_noise=measurement_noise,
         restitution_noise=DEFAULT_RESTITUTION_NOISE if restitution_noise is None else restitution_noise,
-        give_up=give_up, impact_time_noise=impact_time_noise, ideal=ideal, **selected(parameters),
+        give_up=give_up, impact_time_noise=impact_time_noise, ideal=ideal, fuse_impacts=fuse_impacts,
+        **selected(parameters),
     )  # fmt: skip
     status = "success" if result.success else "failed"
     click.echo(f"pattern {','.join(result.pattern)} with {result.method.upper()}, seed {result.seed}: {status}")
