@@ -69,8 +69,10 @@ __all__ = [
     "PLANNER_METHODS",
     "SCREEN_LEVEL",
     "VERIFY_MAX_IMPACTS",
+    "OBSERVED_HOLD_IMPACTS",
     "Command",
     "ObservationError",
+    "ObservedOrbitTest",
     "OnlinePlanner",
 ]
 
@@ -92,6 +94,10 @@ DEFAULT_MARGIN_CAP = 2
 POSITION_TOLERANCE = 0.01
 #: Observed-orbit test tolerance in units of the impact-time noise (the section 4 test, loosened).
 OBSERVED_TOLERANCE_SIGMAS = 10.0
+#: Consecutive impacts on which the observed-orbit test must name the same orbit before it is the ball's
+#: verdict: at the loosened tolerance a passing transient matches the section 4 test's 2l pairs for a few
+#: impacts (issue 20: a ball leaving at P13's take-off for 6 impacts, then settling on P11, was accepted).
+OBSERVED_HOLD_IMPACTS = 12
 #: How far [estimate sds] a restitution slice may lie from the estimate and still be consulted.
 SLICE_SPAN_SIGMAS = 2.0
 #: Impacts after a switch within which a ball must settle on its orbit (the planner's own verdict from the
@@ -180,21 +186,28 @@ class _Config:
     fuse_impacts: bool = True
 
 
-class _Verifier:
-    """One ball after a switch: its observed impacts tested against its assigned orbit (MODEL.md 4, loosened).
+class ObservedOrbitTest:
+    """One ball after a switch: its observed impacts tested against its assigned ``orbit`` (MODEL.md 4, loosened).
 
-    The post-impact velocity of impact n follows from the times of impacts n and n+1 and the
-    paddle's positions then (free flight).  ``verdict`` is None (undecided), the observed code
-    (when it is the assigned orbit) or a failure code (another orbit, REST, TOO_HIGH, UNRESOLVED).
+    The post-impact velocity of impact n follows from the times of impacts n and n+1 [s] and the
+    paddle's positions then [m] (free flight).  An orbit is the verdict only once the section 4 test has
+    named it on ``hold`` consecutive impacts; a rest or a flight over the height limit is a verdict at once.
+    ``verdict`` is None (undecided), the observed code (when it is the assigned orbit) or a failure code
+    (another orbit, REST, TOO_HIGH, UNRESOLVED); ``ok`` says whether it is the assigned orbit.
+    ``join_time`` [s] is the stabilizing trajectory's first bottom, ``period`` [s] its period,
+    ``tol_t``/``tol_v`` the test's tolerances (fractions of the period and of g times the period).
     """
 
-    def __init__(self, orbit, join_time, period, settings, gravity, tol_t, tol_v):
+    def __init__(self, orbit, join_time, period, settings, gravity, tol_t, tol_v, hold=OBSERVED_HOLD_IMPACTS):
         self.orbit, self.join_time, self.period = orbit, join_time, period
         self.settings, self.gravity, self.tol_t, self.tol_v = settings, gravity, tol_t, tol_v
+        self.hold = int(hold)
         self.times, self.positions, self.velocities = [], [], []
         self.verdict, self.ok = None, None
+        self.candidate, self.streak = None, 0  # the code the test names now, and on how many impacts in a row
 
     def add(self, t, x_paddle):
+        """Add the ball's next observed impact at time ``t`` [s], the paddle then at ``x_paddle`` [m]."""
         if self.verdict is not None:
             return
         if self.times:
@@ -208,7 +221,13 @@ class _Verifier:
         self.times.append(t)
         self.positions.append(x_paddle)
         code = self._classified()
-        if code is not None:
+        if code is None:
+            self.candidate, self.streak = None, 0
+        elif code == self.candidate:
+            self.streak += 1
+        else:
+            self.candidate, self.streak = code, 1
+        if code is not None and self.streak >= self.hold:
             return self.decide(code)
         if len(self.times) > VERIFY_MAX_IMPACTS:
             self.decide(UNRESOLVED)
@@ -239,11 +258,12 @@ class _Verifier:
 
     def state(self):
         return {"times": self.times, "positions": self.positions, "velocities": self.velocities,
-                "verdict": self.verdict, "ok": self.ok}
+                "verdict": self.verdict, "ok": self.ok, "candidate": self.candidate, "streak": self.streak}
 
     def restore(self, state):
         self.times, self.positions = list(state["times"]), list(state["positions"])
         self.velocities, self.verdict, self.ok = list(state["velocities"]), state["verdict"], state["ok"]
+        self.candidate, self.streak = state["candidate"], int(state["streak"])
 
 
 def _code(l, k, m):
@@ -580,7 +600,7 @@ class OnlinePlanner:
         self.attempts.append({"time": t, "phase": self.config.phases[p], "assignment": list(assignment),
                               "predicted_success": score, "observed": None})
         join = t + switch.paddle.join_time
-        self.verifiers = [_Verifier(o, join, self.design.period, self.settings, self.params.gravity, self._tol_t,
+        self.verifiers = [ObservedOrbitTest(o, join, self.design.period, self.settings, self.params.gravity, self._tol_t,
                                     self._tol_v) for o in assignment]
         self.status, self.decided_until = "verifying", t
         self._command = Command(SWITCH, t, self.config.phases[p], tuple(assignment), score)
@@ -845,7 +865,7 @@ class OnlinePlanner:
                 join = planner.commands[-1][1] + planner.slices.switches[planner.commands[-1][2]].paddle.join_time
                 planner.verifiers = []
                 for orbit, saved in zip(last["assignment"], state["verifiers"], strict=True):
-                    verifier = _Verifier(orbit, join, planner.design.period, planner.settings, planner.params.gravity,
+                    verifier = ObservedOrbitTest(orbit, join, planner.design.period, planner.settings, planner.params.gravity,
                                          planner._tol_t, planner._tol_v)
                     verifier.restore(saved)
                     planner.verifiers.append(verifier)

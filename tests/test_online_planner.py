@@ -265,3 +265,49 @@ def test_p21_screen_counts_the_points_undecided_at_the_atlas_budget(small_atlas)
         only = np.minimum(kernels.basin_margin(labels, kernels.membership_table([P21]), 2), 1)
         assert np.all(union >= only) and np.all(union[(labels != P21) & (labels != UNRESOLVED)] == 0)
     assert P21_SCREEN_MEMBERS[UNRESOLVED + 1] and P21_SCREEN_MEMBERS[P21 + 1] and P21_SCREEN_MEMBERS.sum() == 2
+
+
+def _observed(case, hold=None):
+    """Feed one ball's real observed impacts (tests/data) to the planner's observed-orbit test."""
+    from pathlib import Path
+
+    from basin_atlas.atlas.online import OBSERVED_HOLD_IMPACTS, ObservedOrbitTest
+
+    data = json.loads((Path(__file__).parent / "data" / "observed_impacts_seed63.json").read_text())[case]
+    test = ObservedOrbitTest(data["orbit"], data["join"], data["period"], kernels.SimulationSettings(), 9.81,
+                             data["tol_t"], data["tol_v"], hold=OBSERVED_HOLD_IMPACTS if hold is None else hold)
+    decided_at = None
+    for k, (t, x) in enumerate(zip(data["times"], data["positions"], strict=True)):
+        test.add(t, x)
+        if test.verdict is not None and decided_at is None:
+            decided_at = k + 1
+    return test, decided_at, len(data["times"])
+
+
+def test_a_passing_transient_is_not_held_as_the_orbit():
+    from basin_atlas.kernels.labels import P11, P13A
+
+    # P11,P12A,P12B,P13 seed 63: ball 3, assigned P13, leaves at P13's take-off for a few impacts, then settles
+    # on P11.  One match of the section 4 test (the old rule) held it as P13; the truth says P11.
+    old, old_at, n = _observed("transient", hold=1)
+    assert old.ok is True and P13A <= old.verdict <= P13A + 2 and old_at < 10
+    new, new_at, _ = _observed("transient")
+    assert new.ok is False and new.verdict == P11 and new_at == n  # rejected, the planner's early failure
+    # The ball that did settle on its P11 (the second switch, a true success) is still accepted.
+    settled, settled_at, n = _observed("settled")
+    assert settled.ok is True and settled.verdict == P11 and settled_at == n
+
+
+def test_the_observed_orbit_test_fails_a_rest_or_a_flight_too_high_at_once():
+    from basin_atlas.atlas.online import ObservedOrbitTest
+    from basin_atlas.kernels.labels import REST, TOO_HIGH
+
+    settings = kernels.SimulationSettings()
+    rest = ObservedOrbitTest("P11", 0.0, 0.3, settings, 9.81, 0.01, 0.01)
+    rest.add(1.0, 0.0)
+    rest.add(1.0 + 0.5 * settings.rest_interval, 0.0)
+    assert rest.verdict == REST and rest.ok is False
+    high = ObservedOrbitTest("P11", 0.0, 0.3, settings, 9.81, 0.01, 0.01)
+    high.add(1.0, 0.0)
+    high.add(3.0, 0.0)  # a 2 s flight: apex 4.9 m over the 2 m height limit
+    assert high.verdict == TOO_HIGH and high.ok is False
