@@ -55,13 +55,13 @@ def fuzz(examples):
     return decorate
 
 
-def contract(call, names, *, traced=True):
+def contract(call, names, *, traced=True, memory_limit=MEMORY_LIMIT):
     """Run ``call()`` under the contract; return ``(result, error)``, with ``error`` a BasinAtlasError or None.
 
     ``names`` are the arguments that were fuzzed: an error message must name one of them. Memory is
-    bounded by tracemalloc's peak (it sees numpy's allocations, touched or not); ``traced=False``
-    bounds the growth of the process's peak RSS instead, for calls where tracing costs too much
-    (zarr's many small Python objects).
+    bounded (``memory_limit`` bytes) by tracemalloc's peak (it sees numpy's allocations, touched or
+    not); ``traced=False`` bounds the growth of the process's peak RSS instead, for calls where
+    tracing costs too much (zarr's many small Python objects).
     """
     if traced:
         tracemalloc.start()
@@ -80,7 +80,7 @@ def contract(call, names, *, traced=True):
         else:
             peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - rss
     assert elapsed < TIME_LIMIT, f"call took {elapsed:.1f} s"
-    assert peak < MEMORY_LIMIT, f"call allocated {peak / 2**20:.0f} MiB"
+    assert peak < memory_limit, f"call allocated {peak / 2**20:.0f} MiB (limit {memory_limit / 2**20:.0f} MiB)"
     if error is not None:
         if not isinstance(error, BasinAtlasError):
             raise AssertionError(f"{type(error).__name__} is not a BasinAtlasError: {error}") from error

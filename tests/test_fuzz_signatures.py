@@ -6,7 +6,8 @@ For each callable the test reads its signature; each case makes one or two param
 sequences, odd paths and URLs, arrays of the wrong shape) and gives the others a valid value (the
 table :data:`VALID`, else the default). Every call runs under :func:`test_fuzz.contract`: a
 ``BasinAtlasError`` whose message names a fuzzed parameter, or an answer; within
-:data:`test_fuzz.TIME_LIMIT` seconds and :data:`test_fuzz.MEMORY_LIMIT` bytes of traced memory.
+:data:`test_fuzz.TIME_LIMIT` seconds and :data:`test_fuzz.MEMORY_LIMIT` bytes of traced memory, plus one
+budget-sized allocation (:data:`kernels.budget.MAX_ALLOCATION_BYTES`) per fuzzed argument.
 
 Not fuzzed here, and why:
 - the raw numba kernels ``classify_batch``, ``classify_one``, ``predict_batch``, ``predict_one``
@@ -31,7 +32,8 @@ from hypothesis import strategies as st
 
 from basin_atlas import kernels
 from basin_atlas.kernels import ModelParameters, SimulationSettings, StabilizingDesign
-from test_fuzz import EDGE_NUMBERS, LONG_EXAMPLES, contract, fuzz
+from basin_atlas.kernels.budget import MAX_ALLOCATION_BYTES
+from test_fuzz import EDGE_NUMBERS, LONG_EXAMPLES, MEMORY_LIMIT, contract, fuzz
 
 QUICK = int(os.environ.get("BASIN_ATLAS_FUZZ_SIGNATURES_QUICK", "6"))
 
@@ -123,7 +125,11 @@ def _call(name: str, data) -> None:
             args.append(value)
         else:
             kwargs[parameter.name] = value
-    result, error = contract(lambda: _answer(function, args, kwargs), names=sorted(fuzzed))
+    # A hostile size that the kernels' budget accepts may take one allocation of up to MAX_ALLOCATION_BYTES
+    # (kernels.budget: 1 GiB), so each fuzzed argument adds that to the contract's base limit: a valid
+    # nv=33,549,532 in default_grid is a 268 MB answer, not a breach.
+    limit = MEMORY_LIMIT + len(fuzzed) * MAX_ALLOCATION_BYTES
+    result, error = contract(lambda: _answer(function, args, kwargs), names=sorted(fuzzed), memory_limit=limit)
     if error is None and isinstance(result, float):
         assert not math.isnan(result) or any(isinstance(kwargs.get(n), float) and math.isnan(kwargs[n])
                                              for n in fuzzed), f"{name} returned NaN for {kwargs}"
