@@ -14,6 +14,7 @@ _LAZY = {
     "StoreStateError": ("errors", "StoreStateError"),
     "TaskFailedError": ("errors", "TaskFailedError"),
     "build": ("driver", "build"),
+    "HeadStart": ("head_start", "HeadStart"),
     "compute_tile_eagerly": ("tasks", "compute_tile_eagerly"),
     "ClusterSpec": ("cluster", "ClusterSpec"),
     "SchedulerLostError": ("cluster", "SchedulerLostError"),

@@ -155,7 +155,7 @@ class AtlasSpec:
         cluster: execution settings, excluded from :attr:`spec_hash`.
         excitation: the ``[excitation]`` section as canonical (key, value) pairs (MODEL.md 10), or
             None for the thesis designs. An excitation atlas's parameter dimensions are
-            :data:`EXCITATION_PARAMETER_DIMS`, its phase is the paddle's phase of the initial state
+            ``EXCITATION_PARAMETER_DIMS`` (e, Gamma, f), its phase is the paddle's phase of the initial state
             (t0 = phase T) and its orbits are the sweep's own catalogue (:attr:`branches`).
     """
 
@@ -173,7 +173,7 @@ class AtlasSpec:
 
     @property
     def parameter_dims(self) -> tuple[str, ...]:
-        """The atlas's parameter dimensions, in order: :data:`PARAMETER_DIMS`, or an excitation's (e, Gamma)."""
+        """The atlas's parameter dimensions, in order: the thesis's five, or an excitation's (e, Gamma, f)."""
         return PARAMETER_DIMS if self.excitation is None else EXCITATION_PARAMETER_DIMS
 
     @property
