@@ -128,7 +128,11 @@ class Harmonics:
                     f"harmonics=None with {n_terms} amplitudes: give one harmonic number n_j >= 1 per amplitude"
                 )
             harmonics = [1]
-        harmonics = list(np.atleast_1d(np.asarray(harmonics)).tolist())
+        try:
+            harmonics = list(np.atleast_1d(np.asarray(harmonics)).tolist())
+        except (TypeError, ValueError) as error:  # ragged nested lists
+            raise BasinAtlasError(f"harmonics={short_repr(harmonics)} is not a list of harmonic numbers ({error}); "
+                                  "give one integer n_j >= 1 per amplitude") from None
         if len(harmonics) != n_terms:
             raise BasinAtlasError(f"harmonics={harmonics!r} has {len(harmonics)} entries; give one per amplitude ({n_terms})")
         harmonics = [check_int(f"harmonics[{j}]", n, 1, 1000) for j, n in enumerate(harmonics)]

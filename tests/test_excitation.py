@@ -167,3 +167,12 @@ def test_the_five_line_spec_is_also_an_atlas_spec_over_e_and_gamma():
     spec = parse_spec('[excitation]\nkind = "sinusoid"\ngamma = 1.2\nfrequency = 10.0\n')
     assert spec.dims == ("restitution", "gamma", "frequency", "phase", "x", "v")
     assert spec.parameter_axes() == {"restitution": (0.8,), "gamma": (1.2,), "frequency": (10.0,)}
+
+
+def test_ragged_harmonics_are_refused_naming_harmonics():
+    """The slow signature fuzz found harmonics=[[0.5, 0.1], [0.2]] raising numpy's ValueError."""
+    from basin_atlas.kernels.errors import BasinAtlasError
+    from basin_atlas.kernels.excitation import Harmonics
+
+    with pytest.raises(BasinAtlasError, match="harmonics="):
+        Harmonics(1.0, 1.0, harmonics=[[0.5, 0.1], [0.2]])
