@@ -211,23 +211,32 @@ def bifurcation_diagram(excitation, restitution, *, axis="gamma", values, states
     slices = [_excitation_at(excitation, restitution, axis, float(v)) for v in values]
     if isinstance(excitation, PiecewiseExcitation):
         phase, velocity, seconds = _piecewise_diagram(slices, heights, transient, recorded, rest_interval, workers)
-        log.info("bifurcation diagram (pieces): %d values x %d states x %d impacts in %.2f s", values.size, states,
-                 transient + recorded, seconds)  # fmt: skip
-        branch_values, branch_list, flips = np.empty(0), (), ()
-        if branches:
-            branch_values, branch_list, flips = _branches(excitation, restitution, axis, values, l_max, k_max)
-        return BifurcationDiagram(axis, values, phase, velocity, heights, branch_values, branch_list, flips, seconds)
+    else:
+        phase, velocity, seconds = _harmonic_diagram(excitation, slices, heights, transient, recorded, rest_interval,
+                                                     workers)  # fmt: skip
+    log.info("bifurcation diagram%s: %d values x %d states x %d impacts in %.2f s",
+             " (pieces)" if isinstance(excitation, PiecewiseExcitation) else "", values.size, states,
+             transient + recorded, seconds)  # fmt: skip
+    branch_values, branch_list, flips = np.empty(0), (), ()
+    if branches:
+        branch_values, branch_list, flips = _branches(excitation, restitution, axis, values, l_max, k_max)
+    return BifurcationDiagram(axis, values, phase, velocity, heights, branch_values, branch_list, flips, seconds)
+
+
+def _harmonic_diagram(excitation, slices, heights, transient, recorded, rest_interval, workers):
+    """(phase, velocity, seconds) of the harmonic paddle's diagram: every slice's states on ``workers`` threads."""
+    values_size, states = len(slices), heights.size
     scales = np.array([s[0].amplitudes[0] / excitation.amplitudes[0] for s in slices])
     restitutions = np.array([s[1] for s in slices], dtype=float)
     width = max(1, max(s[0].release_times.size for s in slices))
-    releases = np.zeros((values.size, width))
-    counts = np.zeros(values.size, dtype=np.int64)
+    releases = np.zeros((values_size, width))
+    counts = np.zeros(values_size, dtype=np.int64)
     for p, (slice_excitation, _) in enumerate(slices):
         counts[p] = slice_excitation.release_times.size
         releases[p, : counts[p]] = slice_excitation.release_times
-    phase = np.empty((values.size, states, recorded))
+    phase = np.empty((values_size, states, recorded))
     velocity = np.empty_like(phase)
-    chunks = np.array_split(np.arange(values.size), min(workers, values.size))
+    chunks = np.array_split(np.arange(values_size), min(workers, values_size))
 
     def run(index):
         bifurcation_kernel(excitation.table, scales[index], restitutions[index], releases[index], counts[index],
@@ -241,13 +250,7 @@ def bifurcation_diagram(excitation, restitution, *, axis="gamma", values, states
     start = time.perf_counter()
     with concurrent.futures.ThreadPoolExecutor(len(chunks)) as pool:
         list(pool.map(run, chunks))
-    seconds = time.perf_counter() - start
-    log.info("bifurcation diagram: %d values x %d states x %d impacts in %.2f s", values.size, states,
-             transient + recorded, seconds)  # fmt: skip
-    branch_values, branch_list, flips = np.empty(0), (), ()
-    if branches:
-        branch_values, branch_list, flips = _branches(excitation, restitution, axis, values, l_max, k_max)
-    return BifurcationDiagram(axis, values, phase, velocity, heights, branch_values, branch_list, flips, seconds)
+    return phase, velocity, time.perf_counter() - start
 
 
 def _piecewise_diagram(slices, heights, transient, recorded, rest_interval, workers):
