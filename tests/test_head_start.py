@@ -93,7 +93,8 @@ def test_a_head_start_for_other_workers_is_closed_and_the_build_runs_as_without_
         np.testing.assert_array_equal(built[name], expected[name])
 
 
-def test_the_cli_build_adopts_it(small_store, tmp_path, monkeypatch):
+def record_head_starts(monkeypatch) -> list:
+    """Make the CLI's head_start record every head start it makes in the returned list."""
     made = []
 
     def recorded(*arguments, **options):
@@ -101,6 +102,11 @@ def test_the_cli_build_adopts_it(small_store, tmp_path, monkeypatch):
         return made[-1]
 
     monkeypatch.setattr(head_start_module, "head_start", recorded)
+    return made
+
+
+def test_the_cli_build_adopts_it(small_store, tmp_path, monkeypatch):
+    made = record_head_starts(monkeypatch)
     spec_file = tmp_path / "small.toml"
     spec_file.write_text(SMALL_SPEC, encoding="utf-8")
     result = CliRunner().invoke(main, ["build", str(spec_file), "--store", str(tmp_path / "a.zarr"),
@@ -113,13 +119,7 @@ def test_the_cli_build_adopts_it(small_store, tmp_path, monkeypatch):
 
 
 def test_a_refused_build_closes_its_head_start_and_writes_nothing(tmp_path, monkeypatch):
-    made = []
-
-    def recorded(*arguments, **options):
-        made.append(head_start(*arguments, **options))
-        return made[-1]
-
-    monkeypatch.setattr(head_start_module, "head_start", recorded)
+    made = record_head_starts(monkeypatch)
     spec_file = tmp_path / "small.toml"
     spec_file.write_text(SMALL_SPEC, encoding="utf-8")
     result = CliRunner().invoke(main, ["build", str(spec_file), "--store", str(tmp_path / "a.zarr"), "--workers", "1",
