@@ -2,7 +2,7 @@
 
     python -m benchmarks.online_planner --store planner.zarr [--rounds 5]
 
-A real chaos run of four balls (seeded, the planner atlas's 16 phases) gives the measured states
+A real chaos run of four balls (seeded, at the planner atlas's phases) gives the measured states
 at 2,000 consecutive candidate instants.  Each round replays them through fresh planners, one
 candidate per ``decide`` call as a control loop would, and times:
 

@@ -8,6 +8,14 @@ planner (true states and restitutions, first instant whose true outcome matches)
 is the re-simulation of each ball's true state with its true restitution (``plan`` verifies it).
 The output holds every run's success, time to pattern, retries, each attempt's predicted success
 and outcome (the calibration table) and each ball's restitution estimate and its error.
+
+    python -m benchmarks.planner_study ATLAS --patterns all --seeds 20 --refine 100 --markdown table.md
+
+``--refine N`` is the 125-pattern check of issue 20 ("none that the ideal reaches in >= 95 % falls
+below 90 %") in rounds, since the ideal matters only where the planner falls short: the planner on
+every pattern at ``--seeds``; the ideal on the patterns where the planner fell below 90 %; then
+both extended to N seeds on the patterns where the planner is below 90 % and the ideal at 95 % or
+more (at 20 seeds one failure is 5 points).  The verdict per pattern uses the most seeds run.
 """
 
 import argparse
@@ -80,6 +88,54 @@ def calibration(rows, edges=(0.0, 0.25, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)):
     return table
 
 
+def _run(pool, jobs):
+    rows = []
+    for row in pool.imap_unordered(_one, jobs):
+        rows.append(row)
+        print(json.dumps({k: row[k] for k in ("pattern", "seed", "planner", "success", "time_to_pattern")}),
+              flush=True)
+    return rows
+
+
+def _rates(rows):
+    """{(pattern, planner): (success rate, seeds)} over every row."""
+    return {(r["pattern"], r["planner"]): (r["success_rate"], r["seeds"]) for r in summary(rows)}
+
+
+def refined(pool, patterns, seeds, refine, job):
+    """The rounds of ``--refine``: planner everywhere, ideal where it falls short, both extended where it matters."""
+    rows = _run(pool, [job(p, s, False) for p in patterns for s in range(seeds)])
+    short = [p for p in patterns if _rates(rows)[(p, "planner")][0] < 0.9]
+    rows += _run(pool, [job(p, s, True) for p in short for s in range(seeds)])
+    rates = _rates(rows)
+    doubtful = [p for p in short if rates[(p, "ideal")][0] >= 0.95]
+    rows += _run(pool, [job(p, s, ideal) for p in doubtful for s in range(seeds, refine) for ideal in (False, True)])
+    return rows
+
+
+def markdown(rows, patterns):
+    """The per-pattern table of a refined study and its verdict lines."""
+    table = {(r["pattern"], r["planner"]): r for r in summary(rows)}
+    lines = ["| pattern | planner success (seeds) | median [s] | p90 [s] | mean retries | ideal success (seeds) "
+             "| ideal median [s] | ideal >= 95 % and planner < 90 % |", "|---|---|---|---|---|---|---|---|"]
+    failing = []
+
+    def cell(value, digits=1):
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    for p in patterns:
+        planner, ideal = table[(p, "planner")], table.get((p, "ideal"))
+        bad = ideal is not None and ideal["success_rate"] >= 0.95 and planner["success_rate"] < 0.9
+        failing += [p] if bad else []
+        lines.append(f"| {p} | {planner['success_rate']:.0%} ({planner['seeds']}) | {cell(planner['median_s'])} | "
+                     f"{cell(planner['p90_s'])} | {cell(planner['mean_retries'], 2)} | "
+                     + (f"{ideal['success_rate']:.0%} ({ideal['seeds']}) | {cell(ideal['median_s'])}"
+                        if ideal else "not run (planner >= 90 %) | -") + f" | {'**yes**' if bad else ''} |")
+    lines += ["", f"{len(patterns)} patterns; ideal >= 95 % and planner < 90 %: {len(failing)}"
+              + (f" ({'; '.join(failing)})" if failing else "")]
+    return "\n".join(lines) + "\n"
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("atlas")
@@ -95,26 +151,34 @@ def main():
                         help="the planner's predicted-success threshold START,END (default: plan's)")
     parser.add_argument("--patterns", default=";".join(FOUR_ORBIT_PATTERNS),
                         help="patterns separated by ';', or 'all' for the 125 patterns of 1-4 balls")
+    parser.add_argument("--refine", type=int, default=None, metavar="N",
+                        help="rounds: the planner at --seeds, the ideal where it is below 90 %%, both to N seeds "
+                             "where the ideal is >= 95 %% and the planner below 90 %% (the 125-pattern check)")
+    parser.add_argument("--markdown", default=None, help="write the per-pattern table here (with --refine)")
     parser.add_argument("--out", default="planner_study.json")
     args = parser.parse_args()
     patterns = ([",".join(p) for p in all_patterns()] if args.patterns == "all" else args.patterns.split(";"))
     threshold = None if args.threshold is None else tuple(float(t) for t in args.threshold.split(","))
     kinds = ((False,) if args.no_ideal else (False, True)) if not args.no_planner else (True,)
-    jobs = [(p, s, ideal, args.noise, args.give_up, threshold, not args.no_fusion) for p in patterns
-            for s in range(args.seeds) for ideal in kinds]
+
+    def job(pattern, seed, ideal):
+        return (pattern, seed, ideal, args.noise, args.give_up, threshold, not args.no_fusion)
+
     started = time.perf_counter()
     with multiprocessing.Pool(args.processes, initializer=_init, initargs=(args.atlas,)) as pool:
-        rows = []
-        for row in pool.imap_unordered(_one, jobs):
-            rows.append(row)
-            print(json.dumps({k: row[k] for k in ("pattern", "seed", "planner", "success", "time_to_pattern")}),
-                  flush=True)
+        if args.refine is not None:
+            rows = refined(pool, patterns, args.seeds, max(args.refine, args.seeds), job)
+        else:
+            rows = _run(pool, [job(p, s, ideal) for p in patterns for s in range(args.seeds) for ideal in kinds])
     result = {"atlas": args.atlas, "seeds": args.seeds, "processes": args.processes, "noise": args.noise,
               "threshold": threshold, "fuse_impacts": not args.no_fusion,
               "wall_s": time.perf_counter() - started, "summary": summary(rows), "calibration": calibration(rows),
               "rows": rows}
     with open(args.out, "w") as handle:
         json.dump(result, handle, indent=1)
+    if args.markdown is not None and args.refine is not None:
+        with open(args.markdown, "w") as handle:
+            handle.write(markdown(rows, patterns))
     for line in result["summary"] + result["calibration"]:
         print(line)
 

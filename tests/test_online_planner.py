@@ -311,3 +311,38 @@ def test_the_observed_orbit_test_fails_a_rest_or_a_flight_too_high_at_once():
     high.add(1.0, 0.0)
     high.add(3.0, 0.0)  # a 2 s flight: apex 4.9 m over the 2 m height limit
     assert high.verdict == TOO_HIGH and high.ok is False
+
+
+class _SyntheticPool:
+    """Stands in for the study's process pool: each job's success is a fixed rate per (pattern, planner)."""
+
+    def __init__(self, rates):
+        self.rates, self.jobs = rates, []
+
+    def imap_unordered(self, _function, jobs):
+        for pattern, seed, ideal, noise, *_ in jobs:
+            self.jobs.append((pattern, seed, ideal))
+            planner = "ideal" if ideal else "planner"
+            success = (seed % 20) < round(20 * self.rates[(pattern, planner)])
+            yield {"pattern": pattern, "seed": seed, "planner": planner, "noise": noise, "success": success,
+                   "time_to_pattern": 1.0 + seed if success else None, "retries": 0, "attempts": []}
+
+
+def test_refined_pattern_study_runs_the_ideal_only_where_the_planner_falls_short(monkeypatch):
+    import collections
+    from pathlib import Path
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent))
+    from benchmarks.planner_study import markdown, refined
+
+    rates = {("A", "planner"): 1.0, ("B", "planner"): 0.8, ("B", "ideal"): 1.0, ("C", "planner"): 0.5,
+             ("C", "ideal"): 0.6}
+    pool = _SyntheticPool(rates)
+    rows = refined(pool, ["A", "B", "C"], 20, 40, lambda p, s, ideal: (p, s, ideal, 1e-3))
+    runs = collections.Counter((p, ideal) for p, _, ideal in pool.jobs)
+    # A passes at 20 seeds: no ideal; C's ideal is below 95 %: not extended; B is extended to 40 seeds.
+    assert runs == {("A", False): 20, ("B", False): 40, ("B", True): 40, ("C", False): 20, ("C", True): 20}
+    table = markdown(rows, ["A", "B", "C"])
+    assert "| A | 100% (20) |" in table and "not run (planner >= 90 %)" in table
+    assert "| B | 80% (40) |" in table and table.count("**yes**") == 1
+    assert table.endswith("ideal >= 95 % and planner < 90 %: 1 (B)\n")
