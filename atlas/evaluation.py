@@ -11,6 +11,13 @@ resulted in the desired periodic orbit ... divided by 100").
 
 All methods and orbits see the same trials and the same noise draws (common random numbers),
 so their differences are not sampling noise between them.
+
+On an atlas over the ball's own restitution (``[model] design_restitution``, the built-in
+``planner`` spec), ``restitution_spread`` gives every trial ball its own e ~ N(e, spread^2)
+around the selected e, as ``plan`` does, with the paddle's design held at e_design.  The
+classifiers then look the ball up on the restitution slice nearest its e, and ``direct`` and the
+verification simulate it with its own e.  The study knows each ball's e: it measures the
+interpolation methods, and estimating e is the planner's part (:mod:`atlas.restitution`).
 """
 
 import dataclasses
@@ -88,6 +95,8 @@ class ReliabilityStudy:
     wall_time: float
     source: str = ""
     report_name: str = "table.md"
+    #: Standard deviation of the trial balls' own restitutions around the selected e (0: all at it).
+    restitution_spread: float = 0.0
 
     def row(self, orbit, method, noise=0.0):
         for row in self.rows:
@@ -138,7 +147,10 @@ class ReliabilityStudy:
         sections = [f"# Reliability study of {self.source}\n",
                     f"{self.trials} trials per cell, seed {self.seed}, give up after {self.give_up:g} s, "
                     f"{self.candidates_per_trial} candidate switching instants per trial; cells are reliability / "
-                    "mean switching time [s].\n"]
+                    "mean switching time [s]."
+                    + (f" Each ball has its own restitution e ~ N({self.selection.get('restitution')}, "
+                       f"{self.restitution_spread:g}^2), looked up on the nearest restitution slice."
+                       if self.restitution_spread else "") + "\n"]
         sections += [f"## Measurement noise sigma = {sigma:g} (m, m/s)\n\n{self.to_markdown(sigma)}\n"
                      for sigma in self.noise_levels]
         return "\n".join(sections)
@@ -173,6 +185,7 @@ def reliability_study(
     give_up=300.0,
     options=None,
     progress=False,
+    restitution_spread=0.0,
     **parameters,
 ):
     """Run the reliability study on ``atlas`` (one parameter set; every phase the atlas holds).
@@ -186,6 +199,8 @@ def reliability_study(
         options: the classifier options, a :class:`atlas.query.QueryOptions` (None: the defaults).
         progress: draw a ``tqdm.auto`` progress bar over the (noise level, method) cells; needs the
             optional tqdm (without it the study runs without a bar).
+        restitution_spread: standard deviation of each trial ball's own restitution around the
+            selected e (>= 0; needs an atlas over the ball's restitution, see the module docstring).
         **parameters: exact parameter coordinates selecting the slice (when an axis is swept).
 
     Returns:
@@ -204,6 +219,7 @@ def reliability_study(
     methods = [check_decision_method(m) for m in methods]
     for orbit in orbits:
         kernels.orbit_codes(orbit)
+    spread = check_range("restitution_spread", restitution_spread, 0.0, low_open=False)
     phases = [float(p) for p in np.atleast_1d(atlas.dataset["phase"].values)]
     slices = [atlas.slice(phase=phase, **parameters) for phase in phases]
     params, settings = atlas_model(atlas, slices[0].selection)
@@ -212,11 +228,13 @@ def reliability_study(
     rng = np.random.default_rng(seed)
     x0 = -params.stroke + rng.uniform(0.05, 1.0, trials)  # dropped 5 cm - 1 m above the chaos bottom
     v0 = rng.uniform(-2.0, 2.0, trials)
+    restitution = _trial_restitutions(atlas, params, spread, seed, trials)
     chaos = chaos_from_bottom(params, 0.0)
     times, phase_index = switch_candidates(0.0, chaos.period, phases, give_up)
-    balls = kernels.BallStates(0.0, x0, v0, params.restitution)
+    balls = kernels.BallStates(0.0, x0, v0, params.restitution if restitution is None else restitution)
     true_x, true_v, _ = balls.sample(chaos, times)
-    candidates = TrialSet(times, phase_index, true_x, true_v, switches)
+    candidates = TrialSet(times, phase_index, true_x, true_v, switches, restitution)
+    groups = _slice_groups(atlas, phases, parameters, restitution, slices)
     logger.info("reliability study: %d trials x %d candidates, %d phase(s)", trials, times.size, len(phases))
 
     cells = {}
@@ -228,7 +246,12 @@ def reliability_study(
             noise_rng = np.random.default_rng([seed, noise_number])
             seen = (noise_number, true_x + sigma * noise_rng.standard_normal(true_x.shape),
                     true_v + sigma * noise_rng.standard_normal(true_v.shape))
-        accepted = acceptance(method, orbits, slices, switches, seen[1], seen[2], phase_index, options=options)
+        accepted = {orbit: np.zeros(true_x.shape, dtype=bool) for orbit in orbits}
+        for rows_of, group_slices in groups:  # the trials looked up on one restitution slice
+            part = acceptance(method, orbits, group_slices, switches, seen[1][rows_of], seen[2][rows_of], phase_index,
+                              options=options, restitution=None if restitution is None else restitution[rows_of])
+            for orbit in orbits:
+                accepted[orbit][rows_of] = part[orbit]
         for orbit in orbits:
             outcome = verify_switches(candidates, accepted[orbit], kernels.orbit_codes(orbit))
             cells[noise_number, orbit, method] = _row(orbit, method, sigma, outcome, give_up)
@@ -236,7 +259,32 @@ def reliability_study(
     wall = time.perf_counter() - started
     logger.info("reliability study done in %.1f s", wall)
     return ReliabilityStudy(rows, trials, seed, give_up, dict(slices[0].selection), times.size, wall,
-                            source=atlas.location)
+                            source=atlas.location, restitution_spread=spread)
+
+
+def _trial_restitutions(atlas, params, spread, seed, trials):
+    """Each trial ball's own e (None without a spread): N(e, spread^2) around the selected e, in (0, 1)."""
+    if spread == 0.0:
+        return None
+    if atlas.dataset.attrs.get("design_restitution") is None or "restitution" not in atlas.dataset.dims:
+        raise BasinAtlasError(
+            f"restitution_spread={spread!r} needs an atlas over the ball's own restitution (a [sweep] of "
+            "model.restitution with [model] design_restitution, as the built-in spec 'planner'); "
+            f"{atlas.location} has none")
+    drawn = params.restitution + spread * np.random.default_rng([seed, 2**31]).standard_normal(trials)
+    return np.clip(drawn, 1e-6, 1.0 - 1e-6)
+
+
+def _slice_groups(atlas, phases, parameters, restitution, slices):
+    """``[(trial indices, per-phase slices)]``: with own restitutions, the trials nearest each restitution slice."""
+    if restitution is None:
+        return [(slice(None), slices)]
+    axis = np.asarray(atlas.dataset["restitution"].values, dtype=float)
+    nearest = np.abs(restitution[:, None] - axis[None, :]).argmin(axis=1)
+    other = {k: v for k, v in parameters.items() if k != "restitution"}
+    return [(np.flatnonzero(nearest == s), [atlas.slice(phase=phase, restitution=float(axis[s]), **other)
+                                            for phase in phases])
+            for s in np.unique(nearest)]
 
 
 def _row(orbit, method, sigma, outcome, give_up):

@@ -136,7 +136,7 @@ def _switched(params, phase):
     return kernels.switched_paddle(params, phase)
 
 
-def acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index, *, options=None):
+def acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index, *, options=None, restitution=None):
     """Per orbit, whether ``method`` accepts each measured state at its candidate's phase.
 
     Args:
@@ -144,6 +144,7 @@ def acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index, *,
         seen_x, seen_v: measured states [m, m/s], (balls or trials) x candidates.
         phase_index: (candidates,) index into ``slices`` of each candidate's phase.
         options: the classifier options (:class:`atlas.query.QueryOptions`; None: the defaults).
+        restitution: (balls or trials,) each ball's own e for ``direct``'s simulation (None: the switch's).
     Returns:
         dict orbit -> bool array shaped like ``seen_x``; "unknown" never counts as accepted.
     """
@@ -153,7 +154,8 @@ def acceptance(method, orbits, slices, switches, seen_x, seen_v, phase_index, *,
         if cols.size == 0:
             continue
         xs, vs = seen_x[:, cols], seen_v[:, cols]
-        labels = switch.outcome(xs, vs)[0] if method == "direct" else None  # one simulation serves every orbit
+        own = None if restitution is None else np.broadcast_to(np.asarray(restitution)[:, None], xs.shape)
+        labels = switch.outcome(xs, vs, restitution=own)[0] if method == "direct" else None  # serves every orbit
         for orbit in orbits:
             if labels is not None:
                 accepted[orbit][:, cols] = accepts(labels, orbit)
@@ -180,6 +182,8 @@ class TrialSet:
     x: np.ndarray
     v: np.ndarray
     switches: Sequence[SwitchPoint]
+    #: (trials,) each trial ball's own restitution, or None (the switch points' e).
+    restitution: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,7 +225,8 @@ def verify_switches(trials: TrialSet, accepted, codes) -> SwitchOutcome:
     for p, switch in enumerate(trials.switches):
         chosen = trial_ids[trials.phase_index[first[trial_ids]] == p]
         if chosen.size:
-            labels, _ = switch.outcome(trials.x[chosen, first[chosen]], trials.v[chosen, first[chosen]])
+            own = None if trials.restitution is None else trials.restitution[chosen]
+            labels, _ = switch.outcome(trials.x[chosen, first[chosen]], trials.v[chosen, first[chosen]], restitution=own)
             verified += int(np.isin(labels, codes).sum())
     return SwitchOutcome(accepted.shape[0], int(trial_ids.size), verified, trials.times[first[trial_ids]])
 

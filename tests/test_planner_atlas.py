@@ -80,3 +80,21 @@ def test_builtin_planner_spec_covers_the_spread_and_p21_threshold():
     assert values.min() <= 0.8 - 3 * 0.005 + 1e-12 and values.max() >= 0.8 + 3 * 0.005 - 1e-12
     assert values.min() < 0.795 < values.max() and 0.8 in values
     assert len(spec.phases) >= 16 and 0.75 in spec.phases
+
+
+def test_reliability_study_gives_each_ball_its_own_restitution_on_the_ball_axis(stores):
+    from basin_atlas.atlas.evaluation import reliability_study
+
+    options = dict(trials=24, seed=5, orbits=["P11", "P21"], methods=["nna", "direct"], give_up=20.0)
+    plain = reliability_study(stores["ball"], restitution=0.8, **options)
+    own = reliability_study(stores["ball"], restitution=0.8, restitution_spread=0.005, **options)
+    assert own.restitution_spread == 0.005 and "own restitution e ~ N(0.8, 0.005^2)" in own.markdown()
+    # direct, without noise, simulates each ball with the e the verification uses: every switch verified.
+    for orbit in ("P11", "P21"):
+        row = own.row(orbit, "direct")
+        assert row.verified == row.switched
+    assert own.to_json()["rows"] != plain.to_json()["rows"]
+    with pytest.raises(BasinAtlasError, match=r"restitution_spread=0.005 needs an atlas over the ball's own restitution"):
+        reliability_study(stores["plain"], restitution_spread=0.005, **options)
+    with pytest.raises(BasinAtlasError, match="restitution_spread"):
+        reliability_study(stores["ball"], restitution=0.8, restitution_spread=-1.0, **options)

@@ -43,9 +43,13 @@ def _floats(text: str) -> list[float]:
 @click.option("--out", "out_dir", default="evaluation", show_default=True, type=click.Path(file_okay=False),
               help="Folder for table.md, table.csv and the reliability figures.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar over the trials.")
+@click.option("--restitution-spread", default=0.0, show_default=True, type=click.FloatRange(min=0),
+              help="Each trial ball's own e ~ N(--restitution, spread^2), looked up on the nearest slice "
+                   "(an atlas over the ball's restitution, e.g. the built-in 'planner').")
 @overwrite_option
 @parameter_options
-def command(store, trials, seed, noise, methods, give_up, out_dir, progress, overwrite, **parameters):
+def command(store, trials, seed, noise, methods, give_up, out_dir, progress, restitution_spread, overwrite,
+            **parameters):
     """Reliability and switching time of each interpolation method, per orbit (Table 3.1), written to --out."""
     from ..atlas.evaluation import reliability_study
     from ..atlas.report import write_result
@@ -57,7 +61,8 @@ def command(store, trials, seed, noise, methods, give_up, out_dir, progress, ove
 
     study = reliability_study(
         open_store(store), trials=trials, seed=seed, noise_levels=noise_levels,
-        methods=[m.strip() for m in methods.split(",")], give_up=give_up, progress=progress, **selected(parameters),
+        methods=[m.strip() for m in methods.split(",")], give_up=give_up, progress=progress,
+        restitution_spread=restitution_spread, **selected(parameters),
     )  # fmt: skip
     out = Path(out_dir)
     written = write_result(study, out)
