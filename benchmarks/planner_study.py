@@ -70,9 +70,14 @@ def summary(rows):
                     "success_rate": float(np.mean([r["success"] for r in runs])),
                     "median_s": float(np.median(times)) if times.size else None,
                     "p90_s": float(np.quantile(times, 0.9)) if times.size else None,
-                    "mean_retries": float(np.mean([r["retries"] for r in runs])),
-                    "never_switched": int(sum(not r["attempts"] for r in runs))})
+                    "mean_retries": _mean([r.get("retries") for r in runs]),
+                    "never_switched": int(sum(not r["attempts"] for r in runs if "attempts" in r))})
     return out
+
+
+def _mean(values):
+    known = [v for v in values if v is not None]
+    return float(np.mean(known)) if known else None
 
 
 def calibration(rows, edges=(0.0, 0.25, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)):
@@ -102,11 +107,17 @@ def _rates(rows):
     return {(r["pattern"], r["planner"]): (r["success_rate"], r["seeds"]) for r in summary(rows)}
 
 
-def refined(pool, patterns, seeds, refine, job):
-    """The rounds of ``--refine``: planner everywhere, ideal where it falls short, both extended where it matters."""
+def refined(pool, patterns, seeds, refine, job, ideal_rows=()):
+    """The rounds of ``--refine``: planner everywhere, ideal where it falls short, both extended where it matters.
+
+    ``ideal_rows``: ideal runs of an earlier study on the same atlas and seeds, used instead of running
+    them again (the ideal planner does not depend on the planner's settings).
+    """
     rows = _run(pool, [job(p, s, False) for p in patterns for s in range(seeds)])
     short = [p for p in patterns if _rates(rows)[(p, "planner")][0] < 0.9]
-    rows += _run(pool, [job(p, s, True) for p in short for s in range(seeds)])
+    known = {(r["pattern"], r["seed"]): r for r in ideal_rows if r["planner"] == "ideal"}
+    rows += [known[p, s] for p in short for s in range(seeds) if (p, s) in known]
+    rows += _run(pool, [job(p, s, True) for p in short for s in range(seeds) if (p, s) not in known])
     rates = _rates(rows)
     doubtful = [p for p in short if rates[(p, "ideal")][0] >= 0.95]
     rows += _run(pool, [job(p, s, ideal) for p in doubtful for s in range(seeds, refine) for ideal in (False, True)])
@@ -155,6 +166,9 @@ def main():
                         help="rounds: the planner at --seeds, the ideal where it is below 90 %%, both to N seeds "
                              "where the ideal is >= 95 %% and the planner below 90 %% (the 125-pattern check)")
     parser.add_argument("--markdown", default=None, help="write the per-pattern table here (with --refine)")
+    parser.add_argument("--reuse-ideal", default=None, metavar="JSON",
+                        help="with --refine: an earlier study's JSON (or a JSON list of rows) whose ideal runs on "
+                             "the same atlas and seeds are used instead of running them again")
     parser.add_argument("--out", default="planner_study.json")
     args = parser.parse_args()
     patterns = ([",".join(p) for p in all_patterns()] if args.patterns == "all" else args.patterns.split(";"))
@@ -167,7 +181,12 @@ def main():
     started = time.perf_counter()
     with multiprocessing.Pool(args.processes, initializer=_init, initargs=(args.atlas,)) as pool:
         if args.refine is not None:
-            rows = refined(pool, patterns, args.seeds, max(args.refine, args.seeds), job)
+            reused = []
+            if args.reuse_ideal is not None:
+                with open(args.reuse_ideal) as handle:
+                    loaded = json.load(handle)
+                reused = loaded["rows"] if isinstance(loaded, dict) else loaded
+            rows = refined(pool, patterns, args.seeds, max(args.refine, args.seeds), job, reused)
         else:
             rows = _run(pool, [job(p, s, ideal) for p in patterns for s in range(args.seeds) for ideal in kinds])
     result = {"atlas": args.atlas, "seeds": args.seeds, "processes": args.processes, "noise": args.noise,
