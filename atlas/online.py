@@ -30,9 +30,8 @@ The decision methods (``method``):
   :data:`SCREEN_LEVEL` is then scored by simulation: ``samples`` draws per ball of the true state
   (measured state plus the measurement noise) and of e (the estimate and its sd) give each ball's
   chance of each orbit; the assignment with the largest product is chosen, and the planner
-  switches when that product clears the threshold: it falls linearly in time from
-  ``threshold[0]`` at the first chaos start to ``threshold[1]`` at ``give_up``, and lower where the
-  scores seen so far say that waiting for it costs more than trying (:meth:`OnlinePlanner.threshold`).
+  switches when that product clears the threshold, which falls linearly in time from
+  ``threshold[0]`` at the first chaos start to ``threshold[1]`` at ``give_up``.
 * ``"direct"``: simulate each measured state with the estimated e (the shifting window, 3.4.2).
   With the true states and e (``known_restitution``, no noise) it is the *ideal* planner: it
   switches at the first instant whose true outcome matches.
@@ -67,8 +66,6 @@ __all__ = [
     "DEFAULT_RESTITUTION_SPREAD",
     "DEFAULT_SAMPLES",
     "DEFAULT_THRESHOLD",
-    "ADAPTIVE_THRESHOLD_FLOOR",
-    "FAILED_TRY_SECONDS",
     "PLANNER_METHODS",
     "SCREEN_LEVEL",
     "VERIFY_MAX_IMPACTS",
@@ -86,12 +83,6 @@ DEFAULT_MEASUREMENT_NOISE = 1e-3
 DEFAULT_RESTITUTION_SPREAD = 0.005
 #: Predicted-success threshold at the first chaos start and at ``give_up`` (linear in between).
 DEFAULT_THRESHOLD = (0.5, 0.25)
-#: The adaptive threshold (optimal stopping on the scores seen so far, see OnlinePlanner.threshold): the
-#: time [s] a failed try costs (its early failure, median 3 s, p90 8-14 s, and the chaos start after it),
-#: the least threshold it may set, and the chaos seconds and scored candidates it needs first.
-FAILED_TRY_SECONDS = 10.0
-ADAPTIVE_THRESHOLD_FLOOR = 0.2
-ADAPTIVE_MIN_SECONDS, ADAPTIVE_MIN_SCORES = 10.0, 5
 #: Simulated draws per ball of the predicted-success score (24 left the hardest pattern's scores optimistic: the best of many noisy candidates).
 DEFAULT_SAMPLES = 48
 #: Screen: every ball's interpolated saturated margin (0..1) at least this under the best assignment.
@@ -468,8 +459,6 @@ class OnlinePlanner:
         self.decided_until = -math.inf
         self.attempts, self.verifiers, self._command = [], None, None
         self.decisions = 0
-        self.chaos_seconds, self.scores = 0.0, []  # chaos time decided [s] and each scored candidate's best score
-        self._adaptive = None  # (len(scores), chaos_seconds, threshold) of the last adaptive threshold
         self._plan = None  # the screen's slice weights, see _screen_plan
         self._ball_weights = [None] * n  # each ball's {slice: weight}, kept until its estimate changes
         period = self.design.period
@@ -578,8 +567,6 @@ class OnlinePlanner:
             return self._command
         self.decisions += times.size
         found = self._decide(times, phase_index, x, v)
-        self.chaos_seconds += float(times[-1] if found is None else times[found[0]]) - max(self.decided_until,
-                                                                                         self.chaos_begin)
         if found is None:
             self.decided_until = float(times[-1])
             if self.decided_until >= self.deadline - 1e-12:
@@ -705,38 +692,10 @@ class OnlinePlanner:
         return None if index is None else (index, assignment, math.nan)
 
     def threshold(self, t):
-        """The predicted-success threshold at time ``t`` [s].
-
-        The schedule falls linearly from ``threshold[0]`` to ``threshold[1]`` over ``give_up``.  It
-        is lowered (not below :data:`ADAPTIVE_THRESHOLD_FLOOR`) to the threshold theta that
-        minimises the expected time to the pattern, judged from the scores seen so far: with the
-        scores s_1 >= s_2 >= ... of the candidates scored in ``chaos_seconds`` of chaos, a
-        threshold at s_j is met j times in that time and succeeds with probability mean(s_1..s_j)
-        (the score is calibrated), so a success takes (chaos_seconds + j c) / (s_1 + ... + s_j)
-        seconds, c = :data:`FAILED_TRY_SECONDS` per failed try.  A pattern whose instants rarely
-        score high (two or three P21 balls, whose chances multiply) then tries the best it meets
-        instead of waiting for a score that does not come.
-        """
+        """The predicted-success threshold at time ``t`` [s]: linear from start to end over ``give_up``."""
         start, end = self.config.threshold
         elapsed = 0.0 if self.first_chaos is None else max(0.0, t - self.first_chaos)
-        scheduled = start + (end - start) * min(1.0, elapsed / self.config.give_up)
-        return min(scheduled, self._adaptive_threshold())
-
-    def _adaptive_threshold(self):
-        n = len(self.scores)
-        if n < ADAPTIVE_MIN_SCORES or self.chaos_seconds < ADAPTIVE_MIN_SECONDS:
-            return math.inf
-        if self._adaptive is not None and self._adaptive[:2] == (n, self.chaos_seconds):
-            return self._adaptive[2]
-        ranked = np.sort(np.asarray(self.scores))[::-1]
-        ranked = ranked[ranked >= ADAPTIVE_THRESHOLD_FLOOR]
-        if ranked.size == 0:
-            best = math.inf
-        else:
-            expected = (self.chaos_seconds + FAILED_TRY_SECONDS * np.arange(1, ranked.size + 1)) / np.cumsum(ranked)
-            best = float(ranked[int(np.argmin(expected))])
-        self._adaptive = (n, self.chaos_seconds, best)
-        return best
+        return start + (end - start) * min(1.0, elapsed / self.config.give_up)
 
     def _screen_plan(self):
         """Per consulted slice ``(s, balls, weights)`` (weight NaN: the least over the spanned slices),
@@ -825,9 +784,7 @@ class OnlinePlanner:
             chances = self.success_chances(int(phase_index[k]), x[:, k], v[:, k], mean[:, k, 2], chol[:, k])
             joint = np.prod(chances[balls, self._assignment_index], axis=1)  # (assignments,)
             best = int(np.argmax(joint))
-            threshold = self.threshold(float(times[k]))  # from the scores before this one
-            self.scores.append(float(joint[best]))
-            if joint[best] >= threshold:
+            if joint[best] >= self.threshold(float(times[k])):
                 return int(k), self._assignments[best], float(joint[best])
         return None
 
@@ -866,7 +823,6 @@ class OnlinePlanner:
             "commands": [list(c) for c in self.commands],
             "status": self.status, "first_chaos": self.first_chaos, "chaos_begin": self.chaos_begin,
             "deadline": self.deadline, "decided_until": self.decided_until, "decisions": self.decisions,
-            "chaos_seconds": self.chaos_seconds, "scores": self.scores,
             "attempts": self.attempts, "last_impact": self.last_impact,
             "estimators": [est.state() for est in self.estimators],
             "ball_states": self.ball_states.state(),
@@ -894,10 +850,8 @@ class OnlinePlanner:
                 else:
                     planner.segments.append((t, "stabilizing", planner.slices.switches[p].paddle.trajectory.shifted(t)))
                 planner.commands.append((action, t, p))
-            for name in ("status", "first_chaos", "chaos_begin", "deadline", "decided_until", "decisions",
-                         "chaos_seconds"):
+            for name in ("status", "first_chaos", "chaos_begin", "deadline", "decided_until", "decisions"):
                 setattr(planner, name, state[name])
-            planner.scores = [float(score) for score in state["scores"]]
             planner.attempts = [dict(a) for a in state["attempts"]]
             planner.last_impact = [float(t) for t in state["last_impact"]]
             for est, saved in zip(planner.estimators, state["estimators"], strict=True):

@@ -347,25 +347,3 @@ def test_refined_pattern_study_runs_the_ideal_only_where_the_planner_falls_short
     assert "| B | 80% (40) |" in table and table.count("**yes**") == 1
     assert table.endswith("ideal >= 95 % and planner < 90 %: 1 (B)\n")
 
-
-def test_the_threshold_falls_to_the_best_trade_of_waiting_against_trying(small_atlas):
-    """Optimal stopping on the scores seen: rare high scores lower the threshold; frequent ones keep the schedule."""
-    from basin_atlas.atlas.online import ADAPTIVE_THRESHOLD_FLOOR, FAILED_TRY_SECONDS
-
-    planner = OnlinePlanner(small_atlas, "P21,P21", seed=0, threshold=(0.5, 0.25))
-    t = planner.first_chaos + 1.0
-    assert planner.threshold(t) == pytest.approx(0.5 - 0.25 / 300.0)  # too little seen: the schedule
-    # 100 s of chaos met 0.3 three times and 0.25 twice; 0.5 never came.
-    planner.chaos_seconds, planner.scores = 100.0, [0.3, 0.25, 0.3, 0.1, 0.3, 0.25, 0.05]
-    ranked = np.array([0.3, 0.3, 0.3, 0.25, 0.25])
-    expected = (100.0 + FAILED_TRY_SECONDS * np.arange(1, 6)) / np.cumsum(ranked)
-    assert planner.threshold(t) == ranked[int(np.argmin(expected))] == 0.25
-    # Frequent high scores: the trade would set a threshold above the schedule, which stays.
-    planner.scores = [0.9] * 50
-    assert planner.threshold(t) == pytest.approx(0.5 - 0.25 / 300.0)
-    # Scores below the floor never lower it.
-    planner.scores = [ADAPTIVE_THRESHOLD_FLOOR / 2] * 50
-    assert planner.threshold(t) == pytest.approx(0.5 - 0.25 / 300.0)
-    state = json.loads(json.dumps(planner.state()))
-    assert OnlinePlanner.restore(small_atlas, state).scores == planner.scores
-    assert OnlinePlanner.restore(small_atlas, state).chaos_seconds == 100.0
