@@ -272,7 +272,15 @@ def _trial_restitutions(atlas, params, spread, seed, trials):
             "model.restitution with [model] design_restitution, as the built-in spec 'planner'); "
             f"{atlas.location} has none")
     drawn = params.restitution + spread * np.random.default_rng([seed, 2**31]).standard_normal(trials)
-    return np.clip(drawn, 1e-6, 1.0 - 1e-6)
+    if np.any((drawn <= 0) | (drawn >= 1)):
+        raise BasinAtlasError(f"restitution_spread={spread!r} drew restitutions outside (0, 1) around "
+                              f"{params.restitution}; give a spread well below the distance to 0 and 1")
+    axis = np.asarray(atlas.dataset["restitution"].values, dtype=float)
+    outside = int(np.count_nonzero((drawn < axis.min()) | (drawn > axis.max())))
+    if outside:
+        logger.warning("%d of %d trial balls have e outside the atlas's restitution axis [%g, %g]; they are looked "
+                       "up on its end slice", outside, trials, axis.min(), axis.max())
+    return drawn
 
 
 def _slice_groups(atlas, phases, parameters, restitution, slices):

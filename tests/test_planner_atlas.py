@@ -82,12 +82,15 @@ def test_builtin_planner_spec_covers_the_spread_and_p21_threshold():
     assert len(spec.phases) >= 16 and 0.75 in spec.phases
 
 
-def test_reliability_study_gives_each_ball_its_own_restitution_on_the_ball_axis(stores):
+def test_reliability_study_gives_each_ball_its_own_restitution_on_the_ball_axis(stores, caplog):
     from basin_atlas.atlas.evaluation import reliability_study
 
     options = dict(trials=24, seed=5, orbits=["P11", "P21"], methods=["nna", "direct"], give_up=20.0)
     plain = reliability_study(stores["ball"], restitution=0.8, **options)
-    own = reliability_study(stores["ball"], restitution=0.8, restitution_spread=0.005, **options)
+    with caplog.at_level("WARNING", logger="basin_atlas.atlas.evaluation"):
+        own = reliability_study(stores["ball"], restitution=0.8, restitution_spread=0.005, **options)
+    # The test atlas's axis is [0.79, 0.8]: balls drawn above 0.8 are looked up on its end slice, and told so.
+    assert "trial balls have e outside the atlas's restitution axis [0.79, 0.8]" in caplog.text
     assert own.restitution_spread == 0.005 and "own restitution e ~ N(0.8, 0.005^2)" in own.markdown()
     # direct, without noise, simulates each ball with the e the verification uses: every switch verified.
     for orbit in ("P11", "P21"):
@@ -98,3 +101,5 @@ def test_reliability_study_gives_each_ball_its_own_restitution_on_the_ball_axis(
         reliability_study(stores["plain"], restitution_spread=0.005, **options)
     with pytest.raises(BasinAtlasError, match="restitution_spread"):
         reliability_study(stores["ball"], restitution=0.8, restitution_spread=-1.0, **options)
+    with pytest.raises(BasinAtlasError, match=r"restitution_spread=0.5 drew restitutions outside \(0, 1\)"):
+        reliability_study(stores["ball"], restitution=0.8, restitution_spread=0.5, **options)
