@@ -36,6 +36,7 @@ from ..kernels.errors import BasinAtlasError
 from ..kernels.params import GRAVITY, check_range
 from ..kernels.screen import FLIGHT_COLUMNS, fuse_impact_states
 from ..kernels.simulate import locate_piece, next_impact
+from .restitution import checked_impact_time_noise
 
 __all__ = ["BallStateEstimator", "cholesky_covariance", "flight_terms", "predicted_next_impact"]
 
@@ -88,7 +89,7 @@ class BallStateEstimator:
     def __init__(self, n_balls, time_noise, *, gravity=GRAVITY, rest_interval=1e-3, guard_after=None,
                  guard_before=None):
         self.n_balls = int(n_balls)
-        self.time_noise = check_range("time_noise", time_noise, 0.0)
+        self.time_noise = checked_impact_time_noise("time_noise", time_noise)
         self.gravity = check_range("gravity", gravity, 0.0)
         self.rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
         self.guard_after = 5.0 * self.time_noise if guard_after is None else check_range(

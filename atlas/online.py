@@ -56,7 +56,13 @@ from .ball_state import BallStateEstimator, cholesky_covariance
 from .model import atlas_model
 from .options import query_options
 from .pattern_names import assignments, find_assignment, orbit_name, parse_pattern
-from .restitution import DEFAULT_IMPACT_TIME_NOISE, RestitutionEstimate, RestitutionEstimator
+from .restitution import (
+    DEFAULT_IMPACT_TIME_NOISE,
+    RestitutionEstimate,
+    RestitutionEstimator,
+    checked_impact_time_noise,
+    checked_restitution_spread,
+)
 from .schema import selection_index
 from .switching import DEFAULT_PLANNER_METHOD, PLANNER_METHODS, SwitchPoint, acceptance, accepts, switch_candidates
 
@@ -157,10 +163,16 @@ def checked_flag(name, value):
     return bool(value)
 
 
+#: Largest standard deviation the planner takes [m, m/s, or of e]: far beyond any physical noise of a ball
+#: a paddle juggles, and small enough that its square and the sums of squares stay finite floats.
+MAX_STANDARD_DEVIATION = 1e6
+
+
 def checked_standard_deviation(name, value):
-    """``value`` itself once it is checked to be a standard deviation (finite, >= 0), else a
+    """``value`` itself once it is checked to be a standard deviation (finite, in [0, 1e6]), else a
     ``BasinAtlasError`` naming ``name``."""
-    check_range(name, value, 0.0, low_open=False, hint="; it is a standard deviation")
+    check_range(name, value, 0.0, MAX_STANDARD_DEVIATION, low_open=False, high_open=False,
+                hint="; it is a standard deviation")
     return value
 
 
@@ -396,10 +408,8 @@ class OnlinePlanner:
         config = _Config(
             pattern=pattern, method=method, phases=(),
             measurement_noise=checked_standard_deviation("measurement_noise", measurement_noise),
-            restitution_spread=check_range("restitution_spread", restitution_spread, 0.0,
-                                           hint="; it is the standard deviation of the prior on e (> 0)"),
-            impact_time_noise=check_range("impact_time_noise", impact_time_noise, 0.0,
-                                          hint="; it is a standard deviation (> 0)"),
+            restitution_spread=checked_restitution_spread("restitution_spread", restitution_spread),
+            impact_time_noise=checked_impact_time_noise("impact_time_noise", impact_time_noise),
             chaos_start=check_range("chaos_start", chaos_start, 0.0, 3600.0, low_open=False, high_open=False),
             give_up=check_range("give_up", give_up, 0.0, 3600.0, high_open=False),
             retries=check_int("retries", retries, 0), threshold=threshold,

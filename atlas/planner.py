@@ -40,7 +40,7 @@ from .online import (
 )
 from .options import query_options
 from .pattern_names import MAX_BALLS, PATTERN_ORBITS, assignments, find_assignment, orbit_name, parse_pattern
-from .restitution import DEFAULT_IMPACT_TIME_NOISE
+from .restitution import DEFAULT_IMPACT_TIME_NOISE, RESTITUTION_SPREAD_RANGE, checked_impact_time_noise
 from .truth import SegmentTruth
 
 __all__ = ["Attempt", "BallOutcome", "MAX_BALLS", "PATTERN_ORBITS", "PlanResult", "assignments", "find_assignment",
@@ -247,7 +247,9 @@ def plan(
     request = _Request(
         pattern=_checked_pattern(pattern, balls),
         method=_checked_method(method),
-        restitution_noise=checked_standard_deviation("restitution_noise", restitution_noise),
+        restitution_noise=check_range("restitution_noise", restitution_noise, 0.0, RESTITUTION_SPREAD_RANGE[1],
+                                      low_open=False, high_open=False,
+                                      hint="; it is the standard deviation of each ball's e, which lies in (0, 1)"),
         measurement_noise=checked_standard_deviation("measurement_noise", measurement_noise),
         start_perturbation=checked_standard_deviation("start_perturbation", start_perturbation),
         chaos_start=check_range("chaos_start", chaos_start, 0.0, MAX_PLAN_TIME, low_open=False, high_open=False),
@@ -255,8 +257,7 @@ def plan(
         retries=check_int("retries", retries, 0),
         seed=check_int("seed", seed, 0),
         options=query_options(options),
-        impact_time_noise=check_range("impact_time_noise", impact_time_noise, 0.0,
-                                      hint="; it is a standard deviation (> 0)"),
+        impact_time_noise=checked_impact_time_noise("impact_time_noise", impact_time_noise),
         ideal=checked_flag("ideal", ideal),
         fuse_impacts=checked_flag("fuse_impacts", fuse_impacts),
     )

@@ -30,10 +30,33 @@ import numpy as np
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import DEFAULT_REST_INTERVAL, GRAVITY, check_range
 
-__all__ = ["DEFAULT_IMPACT_TIME_NOISE", "RestitutionEstimate", "RestitutionEstimator", "restitution_sample"]
+__all__ = ["DEFAULT_IMPACT_TIME_NOISE", "IMPACT_TIME_NOISE_RANGE", "RESTITUTION_SPREAD_RANGE", "RestitutionEstimate",
+           "RestitutionEstimator", "checked_impact_time_noise", "checked_restitution_spread", "restitution_sample"]
 
 #: Default standard deviation [s] of an observed impact time (the planner's simulated impact detector).
 DEFAULT_IMPACT_TIME_NOISE = 1e-4
+#: Valid impact-time noise [s]: the estimators weigh by 1 / sd^2, which must stay a finite float (a 1e-300 s
+#: sd squares to 0), and a detector worse than 0.1 s (half a chaos period) cannot time an impact at all.
+IMPACT_TIME_NOISE_RANGE = (1e-12, 0.1)
+#: Valid prior spread of a ball's e: its inverse square weighs the prior (so > 0 and not denormal), and e
+#: lies in (0, 1), so a spread beyond 1 says nothing.
+RESTITUTION_SPREAD_RANGE = (1e-9, 1.0)
+
+
+def checked_impact_time_noise(name, value):
+    """``value`` as a float once it is a valid impact-time noise [s] (:data:`IMPACT_TIME_NOISE_RANGE`), else a
+    ``BasinAtlasError`` naming ``name``."""
+    low, high = IMPACT_TIME_NOISE_RANGE
+    return check_range(name, value, low, high, low_open=False, high_open=False,
+                       hint=" s; it is the standard deviation of an observed impact time")
+
+
+def checked_restitution_spread(name, value):
+    """``value`` as a float once it is a valid prior spread of e (:data:`RESTITUTION_SPREAD_RANGE`), else a
+    ``BasinAtlasError`` naming ``name``."""
+    low, high = RESTITUTION_SPREAD_RANGE
+    return check_range(name, value, low, high, low_open=False, high_open=False,
+                       hint="; it is the standard deviation of the prior on e")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,8 +117,8 @@ class RestitutionEstimator:
     def __init__(self, prior_mean, prior_std, time_noise=DEFAULT_IMPACT_TIME_NOISE, *, gravity=GRAVITY,
                  rest_interval=DEFAULT_REST_INTERVAL, outlier=0.1):
         self.prior_mean = check_range("prior_mean", prior_mean, 0.0, 1.0)
-        self.prior_std = check_range("prior_std", prior_std, 0.0)
-        self.time_noise = check_range("time_noise", time_noise, 0.0)
+        self.prior_std = checked_restitution_spread("prior_std", prior_std)
+        self.time_noise = checked_impact_time_noise("time_noise", time_noise)
         self.gravity = check_range("gravity", gravity, 0.0)
         self.rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
         self.outlier = check_range("outlier", outlier, 0.0)

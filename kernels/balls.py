@@ -30,6 +30,11 @@ MAX_SEQUENCE_IMPACTS = 2**22
 #: Longest stretch of simulated time [s] one ``BallStates.sample`` call may cover (27 hours): the
 #: work grows with it, so a huge time (1e9 s, say) is refused, not run.
 MAX_SAMPLE_SPAN = 1e5
+#: The shortest rest interval [s] a time-bounded simulation (:meth:`BallStates.sample`) accepts. Its impacts
+#: are bounded only by the time span, so a ball that chatters to rest must be caught by the rest rule: with
+#: an interval at or below the float resolution of the impact times (about 1e-14 s at t ~ 100 s), a
+#: chattering ball makes impacts 1 ulp apart for ever. impact_sequence, bounded by max_impacts, takes 0.
+MIN_SAMPLE_REST_INTERVAL = 1e-9
 
 
 def _check_flag(name, value):
@@ -156,7 +161,8 @@ class BallStates:
         if not isinstance(trajectory, Trajectory):
             raise BasinAtlasError(f"trajectory={short_repr(trajectory)} is not a kernels.Trajectory")
         gravity = check_range("gravity", gravity, 0.0)
-        rest_interval = check_range("rest_interval", rest_interval, 0.0, low_open=False)
+        rest_interval = check_range("rest_interval", rest_interval, MIN_SAMPLE_REST_INTERVAL, low_open=False,
+                                    hint=" s: a shorter one cannot stop a ball that chatters to rest (MODEL.md 3)")
         times = np.ascontiguousarray(np.atleast_1d(real_array("times", times)))
         if times.ndim != 1 or times.size == 0 or not np.all(np.isfinite(times)):
             raise BasinAtlasError(f"times must be a non-empty 1-D array of finite times; got {times!r}")

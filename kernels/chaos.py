@@ -404,7 +404,8 @@ def bottom_point_states(
         name, value = ("stroke", stroke)
     check_flight(name, value, period=trajectory.period, gravity=gravity, height=max(start_apex, bound),
                  hint=f"give a longer chaos period (a larger stroke or a smaller acceleration) or a lower ball "
-                      f"(gravity={gravity!r} m/s^2)")
+                      f"(gravity={gravity!r} m/s^2; restitution={restitution!r} sets the height bound "
+                      f"{bound:.3g} m, Proposition 1)")
     # The sample times, states and apexes: about 6 float64 arrays of burn_in + samples, made before any check below.
     check_allocation("samples", samples, items=samples + burn_in, item_bytes=48, hint="lower samples or burn_in")
     check_impacts("samples", samples, impacts=samples + burn_in, hint="lower samples or burn_in")

@@ -205,7 +205,7 @@ class SwitchedPaddle:
         self.join_time = transfer.end_time if transfer is not None else 0.0
         stabilizing = design.from_bottom(self.join_time)
         self.transfer = transfer
-        self.trajectory = transfer.then(stabilizing) if transfer is not None else stabilizing
+        self.trajectory = _joined(transfer, stabilizing, params)
 
 
 def switched_paddle(params=None, phase=CHAOS_BOTTOM_PHASE, **parameters):
@@ -249,4 +249,19 @@ def chaos_paddle(params: ModelParameters, start_time, start_position=None, start
     chaos_start = transfer.end_time if transfer is not None else start_time
     bottom = CHAOS_BOTTOM_PHASE * chaos.period
     rest = chaos.starting_at(bottom).shifted(chaos_start - bottom)
-    return (transfer.then(rest) if transfer is not None else rest), chaos_start
+    return _joined(transfer, rest, params), chaos_start
+
+
+def _joined(transfer, following, params):
+    """``transfer.then(following)`` (``following`` alone without a transfer); a join that loses its 1e-9
+    precision is refused naming a_t, which sets the transfer's length (a tiny a_t makes a transfer of
+    astronomical duration whose end no float can place)."""
+    if transfer is None:
+        return following
+    try:
+        return transfer.then(following)
+    except BasinAtlasError as error:
+        raise BasinAtlasError(
+            f"transition_acceleration={params.transition_acceleration!r} m/s^2 makes a transfer of "
+            f"{transfer.end_time - transfer.start_time:.3g} s that does not join the next paddle trajectory "
+            f"({error}); give a transition acceleration of physical size (the default is 2 g)") from None

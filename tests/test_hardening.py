@@ -16,6 +16,7 @@ import pytest
 from click.testing import CliRunner
 
 from basin_atlas import atlas, kernels
+from basin_atlas.atlas.online import OnlinePlanner
 from basin_atlas.atlas.planner import plan
 from basin_atlas.kernels import ModelParameters, SimulationSettings, stabilizing_design
 from basin_atlas.kernels.errors import BasinAtlasError
@@ -514,3 +515,29 @@ def test_a_study_never_creates_the_missing_parents_of_its_out_folder(tmp_path):
     with pytest.raises(BasinAtlasError, match="does not exist"):
         build_or_store(str(spec), str(out), workers=1, progress=False)
     assert not (tmp_path / "missing").exists()
+
+
+def test_ci_fuzz_findings_of_december_18(small_atlas, tmp_path):
+    """What the slow fuzz of one CI run (new seeds) and an edge-value scan found; each once hung or crashed."""
+    # rest_interval 0 or denormal: a ball chattering to rest under chaos made impacts 1 ulp apart for ever.
+    for interval in (0.0, 1e-300, 5e-324):
+        start = time.monotonic()
+        assert "rest_interval" in _error(lambda interval=interval: kernels.bottom_point_states(
+            0.03, 1.0, 0.5, samples=5, burn_in=1, rest_interval=interval))
+        assert time.monotonic() - start < 5
+    # e next to 1: the height bound (Proposition 1) that refuses the stroke is e's doing, so e is named.
+    assert "restitution=" in _error(lambda: kernels.bottom_point_states(0.03, 19.62, 0.5, samples=5,
+                                                                        restitution=1 - 1e-16))
+    # A tiny transition acceleration: the transfer's end is beyond float precision; the CLI once named neither.
+    spec = tmp_path / "spec.toml"
+    spec.write_text('[transition]\n"acceleration" = 1.875049270149395e-156\n')
+    result = CliRunner().invoke(main, ["build", str(spec), "--store", str(tmp_path / "a.zarr"), "--no-progress"])
+    assert "transition_acceleration=" in _one_error_line(result)
+    # Standard deviations whose squares overflow or underflow (OverflowError, ZeroDivisionError before).
+    base = dict(pattern="P11,P13", give_up=1.0, restitution=0.8)
+    for name, value in [("measurement_noise", 1.3407807929942597e154), ("impact_time_noise", 1e308),
+                        ("impact_time_noise", 1e-300), ("restitution_noise", 1e6)]:
+        assert f"{name}=" in _error(lambda kwargs={name: value}: plan(small_atlas, **base, **kwargs))
+    for value in (1e308, 1e-300, 5e-324):
+        assert "restitution_spread=" in _error(lambda value=value: OnlinePlanner(
+            small_atlas, "P11,P13", restitution=0.8, restitution_spread=value))

@@ -169,7 +169,7 @@ def test_plan_is_reproducible(small_atlas):
         (dict(pattern="P11,P14"), r"pattern entry 'P14' is not an orbit"),
         (dict(pattern="P11,P11,P11,P11,P11"), r"has 5 balls; the cloverleaf paddle juggles at most 4"),
         (dict(pattern="P11", balls=2), r"balls=2 must equal the pattern's length 1"),
-        (dict(pattern="P11", measurement_noise=-1e-3), r"measurement_noise=-0.001 is outside the valid range \[0.0, inf\); it is a standard deviation"),
+        (dict(pattern="P11", measurement_noise=-1e-3), r"measurement_noise=-0.001 is outside the valid range \[0.0, 1000000.0\]; it is a standard deviation"),
         (dict(pattern="P11", restitution_noise=-0.1), r"restitution_noise=-0.1 is outside the valid range"),
         (dict(pattern="P11", phases=[0.5]), r"phase=0.5 is not in the atlas; available values are \[0.75\]"),
         (dict(pattern="P11", method="best"), r"method='best' is not a known method"),
