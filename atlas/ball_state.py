@@ -34,7 +34,7 @@ import numpy as np
 
 from ..kernels.errors import BasinAtlasError
 from ..kernels.params import GRAVITY, check_range
-from ..kernels.screen import FLIGHT_COLUMNS, fuse_impact_states
+from ..kernels.screen import FLIGHT_COLUMNS, FLIGHT_SUMS, fuse_impact_states
 from ..kernels.simulate import locate_piece, next_impact
 from .restitution import checked_impact_time_noise
 
@@ -104,6 +104,7 @@ class BallStateEstimator:
         self._impacts = [[] for _ in range(n)]  # the last two impacts (t, x, u, a) of each ball
         self._after_rest = [False] * n  # the ball's next flight starts from a release
         self._rows = np.zeros((n, len(FLIGHT_COLUMNS)))
+        self._sums = np.zeros((n, len(FLIGHT_SUMS)))  # the current flight's measurements (fuse_impact_states)
         self._keys = [None] * n  # what each row's next impact and e were computed for
 
     def observe(self, ball, time, position, velocity, acceleration):
@@ -120,6 +121,7 @@ class BallStateEstimator:
         else:
             self._impacts[ball] = [previous, impact]
         self._keys[ball] = None
+        self._sums[ball] = 0.0  # a new flight: its measurements start afresh
         row = self._rows[ball]
         row[:] = 0.0
         if len(self._impacts[ball]) == 2:
@@ -145,11 +147,15 @@ class BallStateEstimator:
             self._keys[b] = key
         return self._rows
 
-    def fused(self, segments, estimates, times, x, v, measurement_var, *, use_impacts=True):
+    def fused(self, segments, estimates, times, x, v, measurement_var, *, use_impacts=True, accumulate=False,
+              average=True):
         """The states (x [m], v [m/s], e) at ``times`` (n,) given measured ``x``, ``v`` (balls, n) of variance
         ``measurement_var`` [m^2, m^2/s^2] (inf: no measurement): ``(mean (balls, n, 3), Cholesky factor
         (balls, n, 6), used (balls, n))`` (:func:`kernels.screen.fuse_impact_states`).  ``use_impacts``
-        False gives the measured state alone."""
+        False gives the measured state alone.  Each estimate uses every measurement of the ball's
+        current flight up to its instant: the earlier ones this estimator kept (``accumulate`` True
+        keeps these too, as the planner's decisions do) and ``times``' own; ``average`` False uses
+        the instant's measurement alone."""
         rows = self.rows(segments, estimates)
         if not use_impacts:
             rows = rows.copy()
@@ -158,13 +164,14 @@ class BallStateEstimator:
         mean, chol = np.empty((self.n_balls, n, 3)), np.empty((self.n_balls, n, 6))
         used = np.empty((self.n_balls, n), dtype=np.bool_)
         fuse_impact_states(rows, times, x, v, float(measurement_var), self.time_noise**2, self.guard_after,
-                           self.guard_before, self.gravity, mean, chol, used)
+                           self.guard_before, self.gravity, mean, chol, used, self._sums, bool(accumulate),
+                           bool(average))
         return mean, chol, used
 
     def state(self):
         """JSON-ready state (see :meth:`restore`)."""
         return {"impacts": [[list(i) for i in impacts] for impacts in self._impacts],
-                "after_rest": list(self._after_rest)}
+                "after_rest": list(self._after_rest), "flight_sums": self._sums.tolist()}
 
     def restore(self, state):
         """Set the state saved by :meth:`state`."""
@@ -173,6 +180,9 @@ class BallStateEstimator:
             after_rest = [bool(f) for f in state["after_rest"]]
             if len(impacts) != self.n_balls or len(after_rest) != self.n_balls or any(len(i) > 2 for i in impacts):
                 raise ValueError(f"{len(impacts)} balls' impacts, {self.n_balls} expected")
+            sums = np.array(state.get("flight_sums", np.zeros((self.n_balls, len(FLIGHT_SUMS)))), dtype=float)
+            if sums.shape != (self.n_balls, len(FLIGHT_SUMS)) or not np.isfinite(sums).all():
+                raise ValueError(f"flight_sums of shape {sums.shape}, ({self.n_balls}, {len(FLIGHT_SUMS)}) expected")
         except (KeyError, TypeError, ValueError) as error:
             raise BasinAtlasError(f"state={state!r} is not a BallStateEstimator state ({error!r})") from None
         self.reset()
@@ -180,6 +190,7 @@ class BallStateEstimator:
             for impact in ball:  # a saved pair is a flight (never a rest), a lone impact none
                 self.observe(b, *impact)
             self._after_rest[b] = after_rest[b]
+        self._sums[:] = sums
 
 
 def cholesky_covariance(chol):

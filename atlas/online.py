@@ -196,6 +196,7 @@ class _Config:
     parameters: dict
     options: object = None
     fuse_impacts: bool = True
+    average_measurements: bool = True
 
 
 class ObservedOrbitTest:
@@ -385,6 +386,8 @@ class OnlinePlanner:
         fuse_impacts: the "predicted" and "direct" methods judge each ball by its state estimated
             from its last observed flight (impact times and the paddle's motion,
             :mod:`atlas.ball_state`) fused with the measured state; False: the measured state alone.
+        average_measurements: the fused state uses every measurement of the ball's current flight
+            (their noise independent between instants, it averages down); False: the instant's alone.
         options: classifier options of the atlas methods (:class:`atlas.query.QueryOptions`).
         **parameters: exact parameter coordinates of the atlas slice when swept (a given
             ``restitution`` pins every look-up to that slice).
@@ -393,7 +396,8 @@ class OnlinePlanner:
     def __init__(self, atlas, pattern, *, method=DEFAULT_METHOD, phases=None, measurement_noise=DEFAULT_MEASUREMENT_NOISE,
                  restitution_spread=DEFAULT_RESTITUTION_SPREAD, impact_time_noise=DEFAULT_IMPACT_TIME_NOISE,
                  chaos_start=3.0, give_up=300.0, retries=1000, threshold=DEFAULT_THRESHOLD, samples=DEFAULT_SAMPLES,
-                 seed=0, known_restitution=None, options=None, fuse_impacts=True, **parameters):
+                 seed=0, known_restitution=None, options=None, fuse_impacts=True, average_measurements=True,
+                 **parameters):
         pattern = parse_pattern(pattern)
         method = _method(method)
         threshold = tuple(check_range("threshold", t, 0.0, 1.0, low_open=False, high_open=False)
@@ -416,6 +420,7 @@ class OnlinePlanner:
             samples=check_int("samples", samples, 1, 4096), seed=check_int("seed", seed, 0),
             known_restitution=known, parameters=dict(parameters), options=query_options(options),
             fuse_impacts=checked_flag("fuse_impacts", fuse_impacts),
+            average_measurements=checked_flag("average_measurements", average_measurements),
         )
         self._setup(atlas, config, phases)
 
@@ -684,9 +689,10 @@ class OnlinePlanner:
         """``(candidate index, assignment, score)`` of the first accepted candidate, or None."""
         method = self.config.method
         if method == "predicted":
-            return self._predicted(times, phase_index, *self.state_estimates(times, x, v, covariance=False))
+            return self._predicted(times, phase_index, *self.state_estimates(times, x, v, covariance=False,
+                                                                             accumulate=True))
         if method == "direct":
-            mean, _, _ = self.state_estimates(times, x, v, covariance=False)
+            mean, _, _ = self.state_estimates(times, x, v, covariance=False, accumulate=True)
             x, v, e = mean[..., 0], mean[..., 1], mean[..., 2]
             member = {o: np.zeros(x.shape, dtype=bool) for o in self.distinct}
             for p, switch in enumerate(self.slices.switches):
@@ -765,12 +771,16 @@ class OnlinePlanner:
         best_assignment_scores(scores, self._assignment_index, best)
         return best >= SCREEN_LEVEL
 
-    def state_estimates(self, times, x, v, *, covariance=True):
+    def state_estimates(self, times, x, v, *, covariance=True, accumulate=False):
         """Each ball's state (x [m], v [m/s], e) at ``times`` (n,) given its measured ``x``, ``v`` (balls, n).
 
         With ``fuse_impacts`` (default) the state follows from the ball's last observed flight
         (:mod:`atlas.ball_state`) fused with the measurement; otherwise, and where the flight does
         not apply, it is the measurement (variance ``measurement_noise``^2) and e's estimate.
+
+        With ``average_measurements`` (default) the measurement is every one of the ball's current
+        flight up to the instant: those the planner's decisions saw, and ``times``' own
+        (``accumulate`` True keeps ``times``' measurements for later instants, as :meth:`decide` does).
 
         Returns:
             ``(mean (balls, n, 3), covariance (balls, n, 3, 3), used (balls, n) bool)``; with
@@ -780,7 +790,8 @@ class OnlinePlanner:
         x, v = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(v, dtype=float)
         mean, chol, used = self.ball_states.fused(self.segments, self.estimates(), times, x, v,
                                                   self.config.measurement_noise**2,
-                                                  use_impacts=self.config.fuse_impacts)
+                                                  use_impacts=self.config.fuse_impacts, accumulate=accumulate,
+                                                  average=self.config.average_measurements)
         return (mean, cholesky_covariance(chol) if covariance else chol, used)
 
     def _predicted(self, times, phase_index, mean, chol, used):

@@ -202,6 +202,7 @@ def plan(
     samples=DEFAULT_SAMPLES,
     ideal=False,
     fuse_impacts=True,
+    average_measurements=True,
     **parameters,
 ):
     """Simulate a juggling pattern planned online: the robot's side is an :class:`atlas.online.OnlinePlanner`.
@@ -236,6 +237,8 @@ def plan(
             it switches at the first instant whose true outcome matches.
         fuse_impacts: the planner estimates each ball's state from its observed impact times and fuses
             it with the measured state (:mod:`atlas.ball_state`); False: the measured state alone.
+        average_measurements: the fused state uses every measurement of the ball's current flight
+            (the simulated noise is independent between instants); False: the instant's alone.
         **parameters: exact parameter coordinates selecting the atlas slice when swept.
 
     Returns:
@@ -260,13 +263,15 @@ def plan(
         impact_time_noise=checked_impact_time_noise("impact_time_noise", impact_time_noise),
         ideal=checked_flag("ideal", ideal),
         fuse_impacts=checked_flag("fuse_impacts", fuse_impacts),
+        average_measurements=checked_flag("average_measurements", average_measurements),
     )
     planner = OnlinePlanner(
         atlas, request.pattern, method="direct" if request.ideal else request.method, phases=phases,
         measurement_noise=0.0 if request.ideal else request.measurement_noise,
         restitution_spread=max(request.restitution_noise, 1e-6), impact_time_noise=request.impact_time_noise,
         chaos_start=request.chaos_start, give_up=request.give_up, retries=request.retries, threshold=threshold,
-        samples=samples, seed=request.seed, options=request.options, fuse_impacts=request.fuse_impacts, **parameters,
+        samples=samples, seed=request.seed, options=request.options, fuse_impacts=request.fuse_impacts,
+        average_measurements=request.average_measurements, **parameters,
     )  # fmt: skip
     run = _Run(planner, request)
     if request.ideal:  # the ideal planner knows every ball's true e
@@ -298,6 +303,7 @@ class _Request:
     impact_time_noise: float
     ideal: bool
     fuse_impacts: bool
+    average_measurements: bool
 
 
 def _checked_pattern(pattern, balls):

@@ -42,13 +42,14 @@ def _init(path):
 def _one(job):
     from basin_atlas.atlas.planner import plan
 
-    pattern, seed, ideal, noise, give_up, threshold, fuse = job
+    pattern, seed, ideal, noise, give_up, threshold, fuse, *rest = job
+    average = rest[0] if rest else True
     started = time.perf_counter()
     extra = {} if threshold is None or ideal else {"threshold": threshold}
     result = plan(_ATLAS, pattern, seed=seed, give_up=give_up, ideal=ideal, measurement_noise=noise,
-                  fuse_impacts=fuse, **extra)
+                  fuse_impacts=fuse, average_measurements=average, **extra)
     return {"pattern": pattern, "seed": seed, "planner": "ideal" if ideal else "planner", "noise": noise,
-            "fuse_impacts": fuse,
+            "fuse_impacts": fuse, "average_measurements": average,
             "success": result.success, "time_to_pattern": result.time_to_pattern if result.success else None,
             "retries": result.retries, "decisions": result.decisions, "wall_s": time.perf_counter() - started,
             "attempts": [{"predicted_success": a.predicted_success, "success": a.success,
@@ -158,6 +159,8 @@ def main():
     parser.add_argument("--no-planner", action="store_true", help="the ideal planner only")
     parser.add_argument("--no-fusion", action="store_true",
                         help="the planner judges the measured states alone (no impact-time state estimate)")
+    parser.add_argument("--no-averaging", action="store_true",
+                        help="the fused state uses the instant's measurement alone, not every one of the flight")
     parser.add_argument("--threshold", default=None,
                         help="the planner's predicted-success threshold START,END (default: plan's)")
     parser.add_argument("--patterns", default=";".join(FOUR_ORBIT_PATTERNS),
@@ -176,7 +179,7 @@ def main():
     kinds = ((False,) if args.no_ideal else (False, True)) if not args.no_planner else (True,)
 
     def job(pattern, seed, ideal):
-        return (pattern, seed, ideal, args.noise, args.give_up, threshold, not args.no_fusion)
+        return (pattern, seed, ideal, args.noise, args.give_up, threshold, not args.no_fusion, not args.no_averaging)
 
     started = time.perf_counter()
     with multiprocessing.Pool(args.processes, initializer=_init, initargs=(args.atlas,)) as pool:
@@ -191,6 +194,7 @@ def main():
             rows = _run(pool, [job(p, s, ideal) for p in patterns for s in range(args.seeds) for ideal in kinds])
     result = {"atlas": args.atlas, "seeds": args.seeds, "processes": args.processes, "noise": args.noise,
               "threshold": threshold, "fuse_impacts": not args.no_fusion,
+              "average_measurements": not args.no_averaging,
               "wall_s": time.perf_counter() - started, "summary": summary(rows), "calibration": calibration(rows),
               "rows": rows}
     with open(args.out, "w") as handle:

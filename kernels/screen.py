@@ -20,11 +20,14 @@ import numpy as np
 
 from ._numba import jit
 
-__all__ = ["FLIGHT_COLUMNS", "accumulate_screen", "best_assignment_scores", "fuse_impact_states"]
+__all__ = ["FLIGHT_COLUMNS", "FLIGHT_SUMS", "accumulate_screen", "best_assignment_scores", "fuse_impact_states"]
 
 #: Columns of a ball's flight row (see :func:`fuse_impact_states`).
 FLIGHT_COLUMNS = ("valid", "t1", "x1", "u1", "a1", "v_minus", "dv_minus_dt0", "dv_minus_dt1", "t_next", "e_mean",
                   "e_var")
+#: Columns of a ball's flight sums (see :func:`fuse_impact_states`): the measurements seen in the flight,
+#: and the normal equations A = [[a00, a01], [a01, a11]], b = (b0, b1) of its state at t1.
+FLIGHT_SUMS = ("measurements", "a00", "a01", "a11", "b0", "b1")
 
 
 @jit
@@ -89,7 +92,7 @@ def best_assignment_scores(scores, assignment_index, out):
 
 @jit
 def fuse_impact_states(flights, times, x, v, measurement_var, time_var, guard_after, guard_before, gravity,
-                       mean_out, chol_out, used_out):
+                       mean_out, chol_out, used_out, sums, accumulate, average):
     """Each ball's state (x [m], v [m/s], e) at each candidate: its last flight fused with the measured state.
 
     Args:
@@ -107,18 +110,32 @@ def fuse_impact_states(flights, times, x, v, measurement_var, time_var, guard_af
         mean_out: (balls, n, 3) written: the mean of (x, v, e).
         chol_out: (balls, n, 6) written: its covariance's lower Cholesky factor (L00, L10, L11, L20, L21, L22).
         used_out: (balls, n) bool written: whether the flight estimate entered.
+        sums: (balls, 6) the flight's earlier measurements, as normal-equation sums of its state at t1
+            (:data:`FLIGHT_SUMS`); ``accumulate`` True adds this call's measurements to them (the
+            planner's decisions), False leaves them as they were (a look).
+        average: False: each instant's own measurement alone (``sums`` unused).
 
     The flight: v+ = -e v- + (1 + e) u1 (MODEL.md 1), x(t) = x1 + v+ s - g s^2 / 2, v(t) = v+ - g s,
     s = t - t1; its covariance is J diag(time_var, time_var, e_var) J^T with J the exact Jacobian
     in (t0, t1, e).  Without a usable flight the state is the measurement (covariance
     ``measurement_var``) and e its estimate.
+
+    Every measurement taken during the flight is an observation of the same free flight, so the
+    update uses all of them, not only the one at ``t``: the least-squares flight
+    (x1', v1') = argmin sum_j |(x_j, v_j) - (x1' + v1' s_j - g s_j^2 / 2, v1' - g s_j)|^2 over the
+    measurements j up to and including this candidate, propagated to ``t``, with covariance
+    ``measurement_var`` F A^-1 F^T (A the normal matrix, F the propagation; one measurement gives
+    the measurement itself).  Measurement noise independent between instants (a camera's frames)
+    is averaged down by the square root of their number.
     """
     g = gravity
+    averaged = math.isfinite(measurement_var) and measurement_var > 0.0
     for b in range(flights.shape[0]):
         valid = flights[b, 0] != 0.0
         t1, x1, u1, a1 = flights[b, 1], flights[b, 2], flights[b, 3], flights[b, 4]
         v_minus, dvm0, dvm1 = flights[b, 5], flights[b, 6], flights[b, 7]
         t_next, e, e_var = flights[b, 8], flights[b, 9], flights[b, 10]
+        n_seen, a00, a01, a11, b0, b1 = sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4], sums[b, 5]
         for k in range(times.shape[0]):
             t = times[k]
             zx, zv = x[b, k], v[b, k]
@@ -143,9 +160,27 @@ def fuse_impact_states(flights, times, x, v, measurement_var, time_var, guard_af
                     # An exact measurement: the state is the measurement; e keeps its estimate.
                     mx, mv = zx, zv
                     p00, p01, p11, p02, p12 = 0.0, 0.0, 0.0, 0.0, 0.0
-                elif math.isfinite(measurement_var):
+                elif averaged:
+                    # The flight's measurements so far (this one included) as one measurement of (x, v) at t.
+                    if not average:
+                        n_seen, a00, a01, a11, b0, b1 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+                    yx, yv = zx + 0.5 * g * s * s, zv + g * s  # = x1' + v1' s and v1'
+                    n_seen += 1.0
+                    a00 += 1.0
+                    a01 += s
+                    a11 += s * s + 1.0
+                    b0 += yx
+                    b1 += s * yx + yv
+                    det_a = a00 * a11 - a01 * a01
+                    n00, n01, n11 = a11 / det_a, -a01 / det_a, a00 / det_a
+                    fx = n00 * b0 + n01 * b1
+                    fv = n01 * b0 + n11 * b1
+                    zx, zv = fx + fv * s - 0.5 * g * s * s, fv - g * s
+                    r00 = measurement_var * (n00 + 2.0 * s * n01 + s * s * n11)
+                    r01 = measurement_var * (n01 + s * n11)
+                    r11 = measurement_var * n11
                     # Kalman update of (x, v, e) with the measured (x, v): S = P_xv + R, K = P[:, xv] S^-1.
-                    s00, s01, s11 = p00 + measurement_var, p01, p11 + measurement_var
+                    s00, s01, s11 = p00 + r00, p01 + r01, p11 + r11
                     det = s00 * s11 - s01 * s01
                     i00, i01, i11 = s11 / det, -s01 / det, s00 / det
                     k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
@@ -178,3 +213,5 @@ def fuse_impact_states(flights, times, x, v, measurement_var, time_var, guard_af
             l22 = math.sqrt(d) if d > 0.0 else 0.0
             chol_out[b, k, 0], chol_out[b, k, 1], chol_out[b, k, 2] = l00, l10, l11
             chol_out[b, k, 3], chol_out[b, k, 4], chol_out[b, k, 5] = l20, l21, l22
+        if accumulate and average:
+            sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4], sums[b, 5] = n_seen, a00, a01, a11, b0, b1

@@ -221,3 +221,62 @@ def test_replay_is_the_planned_run(small_atlas):
     last = result.attempts[-1]
     heights, _ = replay(result, np.array([last.switch_time]))
     assert np.allclose(heights[:, 0], [b.switch_position for b in result.balls], atol=1e-12)
+
+
+def test_the_fused_state_uses_every_measurement_of_the_flight():
+    """Each instant's fused state is the Kalman update with the least-squares flight of all the flight's
+    measurements up to it (numpy, in the instant's own frame); decisions keep them across calls."""
+    segments, (_, second), e, begin = _chaos_run()
+    trajectory = segments[1][2]
+    seq = second.sequences[0]
+    j = int(np.flatnonzero((seq.times > begin) & (np.diff(seq.times, prepend=0) > 0.05))[3])
+    t0, t1, t_next = seq.times[j - 1], seq.times[j], seq.times[j + 1]
+    est = [RestitutionEstimate(float(e[0]), 2e-4, 5)]
+    times = np.linspace(t1 + 0.1 * (t_next - t1), t1 + 0.8 * (t_next - t1), 9)
+    truth = np.array([_flight_state(t0, t1, e[0], t, trajectory) for t in times])
+    var = 1e-6
+    rng = np.random.default_rng(3)
+    z = truth + 1e-3 * rng.standard_normal(truth.shape)
+
+    def fresh():
+        estimator = BallStateEstimator(1, 1e-4, gravity=G)
+        for t in (t0, t1):
+            estimator.observe(0, t, *trajectory.state(t))
+        return estimator
+
+    prior, pchol, _ = fresh().fused(segments, est, times, z[None, :, 0], z[None, :, 1], math.inf)
+    mean, chol, used = fresh().fused(segments, est, times, z[None, :, 0], z[None, :, 1], var)
+    assert used.all()
+    for k, t in enumerate(times):
+        ds = times[: k + 1] - t  # measurement j of the state (x, v) at t: x + v ds - g ds^2 / 2, v - g ds
+        h = np.zeros((2 * (k + 1), 2))
+        h[0::2, 0], h[0::2, 1], h[1::2, 1] = 1.0, ds, 1.0
+        y = np.empty(2 * (k + 1))
+        y[0::2], y[1::2] = z[: k + 1, 0] + 0.5 * G * ds**2, z[: k + 1, 1] + G * ds
+        normal = h.T @ h
+        measured = np.linalg.solve(normal, h.T @ y)
+        r = var * np.linalg.inv(normal)
+        p = cholesky_covariance(pchol)[0, k]
+        gain = p[:, :2] @ np.linalg.inv(p[:2, :2] + r)
+        assert np.allclose(mean[0, k], prior[0, k] + gain @ (measured - prior[0, k, :2]), rtol=1e-8, atol=1e-10)
+        assert np.allclose(cholesky_covariance(chol)[0, k], p - gain @ p[:2, :], rtol=1e-6, atol=1e-16)
+    # The error falls as the measurements accumulate: the last instant's v sd is a fraction of one measurement's.
+    sd_v = np.sqrt(cholesky_covariance(chol)[0, :, 1, 1])
+    assert sd_v[-1] < 0.5 * sd_v[0]
+    # Decisions keep their instants' measurements: two calls equal one; a look (accumulate=False) keeps none.
+    split = fresh()
+    split.fused(segments, est, times[:4], z[None, :4, 0], z[None, :4, 1], var, accumulate=False)
+    split.fused(segments, est, times[:4], z[None, :4, 0], z[None, :4, 1], var, accumulate=True)
+    later, _, _ = split.fused(segments, est, times[4:], z[None, 4:, 0], z[None, 4:, 1], var)
+    assert np.allclose(later[0], mean[0, 4:], rtol=1e-10, atol=1e-12)
+    # Saved and restored with its sums, it answers the same; a new impact starts the sums afresh.
+    again = BallStateEstimator(1, 1e-4, gravity=G)
+    again.restore(json.loads(json.dumps(split.state())))
+    assert np.allclose(again.fused(segments, est, times[4:], z[None, 4:, 0], z[None, 4:, 1], var)[0], later)
+    split.observe(0, t_next, *trajectory.state(t_next))
+    assert not np.any(split.state()["flight_sums"][0])
+    # average=False: the instant's measurement alone (the update of one measurement).
+    alone, _, _ = fresh().fused(segments, est, times, z[None, :, 0], z[None, :, 1], var, average=False)
+    p = cholesky_covariance(pchol)[0, -1]
+    gain = p[:, :2] @ np.linalg.inv(p[:2, :2] + var * np.eye(2))
+    assert np.allclose(alone[0, -1], prior[0, -1] + gain @ (z[-1] - prior[0, -1, :2]), rtol=1e-8, atol=1e-10)
