@@ -114,8 +114,8 @@ VERIFY_MAX_IMPACTS = 1000
 P21_SCREEN_MEMBERS = kernels.membership_table(np.array([P21, UNRESOLVED]))
 
 STABILIZE, CHAOS, SWITCH = "stabilize", "chaos", "switch"
-#: Capped margins kept per atlas: (orbit, restitution slice) entries of (phases, nx, nv) int8 (8 MiB each
-#: for the planner atlas's 32 phases of 512 x 512).
+#: Capped margins kept per atlas: (orbit, restitution slice) entries of (phases, nx, nv) int8 (16 MiB each
+#: for the planner atlas's 64 phases of 512 x 512, so at most 640 MiB).
 MARGIN_CACHE_SIZE = 40
 _MARGIN_CACHE = weakref.WeakKeyDictionary()
 

@@ -215,7 +215,7 @@ def plan(
     planner holds the pattern and the last switch verified.
 
     Args:
-        atlas: an opened :class:`atlas.Atlas` (the built-in spec "planner" sweeps the ball's e and 32 phases).
+        atlas: an opened :class:`atlas.Atlas` (the built-in spec "planner" sweeps the ball's e and 64 phases).
         pattern: orbit names (multiset), e.g. ``"P11,P12A,P12B,P13"``; one per ball.
         method: "predicted" (default: predicted success, :mod:`atlas.online`), "direct" (simulate the
             measured state with the estimated e), or an atlas classifier "nna", "waa", "ca", "ra",

@@ -5,7 +5,7 @@
 Each seed starts four balls in P11 (each with its own e ~ N(0.8, 0.005^2), as ``plan`` does), juggles
 them for 3 s, then runs the chaos paddle for ``--chaos`` seconds.  The truth is one realization
 (:class:`atlas.truth.SegmentTruth`); the robot sees each impact's time with 1e-4 s noise, and at
-every switching instant (16 phases per chaos period) each ball's measured state (truth plus
+every switching instant (``--phases`` per chaos period, default 64) each ball's measured state (truth plus
 ``--noise``).  At every instant it reports, against the truth, the error of
 
 * the measured state,
@@ -62,8 +62,8 @@ def run(seed, noise, chaos_seconds, time_noise=1e-4, phases=16, balls=4):
     true_x, true_v = second.states(candidates)
     seen_x = true_x + noise * rng.standard_normal(true_x.shape)
     seen_v = true_v + noise * rng.standard_normal(true_v.shape)
-    out = {key: [] for key in ("dx_meas", "dv_meas", "dx_imp", "dv_imp", "sx_imp", "sv_imp", "m2_imp", "dx_fused",
-                               "dv_fused", "sx_fused", "sv_fused", "m2_fused", "used")}
+    out = {f"{q}_{name}": [] for name in ("imp", "fused", "single") for q in ("dx", "dv", "sx", "sv", "m2")}
+    out |= {"dx_meas": [], "dv_meas": [], "used": []}
     last_seen = {b: -np.inf for b in range(balls)}
     k = 0
     for t, b in impacts + [(np.inf, -1)]:
@@ -73,9 +73,12 @@ def run(seed, noise, chaos_seconds, time_noise=1e-4, phases=16, balls=4):
             cols = slice(k, stop)
             estimates = [est.estimate() for est in estimators]
             results = {}
-            for name, var in (("imp", np.inf), ("fused", noise**2)):
+            # "fused": every measurement of the flight so far, kept across calls as the planner's decisions
+            # keep them; "single": the instant's measurement alone (the estimate before averaging).
+            for name, var, how in (("imp", np.inf, {}), ("single", noise**2, {"average": False}),
+                                   ("fused", noise**2, {"accumulate": True})):
                 results[name] = states.fused(segments, estimates, candidates[cols], np.ascontiguousarray(seen_x[:, cols]),
-                                             np.ascontiguousarray(seen_v[:, cols]), var)
+                                             np.ascontiguousarray(seen_v[:, cols]), var, **how)
             used = results["imp"][2]
             out["used"].append(used.ravel())
             out["dx_meas"].append((seen_x[:, cols] - true_x[:, cols]).ravel())
@@ -109,8 +112,8 @@ def summary(rows):
     """Error statistics of the measurement, the impact estimate (where it applied) and the fused state."""
     used = rows["used"]
     table = {"pairs": int(used.size), "impact_estimate_applied": float(used.mean())}
-    for name, mask in (("meas", np.ones_like(used)), ("imp", used), ("fused", np.ones_like(used)),
-                       ("fused_where_applied", used)):
+    for name, mask in (("meas", np.ones_like(used)), ("imp", used), ("single", np.ones_like(used)),
+                       ("fused", np.ones_like(used)), ("fused_where_applied", used)):
         key = "fused" if name.startswith("fused") else name
         dx, dv = np.abs(rows[f"dx_{key}"][mask]), np.abs(rows[f"dv_{key}"][mask])
         entry = {"x_median_m": float(np.median(dx)), "x_p90_m": float(np.quantile(dx, 0.9)), "x_max_m": float(dx.max()),
@@ -130,20 +133,22 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--chaos", type=float, default=60.0, help="chaos seconds per seed")
     parser.add_argument("--noise", type=float, nargs="+", default=[1e-3, 1e-2])
+    parser.add_argument("--phases", type=int, default=64, help="switching instants per chaos period")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     report = {}
     for noise in args.noise:
         started = time.perf_counter()
-        runs = [run(seed, noise, args.chaos) for seed in range(args.seeds)]
+        runs = [run(seed, noise, args.chaos, phases=args.phases) for seed in range(args.seeds)]
         rows = {key: np.concatenate([r[key] for r in runs]) for key in runs[0]}
         report[f"{noise:g}"] = summary(rows) | {"wall_s": time.perf_counter() - started}
     print(f"State estimate against the truth: {args.seeds} seeds x {args.chaos:g} s of chaos, 4 balls, "
-          "16 instants per chaos period, impact-time noise 1e-4 s\n")
+          f"{args.phases} instants per chaos period, impact-time noise 1e-4 s\n")
     print("| noise | state | applied | median abs x err [m] | p90 | max | median abs v err [m/s] | p90 | max "
           "| x in 2 sd | v in 2 sd | in 95 % ellipse |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     for noise, table in report.items():
-        for name, label in (("meas", "measured"), ("imp", "impact times alone"), ("fused", "fused"),
+        for name, label in (("meas", "measured"), ("imp", "impact times alone"),
+                            ("single", "fused with the instant's measurement alone"), ("fused", "fused"),
                             ("fused_where_applied", "fused, where the impacts applied")):
             e = table[name]
             applied = f"{table['impact_estimate_applied']:.3f}" if name != "meas" else "-"

@@ -51,13 +51,16 @@ planner_method_option = click.option(
 @click.option("--fuse-impacts/--no-fusion", "fuse_impacts", default=True, show_default=True,
               help="Fuse each ball's state from its observed impact times with the measured state (the default), "
                    "or judge the measured states alone.")
+@click.option("--averaging/--no-averaging", "average_measurements", default=True, show_default=True,
+              help="The fused state uses every measurement of the ball's current flight (the default), or the "
+                   "instant's measurement alone.")
 @click.option("--out", "figure", default=None, type=click.Path(dir_okay=False), help="Timeline figure (PNG).")
 @click.option("--json", "json_path", default=None, type=click.Path(dir_okay=False),
               help="Write every field of the result as JSON to this file.")
 @overwrite_option
 @parameter_options
 def command(store, pattern, method, seed, measurement_noise, impact_time_noise, ideal, restitution_noise, give_up,
-            fuse_impacts, figure, json_path, overwrite, **parameters):
+            fuse_impacts, average_measurements, figure, json_path, overwrite, **parameters):
     """Excite the balls with chaos and switch back when every ball lies in the basin of its wanted orbit."""
     from ..atlas.model import require_switching
     from ..atlas.planner import DEFAULT_RESTITUTION_NOISE, plan
@@ -72,7 +75,7 @@ def command(store, pattern, method, seed, measurement_noise, impact_time_noise, 
         atlas, pattern, method=method, seed=seed, measurement_noise=measurement_noise,
         restitution_noise=DEFAULT_RESTITUTION_NOISE if restitution_noise is None else restitution_noise,
         give_up=give_up, impact_time_noise=impact_time_noise, ideal=ideal, fuse_impacts=fuse_impacts,
-        **selected(parameters),
+        average_measurements=average_measurements, **selected(parameters),
     )  # fmt: skip
     status = "success" if result.success else "failed"
     click.echo(f"pattern {','.join(result.pattern)} with {result.method.upper()}, seed {result.seed}: {status}")
